@@ -1,0 +1,48 @@
+# doorkit — two commands do everything on a fresh machine: `make run` and `make test`.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+DOORKIT_DATA ?= ../shared/data/doordetect
+export DOORKIT_DATA
+
+.PHONY: run test bench eval fuzz system-deps test-system-deps deps clean
+
+# System libraries: open3d needs libusb-1.0 and libgomp; installed with apt when absent.
+system-deps:
+	@bash scripts/system_deps.sh runtime
+
+# Browser and database servers for the test suite (chromium, PostgreSQL binaries).
+test-system-deps:
+	@bash scripts/system_deps.sh test
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip wheel setuptools
+	# torch pinned first: the CPU wheel on this machine's disk, never a CUDA build.
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+deps: system-deps $(STAMP)
+
+run: deps
+	$(VENV)/bin/doorkit serve --demo
+
+test: deps test-system-deps
+	$(PY) -m pytest -q
+
+bench: deps
+	$(VENV)/bin/doorkit bench --json
+	$(VENV)/bin/doorkit bench-plan --n 200 --json
+	$(PY) -m pipeline.eval.load_bench
+
+eval: deps
+	$(VENV)/bin/doorkit eval --n 10000 --seed 0 --workers 2 --out results/eval
+
+fuzz: deps test-system-deps
+	$(PY) -m pytest -q tests/app/test_fuzz.py --fuzz-cases 1000
+
+clean:
+	rm -rf $(VENV) build *.egg-info

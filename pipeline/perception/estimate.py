@@ -1,0 +1,60 @@
+"""The handle estimate: the contract printed by ``doorkit detect --json``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["HandleEstimate"]
+
+
+@dataclass(frozen=True)
+class HandleEstimate:
+    """Result of handle localisation.
+
+    p_WH (3,) grasp point in W [m]; n_W (3,) unit door normal pointing to the camera side;
+    X_WH (4, 4) grasp frame; plane_W (4,) [a, b, c, d] with n.p + d = 0 in W;
+    box_xyxy (4,) pixels in the reference frame; sigma_p_m the believed 1-sigma position error [m].
+    When ``found`` is False every geometric field is None and ``reason`` says why.
+    """
+
+    found: bool
+    reason: str
+    method: str
+    p_WH: np.ndarray | None = None
+    n_W: np.ndarray | None = None
+    X_WH: np.ndarray | None = None
+    plane_W: np.ndarray | None = None
+    box_xyxy: np.ndarray | None = None
+    n_points: int = 0
+    sigma_p_m: float | None = None
+    timing_ms: dict[str, float] = field(default_factory=dict)
+    handle_type: str | None = None
+    detector: str | None = None
+    frame_index: int | None = None
+
+    @classmethod
+    def not_found(cls, reason: str, method: str, timing_ms: dict | None = None, **extra) -> "HandleEstimate":
+        return cls(found=False, reason=reason, method=method, timing_ms=dict(timing_ms or {}), **extra)
+
+    def to_json(self) -> dict:
+        def arr(a):
+            return None if a is None else np.asarray(a, dtype=float).tolist()
+
+        return {
+            "found": self.found,
+            "reason": self.reason,
+            "p_WH": arr(self.p_WH),
+            "n_W": arr(self.n_W),
+            "X_WH": arr(self.X_WH),
+            "plane_W": arr(self.plane_W),
+            "box_xyxy": arr(self.box_xyxy),
+            "n_points": int(self.n_points),
+            "sigma_p_m": None if self.sigma_p_m is None else float(self.sigma_p_m),
+            "method": self.method,
+            "timing_ms": {k: round(float(v), 3) for k, v in self.timing_ms.items()},
+            "handle_type": self.handle_type,
+            "detector": self.detector,
+            "frame_index": self.frame_index,
+        }
