@@ -1,0 +1,761 @@
+"""The console's 3D view: a viser server on its own port, fed by the app's in-process events.
+
+``start_viser(host, port, settings)`` starts it (the API's lifespan calls it when
+``settings.viser_enabled``); the console embeds it in an iframe. The scene shows the map's floor
+and walls, each door (leaf, hinge axis, swing arc, a-priori handle frames), the robot from its
+URDF at M with the arm at a, the latest capture's cloud (plane inliers tinted, handle cluster
+highlighted), estimated vs a-priori handle frames, and the latest plan as a path with the robot
+animated along it (timeline slider, play / pause).
+
+Dragged a-priori poses (transform controls) are written back over HTTP to the app's own REST API
+rather than through the service layer: the write then takes the same path as any client's —
+validation, auth token, optimistic locking (If-Match → 409 on a stale version), one transaction,
+and the ``door.changed`` event that redraws every view — and the viewer never holds a database
+session of its own.
+
+Events are queued and drawn by one worker thread, so a publisher never waits on the viewer;
+``live.frame`` events are coalesced (only the newest is drawn) so a slow browser cannot build a
+backlog.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+import viser
+
+from app.viz import shapes
+from pipeline.geometry.se3 import invert, rotation_to_quat_wxyz, rot_z
+
+log = logging.getLogger("doorkit.viz")
+
+__all__ = ["SceneConfig", "DoorkitScene", "start_viser", "find_robot_urdf"]
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+URDF_DIR = REPO_ROOT / "pipeline" / "robot" / "urdf"
+
+WALL_COLOR = (150, 150, 160)
+DOOR_COLOR = (196, 140, 82)
+PRIOR_COLOR = (60, 120, 255)
+ESTIMATE_COLOR = (255, 60, 60)
+PLANE_TINT = np.array([70, 130, 255], dtype=np.float64)
+CLUSTER_COLOR = (255, 40, 200)
+BASE_PATH_COLOR = (30, 170, 90)
+EE_PATH_COLOR = (250, 160, 20)
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Display settings (units in names). ``seed`` fixes the display subsample."""
+
+    max_display_points: int = 200_000
+    float16_tolerance_m: float = 0.002
+    point_size_m: float = 0.008
+    plane_tint_tol_m: float = 0.012
+    cluster_radius_m: float = 0.09
+    wall_height_m: float = 2.2
+    max_wall_cells: int = 60_000
+    play_rate_hz: float = 30.0
+    http_timeout_s: float = 10.0
+    seed: int = 0
+
+
+def find_robot_urdf() -> Path | None:
+    """PLAN's robot URDF: ``pipeline.robot.model.load_default_robot().urdf_path`` if importable,
+    else the first ``*.urdf`` under ``pipeline/robot/urdf/``; None when there is none yet."""
+    try:  # PLAN's model knows which file is the robot
+        from pipeline.robot.model import load_default_robot  # noqa: PLC0415
+
+        path = Path(load_default_robot().urdf_path)
+        if path.is_file():
+            return path
+    except Exception as exc:  # noqa: BLE001 — any failure: fall back to the folder
+        log.debug("load_default_robot unavailable: %s", exc)
+    if URDF_DIR.is_dir():
+        found = sorted(URDF_DIR.rglob("*.urdf"))
+        if found:
+            return found[0]
+    return None
+
+
+def _face_key(face: str) -> str:
+    return "py" if face == "+y" else "ny"
+
+
+def _wxyz_pos(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    X = np.asarray(X, dtype=np.float64)
+    return rotation_to_quat_wxyz(X[:3, :3]), X[:3, 3].copy()
+
+
+def _pose_from_wxyz_pos(wxyz: np.ndarray, position: np.ndarray) -> np.ndarray:
+    from pipeline.geometry.se3 import quat_wxyz_to_rotation  # noqa: PLC0415
+
+    X = np.eye(4)
+    X[:3, :3] = quat_wxyz_to_rotation(np.asarray(wxyz, dtype=np.float64))
+    X[:3, 3] = np.asarray(position, dtype=np.float64)
+    return X
+
+
+def planar_door_pose(X_WD: np.ndarray) -> np.ndarray:
+    """Keep a dragged door pose a door pose: +z up, origin on the floor (z = 0), yaw only."""
+    X_WD = np.asarray(X_WD, dtype=np.float64)
+    x_axis = X_WD[:3, 0]
+    yaw = float(np.arctan2(x_axis[1], x_axis[0]))
+    X = np.eye(4)
+    X[:3, :3] = rot_z(yaw)
+    X[:2, 3] = X_WD[:2, 3]
+    return X
+
+
+class DoorkitScene:
+    """The viser scene and its state. Thread-safe: public methods may be called from any thread."""
+
+    def __init__(self, server: viser.ViserServer, *, api_base_url: str | None = None,
+                 api_token: str | None = None, urdf_path: Path | None = None,
+                 config: SceneConfig = SceneConfig()) -> None:
+        self.server = server
+        self.config = config
+        self.api_base_url = api_base_url.rstrip("/") if api_base_url else None
+        self.api_token = api_token
+        self._lock = threading.RLock()
+        self._doors: dict[str, dict] = {}  # door_id -> {"spec", "version", "map_id"}
+        self._plan: dict | None = None
+        self._plan_t = 0.0
+        self._playing = threading.Event()
+        self._stop = threading.Event()
+        self._queue: queue.Queue = queue.Queue()
+        self._live_latest: dict | None = None
+        self._live_wakeup = threading.Event()
+        self._unsubscribe: Callable[[], None] | None = None
+        self.counters: dict[str, int] = {"cloud_sends": 0, "live_updates": 0, "plan_sends": 0,
+                                          "door_sends": 0, "writes_ok": 0, "writes_failed": 0}
+        self.last_write: dict | None = None
+        self.last_cloud_precision: str | None = None
+
+        server.scene.set_up_direction("+z")
+        server.scene.add_grid("/grid", width=20.0, height=20.0, cell_size=0.5, plane="xy",
+                              position=(0.0, 0.0, -0.002), visible=False)
+        self._build_gui()
+        self.robot_urdf_path = urdf_path if urdf_path is not None else find_robot_urdf()
+        self._urdf = None
+        self._arm_joint_index: np.ndarray | None = None
+        self._robot_note = ""
+        self._load_robot()
+
+        self._worker = threading.Thread(target=self._work, name="viser-scene", daemon=True)
+        self._worker.start()
+        self._live_worker = threading.Thread(target=self._live_work, name="viser-live", daemon=True)
+        self._live_worker.start()
+        self._player = threading.Thread(target=self._play_loop, name="viser-play", daemon=True)
+        self._player.start()
+
+    # ------------------------------------------------------------------ GUI
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        self._status_md = gui.add_markdown("**doorkit** 3D view")
+        with gui.add_folder("Plan timeline"):
+            self._time_slider = gui.add_slider("t [s]", min=0.0, max=1.0, step=0.01, initial_value=0.0,
+                                               disabled=True)
+            self._play_button = gui.add_button("Play", disabled=True)
+            self._pause_button = gui.add_button("Pause", disabled=True)
+            self._phase_md = gui.add_markdown("no plan yet")
+        with gui.add_folder("A-priori poses"):
+            self._gizmo_checkbox = gui.add_checkbox("Drag doors / handles", initial_value=False)
+            self._write_md = gui.add_markdown("Tick to drag; release writes through the API.")
+
+        @self._time_slider.on_update
+        def _(_event) -> None:
+            if not self._playing.is_set():
+                self.set_time(float(self._time_slider.value), from_slider=True)
+
+        @self._play_button.on_click
+        def _(_event) -> None:
+            self.play()
+
+        @self._pause_button.on_click
+        def _(_event) -> None:
+            self.pause()
+
+        @self._gizmo_checkbox.on_update
+        def _(_event) -> None:
+            with self._lock:
+                for door_id in list(self._doors):
+                    self._draw_gizmos(door_id)
+
+    def _set_status(self) -> None:
+        lines = ["**doorkit** 3D view", ""]
+        lines.append(f"- robot: {self._robot_note}")
+        lines.append(f"- doors: {len(self._doors)}")
+        if self._plan is not None:
+            p = self._plan
+            lines.append(f"- plan {p['id']}: {'ok' if p['ok'] else 'refused'}"
+                         + ("" if p["ok"] else f" ({p['reason']})"))
+        self._status_md.content = "\n".join(lines)
+
+    # ------------------------------------------------------------------ robot
+    def _load_robot(self) -> None:
+        path = self.robot_urdf_path
+        if path is None:
+            self._robot_note = "no URDF in pipeline/robot/urdf/ yet — robot not shown"
+            self._set_status()
+            return
+        try:
+            import yourdfpy  # noqa: PLC0415
+            from viser.extras import ViserUrdf  # noqa: PLC0415
+
+            urdf = yourdfpy.URDF.load(str(path), mesh_dir=str(path.parent), build_scene_graph=True,
+                                      load_meshes=True, build_collision_scene_graph=False,
+                                      load_collision_meshes=False)
+            self._robot_frame = self.server.scene.add_frame("/robot", show_axes=False)
+            self._urdf = ViserUrdf(self.server, urdf, root_node_name="/robot")
+            names = list(self._urdf.get_actuated_joint_names())
+            self._actuated_names = names
+            self._arm_joint_index = self._arm_joints(names)
+            self._robot_note = f"{path.name} ({len(names)} actuated joints)"
+        except Exception as exc:  # noqa: BLE001 — a broken URDF must not take the app down
+            log.warning("robot URDF %s not shown: %s", path, exc)
+            self._urdf = None
+            self._robot_note = f"URDF {path.name} could not be loaded ({exc}) — robot not shown"
+        self._set_status()
+
+    @staticmethod
+    def _arm_joints(names: list[str]) -> np.ndarray:
+        """Indices of the 7 arm joints among the URDF's actuated joints.
+
+        PLAN's model names them (``RobotModel.arm_joint_names``) when available; otherwise the
+        actuated joints that are not wheels/base, in URDF order.
+        """
+        try:
+            from pipeline.robot.model import load_default_robot  # noqa: PLC0415
+
+            arm = list(getattr(load_default_robot(), "arm_joint_names", []))
+            if len(arm) == 7 and all(n in names for n in arm):
+                return np.array([names.index(n) for n in arm])
+        except Exception:  # noqa: BLE001
+            pass
+        skip = ("wheel", "roller", "base", "caster", "gripper", "finger")
+        idx = [i for i, n in enumerate(names) if not any(s in n.lower() for s in skip)]
+        return np.array(idx[:7])
+
+    def set_robot(self, X_WM: np.ndarray | None = None, a: np.ndarray | None = None) -> None:
+        """Place the robot: base pose X_WM (4, 4) (or (3,) planar x, y, θ) and arm joints a (7,)."""
+        if self._urdf is None:
+            return
+        with self._lock:
+            if X_WM is not None:
+                X_WM = np.asarray(X_WM, dtype=np.float64)
+                if X_WM.shape == (3,):
+                    X_WM = shapes.base_pose_to_X_WM(X_WM)
+                wxyz, pos = _wxyz_pos(X_WM)
+                self._robot_frame.wxyz = wxyz
+                self._robot_frame.position = pos
+            if a is not None:
+                cfg = np.zeros(len(self._actuated_names))
+                a = np.asarray(a, dtype=np.float64).reshape(-1)
+                n = min(len(self._arm_joint_index), a.size)
+                cfg[self._arm_joint_index[:n]] = a[:n]
+                self._urdf.update_cfg(cfg)
+
+    # ------------------------------------------------------------------ map
+    def show_map(self, occupancy: np.ndarray, resolution_m: float, origin_xyyaw: np.ndarray,
+                 walls: list[dict] | None = None, occupied_thresh: float = 0.65) -> None:
+        """Floor (the occupancy image) and walls (occupied cells as blocks, named polylines as lines).
+
+        occupancy (H, W) in [0, 1] (1 = occupied) or -1 unknown; row 0 = top of the map image.
+        """
+        occupancy = np.asarray(occupancy, dtype=np.float64)
+        H, W = occupancy.shape
+        x0, y0, yaw = (float(v) for v in origin_xyyaw)
+        grey = np.where(occupancy < 0, 205, np.clip(255 - occupancy * 255, 0, 255)).astype(np.uint8)
+        image = np.repeat(grey[:, :, None], 3, axis=2)
+        # The image node is centred on its position, its +x right and +y up in the image.
+        R = rot_z(yaw)
+        centre = np.array([x0, y0, 0.0]) + R @ np.array([W * resolution_m / 2, H * resolution_m / 2, 0.0])
+        with self._lock:
+            self.server.scene.add_image("/map/floor", image, render_width=W * resolution_m,
+                                        render_height=H * resolution_m, format="png",
+                                        wxyz=rotation_to_quat_wxyz(R), position=centre - [0, 0, 0.001])
+            occupied = occupancy >= occupied_thresh
+            centres, block_m, _ = shapes.occupied_cells_W(occupied, resolution_m, origin_xyyaw,
+                                                          self.config.max_wall_cells)
+            if centres.shape[0]:
+                import trimesh  # noqa: PLC0415
+
+                box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+                n = centres.shape[0]
+                h = self.config.wall_height_m
+                positions = np.column_stack([centres, np.full(n, h / 2)])
+                wxyz = np.tile(rotation_to_quat_wxyz(R), (n, 1))
+                scales = np.tile([block_m, block_m, h], (n, 1))
+                self.server.scene.add_batched_meshes_simple(
+                    "/map/walls", np.asarray(box.vertices, np.float32), np.asarray(box.faces, np.uint32),
+                    batched_wxyzs=wxyz, batched_positions=positions, batched_scales=scales,
+                    batched_colors=WALL_COLOR, opacity=0.85)
+            else:
+                self._remove("/map/walls")
+            segments = []
+            for wall in walls or []:
+                pts = np.asarray(wall.get("points", []), dtype=np.float64).reshape(-1, 2)
+                if pts.shape[0] >= 2:
+                    a3 = np.column_stack([pts[:-1], np.full(len(pts) - 1, 0.02)])
+                    b3 = np.column_stack([pts[1:], np.full(len(pts) - 1, 0.02)])
+                    segments.append(np.stack([a3, b3], axis=1))
+            if segments:
+                self.server.scene.add_line_segments("/map/wall_lines", np.concatenate(segments),
+                                                    colors=(40, 40, 40), thickness=0.03)
+            else:
+                self._remove("/map/wall_lines")
+
+    # ------------------------------------------------------------------ doors
+    def show_door(self, door_id: Any, spec: dict, version: int | None = None) -> None:
+        """Draw a door from its contract spec dict (X_WD, width, height, thickness, swing, handles)."""
+        door_id = str(door_id)
+        X_WD = np.asarray(spec["X_WD"], dtype=np.float64)
+        w, h, t = float(spec["width"]), float(spec["height"]), float(spec["thickness"])
+        root = f"/doors/{door_id}"
+        with self._lock:
+            self._doors[door_id] = {"spec": spec, "version": version}
+            self._remove(root)
+            wxyz, pos = _wxyz_pos(X_WD)
+            self.server.scene.add_frame(root, show_axes=True, axes_length=0.25, axes_radius=0.008,
+                                        wxyz=wxyz, position=pos)
+            centre, dims = shapes.door_leaf_box_D(w, h, t)
+            self.server.scene.add_box(f"{root}/leaf", color=DOOR_COLOR, dimensions=tuple(dims),
+                                      position=tuple(centre), opacity=0.8)
+            hinge = np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, h + 0.1]]])
+            self.server.scene.add_line_segments(f"{root}/hinge", hinge, colors=(20, 20, 20), thickness=0.015)
+            arc = shapes.swing_arc_D(w, spec["swing"])
+            self.server.scene.add_line_segments(f"{root}/arc", np.stack([arc[:-1], arc[1:]], axis=1),
+                                                colors=DOOR_COLOR, thickness=0.012)
+            self.server.scene.add_label(f"{root}/label", str(spec.get("name", door_id)),
+                                        position=(w / 2, 0.0, h + 0.15))
+            for handle in spec.get("handles", []):
+                X_DH = np.asarray(handle["X_DH"], dtype=np.float64)
+                hw, hp = _wxyz_pos(X_DH)
+                self.server.scene.add_frame(f"{root}/handles/{_face_key(handle['face'])}", axes_length=0.08,
+                                            axes_radius=0.005, wxyz=hw, position=hp)
+            self._draw_gizmos(door_id)
+            self.counters["door_sends"] += 1
+            self._set_status()
+
+    def remove_door(self, door_id: Any) -> None:
+        door_id = str(door_id)
+        with self._lock:
+            self._doors.pop(door_id, None)
+            self._remove(f"/doors/{door_id}")
+            self._remove(f"/gizmos/door_{door_id}")
+            for face in ("py", "ny"):
+                self._remove(f"/gizmos/handle_{door_id}_{face}")
+            self._set_status()
+
+    def _draw_gizmos(self, door_id: str) -> None:
+        entry = self._doors.get(door_id)
+        names = [f"/gizmos/door_{door_id}"] + [f"/gizmos/handle_{door_id}_{f}" for f in ("py", "ny")]
+        for name in names:
+            self._remove(name)
+        if entry is None or not self._gizmo_checkbox.value:
+            return
+        spec = entry["spec"]
+        X_WD = np.asarray(spec["X_WD"], dtype=np.float64)
+        wxyz, pos = _wxyz_pos(X_WD)
+        gizmo = self.server.scene.add_transform_controls(names[0], scale=0.5, wxyz=wxyz, position=pos,
+                                                         disable_rotations=False)
+
+        def door_released(event) -> None:
+            if event.phase == "end":
+                X_new = planar_door_pose(_pose_from_wxyz_pos(event.target.wxyz, event.target.position))
+                self._write_door_pose(door_id, X_WD=X_new)
+
+        gizmo.on_update(door_released)
+        for handle in spec.get("handles", []):
+            face = handle["face"]
+            X_WH = X_WD @ np.asarray(handle["X_DH"], dtype=np.float64)
+            hw, hp = _wxyz_pos(X_WH)
+            hg = self.server.scene.add_transform_controls(f"/gizmos/handle_{door_id}_{_face_key(face)}",
+                                                          scale=0.2, wxyz=hw, position=hp)
+
+            def handle_released(event, face=face) -> None:
+                if event.phase == "end":
+                    X_WH_new = _pose_from_wxyz_pos(event.target.wxyz, event.target.position)
+                    self._write_door_pose(door_id, face=face, X_WH=X_WH_new)
+
+            hg.on_update(handle_released)
+
+    def _write_door_pose(self, door_id: str, *, X_WD: np.ndarray | None = None, face: str | None = None,
+                         X_WH: np.ndarray | None = None) -> dict:
+        """Write a dragged pose through the REST API (see the module docstring for why HTTP)."""
+        with self._lock:
+            entry = self._doors.get(door_id)
+            if entry is None:
+                return {"ok": False, "reason": f"door {door_id} unknown to the view"}
+            spec = dict(entry["spec"])
+            version = entry["version"]
+        if X_WD is not None:
+            spec["X_WD"] = np.asarray(X_WD, dtype=np.float64).tolist()
+        if face is not None and X_WH is not None:
+            X_DH = invert(np.asarray(spec["X_WD"], dtype=np.float64)) @ np.asarray(X_WH, dtype=np.float64)
+            spec["handles"] = [dict(h, X_DH=X_DH.tolist()) if h["face"] == face else h
+                               for h in spec.get("handles", [])]
+        result = self.write_door_spec(door_id, spec, version)
+        self._write_md.content = (f"door {door_id}: saved (version {result.get('version')})" if result["ok"]
+                                  else f"door {door_id}: **not saved** — {result['reason']}")
+        if not result["ok"]:  # put the gizmos back where the stored door is
+            with self._lock:
+                self._draw_gizmos(door_id)
+        return result
+
+    def write_door_spec(self, door_id: str, spec: dict, version: int | None) -> dict:
+        """PUT the door spec to ``{api_base_url}/api/doors/{id}`` with If-Match; returns
+        ``{"ok", "reason", "version", "status"}``. The redraw comes with the door.changed event."""
+        import httpx  # noqa: PLC0415
+
+        if self.api_base_url is None:
+            return {"ok": False, "reason": "no API base URL configured for write-back", "status": None}
+        headers = {}
+        if version is not None:
+            headers["If-Match"] = str(version)
+        if self.api_token:
+            headers["Authorization"] = f"Bearer {self.api_token}"
+        try:
+            response = httpx.put(f"{self.api_base_url}/api/doors/{door_id}", json={"spec": spec},
+                                 headers=headers, timeout=self.config.http_timeout_s)
+        except httpx.HTTPError as exc:
+            self.counters["writes_failed"] += 1
+            self.last_write = {"ok": False, "reason": f"API unreachable: {exc}", "status": None}
+            return self.last_write
+        body: Any
+        try:
+            body = response.json()
+        except ValueError:
+            body = {}
+        if response.status_code >= 400:
+            reason = body.get("detail", response.text) if isinstance(body, dict) else response.text
+            self.counters["writes_failed"] += 1
+            self.last_write = {"ok": False, "reason": f"{response.status_code}: {reason}",
+                               "status": response.status_code}
+            return self.last_write
+        self.counters["writes_ok"] += 1
+        new_version = body.get("version") if isinstance(body, dict) else None
+        with self._lock:
+            if door_id in self._doors and new_version is not None:
+                self._doors[door_id]["version"] = new_version
+        self.last_write = {"ok": True, "reason": "", "version": new_version, "status": response.status_code}
+        return self.last_write
+
+    # ------------------------------------------------------------------ clouds and estimates
+    def show_capture(self, capture_id: Any, points_W: np.ndarray, colors: np.ndarray | None,
+                     plane_W: np.ndarray | None = None, p_WH: np.ndarray | None = None,
+                     cluster_mask: np.ndarray | None = None) -> shapes.DisplayCloud:
+        """Send a capture's cloud once: downsampled to ≤ max_display_points, float16 where precision
+        allows, plane inliers tinted, the handle cluster drawn on top in a highlight colour."""
+        cfg = self.config
+        cloud = shapes.downsample_for_display(points_W, colors, cfg.max_display_points,
+                                              cfg.float16_tolerance_m, cfg.seed)
+        pts_W = cloud.points_local.astype(np.float64) + cloud.origin_W
+        colors_out = cloud.colors
+        if plane_W is not None or p_WH is not None or cluster_mask is not None:
+            inlier, cluster = shapes.cloud_labels(pts_W, plane_W, cfg.plane_tint_tol_m, p_WH, cfg.cluster_radius_m)
+            if cluster_mask is not None:
+                cluster = np.asarray(cluster_mask, dtype=bool).reshape(-1)[cloud.kept]
+            tinted = colors_out.astype(np.float64)
+            tinted[inlier] = 0.45 * tinted[inlier] + 0.55 * PLANE_TINT
+            colors_out = tinted.astype(np.uint8)
+        else:
+            cluster = np.zeros(pts_W.shape[0], dtype=bool)
+        with self._lock:
+            self.server.scene.add_point_cloud("/capture/cloud", cloud.points_local, colors_out,
+                                              point_size=cfg.point_size_m, precision=cloud.precision,
+                                              position=cloud.origin_W, point_shape="square",
+                                              point_shading="flat")
+            if cluster.any():
+                local = cloud.points_local[cluster]
+                self.server.scene.add_point_cloud("/capture/cluster", local, CLUSTER_COLOR,
+                                                  point_size=cfg.point_size_m * 1.8, precision=cloud.precision,
+                                                  position=cloud.origin_W, point_shading="flat")
+            else:
+                self._remove("/capture/cluster")
+            self.counters["cloud_sends"] += 1
+            self.last_cloud_precision = cloud.precision
+            self._last_capture = {"id": capture_id, "points_W": np.asarray(points_W), "colors": colors}
+        return cloud
+
+    def show_estimate(self, estimate: dict, prior_X_WH: np.ndarray | None = None) -> None:
+        """Estimated handle frame (red label) next to the a-priori one (blue), joined by a line."""
+        with self._lock:
+            if estimate.get("found") and estimate.get("X_WH") is not None:
+                X = np.asarray(estimate["X_WH"], dtype=np.float64)
+                wxyz, pos = _wxyz_pos(X)
+                self.server.scene.add_frame("/estimate/handle", axes_length=0.12, axes_radius=0.006,
+                                            wxyz=wxyz, position=pos)
+                self.server.scene.add_icosphere("/estimate/handle/dot", radius=0.012, color=ESTIMATE_COLOR)
+                sigma = estimate.get("sigma_p_m")
+                if sigma:
+                    self.server.scene.add_icosphere("/estimate/handle/sigma", radius=float(sigma),
+                                                    color=ESTIMATE_COLOR, opacity=0.25)
+            else:
+                self._remove("/estimate/handle")
+            if prior_X_WH is not None:
+                Xp = np.asarray(prior_X_WH, dtype=np.float64)
+                wxyz, pos = _wxyz_pos(Xp)
+                self.server.scene.add_frame("/estimate/prior", axes_length=0.12, axes_radius=0.004,
+                                            wxyz=wxyz, position=pos)
+                self.server.scene.add_icosphere("/estimate/prior/dot", radius=0.010, color=PRIOR_COLOR)
+                if estimate.get("found") and estimate.get("X_WH") is not None:
+                    seg = np.array([[Xp[:3, 3], np.asarray(estimate["X_WH"])[:3, 3]]])
+                    self.server.scene.add_line_segments("/estimate/offset", seg, colors=(0, 0, 0),
+                                                        thickness=0.003)
+            # re-tint the last cloud with the estimate's plane and grasp point
+            last = getattr(self, "_last_capture", None)
+        if last is not None and estimate.get("found"):
+            cluster_mask = estimate.get("_cluster_mask")
+            self.show_capture(last["id"], last["points_W"], last["colors"], plane_W=estimate.get("plane_W"),
+                              p_WH=estimate.get("p_WH"), cluster_mask=cluster_mask)
+
+    def update_live_cloud(self, points_W: np.ndarray, colors: np.ndarray | None) -> None:
+        """Replace the live cloud's points (the ≥ 10 Hz path): same node, new arrays."""
+        cfg = self.config
+        cloud = shapes.downsample_for_display(points_W, colors, cfg.max_display_points,
+                                              cfg.float16_tolerance_m, cfg.seed)
+        with self._lock:
+            handle = self.server.scene.get_handle_by_name("/live/cloud")
+            if handle is None or getattr(handle, "precision", None) != cloud.precision:
+                self.server.scene.add_point_cloud("/live/cloud", cloud.points_local, cloud.colors,
+                                                  point_size=cfg.point_size_m, precision=cloud.precision,
+                                                  position=cloud.origin_W, point_shading="flat")
+            else:
+                with self.server.atomic():
+                    handle.points = cloud.points_local
+                    handle.colors = cloud.colors
+                    handle.position = cloud.origin_W
+            self.counters["live_updates"] += 1
+
+    # ------------------------------------------------------------------ plans
+    def show_plan(self, plan_id: Any, plan: dict, ok: bool | None = None, reason: str | None = None,
+                  colliding_part: str | None = None) -> None:
+        """Base path (green, on the floor), end-effector path (orange), robot animated along it."""
+        waypoints = list(plan.get("waypoints", []))
+        ok = bool(plan.get("ok", ok)) if ok is None else ok
+        reason = plan.get("reason", reason) if reason is None else reason
+        colliding_part = plan.get("colliding_part", colliding_part) if colliding_part is None else colliding_part
+        with self._lock:
+            self._plan = {"id": str(plan_id), "waypoints": waypoints, "ok": ok, "reason": reason or "",
+                          "colliding_part": colliding_part}
+            if len(waypoints) >= 2:
+                base = np.array([w["base_xytheta"] for w in waypoints], dtype=np.float64)
+                p = np.column_stack([base[:, :2], np.full(len(base), 0.02)])
+                self.server.scene.add_line_segments("/plan/base_path", np.stack([p[:-1], p[1:]], axis=1),
+                                                    colors=BASE_PATH_COLOR, thickness=0.025)
+                ee = np.array([np.asarray(w["X_WE"], dtype=np.float64)[:3, 3] for w in waypoints])
+                self.server.scene.add_line_segments("/plan/ee_path", np.stack([ee[:-1], ee[1:]], axis=1),
+                                                    colors=EE_PATH_COLOR, thickness=0.01)
+            else:
+                self._remove("/plan/base_path")
+                self._remove("/plan/ee_path")
+            duration = shapes.plan_duration(waypoints)
+            has_motion = len(waypoints) >= 2 and duration > 0
+            self._time_slider.max = max(duration, 0.01)
+            self._time_slider.disabled = not has_motion
+            self._play_button.disabled = not has_motion
+            self._pause_button.disabled = not has_motion
+            self._phase_md.content = (f"plan {plan_id}: {len(waypoints)} waypoints, {duration:.1f} s" if ok
+                                      else f"plan {plan_id} **refused**: {reason}"
+                                      + (f" (colliding part: {colliding_part})" if colliding_part else ""))
+            self.counters["plan_sends"] += 1
+            self._set_status()
+        if waypoints:
+            self.set_time(0.0)
+
+    def set_time(self, t: float, from_slider: bool = False) -> None:
+        """Put the robot where the plan has it at time t [s]."""
+        with self._lock:
+            plan = self._plan
+            if plan is None or not plan["waypoints"]:
+                return
+            base, a, phase = shapes.interpolate_plan(plan["waypoints"], t)
+            self._plan_t = float(np.clip(t, 0.0, shapes.plan_duration(plan["waypoints"])))
+            if not from_slider:
+                self._time_slider.value = round(self._plan_t, 2)
+            self.set_robot(base, a)
+            self._phase_md.content = f"plan {plan['id']}: t = {self._plan_t:.2f} s, phase **{phase}**"
+
+    @property
+    def plan_time(self) -> float:
+        return self._plan_t
+
+    def play(self) -> None:
+        if self._plan is not None and self._plan["waypoints"]:
+            if self._plan_t >= shapes.plan_duration(self._plan["waypoints"]) - 1e-6:
+                self._plan_t = 0.0
+            self._playing.set()
+
+    def pause(self) -> None:
+        self._playing.clear()
+
+    @property
+    def playing(self) -> bool:
+        return self._playing.is_set()
+
+    def _play_loop(self) -> None:
+        period = 1.0 / self.config.play_rate_hz
+        last = time.monotonic()
+        while not self._stop.is_set():
+            time.sleep(period)
+            now = time.monotonic()
+            dt, last = now - last, now
+            if not self._playing.is_set():
+                continue
+            with self._lock:
+                plan = self._plan
+                if plan is None or not plan["waypoints"]:
+                    self._playing.clear()
+                    continue
+                t = self._plan_t + dt
+                end = shapes.plan_duration(plan["waypoints"])
+                if t >= end:
+                    t = end
+                    self._playing.clear()
+                self.set_time(t)
+
+    # ------------------------------------------------------------------ events
+    def on_event(self, kind: str, payload: dict) -> None:
+        """Subscriber for ``app.services.events``: queue, never block the publisher."""
+        if kind == "live.frame":
+            self._live_latest = payload
+            self._live_wakeup.set()
+        else:
+            self._queue.put((kind, payload))
+
+    def wait_idle(self, timeout_s: float = 10.0) -> bool:
+        """Block until every queued event is drawn (tests, benchmarks)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self._queue.unfinished_tasks == 0 and self._live_latest is None:
+                return True
+            time.sleep(0.01)
+        return False
+
+    def _work(self) -> None:
+        while not self._stop.is_set():
+            try:
+                kind, payload = self._queue.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            try:
+                self._dispatch(kind, payload)
+            except Exception:  # noqa: BLE001 — one bad event must not stop the view
+                log.exception("viser scene: drawing %s failed", kind)
+            finally:
+                self._queue.task_done()
+
+    def _live_work(self) -> None:
+        while not self._stop.is_set():
+            if not self._live_wakeup.wait(timeout=0.2):
+                continue
+            self._live_wakeup.clear()
+            payload, self._live_latest = self._live_latest, None
+            if payload is None:
+                continue
+            try:
+                self._draw_live(payload)
+            except Exception:  # noqa: BLE001
+                log.exception("viser scene: drawing live.frame failed")
+
+    def _dispatch(self, kind: str, payload: dict) -> None:
+        if kind == "map.changed":
+            m = payload.get("map", payload)
+            occupancy = payload.get("occupancy", m.get("occupancy"))
+            if occupancy is None:
+                return
+            self.show_map(np.asarray(occupancy), float(m["resolution_m"]), np.asarray(m["origin_xyyaw"]),
+                          walls=m.get("walls"), occupied_thresh=float(m.get("occupied_thresh", 0.65)))
+        elif kind == "door.changed":
+            door_id = payload.get("door_id", payload.get("id"))
+            if payload.get("deleted"):
+                self.remove_door(door_id)
+            else:
+                self.show_door(door_id, payload["spec"], payload.get("version"))
+        elif kind == "capture.created":
+            if payload.get("points_W") is not None:
+                self.show_capture(payload.get("capture_id"), np.asarray(payload["points_W"]),
+                                  None if payload.get("colors") is None else np.asarray(payload["colors"]))
+        elif kind == "detection.created":
+            self.show_estimate(payload.get("estimate", {}), payload.get("prior_X_WH"))
+        elif kind == "plan.created":
+            self.show_plan(payload.get("plan_id", payload.get("id")), payload.get("plan", {}),
+                           payload.get("ok"), payload.get("reason"), payload.get("colliding_part"))
+        elif kind == "robot.state":
+            if not self._playing.is_set():
+                M = payload.get("M", payload.get("base_xytheta"))
+                self.set_robot(None if M is None else np.asarray(M), payload.get("a"))
+
+    def _draw_live(self, payload: dict) -> None:
+        if payload.get("points_W") is not None:
+            self.update_live_cloud(np.asarray(payload["points_W"]),
+                                   None if payload.get("colors") is None else np.asarray(payload["colors"]))
+        if payload.get("estimate"):
+            self.show_estimate(payload["estimate"], payload.get("prior_X_WH"))
+        M = payload.get("M")
+        if M is not None and not self._playing.is_set():
+            self.set_robot(np.asarray(M), payload.get("a"))
+
+    # ------------------------------------------------------------------ helpers
+    def _remove(self, name: str) -> None:
+        handle = self.server.scene.get_handle_by_name(name)
+        if handle is not None:
+            handle.remove()
+
+    def node_names(self) -> list[str]:
+        """Names of the scene nodes now in the scene (server-side view, for checks)."""
+        return sorted(self.server.scene._handle_from_node_name.keys())  # noqa: SLF001
+
+    def subscribe_to(self, subscribe: Callable[[Callable[[str, dict], None]], Any]) -> None:
+        unsubscribe = subscribe(self.on_event)
+        self._unsubscribe = unsubscribe if callable(unsubscribe) else None
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._unsubscribe is not None:
+            try:
+                self._unsubscribe()
+            except Exception:  # noqa: BLE001
+                pass
+        self.server.stop()
+
+
+def start_viser(host: str, port: int, settings: Any = None) -> DoorkitScene:
+    """Start the viser server on (host, port) and subscribe the scene to the app's events.
+
+    ``settings`` (app.core.config.Settings) gives the app's own base URL for write-back
+    (``public_base_url`` or ``host``/``port``) and ``api_token``; all optional.
+    """
+    server = viser.ViserServer(host=host, port=port, label="doorkit", verbose=False)
+    base_url = None
+    token = None
+    if settings is not None:
+        base_url = getattr(settings, "public_base_url", None) or getattr(settings, "base_url", None)
+        if not base_url and getattr(settings, "port", None):
+            app_host = getattr(settings, "host", "127.0.0.1")
+            app_host = "127.0.0.1" if app_host in ("0.0.0.0", "::", "") else app_host
+            base_url = f"http://{app_host}:{settings.port}"
+        token = getattr(settings, "api_token", None)
+        token = token.get_secret_value() if hasattr(token, "get_secret_value") else token
+    scene = DoorkitScene(server, api_base_url=base_url, api_token=token)
+    try:
+        from app.services import events  # noqa: PLC0415
+
+        scene.subscribe_to(events.subscribe)
+    except ImportError as exc:
+        log.warning("app.services.events not available, the 3D view gets no events: %s", exc)
+    return scene
