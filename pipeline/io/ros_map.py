@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from matplotlib.path import Path as MplPath
 from PIL import Image
 
 __all__ = [
@@ -370,12 +371,14 @@ def save_ros_map(occupancy_map: OccupancyMap, yaml_path: str | Path, image_forma
 
 @dataclass(frozen=True)
 class Wall:
-    """A wall: polyline points_W (K, 2) [m] in W, ``thickness_m`` [m]; ``closed`` joins last to first."""
+    """A wall: polyline points_W (K, 2) [m] in W, ``thickness_m`` [m]; ``closed`` joins last to first;
+    ``filled`` (closed only) also occupies the polygon's interior (a cabinet, a pillar)."""
 
     name: str
     points_W: np.ndarray
     thickness_m: float = 0.1
     closed: bool = False
+    filled: bool = False
 
     def segments_W(self) -> np.ndarray:
         """(S, 2, 2) segment end points in W [m]."""
@@ -417,14 +420,19 @@ def parse_walls(data: Any) -> tuple[Wall, ...]:
         closed = w.get("closed", False)
         if not isinstance(closed, bool):
             raise ValueError(f"{where}.closed: expected true or false")
-        walls.append(Wall(name=name, points_W=points, thickness_m=thickness, closed=closed))
+        filled = w.get("filled", False)
+        if not isinstance(filled, bool):
+            raise ValueError(f"{where}.filled: expected true or false")
+        if filled and not (closed and len(points) >= 3):
+            raise ValueError(f"{where}.filled: only a closed polyline of at least 3 points can be filled")
+        walls.append(Wall(name=name, points_W=points, thickness_m=thickness, closed=closed, filled=filled))
     return tuple(walls)
 
 
 def walls_to_dict(walls: tuple[Wall, ...] | list[Wall]) -> dict:
     return {"frame": "W", "units": "m", "walls": [
         {"name": w.name, "points": np.asarray(w.points_W, dtype=float).round(6).tolist(),
-         "thickness": w.thickness_m, "closed": w.closed} for w in walls]}
+         "thickness": w.thickness_m, "closed": w.closed, "filled": w.filled} for w in walls]}
 
 
 def load_walls(path: str | Path) -> tuple[Wall, ...]:
@@ -438,14 +446,18 @@ def load_walls(path: str | Path) -> tuple[Wall, ...]:
 
 
 def save_walls(walls: tuple[Wall, ...] | list[Wall], path: str | Path) -> None:
-    Path(path).write_text(json.dumps(walls_to_dict(walls), indent=1))
+    """Write walls JSON, one wall per line so diffs stay readable."""
+    data = walls_to_dict(walls)
+    rows = ",\n".join("  " + json.dumps(w) for w in data["walls"])
+    Path(path).write_text(f'{{"frame": "W", "units": "m", "walls": [\n{rows}\n]}}\n')
 
 
 def rasterise_walls(walls: tuple[Wall, ...] | list[Wall], resolution_m: float, origin_xyyaw: Any,
                     size_m: tuple[float, float]) -> OccupancyMap:
     """Occupancy grid of ``size_m`` = (width, height) [m] at ``resolution_m`` whose cells are
-    occupied (p = 1) where their centre lies within thickness/2 of a wall segment, free (p = 0)
-    elsewhere. origin_xyyaw: (3,) pose of the lower-left corner in W.
+    occupied (p = 1) where their centre lies within thickness/2 of a wall segment (so wall ends
+    and joints are rounded) or inside a filled wall, free (p = 0) elsewhere.
+    origin_xyyaw: (3,) pose of the lower-left corner in W.
     """
     resolution_m = _positive(resolution_m, "resolution_m")
     try:
@@ -471,5 +483,7 @@ def rasterise_walls(walls: tuple[Wall, ...] | list[Wall], resolution_m: float, o
             t = np.zeros(len(centres_W)) if length_sq == 0.0 else np.clip((centres_W - a) @ ab / length_sq, 0.0, 1.0)
             closest = a + t[:, None] * ab
             occupied |= np.sum((centres_W - closest) ** 2, axis=1) <= half * half
+        if wall.filled:
+            occupied |= MplPath(np.asarray(wall.points_W, dtype=float)).contains_points(centres_W)
     return OccupancyMap(occupancy=occupied.reshape(n_rows, n_cols).astype(float), resolution_m=resolution_m,
                         origin_xyyaw=template.origin_xyyaw, mode="trinary")

@@ -1,10 +1,13 @@
 """ROS map_server maps: file round trips, pixel semantics, coordinates, walls."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
+
+from pipeline.io.door_spec import load_door_spec
 
 from pipeline.io.ros_map import (
     OccupancyMap,
@@ -204,3 +207,46 @@ def test_bad_map_objects_raise_naming_the_field():
         OccupancyMap(np.zeros((2, 2)), 0.05, np.zeros(2))
     with pytest.raises(ValueError, match="p_W"):
         OccupancyMap(np.zeros((2, 2)), 0.05, np.zeros(3)).world_to_grid(np.zeros((3, 3)))
+
+
+def test_filled_wall_occupies_its_interior():
+    cabinet = Wall("cabinet", np.array([[1.0, 1.0], [2.0, 1.0], [2.0, 1.5], [1.0, 1.5]]), 0.05, closed=True, filled=True)
+    m = rasterise_walls([cabinet], 0.05, np.zeros(3), (3.0, 3.0))
+    assert m.is_occupied_W([[1.5, 1.25], [1.1, 1.4], [2.5, 1.25], [1.5, 1.7]]).tolist() == [True, True, False, False]
+    with pytest.raises(ValueError, match=r"walls\[0\].filled"):
+        parse_walls([{"name": "x", "points": [[0, 0], [1, 1]], "filled": True}])
+
+
+# -- the committed sample map --------------------------------------------------------------------
+MAPS = Path(__file__).resolve().parents[3] / "maps" / "office"
+
+
+def test_sample_office_map_matches_its_walls_and_script():
+    m = load_ros_map(MAPS / "office.yaml")
+    assert m.resolution_m == 0.05 and m.mode == "trinary"
+    width_m, height_m = m.size_m
+    assert width_m >= 15.0 and height_m >= 10.0
+    walls = load_walls(MAPS / "walls.json")
+    rebuilt = rasterise_walls(walls, m.resolution_m, m.origin_xyyaw, m.size_m)
+    np.testing.assert_array_equal(rebuilt.occupied_mask(), m.occupied_mask())
+    assert 0.03 < m.occupied_mask().mean() < 0.3 and m.unknown_mask().any()
+
+
+def test_sample_doors_sit_in_wall_openings_and_cover_the_contract():
+    m = load_ros_map(MAPS / "office.yaml")
+    doors = [load_door_spec(p) for p in sorted((MAPS / "doors").glob("*.json"))]
+    assert len(doors) >= 4
+    assert {d.swing for d in doors} == {"cw", "ccw"}
+    assert {h.type for d in doors for h in d.handles} == {"lever", "knob", "pull_bar", "push_bar"}
+    for d in doors:
+        X_WD = d.X_WD
+        x_W, p_W = X_WD[:2, 0], X_WD[:2, 3]
+        assert abs(X_WD[2, 3]) < 1e-9 and np.allclose(X_WD[:3, 2], [0, 0, 1])
+        # The closed leaf lies in free cells; wall right beyond both jambs (within 10 cm).
+        along = np.linspace(0.02, d.width - 0.02, 50)
+        assert not m.is_occupied_W(p_W + along[:, None] * x_W).any(), d.name
+        assert m.is_occupied_W(p_W - 0.08 * x_W)[0], f"{d.name}: no wall behind the hinge"
+        assert m.is_occupied_W(p_W + (d.width + 0.08) * x_W)[0], f"{d.name}: no wall beyond the latch"
+    # Both hinge placements occur on the corridor walls: leaf +x along and against the wall line.
+    directions = {tuple(np.round(d.X_WD[:2, 0]).astype(int)) for d in doors}
+    assert {(1, 0), (-1, 0)} <= directions
