@@ -1,0 +1,276 @@
+"""Training data for the handle detector: DoorDetect-layout folders, the seeded split, an in-memory
+uint8 cache, augmentations (random scale/crop letterbox, mosaic, flip, colour jitter) and
+simulator renders.
+
+A DoorDetect-layout folder holds ``images/<id>.jpg`` and ``labels/<id>.txt`` (YOLO rows
+``class cx cy w h`` normalised to [0, 1]; an empty file = no object).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .base import DOORDETECT_CLASSES
+from .boxes import PAD_VALUE
+
+__all__ = ["DEFAULT_DATA_DIR", "resolve_data_dir", "list_ids", "read_labels", "split_ids", "Sample",
+           "load_samples", "augment", "mosaic", "letterbox_sample", "synthetic_samples", "IMAGE_SUFFIXES"]
+
+_REPO_ROOT = Path(__file__).resolve().parents[3]
+# Relative to the repository root (the data lives beside the checkout, never inside it).
+DEFAULT_DATA_DIR = "../shared/data/doordetect"
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
+
+
+def resolve_data_dir(path: str | os.PathLike | None = None) -> Path:
+    """The data folder: ``path`` if given, else ``$DOORKIT_DATA``, else ../shared/data/doordetect
+    beside the repository. A relative default is taken from the repository root."""
+    if path is not None and str(path) != "":
+        return Path(path).expanduser()
+    env = os.environ.get("DOORKIT_DATA")
+    chosen = Path(env).expanduser() if env else Path(DEFAULT_DATA_DIR)
+    if chosen.is_absolute() or (env and chosen.exists()):
+        return chosen
+    return (_REPO_ROOT / chosen).resolve()
+
+
+def list_ids(data_dir: Path) -> list[str]:
+    """Sorted image ids (file stems) of a DoorDetect-layout folder."""
+    images = Path(data_dir) / "images"
+    if not images.is_dir():
+        raise ValueError(f"data: {data_dir} has no images/ folder (DoorDetect layout: images/, labels/)")
+    return sorted(p.stem for p in images.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+
+
+def image_path(data_dir: Path, image_id: str) -> Path:
+    for suffix in IMAGE_SUFFIXES:
+        p = Path(data_dir) / "images" / f"{image_id}{suffix}"
+        if p.exists():
+            return p
+    raise ValueError(f"data: no image for id {image_id!r} in {data_dir}/images")
+
+
+def read_labels(path: Path, num_classes: int = len(DOORDETECT_CLASSES)) -> np.ndarray:
+    """YOLO label file -> (G, 5) float rows [class, cx, cy, w, h] (normalised). Missing file = none."""
+    path = Path(path)
+    if not path.exists():
+        return np.zeros((0, 5))
+    rows = [line.split() for line in path.read_text().splitlines() if line.strip()]
+    if not rows:
+        return np.zeros((0, 5))
+    try:
+        labels = np.asarray(rows, dtype=np.float64)
+    except ValueError as exc:
+        raise ValueError(f"labels: {path} is not YOLO format (class cx cy w h): {exc}") from None
+    if labels.ndim != 2 or labels.shape[1] != 5:
+        raise ValueError(f"labels: {path} rows must have 5 values, got shape {labels.shape}")
+    if (labels[:, 0] < 0).any() or (labels[:, 0] >= num_classes).any():
+        raise ValueError(f"labels: {path} has a class outside 0..{num_classes - 1}")
+    return labels
+
+
+def split_ids(ids: list[str], val_fraction: float = 0.15, seed: int = 0) -> tuple[list[str], list[str]]:
+    """Fixed seeded split: sort the ids, permute with ``numpy.random.default_rng(seed)``, the first
+    round(val_fraction * n) are validation. Returns (train_ids, val_ids), each sorted."""
+    if not 0.0 <= val_fraction < 1.0:
+        raise ValueError(f"val_fraction: must be in [0, 1), got {val_fraction}")
+    ordered = sorted(ids)
+    perm = np.random.default_rng(seed).permutation(len(ordered))
+    n_val = int(round(val_fraction * len(ordered)))
+    val = sorted(ordered[i] for i in perm[:n_val])
+    train = sorted(ordered[i] for i in perm[n_val:])
+    return train, val
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One training image: image (H, W, 3) uint8 RGB; boxes (G, 4) px [x0, y0, x1, y1] in it;
+    class_ids (G,) int; source: "real" or "sim"."""
+
+    image: np.ndarray
+    boxes: np.ndarray
+    class_ids: np.ndarray
+    source: str = "real"
+    image_id: str = ""
+
+
+def _yolo_to_xyxy(labels: np.ndarray, width: int, height: int) -> np.ndarray:
+    cx, cy, w, h = labels[:, 1] * width, labels[:, 2] * height, labels[:, 3] * width, labels[:, 4] * height
+    return np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1).clip(
+        0, [width, height, width, height])
+
+
+def load_samples(data_dir: Path, ids: list[str], max_side: int | None = None) -> list[Sample]:
+    """Decode images (RGB) and labels; with ``max_side`` shrink so the longer side <= max_side
+    (the in-memory cache the trainer keeps)."""
+    samples = []
+    for image_id in ids:
+        bgr = cv2.imread(str(image_path(data_dir, image_id)), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise ValueError(f"data: cannot decode image {image_id!r} in {data_dir}")
+        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        labels = read_labels(Path(data_dir) / "labels" / f"{image_id}.txt")
+        h, w = rgb.shape[:2]
+        boxes = _yolo_to_xyxy(labels, w, h)
+        if max_side is not None and max(h, w) > max_side:
+            scale = max_side / max(h, w)
+            rgb = cv2.resize(rgb, (round(w * scale), round(h * scale)), interpolation=cv2.INTER_AREA)
+            boxes = boxes * scale
+        samples.append(Sample(image=np.ascontiguousarray(rgb), boxes=boxes,
+                              class_ids=labels[:, 0].astype(np.int64), source="real", image_id=image_id))
+    return samples
+
+
+def _paste(canvas: np.ndarray, sample: Sample, scale: float, offset_xy: tuple[float, float],
+           region: tuple[int, int, int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Paste ``sample`` scaled by ``scale`` with its top-left at ``offset_xy`` into ``canvas``
+    (in place), only inside ``region`` = (x0, y0, x1, y1) (default: all of it). Returns the boxes
+    that remain >= 40 % visible and >= 2 px, clipped to the region, and their class ids."""
+    ch, cw = canvas.shape[:2]
+    rx0, ry0, rx1, ry1 = region if region is not None else (0, 0, cw, ch)
+    h, w = sample.image.shape[:2]
+    new_w, new_h = max(1, round(w * scale)), max(1, round(h * scale))
+    ox, oy = int(round(offset_xy[0])), int(round(offset_xy[1]))
+    x0, y0 = max(ox, rx0), max(oy, ry0)
+    x1, y1 = min(ox + new_w, rx1), min(oy + new_h, ry1)
+    if x1 > x0 and y1 > y0:
+        interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+        resized = cv2.resize(sample.image, (new_w, new_h), interpolation=interp)
+        canvas[y0:y1, x0:x1] = resized[y0 - oy:y1 - oy, x0 - ox:x1 - ox]
+    else:
+        x1, y1 = x0, y0
+    boxes = sample.boxes * scale + np.array([ox, oy, ox, oy], dtype=np.float64)
+    clipped = boxes.copy()
+    clipped[:, [0, 2]] = clipped[:, [0, 2]].clip(x0, x1)
+    clipped[:, [1, 3]] = clipped[:, [1, 3]].clip(y0, y1)
+    area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+    width_c, height_c = clipped[:, 2] - clipped[:, 0], clipped[:, 3] - clipped[:, 1]
+    keep = (width_c * height_c >= 0.4 * np.maximum(area, 1e-9)) & (width_c >= 2) & (height_c >= 2)
+    return clipped[keep], sample.class_ids[keep]
+
+
+def _place(sample: Sample, size: int, scale: float,
+           offset_xy: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``sample`` scaled and pasted onto a fresh grey size x size canvas: (image, boxes, ids)."""
+    canvas = np.full((size, size, 3), PAD_VALUE, dtype=np.uint8)
+    boxes, ids = _paste(canvas, sample, scale, offset_xy)
+    return canvas, boxes, ids
+
+
+def letterbox_sample(sample: Sample, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Deterministic centred letterbox (validation): (image (S, S, 3), boxes (G, 4), class_ids)."""
+    h, w = sample.image.shape[:2]
+    scale = size / max(h, w)
+    new_w, new_h = max(1, round(w * scale)), max(1, round(h * scale))
+    return _place(sample, size, scale, ((size - new_w) // 2, (size - new_h) // 2))
+
+
+def _colour_jitter(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """HSV gains (hue +-0.015, saturation and value x[0.5, 1.5]) through lookup tables."""
+    gains = rng.uniform(-1, 1, 3) * np.array([0.015, 0.5, 0.4]) + 1
+    hue, sat, val = cv2.split(cv2.cvtColor(image, cv2.COLOR_RGB2HSV))
+    x = np.arange(256, dtype=np.float64)
+    lut_h = ((x * gains[0]) % 180).astype(np.uint8)
+    lut_s = np.clip(x * gains[1], 0, 255).astype(np.uint8)
+    lut_v = np.clip(x * gains[2], 0, 255).astype(np.uint8)
+    hsv = cv2.merge((cv2.LUT(hue, lut_h), cv2.LUT(sat, lut_s), cv2.LUT(val, lut_v)))
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
+
+
+def _flip(image: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    w = image.shape[1]
+    flipped = boxes.copy()
+    flipped[:, 0], flipped[:, 2] = w - boxes[:, 2], w - boxes[:, 0]
+    return np.ascontiguousarray(image[:, ::-1]), flipped
+
+
+def augment(sample: Sample, size: int, rng: np.random.Generator,
+            scale_range: tuple[float, float] = (0.6, 1.5)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Random scale (relative to the letterbox fit), random placement/crop, flip, colour jitter."""
+    h, w = sample.image.shape[:2]
+    scale = size / max(h, w) * rng.uniform(*scale_range)
+    new_w, new_h = w * scale, h * scale
+    ox = rng.uniform(min(0.0, size - new_w), max(0.0, size - new_w))
+    oy = rng.uniform(min(0.0, size - new_h), max(0.0, size - new_h))
+    image, boxes, ids = _place(sample, size, scale, (ox, oy))
+    if rng.random() < 0.5:
+        image, boxes = _flip(image, boxes)
+    return _colour_jitter(image, rng), boxes, ids
+
+
+def mosaic(samples: list[Sample], size: int, rng: np.random.Generator,
+           scale_range: tuple[float, float] = (0.6, 1.2)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Four samples in the quadrants around a random centre of a 2S x 2S canvas, then the S x S
+    window around that centre (objects keep their letterbox scale on average); flip, colour jitter."""
+    if len(samples) != 4:
+        raise ValueError(f"samples: mosaic needs 4, got {len(samples)}")
+    big = 2 * size
+    canvas = np.full((big, big, 3), PAD_VALUE, dtype=np.uint8)
+    xc, yc = (int(v) for v in rng.uniform(0.5 * size, 1.5 * size, 2))
+    regions = [(0, 0, xc, yc), (xc, 0, big, yc), (0, yc, xc, big), (xc, yc, big, big)]
+    all_boxes, all_ids = [], []
+    for quadrant, (sample, region) in enumerate(zip(samples, regions)):
+        h, w = sample.image.shape[:2]
+        scale = size / max(h, w) * rng.uniform(*scale_range)
+        nw, nh = w * scale, h * scale
+        # Each image touches the centre with one corner.
+        ox = xc - nw if quadrant in (0, 2) else xc
+        oy = yc - nh if quadrant in (0, 1) else yc
+        boxes, ids = _paste(canvas, sample, scale, (ox, oy), region)
+        all_boxes.append(boxes)
+        all_ids.append(ids)
+    window = Sample(image=canvas, boxes=np.concatenate(all_boxes), class_ids=np.concatenate(all_ids))
+    image, boxes, ids = _place(window, size, 1.0, (size / 2 - xc, size / 2 - yc))
+    if rng.random() < 0.5:
+        image, boxes = _flip(image, boxes)
+    return _colour_jitter(image, rng), boxes, ids
+
+
+def synthetic_samples(n: int, seed: int, max_side: int = 640) -> list[Sample]:
+    """``n`` simulator renders (pipeline.sim) with their truth boxes as training samples.
+
+    Handle boxes come from ``SimTruth.box_xyxy``; the door leaf box, when the simulator exposes
+    one (``door_box_xyxy``), is labelled "door". Raises ValueError when the simulator is absent.
+    """
+    if n <= 0:
+        return []
+    try:
+        from pipeline import sim
+    except ImportError as exc:  # pragma: no cover - the simulator ships with the repo
+        raise ValueError(f"synthetic: the simulator (pipeline.sim) is not available: {exc}") from None
+    if not hasattr(sim, "simulate") or not hasattr(sim, "SimConfig"):
+        raise ValueError("synthetic: pipeline.sim has no simulate()/SimConfig yet; train with --synthetic 0")
+    handle_id = DOORDETECT_CLASSES.index("handle")
+    door_id = DOORDETECT_CLASSES.index("door")
+    config_fields = getattr(sim.SimConfig, "__dataclass_fields__", {})
+    overrides = {}
+    # A smaller render is enough (and much cheaper) for a 320-px network input.
+    if "image_width" in config_fields and "image_height" in config_fields:
+        overrides.update(image_width=max_side, image_height=round(max_side * 9 / 16))
+    for name in ("randomise_textures", "randomize_textures", "random_background", "background"):
+        if name in config_fields and config_fields[name].type in ("bool", bool):
+            overrides[name] = True
+    config = sim.SimConfig(**overrides)
+    samples = []
+    for i in range(n):
+        result = sim.simulate(seed + i, config)
+        color = np.asarray(result.capture.color)
+        color = color[0] if color.ndim == 4 else color
+        truth = result.truth
+        boxes = np.asarray(truth.box_xyxy, dtype=np.float64).reshape(-1, 4)[:1]
+        ids = [handle_id] * len(boxes)
+        door_box = getattr(truth, "door_box_xyxy", None)
+        if door_box is not None:
+            door_box = np.asarray(door_box, dtype=np.float64).reshape(-1, 4)[:1]
+            boxes = np.concatenate([boxes, door_box])
+            ids += [door_id] * len(door_box)
+        valid = (boxes[:, 2] - boxes[:, 0] >= 2) & (boxes[:, 3] - boxes[:, 1] >= 2)
+        samples.append(Sample(image=np.ascontiguousarray(color, dtype=np.uint8), boxes=boxes[valid],
+                              class_ids=np.asarray(ids, dtype=np.int64)[valid], source="sim",
+                              image_id=f"sim-{seed + i}"))
+    return samples

@@ -1,0 +1,247 @@
+"""``doorkit train-detector``: train HandleNet on DoorDetect photos (+ simulator renders) on the CPU.
+
+Writes the best weights (by validation handle AP50, EMA model) to ``--out`` and a resumable
+checkpoint every epoch (``--checkpoint``, resumed with ``--resume``), with one JSON line of
+validation metrics per epoch in ``<out>.log.jsonl``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from .base import DOORDETECT_CLASSES
+from .boxes import select_detections
+from .dataset import (augment, letterbox_sample, list_ids, load_samples, mosaic, resolve_data_dir,
+                      split_ids, synthetic_samples)
+from .metrics import ImageBoxes, evaluate_detections
+from .model import DetectorConfig, HandleNet, LossConfig, count_parameters, detection_loss
+
+WEIGHTS_FORMAT = "doorkit-handlenet-v1"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", default=None, help="DoorDetect-layout folder (default $DOORKIT_DATA or ../shared/data/doordetect)")
+    parser.add_argument("--synthetic", type=int, default=0, help="number of simulator renders mixed into training")
+    parser.add_argument("--epochs", type=int, default=40)
+    parser.add_argument("--out", default="pipeline/perception/detectors/weights/handlenet.pt", help="best weights file")
+    parser.add_argument("--checkpoint", default=None, help="resumable checkpoint (default checkpoints/<out stem>.ckpt)")
+    parser.add_argument("--resume", action="store_true", help="continue from --checkpoint")
+    parser.add_argument("--input-size", type=int, default=320, help="network input side [px]")
+    parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--lr", type=float, default=2e-3, help="peak AdamW learning rate")
+    parser.add_argument("--weight-decay", type=float, default=0.05)
+    parser.add_argument("--mosaic", type=float, default=0.5, help="probability of a mosaic sample")
+    parser.add_argument("--close-mosaic", type=int, default=3, help="last epochs without mosaic")
+    parser.add_argument("--val-fraction", type=float, default=0.15)
+    parser.add_argument("--seed", type=int, default=0, help="split, init and augmentation seed")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--cache-side", type=int, default=400, help="longest side of cached images [px]")
+    parser.add_argument("--max-images", type=int, default=None, help="use only the first N train and val images (smoke runs)")
+    parser.add_argument("--time-budget-min", type=float, default=None,
+                        help="wall-clock training budget [min]: the LR schedule follows max(step, time) "
+                             "progress and training stops when either runs out (shared CPUs)")
+    parser.add_argument("--device", default="cpu")
+
+
+class ModelEMA:
+    """Exponential moving average of the weights; decay ramps up over the first updates."""
+
+    def __init__(self, model: torch.nn.Module, decay: float = 0.999, ramp_updates: float = 1000.0) -> None:
+        self.model = copy.deepcopy(model).eval()
+        for p in self.model.parameters():
+            p.requires_grad_(False)
+        self.decay, self.ramp, self.updates = decay, ramp_updates, 0
+
+    @torch.no_grad()
+    def update(self, model: torch.nn.Module) -> None:
+        self.updates += 1
+        d = self.decay * (1 - math.exp(-self.updates / self.ramp))
+        source = model.state_dict()
+        for name, value in self.model.state_dict().items():
+            if value.dtype.is_floating_point:
+                value.mul_(d).add_(source[name].detach(), alpha=1 - d)
+            else:
+                value.copy_(source[name])
+
+
+def _batch_tensors(items: list[tuple[np.ndarray, np.ndarray, np.ndarray]], device: str):
+    images = np.stack([im for im, _, _ in items])
+    tensor = torch.from_numpy(images).to(device).permute(0, 3, 1, 2).float().div_(255.0)
+    targets = [torch.from_numpy(np.concatenate([ids[:, None].astype(np.float32), boxes.astype(np.float32)], axis=1)
+                                .reshape(-1, 5)).to(device) for _, boxes, ids in items]
+    return tensor.contiguous(memory_format=torch.channels_last), targets
+
+
+@torch.no_grad()
+def evaluate_net(net: HandleNet, samples, batch: int = 16, device: str = "cpu", score_threshold: float = 0.3):
+    """Validation metrics of ``net`` on letterboxed ``samples`` (boxes scored in input pixels)."""
+    net.eval()
+    predictions, truths = [], []
+    size = net.config.input_size
+    for start in range(0, len(samples), batch):
+        items = [letterbox_sample(s, size) for s in samples[start:start + batch]]
+        images, _ = _batch_tensors(items, device)
+        boxes, scores = net.predict(images)
+        for b, (_, gt_boxes, gt_ids) in enumerate(items):
+            kb, ks, kc = select_detections(boxes[b].cpu().numpy(), scores[b].cpu().numpy(), 0.001, 0.5, 100)
+            predictions.append(ImageBoxes(kb, kc, ks))
+            truths.append(ImageBoxes(gt_boxes, gt_ids))
+    return evaluate_detections(predictions, truths, net.config.class_names, score_threshold=score_threshold)
+
+
+def _parameter_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
+    decay, no_decay = [], []
+    for name, p in model.named_parameters():
+        (no_decay if p.ndim <= 1 else decay).append(p)  # no decay on BN and biases
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+
+
+def save_weights(path: Path, net: torch.nn.Module, config: DetectorConfig, metadata: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
+    torch.save({"format": WEIGHTS_FORMAT, "config": config.to_dict(), "state_dict": state,
+                "metadata": metadata}, path)
+
+
+def run(args: argparse.Namespace) -> int:
+    torch.set_num_threads(max(1, args.threads))
+    import cv2
+    cv2.setNumThreads(1)
+    torch.manual_seed(args.seed)
+    data_dir = resolve_data_dir(args.data)
+    ids = list_ids(data_dir)
+    train_ids, val_ids = split_ids(ids, args.val_fraction, args.seed)
+    if args.max_images:
+        train_ids, val_ids = train_ids[:args.max_images], val_ids[:max(1, args.max_images // 4)]
+    out = Path(args.out)
+    ckpt_path = Path(args.checkpoint) if args.checkpoint else Path("checkpoints") / f"{out.stem}.ckpt"
+    log_path = out.with_suffix(".log.jsonl")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    started = time.time()
+    print(f"data {data_dir}: {len(ids)} images, train {len(train_ids)}, val {len(val_ids)} "
+          f"(seed {args.seed}, val fraction {args.val_fraction})", file=sys.stderr)
+    train = load_samples(data_dir, train_ids, max_side=args.cache_side)
+    val = load_samples(data_dir, val_ids, max_side=args.cache_side)
+    if args.synthetic:
+        sim = synthetic_samples(args.synthetic, seed=1_000_000 + args.seed, max_side=640)
+        n_sim_val = max(1, len(sim) // 10)
+        sim_val, sim_train = sim[:n_sim_val], sim[n_sim_val:]
+        train = train + [s for s in sim_train]
+        print(f"synthetic: {len(sim_train)} train, {len(sim_val)} val renders", file=sys.stderr)
+    else:
+        sim_val = []
+    print(f"cached in {time.time() - started:.0f} s", file=sys.stderr)
+
+    config = DetectorConfig(input_size=args.input_size)
+    net = HandleNet(config).to(args.device).to(memory_format=torch.channels_last)
+    ema = ModelEMA(net)
+    optimiser = torch.optim.AdamW(_parameter_groups(net, args.weight_decay), lr=args.lr, betas=(0.9, 0.999))
+    steps_per_epoch = max(1, len(train) // args.batch)
+    total_steps = steps_per_epoch * args.epochs
+    warmup = min(300, max(1, total_steps // 10))
+    loss_config = LossConfig()
+    start_epoch, best, history, trained_s = 0, -1.0, [], 0.0
+    if args.resume:
+        if not ckpt_path.exists():
+            raise ValueError(f"resume: no checkpoint at {ckpt_path}")
+        ckpt = torch.load(ckpt_path, map_location=args.device, weights_only=False)
+        net.load_state_dict(ckpt["model"])
+        ema.model.load_state_dict(ckpt["ema"])
+        ema.updates = ckpt["ema_updates"]
+        optimiser.load_state_dict(ckpt["optimiser"])
+        start_epoch, best, history = ckpt["epoch"] + 1, ckpt["best"], ckpt["history"]
+        trained_s = ckpt.get("trained_s", 0.0)
+        print(f"resumed from {ckpt_path} at epoch {start_epoch}", file=sys.stderr)
+    print(f"HandleNet {count_parameters(net) / 1e6:.2f} M parameters, input {config.input_size}, "
+          f"{steps_per_epoch} steps/epoch, {args.epochs} epochs", file=sys.stderr)
+
+    budget_s = args.time_budget_min * 60.0 if args.time_budget_min else float("inf")
+    progress = 0.0
+    for epoch in range(start_epoch, args.epochs):
+        if progress >= 1.0:
+            break
+        net.train()
+        rng = np.random.default_rng([args.seed, epoch])
+        order = rng.permutation(len(train))
+        close_at = 1.0 - args.close_mosaic / max(args.epochs, 1)
+        use_mosaic = max(epoch / args.epochs, trained_s / budget_s) < close_at
+        epoch_start = time.time()
+        steps_done = 0
+        sums = {"loss": 0.0, "cls": 0.0, "box": 0.0}
+        bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{args.epochs}", file=sys.stderr,
+                   mininterval=5.0 if sys.stderr.isatty() else 60.0, dynamic_ncols=True)
+        for step in bar:
+            global_step = epoch * steps_per_epoch + step
+            elapsed = trained_s + time.time() - epoch_start
+            progress = max(global_step / total_steps, elapsed / budget_s)
+            if progress >= 1.0:
+                break
+            lr = args.lr * (global_step + 1) / warmup if global_step < warmup else \
+                args.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * progress)))
+            for group in optimiser.param_groups:
+                group["lr"] = lr
+            items = []
+            for index in order[step * args.batch:(step + 1) * args.batch]:
+                if use_mosaic and rng.random() < args.mosaic:
+                    others = rng.integers(0, len(train), 3)
+                    items.append(mosaic([train[index]] + [train[o] for o in others], config.input_size, rng))
+                else:
+                    items.append(augment(train[index], config.input_size, rng))
+            images, targets = _batch_tensors(items, args.device)
+            loss, parts = detection_loss(net, net(images), targets, loss_config)
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
+            optimiser.step()
+            ema.update(net)
+            sums["loss"] += float(loss.detach())
+            sums["cls"] += parts["cls"]
+            sums["box"] += parts["box"]
+            steps_done += 1
+            bar.set_postfix(loss=f"{sums['loss'] / steps_done:.3f}", lr=f"{lr:.1e}")
+        bar.close()
+        trained_s += time.time() - epoch_start
+        metrics = evaluate_net(ema.model, val, device=args.device)
+        handle = metrics.by_name("handle")
+        record = {"epoch": epoch + 1, "elapsed_s": round(time.time() - started, 1),
+                  "steps": steps_done, "progress": round(min(progress, 1.0), 4), "mosaic": use_mosaic,
+                  **{k: round(v / max(steps_done, 1), 4) for k, v in sums.items()},
+                  "val_map50": round(metrics.map50, 4), "val_map50_95": round(metrics.map50_95, 4),
+                  "val_handle_ap50": round(handle.ap50, 4),
+                  "val_ap50": {c.name: round(c.ap50, 4) for c in metrics.classes}}
+        if sim_val:
+            record["sim_val_handle_ap50"] = round(evaluate_net(ema.model, sim_val, device=args.device).by_name("handle").ap50, 4)
+        history.append(record)
+        print(json.dumps(record), file=sys.stderr, flush=True)
+        with open(log_path, "a") as fh:
+            fh.write(json.dumps(record) + "\n")
+        if handle.ap50 > best:
+            best = handle.ap50
+            metadata = {
+                "command": "doorkit train-detector " + " ".join(shlex.quote(a) for a in sys.argv[2:]),
+                "data": str(data_dir), "n_train": len(train_ids), "n_val": len(val_ids),
+                "n_synthetic": args.synthetic, "split": {"val_fraction": args.val_fraction, "seed": args.seed},
+                "epoch": epoch + 1, "epochs": args.epochs, "time_budget_min": args.time_budget_min,
+                "steps": global_step + 1, "input_size": config.input_size, "train_time_s": round(time.time() - started, 1),
+                "val": metrics.to_json(), "torch": torch.__version__,
+            }
+            save_weights(out, ema.model, config, metadata)
+            print(f"saved best (handle AP50 {best:.3f}) to {out}", file=sys.stderr, flush=True)
+        ckpt_path.parent.mkdir(parents=True, exist_ok=True)
+        torch.save({"epoch": epoch, "model": net.state_dict(), "ema": ema.model.state_dict(),
+                    "ema_updates": ema.updates, "trained_s": trained_s, "optimiser": optimiser.state_dict(), "best": best,
+                    "history": history, "config": config.to_dict(), "args": vars(args)}, ckpt_path)
+    print(json.dumps({"best_val_handle_ap50": round(best, 4), "epochs_run": len(history),
+                      "time_s": round(time.time() - started, 1), "weights": str(out)}))
+    return 0
