@@ -1,0 +1,560 @@
+"""``detect_handle``: find the door handle's grasp frame in an RGB-D capture.
+
+Stages (``timing_ms`` keys, summed over the frames used): ``select`` frame selection;
+``plane`` RANSAC door plane in C; ``box`` detector box; ``points`` off-plane points in the
+widened box; ``cluster``; ``refine`` the centroid (paper) or shape fit (refined); ``fuse`` the
+frames in W; ``total``.
+
+With a door spec the plane is fitted on the a-priori leaf around the mapped handle, the face seen
+follows from the camera's side of the door, and the handle's type and dims come from the spec.
+Without one (``door=None``) a detector must be given: its best handle box is used, the plane is
+fitted on a ring around the box and the type is guessed from the cluster's shape. Captures
+without X_WC are taken as W = C.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from time import perf_counter
+
+import numpy as np
+
+from pipeline.geometry.camera import CameraIntrinsics
+from pipeline.geometry.plane import Plane
+from pipeline.geometry.se3 import invert
+from pipeline.io.capture import Capture
+from pipeline.io.door_spec import DoorSpec, HandleSpec
+
+from .clustering import CLUSTERERS, ClusterConfig, cluster_points
+from .detectors.base import Detection, HandleDetector, widen_box
+from .detectors.prior import PriorHandleDetector
+from .estimate import HandleEstimate
+from .frames import FrameSelectConfig, select_frames
+from .fuse import FrameEstimate, fuse_estimates
+from .handle import fit_cylinder, fit_sphere, grip_extent, guess_handle_type, in_plane_axes, robust_sigma
+from .ransac import PlaneFit, RansacConfig, fit_plane_ransac
+
+__all__ = ["DetectConfig", "detect_handle", "METHODS", "STAGES"]
+
+METHODS = ("refined", "paper")
+STAGES = ("select", "plane", "box", "points", "cluster", "refine", "fuse", "total")
+_DEFAULT_RADIUS = {"lever": 0.010, "knob": 0.030, "pull_bar": 0.013, "push_bar": 0.013}
+
+
+@dataclass(frozen=True)
+class DetectConfig:
+    """Settings of ``detect_handle`` (lengths in metres, pixels in px).
+
+    method: "refined" (shape fit, default) or "paper" (largest-cluster centroid).
+    clusterer: "dbscan" | "kmeans" | "optics" | "em".
+    box_margin_px: the paper's fixed widening of the detector box [px].
+    prior_uncertainty_m: how far the mapped handle may be off; inflates the prior box [m].
+    plane_stride_px: pixel stride of the depth used for the plane fit [px].
+    plane_max_points: RANSAC input is subsampled to at most this many points.
+    plane_roi_radius_m: with a door, plane points lie within this radius of the prior handle on
+        the leaf [m]; plane_band_m: and within this distance of the prior leaf plane [m];
+        plane_inset_m: and this far inside the prior leaf's edges [m].
+    plane_max_tilt_rad: a fitted plane tilted more than this from the prior face is rejected.
+    ring_scale: without a door, the plane ring reaches this many box sizes beyond the box.
+    ransac_threshold_m / ransac_hypotheses / ransac_backend: RANSAC settings.
+    min_height_m / max_height_m: candidate handle points lie this far off the plane on the camera
+        side [m] (closer ones are the door and its rosette).
+    max_box_pixels: the box is subsampled with an integer stride to at most this many pixels.
+    voxel_m / dbscan_eps_m / dbscan_min_samples / n_clusters: clustering (see ClusterConfig).
+    min_cluster_points: fewer handle points than this means "no handle points".
+    fit_iterations / huber_k: robust shape fit settings (Gauss-Newton steps, Huber threshold in
+        robust sigmas).
+    sigma_floor_m: model error no fit can see (sensor bias, handle shape off the nominal) [m],
+        added in quadrature to sigma_p_m.
+    frames: frame selection thresholds.
+    seed: RANSAC / clusterer seed.
+    """
+
+    method: str = "refined"
+    clusterer: str = "dbscan"
+    box_margin_px: float = 5.0
+    prior_uncertainty_m: float = 0.04
+    plane_stride_px: int = 8
+    plane_max_points: int = 3000
+    plane_roi_radius_m: float = 0.45
+    plane_band_m: float = 0.10
+    plane_inset_m: float = 0.03
+    plane_max_tilt_rad: float = 0.5
+    ring_scale: float = 1.0
+    ransac_threshold_m: float = 0.01
+    ransac_hypotheses: int = 128
+    ransac_backend: str = "numpy"
+    min_height_m: float = 0.012
+    max_height_m: float = 0.15
+    max_box_pixels: int = 40000
+    voxel_m: float = 0.003
+    dbscan_eps_m: float = 0.012
+    dbscan_min_samples: int = 3
+    n_clusters: int = 2
+    min_cluster_points: int = 30
+    fit_iterations: int = 15
+    huber_k: float = 1.5
+    sigma_floor_m: float = 0.0003
+    frames: FrameSelectConfig = field(default_factory=FrameSelectConfig)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method: must be one of {METHODS}, got {self.method!r}")
+        if self.clusterer not in CLUSTERERS:
+            raise ValueError(f"clusterer: must be one of {CLUSTERERS}, got {self.clusterer!r}")
+        if self.ransac_backend not in ("numpy", "open3d"):
+            raise ValueError(f"ransac_backend: must be 'numpy' or 'open3d', got {self.ransac_backend!r}")
+        if self.box_margin_px < 0:
+            raise ValueError(f"box_margin_px: must be >= 0 px, got {self.box_margin_px}")
+        if not 0 <= self.min_height_m < self.max_height_m:
+            raise ValueError("min_height_m / max_height_m: need 0 <= min < max [m]")
+        if self.plane_stride_px < 1 or self.max_box_pixels < 100:
+            raise ValueError("plane_stride_px >= 1 and max_box_pixels >= 100 required")
+
+    @property
+    def ransac(self) -> RansacConfig:
+        return RansacConfig(distance_threshold_m=self.ransac_threshold_m, n_hypotheses=self.ransac_hypotheses,
+                            backend=self.ransac_backend, seed=self.seed)
+
+    @property
+    def clustering(self) -> ClusterConfig:
+        return ClusterConfig(method=self.clusterer, voxel_m=self.voxel_m, dbscan_eps_m=self.dbscan_eps_m,
+                             dbscan_min_samples=self.dbscan_min_samples, n_clusters=self.n_clusters, seed=self.seed)
+
+
+# ----------------------------------------------------------------------------------------------
+# helpers
+
+
+def _deproject_region(depth: np.ndarray, depth_scale: float, intr: CameraIntrinsics, x0: int, y0: int,
+                      x1: int, y1: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """Valid pixels of depth[y0:y1:stride, x0:x1:stride] -> points_C (N, 3) and pixels uv (N, 2)."""
+    crop = depth[y0:y1:stride, x0:x1:stride]
+    rr, cc = np.nonzero(crop)
+    z = crop[rr, cc].astype(np.float64) * depth_scale
+    u = x0 + cc * stride
+    v = y0 + rr * stride
+    pts = np.empty((len(z), 3))
+    pts[:, 0] = (u - intr.cx) * (z / intr.fx)
+    pts[:, 1] = (v - intr.cy) * (z / intr.fy)
+    pts[:, 2] = z
+    return pts, np.stack([u, v], axis=1)
+
+
+def _oriented_to_camera(plane: Plane) -> Plane:
+    """The camera (origin of C) is on the positive side: n . 0 + d > 0."""
+    return plane if plane.offset > 0 else Plane(-plane.normal, -plane.offset)
+
+
+def _box_int(box: np.ndarray, width: int, height: int) -> tuple[int, int, int, int]:
+    x0, y0, x1, y1 = box
+    return (max(0, int(math.floor(x0))), max(0, int(math.floor(y0))), min(width, int(math.ceil(x1))),
+            min(height, int(math.ceil(y1))))
+
+
+def _box_iou(a: np.ndarray, b: np.ndarray) -> float:
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def _project_dir(v: np.ndarray, n: np.ndarray) -> np.ndarray | None:
+    w = v - (v @ n) * n
+    norm = np.linalg.norm(w)
+    return None if norm < 1e-6 else w / norm
+
+
+@dataclass
+class _FrameContext:
+    """Per-frame working state (mutable on purpose: filled stage by stage)."""
+
+    index: int
+    X_WC: np.ndarray
+    up_C: np.ndarray
+    face: str | None = None
+    handle: HandleSpec | None = None
+    X_CH_prior: np.ndarray | None = None
+    prior_box: np.ndarray | None = None
+    note: str = ""
+    detector_name: str = "prior"
+
+
+@dataclass(frozen=True)
+class _FrameResult:
+    estimate: FrameEstimate
+    handle_type: str
+    detector_name: str
+    note: str
+
+
+# ----------------------------------------------------------------------------------------------
+# stages
+
+
+def _plane_on_door(ctx: _FrameContext, depth: np.ndarray, scale: float, intr: CameraIntrinsics, door: DoorSpec,
+                   config: DetectConfig, rng: np.random.Generator) -> PlaneFit | str:
+    s = config.plane_stride_px
+    pts, _ = _deproject_region(depth, scale, intr, 0, 0, intr.width, intr.height, s)
+    X_DC = invert(door.X_WD) @ ctx.X_WC
+    pts_D = pts @ X_DC[:3, :3].T + X_DC[:3, 3]
+    y_face = (1.0 if ctx.face == "+y" else -1.0) * door.thickness / 2.0
+    p_DH = ctx.handle.X_DH[:3, 3]
+    inset = config.plane_inset_m
+    keep = ((np.abs(pts_D[:, 1] - y_face) < config.plane_band_m)
+            & (pts_D[:, 0] > inset) & (pts_D[:, 0] < door.width - inset)
+            & (pts_D[:, 2] > inset) & (pts_D[:, 2] < door.height - inset)
+            & (np.hypot(pts_D[:, 0] - p_DH[0], pts_D[:, 2] - p_DH[2]) < config.plane_roi_radius_m))
+    pts = pts[keep]
+    if len(pts) > config.plane_max_points:
+        pts = pts[rng.choice(len(pts), config.plane_max_points, replace=False)]
+    fit = fit_plane_ransac(pts, config.ransac)
+    if fit is None:
+        return f"no plane: only {len(pts)} depth points on the a-priori door leaf near the handle"
+    plane = _oriented_to_camera(fit.plane)
+    n_prior_C = (invert(ctx.X_WC) @ door.X_WD)[:3, :3] @ ctx.handle.normal_D
+    if float(plane.normal @ n_prior_C) < math.cos(config.plane_max_tilt_rad):
+        return (f"no plane: the dominant plane near the mapped handle is tilted "
+                f"{math.degrees(math.acos(np.clip(plane.normal @ n_prior_C, -1, 1))):.0f} deg from the door spec")
+    return replace(fit, plane=plane)
+
+
+def _plane_around_box(depth: np.ndarray, scale: float, intr: CameraIntrinsics, box: np.ndarray,
+                      config: DetectConfig, rng: np.random.Generator) -> PlaneFit | str:
+    """Without a door: the dominant plane on a ring around the box (the leaf around the handle)."""
+    bw, bh = box[2] - box[0], box[3] - box[1]
+    grow = config.ring_scale * max(bw, bh, 40.0)
+    outer = np.array([box[0] - grow, box[1] - grow, box[2] + grow, box[3] + grow])
+    x0, y0, x1, y1 = _box_int(outer, intr.width, intr.height)
+    area = max((x1 - x0) * (y1 - y0), 1)
+    stride = max(1, int(math.sqrt(area / (4 * config.plane_max_points))))
+    pts, uv = _deproject_region(depth, scale, intr, x0, y0, x1, y1, stride)
+    inside = (uv[:, 0] >= box[0]) & (uv[:, 0] <= box[2]) & (uv[:, 1] >= box[1]) & (uv[:, 1] <= box[3])
+    pts = pts[~inside]
+    if len(pts) > config.plane_max_points:
+        pts = pts[rng.choice(len(pts), config.plane_max_points, replace=False)]
+    fit = fit_plane_ransac(pts, config.ransac)
+    if fit is None:
+        return f"no plane: only {len(pts)} depth points on a ring around the handle box"
+    return replace(fit, plane=_oriented_to_camera(fit.plane))
+
+
+def _choose_detection(dets: list[Detection], prior_box: np.ndarray | None, plane: Plane | None,
+                      depth: np.ndarray, scale: float, intr: CameraIntrinsics) -> Detection | None:
+    """Best handle box: agrees with the projected prior (when there is one) and lies on the door
+    plane (most of its depth within [-3 cm, +20 cm] of it, when the plane is known)."""
+    best, best_score = None, -1.0
+    for det in dets:
+        if det.class_name != "handle":
+            continue
+        box = np.asarray(det.box_xyxy, dtype=float)
+        score = float(det.score)
+        if prior_box is not None:
+            cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+            centre_in = prior_box[0] <= cx <= prior_box[2] and prior_box[1] <= cy <= prior_box[3]
+            iou = _box_iou(box, prior_box)
+            if not centre_in and iou < 0.1:
+                continue
+            score *= 0.5 + iou + (0.5 if centre_in else 0.0)
+        if plane is not None:
+            x0, y0, x1, y1 = _box_int(box, intr.width, intr.height)
+            stride = max(1, int(math.sqrt(max((x1 - x0) * (y1 - y0), 1) / 2000)))
+            pts, _ = _deproject_region(depth, scale, intr, x0, y0, x1, y1, stride)
+            if len(pts) == 0:
+                continue
+            h = plane.signed_distance(pts)
+            if np.mean((h > -0.03) & (h < 0.20)) < 0.5:
+                continue
+        if score > best_score:
+            best, best_score = det, score
+    return best
+
+
+def _choose_cluster(labels: np.ndarray, mask: np.ndarray, largest: int) -> np.ndarray:
+    return mask
+
+
+def _grip_direction(points: np.ndarray, plane: Plane, ctx: _FrameContext) -> np.ndarray:
+    """Initial grip axis in C: the prior's x on the plane when mapped, else the in-plane major axis."""
+    if ctx.X_CH_prior is not None:
+        d = _project_dir(ctx.X_CH_prior[:3, 0], plane.normal)
+        if d is not None:
+            return d
+    major, _, _ = in_plane_axes(points, plane)
+    return major
+
+
+def _sign_x_axis(a: np.ndarray, handle_type: str, plane: Plane, ctx: _FrameContext,
+                 neck_side: float | None) -> np.ndarray:
+    """Orient the grip axis per the contract (lever: spindle -> tip; vertical bar: up; horizontal
+    bar and knob: D's +x, i.e. the prior's x; without a prior: camera right)."""
+    if ctx.X_CH_prior is not None:
+        ref = ctx.X_CH_prior[:3, 0]
+        if handle_type in ("pull_bar",) and abs(a @ ctx.up_C) > 0.5:
+            ref = ctx.up_C
+        return a if a @ ref >= 0 else -a
+    if handle_type == "lever" and neck_side is not None:
+        return a if neck_side < 0 else -a
+    if handle_type == "pull_bar" or abs(a @ ctx.up_C) > 0.7:
+        return a if a @ ctx.up_C >= 0 else -a
+    return a if a[0] >= 0 else -a
+
+
+def _refine(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, handle: HandleSpec | None,
+            ctx: _FrameContext, box_i: tuple[int, int, int, int], stride: int, intr: CameraIntrinsics,
+            config: DetectConfig) -> tuple[np.ndarray, np.ndarray, float] | str:
+    """Shape fit -> grasp point p_C (3,), grip axis x_C (3,), 1-sigma [m]; or a failure reason."""
+    n = plane.normal
+    h = plane.signed_distance(points)
+    radius_known = handle is not None and handle.radius is not None
+    r0 = float(handle.radius) if radius_known else _DEFAULT_RADIUS[handle_type]
+    top = float(np.quantile(h, 0.97))
+    if handle_type == "knob":
+        sel = h > top - 1.8 * r0
+        P = points[sel]
+        if len(P) < config.min_cluster_points:
+            return f"no handle points: {len(P)} on the knob after removing its neck"
+        c0 = P.mean(axis=0)
+        c0 = c0 + n * ((top - r0) - float(plane.signed_distance(c0[None])[0]))
+        fit = fit_sphere(P, c0, r0, fix_radius=radius_known, iterations=config.fit_iterations, huber_k=config.huber_k)
+        if not radius_known:
+            fit = fit_sphere(P[fit.inliers], fit.centre, fit.radius, fix_radius=False,
+                             iterations=config.fit_iterations, huber_k=config.huber_k)
+        x = _project_dir(ctx.X_CH_prior[:3, 0], n) if ctx.X_CH_prior is not None else None
+        if x is None:
+            x = _project_dir(np.cross(ctx.up_C, n), n)
+            x = x if x is not None else _project_dir(np.array([1.0, 0, 0]), n)
+            x = x if x[0] >= 0 else -x
+        return fit.centre, x, float(np.hypot(fit.sigma_centre_m, 0.0))
+
+    # cylinder handles: keep the grip (drop neck/legs/rosette below it)
+    grip = h > top - 1.8 * r0
+    P = points[grip]
+    if len(P) < config.min_cluster_points:
+        return f"no handle points: {len(P)} on the grip after removing its neck"
+    a0 = _grip_direction(P, plane, ctx)
+    c0 = P.mean(axis=0)
+    c0 = c0 + n * ((top - r0) - float(plane.signed_distance(c0[None])[0]))
+    fit = fit_cylinder(P, a0, c0, r0, fix_radius=radius_known, iterations=config.fit_iterations,
+                       huber_k=config.huber_k)
+    keep = fit.inliers
+    if keep.sum() >= config.min_cluster_points:
+        fit = fit_cylinder(P[keep], fit.axis, fit.point, fit.radius, fix_radius=radius_known,
+                           iterations=config.fit_iterations, huber_k=config.huber_k)
+    P_in, uv_in = P[keep], uv[grip][keep]
+    a = fit.axis
+    # neck / legs: cluster points under the grip, near the axis line
+    below = ~grip
+    neck_side = None
+    if below.sum() >= 10:
+        t_below = (points[below] - fit.point) @ a
+        t_grip = (P_in - fit.point) @ a
+        neck_side = float(np.median(t_below) - np.median(t_grip))
+    a = _sign_x_axis(a, handle_type, plane, ctx, neck_side)
+    t = (P_in - fit.point) @ a
+    # an end that touches the crop/image border is not a true end
+    x0, y0, x1, y1 = box_i
+    edge = 2 * stride + 1
+    at_border = ((uv_in[:, 0] <= max(x0, 0) + edge) | (uv_in[:, 0] >= min(x1, intr.width) - 1 - edge)
+                 | (uv_in[:, 1] <= max(y0, 0) + edge) | (uv_in[:, 1] >= min(y1, intr.height) - 1 - edge))
+    t_lo, t_hi = np.quantile(t, [0.01, 0.99])
+    trunc_lo = bool(np.any(at_border & (t < t_lo + 0.01)))
+    trunc_hi = bool(np.any(at_border & (t > t_hi - 0.01)))
+    ext = grip_extent(t, trunc_lo, trunc_hi)
+    length = float(handle.length) if handle is not None and handle.length is not None else None
+    if handle_type == "lever":
+        if length is not None and not ext.truncated_high:
+            g, sg = ext.high - length / 2.0, ext.sigma_high_m
+        elif length is not None and not ext.truncated_low:
+            g, sg = ext.low + length / 2.0, ext.sigma_low_m
+        else:
+            g, sg = (ext.low + ext.high) / 2.0, 0.5 * math.hypot(ext.sigma_low_m, ext.sigma_high_m)
+    else:
+        if (ext.truncated_low or ext.truncated_high) and length is not None:
+            if not ext.truncated_high:
+                g, sg = ext.high - length / 2.0, ext.sigma_high_m
+            else:
+                g, sg = ext.low + length / 2.0, ext.sigma_low_m
+        else:
+            g, sg = (ext.low + ext.high) / 2.0, 0.5 * math.hypot(ext.sigma_low_m, ext.sigma_high_m)
+    p = fit.point + g * a
+    return p, a, float(math.hypot(fit.sigma_centre_m, sg))
+
+
+def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: HandleDetector | None,
+                  config: DetectConfig, intr: CameraIntrinsics, timing: dict[str, float]) -> _FrameResult | str:
+    X_WC = capture.camera_pose(i)
+    up_W = np.array([0.0, 0.0, 1.0])
+    up_C = X_WC[:3, :3].T @ up_W if capture.X_WC is not None else np.array([0.0, -1.0, 0.0])
+    ctx = _FrameContext(index=i, X_WC=X_WC, up_C=up_C)
+    depth = capture.depth[i]
+    scale = capture.depth_scale
+    rng = np.random.default_rng(config.seed + i)
+    use_prior_box = detector is None or isinstance(detector, PriorHandleDetector)
+
+    plane_fit: PlaneFit | None = None
+    t0 = perf_counter()
+    if door is not None:
+        X_DC = invert(door.X_WD) @ X_WC
+        ctx.face = "+y" if X_DC[1, 3] >= 0 else "-y"
+        ctx.handle = door.handle_on(ctx.face)
+        if ctx.handle is None:
+            return f"no handle: door {door.name!r} has no handle on the face seen ({ctx.face})"
+        ctx.X_CH_prior = invert(X_WC) @ door.X_WD @ ctx.handle.X_DH
+        result = _plane_on_door(ctx, depth, scale, intr, door, config, rng)
+        if isinstance(result, str):
+            return result
+        plane_fit = result
+    timing["plane"] += (perf_counter() - t0) * 1e3
+
+    # ---- box
+    t0 = perf_counter()
+    if door is not None:
+        ctx.prior_box = PriorHandleDetector(door, ctx.face, intr, X_WC, config.prior_uncertainty_m).project_box()
+    if use_prior_box:
+        if ctx.prior_box is None:
+            return "no handle: the mapped handle projects outside the image"
+        box = ctx.prior_box
+        ctx.detector_name = "prior"
+    else:
+        dets = list(detector.detect(capture.color[i]))
+        det = _choose_detection(dets, ctx.prior_box, plane_fit.plane if plane_fit else None, depth, scale, intr)
+        name = getattr(detector, "name", type(detector).__name__)
+        if det is not None:
+            box = np.asarray(det.box_xyxy, dtype=float)
+            ctx.detector_name = name
+        elif ctx.prior_box is not None:
+            box = ctx.prior_box
+            ctx.detector_name = "prior"
+            ctx.note = f"detector {name!r} boxed no handle agreeing with the map; used the prior box"
+        else:
+            return f"no handle: detector {name!r} found no handle box"
+    box_w = widen_box(box, config.box_margin_px, intr.width, intr.height)
+    timing["box"] += (perf_counter() - t0) * 1e3
+
+    if plane_fit is None:
+        t0 = perf_counter()
+        result = _plane_around_box(depth, scale, intr, box_w, config, rng)
+        timing["plane"] += (perf_counter() - t0) * 1e3
+        if isinstance(result, str):
+            return result
+        plane_fit = result
+    plane = plane_fit.plane
+
+    # ---- points
+    t0 = perf_counter()
+    box_i = _box_int(box_w, intr.width, intr.height)
+    x0, y0, x1, y1 = box_i
+    if x1 - x0 < 2 or y1 - y0 < 2:
+        return "no handle points: the handle box is empty"
+    stride = max(1, int(math.ceil(math.sqrt((x1 - x0) * (y1 - y0) / config.max_box_pixels))))
+    pts, uv = _deproject_region(depth, scale, intr, x0, y0, x1, y1, stride)
+    h = plane.signed_distance(pts)
+    cand = (h > config.min_height_m) & (h < config.max_height_m)
+    pts, uv = pts[cand], uv[cand]
+    timing["points"] += (perf_counter() - t0) * 1e3
+    if len(pts) < config.min_cluster_points:
+        return (f"no handle points: {len(pts)} depth points {config.min_height_m * 1e3:.0f}-"
+                f"{config.max_height_m * 1e3:.0f} mm in front of the door plane in the box")
+
+    # ---- cluster
+    t0 = perf_counter()
+    clusters = cluster_points(pts, config.clustering)
+    mask = _choose_cluster(clusters.labels, clusters.mask, clusters.largest)
+    timing["cluster"] += (perf_counter() - t0) * 1e3
+    if mask.sum() < config.min_cluster_points:
+        return f"no handle points: the largest cluster has {int(mask.sum())} points"
+    P, uv_h = pts[mask], uv[mask]
+
+    # ---- refine
+    t0 = perf_counter()
+    if ctx.handle is not None:
+        handle_type = ctx.handle.type
+    else:
+        handle_type = guess_handle_type(P, plane, ctx.up_C)
+    if config.method == "paper":
+        p_C = P.mean(axis=0)
+        x_C = _sign_x_axis(_grip_direction(P, plane, ctx), handle_type, plane, ctx, None)
+        sigma = float(np.sqrt(np.sum(np.var(P, axis=0)) / len(P)) + robust_sigma(plane.signed_distance(P)))
+    else:
+        result = _refine(P, uv_h, plane, handle_type, ctx.handle, ctx, box_i, stride, intr, config)
+        if isinstance(result, str):
+            timing["refine"] += (perf_counter() - t0) * 1e3
+            return result
+        p_C, x_C, sigma = result
+    R, t = X_WC[:3, :3], X_WC[:3, 3]
+    estimate = FrameEstimate(p_W=R @ p_C + t, x_W=R @ x_C, n_W=R @ plane.normal,
+                             plane_W=plane.transformed(X_WC).coefficients, sigma_m=sigma, frame_index=i,
+                             box_xyxy=box_w, n_points=int(len(P)))
+    timing["refine"] += (perf_counter() - t0) * 1e3
+    return _FrameResult(estimate, handle_type, ctx.detector_name, ctx.note)
+
+
+def detect_handle(capture: Capture, door: DoorSpec | None = None, detector: HandleDetector | None = None,
+                  config: DetectConfig = DetectConfig()) -> HandleEstimate:
+    """Estimate the grasp frame of the handle seen in ``capture``.
+
+    ``door`` is the a-priori door spec (or None: no map); ``detector`` boxes handles in colour
+    images (None: the projection of the mapped handle, which needs ``door``). Bad input raises
+    ValueError; "no plane" / "no handle points" return ``found=False`` with a reason.
+    """
+    t_start = perf_counter()
+    if not isinstance(capture, Capture):
+        raise ValueError(f"capture: expected a validated Capture (see capture_from_arrays), got {type(capture).__name__}")
+    if door is not None and not isinstance(door, DoorSpec):
+        raise ValueError(f"door: expected a DoorSpec or None, got {type(door).__name__}")
+    if door is None and (detector is None or isinstance(detector, PriorHandleDetector)):
+        raise ValueError("detector: without a door spec a learned detector is needed (the prior box needs the map)")
+    if door is not None and not door.handles:
+        raise ValueError(f"door: {door.name!r} has no handles")
+    timing = dict.fromkeys(STAGES, 0.0)
+    intr = capture.intrinsics
+
+    t0 = perf_counter()
+    selection = select_frames(capture, config.frames)
+    timing["select"] = (perf_counter() - t0) * 1e3
+
+    results: list[_FrameResult] = []
+    failures: list[tuple[int, str]] = []
+    for i in selection.kept:
+        r = _detect_frame(capture, i, door, detector, config, intr, timing)
+        if isinstance(r, str):
+            failures.append((i, r))
+        else:
+            results.append(r)
+
+    detector_name = "prior" if detector is None else getattr(detector, "name", type(detector).__name__)
+    if not results:
+        timing["total"] = (perf_counter() - t_start) * 1e3
+        i, reason = failures[0]
+        return HandleEstimate.not_found(reason, config.method, timing, detector=detector_name, frame_index=i)
+
+    t0 = perf_counter()
+    fused = fuse_estimates([r.estimate for r in results], sigma_floor_m=config.sigma_floor_m)
+    timing["fuse"] = (perf_counter() - t0) * 1e3
+    timing["total"] = (perf_counter() - t_start) * 1e3
+
+    ref = next(r for r in results if r.estimate.frame_index == fused.frame_index)
+    notes = []
+    if selection.reasons:
+        notes.append(f"{len(selection.reasons)} of {capture.n_frames} frames dropped "
+                     f"({'; '.join(f'{k}: {v}' for k, v in sorted(selection.reasons.items()))})")
+    if failures:
+        notes.append(f"{len(failures)} frames failed ({'; '.join(f'{k}: {v}' for k, v in failures)})")
+    fallbacks = [r.note for r in results if r.note]
+    if fallbacks:
+        notes.append(fallbacks[0])
+    if fused.rejected:
+        notes.append(f"frames {list(fused.rejected)} down-weighted as outliers")
+    used_detectors = sorted({r.detector_name for r in results})
+    reason = "ok" if not notes else "ok; " + "; ".join(notes)
+    return HandleEstimate(
+        found=True, reason=reason, method=config.method, p_WH=fused.p_W, n_W=fused.n_W, X_WH=fused.X_WH,
+        plane_W=fused.plane_W, box_xyxy=fused.box_xyxy, n_points=fused.n_points, sigma_p_m=fused.sigma_m,
+        timing_ms=timing, handle_type=ref.handle_type,
+        detector=used_detectors[0] if len(used_detectors) == 1 else "+".join(used_detectors),
+        frame_index=fused.frame_index,
+    )

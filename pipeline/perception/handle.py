@@ -1,0 +1,254 @@
+"""Handle geometry from its cluster of depth points: the paper's centroid and our shape fits.
+
+The centroid of the visible points sits on the handle's camera-facing skin, not on its axis, so it
+is biased by about (2/pi) x radius toward the camera plus whatever neck and rosette points the
+cluster holds. ``method="refined"`` removes that bias by fitting the handle's shape to the
+points with robust (Huber-weighted) Gauss-Newton:
+
+* lever / pull bar / push bar: a cylinder (axis point, axis direction, radius); the grasp point is
+  then placed along the fitted axis from the grip's measured extent (percentile edge estimates
+  that tolerate missing depth at the ends), per the contract: lever, the midpoint of the grip
+  from the neck to the tip; bars, the midpoint of the bar.
+* knob: a sphere; the grasp point is its centre.
+
+All functions here work in the camera frame C on one frame's points; ``fuse.py`` merges frames.
+Nothing here uses simulator-only information: just points, the fitted door plane and, when a
+door spec is given, its nominal dims and prior grip direction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.geometry.plane import Plane
+
+__all__ = [
+    "CylinderFit",
+    "SphereFit",
+    "GripExtent",
+    "fit_cylinder",
+    "fit_sphere",
+    "grip_extent",
+    "guess_handle_type",
+    "in_plane_axes",
+    "robust_sigma",
+]
+
+
+def robust_sigma(residuals: np.ndarray) -> float:
+    """1.4826 x median absolute deviation (a Gaussian's sigma, robust to outliers)."""
+    if len(residuals) == 0:
+        return 0.0
+    med = np.median(residuals)
+    return float(1.4826 * np.median(np.abs(residuals - med)))
+
+
+def _huber_weights(res: np.ndarray, k_sigma: float, floor_m: float) -> tuple[np.ndarray, float]:
+    sigma = max(robust_sigma(res), floor_m)
+    k = k_sigma * sigma
+    a = np.abs(res)
+    return np.where(a <= k, 1.0, k / np.maximum(a, 1e-12)), sigma
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _perp_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = _cross(a, helper)
+    e1 /= np.linalg.norm(e1)
+    return e1, _cross(a, e1)
+
+
+@dataclass(frozen=True)
+class CylinderFit:
+    """Axis through ``point`` (3,) along unit ``axis`` (3,), ``radius`` [m]; ``rms_m`` robust sigma of
+    the radial residuals; ``sigma_centre_m`` 1-sigma of the axis position across the axis;
+    ``inliers`` (N,) bool (|residual| < 3 sigma); ``converged``."""
+
+    point: np.ndarray
+    axis: np.ndarray
+    radius: float
+    rms_m: float
+    sigma_centre_m: float
+    inliers: np.ndarray
+    converged: bool
+
+
+@dataclass(frozen=True)
+class SphereFit:
+    """Sphere ``centre`` (3,), ``radius`` [m]; ``rms_m``; ``sigma_centre_m``; ``inliers`` (N,)."""
+
+    centre: np.ndarray
+    radius: float
+    rms_m: float
+    sigma_centre_m: float
+    inliers: np.ndarray
+    converged: bool
+
+
+def fit_cylinder(points: np.ndarray, axis0: np.ndarray, point0: np.ndarray, radius0: float,
+                 fix_radius: bool = True, radius_bounds_m: tuple[float, float] = (0.003, 0.05),
+                 iterations: int = 15, huber_k: float = 1.5, noise_floor_m: float = 0.0003) -> CylinderFit:
+    """Robust Gauss-Newton cylinder fit to points (N, 3) from an initial axis/point/radius.
+
+    Parameters per step: two tilts of the axis, two shifts of the axis point across it, and the
+    radius unless ``fix_radius`` (a known radius makes a half-visible cylinder well-posed).
+    """
+    P = np.asarray(points, dtype=float)
+    a = np.asarray(axis0, dtype=float) / np.linalg.norm(axis0)
+    c = np.asarray(point0, dtype=float).copy()
+    r = float(radius0)
+    converged = False
+    w = np.ones(len(P))
+    sigma = noise_floor_m
+    JtJ = np.eye(5)
+    for _ in range(iterations):
+        e1, e2 = _perp_basis(a)
+        q = P - c
+        s = q @ a
+        d = q - np.outer(s, a)
+        rho = np.linalg.norm(d, axis=1)
+        u = d / np.maximum(rho, 1e-12)[:, None]
+        res = rho - r
+        w, sigma = _huber_weights(res, huber_k, noise_floor_m)
+        ue1, ue2 = u @ e1, u @ e2
+        J = np.stack([-s * ue1, -s * ue2, -ue1, -ue2, -np.ones(len(P))], axis=1)
+        if fix_radius:
+            J = J[:, :4]
+        JtW = J.T * w
+        JtJ = JtW @ J
+        step = np.linalg.solve(JtJ + 1e-9 * np.eye(len(JtJ)), -JtW @ res)
+        a = a + step[0] * e1 + step[1] * e2
+        a /= np.linalg.norm(a)
+        c = c + step[2] * e1 + step[3] * e2
+        if not fix_radius:
+            r = float(np.clip(r + step[4], *radius_bounds_m))
+        if np.max(np.abs(step[:4])) < 1e-7:
+            converged = True
+            break
+    # keep the axis point near the middle of the data along the axis
+    c = c + a * float(np.median((P - c) @ a))
+    q = P - c
+    rho = np.linalg.norm(q - np.outer(q @ a, a), axis=1)
+    res = rho - r
+    sigma = max(robust_sigma(res), noise_floor_m)
+    try:
+        cov = sigma**2 * np.linalg.inv(JtJ)
+        sigma_centre = float(np.sqrt(cov[2, 2] + cov[3, 3]))
+    except np.linalg.LinAlgError:
+        sigma_centre = float("inf")
+    return CylinderFit(c, a, r, sigma, sigma_centre, np.abs(res) < 3 * sigma, converged)
+
+
+def fit_sphere(points: np.ndarray, centre0: np.ndarray, radius0: float, fix_radius: bool = True,
+               radius_bounds_m: tuple[float, float] = (0.005, 0.08), iterations: int = 15,
+               huber_k: float = 1.5, noise_floor_m: float = 0.0003) -> SphereFit:
+    """Robust Gauss-Newton sphere fit to points (N, 3)."""
+    P = np.asarray(points, dtype=float)
+    c = np.asarray(centre0, dtype=float).copy()
+    r = float(radius0)
+    converged = False
+    JtJ = np.eye(4)
+    for _ in range(iterations):
+        q = P - c
+        rho = np.linalg.norm(q, axis=1)
+        u = q / np.maximum(rho, 1e-12)[:, None]
+        res = rho - r
+        w, _ = _huber_weights(res, huber_k, noise_floor_m)
+        J = np.concatenate([-u, -np.ones((len(P), 1))], axis=1)
+        if fix_radius:
+            J = J[:, :3]
+        JtW = J.T * w
+        JtJ = JtW @ J
+        step = np.linalg.solve(JtJ + 1e-9 * np.eye(len(JtJ)), -JtW @ res)
+        c = c + step[:3]
+        if not fix_radius:
+            r = float(np.clip(r + step[3], *radius_bounds_m))
+        if np.max(np.abs(step[:3])) < 1e-7:
+            converged = True
+            break
+    res = np.linalg.norm(P - c, axis=1) - r
+    sigma = max(robust_sigma(res), noise_floor_m)
+    try:
+        cov = sigma**2 * np.linalg.inv(JtJ)
+        sigma_centre = float(np.sqrt(np.trace(cov[:3, :3])))
+    except np.linalg.LinAlgError:
+        sigma_centre = float("inf")
+    return SphereFit(c, r, sigma, sigma_centre, np.abs(res) < 3 * sigma, converged)
+
+
+@dataclass(frozen=True)
+class GripExtent:
+    """Ends of the grip along the fitted axis: ``low`` and ``high`` [m] in the axis coordinate
+    t = (p - point) . axis, with ``sigma_low_m`` / ``sigma_high_m`` their 1-sigma; ``truncated_low`` /
+    ``truncated_high`` when that end touches the image or box border (not a true end)."""
+
+    low: float
+    high: float
+    sigma_low_m: float
+    sigma_high_m: float
+    truncated_low: bool
+    truncated_high: bool
+
+
+def _edge(t_sorted: np.ndarray, from_top: bool, q_outer: float, q_inner: float) -> tuple[float, float]:
+    """One end of a uniform-density run of samples: the outer quantile extrapolated by the local
+    spacing, (q_outer - q_inner)... so missing or noisy end samples do not pull the end inward."""
+    n = len(t_sorted)
+    if from_top:
+        t_o = np.quantile(t_sorted, 1.0 - q_outer)
+        t_i = np.quantile(t_sorted, 1.0 - q_inner)
+        gap = (t_o - t_i) * q_outer / (q_inner - q_outer)
+        end = t_o + gap
+    else:
+        t_o = np.quantile(t_sorted, q_outer)
+        t_i = np.quantile(t_sorted, q_inner)
+        gap = (t_i - t_o) * q_outer / (q_inner - q_outer)
+        end = t_o - gap
+    # sampling error of a quantile-based edge: about the local spacing x sqrt(k) / k
+    k = max(q_outer * n, 1.0)
+    sigma = abs(gap) / np.sqrt(k) + abs(t_o - t_i) / max(np.sqrt((q_inner - q_outer) * n), 1.0)
+    return float(end), float(sigma)
+
+
+def grip_extent(t: np.ndarray, truncated_low: bool = False, truncated_high: bool = False,
+                q_outer: float = 0.03, q_inner: float = 0.15) -> GripExtent:
+    """Both ends of the grip from axis coordinates t (N,) [m] of its surface points."""
+    ts = np.sort(np.asarray(t, dtype=float))
+    low, s_low = _edge(ts, False, q_outer, q_inner)
+    high, s_high = _edge(ts, True, q_outer, q_inner)
+    return GripExtent(low, high, s_low, s_high, truncated_low, truncated_high)
+
+
+def in_plane_axes(points: np.ndarray, plane: Plane) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Principal directions of the points projected onto the plane: major (3,), minor (3,) unit
+    vectors in the plane, and extents (2,) [m] (5-95 percentile spans along them)."""
+    proj = plane.project(points)
+    centred = proj - proj.mean(axis=0)
+    _, vecs = np.linalg.eigh(centred.T @ centred)
+    major, minor = vecs[:, 2], vecs[:, 1]
+    spans = []
+    for v in (major, minor):
+        s = centred @ v
+        lo, hi = np.quantile(s, [0.05, 0.95])
+        spans.append(hi - lo)
+    return major, minor, np.array(spans) / 0.9
+
+
+def guess_handle_type(points: np.ndarray, plane: Plane, up: np.ndarray) -> str:
+    """Guess lever | knob | pull_bar | push_bar from the cluster's shape on the door plane.
+
+    Round footprint (elongation < 1.7) -> knob; elongated and longer than 0.2 m -> a bar, vertical
+    (axis within 45 deg of ``up``) -> pull_bar, else push_bar; otherwise lever.
+    """
+    major, _, spans = in_plane_axes(points, plane)
+    elongation = spans[0] / max(spans[1], 1e-6)
+    if elongation < 1.7:
+        return "knob"
+    if spans[0] > 0.2:
+        return "pull_bar" if abs(float(major @ up)) > np.cos(np.deg2rad(45)) else "push_bar"
+    return "lever"
