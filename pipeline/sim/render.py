@@ -1,0 +1,232 @@
+"""Ray-cast RGB-D rendering of a :class:`SimScene` with a D435i-like depth noise model.
+
+One Open3D ``RaycastingScene`` cast per frame: the scene mesh is moved into the camera frame C
+(a few thousand vertices) so the per-pixel rays are a cached constant, and the hit distance along
+a ray with unit z component is the z-depth directly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import open3d as o3d
+
+from pipeline.geometry.se3 import invert, transform_points
+from pipeline.sim.config import HANDLE_PARTS, Part, SimConfig
+from pipeline.sim.scene import SimScene
+
+__all__ = ["RenderedFrame", "render_scene", "render_frame", "raycast", "apply_depth_noise", "shade_color",
+           "box_from_mask"]
+
+
+@dataclass(frozen=True)
+class RenderedFrame:
+    """One rendered frame. color (H, W, 3) uint8; depth (H, W) uint16 in depth_scale units;
+    depth_true_m (H, W) float32 noise-free z-depth [m] (0 = no hit); part (H, W) uint8 labels;
+    normal_C (H, W, 3) float32 unit normals in C facing the camera."""
+
+    color: np.ndarray
+    depth: np.ndarray
+    depth_true_m: np.ndarray
+    part: np.ndarray
+    normal_C: np.ndarray
+
+
+@lru_cache(maxsize=8)
+def _ray_tensor(width: int, height: int, fx: float, fy: float, cx: float, cy: float) -> tuple[o3d.core.Tensor, np.ndarray]:
+    v, u = np.mgrid[0:height, 0:width].astype(np.float32)
+    dirs = np.stack([(u - cx) / fx, (v - cy) / fy, np.ones_like(u)], axis=-1).reshape(-1, 3)
+    rays = np.concatenate([np.zeros_like(dirs), dirs], axis=1).astype(np.float32)
+    return o3d.core.Tensor(rays), dirs
+
+
+def raycast(scene: SimScene, X_WC: np.ndarray, K: np.ndarray, width: int, height: int, threads: int = 0,
+            normals: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+    """Noise-free z-depth (H, W) float32 [m] (0 = miss), part labels (H, W) uint8, normals in C
+    (H, W, 3) float32 facing the camera (None unless ``normals``), and the ray directions in C
+    (H*W, 3) float32 with unit z."""
+    X_CD = invert(X_WC) @ scene.door.X_WD
+    mesh = scene.mesh
+    verts_C = transform_points(X_CD, mesh.vertices_D).astype(np.float32)
+    rc = o3d.t.geometry.RaycastingScene()
+    rc.add_triangles(o3d.core.Tensor(verts_C), o3d.core.Tensor(mesh.triangles.astype(np.uint32)))
+    rays, dirs = _ray_tensor(width, height, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
+    hit = rc.cast_rays(rays, nthreads=int(threads))
+    t = hit["t_hit"].numpy()
+    prim = hit["primitive_ids"].numpy()
+    valid = np.isfinite(t)
+    prim_safe = np.where(valid, prim, 0)
+    part = np.where(valid, mesh.triangle_part[prim_safe], np.uint8(Part.NONE)).astype(np.uint8)
+    depth = np.where(valid, t, np.float32(0.0)).astype(np.float32).reshape(height, width)
+    n = None
+    if normals:
+        n = hit["primitive_normals"].numpy()  # flat faces: exact; curved parts refined below
+        curved = np.flatnonzero(valid & mesh.triangle_smooth[prim_safe])
+        if len(curved):
+            # barycentric blend of the vertex normals (uv weigh vertices 1 and 2)
+            uv = hit["primitive_uvs"].numpy()[curved]
+            tri = mesh.triangles[prim_safe[curved]]
+            nD = mesh.normals_D
+            blend = ((1.0 - uv[:, 0] - uv[:, 1])[:, None] * nD[tri[:, 0]] + uv[:, :1] * nD[tri[:, 1]]
+                     + uv[:, 1:] * nD[tri[:, 2]]) @ X_CD[:3, :3].T
+            n[curved] = blend / np.maximum(np.linalg.norm(blend, axis=1, keepdims=True), 1e-9)
+        facing = np.einsum("ij,ij->i", n, dirs) > 0
+        n = np.where(facing[:, None], -n, n)
+        n[~valid] = 0.0
+        n = n.reshape(height, width, 3)
+    return depth, part.reshape(height, width), n, dirs
+
+
+def _depth_edges(z: np.ndarray, jump_m: float) -> np.ndarray:
+    """Pixels with a 4-neighbour whose depth differs by more than jump_m (misses count as far)."""
+    zf = np.where(z > 0, z, 1e3)
+    edge = np.zeros(z.shape, dtype=bool)
+    dx = np.abs(np.diff(zf, axis=1)) > jump_m
+    dy = np.abs(np.diff(zf, axis=0)) > jump_m
+    edge[:, 1:] |= dx
+    edge[:, :-1] |= dx
+    edge[1:, :] |= dy
+    edge[:-1, :] |= dy
+    return edge
+
+
+def _occlusion_shadow(z: np.ndarray, fx: float, baseline_m: float) -> np.ndarray:
+    """Pixels the second (right) imager cannot see: a nearer surface to the right covers them.
+
+    With the depth origin at the left imager, a point at column u and depth z appears in the right
+    image at u - fx*B/z; it is hidden when any pixel further right maps at or left of it.
+    """
+    H, W = z.shape
+    u = np.arange(W, dtype=np.float32)[None, :]
+    right = np.where(z > 0, u - fx * baseline_m / np.where(z > 0, z, 1.0), np.inf).astype(np.float32)
+    suffix_min = np.minimum.accumulate(right[:, ::-1], axis=1)[:, ::-1]
+    shadow = np.zeros(z.shape, dtype=bool)
+    shadow[:, :-1] = suffix_min[:, 1:] < right[:, :-1] - 0.5
+    return shadow & (z > 0)
+
+
+def apply_depth_noise(depth_true_m: np.ndarray, part: np.ndarray, scene: SimScene, config: SimConfig,
+                      fx: float, rng: np.random.Generator) -> np.ndarray:
+    """Noisy uint16 depth (H, W) in ``config.depth_scale_m`` units, 0 = no data.
+
+    Axial Gaussian with RMS z^2 * subpixel / (f_depth * baseline); i.i.d. dropout; extra dropout
+    on metal handle pixels; holes next to depth edges and in the stereo occlusion shadow; range
+    limits; quantisation to the uint16 step.
+    """
+    z = depth_true_m.astype(np.float32)
+    keep = (z >= config.depth_min_m) & (z <= config.depth_max_m)
+    if config.depth_noise:
+        rms = (z * z) * np.float32(config.depth_subpixel / (config.depth_focal_px * config.depth_baseline_m))
+        z = z + rng.standard_normal(z.shape, dtype=np.float32) * rms
+    if scene.dropout_rate > 0 or scene.metal_dropout_rate > 0 or scene.edge_hole_rate > 0:
+        drop = rng.random(z.shape, dtype=np.float32) < scene.dropout_rate
+        if scene.metal_dropout_rate > 0:
+            metal = np.isin(part, HANDLE_PARTS)
+            drop |= metal & (rng.random(z.shape, dtype=np.float32) < scene.metal_dropout_rate)
+        if scene.edge_hole_rate > 0:
+            edge = _depth_edges(depth_true_m, config.edge_jump_m)
+            drop |= edge & (rng.random(z.shape, dtype=np.float32) < scene.edge_hole_rate)
+        keep &= ~drop
+    if config.occlusion_shadow:
+        keep &= ~_occlusion_shadow(depth_true_m, fx, config.depth_baseline_m)
+    keep &= z > 0
+    units = np.rint(np.where(keep, z, np.float32(0.0)) * np.float32(1.0 / config.depth_scale_m))
+    return np.clip(units, 0, 65535).astype(np.uint16)
+
+
+def _texture(kind: str, p_D: np.ndarray, scale: float, phase: float) -> np.ndarray:
+    """Multiplicative albedo pattern (N,) in about [0.6, 1.1] for hit points p_D (N, 3) in D."""
+    x, y, z = p_D[:, 0], p_D[:, 1], p_D[:, 2]
+    if kind == "wood":  # vertical grain: stripes in x, wavy along z
+        g = np.sin((x + 0.004 * np.sin(z * 7.0 + phase) + 0.002 * np.sin(z * 31.0)) * (2 * np.pi / scale) + phase)
+        return 0.88 + 0.12 * g * np.abs(g) + 0.03 * np.sin(z * 53.0 + 3 * phase)
+    if kind == "mottled":
+        return 0.95 + 0.03 * np.sin(x * 3.1 + phase) * np.sin(z * 2.3 + 2 * phase) + 0.02 * np.sin(x * 17 + z * 13)
+    if kind == "planks":
+        plank = np.floor(y / (0.4 * scale + 0.08) + phase)
+        return 0.85 + 0.1 * np.sin(plank * 12.9898) + 0.05 * np.sin(x * 40.0 + plank)
+    if kind == "tiles":
+        tile = (np.floor(x / scale) + np.floor(y / scale)) % 2
+        grout = (np.abs(((x / scale) % 1) - 0.5) > 0.48) | (np.abs(((y / scale) % 1) - 0.5) > 0.48)
+        return np.where(grout, 0.6, 0.92 + 0.08 * tile)
+    if kind == "stripes":
+        return 0.75 + 0.25 * (np.sin((x + z) * (2 * np.pi / max(scale, 0.03)) + phase) > 0)
+    return np.ones(len(p_D))
+
+
+def shade_color(scene: SimScene, config: SimConfig, depth_true_m: np.ndarray, part: np.ndarray,
+                normal_C: np.ndarray | None, dirs_C: np.ndarray, X_WC: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """RGB (H, W, 3) uint8. "full": textured albedo, Lambertian + Blinn-Phong (metals) shading,
+    sensor noise; "flat": per-part albedo only (fast; for geometry-only evaluation)."""
+    H, W = part.shape
+    mat = scene.materials
+    if config.render_color == "flat" or normal_C is None:
+        lut = np.vstack([np.round(mat.albedo * 255)]).astype(np.uint8)
+        lut[Part.NONE] = np.round(mat.background_rgb * 255).astype(np.uint8)
+        return lut[part]
+    flat_part = part.reshape(-1)
+    albedo = mat.albedo.astype(np.float32)[flat_part]  # (N, 3), whole image: gathers cost more than misses
+    p_C = dirs_C * depth_true_m.reshape(-1)[:, None]
+    if config.textures:
+        X_DC = (invert(scene.door.X_WD) @ X_WC).astype(np.float32)
+        for k, kind in enumerate(mat.texture):
+            if kind == "plain":
+                continue
+            sel = np.flatnonzero(flat_part == k)
+            if len(sel):
+                p_D = p_C[sel] @ X_DC[:3, :3].T + X_DC[:3, 3]
+                albedo[sel] *= _texture(kind, p_D, float(mat.texture_scale[k]),
+                                        float(mat.texture_phase[k])).astype(np.float32)[:, None]
+    n = normal_C.reshape(-1, 3)
+    light = mat.light_dir_C.astype(np.float32)
+    shade = np.float32(mat.ambient) + np.float32(mat.diffuse) * np.clip(n @ light, 0.0, None)
+    rgb = albedo * (shade * np.float32(255.0))[:, None]
+    metal = np.flatnonzero(mat.metallic[flat_part])
+    if len(metal):
+        view = -p_C[metal] / np.linalg.norm(p_C[metal], axis=1, keepdims=True)
+        half = view + light
+        half /= np.linalg.norm(half, axis=1, keepdims=True)
+        spec = mat.specular * np.clip(np.einsum("ij,ij->i", n[metal], half), 0, 1) ** mat.shininess
+        rgb[metal] += (255.0 * spec[:, None]).astype(np.float32)
+    miss = flat_part == Part.NONE
+    rgb[miss] = (mat.background_rgb * 255).astype(np.float32)
+    if scene.color_noise_std > 0:  # luminance noise: one draw per pixel, shared by the channels
+        rgb += (rng.standard_normal(len(rgb), dtype=np.float32) * np.float32(scene.color_noise_std))[:, None]
+    return np.clip(rgb, 0, 255).astype(np.uint8).reshape(H, W, 3)
+
+
+def render_frame(scene: SimScene, X_WC: np.ndarray, config: SimConfig, rng: np.random.Generator) -> RenderedFrame:
+    """Render one frame from camera pose X_WC (4, 4) at ``config``'s image size."""
+    K = config.K
+    depth_true, part, normal_C, dirs = raycast(scene, X_WC, K, config.image_width, config.image_height,
+                                               config.raycast_threads, normals=config.render_color == "full")
+    depth = apply_depth_noise(depth_true, part, scene, config, float(K[0, 0]), rng)
+    color = shade_color(scene, config, depth_true, part, normal_C, dirs, X_WC, rng)
+    if config.blurry_frame_prob > 0 and rng.random() < config.blurry_frame_prob:
+        import cv2
+
+        length = int(rng.integers(9, 25))
+        kernel = np.zeros((length, length), np.float32)
+        kernel[length // 2, :] = 1.0 / length
+        color = cv2.filter2D(color, -1, kernel)
+    return RenderedFrame(color=color, depth=depth, depth_true_m=depth_true, part=part, normal_C=normal_C)
+
+
+def render_scene(scene: SimScene, X_WC: np.ndarray, config: SimConfig, rng: np.random.Generator) -> list[RenderedFrame]:
+    """Render frames for camera poses X_WC (l, 4, 4) or (4, 4)."""
+    X_WC = np.asarray(X_WC, dtype=float)
+    if X_WC.ndim == 2:
+        X_WC = X_WC[None]
+    return [render_frame(scene, X, config, rng) for X in X_WC]
+
+
+def box_from_mask(mask: np.ndarray) -> np.ndarray:
+    """Tight box (4,) [x0, y0, x1, y1] of a (H, W) bool mask, exclusive max edges (pixel i spans
+    [i, i+1]); NaN (4,) if the mask is empty."""
+    cols = np.flatnonzero(mask.any(axis=0))
+    rows = np.flatnonzero(mask.any(axis=1))
+    if len(cols) == 0:
+        return np.full(4, np.nan)
+    return np.array([cols[0], rows[0], cols[-1] + 1, rows[-1] + 1], dtype=float)
