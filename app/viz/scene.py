@@ -283,7 +283,7 @@ class DoorkitScene:
             self.server.scene.add_image("/map/floor", image, render_width=W * resolution_m,
                                         render_height=H * resolution_m, format="png",
                                         wxyz=rotation_to_quat_wxyz(R), position=centre - [0, 0, 0.001])
-            occupied = occupancy >= occupied_thresh
+            occupied = occupancy > occupied_thresh  # map_server: p > occupied_thresh
             centres, block_m, _ = shapes.occupied_cells_W(occupied, resolution_m, origin_xyyaw,
                                                           self.config.max_wall_cells)
             if centres.shape[0]:
@@ -413,7 +413,7 @@ class DoorkitScene:
         return result
 
     def write_door_spec(self, door_id: str, spec: dict, version: int | None) -> dict:
-        """PUT the door spec to ``{api_base_url}/api/doors/{id}`` with If-Match; returns
+        """PATCH the door spec (DoorUpdate) to ``{api_base_url}/api/doors/{id}`` with If-Match; returns
         ``{"ok", "reason", "version", "status"}``. The redraw comes with the door.changed event."""
         import httpx  # noqa: PLC0415
 
@@ -425,7 +425,7 @@ class DoorkitScene:
         if self.api_token:
             headers["Authorization"] = f"Bearer {self.api_token}"
         try:
-            response = httpx.put(f"{self.api_base_url}/api/doors/{door_id}", json={"spec": spec},
+            response = httpx.patch(f"{self.api_base_url}/api/doors/{door_id}", json={"spec": spec},
                                  headers=headers, timeout=self.config.http_timeout_s)
         except httpx.HTTPError as exc:
             self.counters["writes_failed"] += 1
@@ -670,7 +670,11 @@ class DoorkitScene:
 
     def _dispatch(self, kind: str, payload: dict) -> None:
         if kind == "map.changed":
-            m = payload.get("map", payload)
+            m = payload.get("map") or {}
+            if payload.get("action") == "deleted":
+                for name in ("/map/floor", "/map/walls", "/map/wall_lines"):
+                    self._remove(name)
+                return
             occupancy = payload.get("occupancy", m.get("occupancy"))
             if occupancy is None:
                 return
@@ -678,7 +682,7 @@ class DoorkitScene:
                           walls=m.get("walls"), occupied_thresh=float(m.get("occupied_thresh", 0.65)))
         elif kind == "door.changed":
             door_id = payload.get("door_id", payload.get("id"))
-            if payload.get("deleted"):
+            if payload.get("deleted") or payload.get("action") == "deleted" or payload.get("spec") is None:
                 self.remove_door(door_id)
             else:
                 self.show_door(door_id, payload["spec"], payload.get("version"))
@@ -751,6 +755,7 @@ def start_viser(host: str, port: int, settings: Any = None) -> DoorkitScene:
             base_url = f"http://{app_host}:{settings.port}"
         token = getattr(settings, "api_token", None)
         token = token.get_secret_value() if hasattr(token, "get_secret_value") else token
+    base_url = base_url or getattr(settings, "demo_server_url", None)  # until Settings names its own URL
     scene = DoorkitScene(server, api_base_url=base_url, api_token=token)
     try:
         from app.services import events  # noqa: PLC0415

@@ -1,0 +1,107 @@
+"""Fixtures for the browser tests: Debian's chromium through Playwright (sync API), a static server
+for the console's pure modules, and the real app under uvicorn on a free loopback port."""
+
+from __future__ import annotations
+
+import functools
+import http.server
+import socket
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+WEB = REPO / "web"
+OUT = REPO / "test-output" / "web"
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--no-first-run"]
+
+pytestmark = pytest.mark.browser
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="session")
+def out_dir() -> Path:
+    OUT.mkdir(parents=True, exist_ok=True)
+    return OUT
+
+
+@pytest.fixture(scope="session")
+def browser():
+    if not Path(CHROMIUM).exists():
+        pytest.skip("chromium not installed (scripts/system_deps.sh test installs it)")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="session")
+def static_url():
+    """web/ served as plain files (for the pure-module tests; no app needed)."""
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(WEB))
+    handler.log_message = lambda *a, **k: None
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    yield f"http://127.0.0.1:{server.server_address[1]}"
+    server.shutdown()
+
+
+@pytest.fixture(scope="session")
+def module_page(browser, static_url):
+    """A blank page on the static server, to import the console's modules in page.evaluate."""
+    page = browser.new_page()
+    page.goto(f"{static_url}/css/console.css")
+    yield page
+    page.close()
+
+
+@pytest.fixture(scope="session")
+def app_server(tmp_path_factory):
+    """The real app (SQLite in a tmp dir, viser on its own free port) under uvicorn in a thread of
+    this process, so the tests can look at the viser scene from the server side."""
+    import uvicorn
+
+    from app.core.config import Settings
+    from app.main import create_app
+
+    data = tmp_path_factory.mktemp("doorkit-data")
+    port, viser_port = free_port(), free_port()
+    base = f"http://127.0.0.1:{port}"
+    fields = dict(data_dir=data, viser_enabled=True, viser_host="127.0.0.1", viser_port=viser_port, demo=False,
+                  api_token=None, demo_server_url=base)
+    if "base_url" in Settings.model_fields:
+        fields["base_url"] = base
+    settings = Settings(**fields)
+    app = create_app(settings)
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on"))
+    thread = threading.Thread(target=server.run, name="uvicorn-test", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if not thread.is_alive():
+            pytest.fail("app server thread exited during start-up")
+        try:
+            if httpx.get(f"{base}/api/health", timeout=1).status_code == 200:
+                break
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    else:
+        server.should_exit = True
+        pytest.fail("app did not answer /api/health in 60 s")
+    yield {"base": base, "viser_port": viser_port, "data": data, "app": app, "settings": settings}
+    server.should_exit = True
+    thread.join(timeout=15)

@@ -1,0 +1,69 @@
+// Thin client of the doorkit REST API. Every call resolves to {ok, status, body, reason}; a 4xx/5xx
+// answer's reason is the API's `detail` (which names the field), shown to the user as is.
+
+const TOKEN_KEY = "doorkit.token";
+
+export function getToken() {
+  return localStorage.getItem(TOKEN_KEY) || "";
+}
+
+export function setToken(token) {
+  if (token) localStorage.setItem(TOKEN_KEY, token);
+  else localStorage.removeItem(TOKEN_KEY);
+}
+
+function reasonOf(status, body, text) {
+  if (body && typeof body === "object") {
+    const d = body.detail;
+    if (typeof d === "string") return body.field && !d.includes(body.field) ? `${body.field}: ${d}` : d;
+    if (Array.isArray(d)) // FastAPI's own 422 list
+      return d.map((e) => `${(e.loc || []).filter((x) => x !== "body").join(".")}: ${e.msg}`).join("; ");
+    if (d) return JSON.stringify(d);
+  }
+  return text || `HTTP ${status}`;
+}
+
+export async function request(method, path, { json, form, ifMatch, raw } = {}) {
+  const headers = {};
+  const token = getToken();
+  if (token) headers.Authorization = `Bearer ${token}`;
+  if (ifMatch !== undefined && ifMatch !== null) headers["If-Match"] = String(ifMatch);
+  let body;
+  if (json !== undefined) {
+    headers["Content-Type"] = "application/json";
+    body = JSON.stringify(json);
+  } else if (form !== undefined) body = form;
+  let response;
+  try {
+    response = await fetch(path, { method, headers, body });
+  } catch (err) {
+    return { ok: false, status: 0, body: null, reason: `API unreachable: ${err.message}` };
+  }
+  if (raw) return { ok: response.ok, status: response.status, body: response, reason: response.ok ? "" : `HTTP ${response.status}` };
+  const text = await response.text();
+  let parsed = null;
+  try { parsed = text ? JSON.parse(text) : null; } catch { parsed = null; }
+  return { ok: response.ok, status: response.status, body: parsed, reason: response.ok ? "" : reasonOf(response.status, parsed, text) };
+}
+
+export const api = {
+  health: () => request("GET", "/api/health"),
+  maps: () => request("GET", "/api/maps"),
+  map: (id) => request("GET", `/api/maps/${id}`),
+  importMap: (form) => request("POST", "/api/maps", { form }),
+  doors: (mapId) => request("GET", mapId == null ? "/api/doors" : `/api/doors?map_id=${mapId}`),
+  door: (id) => request("GET", `/api/doors/${id}`),
+  createDoor: (mapId, spec) => request("POST", "/api/doors", { json: { map_id: mapId, spec } }),
+  updateDoor: (id, spec, version) => request("PATCH", `/api/doors/${id}`, { json: { spec }, ifMatch: version }),
+  deleteDoor: (id, version) => request("DELETE", `/api/doors/${id}`, { ifMatch: version }),
+  buildPlan: (doorId, body) => request("POST", `/api/doors/${doorId}/plans`, { json: body }),
+  plans: (doorId) => request("GET", `/api/plans?door_id=${doorId}`),
+  plan: (id) => request("GET", `/api/plans/${id}`),
+  captures: () => request("GET", "/api/captures"),
+  capture: (id) => request("GET", `/api/captures/${id}`),
+  detect: (doorId, body) => request("POST", `/api/doors/${doorId}/detect`, { json: body }),
+  detections: (doorId) => request("GET", doorId == null ? "/api/detections" : `/api/detections?door_id=${doorId}`),
+  detection: (id) => request("GET", `/api/detections/${id}`),
+  applyDetection: (id, target, version) => request("POST", `/api/detections/${id}/apply`, { json: { target }, ifMatch: version }),
+  robots: () => request("GET", "/api/robots"),
+};

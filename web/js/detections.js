@@ -1,0 +1,197 @@
+// Detections tab: run detect on a capture against a door's prior; inspect one detection (RGB with
+// the detector's box and the handle-cluster pixels, depth, estimate vs prior, per-stage timings);
+// "Apply to door" writes the refined pose through the API (never silently: the user presses it).
+
+import { api } from "./api.js";
+import { escapeHtml } from "./editor.js";
+import { compareEstimate, translation } from "./geometry.js";
+import { doorById, fmt, on, refreshDoors, setMsg, state } from "./state.js";
+
+const STAGES = ["select", "plane", "box", "points", "cluster", "refine", "fuse"];
+const $ = (id) => document.getElementById(id);
+let detection = null;
+
+export function initDetections() {
+  on("doors", () => renderDoorSelect());
+  $("detect-form").addEventListener("submit", (e) => { e.preventDefault(); runDetect(); });
+  $("detect-form").elements.door_id.addEventListener("change", () => loadDetections());
+  $("apply-detection").addEventListener("click", () => applyDetection());
+}
+
+export async function refreshCaptures() {
+  const r = await api.captures();
+  const sel = $("detect-form").elements.capture_id;
+  const keep = sel.value;
+  sel.replaceChildren();
+  if (r.ok) for (const c of r.body.slice().reverse()) sel.appendChild(new Option(`#${c.id} ${c.name} (${c.n_frames} fr, ${c.width}×${c.height})`, c.id));
+  if (keep) sel.value = keep;
+}
+
+function renderDoorSelect() {
+  const sel = $("detect-form").elements.door_id;
+  const keep = sel.value;
+  sel.replaceChildren(...state.doors.map((d) => new Option(`#${d.id} ${d.name}`, d.id)));
+  if (keep && state.doors.some((d) => String(d.id) === keep)) sel.value = keep;
+  loadDetections();
+}
+
+async function loadDetections() {
+  const doorId = $("detect-form").elements.door_id.value;
+  const ul = $("detection-list");
+  ul.replaceChildren();
+  if (!doorId) return;
+  const r = await api.detections(Number(doorId));
+  if (!r.ok) { ul.innerHTML = `<li class="muted">${escapeHtml(r.reason)}</li>`; return; }
+  for (const d of r.body.slice().reverse()) {
+    const li = document.createElement("li");
+    li.dataset.detectionId = d.id;
+    li.classList.toggle("selected", detection && detection.id === d.id);
+    const mm = d.distance_m == null ? "" : `${(1000 * d.distance_m).toFixed(1)} mm`;
+    li.innerHTML = `<span>#${d.id} ${d.found ? "found" : "not found"}</span><span class="muted">capture ${d.capture_id ?? "—"} · ${mm}${d.applied_at ? " · applied" : ""}</span>`;
+    li.addEventListener("click", () => showDetection(d.id));
+    ul.appendChild(li);
+  }
+  if (!r.body.length) ul.innerHTML = '<li class="muted">none yet for this door</li>';
+}
+
+async function runDetect() {
+  const el = $("detect-form").elements;
+  if (!el.door_id.value || !el.capture_id.value) { setMsg($("detect-msg"), "Pick a door and a capture.", "bad"); return; }
+  const body = { capture_id: Number(el.capture_id.value) };
+  if (el.method.value) body.method = el.method.value;
+  if (el.detector.value) body.detector = el.detector.value;
+  setMsg($("detect-msg"), "detecting…");
+  const r = await api.detect(Number(el.door_id.value), body);
+  if (!r.ok) { setMsg($("detect-msg"), `Detection failed (${r.status}): ${r.reason}`, "bad"); return; }
+  setMsg($("detect-msg"), `Detection #${r.body.id}: ${r.body.found ? "handle found" : `not found — ${r.body.reason}`}`, r.body.found ? "ok" : "bad");
+  await loadDetections();
+  await showDetection(r.body.id);
+}
+
+export async function showDetection(id) {
+  const r = await api.detection(id);
+  if (!r.ok) { setMsg($("apply-msg"), r.reason, "bad"); return; }
+  detection = r.body;
+  for (const li of $("detection-list").children) li.classList.toggle("selected", li.dataset.detectionId === String(id));
+  setMsg($("apply-msg"), detection.applied_at ? `Applied to door (version ${detection.applied_door_version}).` : "");
+  $("apply-detection").disabled = !detection.found;
+  renderTable();
+  renderTimings();
+  await drawImages();
+}
+
+function renderTable() {
+  const est = detection.estimate || {};
+  const cmp = compareEstimate(est, detection.prior_X_WH);
+  const pEst = est.p_WH;
+  const pPrior = detection.prior_X_WH ? translation(detection.prior_X_WH) : null;
+  const row = (label, a, b, unit = "") => `<tr><th>${label}</th><td class="num">${a}</td><td class="num">${b}</td><td>${unit}</td></tr>`;
+  const vec = (p) => (p ? p.map((v) => fmt(v, 4)).join(", ") : "—");
+  $("estimate-table").innerHTML = `<table class="data" id="estimate-vs-prior">
+    <thead><tr><th></th><th>estimate</th><th>prior</th><th></th></tr></thead><tbody>
+    ${row("p_WH", vec(pEst), vec(pPrior), "m")}
+    ${row("n_W", vec(est.n_W), detection.prior_X_WH ? vec([0, 1, 2].map((i) => detection.prior_X_WH[i][2])) : "—")}
+    </tbody></table>
+    <table class="data"><tbody>
+      <tr><th>found</th><td>${est.found ? "yes" : `no — ${escapeHtml(est.reason || detection.reason || "")}`}</td></tr>
+      <tr><th>distance to prior</th><td class="num" id="distance-mm">${cmp ? cmp.distance_mm.toFixed(1) : "—"} mm</td></tr>
+      <tr><th>angle to prior</th><td class="num" id="angle-deg">${cmp ? cmp.angle_deg.toFixed(2) : "—"}°</td></tr>
+      <tr><th>σ (1-σ position)</th><td class="num" id="sigma-mm">${cmp && cmp.sigma_mm != null ? cmp.sigma_mm.toFixed(1) : "—"} mm</td></tr>
+      <tr><th>points in cluster</th><td class="num">${est.n_points ?? "—"}</td></tr>
+      <tr><th>method / detector</th><td>${escapeHtml(est.method ?? "—")} / ${escapeHtml(est.detector ?? "—")}</td></tr>
+      <tr><th>handle type</th><td>${escapeHtml(est.handle_type ?? "—")}</td></tr>
+      <tr><th>door version at detection</th><td>${detection.door_version}</td></tr>
+    </tbody></table>`;
+}
+
+function renderTimings() {
+  const t = (detection.estimate || {}).timing_ms || {};
+  const total = t.total ?? Object.values(t).reduce((a, b) => a + b, 0);
+  const max = Math.max(1, ...STAGES.map((s) => t[s] || 0));
+  const rows = STAGES.filter((s) => s in t).concat(Object.keys(t).filter((k) => !STAGES.includes(k) && k !== "total"))
+    .map((s) => `<tr><th>${escapeHtml(s)}</th><td class="num">${fmt(t[s], 1)} ms</td><td><span class="bar" style="width:${(120 * (t[s] || 0)) / max}px"></span></td></tr>`);
+  $("timings").innerHTML = `<table class="data" id="timing-table"><thead><tr><th>stage</th><th>time</th><th></th></tr></thead>
+    <tbody>${rows.join("")}<tr><th>total</th><td class="num">${fmt(total, 1)} ms</td><td></td></tr></tbody></table>`;
+}
+
+function loadImage(url) {
+  return new Promise((resolve) => {
+    const img = new Image();
+    img.onload = () => resolve(img);
+    img.onerror = () => resolve(null);
+    img.src = url;
+  });
+}
+
+async function drawImages() {
+  const est = detection.estimate || {};
+  const frame = est.frame_index ?? 0;
+  const rgb = $("rgb-canvas");
+  const depth = $("depth-canvas");
+  if (detection.capture_id == null) return;
+  const [img, dimg] = await Promise.all([
+    loadImage(`/api/captures/${detection.capture_id}/frames/${frame}/color.png`),
+    loadImage(`/api/captures/${detection.capture_id}/frames/${frame}/depth.png`),
+  ]);
+  drawInto(rgb, img, "colour image unavailable");
+  drawInto(depth, dimg, "depth image unavailable");
+  if (!img) return;
+  const ctx = rgb.getContext("2d");
+  const cluster = clusterPixels();
+  if (cluster.length) {
+    ctx.fillStyle = "rgba(255,0,220,0.85)";
+    const r = Math.max(1, Math.round(img.width / 640));
+    for (const [u, v] of cluster) ctx.fillRect(u - r / 2, v - r / 2, r, r);
+  }
+  if (est.box_xyxy) {
+    const [x0, y0, x1, y1] = est.box_xyxy;
+    ctx.strokeStyle = "#ffd400";
+    ctx.lineWidth = Math.max(2, img.width / 400);
+    ctx.strokeRect(x0, y0, x1 - x0, y1 - y0);
+    ctx.fillStyle = "#ffd400";
+    ctx.font = `${Math.round(img.width / 50)}px sans-serif`;
+    ctx.fillText(`${est.detector ?? "detector"} box`, x0, Math.max(12, y0 - 4));
+  }
+  rgb.dataset.clusterPixels = String(cluster.length);
+  rgb.dataset.hasBox = est.box_xyxy ? "1" : "0";
+}
+
+function clusterPixels() {
+  const d = detection.debug || detection.estimate?.debug || {};
+  const uv = d.cluster_uv || detection.cluster_uv || [];
+  return Array.isArray(uv) ? uv : [];
+}
+
+function drawInto(canvas, img, missing) {
+  const ctx = canvas.getContext("2d");
+  if (!img) {
+    ctx.fillStyle = "#222";
+    ctx.fillRect(0, 0, canvas.width, canvas.height);
+    ctx.fillStyle = "#aaa";
+    ctx.fillText(missing, 10, 20);
+    return;
+  }
+  canvas.width = img.width;
+  canvas.height = img.height;
+  ctx.drawImage(img, 0, 0);
+}
+
+async function applyDetection() {
+  if (!detection) return;
+  const door = doorById(detection.door_id);
+  const target = $("apply-target").value;
+  const r = await api.applyDetection(detection.id, target, door ? door.version : undefined);
+  if (r.ok) {
+    const v = r.body.version ?? r.body.door?.version;
+    setMsg($("apply-msg"), `Applied: door ${detection.door_id} now at version ${v}.`, "ok");
+    await refreshDoors();
+    await loadDetections();
+  } else if (r.status === 409) {
+    setMsg($("apply-msg"), `Not applied — the door changed since this page loaded it (409: ${r.reason}). Reloaded the door list; press Apply again to apply to the new version.`, "bad");
+    await refreshDoors();
+  } else {
+    setMsg($("apply-msg"), `Not applied (${r.status}): ${r.reason}`, "bad");
+  }
+}
+
+export function currentDetection() { return detection; }

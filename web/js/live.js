@@ -1,0 +1,96 @@
+// Live tab: robot status, frame rate, last estimate, replans, from the WebSocket /api/live.
+// Reconnects with back-off; frame rate is measured here from arriving live frames when the server
+// does not send one.
+
+import { escapeHtml } from "./editor.js";
+import { fmt } from "./state.js";
+
+const $ = (id) => document.getElementById(id);
+const robots = new Map(); // robot_id -> {state, frameTimes: [], replans, lastEstimate}
+let socket = null;
+let retryMs = 500;
+let onEvent = null;
+
+export function initLive(eventCallback) {
+  onEvent = eventCallback;
+  connect();
+  setInterval(render, 500);
+}
+
+function connect() {
+  const url = `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/api/live`;
+  try {
+    socket = new WebSocket(url);
+  } catch (err) {
+    $("live-status").textContent = `cannot open ${url}: ${err.message}`;
+    return;
+  }
+  socket.addEventListener("open", () => { retryMs = 500; $("live-status").textContent = `connected to ${url}`; });
+  socket.addEventListener("close", () => {
+    $("live-status").textContent = `disconnected; retrying in ${(retryMs / 1000).toFixed(1)} s`;
+    setTimeout(connect, retryMs);
+    retryMs = Math.min(10000, retryMs * 2);
+  });
+  socket.addEventListener("message", (e) => {
+    let msg;
+    try { msg = JSON.parse(e.data); } catch { return; }
+    handle(msg);
+  });
+}
+
+function entry(id) {
+  if (!robots.has(id)) robots.set(id, { state: {}, frameTimes: [], replans: 0, lastEstimate: null, frames: 0 });
+  return robots.get(id);
+}
+
+export function handle(msg) {
+  const kind = msg.kind || msg.type;
+  const p = msg.payload || msg.data || msg;
+  log(kind, p);
+  if (onEvent) onEvent(kind, p);
+  if (p == null || p.robot_id == null) return;
+  const r = entry(p.robot_id);
+  if (kind === "robot.state") {
+    r.state = { ...r.state, ...p };
+    if (p.replans != null) r.replans = p.replans;
+    if (p.last_estimate) r.lastEstimate = p.last_estimate;
+  } else if (kind === "live.frame") {
+    const now = performance.now();
+    r.frameTimes.push(now);
+    while (r.frameTimes.length && now - r.frameTimes[0] > 5000) r.frameTimes.shift();
+    r.frames += 1;
+    if (p.estimate) r.lastEstimate = p.estimate;
+    if (p.replan) r.replans = Math.max(r.replans, (r.state.replans ?? 0)) + (r.state.replans == null ? 1 : 0);
+    r.state.connected = true;
+  }
+}
+
+function measuredFps(r) {
+  const t = r.frameTimes;
+  if (t.length < 2) return null;
+  return (1000 * (t.length - 1)) / (t[t.length - 1] - t[0]);
+}
+
+function render() {
+  const tbody = $("live-robots").querySelector("tbody");
+  const rows = [];
+  for (const [id, r] of robots) {
+    const s = r.state;
+    const fps = s.fps ?? measuredFps(r);
+    const est = r.lastEstimate;
+    const estText = est ? (est.found ? `p_WH ${est.p_WH.map((v) => fmt(v, 3)).join(", ")} m, σ ${fmt((est.sigma_p_m ?? 0) * 1000, 1)} mm` : `not found: ${escapeHtml(est.reason || "")}`) : "—";
+    rows.push(`<tr data-robot-id="${id}"><td>#${id} ${escapeHtml(s.name || "")}</td><td>${s.connected === false ? "offline" : "streaming"}</td>
+      <td class="num fps">${fps == null ? "—" : fps.toFixed(1)} Hz</td><td class="num">${s.frames ?? r.frames}</td>
+      <td class="num replans">${s.replans ?? r.replans}</td><td>${estText}</td></tr>`);
+  }
+  tbody.innerHTML = rows.join("") || '<tr><td colspan="6" class="muted">no robot streaming</td></tr>';
+}
+
+function log(kind, p) {
+  const ol = $("live-log");
+  const li = document.createElement("li");
+  const id = p && (p.robot_id ?? p.door_id ?? p.plan_id ?? p.detection_id ?? p.map_id);
+  li.textContent = `${new Date().toLocaleTimeString()} ${kind}${id != null ? ` #${id}` : ""}${p && p.replan ? " REPLAN" : ""}`;
+  ol.prepend(li);
+  while (ol.children.length > 60) ol.lastChild.remove();
+}

@@ -1,0 +1,56 @@
+// Console entry point: header (map picker, token, health), tabs, and wiring of the four pages.
+
+import { api, getToken, setToken } from "./api.js";
+import { initDetections, refreshCaptures } from "./detections.js";
+import { initEditor } from "./editor.js";
+import { initLive } from "./live.js";
+import { initPlan, setViserUrl } from "./plan.js";
+import { on, refreshDoors, refreshMaps, selectMap, state } from "./state.js";
+
+const $ = (id) => document.getElementById(id);
+
+function showTab(name) {
+  for (const b of document.querySelectorAll("#tabs button")) b.classList.toggle("active", b.dataset.tab === name);
+  for (const s of document.querySelectorAll(".tab")) s.classList.toggle("active", s.id === `tab-${name}`);
+  if (name === "detect") refreshCaptures();
+  location.hash = name;
+}
+
+async function loadHealth() {
+  const r = await api.health();
+  if (!r.ok) { $("health").textContent = `API: ${r.reason}`; return; }
+  state.health = r.body;
+  const h = r.body;
+  $("health").textContent = `API ${h.status} · ${h.database}${h.auth_required ? " · writes need a token" : ""}`;
+  const v = h.viser || {};
+  if (v.enabled && v.port) setViserUrl(`${location.protocol}//${location.hostname}:${v.port}/`, "");
+  else setViserUrl(null, "3D view disabled on this server (DOORKIT_VISER_ENABLED=false).");
+}
+
+async function main() {
+  for (const b of document.querySelectorAll("#tabs button")) b.addEventListener("click", () => showTab(b.dataset.tab));
+  $("token").value = getToken();
+  $("token").addEventListener("change", (e) => setToken(e.target.value.trim()));
+  $("map-select").addEventListener("change", (e) => selectMap(e.target.value === "" ? null : e.target.value));
+  on("maps", (maps) => {
+    const sel = $("map-select");
+    sel.replaceChildren(new Option("(none)", ""), ...maps.map((m) => new Option(`#${m.id} ${m.name}`, m.id)));
+  });
+  on("map", (map) => { $("map-select").value = map ? String(map.id) : ""; });
+  initEditor();
+  initPlan();
+  initDetections();
+  initLive((kind, p) => {
+    // keep the lists in step with changes made elsewhere (another console, the viser drag, apply)
+    if (kind === "door.changed" && (p.map_id == null || p.map_id === state.mapId)) refreshDoors();
+    if (kind === "map.changed" && p.action !== "updated") refreshMaps();
+    if (kind === "capture.created") refreshCaptures();
+  });
+  await loadHealth();
+  await refreshMaps();
+  const tab = location.hash.replace("#", "");
+  if (["map", "plan", "detect", "live"].includes(tab)) showTab(tab);
+  document.body.dataset.ready = "1";
+}
+
+main();

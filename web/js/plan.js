@@ -1,0 +1,172 @@
+// Plan tab: pick a door, Build plan, preview the base path on the 2D map (with a time scrubber)
+// and the arm in 3D (the viser iframe); a refused plan shows the planner's reason and the part.
+
+import { api } from "./api.js";
+import { escapeHtml } from "./editor.js";
+import { drawDoor, MapCanvas } from "./map_canvas.js";
+import { doorById, fmt, on, setMsg, state } from "./state.js";
+
+const PHASE_COLORS = { approach: "#1a9850", grasp: "#2166ac", turn: "#762a83", unlatch: "#762a83", swing: "#d95f02", open: "#d95f02", retreat: "#666" };
+
+let view;
+let plan = null; // PlanPublic
+let doorId = null;
+const $ = (id) => document.getElementById(id);
+
+export function initPlan() {
+  view = new MapCanvas($("plan-canvas"));
+  view.overlays.push(drawOverlay);
+  on("map", async (map) => { await view.setMap(map, map ? `/api/maps/${map.id}/image.png` : null); });
+  on("doors", () => renderDoors());
+  on("door-selected", (door) => { doorId = door.id; renderDoors(); });
+  $("plan-form").addEventListener("submit", (e) => { e.preventDefault(); buildPlan(); });
+  $("plan-t").addEventListener("input", () => view.draw());
+  loadRobots();
+}
+
+export function setViserUrl(url, note) {
+  const frame = $("viser-frame");
+  if (url && frame.src !== url) frame.src = url;
+  $("viser-note").textContent = note || "";
+}
+
+async function loadRobots() {
+  const r = await api.robots();
+  const sel = $("plan-form").elements.robot_id;
+  if (!r.ok) return;
+  for (const robot of r.body) sel.appendChild(new Option(`${robot.name} (#${robot.id})`, robot.id));
+}
+
+function renderDoors() {
+  const ul = $("plan-door-list");
+  ul.replaceChildren(...state.doors.map((d) => {
+    const li = document.createElement("li");
+    li.dataset.doorId = d.id;
+    li.classList.toggle("selected", d.id === doorId);
+    li.innerHTML = `<span>${escapeHtml(d.name)}</span><span class="muted">#${d.id} v${d.version}</span>`;
+    li.addEventListener("click", () => { doorId = d.id; plan = null; renderDoors(); renderResult(); loadPlans(); view.draw(); });
+    return li;
+  }));
+  if (!state.doors.length) ul.innerHTML = '<li class="muted">no doors: add one in “Map &amp; doors”</li>';
+}
+
+async function loadPlans() {
+  const ul = $("plan-list");
+  ul.replaceChildren();
+  if (doorId == null) return;
+  const r = await api.plans(doorId);
+  if (!r.ok) return;
+  for (const p of r.body.slice().reverse()) {
+    const li = document.createElement("li");
+    li.innerHTML = `<span>plan #${p.id} ${p.status}</span><span class="muted">${p.n_waypoints} wp · ${fmt(p.duration_s, 1)} s · ${p.trigger}</span>`;
+    li.addEventListener("click", async () => {
+      const full = await api.plan(p.id);
+      if (full.ok) { plan = full.body; renderResult(); view.draw(); }
+    });
+    ul.appendChild(li);
+  }
+}
+
+async function buildPlan() {
+  const res = $("plan-result");
+  if (doorId == null) { res.className = "result refused"; res.textContent = "Pick a door first."; return; }
+  const el = $("plan-form").elements;
+  const body = {};
+  if (el.face.value) body.face = el.face.value;
+  if (el.robot_id.value) body.robot_id = Number(el.robot_id.value);
+  if (el.x.value !== "" && el.y.value !== "")
+    body.base_start_xytheta = [Number(el.x.value), Number(el.y.value), (Number(el.theta_deg.value || 0) * Math.PI) / 180];
+  $("build-plan").disabled = true;
+  res.className = "result";
+  res.textContent = "planning…";
+  const r = await api.buildPlan(doorId, body);
+  $("build-plan").disabled = false;
+  if (!r.ok) {
+    plan = null;
+    res.className = "result refused";
+    res.innerHTML = `<b>No plan (${r.status})</b>: ${escapeHtml(r.reason)}`;
+    view.draw();
+    return;
+  }
+  plan = r.body;
+  renderResult();
+  loadPlans();
+  view.draw();
+}
+
+function waypoints() {
+  return plan && plan.result && Array.isArray(plan.result.waypoints) ? plan.result.waypoints : [];
+}
+
+function renderResult() {
+  const res = $("plan-result");
+  const slider = $("plan-t");
+  if (!plan) { res.className = "result"; res.textContent = ""; slider.disabled = true; return; }
+  const wps = waypoints();
+  const ok = plan.status === "ok";
+  const timing = plan.result && plan.result.timing_ms ? Object.entries(plan.result.timing_ms).map(([k, v]) => `${k} ${fmt(v, 0)} ms`).join(", ") : "";
+  res.className = `result ${ok ? "ok" : "refused"}`;
+  res.innerHTML = ok
+    ? `<b>Plan #${plan.id} ok</b>: ${wps.length} waypoints, ${fmt(plan.duration_s, 1)} s, face ${escapeHtml(plan.face ?? "")}<br><span class="muted">${escapeHtml(timing)}</span>`
+    : `<b>Plan #${plan.id} refused</b>: <span class="reason">${escapeHtml(plan.reason)}</span>`
+      + (plan.colliding_part ? `<br>colliding part: <b class="colliding">${escapeHtml(plan.colliding_part)}</b>` : "");
+  slider.disabled = wps.length < 2;
+  slider.max = wps.length ? wps[wps.length - 1].t : 1;
+  slider.value = 0;
+}
+
+function poseAt(t) {
+  const wps = waypoints();
+  if (!wps.length) return null;
+  let k = 0;
+  while (k + 1 < wps.length && wps[k + 1].t <= t) k++;
+  return wps[k];
+}
+
+function drawOverlay(ctx, v) {
+  for (const d of state.doors) drawDoor(ctx, v, d.spec, { selected: d.id === doorId });
+  const wps = waypoints();
+  if (wps.length >= 2) {
+    ctx.lineWidth = 3;
+    for (let i = 0; i + 1 < wps.length; i++) {
+      const a = v.worldToScreen(wps[i].base_xytheta);
+      const b = v.worldToScreen(wps[i + 1].base_xytheta);
+      ctx.strokeStyle = PHASE_COLORS[wps[i].phase] || "#1a9850";
+      ctx.beginPath();
+      ctx.moveTo(a[0], a[1]);
+      ctx.lineTo(b[0], b[1]);
+      ctx.stroke();
+    }
+    const t = Number($("plan-t").value);
+    const w = poseAt(t);
+    if (w) {
+      drawBase(ctx, v, w.base_xytheta);
+      $("plan-t-label").textContent = `${t.toFixed(2)} s · ${w.phase}`;
+    }
+  } else if (wps.length === 1) drawBase(ctx, v, wps[0].base_xytheta);
+}
+
+function drawBase(ctx, v, [x, y, th]) {
+  // footprint of the mecanum base, ~0.6 x 0.5 m, with a heading tick
+  const c = Math.cos(th);
+  const s = Math.sin(th);
+  const pts = [[0.3, 0.25], [0.3, -0.25], [-0.3, -0.25], [-0.3, 0.25]].map(([a, b]) => v.worldToScreen([x + c * a - s * b, y + s * a + c * b]));
+  ctx.fillStyle = "rgba(30,120,220,0.35)";
+  ctx.strokeStyle = "#1e64c8";
+  ctx.lineWidth = 2;
+  ctx.beginPath();
+  pts.forEach(([px, py], i) => (i ? ctx.lineTo(px, py) : ctx.moveTo(px, py)));
+  ctx.closePath();
+  ctx.fill();
+  ctx.stroke();
+  const o = v.worldToScreen([x, y]);
+  const f = v.worldToScreen([x + 0.4 * c, y + 0.4 * s]);
+  ctx.beginPath();
+  ctx.moveTo(o[0], o[1]);
+  ctx.lineTo(f[0], f[1]);
+  ctx.stroke();
+}
+
+export function selectedPlan() { return plan; }
+export function selectPlanDoor(id) { doorId = id; renderDoors(); }
+export { doorById };
