@@ -1,0 +1,586 @@
+"""The door-opening trajectory T = {(M_i, a_i)}: base pose and arm joints over time.
+
+Phases (each waypoint is tagged): ``approach`` (arm to the driving posture, base drives to the
+handle: straight or OMPL around obstacles), ``pre_grasp`` (arm moves in joint space to a hand
+pose ``pre_grasp_distance`` in front of the handle), ``grasp`` (straight line onto the handle),
+``turn`` (lever: about its spindle ~40°; knob: about its axis ~75°; bars: none), ``unlatch``
+(push bar: depress; all: open the leaf a few degrees with the arm alone), ``swing`` (the hand
+follows the hinge arc X_WE(φ) = X_WD · Rz(±φ) · X_DH(β) · X_HE while the base moves with it),
+``release`` (handle back, hand backs off), ``retreat`` (arm back to the driving posture).
+
+Every waypoint is solved by the Jacobian-inverse IK (pipeline.robot.kinematics), warm-started
+from the previous one. The base's motion during the swing follows one of a few strategies:
+its heading turns with the leaf by a fraction κ (1: rigid with the hand, 0: fixed heading) and
+its position keeps the hand where it was at the grasp; the whole-body IK then absorbs what the
+arm alone cannot. The first strategy whose every waypoint is reachable, within limits and free
+of collisions (self, walls, leaf at the waypoint's angle, densely between waypoints) wins.
+A plan is refused, with a reason, if the Cartesian part cannot be followed (fraction < 0.99),
+a limit is broken or anything collides.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pipeline.geometry.se3 import invert, make_transform, rotation_about_axis, rot_z
+from pipeline.io.door_spec import DoorSpec, HandleSpec
+from pipeline.io.ros_map import OccupancyMap
+from pipeline.planning.base_path import FootprintChecker, densify, plan_base_path
+from pipeline.planning.world import CollisionChecker, PlanningWorld, WorldConfig
+from pipeline.robot.kinematics import IKConfig, pose_error, solve_ik
+from pipeline.robot.model import RobotModel, planar_to_transform
+
+__all__ = [
+    "PlanConfig",
+    "Waypoint",
+    "PlanResult",
+    "plan_door_opening",
+    "hand_pose_W",
+    "handle_pose_D",
+    "passable_angle_rad",
+    "validate_plan",
+    "PHASES",
+]
+
+PHASES = ("approach", "pre_grasp", "grasp", "turn", "unlatch", "swing", "release", "retreat")
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    """Door-opening planner settings.
+
+    opening_angle_rad: target leaf angle [rad]; stop_when_passable: stop earlier once the gap
+    lets the base through (base width + 2 · passage_clearance_m [m]); lever_turn_rad,
+    knob_turn_rad: handle rotation [rad]; unlatch_angle_rad: leaf angle opened by the arm alone
+    [rad]; push_bar_depress_m: bar travel [m]; pre_grasp_distance_m: stand-off before the
+    grasp [m] (None: the robot's); retreat_distance_m: hand back-off after release [m];
+    swing_step_rad, turn_step_rad [rad], cartesian_step_m [m]: waypoint spacing;
+    collision_step_rad [rad], collision_step_m [m]: densest spacing of collision checks between
+    waypoints; base_clearance_m: 2D footprint margin to walls during the approach [m];
+    yaw_follow_options: base heading fractions κ tried for the swing [1];
+    base_offsets_m: (back, lateral) shifts [m] of the base's grasp placement tried in order;
+    min_cartesian_fraction: the refusal threshold [1]; ik_tol_pos_m [m], ik_tol_rot_rad [rad]:
+    waypoint accuracy; max_joint_jump_rad: largest joint change between Cartesian waypoints
+    (larger means the IK flipped branch) [rad]; speed_fraction: share of each joint/base speed
+    limit used [1]; max_hand_speed_mps: hand speed cap while touching the door [m/s];
+    min_segment_s: shortest segment [s]; approach_time_limit_s: OMPL budget [s];
+    world: obstacle settings; seed: OMPL's random seed.
+    """
+
+    opening_angle_rad: float = float(np.deg2rad(90.0))
+    stop_when_passable: bool = True
+    passage_clearance_m: float = 0.05
+    lever_turn_rad: float = float(np.deg2rad(40.0))
+    knob_turn_rad: float = float(np.deg2rad(75.0))
+    unlatch_angle_rad: float = float(np.deg2rad(4.0))
+    push_bar_depress_m: float = 0.015
+    pre_grasp_distance_m: float | None = None
+    retreat_distance_m: float = 0.10
+    swing_step_rad: float = float(np.deg2rad(3.0))
+    turn_step_rad: float = float(np.deg2rad(5.0))
+    cartesian_step_m: float = 0.02
+    collision_step_rad: float = 0.05
+    collision_step_m: float = 0.03
+    base_clearance_m: float = 0.03
+    yaw_follow_options: tuple[float, ...] = (1.0, 0.6, 0.3, 0.0)
+    base_offsets_m: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.0, 0.15), (0.0, -0.15), (0.1, 0.0),
+                                                      (-0.08, 0.0))
+    min_cartesian_fraction: float = 0.99
+    ik_tol_pos_m: float = 1e-4
+    ik_tol_rot_rad: float = 1e-3
+    max_joint_jump_rad: float = 0.6
+    speed_fraction: float = 0.8
+    max_hand_speed_mps: float = 0.2
+    min_segment_s: float = 0.02
+    approach_time_limit_s: float = 0.5
+    world: WorldConfig = field(default_factory=WorldConfig)
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """One sample of T. t [s]; phase (PHASES); base_xytheta (3,) [m, m, rad]; M (4, 4) = X_WM;
+    a (n_arm,) arm joints [rad]; X_WE (4, 4) the hand by forward kinematics; door_angle_rad and
+    handle_angle_rad: the leaf's opening and the handle's turn the waypoint assumes [rad]."""
+
+    t: float
+    phase: str
+    base_xytheta: np.ndarray
+    M: np.ndarray
+    a: np.ndarray
+    X_WE: np.ndarray
+    door_angle_rad: float = 0.0
+    handle_angle_rad: float = 0.0
+
+    def to_json(self) -> dict:
+        return {"t": self.t, "phase": self.phase, "base_xytheta": np.asarray(self.base_xytheta).tolist(),
+                "M": np.asarray(self.M).tolist(), "a": np.asarray(self.a).tolist(),
+                "X_WE": np.asarray(self.X_WE).tolist(), "door_angle_rad": self.door_angle_rad,
+                "handle_angle_rad": self.handle_angle_rad}
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """ok: a plan was built; reason: why not (or a summary); waypoints: T; colliding_part: the
+    pair that collided when refused for a collision ("link4 vs walls"); timing_ms: stage -> ms.
+    face, handle_type: what was planned; opening_angle_rad: the final leaf angle [rad];
+    cartesian_fraction: share of Cartesian waypoints reached [1]; strategy: how the base moved."""
+
+    ok: bool
+    reason: str
+    waypoints: tuple[Waypoint, ...] = ()
+    colliding_part: str | None = None
+    timing_ms: dict = field(default_factory=dict)
+    face: str | None = None
+    handle_type: str | None = None
+    opening_angle_rad: float = 0.0
+    cartesian_fraction: float = 0.0
+    strategy: str = ""
+
+    @property
+    def duration_s(self) -> float:
+        return self.waypoints[-1].t if self.waypoints else 0.0
+
+    def to_json(self) -> dict:
+        return {"ok": self.ok, "reason": self.reason, "colliding_part": self.colliding_part,
+                "face": self.face, "handle_type": self.handle_type,
+                "opening_angle_rad": self.opening_angle_rad, "cartesian_fraction": self.cartesian_fraction,
+                "strategy": self.strategy, "duration_s": self.duration_s, "n_waypoints": len(self.waypoints),
+                "timing_ms": dict(self.timing_ms), "waypoints": [w.to_json() for w in self.waypoints]}
+
+
+# ---------------------------------------------------------------------------------------------
+# door and handle geometry
+# ---------------------------------------------------------------------------------------------
+
+def handle_pose_D(handle: HandleSpec, turn_rad: float = 0.0, depress_m: float = 0.0) -> np.ndarray:
+    """X_DH (4, 4) of a handle turned by ``turn_rad`` (lever: about its spindle, free end down;
+    knob: about its axis) and pushed ``depress_m`` toward the door (push bar)."""
+    X_DH = np.asarray(handle.X_DH, dtype=float)
+    x_H, y_H, z_H, p_H = X_DH[:3, 0], X_DH[:3, 1], X_DH[:3, 2], X_DH[:3, 3]
+    if turn_rad and handle.type in ("lever", "knob"):
+        if handle.type == "lever":
+            pivot = p_H - x_H * (handle.length or 0.0) / 2.0
+            # the tip moves along ω × x_H = ±y_H; choose the sign that takes it down
+            sign = 1.0 if y_H[2] <= 0.0 else -1.0
+        else:
+            pivot, sign = p_H, 1.0
+        R = rotation_about_axis(z_H, sign * turn_rad)
+        X_turn = make_transform(R, pivot - R @ pivot)
+        X_DH = X_turn @ X_DH
+    if depress_m:
+        X_DH = X_DH @ make_transform(None, [0.0, 0.0, -depress_m])
+    return X_DH
+
+
+def hand_pose_W(door: DoorSpec, handle: HandleSpec, X_HE: np.ndarray, door_angle_rad: float,
+                turn_rad: float = 0.0, depress_m: float = 0.0, back_off_m: float = 0.0) -> np.ndarray:
+    """X_WE = X_WD · Rz(±φ) · X_DH(β) · X_HE, optionally backed off along E's −z by back_off_m."""
+    sign = 1.0 if door.swing == "ccw" else -1.0
+    X = door.X_WD @ make_transform(rot_z(sign * door_angle_rad)) @ handle_pose_D(handle, turn_rad, depress_m) @ X_HE
+    if back_off_m:
+        X = X @ make_transform(None, [0.0, 0.0, -back_off_m])
+    return X
+
+
+def _handle_protrusion(handle: HandleSpec | None) -> float:
+    if handle is None:
+        return 0.0
+    return float((handle.standoff or 0.0) + (handle.radius or 0.0))
+
+
+def passable_angle_rad(door: DoorSpec, passage_width_m: float) -> float | None:
+    """Smallest leaf angle [rad] whose gap to the latch jamb is ``passage_width_m`` wide, or None
+    if even a fully open leaf leaves less. The gap is w · sin φ less the leaf's half thickness and
+    the handle that faces the gap."""
+    opening_face = "-y" if door.swing == "ccw" else "+y"  # this face turns toward the passage
+    need = passage_width_m + door.thickness / 2.0 + _handle_protrusion(door.handle_on(opening_face))
+    if need >= door.width:
+        return None
+    return float(np.arcsin(need / door.width))
+
+
+# ---------------------------------------------------------------------------------------------
+# planner internals
+# ---------------------------------------------------------------------------------------------
+
+@dataclass
+class _Sample:
+    phase: str
+    base: np.ndarray
+    q: np.ndarray
+    door: float = 0.0
+    turn: float = 0.0
+    cartesian: bool = False  # the hand was tied to the handle here (speed cap applies)
+
+
+class _Refusal(Exception):
+    def __init__(self, reason: str, part: str | None = None, fraction: float | None = None):
+        super().__init__(reason)
+        self.reason, self.part, self.fraction = reason, part, fraction
+
+
+def _wrap(a: float) -> float:
+    return float((a + np.pi) % (2.0 * np.pi) - np.pi)
+
+
+def _planar(X: np.ndarray) -> np.ndarray:
+    return np.array([X[0, 3], X[1, 3], np.arctan2(X[1, 0], X[0, 0])])
+
+
+class _Planner:
+    def __init__(self, door: DoorSpec, handle: HandleSpec, robot: RobotModel, world: PlanningWorld,
+                 config: PlanConfig):
+        self.door, self.handle, self.robot, self.world, self.config = door, handle, robot, world, config
+        self.collide = CollisionChecker(robot, world)
+        self.ik_arm = IKConfig(max_iters=60, tol_pos_m=config.ik_tol_pos_m * 0.2,
+                               tol_rot_rad=config.ik_tol_rot_rad * 0.2, move_base=False)
+        self.ik_body = IKConfig(max_iters=80, tol_pos_m=config.ik_tol_pos_m * 0.2,
+                                tol_rot_rad=config.ik_tol_rot_rad * 0.2, move_base=True, base_weight=2.0)
+        X_ME = robot.ee_pose(np.zeros(3), robot.posture_q)
+        self.X_ME_ready = X_ME
+        self.ready_offset_M = X_ME[:2, 3].copy()
+        self.ready_yaw_M = float(np.arctan2(X_ME[1, 2], X_ME[0, 2]))  # heading of the approach axis
+
+    # -- IK ---------------------------------------------------------------------------------
+    def reach(self, X_WE: np.ndarray, base: np.ndarray, q: np.ndarray, allow_base: bool,
+              base_nominal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+        res = solve_ik(self.robot, X_WE, base, q, self.ik_arm, q_posture=q)
+        if not res.success and allow_base:
+            res = solve_ik(self.robot, X_WE, base, res.q if res.pos_error_m < 0.05 else q, self.ik_body,
+                           q_posture=self.robot.posture_q,
+                           base_posture_xytheta=base if base_nominal is None else base_nominal)
+        if not res.success:
+            return None
+        if res.pos_error_m > self.config.ik_tol_pos_m or res.rot_error_rad > self.config.ik_tol_rot_rad:
+            return None
+        return res.base_xytheta, res.q
+
+    def grasp_base(self, X_WE: np.ndarray, back_m: float, lateral_m: float) -> np.ndarray:
+        """Base pose that puts the hand where the ready posture has it, shifted back/laterally."""
+        a = X_WE[:3, 2]
+        yaw = float(np.arctan2(a[1], a[0])) - self.ready_yaw_M
+        R = rot_z(yaw)[:2, :2]
+        offset = self.ready_offset_M + np.array([back_m, -lateral_m]) * np.array([1.0, 1.0])
+        p = X_WE[:2, 3] - R @ (self.ready_offset_M + np.array([back_m, lateral_m]))
+        del offset
+        return np.array([p[0], p[1], _wrap(yaw)])
+
+    # -- segments ---------------------------------------------------------------------------
+    def check_segment(self, a: _Sample, b: _Sample) -> str | None:
+        """Collision along the straight joint/base/door interpolation from a to b (b included)."""
+        c = self.config
+        dq = np.max(np.abs(b.q - a.q)) if len(a.q) else 0.0
+        db = float(np.linalg.norm(b.base[:2] - a.base[:2]))
+        dth = abs(_wrap(b.base[2] - a.base[2]))
+        dd = abs(b.door - a.door)
+        n = int(max(1, np.ceil(max(dq, dth, dd) / c.collision_step_rad), np.ceil(db / c.collision_step_m)))
+        for s in np.linspace(0.0, 1.0, n + 1)[1:]:
+            base = np.array([a.base[0] + s * (b.base[0] - a.base[0]), a.base[1] + s * (b.base[1] - a.base[1]),
+                             a.base[2] + s * _wrap(b.base[2] - a.base[2])])
+            hit = self.collide.first_collision(base, a.q + s * (b.q - a.q), a.door + s * (b.door - a.door))
+            if hit:
+                return hit
+        return None
+
+    def cartesian(self, samples: list[_Sample], poses: list[tuple[np.ndarray, float, float]], phase: str,
+                  allow_base: bool, base_nominals: list[np.ndarray] | None = None) -> list[_Sample]:
+        """Follow hand poses [(X_WE, door angle, turn)] from the last sample; raises _Refusal."""
+        out = []
+        prev = samples[-1]
+        for k, (X_WE, door_angle, turn) in enumerate(poses):
+            base_start = prev.base if base_nominals is None else base_nominals[k]
+            sol = self.reach(X_WE, base_start, prev.q, allow_base, base_nominal=base_start)
+            if sol is None:
+                raise _Refusal(f"{phase}: the hand cannot follow the handle at waypoint {k + 1}/{len(poses)} "
+                               f"(door {np.rad2deg(door_angle):.0f}°)", fraction=k / len(poses))
+            base, q = sol
+            if np.max(np.abs(q - prev.q)) > self.config.max_joint_jump_rad:
+                raise _Refusal(f"{phase}: the arm would flip configuration at waypoint {k + 1}/{len(poses)}",
+                               fraction=k / len(poses))
+            s = _Sample(phase, base, q, door_angle, turn, cartesian=True)
+            hit = self.check_segment(prev, s)
+            if hit:
+                raise _Refusal(f"{phase}: collision ({hit}) at door {np.rad2deg(door_angle):.0f}°", part=hit)
+            out.append(s)
+            prev = s
+        return out
+
+    def joint_move(self, start: _Sample, q_goal: np.ndarray, phase: str, door_angle: float, turn: float) -> list[_Sample]:
+        s = _Sample(phase, start.base.copy(), q_goal.copy(), door_angle, turn)
+        hit = self.check_segment(start, s)
+        if hit:
+            raise _Refusal(f"{phase}: collision ({hit}) while moving the arm", part=hit)
+        return [s]
+
+
+def _line(n_steps: int) -> np.ndarray:
+    return np.linspace(0.0, 1.0, n_steps + 1)[1:]
+
+
+def _time_parametrise(samples: list[_Sample], robot: RobotModel, config: PlanConfig) -> list[float]:
+    """Segment durations within joint, base and hand speed limits (straight interpolation)."""
+    t = [0.0]
+    v_joint = robot.v_max * config.speed_fraction
+    v_lin = robot.base.max_linear_speed_mps * config.speed_fraction
+    v_ang = robot.base.max_angular_speed_radps * config.speed_fraction
+    prev_hand = robot.ee_pose(samples[0].base, samples[0].q)[:3, 3]
+    for a, b in zip(samples[:-1], samples[1:]):
+        dt = max(np.max(np.abs(b.q - a.q) / v_joint), np.linalg.norm(b.base[:2] - a.base[:2]) / v_lin,
+                 abs(_wrap(b.base[2] - a.base[2])) / v_ang, config.min_segment_s)
+        hand = robot.ee_pose(b.base, b.q)[:3, 3]
+        if b.cartesian:
+            dt = max(dt, float(np.linalg.norm(hand - prev_hand)) / config.max_hand_speed_mps)
+        prev_hand = hand
+        t.append(t[-1] + float(dt))
+    return t
+
+
+# ---------------------------------------------------------------------------------------------
+# entry point
+# ---------------------------------------------------------------------------------------------
+
+def _choose_face(door: DoorSpec, face: str | None, base_start: np.ndarray) -> HandleSpec:
+    if face is not None:
+        if face not in ("+y", "-y"):
+            raise ValueError(f"face: must be '+y' or '-y', got {face!r}")
+        handle = door.handle_on(face)
+        if handle is None:
+            raise _Refusal(f"the door has no handle on face {face}")
+        return handle
+    if not door.handles:
+        raise _Refusal("the door has no handle")
+    p_D = invert(door.X_WD) @ np.array([base_start[0], base_start[1], 0.0, 1.0])
+    side = "+y" if p_D[1] >= 0.0 else "-y"
+    return door.handle_on(side) or door.handles[0]
+
+
+def plan_door_opening(door: DoorSpec, face: str | None, robot: RobotModel, occupancy: OccupancyMap | None,
+                      base_start_xytheta: np.ndarray, q_start: np.ndarray | None = None,
+                      config: PlanConfig = PlanConfig()) -> PlanResult:
+    """Build T that opens ``door`` from its handle on ``face`` (None: the side the robot is on).
+
+    base_start_xytheta (3,) [m, m, rad]: the base's pose in W; q_start (n_arm,) [rad] the arm's
+    (None: the driving posture). Returns a PlanResult; ``ok`` False carries the reason (and the
+    colliding pair when a collision decided it). Bad input raises ValueError.
+    """
+    t0 = time.perf_counter()
+    timing: dict[str, float] = {}
+    base_start, q0 = robot.check_inputs(base_start_xytheta, robot.tuck_q if q_start is None else q_start)
+    if not robot.within_limits(q0):
+        raise ValueError("q_start: outside the arm's joint limits")
+    face_used, htype = face, None
+    try:
+        handle = _choose_face(door, face, base_start)
+        face_used, htype = handle.face, handle.type
+        world = PlanningWorld(door, occupancy, base_start[:2], config.world)
+        planner = _Planner(door, handle, robot, world, config)
+        timing["world"] = (time.perf_counter() - t0) * 1e3
+        result = _plan(planner, base_start, q0, timing, t0)
+    except _Refusal as r:
+        timing["total"] = (time.perf_counter() - t0) * 1e3
+        return PlanResult(ok=False, reason=r.reason, colliding_part=r.part, timing_ms=timing, face=face_used,
+                          handle_type=htype, cartesian_fraction=r.fraction or 0.0)
+    timing["total"] = (time.perf_counter() - t0) * 1e3
+    return PlanResult(ok=True, reason=result["reason"], waypoints=result["waypoints"], timing_ms=timing,
+                      face=face_used, handle_type=htype, opening_angle_rad=result["angle"],
+                      cartesian_fraction=1.0, strategy=result["strategy"])
+
+
+def _target_angle(door: DoorSpec, robot: RobotModel, config: PlanConfig) -> float:
+    target = config.opening_angle_rad
+    if config.stop_when_passable:
+        phi = passable_angle_rad(door, robot.base.footprint_m[1] + 2.0 * config.passage_clearance_m)
+        if phi is not None:
+            target = min(target, phi)
+    return float(max(target, config.unlatch_angle_rad + 1e-3))
+
+
+def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0: float) -> dict:
+    c, robot, door, handle = p.config, p.robot, p.door, p.handle
+    turn = {"lever": c.lever_turn_rad, "knob": c.knob_turn_rad}.get(handle.type, 0.0)
+    depress = c.push_bar_depress_m if handle.type == "push_bar" else 0.0
+    d_pre = robot.pre_grasp_distance_m if c.pre_grasp_distance_m is None else c.pre_grasp_distance_m
+    target = _target_angle(door, robot, c)
+    X_HE_options = [robot.X_HE, robot.X_HE @ make_transform(rot_z(np.pi))]
+
+    # 1. where to stand and how to hold the handle: placements in order, each tried to the end
+    failure: _Refusal | None = None
+    for back, lateral in c.base_offsets_m:
+        for X_HE in X_HE_options:
+            X_grasp = hand_pose_W(door, handle, X_HE, 0.0)
+            base_g = p.grasp_base(X_grasp, back, lateral)
+            # seed: the ready posture with the wrist (last joint) already rolled to the grip
+            X_M_grasp = invert(planar_to_transform(base_g)) @ X_grasp
+            R_rel = p.X_ME_ready[:3, :3].T @ X_M_grasp[:3, :3]
+            seed = robot.posture_q.copy()
+            seed[-1] = _wrap(seed[-1] + float(np.arctan2(R_rel[1, 0], R_rel[0, 0])))
+            sol = p.reach(X_grasp, base_g, seed, allow_base=False)
+            if sol is None:
+                failure = failure or _Refusal("the handle is out of the arm's reach from every base placement")
+                continue
+            q_g = sol[1]
+            hit = p.collide.first_collision(base_g, q_g, 0.0)
+            if hit:
+                if failure is None or failure.part is None:
+                    failure = _Refusal(f"grasp pose collides ({hit})", part=hit)
+                continue
+            try:
+                return _plan_from_grasp(p, base_start, q0, X_HE, base_g, q_g, turn, depress, d_pre, target,
+                                        timing, t0)
+            except _Refusal as r:
+                if failure is None or (r.fraction or 0.0) >= (failure.fraction or 0.0):
+                    failure = r
+    raise failure or _Refusal("no grasp pose found")
+
+
+def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depress, d_pre, target, timing, t0):
+    c, robot, door, handle = p.config, p.robot, p.door, p.handle
+    # 2. pre-grasp configuration (arm only, base at the grasp placement)
+    X_pre = hand_pose_W(door, handle, X_HE, 0.0, back_off_m=d_pre)
+    sol = p.reach(X_pre, base_g, q_g, allow_base=False)
+    if sol is None:
+        raise _Refusal("the pre-grasp pose is out of reach")
+    q_pre = sol[1]
+
+    # 3. approach: arm to the driving posture, base drives to the grasp placement
+    start = _Sample("approach", base_start.copy(), q0.copy())
+    samples = [start]
+    if np.max(np.abs(q0 - robot.tuck_q)) > 1e-6:
+        samples += p.joint_move(start, robot.tuck_q, "approach", 0.0, 0.0)
+    footprint = FootprintChecker(p.world, robot.base.footprint_m[0], robot.base.footprint_m[1],
+                                 c.base_clearance_m, front_extra_m=0.15)
+    path, how = plan_base_path(footprint, base_start, base_g, time_limit_s=c.approach_time_limit_s,
+                               step_m=0.25, step_rad=0.3, seed=c.seed)
+    if path is None:
+        part = "base_link vs walls" if "wall" in how or "room" in how else None
+        raise _Refusal(how, part=part)
+    timing["approach"] = (time.perf_counter() - t0) * 1e3
+    for b in path[1:]:
+        s = _Sample("approach", b, robot.tuck_q.copy())
+        hit = p.check_segment(samples[-1], s)
+        if hit:
+            raise _Refusal(f"approach: collision ({hit}) on the base path", part=hit)
+        samples.append(s)
+
+    # 4. pre-grasp, grasp
+    samples += p.joint_move(samples[-1], q_pre, "pre_grasp", 0.0, 0.0)
+    n = max(1, int(np.ceil(d_pre / c.cartesian_step_m)))
+    poses = [(hand_pose_W(door, handle, X_HE, 0.0, back_off_m=d_pre * (1 - s)), 0.0, 0.0) for s in _line(n)]
+    samples += p.cartesian(samples, poses, "grasp", allow_base=False)
+
+    # 5. handle turn, unlatch
+    n_turn = max(1, int(np.ceil(turn / c.turn_step_rad)))
+    if turn:
+        poses = [(hand_pose_W(door, handle, X_HE, 0.0, turn * s), 0.0, turn * s) for s in _line(n_turn)]
+        samples += p.cartesian(samples, poses, "turn", allow_base=False)
+    if depress:
+        poses = [(hand_pose_W(door, handle, X_HE, 0.0, 0.0, depress * s), 0.0, 0.0) for s in _line(2)]
+        samples += p.cartesian(samples, poses, "unlatch", allow_base=False)
+    n = max(1, int(np.ceil(c.unlatch_angle_rad / c.swing_step_rad)))
+    poses = [(hand_pose_W(door, handle, X_HE, c.unlatch_angle_rad * s, turn, depress), c.unlatch_angle_rad * s, turn)
+             for s in _line(n)]
+    samples += p.cartesian(samples, poses, "unlatch", allow_base=False)
+    if turn:  # the bolt has cleared the strike: let the handle return, still held
+        phi_u = c.unlatch_angle_rad
+        poses = [(hand_pose_W(door, handle, X_HE, phi_u, turn * (1 - s), depress), phi_u, turn * (1 - s))
+                 for s in _line(n_turn)]
+        samples += p.cartesian(samples, poses, "unlatch", allow_base=False)
+    timing["grasp_turn_unlatch"] = (time.perf_counter() - t0) * 1e3
+
+    # 6. swing with the base: try the heading strategies
+    phi0 = c.unlatch_angle_rad
+    n = max(1, int(np.ceil((target - phi0) / c.swing_step_rad)))
+    phis = phi0 + (target - phi0) * _line(n)
+    sign = 1.0 if door.swing == "ccw" else -1.0
+    last = samples[-1]
+    X_hand0 = robot.ee_pose(last.base, last.q)
+    X_MW0 = invert(planar_to_transform(last.base))
+    hand_in_M = X_MW0 @ X_hand0  # keep the hand's planar offset from the base
+    failure: _Refusal | None = None
+    swing = None
+    strategy = ""
+    for kappa in c.yaw_follow_options:
+        poses, nominals = [], []
+        for phi in phis:
+            X_WE = hand_pose_W(door, handle, X_HE, phi, 0.0, depress)
+            yaw = last.base[2] + kappa * sign * (phi - phi0)
+            R = rot_z(yaw)[:2, :2]
+            xy = X_WE[:2, 3] - R @ hand_in_M[:2, 3]
+            poses.append((X_WE, float(phi), 0.0))
+            nominals.append(np.array([xy[0], xy[1], _wrap(yaw)]))
+        try:
+            swing = p.cartesian(samples, poses, "swing", allow_base=True, base_nominals=nominals)
+            strategy = f"swing with base heading following the leaf by kappa={kappa:g}"
+            break
+        except _Refusal as r:
+            if failure is None or (r.fraction or 0) >= (failure.fraction or 0):
+                failure = r
+    if swing is None:
+        raise failure
+    samples += swing
+    timing["swing"] = (time.perf_counter() - t0) * 1e3
+
+    # 7. release: the hand backs off along its approach axis; 8. retreat
+    m = max(1, int(np.ceil(c.retreat_distance_m / c.cartesian_step_m)))
+    poses = [(hand_pose_W(door, handle, X_HE, target, 0.0, depress, back_off_m=c.retreat_distance_m * s), target, 0.0)
+             for s in _line(m)]
+    samples += p.cartesian(samples, poses, "release", allow_base=True)
+    samples += p.joint_move(samples[-1], robot.tuck_q, "retreat", target, 0.0)
+
+    times = _time_parametrise(samples, robot, c)
+    waypoints = tuple(
+        Waypoint(t=t, phase=s.phase, base_xytheta=s.base.copy(), M=planar_to_transform(s.base), a=s.q.copy(),
+                 X_WE=robot.ee_pose(s.base, s.q), door_angle_rad=float(s.door), handle_angle_rad=float(s.turn))
+        for t, s in zip(times, samples))
+    reason = (f"opened to {np.rad2deg(target):.0f}° ({handle.type}, face {handle.face}, "
+              f"{'pull' if (handle.face == '+y') == (door.swing == 'ccw') else 'push'}; approach {how})")
+    return {"waypoints": waypoints, "reason": reason, "angle": target, "strategy": strategy}
+
+
+# ---------------------------------------------------------------------------------------------
+# independent check of a returned plan
+# ---------------------------------------------------------------------------------------------
+
+def validate_plan(plan: PlanResult, door: DoorSpec, robot: RobotModel, occupancy: OccupancyMap | None,
+                  config: PlanConfig = PlanConfig(), step_rad: float = 0.02, step_m: float = 0.01) -> list[str]:
+    """Problems found in ``plan`` (empty when it is sound): joint limits, joint and base speeds
+    between waypoints, collisions sampled densely (``step_rad`` [rad], ``step_m`` [m]) along T."""
+    problems: list[str] = []
+    wps = plan.waypoints
+    if not wps:
+        return ["no waypoints"]
+    world = PlanningWorld(door, occupancy, wps[0].base_xytheta[:2], config.world)
+    checker = CollisionChecker(robot, world)
+    tol = 1e-6
+    for i, w in enumerate(wps):
+        if not robot.within_limits(w.a):
+            problems.append(f"waypoint {i}: joint limit")
+    for i, (a, b) in enumerate(zip(wps[:-1], wps[1:])):
+        dt = b.t - a.t
+        if dt <= 0:
+            problems.append(f"segment {i}: time does not increase")
+            continue
+        if np.any(np.abs(b.a - a.a) / dt > robot.v_max + tol):
+            problems.append(f"segment {i}: joint speed above the limit")
+        if np.linalg.norm(b.base_xytheta[:2] - a.base_xytheta[:2]) / dt > robot.base.max_linear_speed_mps + tol:
+            problems.append(f"segment {i}: base speed above the limit")
+        if abs(_wrap(b.base_xytheta[2] - a.base_xytheta[2])) / dt > robot.base.max_angular_speed_radps + tol:
+            problems.append(f"segment {i}: base turn rate above the limit")
+        dq = float(np.max(np.abs(b.a - a.a)))
+        dth = abs(_wrap(b.base_xytheta[2] - a.base_xytheta[2]))
+        dd = abs(b.door_angle_rad - a.door_angle_rad)
+        n = int(max(1, np.ceil(max(dq, dth, dd) / step_rad),
+                    np.ceil(np.linalg.norm(b.base_xytheta[:2] - a.base_xytheta[:2]) / step_m)))
+        for s in np.linspace(0.0, 1.0, n + 1)[1:] if i else np.linspace(0.0, 1.0, n + 1):
+            base = a.base_xytheta + s * np.array([*(b.base_xytheta[:2] - a.base_xytheta[:2]),
+                                                  _wrap(b.base_xytheta[2] - a.base_xytheta[2])])
+            hit = checker.first_collision(base, a.a + s * (b.a - a.a),
+                                          a.door_angle_rad + s * (b.door_angle_rad - a.door_angle_rad))
+            if hit:
+                problems.append(f"segment {i} ({b.phase}): collision {hit}")
+                break
+    return problems

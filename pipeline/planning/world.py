@@ -1,0 +1,232 @@
+"""The planner's world: the map's walls (occupancy grid extruded to a height), the door leaf at any
+swing angle, and the robot's own links, checked with coal through pinocchio's GeometryModel.
+
+Two views of the same walls:
+- 2D: a distance field over the grid (metres to the nearest obstacle cell) for fast footprint
+  checks of the base approach (OMPL validity), with the closed leaf drawn in;
+- 3D: one coal BVH mesh of extruded boxes (one box per run of occupied cells in a row), cropped
+  to a window around the door and the start, for arm + base + self collision at every waypoint.
+The doorway itself (x in [0, width], |y| <= doorway_clear_depth_m in D) is cleared from the grid:
+maps draw a closed door as wall, and the leaf is modelled exactly instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+import pinocchio as pin
+from scipy import ndimage
+
+from pipeline.geometry.se3 import invert, make_transform, rot_z
+from pipeline.io.door_spec import DoorSpec
+from pipeline.io.ros_map import OccupancyMap
+from pipeline.robot.model import RobotModel
+
+__all__ = ["WorldConfig", "PlanningWorld", "door_leaf_pose"]
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """wall_height_m: extrusion height of occupied cells [m]; unknown_is_obstacle: treat unknown
+    cells as walls; doorway_clear_depth_m: half-depth of the doorway band cleared from the grid
+    [m]; window_margin_m: 3D walls are kept within this distance of the door and the start [m];
+    grid_margin_m: size of the synthetic grid around door and start when there is no map [m];
+    grid_resolution_m: its cell size [m]."""
+
+    wall_height_m: float = 2.5
+    unknown_is_obstacle: bool = True
+    doorway_clear_depth_m: float = 0.15
+    window_margin_m: float = 3.0
+    grid_margin_m: float = 3.0
+    grid_resolution_m: float = 0.05
+
+
+def door_leaf_pose(door: DoorSpec, angle_rad: float) -> np.ndarray:
+    """X_W<leaf centre> (4, 4) of the leaf box opened by ``angle_rad`` (signed by the swing)."""
+    sign = 1.0 if door.swing == "ccw" else -1.0
+    return door.X_WD @ make_transform(rot_z(sign * angle_rad)) @ make_transform(
+        None, [door.width / 2.0, 0.0, door.height / 2.0])
+
+
+def _cell_centres_W(shape: tuple[int, int], resolution: float, origin_xyyaw: np.ndarray) -> np.ndarray:
+    """(H, W, 2) centres in W of grid cells in image orientation (row 0 = top)."""
+    H, W = shape
+    cols = (np.arange(W) + 0.5) * resolution
+    rows_y = (H - 1 - np.arange(H) + 0.5) * resolution
+    gx, gy = np.meshgrid(cols, rows_y)
+    c, s = np.cos(origin_xyyaw[2]), np.sin(origin_xyyaw[2])
+    x = origin_xyyaw[0] + c * gx - s * gy
+    y = origin_xyyaw[1] + s * gx + c * gy
+    return np.stack([x, y], axis=-1)
+
+
+class PlanningWorld:
+    """Obstacles for one door-opening problem.
+
+    ``distance_m(p_W (N, 2)) -> (N,)``: clearance [m] to the nearest wall or closed-leaf cell
+    (outside the grid: 0). ``walls_bvh``: coal mesh (None when nothing is occupied nearby).
+    """
+
+    def __init__(self, door: DoorSpec, occupancy: OccupancyMap | None, start_xy: np.ndarray,
+                 config: WorldConfig = WorldConfig()):
+        self.door = door
+        self.config = config
+        start_xy = np.asarray(start_xy, dtype=float).reshape(2)
+        if occupancy is not None:
+            obstacle = occupancy.occupied_mask()
+            if config.unknown_is_obstacle:
+                obstacle = obstacle | occupancy.unknown_mask()
+            res = occupancy.resolution_m
+            origin = np.asarray(occupancy.origin_xyyaw, dtype=float)
+        else:
+            res = config.grid_resolution_m
+            pts = np.vstack([door.X_WD[:2, 3], (door.X_WD @ [door.width, 0, 0, 1])[:2], start_xy])
+            lo = pts.min(axis=0) - config.grid_margin_m
+            hi = pts.max(axis=0) + config.grid_margin_m
+            W, H = np.ceil((hi - lo) / res).astype(int)
+            obstacle = np.zeros((H, W), dtype=bool)
+            origin = np.array([lo[0], lo[1], 0.0])
+        self.resolution_m = float(res)
+        self.origin_xyyaw = origin
+        self.shape = obstacle.shape
+        centres_W = _cell_centres_W(obstacle.shape, res, origin)
+        X_DW = invert(door.X_WD)
+        c_D = centres_W @ X_DW[:2, :2].T + X_DW[:2, 3]  # the door frame's z is vertical
+        doorway = ((c_D[..., 0] >= -0.5 * res) & (c_D[..., 0] <= door.width + 0.5 * res)
+                   & (np.abs(c_D[..., 1]) <= max(config.doorway_clear_depth_m, door.thickness / 2.0)))
+        walls = obstacle & ~doorway
+        self.walls_mask = walls
+        # the closed leaf, for the 2D approach check: cells within the leaf rectangle (grown by half a cell)
+        leaf = ((c_D[..., 0] >= -0.5 * res) & (c_D[..., 0] <= door.width + 0.5 * res)
+                & (np.abs(c_D[..., 1]) <= door.thickness / 2.0 + 0.5 * res))
+        blocked = walls | leaf
+        self._edt_m = ndimage.distance_transform_edt(~blocked) * res if blocked.any() else \
+            np.full(blocked.shape, 1e9)
+        self._R_WG = np.array([[np.cos(origin[2]), -np.sin(origin[2])], [np.sin(origin[2]), np.cos(origin[2])]])
+
+        # 3D walls: runs of occupied cells per row, within a window around door and start
+        hinge, latch = door.X_WD[:2, 3], (door.X_WD @ [door.width, 0, 0, 1])[:2]
+        lo = np.minimum(np.minimum(hinge, latch), start_xy) - config.window_margin_m
+        hi = np.maximum(np.maximum(hinge, latch), start_xy) + config.window_margin_m
+        in_window = np.all((centres_W >= lo) & (centres_W <= hi), axis=-1)
+        self.walls_bvh = self._extrude(walls & in_window, centres_W, res, config.wall_height_m)
+
+    # -- 2D ----------------------------------------------------------------------------------
+    def distance_m(self, p_W: np.ndarray) -> np.ndarray:
+        """(N,) clearance [m] of points p_W (N, 2) from walls and the closed leaf (cell centres)."""
+        p_W = np.asarray(p_W, dtype=float).reshape(-1, 2)
+        p_G = (p_W - self.origin_xyyaw[:2]) @ self._R_WG
+        col = np.floor(p_G[:, 0] / self.resolution_m).astype(np.int64)
+        row = self.shape[0] - 1 - np.floor(p_G[:, 1] / self.resolution_m).astype(np.int64)
+        inside = (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
+        d = np.zeros(len(p_W))
+        d[inside] = self._edt_m[row[inside], col[inside]]
+        return d
+
+    def bounds_xy(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo (2,), hi (2,)) of the grid in W [m] (axis-aligned box around the grid)."""
+        H, W = self.shape
+        corners = np.array([[0, 0], [W, 0], [0, H], [W, H]], dtype=float) * self.resolution_m
+        corners_W = corners @ self._R_WG.T + self.origin_xyyaw[:2]
+        return corners_W.min(axis=0), corners_W.max(axis=0)
+
+    # -- 3D ----------------------------------------------------------------------------------
+    @staticmethod
+    def _extrude(mask: np.ndarray, centres_W: np.ndarray, res: float, height: float):
+        if not mask.any():
+            return None
+        H, W = mask.shape
+        padded = np.zeros((H, W + 2), dtype=np.int8)
+        padded[:, 1:-1] = mask
+        edges = np.diff(padded, axis=1)
+        r0, c0 = np.nonzero(edges == 1)   # run starts (column index of first cell)
+        r1, c1 = np.nonzero(edges == -1)  # run ends (one past the last cell)
+        order0, order1 = np.lexsort((c0, r0)), np.lexsort((c1, r1))
+        rows, c_start, c_end = r0[order0], c0[order0], c1[order1]
+        # run corners in W: from the first cell's left edge to the last cell's right edge
+        a = centres_W[rows, c_start]
+        b = centres_W[rows, c_end - 1]
+        ux = (centres_W[0, 1] - centres_W[0, 0]) / res if W > 1 else np.array([1.0, 0.0])
+        uy = np.array([-ux[1], ux[0]])
+        half = 0.5 * res
+        p0 = a - ux * half - uy * half
+        p1 = b + ux * half - uy * half
+        p2 = b + ux * half + uy * half
+        p3 = a - ux * half + uy * half
+        quads = np.stack([p0, p1, p2, p3], axis=1)  # (n, 4, 2)
+        n = len(quads)
+        verts = np.concatenate([np.concatenate([quads, np.zeros((n, 4, 1))], axis=2),
+                                np.concatenate([quads, np.full((n, 4, 1), height)], axis=2)], axis=1)
+        box_tris = np.array([[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6], [0, 4, 5], [0, 5, 1],
+                             [1, 5, 6], [1, 6, 2], [2, 6, 7], [2, 7, 3], [3, 7, 4], [3, 4, 0]])
+        tris = (box_tris[None, :, :] + 8 * np.arange(n)[:, None, None]).reshape(-1, 3)
+        bvh = coal.BVHModelOBBRSS()
+        bvh.beginModel(len(tris), 8 * n)
+        bvh.addVertices(verts.reshape(-1, 3))
+        bvh.addTriangles(tris.astype(np.int64))
+        bvh.endModel()
+        return bvh
+
+
+class CollisionChecker:
+    """Robot (self), robot vs walls, robot vs the door leaf, through pinocchio + coal.
+
+    ``first_collision(base_xytheta, q, door_angle_rad) -> str | None`` names the colliding pair
+    ("link4 vs walls"). Neighbouring links and the robot YAML's ignore_pairs are not checked.
+    """
+
+    def __init__(self, robot: RobotModel, world: PlanningWorld):
+        self.robot = robot
+        self.world = world
+        gm = robot.geom_model.copy()
+        model = robot.model
+        n_robot = len(gm.geometryObjects)
+        link_of = [model.frames[g.parentFrame].name for g in gm.geometryObjects]
+        ignore = {frozenset(p) for p in robot.collision_ignore_pairs}
+        parents = list(model.parents)
+
+        def joint_chain_adjacent(ja: int, jb: int) -> bool:
+            return ja == jb or parents[ja] == jb or parents[jb] == ja
+
+        for i in range(n_robot):
+            for j in range(i + 1, n_robot):
+                gi, gj = gm.geometryObjects[i], gm.geometryObjects[j]
+                if joint_chain_adjacent(gi.parentJoint, gj.parentJoint):
+                    continue
+                if frozenset((link_of[i], link_of[j])) in ignore:
+                    continue
+                gm.addCollisionPair(pin.CollisionPair(i, j))
+        door = world.door
+        leaf = coal.Box(door.width, door.thickness, door.height)
+        self._leaf_id = gm.addGeometryObject(pin.GeometryObject("door_leaf", 0, 0, pin.SE3.Identity(), leaf))
+        env_ids = [self._leaf_id]
+        if world.walls_bvh is not None:
+            env_ids.append(gm.addGeometryObject(pin.GeometryObject("walls", 0, 0, pin.SE3.Identity(),
+                                                                   world.walls_bvh)))
+        for e in env_ids:
+            for i in range(n_robot):
+                gm.addCollisionPair(pin.CollisionPair(i, e))
+        self.geom_model = gm
+        self.geom_data = gm.createData()
+        self.data = model.createData()
+        self._names = link_of + ["door_leaf", "walls"][: len(env_ids)]
+        self._leaf_angle = None
+
+    def _set_leaf(self, angle_rad: float) -> None:
+        if self._leaf_angle != angle_rad:
+            self.geom_model.geometryObjects[self._leaf_id].placement = pin.SE3(door_leaf_pose(self.world.door,
+                                                                                               angle_rad))
+            self._leaf_angle = angle_rad
+
+    def first_collision(self, base_xytheta: np.ndarray, q: np.ndarray, door_angle_rad: float) -> str | None:
+        self._set_leaf(float(door_angle_rad))
+        qp = self.robot.to_pin(np.asarray(base_xytheta, dtype=float), np.asarray(q, dtype=float))
+        hit = pin.computeCollisions(self.robot.model, self.data, self.geom_model, self.geom_data, qp, True)
+        if not hit:
+            return None
+        for k, pair in enumerate(self.geom_model.collisionPairs):
+            if self.geom_data.collisionResults[k].isCollision():
+                return f"{self._names[pair.first]} vs {self._names[pair.second]}"
+        return "unknown pair"
