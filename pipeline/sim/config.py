@@ -95,6 +95,7 @@ class SimConfig:
     n_clutter: tuple[int, int] = (3, 10)
     # implementation
     raycast_threads: int = 0  # Open3D threads per cast (0 = all)
+    raycast_coarse_step_px: int = 4  # cast every 4th pixel, fill planar cells in closed form (1 = cast all)
     seed: int = 0  # base seed for sweeps (sim/eval commands); simulate() takes its own seed
 
     def __post_init__(self) -> None:

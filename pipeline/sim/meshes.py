@@ -114,6 +114,7 @@ class SceneMesh:
     triangles: np.ndarray
     triangle_part: np.ndarray
     triangle_smooth: np.ndarray
+    triangle_plane: np.ndarray
 
 
 class MeshBuilder:
@@ -125,7 +126,9 @@ class MeshBuilder:
         self._t: list[np.ndarray] = []
         self._p: list[np.ndarray] = []
         self._s: list[np.ndarray] = []
+        self._f: list[np.ndarray] = []
         self._count = 0
+        self._planes = 0
 
     def add(self, part: int, mesh: tuple[np.ndarray, np.ndarray, np.ndarray], X_DP: np.ndarray | None = None,
             smooth: bool | None = None) -> None:
@@ -140,8 +143,13 @@ class MeshBuilder:
         self._t.append(t + self._count)
         self._p.append(np.full(len(t), part, dtype=np.uint8))
         self._s.append(np.full(len(t), smooth, dtype=bool))
+        if len(v) == 24 and len(t) == 12:  # a box: two triangles per rectangular side
+            self._f.append(self._planes + np.repeat(np.arange(6, dtype=np.int32), 2))
+            self._planes += 6
+        else:
+            self._f.append(np.full(len(t), -1, dtype=np.int32))
         self._count += len(v)
 
     def build(self) -> SceneMesh:
         return SceneMesh(np.concatenate(self._v), np.concatenate(self._n), np.concatenate(self._t).astype(np.int32),
-                         np.concatenate(self._p), np.concatenate(self._s))
+                         np.concatenate(self._p), np.concatenate(self._s), np.concatenate(self._f))

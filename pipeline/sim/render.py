@@ -35,45 +35,124 @@ class RenderedFrame:
 
 
 @lru_cache(maxsize=8)
-def _ray_tensor(width: int, height: int, fx: float, fy: float, cx: float, cy: float) -> tuple[o3d.core.Tensor, np.ndarray]:
+def _rays(width: int, height: int, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+    """Rays (H*W, 6) float32 from the origin of C: [0, 0, 0, (u-cx)/fx, (v-cy)/fy, 1] row-major."""
     v, u = np.mgrid[0:height, 0:width].astype(np.float32)
     dirs = np.stack([(u - cx) / fx, (v - cy) / fy, np.ones_like(u)], axis=-1).reshape(-1, 3)
     rays = np.concatenate([np.zeros_like(dirs), dirs], axis=1).astype(np.float32)
-    return o3d.core.Tensor(rays), dirs
+    rays.setflags(write=False)
+    return rays
+
+
+@lru_cache(maxsize=8)
+def _coarse_grid(width: int, height: int, step: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Coarse sample rows/cols (every ``step`` px plus the last), their flat pixel indices, and each
+    pixel row's / column's cell index."""
+    rows = np.unique(np.append(np.arange(0, height, step), height - 1))
+    cols = np.unique(np.append(np.arange(0, width, step), width - 1))
+    flat = (rows[:, None] * width + cols[None, :]).reshape(-1)
+    cell_r = np.clip(np.searchsorted(rows, np.arange(height), side="right") - 1, 0, len(rows) - 2)
+    cell_c = np.clip(np.searchsorted(cols, np.arange(width), side="right") - 1, 0, len(cols) - 2)
+    return rows, cols, flat, cell_r, cell_c
+
+
+@lru_cache(maxsize=8)
+def _ray_xy(width: int, height: int, fx: float, fy: float, cx: float, cy: float) -> tuple[np.ndarray, np.ndarray]:
+    """Contiguous x and y components (H*W,) of the rays' directions."""
+    rays = _rays(width, height, fx, fy, cx, cy)
+    return np.ascontiguousarray(rays[:, 3]), np.ascontiguousarray(rays[:, 4])
+
+
+def _cast(rc: o3d.t.geometry.RaycastingScene, rays: np.ndarray, threads: int) -> dict[str, np.ndarray]:
+    hit = rc.cast_rays(o3d.core.Tensor(rays), nthreads=int(threads))
+    return {k: hit[k].numpy() for k in ("t_hit", "primitive_ids", "primitive_uvs", "primitive_normals")}
 
 
 def raycast(scene: SimScene, X_WC: np.ndarray, K: np.ndarray, width: int, height: int, threads: int = 0,
-            normals: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+            normals: bool = True, coarse_step_px: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
     """Noise-free z-depth (H, W) float32 [m] (0 = miss), part labels (H, W) uint8, normals in C
     (H, W, 3) float32 facing the camera (None unless ``normals``), and the ray directions in C
-    (H*W, 3) float32 with unit z."""
+    (H*W, 3) float32 with unit z (so a ray's hit distance is the z-depth).
+
+    ``coarse_step_px`` > 1 casts every step-th pixel first; a cell whose four corner rays hit the
+    same planar rectangle (a box side) lies wholly on it (the rectangle is convex and nothing
+    smaller than a cell floats in front of it: every scene object spans more than 4 px), so its
+    pixels are intersected with that plane in closed form; all other pixels are ray cast. The
+    result equals a full cast (tests/pipeline/sim check it). 1 = cast every pixel.
+    """
     X_CD = invert(X_WC) @ scene.door.X_WD
     mesh = scene.mesh
     verts_C = transform_points(X_CD, mesh.vertices_D).astype(np.float32)
     rc = o3d.t.geometry.RaycastingScene()
     rc.add_triangles(o3d.core.Tensor(verts_C), o3d.core.Tensor(mesh.triangles.astype(np.uint32)))
-    rays, dirs = _ray_tensor(width, height, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
-    hit = rc.cast_rays(rays, nthreads=int(threads))
-    t = hit["t_hit"].numpy()
-    prim = hit["primitive_ids"].numpy()
-    valid = np.isfinite(t)
-    prim_safe = np.where(valid, prim, 0)
-    part = np.where(valid, mesh.triangle_part[prim_safe], np.uint8(Part.NONE)).astype(np.uint8)
-    depth = np.where(valid, t, np.float32(0.0)).astype(np.float32).reshape(height, width)
+    rays = _rays(width, height, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
+    dirs = rays[:, 3:]
+    n_pix = width * height
+    t_hit = np.full(n_pix, np.inf, dtype=np.float32)
+    prim = np.zeros(n_pix, dtype=np.int64)
+    normal_flat = np.zeros((n_pix, 3), dtype=np.float32) if normals else None
+    uv_cast = None
+    if coarse_step_px > 1 and min(width, height) > 2 * coarse_step_px:
+        rows, cols, flat, cell_r, cell_c = _coarse_grid(width, height, int(coarse_step_px))
+        coarse = _cast(rc, rays[flat], threads)
+        c_valid = np.isfinite(coarse["t_hit"])
+        c_prim = np.where(c_valid, coarse["primitive_ids"], 0).astype(np.int64)
+        plane_id = np.where(c_valid, mesh.triangle_plane[c_prim], -2).reshape(len(rows), len(cols))  # -2 = miss
+        corner = plane_id[:-1, :-1]
+        uniform = ((corner == plane_id[1:, :-1]) & (corner == plane_id[:-1, 1:]) & (corner == plane_id[1:, 1:])
+                   & (corner != -1))
+        cell_plane = np.where(uniform, corner, -1)  # -1: cast; -2: miss; >= 0: planar face id
+        pixel_plane = cell_plane[cell_r][:, cell_c].reshape(-1)
+        # closed-form intersection with each planar face: n . p + d = 0 in C, p = t * dir
+        tri_of_plane = np.zeros(int(mesh.triangle_plane.max()) + 1, dtype=np.int64)
+        planar = np.flatnonzero(mesh.triangle_plane >= 0)
+        tri_of_plane[mesh.triangle_plane[planar]] = planar
+        tv = verts_C[mesh.triangles[tri_of_plane]]  # (P, 3, 3)
+        n_plane = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
+        n_plane /= np.maximum(np.linalg.norm(n_plane, axis=1, keepdims=True), 1e-12)
+        d_plane = -np.einsum("ij,ij->i", n_plane, tv[:, 0])
+        n_plane = n_plane.astype(np.float32)
+        # whole-image arithmetic with lookups in the small plane tables beats gathering pixels
+        pp = np.maximum(pixel_plane, 0)
+        dx, dy = _ray_xy(width, height, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
+        denom = n_plane[:, 0][pp] * dx + n_plane[:, 1][pp] * dy + n_plane[:, 2][pp]
+        filled = pixel_plane >= 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_hit = np.where(filled, -d_plane.astype(np.float32)[pp] / denom, np.float32(np.inf)).astype(np.float32)
+        prim = tri_of_plane[pp]
+        if normals:
+            normal_flat = n_plane[pp]
+        cast_idx = np.flatnonzero(pixel_plane == -1)
+    else:
+        cast_idx = np.arange(n_pix)
+    if len(cast_idx):
+        hit = _cast(rc, rays[cast_idx] if len(cast_idx) < n_pix else rays, threads)
+        t_hit[cast_idx] = hit["t_hit"]
+        prim[cast_idx] = hit["primitive_ids"]
+        if normals:
+            normal_flat[cast_idx] = hit["primitive_normals"]
+            uv_cast = hit["primitive_uvs"]
+    valid = np.isfinite(t_hit)
+    prim = np.where(valid, prim, 0)
+    part = np.where(valid, mesh.triangle_part[prim], np.uint8(Part.NONE)).astype(np.uint8)
+    depth = np.where(valid, t_hit, np.float32(0.0)).astype(np.float32).reshape(height, width)
     n = None
     if normals:
-        n = hit["primitive_normals"].numpy()  # flat faces: exact; curved parts refined below
-        curved = np.flatnonzero(valid & mesh.triangle_smooth[prim_safe])
-        if len(curved):
-            # barycentric blend of the vertex normals (uv weigh vertices 1 and 2)
-            uv = hit["primitive_uvs"].numpy()[curved]
-            tri = mesh.triangles[prim_safe[curved]]
-            nD = mesh.normals_D
-            blend = ((1.0 - uv[:, 0] - uv[:, 1])[:, None] * nD[tri[:, 0]] + uv[:, :1] * nD[tri[:, 1]]
-                     + uv[:, 1:] * nD[tri[:, 2]]) @ X_CD[:3, :3].T
-            n[curved] = blend / np.maximum(np.linalg.norm(blend, axis=1, keepdims=True), 1e-9)
-        facing = np.einsum("ij,ij->i", n, dirs) > 0
-        n = np.where(facing[:, None], -n, n)
+        n = normal_flat
+        if len(cast_idx):
+            cast_valid = valid[cast_idx]
+            curved_sel = np.flatnonzero(cast_valid & mesh.triangle_smooth[prim[cast_idx]])
+            if len(curved_sel):
+                # barycentric blend of the vertex normals (uv weigh vertices 1 and 2)
+                curved = cast_idx[curved_sel]
+                uv = uv_cast[curved_sel]
+                tri = mesh.triangles[prim[curved]]
+                nD = mesh.normals_D
+                blend = ((1.0 - uv[:, 0] - uv[:, 1])[:, None] * nD[tri[:, 0]] + uv[:, :1] * nD[tri[:, 1]]
+                         + uv[:, 1:] * nD[tri[:, 2]]) @ X_CD[:3, :3].T
+                n[curved] = blend / np.maximum(np.linalg.norm(blend, axis=1, keepdims=True), 1e-9)
+        facing = (n[:, 0] * dirs[:, 0] + n[:, 1] * dirs[:, 1] + n[:, 2]) > 0
+        n[facing] *= -1.0
         n[~valid] = 0.0
         n = n.reshape(height, width, 3)
     return depth, part.reshape(height, width), n, dirs
@@ -201,7 +280,8 @@ def render_frame(scene: SimScene, X_WC: np.ndarray, config: SimConfig, rng: np.r
     """Render one frame from camera pose X_WC (4, 4) at ``config``'s image size."""
     K = config.K
     depth_true, part, normal_C, dirs = raycast(scene, X_WC, K, config.image_width, config.image_height,
-                                               config.raycast_threads, normals=config.render_color == "full")
+                                               config.raycast_threads, normals=config.render_color == "full",
+                                               coarse_step_px=config.raycast_coarse_step_px)
     depth = apply_depth_noise(depth_true, part, scene, config, float(K[0, 0]), rng)
     color = shade_color(scene, config, depth_true, part, normal_C, dirs, X_WC, rng)
     if config.blurry_frame_prob > 0 and rng.random() < config.blurry_frame_prob:

@@ -230,3 +230,18 @@ def test_sim_command_writes_loadable_files(tmp_path):
     assert [d["stem"] for d in index["doors"]] == ["door_00000", "door_00001"]
     sample = load_sample(tmp_path, "door_00001")
     assert sample.capture.depth.shape == (1, 180, 320)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_adaptive_raycast_equals_a_full_cast(seed):
+    from pipeline.sim.render import raycast
+
+    config = SimConfig(**SMALL, background="clutter" if seed % 2 else "plain")
+    rng = np.random.default_rng(seed)
+    scene = sample_scene(rng, config)
+    X_WC = sample_camera_poses(rng, scene, config, 1)[0]
+    full = raycast(scene, X_WC, config.K, config.image_width, config.image_height, normals=True, coarse_step_px=1)
+    fast = raycast(scene, X_WC, config.K, config.image_width, config.image_height, normals=True, coarse_step_px=4)
+    np.testing.assert_array_equal(fast[1], full[1])  # same part everywhere
+    np.testing.assert_allclose(fast[0], full[0], atol=2e-6)
+    np.testing.assert_allclose(fast[2], full[2], atol=1e-4)
