@@ -1,0 +1,72 @@
+"""Service settings (pydantic-settings): every field can be set by an environment variable ``DOORKIT_<FIELD>``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import AliasChoices, Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+class Settings(BaseSettings):
+    """Configuration of one service instance. Units are in the field names or descriptions."""
+
+    model_config = SettingsConfigDict(env_prefix="DOORKIT_", extra="ignore")
+
+    data_dir: Path = Field(Path("data"), description="blobs (captures, clouds, maps), job logs, the SQLite file")
+    database_url: str | None = Field(
+        None, description="SQLAlchemy URL; default sqlite:///<data_dir>/doorkit.sqlite. PostgreSQL: "
+        "postgresql+psycopg://user:pass@host/db")
+    api_token: str | None = Field(None, description="Bearer token required for every write; unset = open writes")
+    cors_origins: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="origins allowed by CORS (comma-separated in the environment)")
+    max_upload_mb: float = Field(64.0, gt=0, description="largest accepted request body [MB = 2**20 bytes]")
+    base_url: str = Field("http://127.0.0.1:8000", description="this service's own URL (viser write-back, demo robot)")
+    viser_enabled: bool = Field(True, description="start the viser 3D view (app.viz) with the service")
+    viser_host: str = "127.0.0.1"
+    viser_port: int = Field(8081, ge=1, le=65535)
+    doordetect_dir: Path | None = Field(
+        None, validation_alias=AliasChoices("DOORKIT_DOORDETECT_DIR", "DOORKIT_DATA", "doordetect_dir"),
+        description="DoorDetect dataset folder (for training jobs)")
+    web_dir: Path = Field(REPO_ROOT / "web", description="static browser console served at /")
+    default_detector: str = Field("prior", description="handle detector when a request names none: prior | torch")
+    replan_xi_m: float = Field(0.02, ge=0, description="replanning threshold xi on se3_distance [m]")
+    replan_w_m_per_rad: float = Field(0.1, ge=0, description="rotation weight of se3_distance [m/rad]")
+    live_replan: bool = Field(True, description="build a new plan when a live estimate trips the replanning rule")
+    live_cloud_points: int = Field(30_000, ge=0, description="points per live frame sent to event subscribers")
+    display_cloud_points: int = Field(200_000, ge=1, description="points kept in a capture's display cloud")
+    live_state_write_period_s: float = Field(0.5, ge=0, description="least time between robot-state DB writes")
+    job_workers: int = Field(1, ge=1, le=8, description="background jobs run at once")
+    demo: bool = Field(False, description="seed maps/office and stream a simulated robot (doorkit serve --demo)")
+    demo_map_dir: Path = Field(REPO_ROOT / "maps" / "office")
+    demo_rate_hz: float = Field(1.0, gt=0, description="frame rate of the demo's simulated robot [Hz]")
+    demo_seed: int = Field(0, description="seed of the demo's simulated door scene")
+
+    @field_validator("cors_origins", mode="before")
+    @classmethod
+    def _split_origins(cls, value):
+        if isinstance(value, str):
+            return [o.strip() for o in value.split(",") if o.strip()]
+        return value
+
+    @field_validator("default_detector")
+    @classmethod
+    def _known_detector(cls, value: str) -> str:
+        if value not in ("prior", "torch"):
+            raise ValueError("default_detector: must be prior or torch")
+        return value
+
+    @property
+    def resolved_database_url(self) -> str:
+        return self.database_url or f"sqlite:///{(self.data_dir / 'doorkit.sqlite').resolve()}"
+
+    @property
+    def max_upload_bytes(self) -> int:
+        return int(self.max_upload_mb * 2**20)
+
+
+def get_settings() -> Settings:
+    return Settings()

@@ -1,0 +1,280 @@
+"""Pydantic request/response schemas: ``XCreate`` (POST body), ``XUpdate`` (PATCH body), ``XPublic`` (answers).
+
+Poses are 4x4 nested lists (row-major, metres); joint vectors in radians; see docs/conventions.md.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Row4 = Annotated[list[Finite], Field(min_length=4, max_length=4)]
+Matrix4 = Annotated[list[Row4], Field(min_length=4, max_length=4, description="4x4 homogeneous transform, rows")]
+Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+Joints7 = Annotated[list[Finite], Field(min_length=7, max_length=7, description="arm joints a [rad]")]
+Point2 = Annotated[list[Finite], Field(min_length=2, max_length=2)]
+Name = Annotated[str, Field(min_length=1, max_length=200)]
+Scalar = str | int | float | bool
+
+IDENTITY4 = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ErrorPublic(BaseModel):
+    detail: str = Field(description="why the request failed")
+    field: str | None = Field(None, description="the offending field, where one is to blame")
+
+
+# ---------------------------------------------------------------- maps
+class Wall(Strict):
+    name: Name
+    points: Annotated[list[Point2], Field(min_length=2, max_length=10_000, description="polyline in W [m]")]
+    thickness: Finite = Field(0.1, gt=0, le=10, description="[m]")
+    closed: bool = False
+    filled: bool = Field(False, description="closed only: the polygon's interior is occupied too")
+
+
+class MapUpdate(Strict):
+    name: Name | None = None
+    walls: Annotated[list[Wall], Field(max_length=10_000)] | None = None
+    version: int | None = Field(None, description="expected current version (or send If-Match)")
+
+
+class MapPublic(BaseModel):
+    id: int
+    name: str
+    resolution_m: float
+    origin_xyyaw: list[float]
+    occupied_thresh: float
+    free_thresh: float
+    negate: bool
+    mode: str
+    width_px: int
+    height_px: int
+    image_format: str
+    walls: list[Wall]
+    version: int
+    created_at: datetime
+    updated_at: datetime
+
+
+# ---------------------------------------------------------------- doors
+class HandleModel(Strict):
+    face: Literal["+y", "-y"]
+    type: Literal["lever", "knob", "pull_bar", "push_bar"]
+    X_DH: Matrix4
+    length: Finite | None = Field(None, description="grip length [m]")
+    radius: Finite | None = Field(None, description="grip/knob radius [m]")
+    standoff: Finite | None = Field(None, description="door surface to grip axis [m]")
+
+
+class DoorSpecModel(Strict):
+    """The contract's door spec (docs/conventions.md)."""
+
+    name: Name
+    width: Finite = Field(description="[m]")
+    height: Finite = Field(description="[m]")
+    thickness: Finite = Field(description="[m]")
+    swing: Literal["cw", "ccw"]
+    X_WD: Matrix4
+    handles: Annotated[list[HandleModel], Field(max_length=2)] = Field(default_factory=list)
+
+
+class DoorCreate(Strict):
+    map_id: int | None = None
+    spec: DoorSpecModel
+
+
+class DoorUpdate(Strict):
+    map_id: int | None = None
+    spec: DoorSpecModel | None = None
+    version: int | None = Field(None, description="expected current version (or send If-Match)")
+
+
+class DoorPublic(BaseModel):
+    id: int
+    map_id: int | None
+    name: str
+    version: int
+    spec: dict[str, Any]
+    X_WH: dict[str, list[list[float]]] = Field(description="a-priori grasp frame per face, X_WD @ X_DH")
+    created_at: datetime
+    updated_at: datetime
+
+
+# ---------------------------------------------------------------- robots
+class CameraMount(Strict):
+    parent_frame: Name = Field("camera_link", description="robot frame the camera is fixed to")
+    X_PC: Matrix4 = Field(default_factory=lambda: [r[:] for r in IDENTITY4],
+                          description="camera optical frame C in the parent frame")
+
+
+class RobotCreate(Strict):
+    name: Name
+    urdf: Annotated[str, Field(min_length=1, max_length=500)] = Field(
+        "default", description="'default' (pipeline.robot.model.load_default_robot) or a URDF path on the server")
+    camera_mount: CameraMount = Field(default_factory=CameraMount)
+    map_id: int | None = None
+    target_door_id: int | None = Field(None, description="door the live stream tracks")
+    M: Matrix4 | None = Field(None, description="last known base pose X_WM")
+    a: Joints7 | None = None
+
+
+class RobotUpdate(Strict):
+    name: Name | None = None
+    urdf: Annotated[str, Field(min_length=1, max_length=500)] | None = None
+    camera_mount: CameraMount | None = None
+    map_id: int | None = None
+    target_door_id: int | None = None
+    M: Matrix4 | None = None
+    a: Joints7 | None = None
+    version: int | None = Field(None, description="expected current version (or send If-Match)")
+
+
+class RobotPublic(BaseModel):
+    id: int
+    name: str
+    urdf: str
+    camera_mount: dict[str, Any]
+    map_id: int | None
+    target_door_id: int | None
+    M: list[list[float]] | None
+    a: list[float] | None
+    state: dict[str, Any] = Field(description="live state: connected, fps, frames, replans, last_estimate, ...")
+    version: int
+    created_at: datetime
+    updated_at: datetime
+
+
+# ---------------------------------------------------------------- captures
+class CapturePublic(BaseModel):
+    id: int
+    name: str
+    source: str = Field(description="npz | png | rosbag | live")
+    robot_id: int | None
+    map_id: int | None
+    sha256: str
+    size_bytes: int
+    n_frames: int
+    width: int
+    height: int
+    depth_scale: float
+    K: list[list[float]]
+    has_pose: bool
+    cloud_points: int
+    created_at: datetime
+
+
+class BagTopic(BaseModel):
+    topic: str
+    msgtype: str
+    count: int
+
+
+class BagTopicsPublic(BaseModel):
+    topics: list[BagTopic]
+    suggested: dict[str, str | None] = Field(description="color_topic, depth_topic, info_topic guesses")
+
+
+# ---------------------------------------------------------------- detections
+class DetectRequest(Strict):
+    capture_id: int
+    frame_index: int | None = Field(None, ge=0, description="use one frame; default: all frames of the capture")
+    method: Literal["refined", "paper"] | None = None
+    detector: Literal["prior", "torch"] | None = None
+    config: dict[str, Scalar] = Field(default_factory=dict, description="DetectConfig fields to override")
+
+
+class DetectionPublic(BaseModel):
+    id: int
+    door_id: int
+    capture_id: int | None
+    door_version: int
+    face: str | None
+    found: bool
+    reason: str
+    estimate: dict[str, Any] = Field(description="the contract's estimate JSON")
+    config: dict[str, Any]
+    prior_X_WH: list[list[float]] | None
+    distance_m: float | None = Field(description="|p_WH(estimate) - p_WH(prior)| [m]")
+    angle_rad: float | None = Field(description="rotation angle between estimated and prior X_WH [rad]")
+    se3_distance_m: float | None
+    applied_at: datetime | None
+    applied_door_version: int | None
+    created_at: datetime
+
+
+class ApplyRequest(Strict):
+    target: Literal["handle", "door", "both"] = Field(
+        "handle", description="handle: X_DH := X_WD^-1 X_WH(estimate); door: move X_WD (yaw + floor-plane "
+        "translation) so the prior handle meets the estimate; both: door, then X_DH absorbs the rest")
+    version: int | None = Field(None, description="the door's current version (or send If-Match)")
+
+
+# ---------------------------------------------------------------- plans
+class PlanCreate(Strict):
+    face: Literal["+y", "-y"] | None = None
+    robot_id: int | None = None
+    base_start_xytheta: Vec3 | None = Field(None, description="base start (x [m], y [m], theta [rad]) in W; "
+                                            "default: the robot's last known M")
+    q_start: Joints7 | None = None
+    config: dict[str, Scalar] = Field(default_factory=dict, description="PlanConfig fields to override")
+
+
+class PlanSummary(BaseModel):
+    id: int
+    door_id: int
+    door_version: int
+    robot_id: int | None
+    face: str | None
+    status: str = Field(description="ok | refused")
+    reason: str
+    colliding_part: str | None
+    n_waypoints: int
+    duration_s: float
+    trigger: str = Field(description="request | replan")
+    request: dict[str, Any]
+    created_at: datetime
+
+
+class PlanPublic(PlanSummary):
+    result: dict[str, Any] = Field(description="PlanResult.to_json()")
+
+
+# ---------------------------------------------------------------- jobs
+JobKind = Literal["eval", "bench", "bench-plan", "train-detector", "eval-detector", "verify-blobs"]
+
+
+class JobCreate(Strict):
+    kind: JobKind
+    params: dict[str, Scalar] = Field(default_factory=dict,
+                                      description="command options, e.g. {'n': 100, 'seed': 0} -> --n 100 --seed 0")
+
+
+class JobPublic(BaseModel):
+    id: int
+    kind: str
+    params: dict[str, Any]
+    status: str = Field(description="queued | running | succeeded | failed | cancelled")
+    progress: float = Field(description="[0, 1]")
+    message: str
+    result: dict[str, Any] | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+
+
+class HealthPublic(BaseModel):
+    status: str
+    version: str
+    database: str
+    auth_required: bool
+    max_upload_mb: float
+    viser: dict[str, Any]
+    pipeline: dict[str, bool] = Field(description="which pipeline stages this build has")

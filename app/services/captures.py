@@ -1,0 +1,341 @@
+"""Capture ingestion (contract .npz, PNG colour + 16-bit PNG depth + intrinsics JSON, ROS bags) and the
+derived views the console shows (frame images, display point cloud)."""
+
+from __future__ import annotations
+
+import io
+import json
+import tempfile
+import threading
+import zipfile
+from collections import OrderedDict
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from pipeline.geometry.camera import deproject_depth
+from pipeline.geometry.se3 import transform_points
+from pipeline.io.capture import Capture, capture_from_arrays, capture_to_bytes, load_capture
+
+__all__ = ["capture_from_pngs", "parse_intrinsics", "display_cloud", "cloud_to_bytes", "color_png", "depth_png",
+           "CaptureCache", "bag_topics", "capture_from_bag"]
+
+
+# ---------------------------------------------------------------- PNG + intrinsics
+def parse_intrinsics(data) -> dict:
+    """``{"K": 3x3}`` or ``{"fx", "fy", "cx"|"ppx", "cy"|"ppy"}``, optional ``depth_scale``, ``X_WC``,
+    ``width``/``height`` (checked against the images). Returns {"K", "depth_scale", "X_WC"?}."""
+    if not isinstance(data, dict):
+        raise ValueError("intrinsics: expected a JSON object")
+    if "K" in data:
+        K = data["K"]
+    else:
+        try:
+            fx, fy = data["fx"], data["fy"]
+            cx = data["cx"] if "cx" in data else data["ppx"]
+            cy = data["cy"] if "cy" in data else data["ppy"]
+        except KeyError as exc:
+            raise ValueError(f"intrinsics.{exc.args[0]}: missing (give K, or fx, fy, cx, cy)") from None
+        K = [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]
+    try:
+        K = np.asarray(K, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError("intrinsics.K: not numeric") from None
+    out = {"K": K, "depth_scale": data.get("depth_scale", 0.001)}
+    for key in ("width", "height"):
+        if key in data:
+            out[key] = data[key]
+    if "X_WC" in data:
+        out["X_WC"] = data["X_WC"]
+    return out
+
+
+def _decode(data: bytes, field: str, flags: int) -> np.ndarray:
+    if not data:
+        raise ValueError(f"{field}: empty file")
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+    if img is None:
+        raise ValueError(f"{field}: not a decodable image")
+    return img
+
+
+def capture_from_pngs(color_bytes: bytes, depth_bytes: bytes, intrinsics: dict) -> Capture:
+    """One frame from an 8-bit colour PNG/JPEG and a 16-bit depth PNG registered to it."""
+    bgr = _decode(color_bytes, "color", cv2.IMREAD_COLOR)
+    if bgr.dtype != np.uint8:
+        raise ValueError(f"color: expected 8-bit channels, got {bgr.dtype}")
+    depth = _decode(depth_bytes, "depth", cv2.IMREAD_UNCHANGED)
+    if depth.ndim != 2 or depth.dtype != np.uint16:
+        raise ValueError(f"depth: expected a single-channel 16-bit PNG, got {depth.dtype} with shape {depth.shape}")
+    H, W = depth.shape
+    for key, value in (("width", W), ("height", H)):
+        if key in intrinsics and intrinsics[key] != value:
+            raise ValueError(f"intrinsics.{key}: {intrinsics[key]} does not match the images ({value})")
+    arrays = {"color": cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), "depth": depth, "K": intrinsics["K"],
+              "depth_scale": np.asarray(intrinsics["depth_scale"], dtype=float)}
+    if "X_WC" in intrinsics:
+        arrays["X_WC"] = intrinsics["X_WC"]
+    try:
+        return capture_from_arrays(arrays)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(str(exc) if ":" in str(exc) else f"intrinsics: {exc}") from None
+
+
+# ---------------------------------------------------------------- ROS bags
+_IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
+
+
+class _Bag:
+    """Opens an uploaded recording: rosbag1 .bag, rosbag2 .db3/.mcap file, or a zipped rosbag2 folder."""
+
+    def __init__(self, data: bytes, filename: str):
+        self.data, self.filename = data, filename or "recording"
+
+    def __enter__(self):
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+
+        self._tmp = tempfile.TemporaryDirectory(prefix="doorkit-bag-")
+        root = Path(self._tmp.name)
+        if self.data[:4] == b"PK\x03\x04":
+            with zipfile.ZipFile(io.BytesIO(self.data)) as zf:
+                for member in zf.infolist():
+                    target = (root / "bag" / member.filename).resolve()
+                    if not str(target).startswith(str(root.resolve())):
+                        raise ValueError("file: zip member escapes the archive")
+                zf.extractall(root / "bag")
+            metas = list((root / "bag").rglob("metadata.yaml"))
+            if not metas:
+                raise ValueError("file: the zip holds no rosbag2 folder (no metadata.yaml)")
+            path = metas[0].parent
+        else:
+            if self.data[:13] == b"#ROSBAG V2.0\n":
+                suffix = ".bag"
+            elif self.data[:8] == b"\x89MCAP0\r\n":
+                suffix = ".mcap"
+            elif self.data[:16] == b"SQLite format 3\x00":
+                suffix = ".db3"
+            else:
+                raise ValueError("file: not a rosbag1 (.bag), rosbag2 (.db3/.mcap or zipped folder) or MCAP file")
+            path = root / f"recording{suffix}"
+            path.write_bytes(self.data)
+        try:
+            self.reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+            self.reader.open()
+        except Exception as exc:  # rosbags raises its own error types for corrupt files
+            self._tmp.cleanup()
+            raise ValueError(f"file: cannot read the recording ({exc})") from None
+        return self.reader
+
+    def __exit__(self, *exc):
+        try:
+            self.reader.close()
+        finally:
+            self._tmp.cleanup()
+
+
+def bag_topics(data: bytes, filename: str) -> dict:
+    with _Bag(data, filename) as reader:
+        topics = [{"topic": c.topic, "msgtype": c.msgtype, "count": int(c.msgcount)} for c in reader.connections]
+    images = [t["topic"] for t in topics if t["msgtype"] in _IMAGE_TYPES]
+    depth_guess = next((t for t in images if "depth" in t.lower()), None)
+    color_guess = next((t for t in images if t != depth_guess and ("color" in t.lower() or "rgb" in t.lower())),
+                       next((t for t in images if t != depth_guess), None))
+    info_guess = next((t["topic"] for t in topics if t["msgtype"] == _INFO_TYPE
+                       and (color_guess is None or t["topic"].rsplit("/", 1)[0] == color_guess.rsplit("/", 1)[0])),
+                      next((t["topic"] for t in topics if t["msgtype"] == _INFO_TYPE), None))
+    return {"topics": topics, "suggested": {"color_topic": color_guess, "depth_topic": depth_guess,
+                                            "info_topic": info_guess}}
+
+
+def _stamp_ns(msg, fallback: int) -> int:
+    header = getattr(msg, "header", None)
+    stamp = getattr(header, "stamp", None)
+    if stamp is None:
+        return fallback
+    sec = getattr(stamp, "sec", None)
+    if sec is None:  # rosbag1 Time
+        sec, nsec = getattr(stamp, "secs", 0), getattr(stamp, "nsecs", 0)
+    else:
+        nsec = stamp.nanosec
+    total = int(sec) * 1_000_000_000 + int(nsec)
+    return total if total > 0 else fallback
+
+
+def _image_array(msg, msgtype: str, field: str) -> np.ndarray:
+    if msgtype.endswith("CompressedImage"):
+        return _decode(bytes(msg.data), field, cv2.IMREAD_UNCHANGED)
+    enc = msg.encoding.lower()
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    raw = np.asarray(msg.data, dtype=np.uint8)
+    dtypes = {"rgb8": (np.uint8, 3), "bgr8": (np.uint8, 3), "rgba8": (np.uint8, 4), "bgra8": (np.uint8, 4),
+              "mono8": (np.uint8, 1), "8uc3": (np.uint8, 3), "16uc1": (np.uint16, 1), "mono16": (np.uint16, 1),
+              "32fc1": (np.float32, 1)}
+    if enc not in dtypes:
+        raise ValueError(f"{field}: unsupported image encoding {msg.encoding!r}")
+    dtype, channels = dtypes[enc]
+    itemsize = np.dtype(dtype).itemsize
+    if raw.size < h * step or step < w * channels * itemsize:
+        raise ValueError(f"{field}: image data shorter than height x step")
+    rows = raw[: h * step].reshape(h, step)[:, : w * channels * itemsize]
+    arr = rows.copy().view(np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")).astype(dtype)
+    arr = arr.reshape(h, w, channels) if channels > 1 else arr.reshape(h, w)
+    if enc.startswith("bgr"):
+        arr = arr[..., [2, 1, 0]]
+    elif enc.startswith("rgba"):
+        arr = arr[..., :3]
+    elif enc == "mono8":
+        arr = np.repeat(arr[..., None], 3, axis=2)
+    return arr
+
+
+def _color_rgb(msg, msgtype: str) -> np.ndarray:
+    arr = _image_array(msg, msgtype, "color_topic")
+    if msgtype.endswith("CompressedImage"):  # cv2 decodes to BGR
+        arr = cv2.cvtColor(arr, cv2.COLOR_BGR2RGB) if arr.ndim == 3 else np.repeat(arr[..., None], 3, axis=2)
+    if arr.dtype != np.uint8 or arr.ndim != 3:
+        raise ValueError("color_topic: expected an 8-bit colour image")
+    return arr
+
+
+def _depth_units(msg, msgtype: str, depth_scale: float) -> np.ndarray:
+    arr = _image_array(msg, msgtype, "depth_topic")
+    if arr.dtype == np.float32:  # 32FC1 is metres (REP-118); NaN = no data
+        metres = np.nan_to_num(arr, nan=0.0, posinf=0.0, neginf=0.0)
+        return np.clip(np.round(metres / depth_scale), 0, 65535).astype(np.uint16)
+    if arr.dtype != np.uint16 or arr.ndim != 2:
+        raise ValueError("depth_topic: expected a 16UC1 or 32FC1 depth image")
+    return arr
+
+
+def capture_from_bag(data: bytes, filename: str, *, color_topic: str, depth_topic: str, info_topic: str,
+                     max_frames: int = 30, stride: int = 1, max_skew_s: float = 0.05,
+                     depth_scale: float = 0.001) -> Capture:
+    """Pair colour and depth messages by stamp (|dt| <= max_skew_s), K from the first CameraInfo."""
+    if max_frames < 1 or stride < 1:
+        raise ValueError("max_frames: and stride must be >= 1")
+    with _Bag(data, filename) as reader:
+        by_topic = {c.topic: c for c in reader.connections}
+        for field, topic, types in (("color_topic", color_topic, _IMAGE_TYPES), ("depth_topic", depth_topic, _IMAGE_TYPES),
+                                    ("info_topic", info_topic, (_INFO_TYPE,))):
+            if topic not in by_topic:
+                raise ValueError(f"{field}: topic {topic!r} is not in the recording (have {sorted(by_topic)})")
+            if by_topic[topic].msgtype not in types:
+                raise ValueError(f"{field}: topic {topic!r} carries {by_topic[topic].msgtype}, expected one of {types}")
+        K = None
+        colors: list[tuple[int, np.ndarray]] = []
+        depths: list[tuple[int, np.ndarray]] = []
+        n_color = 0
+        conns = [by_topic[color_topic], by_topic[depth_topic], by_topic[info_topic]]
+        for connection, t_ns, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, connection.msgtype)
+            if connection.topic == info_topic and K is None:
+                k = getattr(msg, "k", None)
+                k = getattr(msg, "K", None) if k is None else k
+                K = np.asarray(k, dtype=float).reshape(3, 3)
+            elif connection.topic == color_topic:
+                if n_color % stride == 0 and len(colors) < max_frames * 4:
+                    colors.append((_stamp_ns(msg, t_ns), _color_rgb(msg, connection.msgtype)))
+                n_color += 1
+            elif connection.topic == depth_topic and len(depths) < max_frames * stride * 8:
+                depths.append((_stamp_ns(msg, t_ns), _depth_units(msg, connection.msgtype, depth_scale)))
+    if K is None:
+        raise ValueError(f"info_topic: no CameraInfo message on {info_topic!r}")
+    if not colors or not depths:
+        raise ValueError("color_topic: no colour/depth messages to pair")
+    depth_t = np.array([t for t, _ in depths], dtype=np.int64)
+    frames_c, frames_d, stamps = [], [], []
+    for t, rgb in colors:
+        j = int(np.argmin(np.abs(depth_t - t)))
+        if abs(int(depth_t[j]) - t) <= max_skew_s * 1e9 and depths[j][1].shape == rgb.shape[:2]:
+            frames_c.append(rgb)
+            frames_d.append(depths[j][1])
+            stamps.append(t * 1e-9)
+        if len(frames_c) >= max_frames:
+            break
+    if not frames_c:
+        raise ValueError(f"depth_topic: no depth image within {max_skew_s} s and of the colour image's size")
+    return capture_from_arrays({"color": np.stack(frames_c), "depth": np.stack(frames_d), "K": K,
+                                "depth_scale": depth_scale, "timestamp": np.asarray(stamps)})
+
+
+# ---------------------------------------------------------------- derived views
+def display_cloud(capture: Capture, frame_index: int, max_points: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """points_W (N, 3) float32 and colours (N, 3) uint8 of one frame, N <= max_points.
+
+    Rows/columns are strided first (cheap), then a seeded random subset trims the rest.
+    """
+    H, W = capture.height, capture.width
+    n_valid = int(np.count_nonzero(capture.depth[frame_index]))
+    stride = max(1, int(np.floor(np.sqrt(n_valid / max(max_points, 1)))))
+    points_C, flat = deproject_depth(capture.depth_m(frame_index), capture.intrinsics, stride=stride)
+    if len(points_C) > max_points:
+        keep = np.sort(np.random.default_rng(seed).choice(len(points_C), max_points, replace=False))
+        points_C, flat = points_C[keep], flat[keep]
+    points_W = transform_points(capture.camera_pose(frame_index), points_C)
+    colors = capture.color[frame_index].reshape(H * W, 3)[flat]
+    return points_W.astype(np.float32), colors.astype(np.uint8)
+
+
+def cloud_to_bytes(points_W: np.ndarray, colors: np.ndarray, frame_index: int) -> bytes:
+    buf = io.BytesIO()
+    np.savez(buf, points_W=points_W, colors=colors, frame_index=np.int64(frame_index))
+    return buf.getvalue()
+
+
+def cloud_from_bytes(data: bytes) -> tuple[np.ndarray, np.ndarray]:
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        return z["points_W"], z["colors"]
+
+
+def color_png(capture: Capture, i: int) -> bytes:
+    ok, png = cv2.imencode(".png", cv2.cvtColor(capture.color[i], cv2.COLOR_RGB2BGR))
+    return png.tobytes()
+
+
+def depth_png(capture: Capture, i: int, min_m: float | None, max_m: float | None, raw: bool) -> bytes:
+    """Depth as a turbo colour map (near blue, far red; no data black) over [min_m, max_m] (default: the
+    1st-99th percentile), or the raw 16-bit PNG."""
+    depth = capture.depth[i]
+    if raw:
+        return cv2.imencode(".png", depth)[1].tobytes()
+    metres = depth.astype(np.float32) * capture.depth_scale
+    valid = depth > 0
+    lo = float(np.percentile(metres[valid], 1)) if min_m is None else float(min_m)
+    hi = float(np.percentile(metres[valid], 99)) if max_m is None else float(max_m)
+    hi = max(hi, lo + 1e-3)
+    scaled = np.clip((metres - lo) / (hi - lo), 0.0, 1.0)
+    bgr = cv2.applyColorMap((scaled * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
+    bgr[~valid] = 0
+    return cv2.imencode(".png", bgr)[1].tobytes()
+
+
+class CaptureCache:
+    """Decoded captures by sha256, least recently used dropped first (detect reads the same capture often)."""
+
+    def __init__(self, blobs, max_items: int = 6):
+        self.blobs, self.max_items = blobs, max_items
+        self._items: OrderedDict[str, Capture] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, sha256: str) -> Capture:
+        with self._lock:
+            if sha256 in self._items:
+                self._items.move_to_end(sha256)
+                return self._items[sha256]
+        capture = load_capture(self.blobs.read(sha256, "npz"))
+        with self._lock:
+            self._items[sha256] = capture
+            while len(self._items) > self.max_items:
+                self._items.popitem(last=False)
+        return capture
+
+
+def normalised_bundle(capture: Capture) -> bytes:
+    return capture_to_bytes(capture, compressed=True)
+
+
+def dumps_json(obj) -> str:
+    return json.dumps(obj, separators=(",", ":"))

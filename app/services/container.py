@@ -1,0 +1,67 @@
+"""The service objects one app instance owns (created in the lifespan, reached via ``app.state.services``)."""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections import OrderedDict
+
+from app.db.models import MapRow
+from app.services.captures import CaptureCache
+from app.services.jobs import JobRunner
+from app.services.live import LiveHub, ViewerHub
+from app.services.pipeline_bridge import Unavailable
+
+log = logging.getLogger(__name__)
+
+
+class Services:
+    def __init__(self, settings, engine, session_factory, blobs):
+        self.settings, self.engine, self.session_factory, self.blobs = settings, engine, session_factory, blobs
+        self.captures = CaptureCache(blobs)
+        self.jobs = JobRunner(session_factory, blobs, settings.data_dir, settings.job_workers)
+        self.live = LiveHub(settings, session_factory, self)
+        self.viewers = ViewerHub()
+        self.viser_scene = None
+        self.demo_robot = None
+        self._maps: OrderedDict[tuple[int, int], object] = OrderedDict()
+        self._maps_lock = threading.Lock()
+
+    def occupancy_for(self, session, map_id: int | None):
+        """The door's OccupancyMap for the planner, or None (no map, or pipeline.io.ros_map missing)."""
+        if map_id is None:
+            return None
+        row = session.get(MapRow, map_id)
+        if row is None:
+            return None
+        key = (row.id, row.version)
+        with self._maps_lock:
+            if key in self._maps:
+                return self._maps[key]
+        from app.services.maps import map_from_blob
+
+        meta = {"resolution_m": row.resolution_m, "origin_xyyaw": row.origin_xyyaw,
+                "occupied_thresh": row.occupied_thresh, "free_thresh": row.free_thresh, "negate": row.negate,
+                "mode": row.mode}
+        try:
+            occupancy = map_from_blob(self.blobs.read(row.image_sha256, row.image_format), row.image_format, meta)
+        except (Unavailable, ValueError, FileNotFoundError) as exc:
+            log.warning("map %s unavailable to the planner: %s", map_id, exc)
+            return None
+        with self._maps_lock:
+            self._maps[key] = occupancy
+            while len(self._maps) > 4:
+                self._maps.popitem(last=False)
+        return occupancy
+
+    def close(self) -> None:
+        if self.demo_robot is not None:
+            self.demo_robot.stop()
+        if self.viser_scene is not None:
+            try:
+                self.viser_scene.stop()
+            except Exception:  # noqa: BLE001  the viewer going down must not block shutdown
+                log.exception("viser scene did not stop cleanly")
+        self.viewers.close()
+        self.live.shutdown()
+        self.jobs.shutdown()

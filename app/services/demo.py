@@ -1,0 +1,121 @@
+"""``doorkit serve --demo``: seed an empty database with maps/office (map, walls, doors) and a robot,
+then stream a simulated robot into the running server so the console is live with no further step."""
+
+from __future__ import annotations
+
+import json
+import logging
+import re
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+from sqlalchemy import func, select
+
+from app.db.models import DoorRow, MapRow, RobotRow
+from app.services import maps as map_io
+from app.services.doors import canonical_spec
+from app.services.storage import blob_transaction
+
+log = logging.getLogger(__name__)
+
+
+def seed_demo(session_factory, blobs, map_dir: Path) -> dict:
+    """Import the sample map once (an empty database only); returns the ids the demo robot uses."""
+    map_dir = Path(map_dir)
+    with session_factory() as s:
+        if s.scalar(select(func.count()).select_from(MapRow)):
+            robot = s.scalars(select(RobotRow).order_by(RobotRow.id)).first()
+            door_id = robot.target_door_id if robot else s.scalar(select(func.min(DoorRow.id)))
+            return {"seeded": False, "robot_id": robot.id if robot else None, "door_id": door_id}
+        yaml_path = next(iter(sorted(map_dir.glob("*.yaml"))), None)
+        if yaml_path is None:
+            raise ValueError(f"demo_map_dir: no map YAML in {map_dir}")
+        yaml_text = yaml_path.read_text()
+        image_name = re.search(r"^\s*image\s*:\s*['\"]?([^'\"\n#]+?)['\"]?\s*$", yaml_text, re.MULTILINE).group(1)
+        image_bytes = (yaml_path.parent / image_name.strip()).read_bytes()
+        occupancy_map, fmt = map_io.load_uploaded_map(yaml_text.encode(), image_bytes)
+        walls = []
+        if (map_dir / "walls.json").exists():
+            walls = map_io.parse_walls(json.loads((map_dir / "walls.json").read_text()))
+        H, W = occupancy_map.occupancy.shape
+        with blob_transaction(blobs, session_factory) as writes:
+            ref = writes.put(image_bytes, fmt)
+            map_row = MapRow(name=yaml_path.stem, resolution_m=float(occupancy_map.resolution_m),
+                             origin_xyyaw=[float(v) for v in occupancy_map.origin_xyyaw],
+                             occupied_thresh=float(occupancy_map.occupied_thresh),
+                             free_thresh=float(occupancy_map.free_thresh), negate=bool(occupancy_map.negate),
+                             mode=str(occupancy_map.mode), width_px=int(W), height_px=int(H), image_format=fmt,
+                             image_sha256=ref.sha256, walls=walls)
+            s.add(map_row)
+            s.flush()
+            doors = []
+            for path in sorted((map_dir / "doors").glob("*.json")):
+                spec = canonical_spec(json.loads(path.read_text()))
+                doors.append(DoorRow(map_id=map_row.id, name=spec["name"], spec=spec))
+            s.add_all(doors)
+            s.flush()
+            target = doors[0] if doors else None
+            M = _base_facing(target.spec) if target else None
+            robot = RobotRow(name="demo-robot", urdf="default", map_id=map_row.id,
+                             target_door_id=target.id if target else None, M=M, a=None,
+                             camera_mount={"parent_frame": "camera_color_optical_frame",
+                                           "X_PC": np.eye(4).tolist()},
+                             state={"connected": False, "frames": 0, "replans": 0, "fps": 0.0})
+            s.add(robot)
+            s.commit()
+        log.info("demo: imported %s with %d doors, robot %s", yaml_path.name, len(doors), robot.id)
+        return {"seeded": True, "robot_id": robot.id, "door_id": target.id if target else None}
+
+
+def _base_facing(spec: dict, distance_m: float = 1.2) -> list:
+    """A base pose X_WM 1.2 m in front of the first handle, facing it."""
+    X_WD = np.asarray(spec["X_WD"], dtype=float)
+    handle = spec["handles"][0] if spec.get("handles") else None
+    sign = 1.0 if handle is None or handle["face"] == "+y" else -1.0
+    p = X_WD @ (np.asarray(handle["X_DH"], dtype=float)[:, 3] if handle else np.array([0.45, 0, 1, 1.0]))
+    n = X_WD[:3, :3] @ np.array([0.0, sign, 0.0])
+    base = p[:3] + distance_m * n
+    yaw = float(np.arctan2(-n[1], -n[0]))
+    c, si = np.cos(yaw), np.sin(yaw)
+    return [[c, -si, 0.0, float(base[0])], [si, c, 0.0, float(base[1])], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+
+
+class DemoRobot:
+    """The simulated robot client, in a thread, connected to this server once it answers."""
+
+    def __init__(self, base_url: str, robot_id: int, door_id: int | None, rate_hz: float, seed: int,
+                 token: str | None):
+        self.base_url, self.robot_id, self.door_id = base_url, robot_id, door_id
+        self.rate_hz, self.seed, self.token = rate_hz, seed, token
+        self.stop_event = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="doorkit-demo-robot", daemon=True)
+
+    def start(self) -> "DemoRobot":
+        self.thread.start()
+        return self
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+    def _run(self) -> None:
+        from app.robot_client import SimFrameSource, stream_frames
+
+        deadline = time.monotonic() + 60
+        while not self.stop_event.is_set() and time.monotonic() < deadline:
+            try:
+                if httpx.get(f"{self.base_url}/api/health", timeout=2).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.5)
+        while not self.stop_event.is_set():
+            try:
+                source = SimFrameSource(seed=self.seed)
+                stream_frames(self.base_url, self.robot_id, source, rate_hz=self.rate_hz, token=self.token,
+                              door_id=self.door_id, adopt_door=self.door_id is not None, stop_event=self.stop_event)
+            except Exception as exc:  # keep the demo alive across server hiccups; say why
+                log.warning("demo robot: %s; retrying in 3 s", exc)
+                self.stop_event.wait(3.0)

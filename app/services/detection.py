@@ -1,0 +1,106 @@
+"""Detection around pipeline.perception.detect.detect_handle: run it, compare with the door's prior,
+and (only when asked) write the refined pose back into the door spec."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from app.services.pipeline_bridge import load_detector, require
+from pipeline.geometry.se3 import invert, make_transform, rot_z, rotation_angle, se3_distance
+from pipeline.io.capture import Capture
+from pipeline.io.door_spec import DoorSpec, door_spec_to_dict, parse_door_spec
+from pipeline.perception.estimate import HandleEstimate
+
+
+def make_config(method: str | None, overrides: dict):
+    """DetectConfig with the given field overrides; ValueError names an unknown or mistyped field."""
+    DetectConfig = require("pipeline.perception.detect", "DetectConfig")
+    base = DetectConfig()
+    fields = {f.name: f for f in dataclasses.fields(base)}
+    values = {}
+    for name, value in overrides.items():
+        if name not in fields or dataclasses.is_dataclass(getattr(base, name)):
+            raise ValueError(f"config.{name}: not a settable DetectConfig field")
+        current = getattr(base, name)
+        if isinstance(current, bool):
+            if not isinstance(value, bool):
+                raise ValueError(f"config.{name}: expected true or false")
+        elif isinstance(current, (int, float)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+                raise ValueError(f"config.{name}: expected a finite number")
+            if isinstance(current, int) and not float(value).is_integer():
+                raise ValueError(f"config.{name}: expected an integer")
+            value = type(current)(value)
+        elif isinstance(current, str) and not isinstance(value, str):
+            raise ValueError(f"config.{name}: expected a string")
+        values[name] = value
+    if method is not None:
+        values["method"] = method
+    try:
+        return dataclasses.replace(base, **values)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"config: {exc}") from None
+
+
+def run_detect(capture: Capture, door: DoorSpec | None, *, detector_name: str, config) -> HandleEstimate:
+    detect_handle = require("pipeline.perception.detect", "detect_handle")
+    return detect_handle(capture, door, load_detector(detector_name), config)
+
+
+def seen_face(door: DoorSpec, estimate: HandleEstimate) -> str | None:
+    """The door face whose outward normal points toward the camera (the estimate's n_W)."""
+    if not door.handles:
+        return None
+    if estimate.n_W is None:
+        return door.handles[0].face
+    R_WD = np.asarray(door.X_WD)[:3, :3]
+    scores = {h.face: float((R_WD @ h.normal_D) @ np.asarray(estimate.n_W)) for h in door.handles}
+    return max(scores, key=scores.get)
+
+
+def compare_to_prior(door: DoorSpec, estimate: HandleEstimate, w_m_per_rad: float) -> dict:
+    """Face, prior X_WH and the estimate's offset from it (distance [m], angle [rad], se3_distance [m])."""
+    face = seen_face(door, estimate)
+    out = {"face": face, "prior_X_WH": None, "distance_m": None, "angle_rad": None, "se3_distance_m": None}
+    handle = door.handle_on(face) if face else None
+    if handle is None:
+        return out
+    X_WH_prior = np.asarray(door.X_WD) @ np.asarray(handle.X_DH)
+    out["prior_X_WH"] = X_WH_prior.tolist()
+    if estimate.found and estimate.X_WH is not None:
+        X_WH = np.asarray(estimate.X_WH)
+        out["distance_m"] = float(np.linalg.norm(X_WH[:3, 3] - X_WH_prior[:3, 3]))
+        out["angle_rad"] = float(rotation_angle(X_WH_prior[:3, :3].T @ X_WH[:3, :3]))
+        out["se3_distance_m"] = float(se3_distance(X_WH_prior, X_WH, w_m_per_rad))
+    return out
+
+
+def applied_spec(spec: dict, face: str, X_WH_est: np.ndarray, target: str) -> dict:
+    """The door spec after writing the estimate in; ValueError if the result is not a valid spec.
+
+    handle: X_DH := X_WD^-1 X_WH.  door: X_WD turns about +z and shifts in the floor plane so that the
+    face normal matches the estimate's (horizontal part) and the prior grasp point lands on the
+    estimated one in x, y (the door stays upright and on the floor).  both: door, then handle.
+    """
+    door = parse_door_spec(spec)
+    handle = door.handle_on(face)
+    if handle is None:
+        raise ValueError(f"face: door {door.name!r} has no handle on face {face}")
+    X_WD = np.asarray(door.X_WD, dtype=float)
+    X_DH = np.asarray(handle.X_DH, dtype=float)
+    if target in ("door", "both"):
+        n_prior = X_WD[:3, :3] @ handle.normal_D
+        n_est = X_WH_est[:3, :3] @ np.array([0.0, 0.0, 1.0])
+        yaw = np.arctan2(n_prior[0] * n_est[1] - n_prior[1] * n_est[0], n_prior[0] * n_est[0] + n_prior[1] * n_est[1])
+        R_new = rot_z(yaw) @ X_WD[:3, :3]
+        p_grasp_prior = R_new @ X_DH[:3, 3] + X_WD[:3, 3]
+        shift = X_WH_est[:3, 3] - p_grasp_prior
+        shift[2] = 0.0
+        X_WD = make_transform(R_new, X_WD[:3, 3] + shift)
+    if target in ("handle", "both"):
+        X_DH = invert(X_WD) @ X_WH_est
+    handles = [dataclasses.replace(h, X_DH=X_DH) if h.face == face else h for h in door.handles]
+    new = door_spec_to_dict(dataclasses.replace(door, X_WD=X_WD, handles=tuple(handles)))
+    return door_spec_to_dict(parse_door_spec(new))

@@ -1,0 +1,62 @@
+"""In-process publish/subscribe between the API and its viewers (viser scene, /api/live sockets).
+
+``subscribe(callback)`` registers ``callback(kind: str, payload: dict) -> None``; ``publish(kind, payload)``
+calls every subscriber in the publisher's thread, in subscription order. A subscriber that raises is
+logged and kept; a slow one delays the publisher, so subscribers hand heavy work to their own thread.
+
+Kinds and payloads (ids plus the pipeline objects viewers need; arrays are numpy):
+  map.changed        {"map_id", "action": created|updated|deleted, "map": MapPublic dict | None}
+  door.changed       {"door_id", "map_id", "action", "version", "spec": door spec dict | None}
+  capture.created    {"capture_id", "robot_id", "map_id", "points_W": (N,3) float32, "colors": (N,3) uint8,
+                      "X_WC": (4,4) list | None}
+  detection.created  {"detection_id", "door_id", "capture_id", "estimate": estimate JSON, "prior_X_WH",
+                      "distance_m", "angle_rad"}
+  plan.created       {"plan_id", "door_id", "robot_id", "status", "plan": PlanResult.to_json() dict}
+  robot.state        {"robot_id", "M", "a", "fps", "frames", "replans", "connected", "last_estimate", ...}
+  live.frame         {"robot_id", "seq", "door_id", "estimate", "replan": bool, "X_WC", "M", "a",
+                      "points_W": (N,3) float32, "colors": (N,3) uint8, "timestamp"}
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from typing import Callable
+
+__all__ = ["KINDS", "subscribe", "unsubscribe", "publish", "Callback"]
+
+log = logging.getLogger(__name__)
+
+KINDS = ("map.changed", "door.changed", "capture.created", "detection.created", "plan.created",
+         "robot.state", "live.frame")
+
+Callback = Callable[[str, dict], None]
+
+_lock = threading.Lock()
+_subscribers: list[Callback] = []
+
+
+def subscribe(callback: Callback) -> Callable[[], None]:
+    """Register ``callback(kind, payload)``; returns a function that unsubscribes it."""
+    with _lock:
+        _subscribers.append(callback)
+    return lambda: unsubscribe(callback)
+
+
+def unsubscribe(callback: Callback) -> None:
+    with _lock:
+        if callback in _subscribers:
+            _subscribers.remove(callback)
+
+
+def publish(kind: str, payload: dict) -> None:
+    """Deliver ``payload`` to every subscriber. ``kind`` must be one of :data:`KINDS`."""
+    if kind not in KINDS:
+        raise ValueError(f"kind: unknown event kind {kind!r}; expected one of {KINDS}")
+    with _lock:
+        targets = list(_subscribers)
+    for callback in targets:
+        try:
+            callback(kind, payload)
+        except Exception:  # a broken viewer must not break the API
+            log.exception("event subscriber %r failed on %s", callback, kind)

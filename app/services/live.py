@@ -1,0 +1,298 @@
+"""Live frames: each frame a robot streams is detected against its door, checked against the replanning
+rule (se3_distance > xi), folded into the robot's state, and published to viewers."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from datetime import datetime, timezone
+
+import cv2
+import numpy as np
+from sqlalchemy import select, update
+
+from app.db.models import DoorRow, RobotRow
+from app.services import events
+from app.services.captures import display_cloud
+from app.services.detection import applied_spec, compare_to_prior, make_config, run_detect
+from app.services.doors import spec_of
+from app.services.pipeline_bridge import Unavailable
+from pipeline.geometry.se3 import needs_replan
+from pipeline.io.capture import Capture, load_capture
+from pipeline.io.door_spec import parse_door_spec
+
+log = logging.getLogger(__name__)
+
+
+def decode_frame(data: bytes) -> Capture:
+    """A streamed frame: the contract's capture fields as one .npz (ValueError names the bad field)."""
+    return load_capture(data)
+
+
+class LiveHub:
+    """Per-robot live state, shared by the stream sockets, the REST routes and the event publisher."""
+
+    def __init__(self, settings, session_factory, services):
+        self.settings, self.session_factory, self.services = settings, session_factory, services
+        self._lock = threading.Lock()
+        self._states: dict[int, dict] = {}
+        self._jpeg: dict[int, bytes] = {}
+        self._reference: dict[tuple[int, int, int], np.ndarray] = {}  # (robot, door, version) -> X_WH planned for
+        self._last_write: dict[int, float] = {}
+        self._replanning: set[int] = set()
+        self._replan_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="doorkit-replan")
+        self._detect_config = None
+
+    # ---------------------------------------------------------------- queries
+    def state_of(self, robot_id: int) -> dict | None:
+        with self._lock:
+            state = self._states.get(robot_id)
+            return None if state is None else dict(state)
+
+    def latest_jpeg(self, robot_id: int) -> bytes | None:
+        with self._lock:
+            return self._jpeg.get(robot_id)
+
+    def snapshot(self) -> list[dict]:
+        with self._lock:
+            return [dict(s, robot_id=r) for r, s in self._states.items()]
+
+    # ---------------------------------------------------------------- connection
+    def connected(self, robot_id: int) -> None:
+        with self.session_factory() as s:
+            row = s.get(RobotRow, robot_id)
+            base = dict(row.state or {}) if row else {}
+        with self._lock:
+            state = self._states.setdefault(robot_id, {"frames": 0, "replans": 0, **base})
+            state.update(connected=True, fps=0.0, connected_at=_iso(), session_frames=0, dropped=0)
+        self._publish_state(robot_id, force_write=True)
+
+    def disconnected(self, robot_id: int) -> None:
+        with self._lock:
+            if robot_id in self._states:
+                self._states[robot_id]["connected"] = False
+        self._publish_state(robot_id, force_write=True)
+
+    def count_dropped(self, robot_id: int) -> None:
+        with self._lock:
+            if robot_id in self._states:
+                self._states[robot_id]["dropped"] = self._states[robot_id].get("dropped", 0) + 1
+
+    # ---------------------------------------------------------------- frames
+    def process_frame(self, robot_id: int, capture: Capture, door_hint: int | None, seq: int) -> dict:
+        """Detect, check the replanning rule, update state, publish. Runs in a worker thread."""
+        t0 = time.perf_counter()
+        last = capture.n_frames - 1
+        with self.session_factory() as s:
+            robot = s.get(RobotRow, robot_id)
+            if robot is None:
+                raise ValueError(f"robot_id: robot {robot_id} no longer exists")
+            door_row = self._choose_door(s, robot, door_hint, capture)
+            door_id = door_row.id if door_row else None
+            door_version = door_row.version if door_row else None
+            door_spec_dict = dict(door_row.spec) if door_row else None
+            robot_urdf, robot_M = robot.urdf, robot.M
+        M = capture.M[last].tolist() if capture.M is not None else robot_M
+        a = capture.a[last].tolist() if capture.a is not None else None
+        estimate_json, error, cmp, replan = None, None, {}, False
+        estimate = None
+        if door_spec_dict is None:
+            error = "no door to look for: give door_id, set the robot's target_door_id, or add doors to its map"
+        else:
+            door = spec_of(door_spec_dict)
+            try:
+                if self._detect_config is None:
+                    self._detect_config = make_config(None, {})
+                estimate = run_detect(capture, door, detector_name=self.settings.default_detector,
+                                      config=self._detect_config)
+                estimate_json = estimate.to_json()
+                cmp = compare_to_prior(door, estimate, self.settings.replan_w_m_per_rad)
+            except (Unavailable, ValueError) as exc:
+                error = str(exc)
+        if estimate is not None and estimate.found and cmp.get("prior_X_WH") is not None:
+            key = (robot_id, door_id, door_version)
+            X_new = np.asarray(estimate.X_WH, dtype=float)
+            with self._lock:
+                reference = self._reference.get(key)
+                if reference is None:
+                    reference = np.asarray(cmp["prior_X_WH"], dtype=float)  # plans are built on the prior
+                replan = needs_replan(reference, X_new, self.settings.replan_xi_m, self.settings.replan_w_m_per_rad)
+                self._reference[key] = X_new if replan else reference
+            if replan and self.settings.live_replan:
+                self._schedule_replan(robot_id, door_id, door_spec_dict, cmp["face"], X_new, M, a)
+        elapsed_ms = (time.perf_counter() - t0) * 1e3
+        now = time.time()
+        with self._lock:
+            state = self._states.setdefault(robot_id, {"frames": 0, "replans": 0})
+            prev = state.get("_t")
+            if prev is not None and now > prev:
+                inst = 1.0 / (now - prev)
+                state["fps"] = round(inst if not state.get("fps") else 0.8 * state["fps"] + 0.2 * inst, 3)
+            state["_t"] = now
+            state["frames"] = state.get("frames", 0) + 1
+            state["session_frames"] = state.get("session_frames", 0) + 1
+            state["replans"] = state.get("replans", 0) + int(replan)
+            state.update(connected=True, last_seen=_iso(), door_id=door_id, M=M, a=a, last_estimate=estimate_json,
+                         last_error=error, last_distance_m=cmp.get("distance_m"),
+                         last_angle_rad=cmp.get("angle_rad"), process_ms=round(elapsed_ms, 2), seq=seq)
+            if replan:
+                state["last_replan_at"] = state["last_seen"]
+        self._store_jpeg(robot_id, capture.color[last])
+        self._publish_state(robot_id)
+        points_W, colors = (display_cloud(capture, last, self.settings.live_cloud_points, seed=seq)
+                            if self.settings.live_cloud_points else (np.zeros((0, 3), np.float32),
+                                                                     np.zeros((0, 3), np.uint8)))
+        events.publish("live.frame", {
+            "robot_id": robot_id, "seq": seq, "door_id": door_id, "estimate": estimate_json, "replan": replan,
+            "replanned": replan, "fps": self._states[robot_id].get("fps"),
+            "X_WC": capture.camera_pose(last).tolist(), "M": M, "a": a, "points_W": points_W, "colors": colors,
+            "prior_X_WH": cmp.get("prior_X_WH"), "distance_m": cmp.get("distance_m"),
+            "timestamp": None if capture.timestamp is None else float(capture.timestamp[last])})
+        return {"type": "result", "seq": seq, "robot_id": robot_id, "door_id": door_id, "estimate": estimate_json,
+                "error": error, "replan": replan, "distance_m": cmp.get("distance_m"),
+                "angle_rad": cmp.get("angle_rad"), "se3_distance_m": cmp.get("se3_distance_m"),
+                "replans": self._states[robot_id]["replans"], "process_ms": round(elapsed_ms, 2)}
+
+    def _choose_door(self, session, robot: RobotRow, hint: int | None, capture: Capture) -> DoorRow | None:
+        for door_id in (hint, robot.target_door_id):
+            if door_id is not None:
+                row = session.get(DoorRow, door_id)
+                if row is not None:
+                    return row
+        q = select(DoorRow)
+        if robot.map_id is not None:
+            q = q.where(DoorRow.map_id == robot.map_id)
+        p_WC = capture.camera_pose(capture.n_frames - 1)[:3, 3]
+        best, best_d = None, 5.0  # metres: farther doors are not what the camera looks at
+        for row in session.scalars(q.limit(500)):
+            for X in _handle_positions(row.spec):
+                d = float(np.linalg.norm(X - p_WC))
+                if d < best_d:
+                    best, best_d = row, d
+        return best
+
+    def _schedule_replan(self, robot_id, door_id, spec, face, X_WH_new, M, a) -> None:
+        with self._lock:
+            if robot_id in self._replanning or M is None or face is None:
+                return
+            self._replanning.add(robot_id)
+        self._replan_pool.submit(self._replan, robot_id, door_id, spec, face, X_WH_new, M, a)
+
+    def _replan(self, robot_id, door_id, spec, face, X_WH_new, M, a) -> None:
+        from app.api.routes.plans import build_and_store
+        from app.services.planning import planar_from_M
+
+        try:
+            door = parse_door_spec(applied_spec(spec, face, X_WH_new, "handle"))
+            with self.session_factory() as s:
+                door_row, robot_row = s.get(DoorRow, door_id), s.get(RobotRow, robot_id)
+                if door_row is None or robot_row is None:
+                    return
+                row = build_and_store(self.services, s, door_row, face=face, robot_row=robot_row,
+                                      base_start=planar_from_M(M), q_start=a, config_overrides={}, trigger="replan",
+                                      door_spec=door, extra_request={"X_WH_estimate": X_WH_new.tolist()})
+                with self._lock:
+                    self._states.setdefault(robot_id, {})["last_plan_id"] = row.id
+        except Exception as exc:  # replanning is best effort on the live path; the reason is kept in the state
+            log.info("live replan for robot %s failed: %s", robot_id, exc)
+            with self._lock:
+                self._states.setdefault(robot_id, {})["last_replan_error"] = str(getattr(exc, "detail", exc))
+        finally:
+            with self._lock:
+                self._replanning.discard(robot_id)
+
+    def _store_jpeg(self, robot_id: int, rgb: np.ndarray) -> None:
+        ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 80])
+        if ok:
+            with self._lock:
+                self._jpeg[robot_id] = jpeg.tobytes()
+
+    def _publish_state(self, robot_id: int, force_write: bool = False) -> None:
+        with self._lock:
+            state = {k: v for k, v in self._states.get(robot_id, {}).items() if not k.startswith("_")}
+            due = force_write or time.monotonic() - self._last_write.get(robot_id, 0.0) >= \
+                self.settings.live_state_write_period_s
+            if due:
+                self._last_write[robot_id] = time.monotonic()
+        if due:
+            values = {"state": state}
+            if state.get("M") is not None:
+                values["M"] = state["M"]
+            if state.get("a") is not None:
+                values["a"] = state["a"]
+            # Telemetry, not an edit: a Core UPDATE leaves the row's version (and editors' If-Match) alone.
+            with self.session_factory() as s:
+                s.execute(update(RobotRow).where(RobotRow.id == robot_id).values(**values))
+                s.commit()
+        events.publish("robot.state", {"robot_id": robot_id, **state})
+
+    def shutdown(self) -> None:
+        self._replan_pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _handle_positions(spec: dict) -> list[np.ndarray]:
+    X_WD = np.asarray(spec["X_WD"], dtype=float)
+    return [(X_WD @ np.asarray(h["X_DH"], dtype=float))[:3, 3] for h in spec.get("handles", [])]
+
+
+def _iso() -> str:
+    return datetime.now(timezone.utc).isoformat()
+
+
+class ViewerHub:
+    """Fans events out to /api/live sockets as JSON (arrays summarised as their shape)."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._viewers: list[tuple[asyncio.AbstractEventLoop, asyncio.Queue, frozenset]] = []
+        self._unsubscribe = events.subscribe(self._on_event)
+
+    def add(self, loop, queue: asyncio.Queue, kinds: frozenset) -> None:
+        with self._lock:
+            self._viewers.append((loop, queue, kinds))
+
+    def remove(self, queue: asyncio.Queue) -> None:
+        with self._lock:
+            self._viewers = [v for v in self._viewers if v[1] is not queue]
+
+    def _on_event(self, kind: str, payload: dict) -> None:
+        with self._lock:
+            targets = [v for v in self._viewers if not v[2] or kind in v[2]]
+        if not targets:
+            return
+        text = json.dumps({"kind": kind, "payload": _jsonable(payload)}, default=str)
+        for loop, queue, _ in targets:
+            try:
+                loop.call_soon_threadsafe(_offer, queue, text)
+            except RuntimeError:  # the viewer's loop is closed
+                self.remove(queue)
+
+    def close(self) -> None:
+        self._unsubscribe()
+
+
+def _offer(queue: asyncio.Queue, text: str) -> None:
+    if queue.full():  # a slow viewer loses the oldest events, never stalls the robot
+        try:
+            queue.get_nowait()
+        except asyncio.QueueEmpty:
+            pass
+    queue.put_nowait(text)
+
+
+def _jsonable(value):
+    if isinstance(value, np.ndarray):
+        if value.size > 64:
+            return {"shape": list(value.shape), "dtype": str(value.dtype)}
+        return value.tolist()
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    return value

@@ -1,0 +1,124 @@
+"""ROS map_server import/export around pipeline.io.ros_map, and map images for the console."""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from app.services.pipeline_bridge import require
+
+_SAFE_NAME = re.compile(r"[^A-Za-z0-9._-]+")
+
+
+def image_format_of(data: bytes) -> str:
+    """'pgm' or 'png' from the magic bytes; ValueError otherwise."""
+    if data[:8] == b"\x89PNG\r\n\x1a\n":
+        return "png"
+    if data[:2] in (b"P5", b"P2"):
+        return "pgm"
+    raise ValueError("image: not a PGM (P5/P2) or PNG file")
+
+
+def _image_name_in_yaml(yaml_text: str) -> str:
+    m = re.search(r"^\s*image\s*:\s*['\"]?([^'\"\n#]+?)['\"]?\s*(#.*)?$", yaml_text, re.MULTILINE)
+    if not m:
+        raise ValueError("yaml.image: missing (the map YAML must name its image file)")
+    name = _SAFE_NAME.sub("_", Path(m.group(1).strip()).name)
+    if not name or name in (".", ".."):
+        raise ValueError("yaml.image: not a usable file name")
+    return name
+
+
+def load_uploaded_map(yaml_bytes: bytes, image_bytes: bytes):
+    """Parse a map_server YAML + its image with pipeline.io.ros_map.load_ros_map -> OccupancyMap."""
+    load_ros_map = require("pipeline.io.ros_map", "load_ros_map")
+    try:
+        yaml_text = yaml_bytes.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ValueError("yaml: not UTF-8 text") from None
+    fmt = image_format_of(image_bytes)
+    image_name = _image_name_in_yaml(yaml_text)
+    with tempfile.TemporaryDirectory(prefix="doorkit-map-") as tmp:
+        (Path(tmp) / image_name).write_bytes(image_bytes)
+        yaml_path = Path(tmp) / "map.yaml"
+        yaml_path.write_text(yaml_text)
+        try:
+            occupancy_map = load_ros_map(yaml_path)
+        except (KeyError, TypeError, OSError) as exc:
+            raise ValueError(f"yaml: not a valid map_server map ({exc})") from None
+    return occupancy_map, fmt
+
+
+def map_from_blob(image_bytes: bytes, image_format: str, meta: dict):
+    """Rebuild the OccupancyMap of a stored map from its image blob and DB metadata."""
+    yaml_text = yaml_for(meta, f"map.{image_format}")
+    occupancy_map, _ = load_uploaded_map(yaml_text.encode(), image_bytes)
+    return occupancy_map
+
+
+def yaml_for(meta: dict, image_name: str) -> str:
+    ox, oy, oyaw = meta["origin_xyyaw"]
+    return (f"image: {image_name}\nmode: {meta['mode']}\nresolution: {meta['resolution_m']!r}\n"
+            f"origin: [{ox!r}, {oy!r}, {oyaw!r}]\nnegate: {1 if meta['negate'] else 0}\n"
+            f"occupied_thresh: {meta['occupied_thresh']!r}\nfree_thresh: {meta['free_thresh']!r}\n")
+
+
+def export_zip(image_bytes: bytes, image_format: str, meta: dict, walls: list, stem: str, out_format: str) -> bytes:
+    """Zip of <stem>.yaml + <stem>.<pgm|png> (+ walls.json), written by pipeline.io.ros_map.save_ros_map."""
+    save_ros_map = require("pipeline.io.ros_map", "save_ros_map")
+    occupancy_map = map_from_blob(image_bytes, image_format, meta)
+    stem = _SAFE_NAME.sub("_", stem) or "map"
+    buf = io.BytesIO()
+    with tempfile.TemporaryDirectory(prefix="doorkit-export-") as tmp:
+        yaml_path = Path(tmp) / f"{stem}.yaml"
+        save_ros_map(occupancy_map, yaml_path, image_format=out_format)
+        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+            for path in sorted(Path(tmp).iterdir()):
+                zf.write(path, path.name)
+            if walls:
+                zf.writestr("walls.json", json.dumps({"walls": walls}, indent=2))
+    return buf.getvalue()
+
+
+def parse_walls(data) -> list[dict]:
+    """Named wall polylines validated by pipeline.io.ros_map.parse_walls -> JSON-ready dicts."""
+    parse = require("pipeline.io.ros_map", "parse_walls")
+    to_dict = require("pipeline.io.ros_map", "walls_to_dict")
+    if isinstance(data, list):
+        data = {"walls": data}
+    return to_dict(parse(data))["walls"]
+
+
+def raw_png(image_bytes: bytes) -> bytes:
+    """The map image as uploaded (row 0 = the top edge, +y of W), re-encoded as 8-bit grey PNG."""
+    try:
+        img = Image.open(io.BytesIO(image_bytes))
+        img.load()
+    except Exception as exc:  # PIL raises many kinds on corrupt files
+        raise ValueError(f"image: cannot be decoded ({exc})") from None
+    if img.mode not in ("L", "RGB", "RGBA", "LA"):
+        arr = np.asarray(img, dtype=np.float64)
+        arr = (255 * arr / max(arr.max(), 1)).astype(np.uint8)
+        img = Image.fromarray(arr)
+    out = io.BytesIO()
+    img.save(out, format="PNG")
+    return out.getvalue()
+
+
+def classified_png(occupancy_map) -> bytes:
+    """map_server's look: free 254, occupied 0, unknown 205, from OccupancyMap.occupancy (image rows)."""
+    occ = np.asarray(occupancy_map.occupancy, dtype=float)
+    grey = np.full(occ.shape, 205, np.uint8)
+    known = occ >= 0
+    grey[known & (occ <= occupancy_map.free_thresh)] = 254
+    grey[known & (occ >= occupancy_map.occupied_thresh)] = 0
+    out = io.BytesIO()
+    Image.fromarray(grey).save(out, format="PNG")
+    return out.getvalue()
