@@ -1,0 +1,81 @@
+"""``doorkit eval``: sweep simulated doors, report handle-position error per method and clusterer.
+
+Every door is rendered once and every variant runs on the same capture. Writes report.json,
+report.md, error_histogram.png and doors.jsonl to --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from pipeline.eval.report import write_report
+from pipeline.eval.sweep import EvalConfig, parse_variants, run_sweep
+from pipeline.sim.config import SimConfig
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--n", type=int, default=10000, help="number of doors")
+    parser.add_argument("--seed", type=int, default=0, help="base seed (door i uses door_seed(seed, i))")
+    parser.add_argument("--workers", type=int, default=2, help="processes")
+    parser.add_argument("--out", type=Path, default=Path("results/eval"), help="output directory")
+    parser.add_argument("--json", action="store_true", help="print report.json to stdout")
+    parser.add_argument("--methods", nargs="+", default=["refined", "paper"], help="refined and/or paper")
+    parser.add_argument("--clusterers", nargs="+", default=["dbscan"], help="dbscan kmeans optics em (OPTICS is slow)")
+    parser.add_argument("--detector", choices=("prior", "learned"), default="prior",
+                        help="prior: project the a-priori handle; learned: DET's torch detector")
+    parser.add_argument("--frames", type=int, default=1, help="frames per capture")
+    parser.add_argument("--width", type=int, default=1280, help="image width [px]")
+    parser.add_argument("--height", type=int, default=720, help="image height [px]")
+    parser.add_argument("--chunksize", type=int, default=8, help="doors per worker task")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _git_commit() -> str | None:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              timeout=5).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def run(args: argparse.Namespace) -> int:
+    variants = parse_variants(args.methods, args.clusterers)
+    sim = SimConfig(image_width=args.width, image_height=args.height, render_color="flat", raycast_threads=1)
+    config = EvalConfig(n_doors=args.n, seed=args.seed, variants=variants, detector=args.detector,
+                        n_frames=args.frames, workers=args.workers, sim=sim)
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.n, unit="door", file=sys.stderr, smoothing=0.05)
+    last = [0]
+
+    def progress(k: int) -> None:
+        if bar is not None:
+            bar.update(k - last[0])
+            last[0] = k
+
+    t0 = time.perf_counter()
+    results = run_sweep(config, progress, chunksize=args.chunksize)
+    wall = time.perf_counter() - t0
+    if bar is not None:
+        bar.close()
+    meta = {"n": args.n, "seed": args.seed, "workers": args.workers, "detector": args.detector,
+            "frames": args.frames, "image": f"{args.width}x{args.height}", "variants": [v.name for v in variants],
+            "wall_s": round(wall, 1), "doors_per_s": round(args.n / wall, 2), "commit": _git_commit()}
+    report = write_report(results, args.out, meta)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        for name, v in report["variants"].items():
+            fmt = lambda x: "-" if x is None else f"{x:.2f}"  # noqa: E731
+            print(f"{name:16s} found {100 * v['found_rate']:6.2f} %  mean {fmt(v['mean_mm'])} mm  "
+                  f"median {fmt(v['median_mm'])} mm  p95 {fmt(v['p95_mm'])} mm  max {fmt(v['max_mm'])} mm")
+        print(f"{args.n} doors in {wall:.0f} s ({args.n / wall:.1f} doors/s, {args.workers} workers) -> {args.out}")
+    return 0

@@ -1,0 +1,173 @@
+"""Summaries of a sweep: error statistics per variant, breakdowns, timings; JSON, Markdown, PNG."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.eval.sweep import DoorResult
+
+__all__ = ["error_stats", "summarise", "write_report", "markdown_report", "plot_histogram", "DISTANCE_BINS_M"]
+
+DISTANCE_BINS_M = (0.4, 0.6, 0.8, 1.0, 1.2)
+
+
+def error_stats(errors_mm: np.ndarray, n_total: int) -> dict:
+    """{"n", "n_found", "found_rate", "mean_mm", "median_mm", "p95_mm", "max_mm"} of found errors."""
+    e = np.asarray([x for x in errors_mm if x is not None], dtype=float)
+    out = {"n": int(n_total), "n_found": int(len(e)), "found_rate": float(len(e) / n_total) if n_total else 0.0}
+    if len(e):
+        out.update(mean_mm=float(e.mean()), median_mm=float(np.median(e)), p95_mm=float(np.percentile(e, 95)),
+                   max_mm=float(e.max()), within_3mm=float(np.mean(e <= 3.0)))
+    else:
+        out.update(mean_mm=None, median_mm=None, p95_mm=None, max_mm=None, within_3mm=None)
+    return out
+
+
+def _timing_stats(results: list[DoorResult], name: str) -> dict:
+    stages = sorted({k for r in results for k in r.outcomes[name]["timing_ms"]})
+    out = {}
+    for s in stages:
+        v = np.array([r.outcomes[name]["timing_ms"].get(s, 0.0) for r in results])
+        out[s] = {"mean": float(v.mean()), "median": float(np.median(v)), "p95": float(np.percentile(v, 95))}
+    return out
+
+
+def _distance_label(d: float) -> str:
+    edges = DISTANCE_BINS_M
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        if d < hi:
+            return f"{lo:.1f}-{hi:.1f}"
+    return f"{edges[-2]:.1f}-{edges[-1]:.1f}"
+
+
+def summarise(results: list[DoorResult], meta: dict | None = None) -> dict:
+    """The report: per variant overall stats, by handle type, by camera distance, stage timings,
+    failure reasons and the worst doors; plus the prior's error and render timing."""
+    if not results:
+        raise ValueError("results: empty sweep")
+    names = list(results[0].outcomes)
+    n = len(results)
+    report = {"meta": dict(meta or {}), "n_doors": n, "variants": {}}
+    types = sorted({r.handle_type for r in results})
+    dists = sorted({_distance_label(r.camera_distance_m) for r in results})
+    for name in names:
+        errs = [r.outcomes[name]["error_mm"] for r in results]
+        entry = error_stats(errs, n)
+        normals = [r.outcomes[name]["normal_error_deg"] for r in results if r.outcomes[name]["normal_error_deg"] is not None]
+        entry["normal_error_deg"] = {"mean": float(np.mean(normals)), "p95": float(np.percentile(normals, 95))} if normals else None
+        entry["by_handle_type"] = {t: error_stats([r.outcomes[name]["error_mm"] for r in results if r.handle_type == t],
+                                                  sum(r.handle_type == t for r in results)) for t in types}
+        entry["by_distance_m"] = {d: error_stats([r.outcomes[name]["error_mm"] for r in results
+                                                  if _distance_label(r.camera_distance_m) == d],
+                                                 sum(_distance_label(r.camera_distance_m) == d for r in results))
+                                  for d in dists}
+        entry["timing_ms"] = _timing_stats(results, name)
+        reasons: dict[str, int] = {}
+        for r in results:
+            o = r.outcomes[name]
+            if not o["found"]:
+                key = o["reason"].split(":")[0]
+                reasons[key] = reasons.get(key, 0) + 1
+        entry["not_found_reasons"] = reasons
+        worst = sorted((r for r in results if r.outcomes[name]["error_mm"] is not None),
+                       key=lambda r: -r.outcomes[name]["error_mm"])[:10]
+        entry["worst"] = [{"index": r.index, "seed": r.seed, "handle_type": r.handle_type,
+                           "camera_distance_m": round(r.camera_distance_m, 3),
+                           "error_mm": round(r.outcomes[name]["error_mm"], 3)} for r in worst]
+        sig = np.array([[r.outcomes[name]["error_mm"], r.outcomes[name]["sigma_mm"]] for r in results
+                        if r.outcomes[name]["error_mm"] is not None and r.outcomes[name]["sigma_mm"]], dtype=float)
+        if len(sig):  # calibration: a 3-D Gaussian error with per-axis sigma has |e| <= 2.8 sigma 95 % of the time
+            entry["sigma_calibration"] = {"median_sigma_mm": float(np.median(sig[:, 1])),
+                                          "frac_error_le_2p8_sigma": float(np.mean(sig[:, 0] <= 2.8 * sig[:, 1]))}
+        report["variants"][name] = entry
+    report["prior"] = error_stats([r.prior_error_mm for r in results], n)
+    render = np.array([r.render_ms for r in results])
+    report["render_ms"] = {"median": float(np.median(render)), "p95": float(np.percentile(render, 95))}
+    report["doors_by_handle_type"] = {t: sum(r.handle_type == t for r in results) for t in types}
+    return report
+
+
+def _fmt(x, digits: int = 2) -> str:
+    return "—" if x is None else f"{x:.{digits}f}"
+
+
+def markdown_report(report: dict) -> str:
+    """A Markdown page: the main table, breakdowns by handle type and distance, timings."""
+    lines = [f"# Handle localisation on {report['n_doors']} simulated doors", ""]
+    meta = report.get("meta", {})
+    if meta:
+        lines += ["`" + " ".join(f"{k}={v}" for k, v in meta.items() if not isinstance(v, (dict, list))) + "`", ""]
+    lines += ["| variant | found | mean [mm] | median [mm] | p95 [mm] | max [mm] | ≤3 mm | normal p95 [°] | total ms (median) |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for name, v in report["variants"].items():
+        t = v["timing_ms"].get("total", {}).get("median")
+        ne = v["normal_error_deg"]["p95"] if v["normal_error_deg"] else None
+        lines.append(f"| {name} | {100 * v['found_rate']:.2f} % | {_fmt(v['mean_mm'])} | {_fmt(v['median_mm'])} | "
+                     f"{_fmt(v['p95_mm'])} | {_fmt(v['max_mm'])} | "
+                     f"{_fmt(None if v['within_3mm'] is None else 100 * v['within_3mm'], 1)} % | {_fmt(ne)} | {_fmt(t, 1)} |")
+    p = report["prior"]
+    lines.append(f"| a-priori map only | 100 % | {_fmt(p['mean_mm'])} | {_fmt(p['median_mm'])} | {_fmt(p['p95_mm'])} | "
+                 f"{_fmt(p['max_mm'])} | — | — | — |")
+    for key, title in (("by_handle_type", "handle type"), ("by_distance_m", "camera distance [m]")):
+        groups = list(next(iter(report["variants"].values()))[key])
+        lines += ["", f"## Mean / p95 error [mm] and found rate by {title}", "",
+                  "| variant | " + " | ".join(groups) + " |", "|---|" + "---|" * len(groups)]
+        for name, v in report["variants"].items():
+            cells = [f"{_fmt(v[key][g]['mean_mm'])} / {_fmt(v[key][g]['p95_mm'])} ({100 * v[key][g]['found_rate']:.1f} %, n={v[key][g]['n']})"
+                     for g in groups]
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    stages = ["select", "plane", "box", "points", "cluster", "refine", "fuse", "total"]
+    lines += ["", "## Stage timings, median / p95 [ms]", "", "| variant | " + " | ".join(stages) + " |",
+              "|---|" + "---|" * len(stages)]
+    for name, v in report["variants"].items():
+        cells = [f"{_fmt(v['timing_ms'][s]['median'], 1)} / {_fmt(v['timing_ms'][s]['p95'], 1)}" if s in v["timing_ms"] else "—"
+                 for s in stages]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", f"Rendering: median {report['render_ms']['median']:.0f} ms, p95 {report['render_ms']['p95']:.0f} ms per door.", ""]
+    return "\n".join(lines)
+
+
+def plot_histogram(results: list[DoorResult], path: str | Path, title: str = "") -> None:
+    """Error histogram per variant (like the paper's Fig. 9): counts over ||p_est - p_true|| [mm]."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(results[0].outcomes)
+    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
+    all_err = [r.outcomes[n]["error_mm"] for r in results for n in names if r.outcomes[n]["error_mm"] is not None]
+    hi = float(np.percentile(all_err, 98)) * 1.1 if all_err else 1.0
+    bins = np.linspace(0.0, max(hi, 0.5), 61)
+    for name in names:
+        e = np.array([r.outcomes[name]["error_mm"] for r in results if r.outcomes[name]["error_mm"] is not None])
+        if len(e) == 0:
+            continue
+        over = int(np.sum(e > bins[-1]))
+        ax.hist(np.clip(e, 0, bins[-1]), bins=bins, histtype="step", linewidth=1.6,
+                label=f"{name}: mean {e.mean():.2f} mm, p95 {np.percentile(e, 95):.2f} mm" + (f" ({over} > {bins[-1]:.1f})" if over else ""))
+    ax.set_xlabel("handle position error ‖p_est − p_true‖ [mm]")
+    ax.set_ylabel("doors")
+    ax.set_title(title or f"Handle position error over {len(results)} simulated doors")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_report(results: list[DoorResult], out_dir: str | Path, meta: dict | None = None) -> dict:
+    """Write report.json, report.md, error_histogram.png and doors.jsonl to ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    report = summarise(results, meta)
+    (out / "report.json").write_text(json.dumps(report, indent=1))
+    (out / "report.md").write_text(markdown_report(report))
+    with (out / "doors.jsonl").open("w") as f:
+        for r in results:
+            f.write(json.dumps(r.to_json()) + "\n")
+    plot_histogram(results, out / "error_histogram.png")
+    return report

@@ -1,0 +1,216 @@
+"""The simulated-door sweep: render each door once, run every (method, clusterer) variant on the
+same capture, record errors and stage timings. Reproducible from the base seed; door i uses
+``door_seed(seed, i)`` whatever the worker count or scheduling.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable, Iterator
+
+import numpy as np
+
+from pipeline.geometry.se3 import rotation_angle
+from pipeline.sim.config import SimConfig
+from pipeline.sim.sample import SimSample, door_seed, simulate
+
+__all__ = ["Variant", "EvalConfig", "DoorResult", "evaluate_sample", "evaluate_door", "run_sweep", "load_detector",
+           "parse_variants"]
+
+DETECTORS = ("prior", "learned")
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One estimator setting: method "refined" | "paper", clusterer "dbscan" | "kmeans" | "optics" | "em"."""
+
+    method: str
+    clusterer: str = "dbscan"
+
+    @property
+    def name(self) -> str:
+        return f"{self.method}-{self.clusterer}"
+
+
+def parse_variants(methods: list[str], clusterers: list[str]) -> tuple[Variant, ...]:
+    """Every method with every clusterer, in the given order (ValueError on unknown names)."""
+    from pipeline.perception.clustering import CLUSTERERS
+    from pipeline.perception.detect import METHODS
+
+    for m in methods:
+        if m not in METHODS:
+            raise ValueError(f"methods: unknown method {m!r} (choose from {METHODS})")
+    for c in clusterers:
+        if c not in CLUSTERERS:
+            raise ValueError(f"clusterers: unknown clusterer {c!r} (choose from {CLUSTERERS})")
+    if not methods or not clusterers:
+        raise ValueError("methods / clusterers: need at least one of each")
+    return tuple(Variant(m, c) for m in methods for c in clusterers)
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Sweep settings. n_doors; seed (base seed); variants; detector "prior" (projection of the
+    a-priori handle) or "learned" (DET's torch detector, needs full colour); n_frames per capture;
+    workers (processes); sim: the simulator config (image size, ranges, noise)."""
+
+    n_doors: int = 100
+    seed: int = 0
+    variants: tuple[Variant, ...] = (Variant("refined"), Variant("paper"))
+    detector: str = "prior"
+    n_frames: int = 1
+    workers: int = 1
+    sim: SimConfig = field(default_factory=lambda: SimConfig(render_color="flat", raycast_threads=1))
+
+    def __post_init__(self) -> None:
+        if self.n_doors < 1:
+            raise ValueError(f"n_doors: must be >= 1, got {self.n_doors}")
+        if self.detector not in DETECTORS:
+            raise ValueError(f"detector: must be one of {DETECTORS}, got {self.detector!r}")
+        if self.workers < 1:
+            raise ValueError(f"workers: must be >= 1, got {self.workers}")
+        if self.n_frames < 1:
+            raise ValueError(f"n_frames: must be >= 1, got {self.n_frames}")
+        if not self.variants:
+            raise ValueError("variants: need at least one")
+
+
+@dataclass(frozen=True)
+class DoorResult:
+    """One door: its truth summary, the prior's error and, per variant name, the outcome.
+
+    outcomes[name] = {"found", "reason", "error_mm", "normal_error_deg", "sigma_mm", "n_points",
+    "timing_ms"}; error_mm = ||p_WH_est - p_WH_truth|| [mm] (None when not found).
+    """
+
+    index: int
+    seed: int
+    handle_type: str
+    face: str
+    camera_distance_m: float
+    prior_error_mm: float
+    render_ms: float
+    outcomes: dict
+
+    def to_json(self) -> dict:
+        return dict(self.__dict__)
+
+
+def load_detector(kind: str):
+    """None for "prior" (detect_handle projects the mapped handle); DET's default learned detector
+    for "learned", imported lazily (ValueError with the reason when it is not available)."""
+    if kind == "prior":
+        return None
+    try:
+        from pipeline.perception.detectors.torch_detector import load_default_detector
+    except ImportError as exc:
+        raise ValueError(f"detector: 'learned' needs pipeline.perception.detectors.torch_detector ({exc})") from None
+    try:
+        return load_default_detector()
+    except (OSError, FileNotFoundError, RuntimeError, ValueError) as exc:
+        raise ValueError(f"detector: the learned detector could not be loaded ({exc})") from None
+
+
+def evaluate_sample(sample: SimSample, variants: tuple[Variant, ...], detector=None, seed: int = 0) -> dict:
+    """Run every variant on one sample; returns {variant name: outcome dict} (see DoorResult)."""
+    from pipeline.perception.detect import DetectConfig, detect_handle
+
+    truth = sample.truth
+    outcomes = {}
+    for v in variants:
+        config = DetectConfig(method=v.method, clusterer=v.clusterer, seed=seed)
+        t0 = time.perf_counter()
+        est = detect_handle(sample.capture, sample.prior, detector, config)
+        wall_ms = (time.perf_counter() - t0) * 1e3
+        out = {"found": bool(est.found), "reason": est.reason, "error_mm": None, "normal_error_deg": None,
+               "sigma_mm": None, "n_points": int(est.n_points),
+               "timing_ms": {**{k: float(x) for k, x in est.timing_ms.items()}, "wall": wall_ms}}
+        if est.found:
+            out["error_mm"] = float(np.linalg.norm(np.asarray(est.p_WH) - truth.p_WH) * 1e3)
+            if est.n_W is not None:
+                c = float(np.clip(np.dot(est.n_W, truth.n_W) / np.linalg.norm(est.n_W), -1.0, 1.0))
+                out["normal_error_deg"] = float(np.degrees(np.arccos(c)))
+            if est.sigma_p_m is not None:
+                out["sigma_mm"] = float(est.sigma_p_m * 1e3)
+        outcomes[v.name] = out
+    return outcomes
+
+
+def prior_error_mm(sample: SimSample) -> float:
+    """Distance [mm] between the a-priori spec's grasp point and the truth (what the map alone gives)."""
+    handle = sample.prior.handle_on(sample.truth.face)
+    p = (sample.prior.X_WD @ handle.X_DH)[:3, 3]
+    return float(np.linalg.norm(p - sample.truth.p_WH) * 1e3)
+
+
+# per-process state for the pool workers
+_WORKER: dict = {}
+
+
+def _init_worker(config: EvalConfig) -> None:
+    try:  # one BLAS/OpenMP thread per process: the workers are the parallelism
+        from threadpoolctl import threadpool_limits
+
+        _WORKER["limits"] = threadpool_limits(1)
+    except ImportError:  # pragma: no cover - threadpoolctl ships with scikit-learn
+        pass
+    _WORKER["config"] = config
+    _WORKER["detector"] = load_detector(config.detector)
+
+
+def evaluate_door(index: int, config: EvalConfig, detector=None) -> DoorResult:
+    """Render door ``index`` of the sweep once and run every variant on it."""
+    seed = door_seed(config.seed, index)
+    t0 = time.perf_counter()
+    sample = simulate(seed, config.sim, n_frames=config.n_frames)
+    render_ms = (time.perf_counter() - t0) * 1e3
+    outcomes = evaluate_sample(sample, config.variants, detector, seed=seed % (2**31))
+    t = sample.truth
+    return DoorResult(index=index, seed=seed, handle_type=t.handle_type, face=t.face,
+                      camera_distance_m=float(t.camera_distance_m[0]), prior_error_mm=prior_error_mm(sample),
+                      render_ms=render_ms, outcomes=outcomes)
+
+
+def _worker_door(index: int) -> DoorResult:
+    return evaluate_door(index, _WORKER["config"], _WORKER["detector"])
+
+
+def run_sweep(config: EvalConfig, progress: Callable[[int], None] | None = None,
+              chunksize: int = 8) -> list[DoorResult]:
+    """Evaluate doors 0..n-1 (in ``config.workers`` processes); results sorted by index.
+
+    ``progress(k)`` is called after each finished door with the count done.
+    """
+    sim = config.sim
+    if config.detector == "learned" and sim.render_color != "full":
+        config = replace(config, sim=replace(sim, render_color="full"))  # a network needs real images
+    results: list[DoorResult] = []
+    if config.workers == 1:
+        _init_worker(config)
+        for i in range(config.n_doors):
+            results.append(_worker_door(i))
+            if progress:
+                progress(len(results))
+        return results
+    # fork is cheapest; torch (learned detector) is not fork-safe, so spawn then
+    method = "fork" if config.detector == "prior" and "fork" in mp.get_all_start_methods() else "spawn"
+    ctx = mp.get_context(method)
+    with ctx.Pool(config.workers, initializer=_init_worker, initargs=(config,)) as pool:
+        for r in pool.imap_unordered(_worker_door, range(config.n_doors), chunksize=chunksize):
+            results.append(r)
+            if progress:
+                progress(len(results))
+    results.sort(key=lambda r: r.index)
+    return results
+
+
+def iter_chunks(n: int, size: int) -> Iterator[range]:
+    for start in range(0, n, size):
+        yield range(start, min(n, start + size))
+
+
+def cpu_count() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
