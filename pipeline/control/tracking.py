@@ -18,7 +18,7 @@ import numpy as np
 from pipeline.control.mecanum import MecanumConfig, forward_kinematics, inverse_kinematics, saturate_wheel_speeds
 from pipeline.control.pid import PidConfig, pid_init, pid_step
 
-__all__ = ["TrackConfig", "TrackResult", "track_path", "wrap_angle"]
+__all__ = ["TrackConfig", "TrackResult", "track_path", "wheel_odometry", "wrap_angle"]
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
@@ -176,3 +176,20 @@ def track_path(path_xytheta: np.ndarray, times: np.ndarray, config: TrackConfig 
     return TrackResult(t_s=t, pose_xytheta=poses, reference_xytheta=reference, wheel_setpoint_rad_s=setpoints,
                        wheel_speed_rad_s=speeds, command=commands, position_error_m=position_error,
                        heading_error_rad=heading_error)
+
+
+def wheel_odometry(result: TrackResult, config: TrackConfig = TrackConfig()) -> np.ndarray:
+    """Dead-reckoned poses (K, 3) [m, m, rad] from the wheel speeds the encoders saw, started at
+    the true first pose: what a base controller publishes as odometry. It drifts from the truth
+    by the slip the encoders cannot see."""
+    dt = config.control_period_s
+    twist = forward_kinematics(result.wheel_speed_rad_s, config.base)  # (K, 3)
+    odom = np.zeros((len(twist), 3))
+    odom[0] = result.pose_xytheta[0]
+    for k in range(1, len(twist)):  # integration in time
+        vx, vy, wz = twist[k]  # speeds[k] is what moved the base from sample k-1 to k
+        heading_mid = odom[k - 1, 2] + 0.5 * wz * dt
+        cm, sm = np.cos(heading_mid), np.sin(heading_mid)
+        odom[k] = odom[k - 1] + dt * np.array([cm * vx - sm * vy, sm * vx + cm * vy, wz])
+    odom[:, 2] = wrap_angle(odom[:, 2])
+    return odom
