@@ -1,0 +1,65 @@
+"""``doorkit serve [--host] [--port] [--demo]``: the FastAPI service (uvicorn) and the viser 3D view."""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import logging
+import sys
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=8000, help="HTTP port (default 8000)")
+    parser.add_argument("--demo", action="store_true",
+                        help="empty database: import maps/office and a robot; stream a simulated robot")
+    parser.add_argument("--data-dir", help="blobs, job logs, SQLite file (DOORKIT_DATA_DIR, default ./data)")
+    parser.add_argument("--database-url", help="SQLAlchemy URL (DOORKIT_DATABASE_URL), e.g. postgresql://...")
+    parser.add_argument("--no-viser", action="store_true", help="do not start the viser 3D view")
+    parser.add_argument("--viser-port", type=int, help="viser port (DOORKIT_VISER_PORT, default 8081)")
+    parser.add_argument("--demo-rate", type=float, help="demo robot frame rate [Hz] (default 1)")
+    parser.add_argument("--log-level", default="info")
+
+
+def _is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def run(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from app.core.config import Settings
+    from app.main import create_app
+
+    overrides: dict = {"demo": bool(args.demo)}
+    if args.data_dir:
+        overrides["data_dir"] = args.data_dir
+    if args.database_url:
+        overrides["database_url"] = args.database_url
+    if args.no_viser:
+        overrides["viser_enabled"] = False
+    if args.viser_port:
+        overrides["viser_port"] = args.viser_port
+    if args.demo_rate:
+        overrides["demo_rate_hz"] = args.demo_rate
+    url_host = "127.0.0.1" if args.host in ("0.0.0.0", "::", "") else args.host
+    overrides["base_url"] = f"http://{url_host}:{args.port}"
+    settings = Settings(**overrides)
+    if not settings.api_token and not _is_loopback(args.host):
+        print(f"doorkit serve: refusing to bind {args.host} with open writes; set DOORKIT_API_TOKEN",
+              file=sys.stderr)
+        return 2
+    if not args.no_viser and "viser_host" not in overrides and not _is_loopback(args.host):
+        settings.viser_host = args.host
+    logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger("httpx").setLevel(logging.WARNING)  # the 3D view polls the API; its requests are noise
+    app = create_app(settings)
+    print(f"doorkit: console on {settings.base_url}/  (API docs {settings.base_url}/api/docs"
+          + (f", 3D view port {settings.viser_port}" if settings.viser_enabled else "") + ")", flush=True)
+    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, ws_max_size=settings.max_upload_bytes)
+    return 0

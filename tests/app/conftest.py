@@ -1,0 +1,79 @@
+"""Fixtures for the API suite: every client-based test runs on real SQLite and on a real PostgreSQL server."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import pytest
+from fastapi.testclient import TestClient
+
+from app.core.config import Settings
+from app.main import create_app
+from pg_cluster import PgCluster
+
+_db_counter = itertools.count()
+
+
+def pytest_addoption(parser):
+    parser.addoption("--fuzz-cases", type=int, default=int(os.environ.get("DOORKIT_FUZZ_CASES", "100")),
+                     help="schemathesis cases in total per backend (make fuzz: 1000)")
+
+
+@pytest.fixture(scope="session")
+def pg_cluster():
+    cluster = PgCluster().start()
+    yield cluster
+    cluster.stop()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def backend(request):
+    return request.param
+
+
+@pytest.fixture
+def database_url(backend, request, tmp_path):
+    if backend == "sqlite":
+        return f"sqlite:///{tmp_path / 'doorkit.sqlite'}"
+    cluster = request.getfixturevalue("pg_cluster")
+    return cluster.create_database(f"t{os.getpid()}_{next(_db_counter)}")
+
+
+@pytest.fixture
+def make_client(database_url, tmp_path):
+    """Factory: an app on this test's database (shared between calls) and data dir, its lifespan started."""
+    opened = []
+
+    def make(**overrides) -> TestClient:
+        settings = Settings(data_dir=tmp_path / "data", database_url=database_url, viser_enabled=False,
+                            web_dir=tmp_path / "no-web", **overrides)
+        client = TestClient(create_app(settings))
+        client.__enter__()
+        opened.append(client)
+        return client
+
+    yield make
+    for client in reversed(opened):
+        client.__exit__(None, None, None)
+
+
+@pytest.fixture
+def client(make_client) -> TestClient:
+    return make_client()
+
+
+@pytest.fixture(scope="session")
+def sim_sample():
+    """One simulated door (640x360, 2 frames): capture + a-priori spec + truth. Rendered once per session."""
+    from pipeline.sim import SimConfig, simulate
+
+    return simulate(3, SimConfig(image_width=640, image_height=360), n_frames=2)
+
+
+@pytest.fixture(scope="session")
+def sim_npz(sim_sample) -> bytes:
+    from pipeline.io.capture import capture_to_bytes
+
+    return capture_to_bytes(sim_sample.capture, compressed=False)
+
+
