@@ -1,0 +1,99 @@
+"""``doorkit bench``: median / p95 ms per perception stage on simulated 1280x720 frames, ours
+(``refined`` and ``paper`` via detect_handle) side by side with a paper-faithful baseline
+(scikit-learn RANSACRegressor on all pixels + scikit-learn DBSCAN(eps=0.02, min_samples=3)) in
+the same process on the same frames, and the ratio baseline / ours.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from pipeline.eval.baseline import BaselineConfig, paper_baseline
+from pipeline.sim.config import SimConfig
+from pipeline.sim.sample import door_seed, simulate
+
+STAGES = ("plane", "box", "points", "cluster", "refine", "total")
+GEOMETRY_TARGET_MS = 20.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--n", type=int, default=20, help="frames (doors) to time")
+    parser.add_argument("--seed", type=int, default=0, help="base seed of the doors")
+    parser.add_argument("--width", type=int, default=1280, help="image width [px]")
+    parser.add_argument("--height", type=int, default=720, help="image height [px]")
+    parser.add_argument("--no-baseline", action="store_true", help="time ours only")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+
+
+def _stats(values: list[float]) -> dict:
+    v = np.asarray(values, dtype=float)
+    return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)), "mean": float(v.mean())}
+
+
+def run(args: argparse.Namespace) -> int:
+    from threadpoolctl import threadpool_limits
+
+    from pipeline.perception.detect import DetectConfig, detect_handle
+
+    if args.n < 1:
+        raise ValueError(f"--n: must be >= 1, got {args.n}")
+    sim = SimConfig(image_width=args.width, image_height=args.height, render_color="flat")
+    samples = [simulate(door_seed(args.seed, i), sim) for i in range(args.n)]
+    timings = {"refined": {s: [] for s in STAGES}, "paper": {s: [] for s in STAGES}, "baseline": {s: [] for s in STAGES}}
+    errors = {k: [] for k in timings}
+    found = {k: 0 for k in timings}
+    stages_ours = ("select", "plane", "box", "points", "cluster", "refine", "fuse", "total")
+    for k in ("refined", "paper"):
+        timings[k] = {s: [] for s in stages_ours}
+    with threadpool_limits(1):  # single-threaded, like one eval worker
+        for i, sample in enumerate(samples):
+            for method in ("refined", "paper"):
+                est = detect_handle(sample.capture, sample.prior, None, DetectConfig(method=method, seed=i))
+                for s in stages_ours:
+                    timings[method][s].append(est.timing_ms.get(s, 0.0))
+                if est.found:
+                    found[method] += 1
+                    errors[method].append(float(np.linalg.norm(est.p_WH - sample.truth.p_WH) * 1e3))
+            if not args.no_baseline:
+                res = paper_baseline(sample.capture, sample.prior, 0, BaselineConfig(seed=i))
+                for s in STAGES:
+                    timings["baseline"][s].append(res.timing_ms.get(s, 0.0))
+                if res.found:
+                    found["baseline"] += 1
+                    errors["baseline"].append(float(np.linalg.norm(res.p_WH - sample.truth.p_WH) * 1e3))
+    report = {"n_frames": args.n, "image": f"{args.width}x{args.height}", "threads": 1,
+              "geometry_target_median_ms": GEOMETRY_TARGET_MS, "stages_ms": {}, "error_mm": {}, "found": {}}
+    for k in timings:
+        if k == "baseline" and args.no_baseline:
+            continue
+        report["stages_ms"][k] = {s: _stats(v) for s, v in timings[k].items()}
+        report["error_mm"][k] = _stats(errors[k]) if errors[k] else None
+        report["found"][k] = found[k] / args.n
+    if not args.no_baseline:
+        report["ratio_baseline_over_ours"] = {
+            k: {s: report["stages_ms"]["baseline"][s]["median"] / max(report["stages_ms"][k][s]["median"], 1e-6)
+                for s in STAGES} for k in ("refined", "paper")}
+    report["meets_geometry_target"] = {k: report["stages_ms"][k]["total"]["median"] <= GEOMETRY_TARGET_MS
+                                       for k in ("refined", "paper")}
+    if args.json:
+        print(json.dumps(report, indent=1))
+        return 0
+    cols = [k for k in ("refined", "paper", "baseline") if k in report["stages_ms"]]
+    print(f"{args.n} frames {report['image']}, median / p95 ms per stage (1 thread)")
+    print(f"{'stage':8s}" + "".join(f"{c:>22s}" for c in cols) + ("   ratio base/refined" if "baseline" in cols else ""))
+    for s in ("select", "plane", "box", "points", "cluster", "refine", "fuse", "total"):
+        row = f"{s:8s}"
+        for c in cols:
+            st = report["stages_ms"][c].get(s)
+            row += f"{'-':>22s}" if st is None else f"{st['median']:>12.1f} / {st['p95']:>7.1f}"
+        if "baseline" in cols and s in STAGES:
+            row += f"   {report['ratio_baseline_over_ours']['refined'][s]:8.1f}x"
+        print(row)
+    for c in cols:
+        e = report["error_mm"][c]
+        print(f"{c:9s} found {100 * report['found'][c]:.0f} %, error median {e['median']:.2f} mm" if e else f"{c}: none found")
+    return 0

@@ -1,0 +1,77 @@
+"""Report statistics on hand-made results, and the sweep's reproducibility across workers."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pipeline.eval.report import error_stats, markdown_report, summarise, write_report
+from pipeline.eval.sweep import DoorResult, EvalConfig, Variant, parse_variants, run_sweep
+from pipeline.sim.config import SimConfig
+
+
+def _result(i: int, err: float | None, handle_type: str = "lever", dist: float = 0.5) -> DoorResult:
+    out = {"found": err is not None, "reason": "ok" if err is not None else "no handle points: 3", "error_mm": err,
+           "normal_error_deg": 0.1 if err is not None else None, "sigma_mm": 1.0, "n_points": 10,
+           "timing_ms": {"total": float(i), "plane": 1.0}}
+    return DoorResult(index=i, seed=i, handle_type=handle_type, face="+y", camera_distance_m=dist,
+                      prior_error_mm=20.0, render_ms=50.0, outcomes={"refined-dbscan": out})
+
+
+def test_error_stats_known_values():
+    s = error_stats([1.0, 2.0, 3.0, None], 4)
+    assert s["found_rate"] == 0.75 and s["mean_mm"] == 2.0 and s["median_mm"] == 2.0 and s["max_mm"] == 3.0
+    assert s["p95_mm"] == pytest.approx(2.9)
+    assert error_stats([None], 1)["mean_mm"] is None
+
+
+def test_summarise_breakdowns_and_reasons(tmp_path):
+    results = [_result(0, 1.0, "lever", 0.45), _result(1, 3.0, "knob", 0.95), _result(2, None, "knob", 1.1)]
+    rep = summarise(results, {"n": 3})
+    v = rep["variants"]["refined-dbscan"]
+    assert v["found_rate"] == pytest.approx(2 / 3)
+    assert v["by_handle_type"]["knob"]["n"] == 2 and v["by_handle_type"]["knob"]["mean_mm"] == 3.0
+    assert set(v["by_distance_m"]) == {"0.4-0.6", "0.8-1.0", "1.0-1.2"}
+    assert v["not_found_reasons"] == {"no handle points": 1}
+    assert v["timing_ms"]["total"]["median"] == 1.0
+    assert "refined-dbscan" in markdown_report(rep)
+    write_report(results, tmp_path, {"n": 3})
+    assert json.loads((tmp_path / "report.json").read_text())["n_doors"] == 3
+    assert (tmp_path / "error_histogram.png").stat().st_size > 1000
+    assert len((tmp_path / "doors.jsonl").read_text().splitlines()) == 3
+
+
+def test_parse_variants_rejects_unknown_names():
+    assert [v.name for v in parse_variants(["refined", "paper"], ["dbscan", "em"])] == \
+        ["refined-dbscan", "refined-em", "paper-dbscan", "paper-em"]
+    with pytest.raises(ValueError, match="methods"):
+        parse_variants(["best"], ["dbscan"])
+    with pytest.raises(ValueError, match="clusterers"):
+        parse_variants(["paper"], ["hdbscan"])
+
+
+def test_sweep_is_reproducible_and_independent_of_worker_count():
+    sim = SimConfig(image_width=320, image_height=180, render_color="flat", raycast_threads=1)
+    base = dict(n_doors=4, seed=5, variants=(Variant("refined"), Variant("paper")), sim=sim)
+    one = run_sweep(EvalConfig(**base, workers=1))
+    two = run_sweep(EvalConfig(**base, workers=2), chunksize=1)
+    assert [r.seed for r in one] == [r.seed for r in two]
+    for a, b in zip(one, two):
+        assert a.handle_type == b.handle_type
+        for name in a.outcomes:
+            assert a.outcomes[name]["found"] == b.outcomes[name]["found"]
+            assert a.outcomes[name]["error_mm"] == b.outcomes[name]["error_mm"]
+
+
+def test_learned_detector_missing_or_present_gives_clear_outcome():
+    from pipeline.eval.sweep import load_detector
+
+    assert load_detector("prior") is None
+    try:
+        det = load_detector("learned")
+    except ValueError as exc:  # DET's weights/module absent: a clear message, not a traceback
+        assert "learned" in str(exc) or "detector" in str(exc)
+    else:
+        assert hasattr(det, "detect")

@@ -1,0 +1,44 @@
+"""A seeded 50-door sweep: the refined estimator stays under an error bound (measured, see
+docs/evaluation.md), and the commands run end to end."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from pipeline.cli import main
+from pipeline.eval.sweep import EvalConfig, Variant, run_sweep
+from pipeline.sim.config import SimConfig
+
+
+def test_refined_error_bound_on_50_seeded_doors():
+    sim = SimConfig(image_width=640, image_height=360, render_color="flat", raycast_threads=1)
+    results = run_sweep(EvalConfig(n_doors=50, seed=2024, variants=(Variant("refined"),), sim=sim, workers=2))
+    errors = np.array([r.outcomes["refined-dbscan"]["error_mm"] for r in results if r.outcomes["refined-dbscan"]["found"]])
+    found_rate = len(errors) / len(results)
+    assert found_rate >= 0.96
+    assert np.median(errors) < 1.5 and errors.mean() < 2.0
+    assert np.percentile(errors, 90) < 4.0
+
+
+def test_eval_command_writes_report(tmp_path):
+    assert main(["eval", "--n", "3", "--seed", "1", "--workers", "1", "--out", str(tmp_path), "--width", "320",
+                 "--height", "180", "--no-progress", "--methods", "refined", "paper", "--clusterers", "dbscan", "kmeans"]) == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert set(report["variants"]) == {"refined-dbscan", "refined-kmeans", "paper-dbscan", "paper-kmeans"}
+    assert report["meta"]["seed"] == 1 and (tmp_path / "report.md").exists()
+
+
+def test_bench_command_json(capsys):
+    assert main(["bench", "--n", "1", "--width", "320", "--height", "180", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert set(report["stages_ms"]) == {"refined", "paper", "baseline"}
+    assert report["ratio_baseline_over_ours"]["refined"]["total"] > 0
+
+
+def test_demo_command_writes_overlay(tmp_path, capsys):
+    assert main(["demo", "--seed", "2", "--out", str(tmp_path), "--width", "640", "--height", "360", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert (tmp_path / "demo_overlay.png").stat().st_size > 10000
+    assert result["estimate"]["found"] and result["error_mm"] < 20.0
