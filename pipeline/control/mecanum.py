@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["WHEEL_ORDER", "MecanumConfig", "inverse_kinematics", "forward_kinematics", "saturate_wheel_speeds",
+__all__ = ["WHEEL_ORDER", "MecanumConfig", "mecanum_config_from_base", "inverse_kinematics", "forward_kinematics", "saturate_wheel_speeds",
            "ik_matrix", "fk_matrix"]
 
 WHEEL_ORDER = ("front_left", "front_right", "rear_left", "rear_right")
@@ -32,9 +32,9 @@ class MecanumConfig:
     setpoints are saturated to [rad/s].
     """
 
-    wheel_radius_m: float = 0.076
-    lx_m: float = 0.25
-    ly_m: float = 0.225
+    wheel_radius_m: float = 0.076  # defaults: the reference base (pipeline/robot/urdf/xarm7_mecanum.yaml)
+    lx_m: float = 0.20
+    ly_m: float = 0.20
     max_wheel_speed_rad_s: float = 15.0
 
     def __post_init__(self) -> None:
@@ -42,6 +42,16 @@ class MecanumConfig:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not np.isfinite(value) or value <= 0:
                 raise ValueError(f"{name}: expected a positive number, got {value!r}")
+
+
+def mecanum_config_from_base(base: object, max_wheel_speed_rad_s: float = 15.0) -> MecanumConfig:
+    """MecanumConfig from any object with ``wheel_radius_m``, ``lx_m``, ``ly_m`` (e.g. the robot
+    model's base parameters), so the controller follows the robot description."""
+    try:
+        return MecanumConfig(wheel_radius_m=float(base.wheel_radius_m), lx_m=float(base.lx_m),  # type: ignore[attr-defined]
+                             ly_m=float(base.ly_m), max_wheel_speed_rad_s=max_wheel_speed_rad_s)  # type: ignore[attr-defined]
+    except AttributeError as exc:
+        raise ValueError(f"base: needs wheel_radius_m, lx_m and ly_m ({exc})") from None
 
 
 def ik_matrix(config: MecanumConfig) -> np.ndarray:

@@ -33,9 +33,10 @@ class LidarMount:
     height_m: float = 0.20
 
 
-def default_mounts(half_length_m: float = 0.32, half_width_m: float = 0.27, height_m: float = 0.20
+def default_mounts(half_length_m: float = 0.30, half_width_m: float = 0.25, height_m: float = 0.20
                    ) -> tuple[LidarMount, ...]:
-    """Four corner sensors of a base footprint 2*half_length x 2*half_width [m], facing outward."""
+    """Four corner sensors of a base footprint 2*half_length x 2*half_width [m], facing outward.
+    Defaults: the reference base's 0.60 x 0.50 m footprint."""
     a, b = half_length_m, half_width_m
     q = np.pi / 4
     return (LidarMount("front_left", (a, b, q), height_m), LidarMount("front_right", (a, -b, -q), height_m),
@@ -122,8 +123,9 @@ class RayCaster:
         rel = origins_W - m.origin_xyyaw[:2]
         origin_cells = np.column_stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]]) / res
         direction = np.column_stack([np.cos(angles_W - yaw), np.sin(angles_W - yaw)])
+        direction[np.abs(direction) < 1e-12] = 0.0  # axis-parallel rays never cross the other axis' lines
         with np.errstate(divide="ignore"):
-            inv_dir = np.where(np.abs(direction) > 1e-12, 1.0 / direction, np.inf)
+            inv_dir = np.where(direction != 0.0, 1.0 / np.where(direction != 0.0, direction, 1.0), 0.0)
         n_rows, n_cols = self._occupied.shape
         max_t = max_range_m / res
         t = np.zeros(len(origins_W))
@@ -145,8 +147,7 @@ class RayCaster:
             d = direction[active]
             frac = p - np.column_stack([cell_u, cell_v])
             inv = inv_dir[active]
-            with np.errstate(invalid="ignore"):  # 0 * inf on axis-parallel rays, discarded by the where
-                to_boundary = np.where(d > 0, (1.0 - frac) * inv, np.where(d < 0, -frac * inv, np.inf))
+            to_boundary = np.where(d > 0, (1.0 - frac) * inv, np.where(d < 0, -frac * inv, np.inf))
             step = np.maximum(np.min(to_boundary, axis=1), self._free_cells[cell_v, cell_u])
             t[active] += step + 1e-6
         ranges[ranges > max_range_m] = np.inf

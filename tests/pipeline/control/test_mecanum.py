@@ -9,6 +9,7 @@ from pipeline.control.mecanum import (
     forward_kinematics,
     ik_matrix,
     inverse_kinematics,
+    mecanum_config_from_base,
     saturate_wheel_speeds,
 )
 
@@ -58,3 +59,13 @@ def test_bad_input_names_the_field():
         inverse_kinematics(np.zeros(4), CONFIG)
     with pytest.raises(ValueError, match="wheel_speeds"):
         forward_kinematics(np.zeros(3), CONFIG)
+
+
+def test_config_follows_a_robot_description():
+    class Base:  # the attributes the robot model's base parameters carry
+        wheel_radius_m, lx_m, ly_m = 0.1, 0.3, 0.25
+
+    config = mecanum_config_from_base(Base(), max_wheel_speed_rad_s=9.0)
+    assert (config.wheel_radius_m, config.lx_m, config.ly_m, config.max_wheel_speed_rad_s) == (0.1, 0.3, 0.25, 9.0)
+    with pytest.raises(ValueError, match="base"):
+        mecanum_config_from_base(object())
