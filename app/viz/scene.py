@@ -62,7 +62,7 @@ class SceneConfig:
     plane_tint_tol_m: float = 0.012
     cluster_radius_m: float = 0.09
     wall_height_m: float = 2.2
-    max_wall_cells: int = 60_000
+    max_wall_cells: int = 4_000
     play_rate_hz: float = 30.0
     http_timeout_s: float = 10.0
     seed: int = 0
@@ -84,6 +84,20 @@ def find_robot_urdf() -> Path | None:
         if found:
             return found[0]
     return None
+
+
+def _wall_segments(walls: list[dict] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Segments of named wall polylines: starts (K, 2), ends (K, 2), thickness (K,) [m] (0.1 if unset)."""
+    starts, ends, thick = [], [], []
+    for wall in walls or []:
+        pts = np.asarray(wall.get("points", []), dtype=np.float64).reshape(-1, 2)
+        if pts.shape[0] >= 2:
+            starts.append(pts[:-1])
+            ends.append(pts[1:])
+            thick.append(np.full(len(pts) - 1, float(wall.get("thickness") or 0.1)))
+    if not starts:
+        return None
+    return np.concatenate(starts), np.concatenate(ends), np.concatenate(thick)
 
 
 def _face_key(face: str) -> str:
@@ -139,6 +153,7 @@ class DoorkitScene:
                                           "door_sends": 0, "writes_ok": 0, "writes_failed": 0}
         self.last_write: dict | None = None
         self.last_cloud_precision: str | None = None
+        self._map_id: Any = None
 
         server.scene.set_up_direction("+z")
         server.scene.add_grid("/grid", width=20.0, height=20.0, cell_size=0.5, plane="xy",
@@ -283,46 +298,52 @@ class DoorkitScene:
             self.server.scene.add_image("/map/floor", image, render_width=W * resolution_m,
                                         render_height=H * resolution_m, format="png",
                                         wxyz=rotation_to_quat_wxyz(R), position=centre - [0, 0, 0.001])
-            occupied = occupancy > occupied_thresh  # map_server: p > occupied_thresh
-            centres, block_m, _ = shapes.occupied_cells_W(occupied, resolution_m, origin_xyyaw,
-                                                          self.config.max_wall_cells)
-            if centres.shape[0]:
-                import trimesh  # noqa: PLC0415
+            import trimesh  # noqa: PLC0415
 
-                box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+            box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+            h = self.config.wall_height_m
+            segments = _wall_segments(walls)
+            if segments:
+                # named walls: one box per polyline segment (few instances, cheap to render)
+                a, b, thickness = segments
+                d = b - a
+                length = np.linalg.norm(d, axis=1)
+                yaw_seg = np.arctan2(d[:, 1], d[:, 0])
+                positions = np.column_stack([(a + b) / 2, np.full(len(a), h / 2)])
+                wxyz = np.stack([np.cos(yaw_seg / 2), np.zeros_like(yaw_seg), np.zeros_like(yaw_seg),
+                                 np.sin(yaw_seg / 2)], axis=1)
+                scales = np.column_stack([length + thickness, thickness, np.full(len(a), h)])
+            else:
+                # no named walls: occupied cells, merged into blocks so the instance count stays small
+                occupied = occupancy > occupied_thresh  # map_server: p > occupied_thresh
+                centres, block_m, _ = shapes.occupied_cells_W(occupied, resolution_m, origin_xyyaw,
+                                                              self.config.max_wall_cells)
                 n = centres.shape[0]
-                h = self.config.wall_height_m
                 positions = np.column_stack([centres, np.full(n, h / 2)])
                 wxyz = np.tile(rotation_to_quat_wxyz(R), (n, 1))
                 scales = np.tile([block_m, block_m, h], (n, 1))
+            if positions.shape[0]:
                 self.server.scene.add_batched_meshes_simple(
                     "/map/walls", np.asarray(box.vertices, np.float32), np.asarray(box.faces, np.uint32),
                     batched_wxyzs=wxyz, batched_positions=positions, batched_scales=scales,
-                    batched_colors=WALL_COLOR, opacity=0.85)
+                    batched_colors=WALL_COLOR, opacity=0.6)
             else:
                 self._remove("/map/walls")
-            segments = []
-            for wall in walls or []:
-                pts = np.asarray(wall.get("points", []), dtype=np.float64).reshape(-1, 2)
-                if pts.shape[0] >= 2:
-                    a3 = np.column_stack([pts[:-1], np.full(len(pts) - 1, 0.02)])
-                    b3 = np.column_stack([pts[1:], np.full(len(pts) - 1, 0.02)])
-                    segments.append(np.stack([a3, b3], axis=1))
-            if segments:
-                self.server.scene.add_line_segments("/map/wall_lines", np.concatenate(segments),
-                                                    colors=(40, 40, 40), thickness=0.03)
-            else:
-                self._remove("/map/wall_lines")
+            # look at the map from above one long side, so the whole floor is in view on connect
+            size = max(W, H) * resolution_m
+            self.server.initial_camera.look_at = tuple(float(v) for v in centre)
+            self.server.initial_camera.position = tuple(float(v) for v in centre + np.array([0.0, -0.55 * size, 0.7 * size]))
+            self.server.initial_camera.up = (0.0, 0.0, 1.0)
 
     # ------------------------------------------------------------------ doors
-    def show_door(self, door_id: Any, spec: dict, version: int | None = None) -> None:
+    def show_door(self, door_id: Any, spec: dict, version: int | None = None, map_id: Any = None) -> None:
         """Draw a door from its contract spec dict (X_WD, width, height, thickness, swing, handles)."""
         door_id = str(door_id)
         X_WD = np.asarray(spec["X_WD"], dtype=np.float64)
         w, h, t = float(spec["width"]), float(spec["height"]), float(spec["thickness"])
         root = f"/doors/{door_id}"
         with self._lock:
-            self._doors[door_id] = {"spec": spec, "version": version}
+            self._doors[door_id] = {"spec": spec, "version": version, "map_id": map_id}
             self._remove(root)
             wxyz, pos = _wxyz_pos(X_WD)
             self.server.scene.add_frame(root, show_axes=True, axes_length=0.25, axes_radius=0.008,
@@ -559,6 +580,9 @@ class DoorkitScene:
             else:
                 self._remove("/plan/base_path")
                 self._remove("/plan/ee_path")
+            if waypoints:
+                self._focus([np.asarray(w["X_WE"], dtype=np.float64)[:3, 3] for w in waypoints]
+                            + [np.r_[np.asarray(w["base_xytheta"], dtype=np.float64)[:2], 0.0] for w in waypoints])
             duration = shapes.plan_duration(waypoints)
             has_motion = len(waypoints) >= 2 and duration > 0
             self._time_slider.max = max(duration, 0.01)
@@ -677,15 +701,25 @@ class DoorkitScene:
                 return
             occupancy = payload.get("occupancy", m.get("occupancy"))
             if occupancy is None:
+                occupancy = self._fetch_occupancy(payload.get("map_id", m.get("id")), m)
+            if occupancy is None:
                 return
+            new_map_id = payload.get("map_id", m.get("id"))
+            if new_map_id != self._map_id:
+                with self._lock:
+                    for door_id, entry in list(self._doors.items()):
+                        if entry.get("map_id") not in (None, new_map_id):
+                            self.remove_door(door_id)
+            self._map_id = new_map_id
             self.show_map(np.asarray(occupancy), float(m["resolution_m"]), np.asarray(m["origin_xyyaw"]),
                           walls=m.get("walls"), occupied_thresh=float(m.get("occupied_thresh", 0.65)))
         elif kind == "door.changed":
             door_id = payload.get("door_id", payload.get("id"))
-            if payload.get("deleted") or payload.get("action") == "deleted" or payload.get("spec") is None:
+            other_map = self._map_id is not None and payload.get("map_id") not in (None, self._map_id)
+            if payload.get("deleted") or payload.get("action") == "deleted" or payload.get("spec") is None or other_map:
                 self.remove_door(door_id)
             else:
-                self.show_door(door_id, payload["spec"], payload.get("version"))
+                self.show_door(door_id, payload["spec"], payload.get("version"), payload.get("map_id"))
         elif kind == "capture.created":
             if payload.get("points_W") is not None:
                 self.show_capture(payload.get("capture_id"), np.asarray(payload["points_W"]),
@@ -710,7 +744,85 @@ class DoorkitScene:
         if M is not None and not self._playing.is_set():
             self.set_robot(np.asarray(M), payload.get("a"))
 
+    # ------------------------------------------------------------------ initial state from the API
+    def _get_json(self, path: str) -> Any:
+        import httpx  # noqa: PLC0415
+
+        response = httpx.get(f"{self.api_base_url}{path}", timeout=self.config.http_timeout_s)
+        response.raise_for_status()
+        return response.json()
+
+    def _fetch_occupancy(self, map_id: Any, meta: dict) -> np.ndarray | None:
+        """Occupancy (H, W) p in [0, 1] from the API's map image (map_server's p = (255 - v) / 255)."""
+        if self.api_base_url is None or map_id is None:
+            return None
+        import io  # noqa: PLC0415
+
+        import httpx  # noqa: PLC0415
+        from PIL import Image  # noqa: PLC0415
+
+        try:
+            response = httpx.get(f"{self.api_base_url}/api/maps/{map_id}/image.png", timeout=self.config.http_timeout_s)
+            response.raise_for_status()
+        except httpx.HTTPError as exc:
+            log.warning("map %s image unavailable to the 3D view: %s", map_id, exc)
+            return None
+        grey = np.asarray(Image.open(io.BytesIO(response.content)).convert("L"), dtype=np.float64)
+        return grey / 255.0 if meta.get("negate") else (255.0 - grey) / 255.0
+
+    def sync_from_api(self, wait_s: float = 60.0) -> bool:
+        """Draw what the API already holds (first map, its doors, the first robot's pose): the
+        events only carry changes. Retries until the API answers or ``wait_s`` passes."""
+        if self.api_base_url is None:
+            return False
+        import httpx  # noqa: PLC0415
+
+        deadline = time.monotonic() + wait_s
+        while not self._stop.is_set():
+            try:
+                maps = self._get_json("/api/maps")
+                break
+            except httpx.HTTPError:
+                if time.monotonic() > deadline:
+                    return False
+                time.sleep(0.5)
+        else:
+            return False
+        try:
+            map_id = None
+            if maps:
+                m = maps[0]
+                map_id = m["id"]
+                self.on_event("map.changed", {"map_id": map_id, "action": "created", "map": m})
+            for door in self._get_json("/api/doors?limit=500"):
+                if map_id is None or door.get("map_id") in (None, map_id):
+                    self.on_event("door.changed", {"door_id": door["id"], "map_id": door.get("map_id"),
+                                                   "action": "created", "version": door["version"],
+                                                   "spec": door["spec"]})
+            robots = self._get_json("/api/robots")
+            if robots and robots[0].get("M") is not None:
+                self.on_event("robot.state", {"robot_id": robots[0]["id"], "M": robots[0]["M"], "a": robots[0].get("a")})
+        except (httpx.HTTPError, KeyError, ValueError) as exc:
+            log.warning("3D view: initial sync from the API failed: %s", exc)
+            return False
+        return True
+
     # ------------------------------------------------------------------ helpers
+    def _focus(self, points_W: list[np.ndarray]) -> None:
+        """Point every viewer's camera (and new viewers') at these points, from above-behind."""
+        pts = np.asarray(points_W, dtype=np.float64).reshape(-1, 3)
+        if not pts.size:
+            return
+        centre = (pts.min(axis=0) + pts.max(axis=0)) / 2
+        extent = float(max(np.ptp(pts[:, 0]), np.ptp(pts[:, 1]), 1.5))
+        eye = centre + np.array([-0.9 * extent, -1.2 * extent, 1.1 * extent])
+        self.server.initial_camera.look_at = tuple(centre)
+        self.server.initial_camera.position = tuple(eye)
+        for client in self.server.get_clients().values():
+            with client.atomic():
+                client.camera.position = eye
+                client.camera.look_at = centre
+
     def _remove(self, name: str) -> None:
         handle = self.server.scene.get_handle_by_name(name)
         if handle is not None:
@@ -763,4 +875,6 @@ def start_viser(host: str, port: int, settings: Any = None) -> DoorkitScene:
         scene.subscribe_to(events.subscribe)
     except ImportError as exc:
         log.warning("app.services.events not available, the 3D view gets no events: %s", exc)
+    # the HTTP server starts after the lifespan returns: sync in the background
+    threading.Thread(target=scene.sync_from_api, name="viser-sync", daemon=True).start()
     return scene

@@ -64,14 +64,15 @@ def downsample_for_display(points_W: np.ndarray, colors: np.ndarray | None, max_
     if idx.size > max_points:
         rng = np.random.default_rng(seed)
         idx = np.sort(rng.choice(idx, size=max_points, replace=False))
-    pts = points_W[idx]
+    everything = idx.size == points_W.shape[0]  # the live path: no copy when nothing is dropped
+    pts = points_W if everything else points_W[idx]
     if colors is None:
         cols = np.full((idx.size, 3), 180, dtype=np.uint8)
     else:
         colors = np.asarray(colors).reshape(-1, 3)
         if colors.shape[0] != points_W.shape[0]:
             raise ValueError(f"colors: {colors.shape[0]} rows for {points_W.shape[0]} points")
-        cols = colors[idx]
+        cols = colors if everything else colors[idx]
         if cols.dtype != np.uint8:
             cols = np.clip(np.asarray(cols, dtype=np.float64) * 255.0, 0, 255).astype(np.uint8)
     origin = pts.mean(axis=0) if pts.size else np.zeros(3)

@@ -2,7 +2,7 @@
 
 import { api, getToken, setToken } from "./api.js";
 import { initDetections, refreshCaptures } from "./detections.js";
-import { initEditor } from "./editor.js";
+import { editorView, initEditor } from "./editor.js";
 import { initLive } from "./live.js";
 import { initPlan, setViserUrl } from "./plan.js";
 import { on, refreshDoors, refreshMaps, selectMap, state } from "./state.js";
@@ -50,6 +50,8 @@ async function main() {
   await refreshMaps();
   const tab = location.hash.replace("#", "");
   if (["map", "plan", "detect", "live"].includes(tab)) showTab(tab);
+  // for scripted checks (tests/web): the live state and the map view's transforms
+  window.doorkitConsole = { state, editorView };
   document.body.dataset.ready = "1";
 }
 

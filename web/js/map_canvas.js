@@ -96,8 +96,18 @@ export class MapCanvas {
   /** Nearest point on a wall to p_W within maxDist [m]: occupied cell centre or wall polyline. */
   nearestWall(p_W, maxDist) {
     if (!this.map) return null;
+    // a named wall polyline is the wall's centre line: exact, so it wins when one is in reach
     let best = null;
     let bestD = maxDist;
+    for (const wall of this.map.walls || []) {
+      const pts = wall.points;
+      for (let i = 0; i + 1 < pts.length; i++) {
+        const q = closestOnSegment(p_W, pts[i], pts[i + 1]);
+        const d = Math.hypot(q[0] - p_W[0], q[1] - p_W[1]);
+        if (d < bestD) { bestD = d; best = q; }
+      }
+    }
+    if (best) return { point: best, distance: bestD, kind: "wall line" };
     if (this.occupiedUV) {
       const [u, v] = worldToImage(this.map, p_W);
       const r = maxDist / this.map.resolution_m;
@@ -115,15 +125,7 @@ export class MapCanvas {
         bestD = Math.sqrt(bd2) * this.map.resolution_m;
       }
     }
-    for (const wall of this.map.walls || []) {
-      const pts = wall.points;
-      for (let i = 0; i + 1 < pts.length; i++) {
-        const q = closestOnSegment(p_W, pts[i], pts[i + 1]);
-        const d = Math.hypot(q[0] - p_W[0], q[1] - p_W[1]);
-        if (d < bestD) { bestD = d; best = q; }
-      }
-    }
-    return best ? { point: best, distance: bestD } : null;
+    return best ? { point: best, distance: bestD, kind: "occupied cell" } : null;
   }
 
   draw() {

@@ -110,10 +110,29 @@ function renderResult() {
     ? `<b>Plan #${plan.id} ok</b>: ${wps.length} waypoints, ${fmt(plan.duration_s, 1)} s, face ${escapeHtml(plan.face ?? "")}<br><span class="muted">${escapeHtml(timing)}</span>`
     : `<b>Plan #${plan.id} refused</b>: <span class="reason">${escapeHtml(plan.reason)}</span>`
       + (plan.colliding_part ? `<br>colliding part: <b class="colliding">${escapeHtml(plan.colliding_part)}</b>` : "");
+  if (wps.length) fitTo(wps.map((w) => w.base_xytheta));
   slider.disabled = wps.length < 2;
   slider.max = wps.length ? wps[wps.length - 1].t : 1;
   slider.value = 0;
 }
+
+/** Zoom the 2D view onto these W points (the plan's base path and the door). */
+function fitTo(points) {
+  const door = doorById(doorId);
+  const pts = points.map((p) => [p[0], p[1]]);
+  if (door) pts.push([door.spec.X_WD[0][3], door.spec.X_WD[1][3]]);
+  const uv = pts.map((p) => v2img(p));
+  const u0 = Math.min(...uv.map((q) => q[0])), u1 = Math.max(...uv.map((q) => q[0]));
+  const v0 = Math.min(...uv.map((q) => q[1])), v1 = Math.max(...uv.map((q) => q[1]));
+  const margin = 2.0 / view.map.resolution_m; // 2 m around
+  const w = u1 - u0 + 2 * margin, h = v1 - v0 + 2 * margin;
+  view.scale = Math.min(view.canvas.width / w, view.canvas.height / h);
+  view.tx = view.canvas.width / 2 - view.scale * (u0 + u1) / 2;
+  view.ty = view.canvas.height / 2 - view.scale * (v0 + v1) / 2;
+  view._userMoved = true;
+}
+
+function v2img(p) { return view.screenToImage(view.worldToScreen(p)); }
 
 function poseAt(t) {
   const wps = waypoints();
