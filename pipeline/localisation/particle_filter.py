@@ -134,7 +134,8 @@ class PoseEstimate:
 class LikelihoodField:
     """Distance [m] from any point in W to the nearest occupied cell, capped at max_occ_dist_m.
 
-    Lookups interpolate bilinearly between cell centres; off the map the distance is the cap.
+    Measured to the cell's extent (distance between centres minus half a cell; 0 inside and on
+    the faces of occupied cells). Lookups interpolate bilinearly between cell centres; off the map the distance is the cap.
     """
 
     def __init__(self, occupancy_map: OccupancyMap, max_occ_dist_m: float = 2.0):
@@ -142,7 +143,10 @@ class LikelihoodField:
         self.max_occ_dist_m = float(max_occ_dist_m)
         occupied = occupancy_map.occupied_mask()
         if occupied.any():
-            distance = ndimage.distance_transform_edt(~occupied) * occupancy_map.resolution_m
+            # To the occupied cell's extent, not its centre: a wall's surface lies anywhere in its
+            # cells, and a return on a cell face should score as a hit, not as half a cell off.
+            centre_distance = ndimage.distance_transform_edt(~occupied) * occupancy_map.resolution_m
+            distance = np.maximum(centre_distance - 0.5 * occupancy_map.resolution_m, 0.0)
         else:
             distance = np.full(occupied.shape, self.max_occ_dist_m)
         self.distance_m = np.minimum(distance, self.max_occ_dist_m)
