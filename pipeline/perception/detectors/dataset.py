@@ -19,7 +19,8 @@ from .base import DOORDETECT_CLASSES
 from .boxes import PAD_VALUE
 
 __all__ = ["DEFAULT_DATA_DIR", "resolve_data_dir", "list_ids", "read_labels", "split_ids", "Sample",
-           "load_samples", "augment", "mosaic", "letterbox_sample", "synthetic_samples", "IMAGE_SUFFIXES"]
+           "load_samples", "augment", "mosaic", "letterbox_sample", "synthetic_samples", "training_sim_config",
+           "IMAGE_SUFFIXES"]
 
 _REPO_ROOT = Path(__file__).resolve().parents[3]
 # Relative to the repository root (the data lives beside the checkout, never inside it).
@@ -231,46 +232,39 @@ def mosaic(samples: list[Sample], size: int, rng: np.random.Generator,
     return _colour_jitter(image, rng), boxes, ids
 
 
-def synthetic_samples(n: int, seed: int, max_side: int = 640) -> list[Sample]:
-    """``n`` simulator renders (pipeline.sim) with their truth boxes as training samples.
+def training_sim_config(image_width: int = 640):
+    """Simulator settings for detector training renders: half-size colour frames, cluttered
+    backgrounds, textures, cameras from 0.4 to 3 m (whole doors as well as close-ups); depth
+    noise is off since only the colour image is used."""
+    from pipeline.sim import SimConfig
 
-    Handle boxes come from ``SimTruth.box_xyxy``; the door leaf box, when the simulator exposes
-    one (``door_box_xyxy``), is labelled "door". Raises ValueError when the simulator is absent.
-    """
+    return SimConfig(image_width=image_width, image_height=round(image_width * 9 / 16), background="clutter",
+                     textures=True, render_color="full", camera_distance_m=(0.4, 3.0), depth_noise=False,
+                     dropout=False, metal_dropout=False, edge_holes=False, occlusion_shadow=False,
+                     raycast_threads=1)
+
+
+def synthetic_samples(n: int, seed: int, config=None) -> list[Sample]:
+    """``n`` simulator renders (``pipeline.sim.simulate`` with seeds seed, seed+1, ...) as samples:
+    the seen handle's box (``SimTruth.box_xyxy``, class "handle") and the visible door leaf
+    (``SimTruth.door_box_xyxy``, class "door"). ``config`` defaults to training_sim_config()."""
     if n <= 0:
         return []
-    try:
-        from pipeline import sim
-    except ImportError as exc:  # pragma: no cover - the simulator ships with the repo
-        raise ValueError(f"synthetic: the simulator (pipeline.sim) is not available: {exc}") from None
-    if not hasattr(sim, "simulate") or not hasattr(sim, "SimConfig"):
-        raise ValueError("synthetic: pipeline.sim has no simulate()/SimConfig yet; train with --synthetic 0")
+    from pipeline.sim import simulate
+
+    config = training_sim_config() if config is None else config
     handle_id = DOORDETECT_CLASSES.index("handle")
     door_id = DOORDETECT_CLASSES.index("door")
-    config_fields = getattr(sim.SimConfig, "__dataclass_fields__", {})
-    overrides = {}
-    # A smaller render is enough (and much cheaper) for a 320-px network input.
-    if "image_width" in config_fields and "image_height" in config_fields:
-        overrides.update(image_width=max_side, image_height=round(max_side * 9 / 16))
-    for name in ("randomise_textures", "randomize_textures", "random_background", "background"):
-        if name in config_fields and config_fields[name].type in ("bool", bool):
-            overrides[name] = True
-    config = sim.SimConfig(**overrides)
     samples = []
     for i in range(n):
-        result = sim.simulate(seed + i, config)
+        result = simulate(seed + i, config)
         color = np.asarray(result.capture.color)
         color = color[0] if color.ndim == 4 else color
         truth = result.truth
-        boxes = np.asarray(truth.box_xyxy, dtype=np.float64).reshape(-1, 4)[:1]
-        ids = [handle_id] * len(boxes)
-        door_box = getattr(truth, "door_box_xyxy", None)
-        if door_box is not None:
-            door_box = np.asarray(door_box, dtype=np.float64).reshape(-1, 4)[:1]
-            boxes = np.concatenate([boxes, door_box])
-            ids += [door_id] * len(door_box)
-        valid = (boxes[:, 2] - boxes[:, 0] >= 2) & (boxes[:, 3] - boxes[:, 1] >= 2)
+        boxes = np.concatenate([np.asarray(truth.box_xyxy, dtype=np.float64).reshape(-1, 4)[:1],
+                                np.asarray(truth.door_box_xyxy, dtype=np.float64).reshape(-1, 4)[:1]])
+        ids = np.array([handle_id, door_id], dtype=np.int64)
+        valid = np.isfinite(boxes).all(axis=1) & (boxes[:, 2] - boxes[:, 0] >= 2) & (boxes[:, 3] - boxes[:, 1] >= 2)
         samples.append(Sample(image=np.ascontiguousarray(color, dtype=np.uint8), boxes=boxes[valid],
-                              class_ids=np.asarray(ids, dtype=np.int64)[valid], source="sim",
-                              image_id=f"sim-{seed + i}"))
+                              class_ids=ids[valid], source="sim", image_id=f"sim-{seed + i}"))
     return samples

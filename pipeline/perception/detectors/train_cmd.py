@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
     train = load_samples(data_dir, train_ids, max_side=args.cache_side)
     val = load_samples(data_dir, val_ids, max_side=args.cache_side)
     if args.synthetic:
-        sim = synthetic_samples(args.synthetic, seed=1_000_000 + args.seed, max_side=640)
+        sim = synthetic_samples(args.synthetic, seed=1_000_000 + args.seed)
         n_sim_val = max(1, len(sim) // 10)
         sim_val, sim_train = sim[:n_sim_val], sim[n_sim_val:]
         train = train + [s for s in sim_train]
@@ -209,7 +209,7 @@ def run(args: argparse.Namespace) -> int:
             sums["cls"] += parts["cls"]
             sums["box"] += parts["box"]
             steps_done += 1
-            bar.set_postfix(loss=f"{sums['loss'] / steps_done:.3f}", lr=f"{lr:.1e}")
+            bar.set_postfix(loss=f"{sums['loss'] / steps_done:.3f}", lr=f"{lr:.1e}", refresh=False)
         bar.close()
         trained_s += time.time() - epoch_start
         metrics = evaluate_net(ema.model, val, device=args.device)
@@ -234,7 +234,7 @@ def run(args: argparse.Namespace) -> int:
                 "n_synthetic": args.synthetic, "split": {"val_fraction": args.val_fraction, "seed": args.seed},
                 "epoch": epoch + 1, "epochs": args.epochs, "time_budget_min": args.time_budget_min,
                 "steps": global_step + 1, "input_size": config.input_size, "train_time_s": round(time.time() - started, 1),
-                "val": metrics.to_json(), "torch": torch.__version__,
+                "val": metrics.to_json(), "torch": str(torch.__version__),
             }
             save_weights(out, ema.model, config, metadata)
             print(f"saved best (handle AP50 {best:.3f}) to {out}", file=sys.stderr, flush=True)

@@ -1,0 +1,172 @@
+"""``TorchHandleDetector``: doorkit's own learned detector (HandleNet, trained here, weights shipped).
+
+The image is letterboxed to the network's square input (320 px), the network predicts class
+scores and boxes per cell at strides 8/16/32, and per-class NMS keeps the final boxes, mapped back
+to the original image. On the CPU the network runs through onnxruntime by default (exported from
+the torch weights at load, in memory): about 4x faster than eager torch for this small net.
+"""
+
+from __future__ import annotations
+
+import io
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .base import Detection
+from .boxes import letterbox, select_detections
+from .model import DetectorConfig, HandleNet, YoloLayoutExport
+
+__all__ = ["TorchHandleDetector", "load_default_detector", "DEFAULT_WEIGHTS", "load_handlenet"]
+
+DEFAULT_WEIGHTS = Path(__file__).resolve().parent / "weights" / "handlenet.pt"
+WEIGHTS_FORMAT = "doorkit-handlenet-v1"
+
+
+def load_handlenet(weights_path: str | Path) -> tuple[HandleNet, dict]:
+    """Build HandleNet from a weights file written by ``doorkit train-detector``.
+
+    Returns the network in eval mode and the file's metadata (training provenance, val metrics).
+    """
+    path = Path(weights_path)
+    if not path.exists():
+        raise ValueError(f"weights_path: no weights file at {path}")
+    # TorchVersion: older files recorded torch.__version__ unconverted in their metadata.
+    with torch.serialization.safe_globals([torch.torch_version.TorchVersion]):
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    if not isinstance(blob, dict) or blob.get("format") != WEIGHTS_FORMAT:
+        raise ValueError(f"weights_path: {path} is not a {WEIGHTS_FORMAT} weights file")
+    net = HandleNet(DetectorConfig.from_dict(blob["config"]))
+    net.load_state_dict(blob["state_dict"])
+    return net.eval(), dict(blob.get("metadata", {}))
+
+
+def _fuse_conv_bn(net: torch.nn.Module) -> torch.nn.Module:
+    """Fold each BatchNorm into the convolution before it (inference only)."""
+    for module in net.modules():
+        if isinstance(module, torch.nn.Sequential) and len(module) >= 2 \
+                and isinstance(module[0], torch.nn.Conv2d) and isinstance(module[1], torch.nn.BatchNorm2d):
+            conv, bn = module[0], module[1]
+            scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+            fused = torch.nn.Conv2d(conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride,
+                                    conv.padding, groups=conv.groups, bias=True)
+            with torch.no_grad():
+                fused.weight.copy_(conv.weight * scale[:, None, None, None])
+                bias = conv.bias if conv.bias is not None else torch.zeros_like(bn.running_mean)
+                fused.bias.copy_((bias - bn.running_mean) * scale + bn.bias)
+            module[0] = fused
+            module[1] = torch.nn.Identity()
+    return net
+
+
+class TorchHandleDetector:
+    """HandleDetector over HandleNet.
+
+    weights_path: a ``train-detector`` weights file (default: the shipped
+    ``weights/handlenet.pt``); score_threshold: minimum class score of a returned box [0, 1];
+    iou_threshold: per-class NMS overlap; device: "cpu" or a torch device; backend:
+    "onnxruntime" (CPU default, faster) or "torch"; num_threads: CPU threads for inference.
+    """
+
+    name = "torch"
+
+    def __init__(self, weights_path: str | Path | None = None, score_threshold: float = 0.3,
+                 device: str = "cpu", iou_threshold: float = 0.5, backend: str | None = None,
+                 num_threads: int = 2, max_detections: int = 100) -> None:
+        if not 0.0 <= score_threshold <= 1.0:
+            raise ValueError(f"score_threshold: must be in [0, 1], got {score_threshold}")
+        if not 0.0 < iou_threshold <= 1.0:
+            raise ValueError(f"iou_threshold: must be in (0, 1], got {iou_threshold}")
+        backend = backend or ("onnxruntime" if device == "cpu" else "torch")
+        if backend not in ("onnxruntime", "torch"):
+            raise ValueError(f"backend: expected 'onnxruntime' or 'torch', got {backend!r}")
+        if backend == "onnxruntime" and device != "cpu":
+            raise ValueError("backend: onnxruntime runs on the CPU here; use backend='torch' for other devices")
+        self.weights_path = Path(weights_path) if weights_path is not None else DEFAULT_WEIGHTS
+        self.score_threshold = float(score_threshold)
+        self.iou_threshold = float(iou_threshold)
+        self.max_detections = int(max_detections)
+        self.device = device
+        self.backend = backend
+        self.num_threads = int(num_threads)
+        net, self.metadata = load_handlenet(self.weights_path)
+        self.config: DetectorConfig = net.config
+        self.class_names: tuple[str, ...] = tuple(net.config.class_names)
+        self.input_size = net.config.input_size
+        self._net = _fuse_conv_bn(net).to(device).to(memory_format=torch.channels_last)
+        self._session = self._make_session() if backend == "onnxruntime" else None
+
+    def _make_session(self):
+        import onnxruntime as ort
+
+        buffer = io.BytesIO()
+        dummy = torch.zeros(1, 3, self.input_size, self.input_size)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(YoloLayoutExport(self._net, "v5"), dummy, buffer, input_names=["images"],
+                              output_names=["output0"], opset_version=17, dynamo=False)
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = self.num_threads
+        options.inter_op_num_threads = 1
+        options.log_severity_level = 3
+        return ort.InferenceSession(buffer.getvalue(), options, providers=["CPUExecutionProvider"])
+
+    def export_onnx(self, path: str | Path, layout: str = "v8") -> Path:
+        """Write the network as a YOLO-layout ONNX model (input (1, 3, S, S) RGB in [0, 1])."""
+        path = Path(path)
+        dummy = torch.zeros(1, 3, self.input_size, self.input_size)
+        net = self._net.to("cpu")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(YoloLayoutExport(net, layout), dummy, str(path), input_names=["images"],
+                              output_names=["output0"], opset_version=17, dynamo=False)
+        self._net = net.to(self.device)
+        return path
+
+    def _dense(self, color: np.ndarray):
+        """Letterboxed forward pass: (boxes (N, 4) input px, scores (N, C), letterbox)."""
+        if not isinstance(color, np.ndarray) or color.ndim != 3 or color.shape[2] != 3:
+            raise ValueError(f"color: expected an (H, W, 3) uint8 RGB image, got "
+                             f"{getattr(color, 'shape', type(color))}")
+        if color.dtype != np.uint8:
+            raise ValueError(f"color: expected dtype uint8, got {color.dtype}")
+        image, box = letterbox(color, self.input_size)
+        batch = np.ascontiguousarray(image.transpose(2, 0, 1)[None], dtype=np.float32) / np.float32(255.0)
+        if self._session is not None:
+            out = self._session.run(None, {"images": batch})[0][0]  # (N, 5 + C) cx cy w h obj cls
+            cxcy, wh = out[:, :2], out[:, 2:4]
+            boxes = np.concatenate([cxcy - wh / 2, cxcy + wh / 2], axis=1)
+            scores = out[:, 5:]
+        else:
+            previous = torch.get_num_threads()
+            torch.set_num_threads(self.num_threads)
+            try:
+                with torch.inference_mode():
+                    tensor = torch.from_numpy(batch).to(self.device).contiguous(memory_format=torch.channels_last)
+                    boxes_t, scores_t = self._net.predict(tensor)
+                boxes, scores = boxes_t[0].cpu().numpy(), scores_t[0].cpu().numpy()
+            finally:
+                torch.set_num_threads(previous)
+        return boxes, scores, box
+
+    def predict(self, color: np.ndarray, score_threshold: float | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """color (H, W, 3) uint8 RGB -> (boxes (K, 4) original px, scores (K,), class_ids (K,))."""
+        boxes, scores, box = self._dense(color)
+        threshold = self.score_threshold if score_threshold is None else score_threshold
+        kept_boxes, kept_scores, kept_ids = select_detections(boxes, scores, threshold, self.iou_threshold,
+                                                              self.max_detections)
+        return box.to_original(kept_boxes), kept_scores, kept_ids
+
+    def detect(self, color: np.ndarray) -> list[Detection]:
+        """Boxes of all classes scoring >= score_threshold, best first."""
+        boxes, scores, ids = self.predict(color)
+        return [Detection(box_xyxy=b, score=float(s), class_name=self.class_names[int(c)])
+                for b, s, c in zip(boxes, scores, ids)]
+
+
+def load_default_detector(score_threshold: float = 0.3) -> TorchHandleDetector:
+    """The shipped HandleNet weights (``weights/handlenet.pt``) on the CPU through onnxruntime."""
+    return TorchHandleDetector(DEFAULT_WEIGHTS, score_threshold=score_threshold)
