@@ -22,30 +22,31 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class FootprintChecker:
-    """The footprint (length, width) [m] covered by circles along its length; a pose is valid
-    when every circle keeps ``clearance_m`` [m] from the nearest obstacle cell."""
+    """The footprint (length, width) [m], centred on M, sampled on a grid of ``spacing_m``; a pose
+    is valid when every sample keeps its half-diagonal plus ``clearance_m`` [m] from the nearest
+    obstacle cell (so the samples' discs cover the whole rectangle)."""
 
     world: PlanningWorld
     length_m: float
     width_m: float
     clearance_m: float
-    front_extra_m: float = 0.0  # the tucked arm reaches past the front of the footprint
+    spacing_m: float = 0.1
 
-    def circles_M(self) -> tuple[np.ndarray, float]:
-        L = self.length_m + self.front_extra_m
-        n = max(2, int(np.ceil(L / self.width_m)) + 1)
-        step = L / n
-        centres_x = -self.length_m / 2.0 + step * (np.arange(n) + 0.5)
-        radius = float(np.hypot(step / 2.0, self.width_m / 2.0))
-        return centres_x, radius
+    def samples_M(self) -> tuple[np.ndarray, float]:
+        nx = max(1, int(np.ceil(self.length_m / self.spacing_m)))
+        ny = max(1, int(np.ceil(self.width_m / self.spacing_m)))
+        sx, sy = self.length_m / nx, self.width_m / ny
+        gx, gy = np.meshgrid(-self.length_m / 2 + sx * (np.arange(nx) + 0.5),
+                             -self.width_m / 2 + sy * (np.arange(ny) + 0.5))
+        return np.column_stack([gx.ravel(), gy.ravel()]), float(np.hypot(sx, sy) / 2.0)
 
     def valid(self, poses_xytheta: np.ndarray) -> np.ndarray:
         """(N,) bool for base poses (N, 3)."""
         poses = np.asarray(poses_xytheta, dtype=float).reshape(-1, 3)
-        cx, radius = self.circles_M()
-        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-        px = poses[:, 0:1] + c[:, None] * cx[None, :]
-        py = poses[:, 1:2] + s[:, None] * cx[None, :]
+        pts, radius = self.samples_M()
+        c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
+        px = poses[:, 0:1] + c * pts[None, :, 0] - s * pts[None, :, 1]
+        py = poses[:, 1:2] + s * pts[None, :, 0] + c * pts[None, :, 1]
         d = self.world.distance_m(np.column_stack([px.ravel(), py.ravel()])).reshape(px.shape)
         # a cell's centre can lie res/√2 from its nearest point
         need = radius + self.clearance_m + self.world.resolution_m * 0.7072

@@ -63,10 +63,19 @@ class PlanConfig:
     yaw_follow_options: base heading fractions κ tried for the swing [1];
     base_offsets_m: (back, lateral) shifts [m] of the base's grasp placement tried in order;
     min_cartesian_fraction: the refusal threshold [1]; ik_tol_pos_m [m], ik_tol_rot_rad [rad]:
-    waypoint accuracy; max_joint_jump_rad: largest joint change between Cartesian waypoints
+    waypoint accuracy; ik_damping: the DLS λ [m or rad] (steadies steps near singularities); max_joint_jump_rad: largest joint change between Cartesian waypoints
     (larger means the IK flipped branch) [rad]; speed_fraction: share of each joint/base speed
     limit used [1]; max_hand_speed_mps: hand speed cap while touching the door [m/s];
     min_segment_s: shortest segment [s]; approach_time_limit_s: OMPL budget [s];
+    wall_avoidance_gain [1/s], wall_influence_m [m]: null-space push of the wrist, forearm and
+    base away from walls closer than the influence distance (0 turns it off);
+    swing_whole_body: solve the swing with whole-body IK directly (True), arm first and the base
+    only where needed (False), or try both in that order (None);
+    push_pivot_options: on push doors, fractions of the leaf angle by which a knob (about the
+    finger pads' axis) or a pull bar (about its own axis) may turn in the hand [1];
+    max_pivot_rad: the largest such turn [rad];
+    warm_start: seed each waypoint's IK with the previous solution (False: from the ready
+    posture every time, the naive baseline);
     world: obstacle settings; seed: OMPL's random seed.
     """
 
@@ -91,11 +100,18 @@ class PlanConfig:
     min_cartesian_fraction: float = 0.99
     ik_tol_pos_m: float = 1e-4
     ik_tol_rot_rad: float = 1e-3
+    ik_damping: float = 0.02
     max_joint_jump_rad: float = 0.6
     speed_fraction: float = 0.8
     max_hand_speed_mps: float = 0.2
     min_segment_s: float = 0.02
     approach_time_limit_s: float = 0.5
+    warm_start: bool = True
+    push_pivot_options: tuple[float, ...] = (0.0, 1.0)
+    max_pivot_rad: float = float(np.deg2rad(50.0))
+    wall_avoidance_gain: float = 1.0
+    wall_influence_m: float = 0.20
+    swing_whole_body: bool | None = None
     world: WorldConfig = field(default_factory=WorldConfig)
     seed: int = 0
 
@@ -236,23 +252,27 @@ class _Planner:
                  config: PlanConfig):
         self.door, self.handle, self.robot, self.world, self.config = door, handle, robot, world, config
         self.collide = CollisionChecker(robot, world)
-        self.ik_arm = IKConfig(max_iters=60, tol_pos_m=config.ik_tol_pos_m * 0.2,
+        self.ik_arm = IKConfig(max_iters=60, damping=config.ik_damping, tol_pos_m=config.ik_tol_pos_m * 0.2,
                                tol_rot_rad=config.ik_tol_rot_rad * 0.2, move_base=False)
-        self.ik_body = IKConfig(max_iters=80, tol_pos_m=config.ik_tol_pos_m * 0.2,
+        self.ik_body = IKConfig(max_iters=80, damping=config.ik_damping, tol_pos_m=config.ik_tol_pos_m * 0.2,
                                 tol_rot_rad=config.ik_tol_rot_rad * 0.2, move_base=True, base_weight=2.0)
+        self.avoid = _WallRepulsion(robot, world, config) if config.wall_avoidance_gain > 0 else None
         X_ME = robot.ee_pose(np.zeros(3), robot.posture_q)
         self.X_ME_ready = X_ME
+        self.seed_q = robot.posture_q.copy()  # IK seed without warm start
         self.ready_offset_M = X_ME[:2, 3].copy()
         self.ready_yaw_M = float(np.arctan2(X_ME[1, 2], X_ME[0, 2]))  # heading of the approach axis
 
     # -- IK ---------------------------------------------------------------------------------
     def reach(self, X_WE: np.ndarray, base: np.ndarray, q: np.ndarray, allow_base: bool,
-              base_nominal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
-        res = solve_ik(self.robot, X_WE, base, q, self.ik_arm, q_posture=q)
+              base_nominal: np.ndarray | None = None, avoid: bool = False) -> tuple[np.ndarray, np.ndarray] | None:
+        secondary = self.avoid if avoid else None
+        res = solve_ik(self.robot, X_WE, base, q, self.ik_arm, q_posture=q, secondary=secondary)
         if not res.success and allow_base:
             res = solve_ik(self.robot, X_WE, base, res.q if res.pos_error_m < 0.05 else q, self.ik_body,
                            q_posture=self.robot.posture_q,
-                           base_posture_xytheta=base if base_nominal is None else base_nominal)
+                           base_posture_xytheta=base if base_nominal is None else base_nominal,
+                           secondary=secondary)
         if not res.success:
             return None
         if res.pos_error_m > self.config.ik_tol_pos_m or res.rot_error_rad > self.config.ik_tol_rot_rad:
@@ -287,13 +307,22 @@ class _Planner:
         return None
 
     def cartesian(self, samples: list[_Sample], poses: list[tuple[np.ndarray, float, float]], phase: str,
-                  allow_base: bool, base_nominals: list[np.ndarray] | None = None) -> list[_Sample]:
+                  allow_base: bool, base_nominals: list[np.ndarray] | None = None,
+                  body_first: bool = False) -> list[_Sample]:
         """Follow hand poses [(X_WE, door angle, turn)] from the last sample; raises _Refusal."""
         out = []
         prev = samples[-1]
         for k, (X_WE, door_angle, turn) in enumerate(poses):
             base_start = prev.base if base_nominals is None else base_nominals[k]
-            sol = self.reach(X_WE, base_start, prev.q, allow_base, base_nominal=base_start)
+            q_seed = prev.q if self.config.warm_start else self.seed_q
+            if body_first:  # whole-body IK at once, keeping the base near its nominal pose
+                res = solve_ik(self.robot, X_WE, base_start, q_seed, self.ik_body, q_posture=prev.q,
+                               base_posture_xytheta=base_start, secondary=self.avoid)
+                sol = (res.base_xytheta, res.q) if res.success else self.reach(
+                    X_WE, base_start, q_seed, allow_base, base_nominal=base_start, avoid=True)
+            else:
+                sol = self.reach(X_WE, base_start, q_seed, allow_base, base_nominal=base_start,
+                                 avoid=phase in ("unlatch", "swing"))
             if sol is None:
                 raise _Refusal(f"{phase}: the hand cannot follow the handle at waypoint {k + 1}/{len(poses)} "
                                f"(door {np.rad2deg(door_angle):.0f}°)", fraction=k / len(poses))
@@ -315,6 +344,54 @@ class _Planner:
         if hit:
             raise _Refusal(f"{phase}: collision ({hit}) while moving the arm", part=hit)
         return [s]
+
+
+class _WallRepulsion:
+    """Null-space secondary task for the IK: points on the arm and the base corners that come
+    within ``wall_influence_m`` of a wall get a velocity away from it (2D distance field
+    gradient), mapped to the joints by the transpose of their point Jacobians."""
+
+    ARM_FRAMES = ("link3", "link4", "link5", "link6", "link7", "camera_link")
+
+    def __init__(self, robot: RobotModel, world: PlanningWorld, config: PlanConfig):
+        import pinocchio as pin
+
+        self.pin = pin
+        self.world = world
+        self.gain = config.wall_avoidance_gain
+        self.influence = config.wall_influence_m
+        model = robot.model
+        points = [(model.getFrameId(f), np.zeros(3)) for f in self.ARM_FRAMES if model.existFrame(f)]
+        L, W = robot.base.footprint_m
+        base_fid = model.getFrameId(robot.base_frame)
+        for x in (-L / 2, 0.0, L / 2):
+            for y in (-W / 2, 0.0, W / 2):
+                if x or y:
+                    points.append((base_fid, np.array([x, y, 0.2])))
+        self.points = points
+
+    def __call__(self, model, data, qp):
+        pin = self.pin
+        p_W = np.empty((len(self.points), 3))
+        for k, (fid, offset) in enumerate(self.points):
+            p_W[k] = pin.updateFramePlacement(model, data, fid).act(offset)
+        d, g = self.world.wall_distance_gradient(p_W[:, :2])
+        near = np.nonzero(d < self.influence)[0]
+        if len(near) == 0:
+            return None
+        v = np.zeros(model.nv)
+        for k in near:
+            fid, _ = self.points[k]
+            J = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            r = p_W[k] - data.oMf[fid].translation
+            skew = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
+            Jp = J[:3] - skew @ J[3:]
+            n = np.linalg.norm(g[k])
+            if n < 1e-9:
+                continue
+            u = np.array([g[k, 0], g[k, 1], 0.0]) / n * (self.influence - d[k]) / self.influence
+            v += Jp.T @ u
+        return self.gain * v
 
 
 def _line(n_steps: int) -> np.ndarray:
@@ -418,6 +495,7 @@ def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0:
             R_rel = p.X_ME_ready[:3, :3].T @ X_M_grasp[:3, :3]
             seed = robot.posture_q.copy()
             seed[-1] = _wrap(seed[-1] + float(np.arctan2(R_rel[1, 0], R_rel[0, 0])))
+            p.seed_q = seed
             sol = p.reach(X_grasp, base_g, seed, allow_base=False)
             if sol is None:
                 failure = failure or _Refusal("the handle is out of the arm's reach from every base placement")
@@ -452,7 +530,7 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     if np.max(np.abs(q0 - robot.tuck_q)) > 1e-6:
         samples += p.joint_move(start, robot.tuck_q, "approach", 0.0, 0.0)
     footprint = FootprintChecker(p.world, robot.base.footprint_m[0], robot.base.footprint_m[1],
-                                 c.base_clearance_m, front_extra_m=0.15)
+                                 c.base_clearance_m)
     path, how = plan_base_path(footprint, base_start, base_g, time_limit_s=c.approach_time_limit_s,
                                step_m=0.25, step_rad=0.3, seed=c.seed)
     if path is None:
@@ -503,18 +581,39 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     failure: _Refusal | None = None
     swing = None
     strategy = ""
-    for kappa in c.yaw_follow_options:
+    is_push = (handle.face == "+y") != (door.swing == "ccw")
+    pivot_axis_H = {"knob": np.array([0.0, 1.0, 0.0]), "pull_bar": np.array([1.0, 0.0, 0.0])}.get(handle.type)
+    pivots = c.push_pivot_options if (is_push and pivot_axis_H is not None) else (0.0,)
+
+    def X_HE_at(phi: float, pivot: float) -> np.ndarray:
+        """Grasp at leaf angle phi: on push doors a knob or pull bar may pivot in the hand (about
+        the pad axis / bar axis) so the hand keeps its heading in W and clears the latch jamb."""
+        if not pivot:
+            return X_HE
+        a_D = np.asarray(handle.X_DH)[:3, :3] @ pivot_axis_H
+        psi = -sign * float(a_D[2]) * pivot * (phi - phi0)
+        psi = float(np.clip(psi, -c.max_pivot_rad, c.max_pivot_rad))
+        return make_transform(rotation_about_axis(pivot_axis_H, psi)) @ X_HE
+
+    modes = (False, True) if c.swing_whole_body is None else (bool(c.swing_whole_body),)
+    strategies = [(k, pv, mode) for mode in modes for pv in pivots for k in c.yaw_follow_options]
+    pivot_used = 0.0
+    for kappa, pivot, body_first in strategies:
         poses, nominals = [], []
         for phi in phis:
-            X_WE = hand_pose_W(door, handle, X_HE, phi, 0.0, depress)
+            X_WE = hand_pose_W(door, handle, X_HE_at(phi, pivot), phi, 0.0, depress)
             yaw = last.base[2] + kappa * sign * (phi - phi0)
             R = rot_z(yaw)[:2, :2]
             xy = X_WE[:2, 3] - R @ hand_in_M[:2, 3]
             poses.append((X_WE, float(phi), 0.0))
             nominals.append(np.array([xy[0], xy[1], _wrap(yaw)]))
         try:
-            swing = p.cartesian(samples, poses, "swing", allow_base=True, base_nominals=nominals)
-            strategy = f"swing with base heading following the leaf by kappa={kappa:g}"
+            swing = p.cartesian(samples, poses, "swing", allow_base=True, base_nominals=nominals,
+                                body_first=body_first)
+            strategy = f"swing with base heading following the leaf by kappa={kappa:g}" + (
+                ", whole-body IK" if body_first else ", arm IK (base when needed)") + (
+                f", handle pivoting in the hand ({pivot:g} of the leaf angle)" if pivot else "")
+            pivot_used = pivot
             break
         except _Refusal as r:
             if failure is None or (r.fraction or 0) >= (failure.fraction or 0):
@@ -526,7 +625,9 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
 
     # 7. release: the hand backs off along its approach axis; 8. retreat
     m = max(1, int(np.ceil(c.retreat_distance_m / c.cartesian_step_m)))
-    poses = [(hand_pose_W(door, handle, X_HE, target, 0.0, depress, back_off_m=c.retreat_distance_m * s), target, 0.0)
+    X_HE_end = X_HE_at(target, pivot_used)
+    poses = [(hand_pose_W(door, handle, X_HE_end, target, 0.0, depress, back_off_m=c.retreat_distance_m * s),
+              target, 0.0)
              for s in _line(m)]
     samples += p.cartesian(samples, poses, "release", allow_base=True)
     samples += p.joint_move(samples[-1], robot.tuck_q, "retreat", target, 0.0)

@@ -104,6 +104,11 @@ class PlanningWorld:
         blocked = walls | leaf
         self._edt_m = ndimage.distance_transform_edt(~blocked) * res if blocked.any() else \
             np.full(blocked.shape, 1e9)
+        # walls only (the leaf moves): distance and its gradient in grid axes, for IK wall avoidance
+        self._wall_edt_m = ndimage.distance_transform_edt(~walls) * res if walls.any() else \
+            np.full(walls.shape, 1e9)
+        d_row, d_col = np.gradient(self._wall_edt_m)
+        self._wall_grad_G = np.stack([d_col, -d_row], axis=-1) / res  # +col is +x_G, +row is -y_G
         self._R_WG = np.array([[np.cos(origin[2]), -np.sin(origin[2])], [np.sin(origin[2]), np.cos(origin[2])]])
 
         # 3D walls: runs of occupied cells per row, within a window around door and start
@@ -124,6 +129,24 @@ class PlanningWorld:
         d = np.zeros(len(p_W))
         d[inside] = self._edt_m[row[inside], col[inside]]
         return d
+
+    def _cells(self, p_W: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        p_G = (p_W - self.origin_xyyaw[:2]) @ self._R_WG
+        col = np.floor(p_G[:, 0] / self.resolution_m).astype(np.int64)
+        row = self.shape[0] - 1 - np.floor(p_G[:, 1] / self.resolution_m).astype(np.int64)
+        inside = (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
+        return row, col, inside
+
+    def wall_distance_gradient(self, p_W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) distance [m] of p_W (N, 2) to the nearest wall cell (leaf excluded) and (N, 2) its
+        gradient in W (unit-ish, pointing away from the wall); off the grid: 0 and 0."""
+        p_W = np.asarray(p_W, dtype=float).reshape(-1, 2)
+        row, col, inside = self._cells(p_W)
+        d = np.zeros(len(p_W))
+        g = np.zeros((len(p_W), 2))
+        d[inside] = self._wall_edt_m[row[inside], col[inside]]
+        g[inside] = self._wall_grad_G[row[inside], col[inside]] @ self._R_WG.T
+        return d, g
 
     def bounds_xy(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo (2,), hi (2,)) of the grid in W [m] (axis-aligned box around the grid)."""

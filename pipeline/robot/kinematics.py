@@ -63,11 +63,15 @@ def pose_error(X_A: np.ndarray, X_B: np.ndarray) -> tuple[float, float]:
 
 def solve_ik(robot: RobotModel, X_W_target: np.ndarray, base_xytheta: np.ndarray, q_init: np.ndarray,
              config: IKConfig = IKConfig(), frame: str | None = None,
-             q_posture: np.ndarray | None = None, base_posture_xytheta: np.ndarray | None = None) -> IKResult:
+             q_posture: np.ndarray | None = None, base_posture_xytheta: np.ndarray | None = None,
+             secondary=None, min_iters_secondary: int = 6) -> IKResult:
     """Bring ``frame`` (default E) to X_W_target (4, 4) from (base_xytheta, q_init).
 
     With ``config.move_base`` the base moves too; its posture (default: the start) enters the
     null-space term like the arm's ``q_posture`` (default: robot.posture_q).
+    ``secondary(model, data, qp) -> (nv,) | None``: an extra tangent velocity (e.g. away from
+    walls) applied in the task's null space, after the joint Jacobians of ``qp`` are computed;
+    while it is active the solver runs at least ``min_iters_secondary`` iterations.
     """
     model, data = robot.model, robot.data
     fid = robot.ee_frame_id if frame is None else model.getFrameId(frame)
@@ -90,25 +94,31 @@ def solve_ik(robot: RobotModel, X_W_target: np.ndarray, base_xytheta: np.ndarray
     e_p = e_r = np.inf
     it = 0
     for it in range(1, config.max_iters + 1):
-        pin.forwardKinematics(model, data, qp)
+        pin.computeJointJacobians(model, data, qp)  # also places the joints
         oMf = pin.updateFramePlacement(model, data, fid)
         iMd = oMf.actInv(oMdes)
         err = pin.log6(iMd).vector
         e_p, e_r = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
-        if e_p < config.tol_pos_m and e_r < config.tol_rot_rad:
+        extra = secondary(model, data, qp) if secondary is not None else None
+        if e_p < config.tol_pos_m and e_r < config.tol_rot_rad and (extra is None or it > min_iters_secondary):
             it -= 1
             break
-        J = pin.computeFrameJacobian(model, data, qp, fid, pin.ReferenceFrame.LOCAL)
+        J = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL)
         Je = -pin.Jlog6(iMd.inverse()) @ J
-        posture = pin.difference(model, qp, qp_post)
+        posture = config.posture_gain * pin.difference(model, qp, qp_post)
+        if extra is not None:
+            posture = posture + extra
         q_arm = qp[robot._idx_q]
         active = w_inv.copy()
         for _ in range(3):  # freeze joints that the step would push through a limit
             JW = Je * active
             A = JW @ Je.T + lam2 * eye6
             v = -JW.T @ np.linalg.solve(A, err)
-            # null space of the weighted task: (I - W⁻¹Jᵀ A⁻¹ J)
-            v += config.posture_gain * (active * posture - JW.T @ np.linalg.solve(A, Je @ (active * posture)))
+            # posture in the exact null space of the weighted task (an undamped projector, so the
+            # posture never pulls the hand off the target): W^½ (I − J_s⁺ J_s) W^½ posture
+            sq = np.sqrt(active)
+            Js = Je * sq
+            v += sq * (sq * posture - np.linalg.pinv(Js, rcond=1e-6) @ (Js @ (sq * posture)))
             n = np.max(np.abs(v))
             if n > config.max_step_rad:
                 v *= config.max_step_rad / n

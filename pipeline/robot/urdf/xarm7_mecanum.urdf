@@ -37,6 +37,15 @@
       <origin xyz="0 0 0.23" rpy="0 0 0"/>
       <geometry><box size="0.60 0.50 0.34"/></geometry>
     </collision>
+    <!-- pedestal under the arm: lifts the shoulder so the wrist stays bent at handle height -->
+    <visual>
+      <origin xyz="0.15 0 0.45" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.07" length="0.10"/></geometry>
+    </visual>
+    <collision>
+      <origin xyz="0.15 0 0.45" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.07" length="0.10"/></geometry>
+    </collision>
   </link>
   <joint name="base_link_joint" type="fixed">
     <parent link="base_footprint"/>
@@ -89,7 +98,7 @@
   </joint>
 
   <!-- ===================== xArm 7 ===================== -->
-  <!-- arm mount: on the base's top plate (z 0.40 m), 0.15 m ahead of the base centre -->
+  <!-- arm mount: on a 0.10 m pedestal on the base's top plate (z 0.40 m), 0.15 m ahead of the centre -->
   <link name="link_base">
     <inertial>
       <origin xyz="-0.021131 -0.0016302 0.056488" rpy="0 0 0"/>
@@ -100,7 +109,7 @@
     <collision><origin xyz="0 0 0.08" rpy="0 0 0"/><geometry><cylinder radius="0.065" length="0.16"/></geometry></collision>
   </link>
   <joint name="arm_mount_joint" type="fixed">
-    <parent link="base_link"/><child link="link_base"/><origin xyz="0.15 0 0.40" rpy="0 0 0"/>
+    <parent link="base_link"/><child link="link_base"/><origin xyz="0.15 0 0.50" rpy="0 0 0"/>
   </joint>
 
   <link name="link1">

@@ -21,9 +21,10 @@ arm:
   # joint speed limits come from the URDF <limit velocity>; this caps them (rad/s)
   max_joint_speed_radps: 3.14
   # ready posture [rad]: the null-space target, and where the hand sits in M when the planner
-  # places the base in front of a handle (here E at (0.72, 0, 1.0) m in M, approach along +x_M)
-  posture_q: [0.0, -0.2816, 0.0, 0.9553, 0.0, -0.3340, 0.0]
-  # driving posture [rad]: hand forward at (0.40, 0, 1.10) m, camera looking ahead
+  # places the base in front of a handle (E at (0.70, 0, 1.0) m in M, approach along +x_M,
+  # wrist bent ~36 deg away from its singularity)
+  posture_q: [0.0, -0.2586, 0.0, 0.6805, 0.0, -0.6316, 0.0]
+  # driving posture [rad]: hand forward at (0.40, 0, 1.20) m, camera looking ahead
   tuck_q: [0.0, -1.3021, 0.0, 0.7551, 0.0, 0.4864, 0.0]
 
 gripper:

@@ -1,0 +1,52 @@
+"""Replanning (the paper's rule): when a new handle estimate moves more than ξ under
+``se3_distance`` from the one the plan was built on, rebuild T from the robot's current state
+(the waypoint at ``t_now``: its base pose and arm joints) toward the corrected door.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.geometry.se3 import invert, needs_replan
+from pipeline.io.door_spec import DoorSpec
+from pipeline.io.ros_map import OccupancyMap
+from pipeline.planning.door_plan import PlanConfig, PlanResult, Waypoint, plan_door_opening
+from pipeline.robot.model import RobotModel
+
+__all__ = ["state_at", "corrected_door", "replan_if_needed"]
+
+
+def state_at(plan: PlanResult, t_now: float) -> Waypoint:
+    """The last waypoint at or before ``t_now`` [s] (the first one before the plan starts)."""
+    if not plan.waypoints:
+        raise ValueError("plan: has no waypoints")
+    times = np.array([w.t for w in plan.waypoints])
+    i = int(np.searchsorted(times, float(t_now), side="right")) - 1
+    return plan.waypoints[max(i, 0)]
+
+
+def corrected_door(door: DoorSpec, X_WH_planned: np.ndarray, X_WH_new: np.ndarray) -> DoorSpec:
+    """Move the whole door by the correction that takes the planned handle pose to the new one:
+    X_WD' = X_WH_new · X_HW_planned · X_WD (the handle stays where it is on the leaf)."""
+    return door.with_pose(np.asarray(X_WH_new, dtype=float) @ invert(np.asarray(X_WH_planned, dtype=float))
+                          @ door.X_WD)
+
+
+def replan_if_needed(plan: PlanResult, t_now: float, X_WH_planned: np.ndarray, X_WH_new: np.ndarray, xi_m: float,
+                     *, door: DoorSpec, robot: RobotModel, occupancy: OccupancyMap | None = None,
+                     face: str | None = None, config: PlanConfig = PlanConfig(),
+                     w_m_per_rad: float = 0.1) -> PlanResult | None:
+    """None while ``se3_distance(X_WH_planned, X_WH_new) <= xi_m``; otherwise a new plan from the
+    current waypoint's (base pose, joints) for the door moved onto the new estimate.
+
+    Only valid before the hand touches the handle: once the grasp has begun the door's pose is
+    fixed by the grasp, so a replan request then is refused with a reason.
+    """
+    if not needs_replan(X_WH_planned, X_WH_new, xi_m, w_m_per_rad):
+        return None
+    now = state_at(plan, t_now)
+    if now.phase not in ("approach", "pre_grasp"):
+        return PlanResult(ok=False, reason=f"replan requested during '{now.phase}': the hand already holds the "
+                                           "handle, the plan stays", face=plan.face, handle_type=plan.handle_type)
+    new_door = corrected_door(door, X_WH_planned, X_WH_new)
+    return plan_door_opening(new_door, face or plan.face, robot, occupancy, now.base_xytheta, now.a, config)
