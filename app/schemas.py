@@ -212,8 +212,9 @@ class DetectionPublic(BaseModel):
 
 class ApplyRequest(Strict):
     target: Literal["handle", "door", "both"] = Field(
-        "handle", description="handle: X_DH := X_WD^-1 X_WH(estimate); door: move X_WD (yaw + floor-plane "
-        "translation) so the prior handle meets the estimate; both: door, then X_DH absorbs the rest")
+        "handle", description="handle: X_DH := X_WD^-1 X_WH(estimate); door: level X_WD, turn it to the estimated "
+        "face normal and shift it in the floor plane so the prior handle meets the estimate; both: door, then X_DH "
+        "absorbs the rest")
     version: int | None = Field(None, description="the door's current version (or send If-Match)")
 
 

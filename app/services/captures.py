@@ -8,6 +8,7 @@ import json
 import tempfile
 import threading
 import zipfile
+import zlib
 from collections import OrderedDict
 from pathlib import Path
 
@@ -18,8 +19,16 @@ from pipeline.geometry.camera import deproject_depth
 from pipeline.geometry.se3 import transform_points
 from pipeline.io.capture import Capture, capture_from_arrays, capture_to_bytes, load_capture
 
-__all__ = ["capture_from_pngs", "parse_intrinsics", "display_cloud", "cloud_to_bytes", "color_png", "depth_png",
+__all__ = ["load_capture_bytes", "capture_from_pngs", "parse_intrinsics", "display_cloud", "cloud_to_bytes", "color_png", "depth_png",
            "CaptureCache", "bag_topics", "capture_from_bag"]
+
+
+def load_capture_bytes(data: bytes) -> Capture:
+    """pipeline.io.capture.load_capture, with every way a corrupt upload can fail turned into ValueError."""
+    try:
+        return load_capture(data)
+    except (zipfile.BadZipFile, zlib.error, KeyError, IndexError, TypeError, OverflowError, MemoryError) as exc:
+        raise ValueError(f"capture: not a readable .npz file ({type(exc).__name__}: {exc})") from None
 
 
 # ---------------------------------------------------------------- PNG + intrinsics

@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 
 from app.services.pipeline_bridge import load_detector, require
-from pipeline.geometry.se3 import invert, make_transform, rot_z, rotation_angle, se3_distance
+from pipeline.geometry.se3 import invert, make_transform, rotation_angle, se3_distance
 from pipeline.io.capture import Capture
 from pipeline.io.door_spec import DoorSpec, door_spec_to_dict, parse_door_spec
 from pipeline.perception.estimate import HandleEstimate
@@ -80,9 +80,9 @@ def compare_to_prior(door: DoorSpec, estimate: HandleEstimate, w_m_per_rad: floa
 def applied_spec(spec: dict, face: str, X_WH_est: np.ndarray, target: str) -> dict:
     """The door spec after writing the estimate in; ValueError if the result is not a valid spec.
 
-    handle: X_DH := X_WD^-1 X_WH.  door: X_WD turns about +z and shifts in the floor plane so that the
-    face normal matches the estimate's (horizontal part) and the prior grasp point lands on the
-    estimated one in x, y (the door stays upright and on the floor).  both: door, then handle.
+    handle: X_DH := X_WD^-1 X_WH.  door: X_WD is levelled (+z up), turned so that the face normal is the
+    estimate's horizontal part, and shifted in the floor plane so that the prior grasp point lands on
+    the estimated one in x, y (its height above the floor is kept).  both: door, then handle.
     """
     door = parse_door_spec(spec)
     handle = door.handle_on(face)
@@ -91,10 +91,14 @@ def applied_spec(spec: dict, face: str, X_WH_est: np.ndarray, target: str) -> di
     X_WD = np.asarray(door.X_WD, dtype=float)
     X_DH = np.asarray(handle.X_DH, dtype=float)
     if target in ("door", "both"):
-        n_prior = X_WD[:3, :3] @ handle.normal_D
-        n_est = X_WH_est[:3, :3] @ np.array([0.0, 0.0, 1.0])
-        yaw = np.arctan2(n_prior[0] * n_est[1] - n_prior[1] * n_est[0], n_prior[0] * n_est[0] + n_prior[1] * n_est[1])
-        R_new = rot_z(yaw) @ X_WD[:3, :3]
+        # A real door stands upright: the new X_WD is levelled, its face normal the estimate's horizontal part.
+        n_est = X_WH_est[:3, 2].copy()
+        n_est[2] = 0.0
+        if np.linalg.norm(n_est) < 1e-6:
+            raise ValueError("X_WH: the estimated face normal is vertical; cannot place the door from it")
+        y_D = n_est / np.linalg.norm(n_est) * (1.0 if face == "+y" else -1.0)
+        z_D = np.array([0.0, 0.0, 1.0])
+        R_new = np.column_stack([np.cross(y_D, z_D), y_D, z_D])
         p_grasp_prior = R_new @ X_DH[:3, 3] + X_WD[:3, 3]
         shift = X_WH_est[:3, 3] - p_grasp_prior
         shift[2] = 0.0

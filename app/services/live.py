@@ -17,12 +17,12 @@ from sqlalchemy import select, update
 
 from app.db.models import DoorRow, RobotRow
 from app.services import events
-from app.services.captures import display_cloud
+from app.services.captures import display_cloud, load_capture_bytes
 from app.services.detection import applied_spec, compare_to_prior, make_config, run_detect
 from app.services.doors import spec_of
 from app.services.pipeline_bridge import Unavailable
 from pipeline.geometry.se3 import needs_replan
-from pipeline.io.capture import Capture, load_capture
+from pipeline.io.capture import Capture
 from pipeline.io.door_spec import parse_door_spec
 
 log = logging.getLogger(__name__)
@@ -30,7 +30,7 @@ log = logging.getLogger(__name__)
 
 def decode_frame(data: bytes) -> Capture:
     """A streamed frame: the contract's capture fields as one .npz (ValueError names the bad field)."""
-    return load_capture(data)
+    return load_capture_bytes(data)
 
 
 class LiveHub:

@@ -18,7 +18,6 @@ from app.services import events
 from app.services.ingest import ingest_capture
 from app.services.records import capture_public
 from app.services.storage import blob_transaction
-from pipeline.io.capture import load_capture
 
 router = APIRouter(prefix="/captures", tags=["captures"], responses={404: {"model": ErrorPublic}})
 
@@ -73,7 +72,7 @@ def upload_npz(request: Request, session: SessionDep, blobs: BlobsDep, settings:
     _check_refs(session, robot_id, map_id)
     data = file.file.read()
     try:
-        capture = load_capture(data)
+        capture = cap_io.load_capture_bytes(data)
     except ValueError as exc:
         raise invalid(str(exc)) from None
     return _store(request, session, blobs, settings, capture, name=name or file.filename or "capture",
