@@ -86,6 +86,10 @@ def summarise(results: list[DoorResult], meta: dict | None = None) -> dict:
     report["prior"] = error_stats([r.prior_error_mm for r in results], n)
     render = np.array([r.render_ms for r in results])
     report["render_ms"] = {"median": float(np.median(render)), "p95": float(np.percentile(render, 95))}
+    cpu = np.array([r.cpu_ms for r in results])
+    # CPU time is what the sweep costs on idle cores; wall time also counts other users of the CPU
+    report["cpu_ms_per_door"] = {"mean": float(cpu.mean()), "median": float(np.median(cpu))}
+    report["cpu_s_total"] = float(cpu.sum() / 1e3)
     report["doors_by_handle_type"] = {t: sum(r.handle_type == t for r in results) for t in types}
     return report
 
@@ -126,7 +130,9 @@ def markdown_report(report: dict) -> str:
         cells = [f"{_fmt(v['timing_ms'][s]['median'], 1)} / {_fmt(v['timing_ms'][s]['p95'], 1)}" if s in v["timing_ms"] else "—"
                  for s in stages]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", f"Rendering: median {report['render_ms']['median']:.0f} ms, p95 {report['render_ms']['p95']:.0f} ms per door.", ""]
+    lines += ["", f"Rendering: median {report['render_ms']['median']:.0f} ms, p95 {report['render_ms']['p95']:.0f} ms per door "
+              f"(wall). CPU per door (render + all variants): mean {report['cpu_ms_per_door']['mean']:.0f} ms; "
+              f"total {report['cpu_s_total']:.0f} CPU-s, i.e. {report['cpu_s_total'] / 2 / 60:.1f} min on 2 idle cores.", ""]
     return "\n".join(lines)
 
 

@@ -94,6 +94,7 @@ class DoorResult:
     prior_error_mm: float
     render_ms: float
     outcomes: dict
+    cpu_ms: float = 0.0  # CPU time of this door in its worker (render + all variants)
 
     def to_json(self) -> dict:
         return dict(self.__dict__)
@@ -164,6 +165,7 @@ def _init_worker(config: EvalConfig) -> None:
 def evaluate_door(index: int, config: EvalConfig, detector=None) -> DoorResult:
     """Render door ``index`` of the sweep once and run every variant on it."""
     seed = door_seed(config.seed, index)
+    cpu0 = time.process_time()
     t0 = time.perf_counter()
     sample = simulate(seed, config.sim, n_frames=config.n_frames)
     render_ms = (time.perf_counter() - t0) * 1e3
@@ -171,7 +173,7 @@ def evaluate_door(index: int, config: EvalConfig, detector=None) -> DoorResult:
     t = sample.truth
     return DoorResult(index=index, seed=seed, handle_type=t.handle_type, face=t.face,
                       camera_distance_m=float(t.camera_distance_m[0]), prior_error_mm=prior_error_mm(sample),
-                      render_ms=render_ms, outcomes=outcomes)
+                      render_ms=render_ms, outcomes=outcomes, cpu_ms=(time.process_time() - cpu0) * 1e3)
 
 
 def _worker_door(index: int) -> DoorResult:

@@ -102,26 +102,38 @@ def raycast(scene: SimScene, X_WC: np.ndarray, K: np.ndarray, width: int, height
         uniform = ((corner == plane_id[1:, :-1]) & (corner == plane_id[:-1, 1:]) & (corner == plane_id[1:, 1:])
                    & (corner != -1))
         cell_plane = np.where(uniform, corner, -1)  # -1: cast; -2: miss; >= 0: planar face id
-        pixel_plane = cell_plane[cell_r][:, cell_c].reshape(-1)
-        # closed-form intersection with each planar face: n . p + d = 0 in C, p = t * dir
+        # closed-form intersection with each planar face n . p + d = 0 (in C): along the ray of
+        # pixel (u, v), 1/z = A u + B v + C with per-plane A, B, C
         tri_of_plane = np.zeros(int(mesh.triangle_plane.max()) + 1, dtype=np.int64)
         planar = np.flatnonzero(mesh.triangle_plane >= 0)
         tri_of_plane[mesh.triangle_plane[planar]] = planar
-        tv = verts_C[mesh.triangles[tri_of_plane]]  # (P, 3, 3)
+        tv = verts_C[mesh.triangles[tri_of_plane]].astype(np.float64)  # (P, 3, 3)
         n_plane = np.cross(tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0])
         n_plane /= np.maximum(np.linalg.norm(n_plane, axis=1, keepdims=True), 1e-12)
         d_plane = -np.einsum("ij,ij->i", n_plane, tv[:, 0])
-        n_plane = n_plane.astype(np.float32)
-        # whole-image arithmetic with lookups in the small plane tables beats gathering pixels
-        pp = np.maximum(pixel_plane, 0)
-        dx, dy = _ray_xy(width, height, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
-        denom = n_plane[:, 0][pp] * dx + n_plane[:, 1][pp] * dy + n_plane[:, 2][pp]
+        d_safe = np.where(np.abs(d_plane) > 1e-12, d_plane, 1e-12)
+        fx, fy, cx, cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
+        coef = np.stack([-n_plane[:, 0] / (fx * d_safe), -n_plane[:, 1] / (fy * d_safe),
+                         -(n_plane[:, 2] - n_plane[:, 0] * cx / fx - n_plane[:, 1] * cy / fy) / d_safe], axis=1)
+        cp = np.maximum(cell_plane, 0)
+        # expand cell values to pixels: each cell covers its rows/cols up to the next coarse sample
+        reps_r = np.bincount(cell_r, minlength=len(rows) - 1)
+        reps_c = np.bincount(cell_c, minlength=len(cols) - 1)
+
+        def expand(cell_values: np.ndarray) -> np.ndarray:
+            return np.repeat(np.repeat(cell_values, reps_r, axis=0), reps_c, axis=1)
+
+        pixel_plane = expand(cell_plane.astype(np.int32)).reshape(-1)
+        A, B, C = (expand(coef[:, k].astype(np.float32)[cp]) for k in range(3))
+        u = np.arange(width, dtype=np.float32)[None, :]
+        v = np.arange(height, dtype=np.float32)[:, None]
         filled = pixel_plane >= 0
         with np.errstate(divide="ignore", invalid="ignore"):
-            t_hit = np.where(filled, -d_plane.astype(np.float32)[pp] / denom, np.float32(np.inf)).astype(np.float32)
-        prim = tri_of_plane[pp]
+            t_hit = (np.float32(1.0) / (A * u + B * v + C)).reshape(-1)
+        t_hit[~filled] = np.inf
+        prim = expand(tri_of_plane[cp].astype(np.int32)).reshape(-1)
         if normals:
-            normal_flat = n_plane[pp]
+            normal_flat = expand(n_plane.astype(np.float32)[cp].reshape(cp.shape + (3,))).reshape(-1, 3).copy()
         cast_idx = np.flatnonzero(pixel_plane == -1)
     else:
         cast_idx = np.arange(n_pix)
@@ -199,15 +211,15 @@ def apply_depth_noise(depth_true_m: np.ndarray, part: np.ndarray, scene: SimScen
     if config.depth_noise:
         rms = (z * z) * np.float32(config.depth_subpixel / (config.depth_focal_px * config.depth_baseline_m))
         z = z + rng.standard_normal(z.shape, dtype=np.float32) * rms
-    if scene.dropout_rate > 0 or scene.metal_dropout_rate > 0 or scene.edge_hole_rate > 0:
-        drop = rng.random(z.shape, dtype=np.float32) < scene.dropout_rate
-        if scene.metal_dropout_rate > 0:
-            metal = np.isin(part, HANDLE_PARTS)
-            drop |= metal & (rng.random(z.shape, dtype=np.float32) < scene.metal_dropout_rate)
-        if scene.edge_hole_rate > 0:
-            edge = _depth_edges(depth_true_m, config.edge_jump_m)
-            drop |= edge & (rng.random(z.shape, dtype=np.float32) < scene.edge_hole_rate)
-        keep &= ~drop
+    if scene.dropout_rate > 0:
+        keep &= rng.random(z.shape, dtype=np.float32) >= scene.dropout_rate
+    # the rarer dropouts draw only for the pixels they concern
+    if scene.metal_dropout_rate > 0:
+        metal = np.flatnonzero((part >= min(HANDLE_PARTS)) & (part <= max(HANDLE_PARTS)))
+        keep.reshape(-1)[metal[rng.random(len(metal), dtype=np.float32) < scene.metal_dropout_rate]] = False
+    if scene.edge_hole_rate > 0:
+        edge = np.flatnonzero(_depth_edges(depth_true_m, config.edge_jump_m))
+        keep.reshape(-1)[edge[rng.random(len(edge), dtype=np.float32) < scene.edge_hole_rate]] = False
     if config.occlusion_shadow:
         keep &= ~_occlusion_shadow(depth_true_m, fx, config.depth_baseline_m)
     keep &= z > 0
