@@ -142,16 +142,18 @@ class LikelihoodField:
         self.map = occupancy_map
         self.max_occ_dist_m = float(max_occ_dist_m)
         occupied = occupancy_map.occupied_mask()
+        res = occupancy_map.resolution_m
         if occupied.any():
             # To the occupied cell's extent, not its centre: a wall's surface lies anywhere in its
-            # cells, and a return on a cell face should score as a hit, not as half a cell off.
-            centre_distance = ndimage.distance_transform_edt(~occupied) * occupancy_map.resolution_m
-            distance = np.maximum(centre_distance - 0.5 * occupancy_map.resolution_m, 0.0)
+            # cells, so a return on a cell face is a hit. Occupied centres hold -res/2, so that
+            # interpolating between centres crosses 0 on the faces; lookups clamp at 0.
+            signed = ndimage.distance_transform_edt(~occupied) * res - 0.5 * res
         else:
-            distance = np.full(occupied.shape, self.max_occ_dist_m)
-        self.distance_m = np.minimum(distance, self.max_occ_dist_m)
+            signed = np.full(occupied.shape, self.max_occ_dist_m)
+        signed = np.minimum(signed, self.max_occ_dist_m)
+        self.distance_m = np.maximum(signed, 0.0)  # (H, W) per cell centre, image orientation
         # Flipped to [row_from_bottom, col] and padded with the cap, so clipped lookups read it.
-        self._padded = np.pad(self.distance_m[::-1], 2, constant_values=self.max_occ_dist_m)
+        self._padded = np.pad(signed[::-1], 2, constant_values=self.max_occ_dist_m)
         self._flat = np.ascontiguousarray(self._padded).ravel()
         yaw = occupancy_map.origin_xyyaw[2]
         self._cos, self._sin = float(np.cos(yaw)), float(np.sin(yaw))
@@ -179,7 +181,7 @@ class LikelihoodField:
         a, b, c, d = g[index], g[index + 1], g[index + n_cols], g[index + n_cols + 1]
         bottom = a + (b - a) * fu
         top = c + (d - c) * fu
-        return bottom + (top - bottom) * fv
+        return np.maximum(bottom + (top - bottom) * fv, 0.0)
 
 
 def sample_omni_motion(poses: np.ndarray, odom_previous: np.ndarray, odom_now: np.ndarray, noise: MotionNoise,

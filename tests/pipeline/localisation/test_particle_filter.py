@@ -79,11 +79,11 @@ def test_motion_noise_follows_the_amcl_omni_variances():
 
 def test_likelihood_field_is_distance_to_the_nearest_wall():
     occupancy = np.zeros((60, 60))
-    occupancy[:, 30] = 1.0  # a wall whose cell centres sit at x = 1.525 m
+    occupancy[:, 30] = 1.0  # a wall cell column spanning x in [1.50, 1.55] m
     field = LikelihoodField(OccupancyMap(occupancy, 0.05, np.zeros(3)), max_occ_dist_m=1.0)
-    x = np.array([1.525, 1.725, 1.0, 0.1, 10.0])
-    np.testing.assert_allclose(field.distance(np.column_stack([x, np.full(5, 1.5)])), [0.0, 0.2, 0.525, 1.0, 1.0],
-                               atol=1e-9)
+    x = np.array([1.525, 1.55, 1.5, 1.6, 1.775, 1.0, 0.1, 10.0])
+    np.testing.assert_allclose(field.distance(np.column_stack([x, np.full(len(x), 1.5)])),
+                               [0.0, 0.0, 0.0, 0.05, 0.225, 0.5, 1.0, 1.0], atol=1e-9)
 
 
 def test_weights_prefer_the_true_pose():
