@@ -66,11 +66,14 @@ def voxelize(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray
     """Voxel centroids (V, 3), per-point voxel index (N,), points per voxel (V,)."""
     if voxel_m <= 0:
         return points, np.arange(len(points)), np.ones(len(points), dtype=int)
-    keys = np.floor(points / voxel_m).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
+    ijk = np.floor(points / voxel_m).astype(np.int64)
+    ijk -= ijk.min(axis=0)
+    dims = ijk.max(axis=0) + 1
+    keys = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]  # one int per voxel: a 1-D unique
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
     sums = np.zeros((len(counts), 3))
-    np.add.at(sums, inverse, points)
+    for k in range(3):
+        sums[:, k] = np.bincount(inverse, weights=points[:, k], minlength=len(counts))
     return sums / counts[:, None], inverse, counts
 
 

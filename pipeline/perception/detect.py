@@ -32,7 +32,7 @@ from .detectors.prior import PriorHandleDetector
 from .estimate import HandleEstimate
 from .frames import FrameSelectConfig, select_frames
 from .fuse import FrameEstimate, fuse_estimates
-from .handle import fit_cylinder, fit_sphere, grip_extent, guess_handle_type, in_plane_axes, robust_sigma
+from .handle import cap_length_m, fit_cylinder, fit_sphere, grip_extent, guess_handle_type, in_plane_axes, robust_sigma
 from .ransac import PlaneFit, RansacConfig, fit_plane_ransac
 
 __all__ = ["DetectConfig", "detect_handle", "METHODS", "STAGES"]
@@ -64,7 +64,8 @@ class DetectConfig:
     voxel_m / dbscan_eps_m / dbscan_min_samples / n_clusters: clustering (see ClusterConfig).
     min_cluster_points: fewer handle points than this means "no handle points".
     fit_iterations / huber_k: robust shape fit settings (Gauss-Newton steps, Huber threshold in
-        robust sigmas).
+        robust sigmas); max_fit_points: the shape is fitted to at most this many (random) points,
+        the grip's ends are then measured on all of them.
     sigma_floor_m: model error no fit can see (sensor bias, handle shape off the nominal) [m],
         added in quadrature to sigma_p_m.
     frames: frame selection thresholds.
@@ -83,17 +84,18 @@ class DetectConfig:
     plane_max_tilt_rad: float = 0.5
     ring_scale: float = 1.0
     ransac_threshold_m: float = 0.01
-    ransac_hypotheses: int = 128
+    ransac_hypotheses: int = 96
     ransac_backend: str = "numpy"
     min_height_m: float = 0.012
     max_height_m: float = 0.15
     max_box_pixels: int = 40000
     voxel_m: float = 0.003
-    dbscan_eps_m: float = 0.012
+    dbscan_eps_m: float = 0.008
     dbscan_min_samples: int = 3
     n_clusters: int = 2
     min_cluster_points: int = 30
-    fit_iterations: int = 15
+    fit_iterations: int = 12
+    max_fit_points: int = 1500
     huber_k: float = 1.5
     sigma_floor_m: float = 0.0003
     frames: FrameSelectConfig = field(default_factory=FrameSelectConfig)
@@ -210,7 +212,7 @@ def _plane_on_door(ctx: _FrameContext, depth: np.ndarray, scale: float, intr: Ca
             & (np.hypot(pts_D[:, 0] - p_DH[0], pts_D[:, 2] - p_DH[2]) < config.plane_roi_radius_m))
     pts = pts[keep]
     if len(pts) > config.plane_max_points:
-        pts = pts[rng.choice(len(pts), config.plane_max_points, replace=False)]
+        pts = pts[rng.integers(0, len(pts), config.plane_max_points)]
     fit = fit_plane_ransac(pts, config.ransac)
     if fit is None:
         return f"no plane: only {len(pts)} depth points on the a-priori door leaf near the handle"
@@ -235,7 +237,7 @@ def _plane_around_box(depth: np.ndarray, scale: float, intr: CameraIntrinsics, b
     inside = (uv[:, 0] >= box[0]) & (uv[:, 0] <= box[2]) & (uv[:, 1] >= box[1]) & (uv[:, 1] <= box[3])
     pts = pts[~inside]
     if len(pts) > config.plane_max_points:
-        pts = pts[rng.choice(len(pts), config.plane_max_points, replace=False)]
+        pts = pts[rng.integers(0, len(pts), config.plane_max_points)]
     fit = fit_plane_ransac(pts, config.ransac)
     if fit is None:
         return f"no plane: only {len(pts)} depth points on a ring around the handle box"
@@ -273,8 +275,38 @@ def _choose_detection(dets: list[Detection], prior_box: np.ndarray | None, plane
     return best
 
 
-def _choose_cluster(labels: np.ndarray, mask: np.ndarray, largest: int) -> np.ndarray:
-    return mask
+def _choose_cluster(points: np.ndarray, uv: np.ndarray, labels: np.ndarray, largest: int,
+                    box_i: tuple[int, int, int, int], stride: int, p_prior_C: np.ndarray | None,
+                    config: DetectConfig) -> np.ndarray:
+    """The handle's cluster (N,) bool.
+
+    ``paper``: the largest cluster, as published. ``refined``: the largest after discounting
+    clusters that run across the box (touch two opposite sides: a door frame, jamb or wall edge,
+    which a generous prior box often holds beside a handle near the latch edge) and, with a map,
+    clusters far from the mapped grasp point (Gaussian weight, sigma = prior_uncertainty_m).
+    """
+    if config.method == "paper" or largest < 0:
+        return labels == largest
+    x0, y0, x1, y1 = box_i
+    edge = 2 * stride + 2
+    ids, sizes = np.unique(labels[labels >= 0], return_counts=True)
+    best, best_score = largest, -1.0
+    for cid, size in zip(ids, sizes):
+        if size < config.min_cluster_points:
+            continue
+        m = labels == cid
+        u, v = uv[m, 0], uv[m, 1]
+        touch = [int(np.sum(u <= x0 + edge)) >= 3, int(np.sum(u >= x1 - 1 - edge)) >= 3,
+                 int(np.sum(v <= y0 + edge)) >= 3, int(np.sum(v >= y1 - 1 - edge)) >= 3]
+        score = float(size)
+        if (touch[0] and touch[1]) or (touch[2] and touch[3]):
+            score *= 0.02
+        if p_prior_C is not None:
+            d = float(np.linalg.norm(points[m].mean(axis=0) - p_prior_C))
+            score *= math.exp(-0.5 * (d / max(config.prior_uncertainty_m, 1e-3)) ** 2)
+        if score > best_score:
+            best, best_score = int(cid), score
+    return labels == best
 
 
 def _grip_direction(points: np.ndarray, plane: Plane, ctx: _FrameContext) -> np.ndarray:
@@ -305,8 +337,13 @@ def _sign_x_axis(a: np.ndarray, handle_type: str, plane: Plane, ctx: _FrameConte
 
 def _refine(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, handle: HandleSpec | None,
             ctx: _FrameContext, box_i: tuple[int, int, int, int], stride: int, intr: CameraIntrinsics,
-            config: DetectConfig) -> tuple[np.ndarray, np.ndarray, float] | str:
-    """Shape fit -> grasp point p_C (3,), grip axis x_C (3,), 1-sigma [m]; or a failure reason."""
+            config: DetectConfig, box_points: np.ndarray, box_uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, float] | str:
+    """Shape fit -> grasp point p_C (3,), grip axis x_C (3,), 1-sigma [m]; or a failure reason.
+
+    points / uv (N, 3) / (N, 2): the handle's cluster; box_points / box_uv: every candidate point
+    in the box, from which the grip's ends are re-collected around the fitted axis (a grazing end
+    cap is sampled sparsely and may fall out of the cluster).
+    """
     n = plane.normal
     h = plane.signed_distance(points)
     radius_known = handle is not None and handle.radius is not None
@@ -317,6 +354,8 @@ def _refine(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, 
         P = points[sel]
         if len(P) < config.min_cluster_points:
             return f"no handle points: {len(P)} on the knob after removing its neck"
+        if len(P) > config.max_fit_points:
+            P = P[np.random.default_rng(config.seed).integers(0, len(P), config.max_fit_points)]
         c0 = P.mean(axis=0)
         c0 = c0 + n * ((top - r0) - float(plane.signed_distance(c0[None])[0]))
         fit = fit_sphere(P, c0, r0, fix_radius=radius_known, iterations=config.fit_iterations, huber_k=config.huber_k)
@@ -337,14 +376,23 @@ def _refine(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, 
         return f"no handle points: {len(P)} on the grip after removing its neck"
     a0 = _grip_direction(P, plane, ctx)
     c0 = P.mean(axis=0)
+    P_fit = P if len(P) <= config.max_fit_points else P[np.random.default_rng(config.seed).integers(0, len(P), config.max_fit_points)]
     c0 = c0 + n * ((top - r0) - float(plane.signed_distance(c0[None])[0]))
-    fit = fit_cylinder(P, a0, c0, r0, fix_radius=radius_known, iterations=config.fit_iterations,
+    fit = fit_cylinder(P_fit, a0, c0, r0, fix_radius=radius_known, iterations=config.fit_iterations,
                        huber_k=config.huber_k)
     keep = fit.inliers
     if keep.sum() >= config.min_cluster_points:
-        fit = fit_cylinder(P[keep], fit.axis, fit.point, fit.radius, fix_radius=radius_known,
+        fit = fit_cylinder(P_fit[keep], fit.axis, fit.point, fit.radius, fix_radius=radius_known,
                            iterations=config.fit_iterations, huber_k=config.huber_k)
-    P_in, uv_in = P[keep], uv[grip][keep]
+    # extents use every grip point not outside the fitted surface: the side and the end caps
+    # (cap points lie inside the radius, so they are outliers of the radial fit but not of the ends)
+    t_cluster = (P - fit.point) @ fit.axis
+    q = box_points - fit.point
+    t_box = q @ fit.axis
+    rho = np.linalg.norm(q - np.outer(t_box, fit.axis), axis=1)
+    on_grip = ((rho < fit.radius + 3.0 * fit.rms_m) & (plane.signed_distance(box_points) > top - 1.8 * r0)
+               & (t_box > t_cluster.min() - 0.015) & (t_box < t_cluster.max() + 0.015))
+    P_in, uv_in = box_points[on_grip], box_uv[on_grip]
     a = fit.axis
     # neck / legs: cluster points under the grip, near the axis line
     below = ~grip
@@ -363,23 +411,38 @@ def _refine(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, 
     t_lo, t_hi = np.quantile(t, [0.01, 0.99])
     trunc_lo = bool(np.any(at_border & (t < t_lo + 0.01)))
     trunc_hi = bool(np.any(at_border & (t > t_hi - 0.01)))
-    ext = grip_extent(t, trunc_lo, trunc_hi)
+    caps = []
+    for t_end, outward in ((t_lo, -a), (t_hi, a)):
+        p_end = fit.point + t_end * a
+        caps.append(cap_length_m(fit.radius, float(-(p_end / np.linalg.norm(p_end)) @ outward)))
+    ext = grip_extent(t, trunc_lo, trunc_hi, noise_m=fit.rms_m, cap_low_m=caps[0], cap_high_m=caps[1])
     length = float(handle.length) if handle is not None and handle.length is not None else None
-    if handle_type == "lever":
-        if length is not None and not ext.truncated_high:
+    if length is not None and ext.truncated_low and ext.truncated_high:
+        # both ends cut off by the image: the grip's centre g lies where both seen ends fit inside
+        # its length; take the mapped grasp point's place on the axis, limited to that interval
+        lo_g, hi_g = ext.high - length / 2.0, ext.low + length / 2.0
+        if lo_g > hi_g:
+            lo_g = hi_g = (lo_g + hi_g) / 2.0
+        t_prior = (float((ctx.X_CH_prior[:3, 3] - fit.point) @ a) if ctx.X_CH_prior is not None
+                   else (lo_g + hi_g) / 2.0)
+        g = float(np.clip(t_prior, lo_g, hi_g))
+        sg = max((hi_g - lo_g) / math.sqrt(12.0), ext.sigma_low_m, ext.sigma_high_m)
+    elif handle_type == "lever" and length is not None:
+        # contract: the grasp point is half the grip length back from the tip (the tip is sharp;
+        # the spindle end hides in the neck)
+        if not ext.truncated_high:
             g, sg = ext.high - length / 2.0, ext.sigma_high_m
-        elif length is not None and not ext.truncated_low:
+        else:
+            g, sg = ext.low + length / 2.0, ext.sigma_low_m + 0.25 * fit.radius
+    elif length is not None and (ext.truncated_low or ext.truncated_high):
+        if not ext.truncated_high:
+            g, sg = ext.high - length / 2.0, ext.sigma_high_m
+        else:
             g, sg = ext.low + length / 2.0, ext.sigma_low_m
-        else:
-            g, sg = (ext.low + ext.high) / 2.0, 0.5 * math.hypot(ext.sigma_low_m, ext.sigma_high_m)
     else:
-        if (ext.truncated_low or ext.truncated_high) and length is not None:
-            if not ext.truncated_high:
-                g, sg = ext.high - length / 2.0, ext.sigma_high_m
-            else:
-                g, sg = ext.low + length / 2.0, ext.sigma_low_m
-        else:
-            g, sg = (ext.low + ext.high) / 2.0, 0.5 * math.hypot(ext.sigma_low_m, ext.sigma_high_m)
+        g, sg = (ext.low + ext.high) / 2.0, 0.5 * math.hypot(ext.sigma_low_m, ext.sigma_high_m)
+        if handle_type == "lever":  # no length: the spindle end's overhang past the neck is unknown
+            sg = math.hypot(sg, 0.5 * fit.radius)
     p = fit.point + g * a
     return p, a, float(math.hypot(fit.sigma_centre_m, sg))
 
@@ -463,7 +526,8 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
     # ---- cluster
     t0 = perf_counter()
     clusters = cluster_points(pts, config.clustering)
-    mask = _choose_cluster(clusters.labels, clusters.mask, clusters.largest)
+    p_prior_C = ctx.X_CH_prior[:3, 3] if ctx.X_CH_prior is not None else None
+    mask = _choose_cluster(pts, uv, clusters.labels, clusters.largest, box_i, stride, p_prior_C, config)
     timing["cluster"] += (perf_counter() - t0) * 1e3
     if mask.sum() < config.min_cluster_points:
         return f"no handle points: the largest cluster has {int(mask.sum())} points"
@@ -480,7 +544,7 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
         x_C = _sign_x_axis(_grip_direction(P, plane, ctx), handle_type, plane, ctx, None)
         sigma = float(np.sqrt(np.sum(np.var(P, axis=0)) / len(P)) + robust_sigma(plane.signed_distance(P)))
     else:
-        result = _refine(P, uv_h, plane, handle_type, ctx.handle, ctx, box_i, stride, intr, config)
+        result = _refine(P, uv_h, plane, handle_type, ctx.handle, ctx, box_i, stride, intr, config, pts, uv)
         if isinstance(result, str):
             timing["refine"] += (perf_counter() - t0) * 1e3
             return result

@@ -109,6 +109,8 @@ def select_frames(capture: Capture, config: FrameSelectConfig = FrameSelectConfi
     earlier kept frame (newest frames are visited first so the freshest copy is kept).
     """
     l = capture.n_frames
+    if l == 1 and config.blur_absolute_min is None:  # nothing to compare against: keep it
+        return FrameSelection(kept=(0,), reasons={}, sharpness=np.full(1, np.nan), reference=0)
     greys = [_grey_small(capture.color[i], config.analysis_scale) for i in range(l)]
     sharpness = np.array([laplacian_variance(g) for g in greys])
     reasons: dict[int, str] = {}

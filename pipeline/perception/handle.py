@@ -31,6 +31,7 @@ __all__ = [
     "fit_cylinder",
     "fit_sphere",
     "grip_extent",
+    "cap_length_m",
     "guess_handle_type",
     "in_plane_axes",
     "robust_sigma",
@@ -127,7 +128,7 @@ def fit_cylinder(points: np.ndarray, axis0: np.ndarray, point0: np.ndarray, radi
         c = c + step[2] * e1 + step[3] * e2
         if not fix_radius:
             r = float(np.clip(r + step[4], *radius_bounds_m))
-        if np.max(np.abs(step[:4])) < 1e-7:
+        if np.max(np.abs(step[:4])) < 1e-6:
             converged = True
             break
     # keep the axis point near the middle of the data along the axis
@@ -168,7 +169,7 @@ def fit_sphere(points: np.ndarray, centre0: np.ndarray, radius0: float, fix_radi
         c = c + step[:3]
         if not fix_radius:
             r = float(np.clip(r + step[3], *radius_bounds_m))
-        if np.max(np.abs(step[:3])) < 1e-7:
+        if np.max(np.abs(step[:3])) < 1e-6:
             converged = True
             break
     res = np.linalg.norm(P - c, axis=1) - r
@@ -195,33 +196,58 @@ class GripExtent:
     truncated_high: bool
 
 
-def _edge(t_sorted: np.ndarray, from_top: bool, q_outer: float, q_inner: float) -> tuple[float, float]:
-    """One end of a uniform-density run of samples: the outer quantile extrapolated by the local
-    spacing, (q_outer - q_inner)... so missing or noisy end samples do not pull the end inward."""
-    n = len(t_sorted)
-    if from_top:
-        t_o = np.quantile(t_sorted, 1.0 - q_outer)
-        t_i = np.quantile(t_sorted, 1.0 - q_inner)
-        gap = (t_o - t_i) * q_outer / (q_inner - q_outer)
-        end = t_o + gap
-    else:
-        t_o = np.quantile(t_sorted, q_outer)
-        t_i = np.quantile(t_sorted, q_inner)
-        gap = (t_i - t_o) * q_outer / (q_inner - q_outer)
-        end = t_o - gap
-    # sampling error of a quantile-based edge: about the local spacing x sqrt(k) / k
-    k = max(q_outer * n, 1.0)
-    sigma = abs(gap) / np.sqrt(k) + abs(t_o - t_i) / max(np.sqrt((q_inner - q_outer) * n), 1.0)
-    return float(end), float(sigma)
+def _end(s: np.ndarray, inset_m: float, window_m: float, cap_m: float) -> tuple[float, float]:
+    """Position of the upper end of a run of axis coordinates s (N,) [m] and its 1-sigma.
+
+    Near an end the points are the cylinder's side, uniform in s with density lam (points per
+    metre) up to the end E, plus, when the flat end cap faces the camera, lam x cap_m cap points
+    at s = E. Beyond an anchor a = (rough end - inset) the count C = lam (E - a) + lam cap_m is
+    unchanged by symmetric depth noise and by random dropout (which scales lam and C alike), so
+    E = a + C / lam - cap_m, with lam from the window [a - window, a]. Unlike the extreme point
+    this is not pulled outward by noise nor inward by missing pixels.
+    """
+    n_all = len(s)
+    rough = float(np.quantile(s, 1.0 - min(0.5, 3.0 / max(n_all, 1))))
+    a = rough - inset_m
+    n_window = int(np.count_nonzero((s > a - window_m) & (s <= a)))
+    lam = n_window / window_m
+    C = float(np.count_nonzero(s > a))
+    if n_window < 5 or C == 0:
+        return rough, inset_m
+    E = float(np.clip(C / lam - cap_m, 0.0, 3.0 * inset_m))
+    # Poisson counts in C and in the window
+    sigma = float(np.sqrt(C + n_window * (C / n_window) ** 2) / lam)
+    return a + E, sigma
+
+
+def cap_length_m(radius_m: float, cos_view: float) -> float:
+    """Axis length [m] of side surface that shows as many points as a flat end cap seen at angle
+    theta between the viewing ray and the outward axis, cos_view = cos(theta) (> 0: cap faces the
+    camera): the cap's projected area pi r^2 cos(theta) over the side's 2 r sin(theta) per metre."""
+    if cos_view <= 0:
+        return 0.0
+    sin_view = max(np.sqrt(max(1.0 - cos_view * cos_view, 0.0)), 0.2)
+    return float(np.pi * radius_m / 2.0 * cos_view / sin_view)
 
 
 def grip_extent(t: np.ndarray, truncated_low: bool = False, truncated_high: bool = False,
-                q_outer: float = 0.03, q_inner: float = 0.15) -> GripExtent:
-    """Both ends of the grip from axis coordinates t (N,) [m] of its surface points."""
-    ts = np.sort(np.asarray(t, dtype=float))
-    low, s_low = _edge(ts, False, q_outer, q_inner)
-    high, s_high = _edge(ts, True, q_outer, q_inner)
-    return GripExtent(low, high, s_low, s_high, truncated_low, truncated_high)
+                noise_m: float = 0.001, cap_low_m: float = 0.0, cap_high_m: float = 0.0,
+                inset_m: float = 0.008, window_m: float = 0.012) -> GripExtent:
+    """Both ends of the grip from axis coordinates t (N,) [m] of its points (see ``_end``).
+
+    ``noise_m`` is the points' noise [m]: the anchor sits inset_m + 3 noise_m inside each end.
+    ``cap_low_m`` / ``cap_high_m`` from :func:`cap_length_m` for each end's cap.
+    """
+    t = np.asarray(t, dtype=float)
+    span = float(np.ptp(t)) if len(t) else 0.0
+    inset = min(inset_m + 3.0 * noise_m, 0.3 * span)
+    window = min(window_m, 0.3 * span)
+    if window <= 0:
+        m = float(np.mean(t)) if len(t) else 0.0
+        return GripExtent(m, m, 1.0, 1.0, truncated_low, truncated_high)
+    high, s_high = _end(t, inset, window, cap_high_m)
+    low, s_low = _end(-t, inset, window, cap_low_m)
+    return GripExtent(-low, high, s_low, s_high, truncated_low, truncated_high)
 
 
 def in_plane_axes(points: np.ndarray, plane: Plane) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

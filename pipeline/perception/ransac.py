@@ -34,8 +34,8 @@ class RansacConfig:
     """
 
     distance_threshold_m: float = 0.01
-    n_hypotheses: int = 128
-    max_score_points: int = 2000
+    n_hypotheses: int = 96
+    max_score_points: int = 800
     refit_sigma_factor: float = 3.0
     min_refit_threshold_m: float = 0.003
     min_inliers: int = 50
@@ -107,7 +107,7 @@ def _ransac_numpy(points: np.ndarray, config: RansacConfig) -> Plane | None:
     rng = np.random.default_rng(config.seed)
     normals, offsets = _hypotheses(points, config.n_hypotheses, rng)
     if len(points) > config.max_score_points:
-        sample = points[rng.choice(len(points), size=config.max_score_points, replace=False)]
+        sample = points[rng.integers(0, len(points), size=config.max_score_points)]
     else:
         sample = points
     # (M, n) distances of every scoring point to every hypothesis in one product.
