@@ -136,7 +136,7 @@ class LiveHub:
             state["frames"] = state.get("frames", 0) + 1
             state["session_frames"] = state.get("session_frames", 0) + 1
             state["replans"] = state.get("replans", 0) + int(replan)
-            state.update(connected=True, last_seen=_iso(), door_id=door_id, M=M, a=a, last_estimate=estimate_json,
+            state.update(last_seen=_iso(), door_id=door_id, M=M, a=a, last_estimate=estimate_json,
                          last_error=error, last_distance_m=cmp.get("distance_m"),
                          last_angle_rad=cmp.get("angle_rad"), process_ms=round(elapsed_ms, 2), seq=seq)
             if replan:

@@ -125,8 +125,9 @@ async def robot_stream(websocket: WebSocket, robot_id: int):
     finally:
         closed.set()
         wake.set()
+        # Synchronously (one small write): the task running this handler may be cancelled at the next await.
+        hub.disconnected(robot_id)
         await asyncio.gather(task, return_exceptions=True)
-        await run_in_threadpool(hub.disconnected, robot_id)
 
 
 @live_router.websocket("")
