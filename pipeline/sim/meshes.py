@@ -115,6 +115,8 @@ class SceneMesh:
     triangle_part: np.ndarray
     triangle_smooth: np.ndarray
     triangle_plane: np.ndarray
+    small_vertices: np.ndarray | None = None  # indices of vertices of small parts (handles)
+    min_feature_m: float = 0.0  # narrowest width of those parts [m]; bounds the coarse ray step
 
 
 class MeshBuilder:
@@ -150,6 +152,11 @@ class MeshBuilder:
             self._f.append(np.full(len(t), -1, dtype=np.int32))
         self._count += len(v)
 
-    def build(self) -> SceneMesh:
-        return SceneMesh(np.concatenate(self._v), np.concatenate(self._n), np.concatenate(self._t).astype(np.int32),
-                         np.concatenate(self._p), np.concatenate(self._s), np.concatenate(self._f))
+    def build(self, small_parts: tuple[int, ...] = (), min_feature_m: float = 0.0) -> SceneMesh:
+        """The mesh; ``small_parts`` (labels) of narrowest width ``min_feature_m`` [m] limit how
+        coarse the adaptive ray casting may be."""
+        tris = np.concatenate(self._t).astype(np.int32)
+        parts = np.concatenate(self._p)
+        small = np.unique(tris[np.isin(parts, small_parts)]) if small_parts else np.zeros(0, dtype=np.int64)
+        return SceneMesh(np.concatenate(self._v), np.concatenate(self._n), tris, parts, np.concatenate(self._s),
+                         np.concatenate(self._f), small, float(min_feature_m))

@@ -76,9 +76,10 @@ def raycast(scene: SimScene, X_WC: np.ndarray, K: np.ndarray, width: int, height
 
     ``coarse_step_px`` > 1 casts every step-th pixel first; a cell whose four corner rays hit the
     same planar rectangle (a box side) lies wholly on it (the rectangle is convex and nothing
-    smaller than a cell floats in front of it: every scene object spans more than 4 px), so its
-    pixels are intersected with that plane in closed form; all other pixels are ray cast. The
-    result equals a full cast (tests/pipeline/sim check it). 1 = cast every pixel.
+    narrower than a cell floats in front of it), so its pixels are intersected with that plane in
+    closed form; all other pixels are ray cast. The step is reduced so that the narrowest handle
+    piece spans at least 1.5 steps at its farthest vertex (else every pixel is cast): the result
+    equals a full cast (tests/pipeline/sim check it). 1 = cast every pixel.
     """
     X_CD = invert(X_WC) @ scene.door.X_WD
     mesh = scene.mesh
@@ -92,6 +93,12 @@ def raycast(scene: SimScene, X_WC: np.ndarray, K: np.ndarray, width: int, height
     prim = np.zeros(n_pix, dtype=np.int64)
     normal_flat = np.zeros((n_pix, 3), dtype=np.float32) if normals else None
     uv_cast = None
+    if coarse_step_px > 1 and mesh.small_vertices is not None and len(mesh.small_vertices):
+        z_small = verts_C[mesh.small_vertices, 2]
+        z_small = z_small[z_small > 1e-3]
+        if len(z_small):
+            feature_px = float(K[0, 0]) * mesh.min_feature_m / float(z_small.max())
+            coarse_step_px = min(int(coarse_step_px), int(feature_px / 1.5))
     if coarse_step_px > 1 and min(width, height) > 2 * coarse_step_px:
         rows, cols, flat, cell_r, cell_c = _coarse_grid(width, height, int(coarse_step_px))
         coarse = _cast(rc, rays[flat], threads)

@@ -250,8 +250,11 @@ def sample_scene(rng: np.random.Generator, config: SimConfig = SimConfig(), name
     if config.background == "clutter":
         _add_clutter(b, rng, config, p, 1.0 if p.face == "+y" else -1.0)
     materials = _materials(rng, config)
+    # narrowest handle piece: lever grip 2r, knob neck 0.7r, bar posts 1.6r (see handle_mesh)
+    min_feature = {"lever": 2.0, "knob": 0.7}.get(p.handle_type, 1.6) * p.radius
     return SimScene(
-        door=door, params=p, mesh=b.build(), materials=materials,
+        door=door, params=p, mesh=b.build((Part.HANDLE, Part.ROSETTE, Part.HANDLE_OTHER), min_feature),
+        materials=materials,
         dropout_rate=_u(rng, config.dropout_rate) if config.dropout else 0.0,
         metal_dropout_rate=_u(rng, config.metal_dropout_rate) if config.metal_dropout else 0.0,
         edge_hole_rate=_u(rng, config.edge_hole_rate) if config.edge_holes else 0.0,

@@ -245,3 +245,19 @@ def test_adaptive_raycast_equals_a_full_cast(seed):
     np.testing.assert_array_equal(fast[1], full[1])  # same part everywhere
     np.testing.assert_allclose(fast[0], full[0], atol=2e-6)
     np.testing.assert_allclose(fast[2], full[2], atol=1e-4)
+
+
+def test_adaptive_raycast_stays_exact_for_small_far_handles():
+    """Detector-training renders (small images, cameras up to 3 m) must not lose thin handles."""
+    from pipeline.sim.render import raycast
+
+    config = SimConfig(image_width=320, image_height=180, camera_distance_m=(2.5, 3.0), handle_types=("lever",),
+                       lever_radius_m=(0.008, 0.008))
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        scene = sample_scene(rng, config)
+        X_WC = sample_camera_poses(rng, scene, config, 1)[0]
+        full = raycast(scene, X_WC, config.K, 320, 180, normals=False, coarse_step_px=1)
+        fast = raycast(scene, X_WC, config.K, 320, 180, normals=False, coarse_step_px=4)
+        np.testing.assert_array_equal(fast[1], full[1])
+        assert (full[1] == Part.HANDLE).sum() > 0
