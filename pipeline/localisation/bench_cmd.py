@@ -18,8 +18,9 @@ import numpy as np
 
 from pipeline.control.tracking import TrackConfig, track_path
 from pipeline.io.ros_map import load_ros_map
-from pipeline.localisation.drive import DriveConfig, corridor_drive_path, run_drive
-from pipeline.localisation.lidar import LidarConfig, RayCaster, simulate_scans
+from pipeline.localisation.drive import DriveConfig, corridor_drive_path, run_drive, with_clutter
+from pipeline.localisation.lidar import LidarConfig, RayCaster, scan_points_M, simulate_scans
+from pipeline.localisation.particle_filter import ParticleFilter, ParticleFilterConfig
 
 DEFAULT_MAP = Path(__file__).resolve().parents[2] / "maps" / "office" / "office.yaml"
 
@@ -52,22 +53,28 @@ def run(args: argparse.Namespace) -> int:
     if args.n < 1:
         raise ValueError("n: expected >= 1")
     occupancy_map = load_ros_map(args.map)
-    scenarios = {"corridor": corridor_drive_path(), "doorway": doorway_drive_path()}
+    scenarios = {"corridor": corridor_drive_path(), "doorway": doorway_drive_path(),
+                 "corridor+clutter": corridor_drive_path()}
+    clutter = with_clutter(occupancy_map) if args.map == DEFAULT_MAP else None
     report: dict = {"map": str(args.map), "n_per_scenario": args.n, "initial_error": "1 m at a random bearing, 20 deg",
                     "scenarios": {}}
     for name, (path, times) in scenarios.items():
-        final_pos, final_head, odom_pos, converge_s, update_ms, n_particles = [], [], [], [], [], []
+        if name.endswith("+clutter") and clutter is None:
+            continue  # the clutter boxes are placed for the sample office
+        final_pos, final_head, odom_pos, converge_s, update_ms, n_particles, settled = [], [], [], [], [], [], []
         for i in range(args.n):
             seed = args.seed + i
             rng = np.random.default_rng(seed)
             bearing = rng.uniform(-np.pi, np.pi)
             config = DriveConfig(initial_error_xytheta=(np.cos(bearing), np.sin(bearing),
                                                         float(np.deg2rad(20.0)) * rng.choice([-1.0, 1.0])), seed=seed)
-            result = run_drive(occupancy_map, path, times, config)
+            result = run_drive(occupancy_map, path, times, config,
+                               world_map=clutter if name.endswith("+clutter") else None)
             final_pos.append(result.position_error_m[-1])
             final_head.append(np.rad2deg(result.heading_error_rad[-1]))
             odom_pos.append(np.linalg.norm(result.odometry_xytheta[-1, :2] - result.truth_xytheta[-1, :2]))
             converge_s.append(result.converged_after_s())
+            settled.append(result.position_error_m[result.t_s - result.t_s[0] > 2.0].max())
             update_ms.extend(result.update_ms[1:].tolist())  # the first update weighs the full initial cloud
             n_particles.extend(result.n_particles.tolist())
         final_pos, final_head = np.array(final_pos), np.array(final_head)
@@ -77,11 +84,25 @@ def run(args: argparse.Namespace) -> int:
             "final_heading_error_deg": _stats(final_head),
             "odometry_only_final_error_cm": _stats(100 * np.array(odom_pos)),
             "converged_after_s": _stats(np.array(converge_s)),
+            "max_error_after_2s_cm": _stats(100 * np.array(settled)),
             "update_ms": _stats(np.array(update_ms)),
             "particles": _stats(np.array(n_particles)),
         }
-    caster = RayCaster(occupancy_map)
+    # Filter cost at fixed particle counts (the drives' counts adapt): best of 5 updates each.
     lidar = LidarConfig()
+    truth = np.array([3.0, 5.0, 0.3])
+    points = scan_points_M(simulate_scans(occupancy_map, truth, lidar), ParticleFilterConfig().max_beams_per_sensor)
+    by_count = {}
+    for n in (300, 1000, 3000):
+        pf = ParticleFilter(occupancy_map, ParticleFilterConfig(n_min=n, n_max=n, resample_neff_fraction=1.0))
+        pf.initialise(truth, np.array([0.05, 0.05, 0.02]), np.zeros(3))
+        times_ms = []
+        for k in range(5):
+            pf.update(np.array([0.01 * (k + 1), 0.0, 0.0]), points)
+            times_ms.append(pf.timing_ms["total"])
+        by_count[str(n)] = {"best_ms": float(min(times_ms)), "beams": int(len(points))}
+    report["filter_update_ms_by_particles"] = by_count
+    caster = RayCaster(occupancy_map)
     simulate_scans(caster, np.array([3.0, 5.0, 0.3]), lidar)
     t0 = time.perf_counter()
     for k in range(20):
@@ -90,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
                        "angular_resolution_deg": float(np.rad2deg(lidar.angular_resolution_rad)),
                        "ms_per_4_sensor_scan": 1e3 * (time.perf_counter() - t0) / 20}
     tracking = {}
-    for name, (path, times) in scenarios.items():
+    for name, (path, times) in list(scenarios.items())[:2]:
         result = track_path(path, times, replace(TrackConfig(), seed=args.seed))
         tracking[name] = {"max_position_error_mm": 1e3 * result.max_position_error_m,
                           "final_position_error_mm": 1e3 * result.final_position_error_m,
@@ -100,11 +121,13 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=2))
     else:
         for name, r in report["scenarios"].items():
-            print(f"{name:9s} converged {100 * r['converged_fraction']:5.1f} %  final {r['final_position_error_cm']['median']:.2f} cm "
+            print(f"{name:16s} converged {100 * r['converged_fraction']:5.1f} %  final {r['final_position_error_cm']['median']:.2f} cm "
                   f"(p95 {r['final_position_error_cm']['p95']:.2f}) / {r['final_heading_error_deg']['median']:.2f} deg  "
                   f"odometry-only {r['odometry_only_final_error_cm']['median']:.1f} cm  "
                   f"update {r['update_ms']['median']:.1f} ms (p95 {r['update_ms']['p95']:.1f})  "
-                  f"converged after {r['converged_after_s']['median']:.1f} s")
+                  f"converged after {r['converged_after_s']['median']:.1f} s, then max {r['max_error_after_2s_cm']['median']:.1f} cm")
+        print("filter update (best of 5): " + ", ".join(f"{n} particles {v['best_ms']:.1f} ms"
+                                                       for n, v in report["filter_update_ms_by_particles"].items()))
         print(f"lidar: {report['lidar']['ms_per_4_sensor_scan']:.1f} ms per {report['lidar']['beams_per_scan']}-beam scan")
         for name, r in tracking.items():
             print(f"tracking {name}: max {r['max_position_error_mm']:.1f} mm, final {r['final_position_error_mm']:.2f} mm, "

@@ -17,7 +17,23 @@ from pipeline.io.ros_map import OccupancyMap
 from pipeline.localisation.lidar import LidarConfig, RayCaster, scan_points_M, simulate_scans
 from pipeline.localisation.particle_filter import ParticleFilter, ParticleFilterConfig
 
-__all__ = ["DriveConfig", "DriveResult", "corridor_drive_path", "run_drive"]
+__all__ = ["DriveConfig", "DriveResult", "corridor_drive_path", "run_drive", "with_clutter", "OFFICE_CLUTTER_XYWH"]
+
+# Unmapped things in the sample office (bins, a trolley, people's legs): (x, y, width, height) [m].
+OFFICE_CLUTTER_XYWH = ((3.0, 4.2, 0.4, 0.3), (6.0, 5.75, 0.5, 0.2), (8.5, 4.15, 0.3, 0.3), (4.0, 7.0, 0.6, 0.6),
+                       (12.0, 3.0, 0.8, 0.4), (1.0, 5.5, 0.3, 0.3))
+
+
+def with_clutter(occupancy_map: OccupancyMap, boxes_xywh=OFFICE_CLUTTER_XYWH) -> OccupancyMap:
+    """A copy of the map with axis-aligned boxes (x, y, width, height) [m] in W marked occupied:
+    the world the sensors see when it has changed since the map was made."""
+    occupancy = occupancy_map.occupancy.copy()
+    for x, y, w, h in boxes_xywh:
+        (r0, c0), (r1, c1) = occupancy_map.world_to_grid(np.array([[x, y + h], [x + w, y]]))
+        r0, r1 = sorted((int(np.clip(r0, 0, occupancy_map.height_cells - 1)), int(np.clip(r1, 0, occupancy_map.height_cells - 1))))
+        c0, c1 = sorted((int(np.clip(c0, 0, occupancy_map.width_cells - 1)), int(np.clip(c1, 0, occupancy_map.width_cells - 1))))
+        occupancy[r0:r1 + 1, c0:c1 + 1] = 1.0
+    return replace(occupancy_map, occupancy=occupancy, image_path=None)
 
 
 @dataclass(frozen=True)
@@ -72,7 +88,9 @@ def corridor_drive_path(n: int = 101, duration_s: float = 10.0) -> tuple[np.ndar
 
 
 def run_drive(occupancy_map: OccupancyMap, path_xytheta: np.ndarray, times: np.ndarray,
-              config: DriveConfig = DriveConfig()) -> DriveResult:
+              config: DriveConfig = DriveConfig(), world_map: OccupancyMap | None = None) -> DriveResult:
+    """Drive path_xytheta (N, 3) at times (N,) and localise on ``occupancy_map``. The LiDARs see
+    ``world_map`` (default: the same map); give it unmapped clutter to test robustness."""
     seed = config.seed
     track_config = replace(config.track, seed=seed)
     tracked = track_path(path_xytheta, times, track_config)
@@ -80,7 +98,7 @@ def run_drive(occupancy_map: OccupancyMap, path_xytheta: np.ndarray, times: np.n
     odometry_base = MecanumConfig(wheel_radius_m=base.wheel_radius_m * (1.0 + config.odometry_radius_error),
                                   lx_m=base.lx_m, ly_m=base.ly_m, max_wheel_speed_rad_s=base.max_wheel_speed_rad_s)
     odometry = wheel_odometry(tracked, replace(track_config, base=odometry_base))
-    caster = RayCaster(occupancy_map)
+    caster = RayCaster(occupancy_map if world_map is None else world_map)
     rng = np.random.default_rng(seed + 1)
     pf = ParticleFilter(occupancy_map, replace(config.filter, seed=seed))
     truth = tracked.pose_xytheta

@@ -244,13 +244,18 @@ def weigh(particles: Particles, field: LikelihoodField, points_M: np.ndarray, co
     if len(points_M) == 0:
         return particles
     poses = particles.poses
-    c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
-    x_W = poses[:, 0:1] + c * points_M[None, :, 0] - s * points_M[None, :, 1]
-    y_W = poses[:, 1:2] + s * points_M[None, :, 0] + c * points_M[None, :, 1]
-    d = field.distance_xy(x_W, y_W)  # (P, B)
-    p = config.z_hit * np.exp(-0.5 * (d / config.sigma_hit_m) ** 2) + config.z_rand / config.max_range_m
-    log_likelihood = config.likelihood_exponent * np.log(p).sum(axis=1)
-    return Particles(poses=poses, log_weights=particles.log_weights + log_likelihood)
+    log_likelihood = np.empty(len(poses))
+    # Chunks of ~50k end points keep the temporaries in cache (about twice as fast as one pass).
+    chunk = max(1, 50_000 // len(points_M))
+    for start in range(0, len(poses), chunk):  # over blocks of particles; each block is vectorised
+        block = poses[start:start + chunk]
+        c, s = np.cos(block[:, 2])[:, None], np.sin(block[:, 2])[:, None]
+        x_W = block[:, 0:1] + c * points_M[None, :, 0] - s * points_M[None, :, 1]
+        y_W = block[:, 1:2] + s * points_M[None, :, 0] + c * points_M[None, :, 1]
+        d = field.distance_xy(x_W, y_W)  # (b, B)
+        p = config.z_hit * np.exp(-0.5 * (d / config.sigma_hit_m) ** 2) + config.z_rand / config.max_range_m
+        log_likelihood[start:start + chunk] = np.log(p).sum(axis=1)
+    return Particles(poses=poses, log_weights=particles.log_weights + config.likelihood_exponent * log_likelihood)
 
 
 def kld_sample_count(k_bins: np.ndarray, config: ParticleFilterConfig) -> np.ndarray:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.io.ros_map import OccupancyMap, load_ros_map
-from pipeline.localisation.drive import DriveConfig, corridor_drive_path, run_drive
+from pipeline.localisation.drive import DriveConfig, corridor_drive_path, run_drive, with_clutter
 from pipeline.localisation.lidar import LidarConfig, scan_points_M, simulate_scans
 from pipeline.localisation.particle_filter import (
     LikelihoodField,
@@ -150,6 +150,17 @@ def test_converges_from_1m_20deg_error_on_the_sample_map(seed):
     assert result.position_error_m[-1] < 0.05
     assert result.heading_error_rad[-1] < np.deg2rad(2.0)
     assert result.converged_after_s() < 5.0
+
+
+def test_stays_localised_among_unmapped_clutter():
+    m = load_ros_map(OFFICE)
+    world = with_clutter(m)
+    assert world.occupied_mask().sum() > m.occupied_mask().sum() + 200
+    path, times = corridor_drive_path()
+    result = run_drive(m, path, times, DriveConfig(seed=5), world_map=world)
+    settled = result.t_s - result.t_s[0] > 2.0
+    assert result.position_error_m[settled].max() < 0.10  # passing a trolley it did not know of
+    assert result.position_error_m[-1] < 0.05 and result.heading_error_rad[-1] < np.deg2rad(2.0)
 
 
 def test_global_initialisation_and_bad_input():
