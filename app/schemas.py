@@ -167,6 +167,7 @@ class CapturePublic(BaseModel):
     depth_scale: float
     K: list[list[float]]
     has_pose: bool
+    X_WC: list[list[list[float]]] | None = Field(None, description="camera pose per frame (l, 4, 4); null: W = C")
     cloud_points: int
     created_at: datetime
 

@@ -114,6 +114,7 @@ class CaptureRow(Timestamps, Base):
     depth_scale: Mapped[float] = mapped_column(Float)
     K: Mapped[list] = mapped_column(JSON)
     has_pose: Mapped[bool] = mapped_column(Boolean)
+    X_WC: Mapped[list | None] = mapped_column(JSON, nullable=True)  # (l, 4, 4) camera poses; None: W = C
     cloud_sha256: Mapped[str] = mapped_column(String(64))
     cloud_points: Mapped[int] = mapped_column(Integer)
 

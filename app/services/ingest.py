@@ -22,6 +22,7 @@ def ingest_capture(session: Session, writes: BlobWrites, capture: Capture, *, na
     row = CaptureRow(name=name[:200], source=source, robot_id=robot_id, map_id=map_id, sha256=ref.sha256,
                      size_bytes=ref.size_bytes, n_frames=capture.n_frames, width=capture.width, height=capture.height,
                      depth_scale=float(capture.depth_scale), K=capture.K.tolist(), has_pose=capture.X_WC is not None,
+                     X_WC=None if capture.X_WC is None else capture.X_WC.tolist(),
                      cloud_sha256=cloud.sha256, cloud_points=int(len(points_W)))
     session.add(row)
     payload = {"robot_id": robot_id, "map_id": map_id, "points_W": points_W, "colors": colors,
