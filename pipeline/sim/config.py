@@ -70,6 +70,7 @@ class SimConfig:
     # a-priori spec: truth perturbed by up to these (X_WD and X_DH each)
     prior_pos_error_m: float = 0.03
     prior_rot_error_rad: float = 0.052
+    prior_dim_error_frac: float = 0.0  # handle dims in the prior scaled by 1 + U(-f, f) (0: exact dims)
     # depth sensor (Intel D435i stereo model)
     depth_noise: bool = True
     depth_subpixel: float = 0.08

@@ -116,7 +116,8 @@ def simulate(seed: int, config: SimConfig = SimConfig(), n_frames: int = 1) -> S
         raise ValueError(f"n_frames: must be >= 1, got {n_frames}")
     rng = np.random.default_rng(int(seed))
     scene = sample_scene(rng, config, name=f"sim-{int(seed)}")
-    prior = perturb_door(rng, scene.door, config.prior_pos_error_m, config.prior_rot_error_rad)
+    prior = perturb_door(rng, scene.door, config.prior_pos_error_m, config.prior_rot_error_rad,
+                         config.prior_dim_error_frac)
     X_WC = sample_camera_poses(rng, scene, config, n_frames)
     frames = render_scene(scene, X_WC, config, rng)
     t0 = float(rng.uniform(0.0, 1000.0))

@@ -270,17 +270,28 @@ def random_small_transform(rng: np.random.Generator, max_pos_m: float, max_rot_r
     return make_transform(R, d / np.linalg.norm(d) * rng.uniform(0, max_pos_m))
 
 
-def perturb_door(rng: np.random.Generator, door: DoorSpec, max_pos_m: float, max_rot_rad: float) -> DoorSpec:
+def perturb_door(rng: np.random.Generator, door: DoorSpec, max_pos_m: float, max_rot_rad: float,
+                 dim_error_frac: float = 0.0) -> DoorSpec:
     """The a-priori spec: X_WD and every X_DH perturbed by up to ``max_pos_m`` / ``max_rot_rad``.
 
     X_WD's perturbation is applied about the handle-side middle of the door (a map error moves the
-    door, it does not swing it about the map origin); X_DH's about the grasp point.
+    door, it does not swing it about the map origin); X_DH's about the grasp point. With
+    ``dim_error_frac`` > 0 the handle dims (length, radius, standoff) are also scaled by
+    1 + U(-frac, frac) each (a surveyed spec is never exact); 0 draws nothing.
     """
     pivot_D = make_transform(p=[door.width / 2, 0.0, door.height / 2])
     dX = random_small_transform(rng, max_pos_m, max_rot_rad)
     X_WD = door.X_WD @ pivot_D @ dX @ invert(pivot_D)
-    handles = tuple(replace(h, X_DH=h.X_DH @ random_small_transform(rng, max_pos_m, max_rot_rad)) for h in door.handles)
-    return replace(door, X_WD=X_WD, handles=handles)
+    handles = []
+    for h in door.handles:
+        h = replace(h, X_DH=h.X_DH @ random_small_transform(rng, max_pos_m, max_rot_rad))
+        if dim_error_frac > 0:
+            dims = {k: (None if getattr(h, k) is None else
+                        float(getattr(h, k) * (1.0 + rng.uniform(-dim_error_frac, dim_error_frac))))
+                    for k in ("length", "radius", "standoff")}
+            h = replace(h, **dims)
+        handles.append(h)
+    return replace(door, X_WD=X_WD, handles=tuple(handles))
 
 
 def sample_camera_poses(rng: np.random.Generator, scene: SimScene, config: SimConfig, n_frames: int) -> np.ndarray:

@@ -261,3 +261,17 @@ def test_adaptive_raycast_stays_exact_for_small_far_handles():
         fast = raycast(scene, X_WC, config.K, 320, 180, normals=False, coarse_step_px=4)
         np.testing.assert_array_equal(fast[1], full[1])
         assert (full[1] == Part.HANDLE).sum() > 0
+
+
+def test_prior_dim_error_scales_handle_dims_within_bounds():
+    from pipeline.sim import perturb_door
+
+    rng = np.random.default_rng(4)
+    scene = sample_scene(rng, SimConfig(image_width=64, image_height=36, handle_types=("lever",)))
+    exact = perturb_door(np.random.default_rng(0), scene.door, 0.0, 0.0)
+    assert all(a.radius == b.radius and a.length == b.length for a, b in zip(exact.handles, scene.door.handles))
+    off = perturb_door(np.random.default_rng(0), scene.door, 0.0, 0.0, dim_error_frac=0.1)
+    for a, b in zip(off.handles, scene.door.handles):
+        for k in ("length", "radius", "standoff"):
+            ratio = getattr(a, k) / getattr(b, k)
+            assert 0.9 <= ratio <= 1.1 and ratio != 1.0
