@@ -72,6 +72,8 @@ def summarise(results: list[DoorResult], meta: dict | None = None) -> dict:
                 key = o["reason"].split(":")[0]
                 reasons[key] = reasons.get(key, 0) + 1
         entry["not_found_reasons"] = reasons
+        entry["exceptions"] = [{"index": r.index, "seed": r.seed, "reason": r.outcomes[name]["reason"]}
+                               for r in results if r.outcomes[name].get("exception")][:20]
         worst = sorted((r for r in results if r.outcomes[name]["error_mm"] is not None),
                        key=lambda r: -r.outcomes[name]["error_mm"])[:10]
         entry["worst"] = [{"index": r.index, "seed": r.seed, "handle_type": r.handle_type,

@@ -124,7 +124,13 @@ def evaluate_sample(sample: SimSample, variants: tuple[Variant, ...], detector=N
     for v in variants:
         config = DetectConfig(method=v.method, clusterer=v.clusterer, seed=seed)
         t0 = time.perf_counter()
-        est = detect_handle(sample.capture, sample.prior, detector, config)
+        try:
+            est = detect_handle(sample.capture, sample.prior, detector, config)
+        except Exception as exc:  # noqa: BLE001 - an estimator crash is a result to report, not a reason to stop
+            outcomes[v.name] = {"found": False, "reason": f"exception: {type(exc).__name__}: {exc}", "error_mm": None,
+                                "normal_error_deg": None, "sigma_mm": None, "n_points": 0,
+                                "timing_ms": {"wall": (time.perf_counter() - t0) * 1e3}, "exception": True}
+            continue
         wall_ms = (time.perf_counter() - t0) * 1e3
         out = {"found": bool(est.found), "reason": est.reason, "error_mm": None, "normal_error_deg": None,
                "sigma_mm": None, "n_points": int(est.n_points),
