@@ -1,7 +1,7 @@
 """``doorkit bench-loc``: localisation and base-control numbers on the sample office map.
 
-Runs scripted drives (corridor, and out of an office through its doorway) from random initial
-errors of 1 m / 20 deg, and reports convergence, final errors, filter milliseconds per update,
+Runs scripted drives (corridor, out of an office through its doorway, the corridor among
+unmapped clutter, turning in place at random spots) from random initial errors of 1 m / 20 deg, and reports convergence, final errors, filter milliseconds per update,
 beside the odometry-only baseline in the same runs; plus LiDAR ray-casting time per scan and
 path-tracking errors of the PID base controller.
 """
@@ -20,7 +20,7 @@ from pipeline.control.tracking import TrackConfig, track_path
 from pipeline.io.ros_map import load_ros_map
 from pipeline.localisation.drive import DriveConfig, corridor_drive_path, run_drive, with_clutter
 from pipeline.localisation.lidar import LidarConfig, RayCaster, scan_points_M, simulate_scans
-from pipeline.localisation.particle_filter import ParticleFilter, ParticleFilterConfig
+from pipeline.localisation.particle_filter import LikelihoodField, ParticleFilter, ParticleFilterConfig
 
 DEFAULT_MAP = Path(__file__).resolve().parents[2] / "maps" / "office" / "office.yaml"
 
@@ -35,6 +35,20 @@ def doorway_drive_path(n: int = 101, duration_s: float = 10.0) -> tuple[np.ndarr
     along = np.linspace(0.0, 1.0, len(waypoints))
     path = np.column_stack([np.interp(s, along, waypoints[:, i]) for i in range(3)])
     return path, t
+
+
+def turn_in_place_path(occupancy_map, rng: np.random.Generator, clearance_m: float = 0.6
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Turn 1 rad in place over 5 s at a random free spot at least clearance_m from any wall."""
+    field = LikelihoodField(occupancy_map, max_occ_dist_m=clearance_m + 0.1)
+    free = np.argwhere(occupancy_map.free_mask())
+    while True:
+        p = occupancy_map.grid_to_world(free[rng.integers(len(free))][None])[0]
+        if field.distance(p[None])[0] >= clearance_m:
+            break
+    t = np.linspace(0.0, 5.0, 51)
+    theta = rng.uniform(-np.pi, np.pi) + t / 5.0
+    return np.column_stack([np.full(51, p[0]), np.full(51, p[1]), theta]), t
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,17 +68,18 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("n: expected >= 1")
     occupancy_map = load_ros_map(args.map)
     scenarios = {"corridor": corridor_drive_path(), "doorway": doorway_drive_path(),
-                 "corridor+clutter": corridor_drive_path()}
+                 "corridor+clutter": corridor_drive_path(), "random-spot-turn": None}
     clutter = with_clutter(occupancy_map) if args.map == DEFAULT_MAP else None
     report: dict = {"map": str(args.map), "n_per_scenario": args.n, "initial_error": "1 m at a random bearing, 20 deg",
                     "scenarios": {}}
-    for name, (path, times) in scenarios.items():
+    for name, fixed_path in scenarios.items():
         if name.endswith("+clutter") and clutter is None:
             continue  # the clutter boxes are placed for the sample office
         final_pos, final_head, odom_pos, converge_s, update_ms, n_particles, settled = [], [], [], [], [], [], []
         for i in range(args.n):
             seed = args.seed + i
             rng = np.random.default_rng(seed)
+            path, times = fixed_path if fixed_path is not None else turn_in_place_path(occupancy_map, rng)
             bearing = rng.uniform(-np.pi, np.pi)
             config = DriveConfig(initial_error_xytheta=(np.cos(bearing), np.sin(bearing),
                                                         float(np.deg2rad(20.0)) * rng.choice([-1.0, 1.0])), seed=seed)
@@ -111,7 +126,8 @@ def run(args: argparse.Namespace) -> int:
                        "angular_resolution_deg": float(np.rad2deg(lidar.angular_resolution_rad)),
                        "ms_per_4_sensor_scan": 1e3 * (time.perf_counter() - t0) / 20}
     tracking = {}
-    for name, (path, times) in list(scenarios.items())[:2]:
+    for name in ("corridor", "doorway"):
+        path, times = scenarios[name]
         result = track_path(path, times, replace(TrackConfig(), seed=args.seed))
         tracking[name] = {"max_position_error_mm": 1e3 * result.max_position_error_m,
                           "final_position_error_mm": 1e3 * result.final_position_error_m,
