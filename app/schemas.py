@@ -279,4 +279,4 @@ class HealthPublic(BaseModel):
     auth_required: bool
     max_upload_mb: float
     viser: dict[str, Any]
-    pipeline: dict[str, bool] = Field(description="which pipeline stages this build has")
+    pipeline: dict[str, bool] = Field(description="which pipeline stages this build has (module present)")

@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import functools
 import importlib
+import importlib.util
 import threading
+from pathlib import Path
 from typing import Any
 
-__all__ = ["Unavailable", "require", "available", "default_robot", "load_detector"]
+__all__ = ["Unavailable", "require", "available", "present", "default_robot", "load_detector"]
 
 
 class Unavailable(RuntimeError):
@@ -37,6 +39,17 @@ def available(module: str, attribute: str) -> bool:
         return True
     except Unavailable:
         return False
+
+
+def present(module: str) -> bool:
+    """Whether ``module``'s source is in this build, without importing it (torch, pinocchio are slow)."""
+    import pipeline
+
+    parts = module.split(".")
+    if parts[0] != "pipeline":
+        return importlib.util.find_spec(module) is not None
+    root = Path(pipeline.__file__).parent.joinpath(*parts[1:])
+    return root.with_suffix(".py").is_file() or (root / "__init__.py").is_file()
 
 
 _robot_lock = threading.Lock()

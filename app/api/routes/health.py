@@ -6,7 +6,7 @@ from fastapi import APIRouter, Request
 
 from app import __version__
 from app.schemas import HealthPublic
-from app.services.pipeline_bridge import available
+from app.services.pipeline_bridge import present
 
 router = APIRouter(prefix="/health", tags=["health"])
 
@@ -29,4 +29,4 @@ def health(request: Request):
         auth_required=bool(settings.api_token), max_upload_mb=settings.max_upload_mb,
         viser={"enabled": scene is not None, "port": settings.viser_port if scene is not None else None,
                "url": getattr(scene, "url", None) if scene is not None else None},
-        pipeline={name: available(*where) for name, where in STAGES.items()})
+        pipeline={name: present(where[0]) for name, where in STAGES.items()})
