@@ -38,6 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--score-threshold", type=float, default=0.3, help="operating threshold for precision/recall")
     parser.add_argument("--limit", type=int, default=None, help="score only the first N images")
     parser.add_argument("--threads", type=int, default=2, help="inference threads")
+    parser.add_argument("--timing-repeats", type=int, default=30, help="timed runs per frame size")
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -55,10 +56,12 @@ def _make_detector(args: argparse.Namespace):
     return TorchHandleDetector(args.weights, score_threshold=args.score_threshold, num_threads=args.threads)
 
 
-def time_per_frame_ms(detector, image: np.ndarray, repeats: int = 30) -> dict[str, float]:
-    """Median / min wall time [ms] of ``detector.predict`` on ``image`` resized to 1280x720."""
-    frame = cv2.resize(image, (1280, 720), interpolation=cv2.INTER_LINEAR)
-    for _ in range(3):
+def time_per_frame_ms(detector, image: np.ndarray, repeats: int = 30,
+                      size: tuple[int, int] = (1280, 720)) -> dict[str, float]:
+    """Median / min wall time [ms] of ``detector.predict`` (letterbox + network + NMS) on ``image``
+    resized to ``size`` (width, height)."""
+    frame = cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
+    for _ in range(min(3, repeats)):
         detector.predict(frame)
     times = []
     for _ in range(repeats):
@@ -103,9 +106,14 @@ def run(args: argparse.Namespace) -> int:
         predictions.append(ImageBoxes(boxes, ids, scores))
         truths.append(ImageBoxes(sample.boxes, sample.class_ids))
     metrics = evaluate_detections(predictions, truths, class_names, score_threshold=args.score_threshold)
-    timing = time_per_frame_ms(detector, samples[0].image)
+    repeats = max(1, args.timing_repeats)
+    timing = time_per_frame_ms(detector, samples[0].image, repeats)
+    side = getattr(detector, "input_size", None)
+    at_input = time_per_frame_ms(detector, samples[0].image, repeats, (side, side)) if side else None
     report = {"detector": detector.name, **metrics.to_json(), **source,
               "ms_per_frame_1280x720": timing["median_ms"], "ms_per_frame_1280x720_min": timing["min_ms"],
+              "ms_per_frame_at_input_size": at_input["median_ms"] if at_input else None,
+              "input_size": side,
               "threads": args.threads, "mean_ms_per_image_during_eval": round(float(np.mean(times)), 2)}
     if args.json:
         print(json.dumps(report, indent=2))
@@ -118,7 +126,8 @@ def run(args: argparse.Namespace) -> int:
                 return "   -" if np.isnan(v) else f"{v:.3f}"
             print(f"{c.name:<20}{fmt(c.ap50):>8}{fmt(c.ap50_95):>9}{fmt(c.precision):>8}{fmt(c.recall):>8}{c.n_truth:>7}")
         print(f"{'mean':<20}{metrics.map50:>8.3f}{metrics.map50_95:>9.3f}")
-        print(f"time per 1280x720 frame: {timing['median_ms']:.1f} ms median ({args.threads} threads)")
+        print(f"time per 1280x720 frame: {timing['median_ms']:.1f} ms median ({args.threads} threads)"
+              + (f"; at the {side}x{side} input size: {at_input['median_ms']:.1f} ms" if at_input else ""))
     return 0
 
 

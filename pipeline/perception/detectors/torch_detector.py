@@ -8,6 +8,7 @@ the torch weights at load, in memory): about 4x faster than eager torch for this
 
 from __future__ import annotations
 
+import hashlib
 import io
 import warnings
 from pathlib import Path
@@ -19,7 +20,8 @@ from .base import Detection
 from .boxes import letterbox, select_detections
 from .model import DetectorConfig, HandleNet, YoloLayoutExport
 
-__all__ = ["TorchHandleDetector", "load_default_detector", "DEFAULT_WEIGHTS", "load_handlenet"]
+__all__ = ["TorchHandleDetector", "load_default_detector", "DEFAULT_WEIGHTS", "load_handlenet",
+           "write_onnx_sidecar"]
 
 DEFAULT_WEIGHTS = Path(__file__).resolve().parent / "weights" / "handlenet.pt"
 WEIGHTS_FORMAT = "doorkit-handlenet-v1"
@@ -41,6 +43,35 @@ def load_handlenet(weights_path: str | Path) -> tuple[HandleNet, dict]:
     net = HandleNet(DetectorConfig.from_dict(blob["config"]))
     net.load_state_dict(blob["state_dict"])
     return net.eval(), dict(blob.get("metadata", {}))
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _export_onnx_bytes(net: HandleNet, layout: str) -> bytes:
+    buffer = io.BytesIO()
+    size = net.config.input_size
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(YoloLayoutExport(net, layout), torch.zeros(1, 3, size, size), buffer,
+                          input_names=["images"], output_names=["output0"], opset_version=17, dynamo=False)
+    return buffer.getvalue()
+
+
+def write_onnx_sidecar(weights_path: str | Path) -> Path:
+    """Write ``<weights>.onnx`` (YOLOv5 layout, BN folded) beside a weights file, tagged with the
+    weights' SHA-256 so a detector uses it only while it matches; saves the export at load time."""
+    import onnx
+
+    weights_path = Path(weights_path)
+    net, _ = load_handlenet(weights_path)
+    model = onnx.load_from_string(_export_onnx_bytes(_fuse_conv_bn(net), "v5"))
+    entry = model.metadata_props.add()
+    entry.key, entry.value = "doorkit_weights_sha256", _sha256(weights_path)
+    out = weights_path.with_suffix(".onnx")
+    onnx.save(model, str(out))
+    return out
 
 
 def _fuse_conv_bn(net: torch.nn.Module) -> torch.nn.Module:
@@ -101,17 +132,19 @@ class TorchHandleDetector:
     def _make_session(self):
         import onnxruntime as ort
 
-        buffer = io.BytesIO()
-        dummy = torch.zeros(1, 3, self.input_size, self.input_size)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            torch.onnx.export(YoloLayoutExport(self._net, "v5"), dummy, buffer, input_names=["images"],
-                              output_names=["output0"], opset_version=17, dynamo=False)
         options = ort.SessionOptions()
         options.intra_op_num_threads = self.num_threads
         options.inter_op_num_threads = 1
         options.log_severity_level = 3
-        return ort.InferenceSession(buffer.getvalue(), options, providers=["CPUExecutionProvider"])
+        sidecar = self.weights_path.with_suffix(".onnx")
+        if sidecar.exists():
+            session = ort.InferenceSession(str(sidecar), options, providers=["CPUExecutionProvider"])
+            tag = session.get_modelmeta().custom_metadata_map.get("doorkit_weights_sha256")
+            if tag == _sha256(self.weights_path):
+                self.onnx_source = str(sidecar)
+                return session
+        self.onnx_source = "exported at load"
+        return ort.InferenceSession(_export_onnx_bytes(self._net, "v5"), options, providers=["CPUExecutionProvider"])
 
     def export_onnx(self, path: str | Path, layout: str = "v8") -> Path:
         """Write the network as a YOLO-layout ONNX model (input (1, 3, S, S) RGB in [0, 1])."""

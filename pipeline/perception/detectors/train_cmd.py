@@ -242,6 +242,9 @@ def run(args: argparse.Namespace) -> int:
         torch.save({"epoch": epoch, "model": net.state_dict(), "ema": ema.model.state_dict(),
                     "ema_updates": ema.updates, "trained_s": trained_s, "optimiser": optimiser.state_dict(), "best": best,
                     "history": history, "config": config.to_dict(), "args": vars(args)}, ckpt_path)
+    if out.exists():
+        from .torch_detector import write_onnx_sidecar
+        write_onnx_sidecar(out)  # the detector then skips the ONNX export at load
     print(json.dumps({"best_val_handle_ap50": round(best, 4), "epochs_run": len(history),
                       "time_s": round(time.time() - started, 1), "weights": str(out)}))
     return 0

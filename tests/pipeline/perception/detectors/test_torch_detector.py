@@ -1,0 +1,86 @@
+"""The shipped TorchHandleDetector: loads by default, backends agree, boxes lie in the image."""
+
+import numpy as np
+import pytest
+
+from pipeline.perception.detectors.base import DOORDETECT_CLASSES, HandleDetector
+from pipeline.perception.detectors.dataset import list_ids, load_samples, resolve_data_dir, split_ids
+from pipeline.perception.detectors.torch_detector import DEFAULT_WEIGHTS, TorchHandleDetector, load_default_detector
+
+DATA = resolve_data_dir(None)
+
+
+@pytest.fixture(scope="module")
+def detector():
+    return load_default_detector()
+
+
+def test_shipped_weights_exist_and_are_small():
+    assert DEFAULT_WEIGHTS.exists()
+    assert DEFAULT_WEIGHTS.stat().st_size < 20e6
+
+
+def test_default_detector_implements_the_interface(detector):
+    assert isinstance(detector, HandleDetector)
+    assert detector.name == "torch"
+    assert detector.class_names == DOORDETECT_CLASSES
+    assert detector.input_size == 320
+    assert detector.metadata["split"] == {"val_fraction": 0.15, "seed": 0}
+
+
+def test_backends_agree(detector):
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 255, (360, 640, 3), dtype=np.uint8)
+    torch_backend = TorchHandleDetector(backend="torch", num_threads=1)
+    boxes_o, scores_o, _ = detector._dense(image)
+    boxes_t, scores_t, _ = torch_backend._dense(image)
+    np.testing.assert_allclose(scores_o, scores_t, atol=1e-4)
+    np.testing.assert_allclose(boxes_o, boxes_t, atol=0.05)
+
+
+def test_rejects_bad_images_and_settings(detector):
+    with pytest.raises(ValueError, match="color"):
+        detector.detect(np.zeros((10, 10), np.uint8))
+    with pytest.raises(ValueError, match="color"):
+        detector.detect(np.zeros((10, 10, 3), np.float32))
+    with pytest.raises(ValueError, match="score_threshold"):
+        TorchHandleDetector(score_threshold=2.0)
+    with pytest.raises(ValueError, match="weights_path"):
+        TorchHandleDetector("/nonexistent/weights.pt")
+
+
+@pytest.mark.skipif(not (DATA / "images").is_dir(), reason=f"DoorDetect data not found at {DATA} (set DOORKIT_DATA)")
+def test_boxes_on_validation_images_lie_in_the_image(detector):
+    _, val_ids = split_ids(list_ids(DATA), 0.15, seed=0)
+    samples = load_samples(DATA, val_ids[:8])
+    n_boxes = 0
+    for sample in samples:
+        h, w = sample.image.shape[:2]
+        detections = detector.detect(sample.image)
+        for d in detections:
+            x0, y0, x1, y1 = d.box_xyxy
+            assert 0 <= x0 <= x1 <= w and 0 <= y0 <= y1 <= h
+            assert detector.score_threshold <= d.score <= 1.0
+            assert d.class_name in DOORDETECT_CLASSES
+        n_boxes += len(detections)
+        scores = [d.score for d in detections]
+        assert scores == sorted(scores, reverse=True)
+    assert n_boxes > 0
+
+
+def test_onnx_sidecar_is_used_only_while_it_matches_the_weights(tmp_path):
+    from handlenet_files import write_random_handlenet
+    from pipeline.perception.detectors.torch_detector import write_onnx_sidecar
+
+    weights = write_random_handlenet(tmp_path / "w.pt", seed=2, input_size=64)
+    write_onnx_sidecar(weights)
+    image = np.random.default_rng(0).integers(0, 255, (64, 64, 3), dtype=np.uint8)
+    with_sidecar = TorchHandleDetector(weights, num_threads=1)
+    assert with_sidecar.onnx_source == str(weights.with_suffix(".onnx"))
+    # New weights under the same name: the stale sidecar must be ignored.
+    write_random_handlenet(weights, seed=5, input_size=64)
+    fresh = TorchHandleDetector(weights, num_threads=1)
+    assert fresh.onnx_source == "exported at load"
+    reference = TorchHandleDetector(weights, backend="torch", num_threads=1)
+    np.testing.assert_allclose(fresh._dense(image)[1], reference._dense(image)[1], atol=1e-4)
+    assert np.abs(with_sidecar._dense(image)[1] - reference._dense(image)[1]).max() > 1e-3
