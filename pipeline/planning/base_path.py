@@ -32,7 +32,14 @@ class FootprintChecker:
     clearance_m: float
     spacing_m: float = 0.1
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_samples", self._make_samples())
+
     def samples_M(self) -> tuple[np.ndarray, float]:
+        """(K, 2) sample points in M [m] and the radius [m] each must keep clear."""
+        return self._samples
+
+    def _make_samples(self) -> tuple[np.ndarray, float]:
         nx = max(1, int(np.ceil(self.length_m / self.spacing_m)))
         ny = max(1, int(np.ceil(self.width_m / self.spacing_m)))
         sx, sy = self.length_m / nx, self.width_m / ny
@@ -77,6 +84,11 @@ def plan_base_path(checker: FootprintChecker, start: np.ndarray, goal: np.ndarra
         return None, "the base's start pose collides with a wall"
     if not checker.valid(goal)[0]:
         return None, "no room for the base in front of the handle (footprint hits a wall or the leaf)"
+    # the footprint contains a disc of half its width: if no such disc can slide from start to
+    # goal, no path exists (cheap necessary condition; shrunk by 1.5 cells for the grid lookups)
+    inscribed = min(checker.length_m, checker.width_m) / 2.0 + checker.clearance_m - 1.5 * checker.world.resolution_m
+    if not checker.world.same_free_region(start[:2], goal[:2], inscribed):
+        return None, "no collision-free base path to the door (the start is walled off from it)"
     straight = densify(np.vstack([start, goal]), step_m, step_rad)
     if np.all(checker.valid(straight)):
         return straight, "straight"

@@ -89,7 +89,7 @@ class PlanConfig:
     pre_grasp_distance_m: float | None = None
     retreat_distance_m: float = 0.10
     swing_step_rad: float = float(np.deg2rad(3.0))
-    turn_step_rad: float = float(np.deg2rad(5.0))
+    turn_step_rad: float = float(np.deg2rad(10.0))
     cartesian_step_m: float = 0.02
     collision_step_rad: float = 0.05
     collision_step_m: float = 0.03
@@ -290,14 +290,15 @@ class _Planner:
         return np.array([p[0], p[1], _wrap(yaw)])
 
     # -- segments ---------------------------------------------------------------------------
-    def check_segment(self, a: _Sample, b: _Sample) -> str | None:
+    def check_segment(self, a: _Sample, b: _Sample, step_m: float | None = None) -> str | None:
         """Collision along the straight joint/base/door interpolation from a to b (b included)."""
         c = self.config
         dq = np.max(np.abs(b.q - a.q)) if len(a.q) else 0.0
         db = float(np.linalg.norm(b.base[:2] - a.base[:2]))
         dth = abs(_wrap(b.base[2] - a.base[2]))
         dd = abs(b.door - a.door)
-        n = int(max(1, np.ceil(max(dq, dth, dd) / c.collision_step_rad), np.ceil(db / c.collision_step_m)))
+        n = int(max(1, np.ceil(max(dq, dth, dd) / c.collision_step_rad),
+                    np.ceil(db / (step_m or c.collision_step_m))))
         for s in np.linspace(0.0, 1.0, n + 1)[1:]:
             base = np.array([a.base[0] + s * (b.base[0] - a.base[0]), a.base[1] + s * (b.base[1] - a.base[1]),
                              a.base[2] + s * _wrap(b.base[2] - a.base[2])])
@@ -347,11 +348,9 @@ class _Planner:
 
 
 class _WallRepulsion:
-    """Null-space secondary task for the IK: points on the arm and the base corners that come
-    within ``wall_influence_m`` of a wall get a velocity away from it (2D distance field
-    gradient), mapped to the joints by the transpose of their point Jacobians."""
-
-    ARM_FRAMES = ("link3", "link4", "link5", "link6", "link7", "camera_link")
+    """Null-space secondary task for the IK: the wrist and forearm joints and points around the
+    base that come within ``wall_influence_m`` of a wall get a velocity away from it (2D distance
+    field gradient), mapped to the joints by the transpose of their point Jacobians."""
 
     def __init__(self, robot: RobotModel, world: PlanningWorld, config: PlanConfig):
         import pinocchio as pin
@@ -361,35 +360,31 @@ class _WallRepulsion:
         self.gain = config.wall_avoidance_gain
         self.influence = config.wall_influence_m
         model = robot.model
-        points = [(model.getFrameId(f), np.zeros(3)) for f in self.ARM_FRAMES if model.existFrame(f)]
+        # arm joints from the third on (elbow, forearm, wrist), by pinocchio joint id
+        self.arm_joints = [model.getJointId(j) for j in robot.arm_joint_names[2:]]
         L, W = robot.base.footprint_m
-        base_fid = model.getFrameId(robot.base_frame)
-        for x in (-L / 2, 0.0, L / 2):
-            for y in (-W / 2, 0.0, W / 2):
-                if x or y:
-                    points.append((base_fid, np.array([x, y, 0.2])))
-        self.points = points
+        pts = [(x, y, 0.2) for x in (-L / 2, 0.0, L / 2) for y in (-W / 2, 0.0, W / 2) if x or y]
+        self.base_points_M = np.array(pts)
+        self.base_joint = 1  # the planar root joint
 
     def __call__(self, model, data, qp):
         pin = self.pin
-        p_W = np.empty((len(self.points), 3))
-        for k, (fid, offset) in enumerate(self.points):
-            p_W[k] = pin.updateFramePlacement(model, data, fid).act(offset)
+        oMb = data.oMi[self.base_joint]
+        p_base = self.base_points_M @ oMb.rotation.T + oMb.translation
+        p_arm = np.array([data.oMi[j].translation for j in self.arm_joints])
+        p_W = np.vstack([p_arm, p_base])
         d, g = self.world.wall_distance_gradient(p_W[:, :2])
-        near = np.nonzero(d < self.influence)[0]
+        near = np.nonzero((d < self.influence) & (np.abs(g).sum(axis=1) > 1e-9))[0]
         if len(near) == 0:
             return None
+        n_arm = len(self.arm_joints)
         v = np.zeros(model.nv)
         for k in near:
-            fid, _ = self.points[k]
-            J = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-            r = p_W[k] - data.oMf[fid].translation
-            skew = np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
-            Jp = J[:3] - skew @ J[3:]
-            n = np.linalg.norm(g[k])
-            if n < 1e-9:
-                continue
-            u = np.array([g[k, 0], g[k, 1], 0.0]) / n * (self.influence - d[k]) / self.influence
+            j = self.arm_joints[k] if k < n_arm else self.base_joint
+            J = pin.getJointJacobian(model, data, j, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            r = p_W[k] - data.oMi[j].translation
+            Jp = J[:3] - np.cross(r, J[3:].T).T if k >= n_arm else J[:3]
+            u = np.array([g[k, 0], g[k, 1], 0.0]) / np.linalg.norm(g[k]) * (self.influence - d[k]) / self.influence
             v += Jp.T @ u
         return self.gain * v
 
@@ -539,7 +534,7 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     timing["approach"] = (time.perf_counter() - t0) * 1e3
     for b in path[1:]:
         s = _Sample("approach", b, robot.tuck_q.copy())
-        hit = p.check_segment(samples[-1], s)
+        hit = p.check_segment(samples[-1], s, step_m=max(c.collision_step_m, 0.1))
         if hit:
             raise _Refusal(f"approach: collision ({hit}) on the base path", part=hit)
         samples.append(s)

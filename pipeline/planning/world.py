@@ -110,6 +110,7 @@ class PlanningWorld:
         d_row, d_col = np.gradient(self._wall_edt_m)
         self._wall_grad_G = np.stack([d_col, -d_row], axis=-1) / res  # +col is +x_G, +row is -y_G
         self._R_WG = np.array([[np.cos(origin[2]), -np.sin(origin[2])], [np.sin(origin[2]), np.cos(origin[2])]])
+        self._labels: dict[float, np.ndarray] = {}
 
         # 3D walls: runs of occupied cells per row, within a window around door and start
         hinge, latch = door.X_WD[:2, 3], (door.X_WD @ [door.width, 0, 0, 1])[:2]
@@ -147,6 +148,23 @@ class PlanningWorld:
         d[inside] = self._wall_edt_m[row[inside], col[inside]]
         g[inside] = self._wall_grad_G[row[inside], col[inside]] @ self._R_WG.T
         return d, g
+
+    def same_free_region(self, p_a: np.ndarray, p_b: np.ndarray, radius_m: float) -> bool:
+        """Whether a disc of ``radius_m`` [m] can slide from p_a to p_b (2,) without touching an
+        obstacle cell: both centres in one connected component of {clearance > radius}. Any
+        footprint that contains such a disc needs this to drive between them."""
+        key = round(float(radius_m), 4)
+        labels = self._labels.get(key)
+        if labels is None:
+            labels, _ = ndimage.label(self._edt_m > radius_m)
+            self._labels[key] = labels
+        rc = []
+        for p in (p_a, p_b):
+            row, col, inside = self._cells(np.asarray(p, dtype=float).reshape(1, 2))
+            if not inside[0]:
+                return True  # off the grid: let the planner decide
+            rc.append(labels[row[0], col[0]])
+        return bool(rc[0] != 0 and rc[0] == rc[1])
 
     def bounds_xy(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo (2,), hi (2,)) of the grid in W [m] (axis-aligned box around the grid)."""

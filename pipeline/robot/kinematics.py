@@ -118,7 +118,8 @@ def solve_ik(robot: RobotModel, X_W_target: np.ndarray, base_xytheta: np.ndarray
             # posture never pulls the hand off the target): W^½ (I − J_s⁺ J_s) W^½ posture
             sq = np.sqrt(active)
             Js = Je * sq
-            v += sq * (sq * posture - np.linalg.pinv(Js, rcond=1e-6) @ (Js @ (sq * posture)))
+            y = sq * posture
+            v += sq * (y - Js.T @ np.linalg.solve(Js @ Js.T + 1e-9 * eye6, Js @ y))
             n = np.max(np.abs(v))
             if n > config.max_step_rad:
                 v *= config.max_step_rad / n

@@ -55,25 +55,25 @@
 
   <!-- wheels: 152 mm mecanum wheels, centres at (+-lx, +-ly) = (+-0.20, +-0.20) m -->
   <link name="wheel_front_left">
-    <visual><origin xyz="0 0 0" rpy="1.5707963 0 0"/><geometry><cylinder radius="0.076" length="0.05"/></geometry></visual>
+    <visual><origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/><geometry><cylinder radius="0.076" length="0.05"/></geometry></visual>
   </link>
   <joint name="wheel_front_left_joint" type="fixed">
     <parent link="base_link"/><child link="wheel_front_left"/><origin xyz="0.20 0.20 0.076" rpy="0 0 0"/>
   </joint>
   <link name="wheel_front_right">
-    <visual><origin xyz="0 0 0" rpy="1.5707963 0 0"/><geometry><cylinder radius="0.076" length="0.05"/></geometry></visual>
+    <visual><origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/><geometry><cylinder radius="0.076" length="0.05"/></geometry></visual>
   </link>
   <joint name="wheel_front_right_joint" type="fixed">
     <parent link="base_link"/><child link="wheel_front_right"/><origin xyz="0.20 -0.20 0.076" rpy="0 0 0"/>
   </joint>
   <link name="wheel_rear_left">
-    <visual><origin xyz="0 0 0" rpy="1.5707963 0 0"/><geometry><cylinder radius="0.076" length="0.05"/></geometry></visual>
+    <visual><origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/><geometry><cylinder radius="0.076" length="0.05"/></geometry></visual>
   </link>
   <joint name="wheel_rear_left_joint" type="fixed">
     <parent link="base_link"/><child link="wheel_rear_left"/><origin xyz="-0.20 0.20 0.076" rpy="0 0 0"/>
   </joint>
   <link name="wheel_rear_right">
-    <visual><origin xyz="0 0 0" rpy="1.5707963 0 0"/><geometry><cylinder radius="0.076" length="0.05"/></geometry></visual>
+    <visual><origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/><geometry><cylinder radius="0.076" length="0.05"/></geometry></visual>
   </link>
   <joint name="wheel_rear_right_joint" type="fixed">
     <parent link="base_link"/><child link="wheel_rear_right"/><origin xyz="-0.20 -0.20 0.076" rpy="0 0 0"/>
@@ -121,18 +121,18 @@
   <joint name="joint1" type="revolute">
     <parent link="link_base"/><child link="link1"/>
     <origin xyz="0 0 0.267" rpy="0 0 0"/><axis xyz="0 0 1"/>
-    <limit lower="-6.2831853" upper="6.2831853" effort="50" velocity="3.14"/>
+    <limit lower="-6.283185307179586" upper="6.283185307179586" effort="50" velocity="3.14"/>
   </joint>
 
   <link name="link2">
     <inertial><origin xyz="0.00022 -0.1247 0.0189" rpy="0 0 0"/><mass value="1.716"/>
       <inertia ixx="0.0096" ixy="0" ixz="0" iyy="0.0094" iyz="0" izz="0.0020"/></inertial>
-    <visual><origin xyz="0 -0.15 0" rpy="1.5707963 0 0"/><geometry><cylinder radius="0.055" length="0.22"/></geometry></visual>
-    <collision><origin xyz="0 -0.15 0" rpy="1.5707963 0 0"/><geometry><cylinder radius="0.055" length="0.22"/></geometry></collision>
+    <visual><origin xyz="0 -0.15 0" rpy="1.5707963267948966 0 0"/><geometry><cylinder radius="0.055" length="0.22"/></geometry></visual>
+    <collision><origin xyz="0 -0.15 0" rpy="1.5707963267948966 0 0"/><geometry><cylinder radius="0.055" length="0.22"/></geometry></collision>
   </link>
   <joint name="joint2" type="revolute">
     <parent link="link1"/><child link="link2"/>
-    <origin xyz="0 0 0" rpy="-1.5707963 0 0"/><axis xyz="0 0 1"/>
+    <origin xyz="0 0 0" rpy="-1.5707963267948966 0 0"/><axis xyz="0 0 1"/>
     <limit lower="-2.059" upper="2.0944" effort="50" velocity="3.14"/>
   </joint>
 
@@ -144,19 +144,19 @@
   </link>
   <joint name="joint3" type="revolute">
     <parent link="link2"/><child link="link3"/>
-    <origin xyz="0 -0.293 0" rpy="1.5707963 0 0"/><axis xyz="0 0 1"/>
-    <limit lower="-6.2831853" upper="6.2831853" effort="30" velocity="3.14"/>
+    <origin xyz="0 -0.293 0" rpy="1.5707963267948966 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-6.283185307179586" upper="6.283185307179586" effort="30" velocity="3.14"/>
   </joint>
 
   <link name="link4">
     <inertial><origin xyz="-0.06975 -0.1125 0.0132" rpy="0 0 0"/><mass value="1.574"/>
       <inertia ixx="0.0066" ixy="0" ixz="0" iyy="0.0065" iyz="0" izz="0.0019"/></inertial>
-    <visual><origin xyz="0.0775 -0.155 0" rpy="1.5707963 0 0"/><geometry><cylinder radius="0.05" length="0.19"/></geometry></visual>
-    <collision><origin xyz="0.0775 -0.155 0" rpy="1.5707963 0 0"/><geometry><cylinder radius="0.05" length="0.19"/></geometry></collision>
+    <visual><origin xyz="0.0775 -0.155 0" rpy="1.5707963267948966 0 0"/><geometry><cylinder radius="0.05" length="0.19"/></geometry></visual>
+    <collision><origin xyz="0.0775 -0.155 0" rpy="1.5707963267948966 0 0"/><geometry><cylinder radius="0.05" length="0.19"/></geometry></collision>
   </link>
   <joint name="joint4" type="revolute">
     <parent link="link3"/><child link="link4"/>
-    <origin xyz="0.0525 0 0" rpy="1.5707963 0 0"/><axis xyz="0 0 1"/>
+    <origin xyz="0.0525 0 0" rpy="1.5707963267948966 0 0"/><axis xyz="0 0 1"/>
     <limit lower="-0.19198" upper="3.927" effort="30" velocity="3.14"/>
   </joint>
 
@@ -168,8 +168,8 @@
   </link>
   <joint name="joint5" type="revolute">
     <parent link="link4"/><child link="link5"/>
-    <origin xyz="0.0775 -0.3425 0" rpy="1.5707963 0 0"/><axis xyz="0 0 1"/>
-    <limit lower="-6.2831853" upper="6.2831853" effort="30" velocity="3.14"/>
+    <origin xyz="0.0775 -0.3425 0" rpy="1.5707963267948966 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-6.283185307179586" upper="6.283185307179586" effort="30" velocity="3.14"/>
   </joint>
 
   <link name="link6">
@@ -180,7 +180,7 @@
   </link>
   <joint name="joint6" type="revolute">
     <parent link="link5"/><child link="link6"/>
-    <origin xyz="0 0 0" rpy="1.5707963 0 0"/><axis xyz="0 0 1"/>
+    <origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/><axis xyz="0 0 1"/>
     <limit lower="-1.69297" upper="3.14159" effort="20" velocity="3.14"/>
   </joint>
 
@@ -192,8 +192,8 @@
   </link>
   <joint name="joint7" type="revolute">
     <parent link="link6"/><child link="link7"/>
-    <origin xyz="0.076 0.097 0" rpy="-1.5707963 0 0"/><axis xyz="0 0 1"/>
-    <limit lower="-6.2831853" upper="6.2831853" effort="20" velocity="3.14"/>
+    <origin xyz="0.076 0.097 0" rpy="-1.5707963267948966 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-6.283185307179586" upper="6.283185307179586" effort="20" velocity="3.14"/>
   </joint>
 
   <!-- ===================== parallel gripper on the flange ===================== -->
@@ -239,6 +239,6 @@
   <link name="camera_color_optical_frame"/>
   <joint name="camera_optical_joint" type="fixed">
     <parent link="camera_link"/><child link="camera_color_optical_frame"/>
-    <origin xyz="0 0 0.0125" rpy="0 0 1.5707963"/>
+    <origin xyz="0 0 0.0125" rpy="0 0 1.5707963267948966"/>
   </joint>
 </robot>

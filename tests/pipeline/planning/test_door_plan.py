@@ -1,0 +1,168 @@
+"""Door-opening trajectories: phases, hinge arc, limits, collisions, refusals."""
+
+import json
+
+import numpy as np
+import pytest
+
+from pipeline.geometry.se3 import make_transform, rot_z
+from pipeline.io.door_spec import make_X_DH, parse_door_spec
+from pipeline.io.ros_map import make_occupancy_map
+from pipeline.planning.door_plan import (PHASES, PlanConfig, handle_pose_D, passable_angle_rad, plan_door_opening,
+                                         validate_plan)
+from pipeline.planning.scenarios import COMBINATIONS, door_in_wall_map, make_case
+from pipeline.robot.model import load_default_robot
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_default_robot()
+
+
+def make_door(swing="ccw", face="+y", htype="lever", handle_height=1.0, door_height=2.1, yaw=0.3,
+              origin=(1.0, 0.5)):
+    X_WD = make_transform(rot_z(yaw), [origin[0], origin[1], 0.0])
+    length = {"lever": 0.13, "knob": 0.0, "pull_bar": 0.35, "push_bar": 0.55}[htype]
+    X_DH = make_X_DH(width=0.9, thickness=0.04, face=face, handle_type=htype, height=handle_height,
+                     latch_offset=0.07 if htype != "pull_bar" else 0.1, standoff=0.06, length=length)
+    handle = {"face": face, "type": htype, "X_DH": X_DH.tolist(), "radius": 0.012, "standoff": 0.06}
+    if htype != "knob":
+        handle["length"] = length
+    return parse_door_spec({"name": "t", "width": 0.9, "height": door_height, "thickness": 0.04, "swing": swing,
+                            "X_WD": X_WD.tolist(), "handles": [handle]})
+
+
+def start_in_front(door, face, distance=1.8, heading=0.0):
+    side = 1.0 if face == "+y" else -1.0
+    p = door.X_WD @ np.array([0.45, side * distance, 0.0, 1.0])
+    return np.array([p[0], p[1], heading])
+
+
+@pytest.fixture(scope="module")
+def pull_lever(robot):
+    door = make_door()
+    occupancy = door_in_wall_map(door.X_WD, door.width)
+    plan = plan_door_opening(door, "+y", robot, occupancy, start_in_front(door, "+y"))
+    return door, occupancy, plan
+
+
+def test_pull_lever_plan_runs_every_phase_in_order(pull_lever, robot):
+    door, occupancy, plan = pull_lever
+    assert plan.ok, plan.reason
+    phases = [w.phase for w in plan.waypoints]
+    seen = list(dict.fromkeys(phases))
+    assert seen == ["approach", "pre_grasp", "grasp", "turn", "unlatch", "swing", "release", "retreat"]
+    assert all(PHASES.index(a) <= PHASES.index(b) for a, b in zip(phases, phases[1:]))
+    t = np.array([w.t for w in plan.waypoints])
+    assert np.all(np.diff(t) > 0)
+    for w in plan.waypoints:  # each waypoint's hand pose is the FK of its (M, a)
+        np.testing.assert_allclose(w.X_WE, robot.ee_pose(w.base_xytheta, w.a), atol=1e-9)
+        np.testing.assert_allclose(w.M[:2, 3], w.base_xytheta[:2], atol=1e-12)
+    assert plan.waypoints[-1].door_angle_rad == pytest.approx(plan.opening_angle_rad)
+    json.dumps(plan.to_json())
+
+
+def test_swing_keeps_the_hand_on_the_hinge_arc(pull_lever):
+    door, _, plan = pull_lever
+    handle = door.handle_on("+y")
+    swing = [w for w in plan.waypoints if w.phase == "swing"]
+    assert len(swing) >= 5
+    for w in swing:
+        X_DH = handle_pose_D(handle, 0.0, 0.0)
+        p_H = door.X_WD @ make_transform(rot_z(w.door_angle_rad)) @ X_DH
+        assert np.linalg.norm(w.X_WE[:3, 3] - p_H[:3, 3]) < 2e-3
+        # equivalently: constant radius about the hinge axis and constant height
+        r = np.linalg.norm((np.linalg.inv(door.X_WD) @ np.r_[w.X_WE[:3, 3], 1.0])[:2])
+        assert r == pytest.approx(np.linalg.norm(X_DH[:2, 3]), abs=2e-3)
+    # the leaf reached the target: the gap lets the base (0.5 m wide) through
+    assert plan.opening_angle_rad == pytest.approx(passable_angle_rad(door, 0.5 + 2 * 0.05), abs=1e-9)
+
+
+def test_returned_plans_pass_limit_and_collision_checks_for_every_combination(robot):
+    ok = 0
+    for seed in range(len(COMBINATIONS)):
+        case = make_case(seed)
+        plan = plan_door_opening(case.door, case.face, robot, case.occupancy, case.base_start_xytheta)
+        if not plan.ok:
+            assert plan.reason
+            continue
+        ok += 1
+        assert validate_plan(plan, case.door, robot, case.occupancy) == [], case.label
+        for a, b in zip(plan.waypoints, plan.waypoints[1:]):
+            dt = b.t - a.t
+            assert np.all(np.abs(b.a - a.a) / dt <= robot.v_max + 1e-9)
+            assert np.linalg.norm(b.base_xytheta[:2] - a.base_xytheta[:2]) / dt <= robot.base.max_linear_speed_mps + 1e-9
+    assert ok >= 13  # of 16: push doors with a lever next to the jamb may be refused
+
+
+def test_validate_plan_catches_a_collision(pull_lever, robot):
+    door, occupancy, plan = pull_lever
+    # the same trajectory in a world with a wall across the approach path must fail the check
+    blocked = door_in_wall_map(door.X_WD, door.width, boxes_D=((-0.5, 0.9, 1.4, 1.1),))
+    problems = validate_plan(plan, door, robot, blocked)
+    assert any("collision" in p for p in problems)
+
+
+def test_unreachable_handle_is_refused(robot):
+    door = make_door(handle_height=2.3, door_height=2.6)
+    plan = plan_door_opening(door, "+y", robot, None, start_in_front(door, "+y"))
+    assert not plan.ok
+    assert "reach" in plan.reason
+
+
+def test_walled_in_robot_is_refused(robot):
+    door = make_door()
+    start = start_in_front(door, "+y", distance=2.2)
+    # a closed ring of walls around the start
+    box = ((-0.6, 1.4, 1.5, 1.5), (-0.6, 2.9, 1.5, 3.0), (-0.6, 1.4, -0.5, 3.0), (1.4, 1.4, 1.5, 3.0))
+    occupancy = door_in_wall_map(door.X_WD, door.width, boxes_D=box)
+    plan = plan_door_opening(door, "+y", robot, occupancy, start)
+    assert not plan.ok
+    assert "base path" in plan.reason
+
+
+def test_blocked_door_front_names_the_colliding_part(robot):
+    door = make_door()
+    occupancy = door_in_wall_map(door.X_WD, door.width, boxes_D=((0.3, 0.25, 1.2, 0.6),))
+    plan = plan_door_opening(door, "+y", robot, occupancy, start_in_front(door, "+y"))
+    assert not plan.ok
+    assert plan.colliding_part is not None and "walls" in plan.colliding_part
+
+
+def test_base_goes_around_an_obstacle_with_ompl(robot):
+    door = make_door(face="+y")
+    occupancy = door_in_wall_map(door.X_WD, door.width, boxes_D=((-0.2, 1.3, 1.1, 1.7),))
+    plan = plan_door_opening(door, "+y", robot, occupancy, start_in_front(door, "+y", distance=2.6))
+    assert plan.ok, plan.reason
+    assert "ompl" in plan.reason
+    assert validate_plan(plan, door, robot, occupancy) == []
+
+
+def test_face_without_handle_and_bad_input(robot):
+    door = make_door(face="+y")
+    plan = plan_door_opening(door, "-y", robot, None, start_in_front(door, "-y"))
+    assert not plan.ok and "no handle" in plan.reason
+    with pytest.raises(ValueError, match="base_xytheta"):
+        plan_door_opening(door, "+y", robot, None, np.zeros(2))
+    with pytest.raises(ValueError, match="face"):
+        plan_door_opening(door, "up", robot, None, np.zeros(3))
+
+
+def test_plan_without_a_map_and_with_the_face_chosen_from_the_robot_side(robot):
+    door = make_door(swing="cw", face="-y", htype="knob")
+    plan = plan_door_opening(door, None, robot, None, start_in_front(door, "-y"), config=PlanConfig(seed=3))
+    assert plan.ok, plan.reason
+    assert plan.face == "-y" and plan.handle_type == "knob"
+
+
+def test_occupancy_built_in_the_test_is_honoured(robot):
+    # a tiny hand-made map: a wall row at y = 2 m with a doorway, the door in it
+    occ = np.zeros((80, 80))
+    occ[39:41, :] = 1.0
+    occupancy = make_occupancy_map(occ, 0.05, (0.0, 0.0, 0.0))
+    X_WD = make_transform(np.eye(3), [1.5, 2.0, 0.0])
+    door = make_door(origin=(1.5, 2.0), yaw=0.0)
+    assert np.allclose(door.X_WD, X_WD)
+    plan = plan_door_opening(door, "+y", robot, occupancy, np.array([2.0, 3.4, -1.2]))
+    assert plan.ok, plan.reason
+    assert validate_plan(plan, door, robot, occupancy) == []
