@@ -15,7 +15,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from pipeline.eval.report import write_report
-from pipeline.eval.sweep import EvalConfig, parse_variants, run_sweep
+from pipeline.eval.sweep import EvalConfig, door_result_from_json, parse_variants, run_sweep
 from pipeline.sim.config import SimConfig
 
 
@@ -34,6 +34,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--height", type=int, default=720, help="image height [px]")
     parser.add_argument("--chunksize", type=int, default=8, help="doors per worker task")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--resume", action="store_true",
+                        help="keep the doors already in OUT/doors.partial.jsonl from the same settings, run the rest")
+    parser.add_argument("--report-only", action="store_true",
+                        help="with --resume: write the report from the doors done so far, run nothing")
 
 
 def _git_commit() -> str | None:
@@ -61,14 +65,47 @@ def run(args: argparse.Namespace) -> int:
             bar.update(k - last[0])
             last[0] = k
 
+    args.out.mkdir(parents=True, exist_ok=True)
+    settings = {"n": args.n, "seed": args.seed, "variants": [v.name for v in variants], "detector": args.detector,
+                "frames": args.frames, "image": f"{args.width}x{args.height}"}
+    partial = args.out / "doors.partial.jsonl"
+    settings_file = args.out / "sweep.json"
+    done = {}
+    if args.resume and partial.exists() and settings_file.exists():
+        old = json.loads(settings_file.read_text())
+        if {k: v for k, v in old.items() if k != "n"} != {k: v for k, v in settings.items() if k != "n"}:
+            raise ValueError(f"--resume: {args.out} holds a sweep with other settings ({old})")
+        for line in partial.read_text().splitlines():
+            try:
+                r = door_result_from_json(json.loads(line))
+            except (json.JSONDecodeError, TypeError):
+                continue  # a line cut off by an interrupted run
+            done[r.index] = r
+    elif args.report_only:
+        raise ValueError("--report-only: needs --resume and a partial sweep in --out")
+    settings_file.write_text(json.dumps(settings))
+    if bar is not None:
+        bar.update(min(len(done), args.n))
+        last[0] = min(len(done), args.n)
     t0 = time.perf_counter()
-    results = run_sweep(config, progress, chunksize=args.chunksize)
+    if args.report_only:
+        results = [done[i] for i in sorted(done) if i < args.n]
+        if not results:
+            raise ValueError("--report-only: no finished doors yet")
+    else:
+        with partial.open("a" if args.resume else "w") as f:
+            def append(r) -> None:
+                f.write(json.dumps(r.to_json()) + "\n")
+                f.flush()
+
+            results = run_sweep(config, progress, chunksize=args.chunksize, done=done, on_result=append)
     wall = time.perf_counter() - t0
     if bar is not None:
         bar.close()
-    meta = {"n": args.n, "seed": args.seed, "workers": args.workers, "detector": args.detector,
-            "frames": args.frames, "image": f"{args.width}x{args.height}", "variants": [v.name for v in variants],
-            "wall_s": round(wall, 1), "doors_per_s": round(args.n / wall, 2), "commit": _git_commit()}
+    meta = {"n": args.n, "n_done": len(results), "resumed_doors": len(done), "seed": args.seed,
+            "workers": args.workers, "detector": args.detector, "frames": args.frames, "image": f"{args.width}x{args.height}", "variants": [v.name for v in variants],
+            "wall_s": round(wall, 1),
+            "doors_per_s": round((len(results) - len(done)) / wall, 2) if wall > 0 else None, "commit": _git_commit()}
     report = write_report(results, args.out, meta)
     if args.json:
         print(json.dumps(report))
@@ -77,5 +114,5 @@ def run(args: argparse.Namespace) -> int:
             fmt = lambda x: "-" if x is None else f"{x:.2f}"  # noqa: E731
             print(f"{name:16s} found {100 * v['found_rate']:6.2f} %  mean {fmt(v['mean_mm'])} mm  "
                   f"median {fmt(v['median_mm'])} mm  p95 {fmt(v['p95_mm'])} mm  max {fmt(v['max_mm'])} mm")
-        print(f"{args.n} doors in {wall:.0f} s ({args.n / wall:.1f} doors/s, {args.workers} workers) -> {args.out}")
+        print(f"{len(results)} doors ({len(done)} resumed) in {wall:.0f} s, {args.workers} workers -> {args.out}")
     return 0

@@ -18,7 +18,7 @@ from pipeline.sim.config import SimConfig
 from pipeline.sim.sample import SimSample, door_seed, simulate
 
 __all__ = ["Variant", "EvalConfig", "DoorResult", "evaluate_sample", "evaluate_door", "run_sweep", "load_detector",
-           "parse_variants"]
+           "parse_variants", "door_result_from_json"]
 
 DETECTORS = ("prior", "learned")
 
@@ -186,33 +186,44 @@ def _worker_door(index: int) -> DoorResult:
     return evaluate_door(index, _WORKER["config"], _WORKER["detector"])
 
 
-def run_sweep(config: EvalConfig, progress: Callable[[int], None] | None = None,
-              chunksize: int = 8) -> list[DoorResult]:
+def run_sweep(config: EvalConfig, progress: Callable[[int], None] | None = None, chunksize: int = 8,
+              done: dict[int, DoorResult] | None = None,
+              on_result: Callable[[DoorResult], None] | None = None) -> list[DoorResult]:
     """Evaluate doors 0..n-1 (in ``config.workers`` processes); results sorted by index.
 
-    ``progress(k)`` is called after each finished door with the count done.
+    ``done`` holds results already computed (a resumed sweep): those doors are not re-run.
+    ``on_result(r)`` is called for each new result as it arrives (e.g. to append it to a file),
+    ``progress(k)`` after each with the count done so far (including ``done``).
     """
     sim = config.sim
     if config.detector == "learned" and sim.render_color != "full":
         config = replace(config, sim=replace(sim, render_color="full"))  # a network needs real images
-    results: list[DoorResult] = []
-    if config.workers == 1:
+    results: dict[int, DoorResult] = {i: r for i, r in (done or {}).items() if i < config.n_doors}
+    todo = [i for i in range(config.n_doors) if i not in results]
+
+    def take(r: DoorResult) -> None:
+        results[r.index] = r
+        if on_result:
+            on_result(r)
+        if progress:
+            progress(len(results))
+
+    if config.workers == 1 or len(todo) <= 1:
         _init_worker(config)
-        for i in range(config.n_doors):
-            results.append(_worker_door(i))
-            if progress:
-                progress(len(results))
-        return results
-    # fork is cheapest; torch (learned detector) is not fork-safe, so spawn then
-    method = "fork" if config.detector == "prior" and "fork" in mp.get_all_start_methods() else "spawn"
-    ctx = mp.get_context(method)
-    with ctx.Pool(config.workers, initializer=_init_worker, initargs=(config,)) as pool:
-        for r in pool.imap_unordered(_worker_door, range(config.n_doors), chunksize=chunksize):
-            results.append(r)
-            if progress:
-                progress(len(results))
-    results.sort(key=lambda r: r.index)
-    return results
+        for i in todo:
+            take(_worker_door(i))
+    else:
+        # fork is cheapest; torch (learned detector) is not fork-safe, so spawn then
+        method = "fork" if config.detector == "prior" and "fork" in mp.get_all_start_methods() else "spawn"
+        ctx = mp.get_context(method)
+        with ctx.Pool(config.workers, initializer=_init_worker, initargs=(config,)) as pool:
+            for r in pool.imap_unordered(_worker_door, todo, chunksize=chunksize):
+                take(r)
+    return [results[i] for i in sorted(results)]
+
+
+def door_result_from_json(d: dict) -> DoorResult:
+    return DoorResult(**d)
 
 
 def iter_chunks(n: int, size: int) -> Iterator[range]:

@@ -42,3 +42,15 @@ def test_demo_command_writes_overlay(tmp_path, capsys):
     result = json.loads(capsys.readouterr().out)
     assert (tmp_path / "demo_overlay.png").stat().st_size > 10000
     assert result["estimate"]["found"] and result["error_mm"] < 20.0
+
+
+def test_eval_resume_runs_only_missing_doors_and_matches_a_fresh_run(tmp_path):
+    common = ["--seed", "3", "--workers", "1", "--width", "320", "--height", "180", "--no-progress", "--methods", "refined"]
+    assert main(["eval", "--n", "2", "--out", str(tmp_path / "a"), *common]) == 0
+    assert main(["eval", "--n", "3", "--out", str(tmp_path / "a"), "--resume", *common]) == 0
+    assert main(["eval", "--n", "3", "--out", str(tmp_path / "b"), *common]) == 0
+    a = json.loads((tmp_path / "a" / "report.json").read_text())
+    b = json.loads((tmp_path / "b" / "report.json").read_text())
+    assert a["meta"]["resumed_doors"] == 2 and a["n_doors"] == 3
+    assert a["variants"]["refined-dbscan"]["mean_mm"] == b["variants"]["refined-dbscan"]["mean_mm"]
+    assert main(["eval", "--n", "3", "--out", str(tmp_path / "a"), "--resume", "--report-only", *common]) == 0
