@@ -31,6 +31,7 @@ class FootprintChecker:
     width_m: float
     clearance_m: float
     spacing_m: float = 0.1
+    front_extra_m: float = 0.0  # what the driving posture holds out beyond the front edge
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_samples", self._make_samples())
@@ -40,9 +41,10 @@ class FootprintChecker:
         return self._samples
 
     def _make_samples(self) -> tuple[np.ndarray, float]:
-        nx = max(1, int(np.ceil(self.length_m / self.spacing_m)))
+        length = self.length_m + self.front_extra_m
+        nx = max(1, int(np.ceil(length / self.spacing_m)))
         ny = max(1, int(np.ceil(self.width_m / self.spacing_m)))
-        sx, sy = self.length_m / nx, self.width_m / ny
+        sx, sy = length / nx, self.width_m / ny
         gx, gy = np.meshgrid(-self.length_m / 2 + sx * (np.arange(nx) + 0.5),
                              -self.width_m / 2 + sy * (np.arange(ny) + 0.5))
         return np.column_stack([gx.ravel(), gy.ravel()]), float(np.hypot(sx, sy) / 2.0)

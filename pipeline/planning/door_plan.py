@@ -71,8 +71,8 @@ class PlanConfig:
     base away from walls closer than the influence distance (0 turns it off);
     swing_whole_body: solve the swing with whole-body IK directly (True), arm first and the base
     only where needed (False), or try both in that order (None);
-    push_pivot_options: on push doors, fractions of the leaf angle by which a knob (about the
-    finger pads' axis) or a pull bar (about its own axis) may turn in the hand [1];
+    push_pivot_options: on push doors, fractions of the leaf angle by which a knob or lever
+    (about the finger pads' axis) or a pull bar (about its own axis) may turn in the hand [1];
     max_pivot_rad: the largest such turn [rad];
     warm_start: seed each waypoint's IK with the previous solution (False: from the ready
     posture every time, the naive baseline);
@@ -107,7 +107,7 @@ class PlanConfig:
     min_segment_s: float = 0.02
     approach_time_limit_s: float = 0.5
     warm_start: bool = True
-    push_pivot_options: tuple[float, ...] = (0.0, 1.0)
+    push_pivot_options: tuple[float, ...] = (1.0, 0.0)
     max_pivot_rad: float = float(np.deg2rad(50.0))
     wall_avoidance_gain: float = 1.0
     wall_influence_m: float = 0.20
@@ -524,8 +524,10 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     samples = [start]
     if np.max(np.abs(q0 - robot.tuck_q)) > 1e-6:
         samples += p.joint_move(start, robot.tuck_q, "approach", 0.0, 0.0)
+    tuck_reach = max(0.0, float(robot.ee_pose(np.zeros(3), robot.tuck_q)[0, 3]) + 0.03
+                     - robot.base.footprint_m[0] / 2.0)
     footprint = FootprintChecker(p.world, robot.base.footprint_m[0], robot.base.footprint_m[1],
-                                 c.base_clearance_m)
+                                 c.base_clearance_m, front_extra_m=tuck_reach)
     path, how = plan_base_path(footprint, base_start, base_g, time_limit_s=c.approach_time_limit_s,
                                step_m=0.25, step_rad=0.3, seed=c.seed)
     if path is None:
@@ -577,12 +579,16 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     swing = None
     strategy = ""
     is_push = (handle.face == "+y") != (door.swing == "ccw")
-    pivot_axis_H = {"knob": np.array([0.0, 1.0, 0.0]), "pull_bar": np.array([1.0, 0.0, 0.0])}.get(handle.type)
+    # pivot axes in H: knob and lever about the finger pads' axis (H's y, vertical), pull bar about
+    # the bar itself (H's x, vertical); the push bar is pushed flat and keeps its grasp
+    pivot_axis_H = {"knob": np.array([0.0, 1.0, 0.0]), "lever": np.array([0.0, 1.0, 0.0]),
+                    "pull_bar": np.array([1.0, 0.0, 0.0])}.get(handle.type)
     pivots = c.push_pivot_options if (is_push and pivot_axis_H is not None) else (0.0,)
 
     def X_HE_at(phi: float, pivot: float) -> np.ndarray:
-        """Grasp at leaf angle phi: on push doors a knob or pull bar may pivot in the hand (about
-        the pad axis / bar axis) so the hand keeps its heading in W and clears the latch jamb."""
+        """Grasp at leaf angle phi: on push doors the handle, released after unlatching, may pivot
+        in a loose pinch (knob, lever: about the pads' axis; pull bar: about its own axis) so the
+        hand keeps its heading in W and clears the latch jamb."""
         if not pivot:
             return X_HE
         a_D = np.asarray(handle.X_DH)[:3, :3] @ pivot_axis_H
