@@ -18,6 +18,7 @@ Joints7 = Annotated[list[Finite], Field(min_length=7, max_length=7, description=
 Point2 = Annotated[list[Finite], Field(min_length=2, max_length=2)]
 Name = Annotated[str, Field(min_length=1, max_length=200)]
 Scalar = str | int | float | bool
+DbId = Annotated[int, Field(ge=1, le=2**31 - 1)]
 
 IDENTITY4 = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
 
@@ -43,7 +44,7 @@ class Wall(Strict):
 class MapUpdate(Strict):
     name: Name | None = None
     walls: Annotated[list[Wall], Field(max_length=10_000)] | None = None
-    version: int | None = Field(None, description="expected current version (or send If-Match)")
+    version: int | None = Field(None, ge=0, le=2**31 - 1, description="expected current version (or send If-Match)")
 
 
 class MapPublic(BaseModel):
@@ -87,14 +88,14 @@ class DoorSpecModel(Strict):
 
 
 class DoorCreate(Strict):
-    map_id: int | None = None
+    map_id: DbId | None = None
     spec: DoorSpecModel
 
 
 class DoorUpdate(Strict):
-    map_id: int | None = None
+    map_id: DbId | None = None
     spec: DoorSpecModel | None = None
-    version: int | None = Field(None, description="expected current version (or send If-Match)")
+    version: int | None = Field(None, ge=0, le=2**31 - 1, description="expected current version (or send If-Match)")
 
 
 class DoorPublic(BaseModel):
@@ -120,8 +121,8 @@ class RobotCreate(Strict):
     urdf: Annotated[str, Field(min_length=1, max_length=500)] = Field(
         "default", description="'default' (pipeline.robot.model.load_default_robot) or a URDF path on the server")
     camera_mount: CameraMount = Field(default_factory=CameraMount)
-    map_id: int | None = None
-    target_door_id: int | None = Field(None, description="door the live stream tracks")
+    map_id: DbId | None = None
+    target_door_id: DbId | None = Field(None, description="door the live stream tracks")
     M: Matrix4 | None = Field(None, description="last known base pose X_WM")
     a: Joints7 | None = None
 
@@ -130,11 +131,11 @@ class RobotUpdate(Strict):
     name: Name | None = None
     urdf: Annotated[str, Field(min_length=1, max_length=500)] | None = None
     camera_mount: CameraMount | None = None
-    map_id: int | None = None
-    target_door_id: int | None = None
+    map_id: DbId | None = None
+    target_door_id: DbId | None = None
     M: Matrix4 | None = None
     a: Joints7 | None = None
-    version: int | None = Field(None, description="expected current version (or send If-Match)")
+    version: int | None = Field(None, ge=0, le=2**31 - 1, description="expected current version (or send If-Match)")
 
 
 class RobotPublic(BaseModel):
@@ -185,8 +186,8 @@ class BagTopicsPublic(BaseModel):
 
 # ---------------------------------------------------------------- detections
 class DetectRequest(Strict):
-    capture_id: int
-    frame_index: int | None = Field(None, ge=0, description="use one frame; default: all frames of the capture")
+    capture_id: DbId
+    frame_index: int | None = Field(None, ge=0, le=100_000, description="use one frame; default: all frames of the capture")
     method: Literal["refined", "paper"] | None = None
     detector: Literal["prior", "torch"] | None = None
     config: dict[str, Scalar] = Field(default_factory=dict, description="DetectConfig fields to override")
@@ -216,13 +217,13 @@ class ApplyRequest(Strict):
         "handle", description="handle: X_DH := X_WD^-1 X_WH(estimate); door: level X_WD, turn it to the estimated "
         "face normal and shift it in the floor plane so the prior handle meets the estimate; both: door, then X_DH "
         "absorbs the rest")
-    version: int | None = Field(None, description="the door's current version (or send If-Match)")
+    version: int | None = Field(None, ge=0, le=2**31 - 1, description="the door's current version (or send If-Match)")
 
 
 # ---------------------------------------------------------------- plans
 class PlanCreate(Strict):
     face: Literal["+y", "-y"] | None = None
-    robot_id: int | None = None
+    robot_id: DbId | None = None
     base_start_xytheta: Vec3 | None = Field(None, description="base start (x [m], y [m], theta [rad]) in W; "
                                             "default: the robot's last known M")
     q_start: Joints7 | None = None

@@ -9,6 +9,7 @@ import re
 from fastapi import FastAPI, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import DataError
 from sqlalchemy.orm.exc import StaleDataError
 
 from app.services.pipeline_bridge import Unavailable
@@ -74,6 +75,11 @@ def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(StaleDataError)
     async def _stale(request: Request, exc: StaleDataError):
         return _json(409, "the resource was changed by another write; fetch it again and retry", "version")
+
+    @app.exception_handler(DataError)
+    async def _data(request: Request, exc: DataError):
+        # The database refused a value the schema let through (a number out of its column's range).
+        return _json(422, f"body: a value is out of range for the database ({type(exc.orig).__name__})")
 
     @app.exception_handler(Unavailable)
     async def _unavailable(request: Request, exc: Unavailable):

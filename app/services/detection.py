@@ -32,6 +32,8 @@ def make_config(method: str | None, overrides: dict):
                 raise ValueError(f"config.{name}: expected a finite number")
             if isinstance(current, int) and not float(value).is_integer():
                 raise ValueError(f"config.{name}: expected an integer")
+            if abs(value) > 1e6:
+                raise ValueError(f"config.{name}: {value} is beyond any sensible setting (|value| <= 1e6)")
             value = type(current)(value)
         elif isinstance(current, str) and not isinstance(value, str):
             raise ValueError(f"config.{name}: expected a string")

@@ -23,6 +23,8 @@ def make_plan_config(overrides: dict):
         if isinstance(current, (int, float)) and not isinstance(current, bool):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
                 raise ValueError(f"config.{name}: expected a finite number")
+            if abs(value) > 1e6:
+                raise ValueError(f"config.{name}: {value} is beyond any sensible setting (|value| <= 1e6)")
     try:
         return dataclasses.replace(base, **overrides)
     except (TypeError, ValueError) as exc:

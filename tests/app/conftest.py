@@ -19,6 +19,11 @@ def pytest_addoption(parser):
                      help="schemathesis cases in total per backend (make fuzz: 1000)")
 
 
+def pytest_configure(config):
+    # test_api_fuzz.py sizes its hypothesis settings at import, from here
+    os.environ["DOORKIT_FUZZ_CASES"] = str(config.getoption("--fuzz-cases"))
+
+
 @pytest.fixture(scope="session")
 def pg_cluster():
     cluster = PgCluster().start()

@@ -9,7 +9,7 @@ import numpy as np
 from fastapi import APIRouter, File, Form, Path, Query, Request, Response, UploadFile
 from sqlalchemy import select
 
-from app.api.deps import BlobsDep, SessionDep, SettingsDep
+from app.api.deps import BlobsDep, FormId, Limit, Offset, PathId, QueryId, SessionDep, SettingsDep
 from app.core.errors import ApiError, invalid
 from app.db.models import CaptureRow, MapRow, RobotRow
 from app.schemas import BagTopicsPublic, CapturePublic, ErrorPublic
@@ -50,12 +50,12 @@ def _store(request: Request, session, blobs, settings, capture, *, name, source,
 
 
 Name = Annotated[str | None, Form(max_length=200)]
-OptId = Annotated[int | None, Form()]
+OptId = FormId
 
 
 @router.get("", response_model=list[CapturePublic])
-def list_captures(session: SessionDep, robot_id: int | None = None, map_id: int | None = None,
-                  limit: Annotated[int, Query(ge=1, le=500)] = 100, offset: Annotated[int, Query(ge=0)] = 0):
+def list_captures(session: SessionDep, robot_id: QueryId = None, map_id: QueryId = None,
+                  limit: Limit = 100, offset: Offset = 0):
     q = select(CaptureRow).order_by(CaptureRow.id)
     if robot_id is not None:
         q = q.where(CaptureRow.robot_id == robot_id)
@@ -135,12 +135,12 @@ def upload_rosbag(request: Request, session: SessionDep, blobs: BlobsDep, settin
 
 
 @router.get("/{capture_id}", response_model=CapturePublic)
-def get_capture(capture_id: int, session: SessionDep):
+def get_capture(capture_id: PathId, session: SessionDep):
     return capture_public(get_capture_or_404(session, capture_id))
 
 
 @router.delete("/{capture_id}", status_code=204)
-def delete_capture(capture_id: int, session: SessionDep):
+def delete_capture(capture_id: PathId, session: SessionDep):
     row = get_capture_or_404(session, capture_id)
     session.delete(row)
     session.commit()  # blobs go at the next start's sweep: other captures may share the content
@@ -149,7 +149,7 @@ def delete_capture(capture_id: int, session: SessionDep):
 
 @router.get("/{capture_id}/download", response_class=Response,
             responses={200: {"content": {"application/octet-stream": {}}}, 404: {"model": ErrorPublic}})
-def download_capture(capture_id: int, session: SessionDep, blobs: BlobsDep):
+def download_capture(capture_id: PathId, session: SessionDep, blobs: BlobsDep):
     row = get_capture_or_404(session, capture_id)
     return Response(blobs.read(row.sha256, "npz"), media_type="application/octet-stream",
                     headers={"Content-Disposition": f'attachment; filename="capture-{capture_id}.npz"',
@@ -163,7 +163,7 @@ def _frame(request: Request, row: CaptureRow, frame_index: int):
 
 
 @router.get("/{capture_id}/frames/{frame_index}/color.png", response_class=Response, responses=_PNG)
-def frame_color(capture_id: int, frame_index: Annotated[int, Path(ge=0)], request: Request, session: SessionDep):
+def frame_color(capture_id: PathId, frame_index: Annotated[int, Path(ge=0)], request: Request, session: SessionDep):
     row = get_capture_or_404(session, capture_id)
     capture = _frame(request, row, frame_index)
     return Response(cap_io.color_png(capture, frame_index), media_type="image/png",
@@ -171,7 +171,7 @@ def frame_color(capture_id: int, frame_index: Annotated[int, Path(ge=0)], reques
 
 
 @router.get("/{capture_id}/frames/{frame_index}/depth.png", response_class=Response, responses=_PNG)
-def frame_depth(capture_id: int, frame_index: Annotated[int, Path(ge=0)], request: Request, session: SessionDep,
+def frame_depth(capture_id: PathId, frame_index: Annotated[int, Path(ge=0)], request: Request, session: SessionDep,
                 min_m: Annotated[float | None, Query(ge=0, le=100)] = None,
                 max_m: Annotated[float | None, Query(ge=0, le=100)] = None, raw: bool = False):
     """Colourised depth (turbo, near blue, no data black), or the raw 16-bit PNG with ``raw=true``."""
@@ -188,7 +188,7 @@ def frame_depth(capture_id: int, frame_index: Annotated[int, Path(ge=0)], reques
                              "description": "npz: points_W float32 (N,3), colors uint8 (N,3); bin: N*12 bytes of "
                                             "float32 xyz then N*3 bytes of rgb, N in X-Points; json: lists"},
                        404: {"model": ErrorPublic}})
-def capture_cloud(capture_id: int, session: SessionDep, blobs: BlobsDep,
+def capture_cloud(capture_id: PathId, session: SessionDep, blobs: BlobsDep,
                   max_points: Annotated[int, Query(ge=1, le=2_000_000)] = 200_000,
                   format: Annotated[Literal["npz", "bin", "json"], Query()] = "npz"):
     """The capture's display cloud in W (last frame, downsampled when stored), cut to ``max_points``."""

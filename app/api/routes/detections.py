@@ -9,7 +9,8 @@ import numpy as np
 from fastapi import APIRouter, Query, Request, Response
 from sqlalchemy import select
 
-from app.api.deps import IfMatch, SessionDep, SettingsDep, check_version, etag, expected_version
+from app.api.deps import (
+    IfMatch, Limit, Offset, PathId, QueryId, SessionDep, SettingsDep, check_version, etag, expected_version)
 from app.api.routes.captures import get_capture_or_404
 from app.api.routes.doors import get_door_or_404, publish_door
 from app.core.errors import ApiError, invalid
@@ -26,7 +27,7 @@ door_router = APIRouter(prefix="/doors", tags=["detections"], responses={404: {"
 
 @door_router.post("/{door_id}/detect", response_model=DetectionPublic, status_code=201,
                   responses={422: {"model": ErrorPublic}, 501: {"model": ErrorPublic}})
-def detect(door_id: int, body: DetectRequest, request: Request, session: SessionDep, settings: SettingsDep):
+def detect(door_id: PathId, body: DetectRequest, request: Request, session: SessionDep, settings: SettingsDep):
     """Estimate the handle in a stored capture, with the door's spec as the prior; the estimate is stored."""
     door_row = get_door_or_404(session, door_id)
     capture_row = get_capture_or_404(session, body.capture_id)
@@ -67,8 +68,8 @@ def detect(door_id: int, body: DetectRequest, request: Request, session: Session
 
 
 @router.get("", response_model=list[DetectionPublic])
-def list_detections(session: SessionDep, door_id: int | None = None, capture_id: int | None = None,
-                    limit: Annotated[int, Query(ge=1, le=500)] = 100, offset: Annotated[int, Query(ge=0)] = 0):
+def list_detections(session: SessionDep, door_id: QueryId = None, capture_id: QueryId = None,
+                    limit: Limit = 100, offset: Offset = 0):
     q = select(DetectionRow).order_by(DetectionRow.id)
     if door_id is not None:
         q = q.where(DetectionRow.door_id == door_id)
@@ -85,13 +86,13 @@ def get_detection_or_404(session, detection_id: int) -> DetectionRow:
 
 
 @router.get("/{detection_id}", response_model=DetectionPublic)
-def get_detection(detection_id: int, session: SessionDep):
+def get_detection(detection_id: PathId, session: SessionDep):
     return detection_public(get_detection_or_404(session, detection_id))
 
 
 @router.post("/{detection_id}/apply", response_model=DoorPublic,
              responses={409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}, 428: {"model": ErrorPublic}})
-def apply_detection(detection_id: int, body: ApplyRequest, session: SessionDep, response: Response,
+def apply_detection(detection_id: PathId, body: ApplyRequest, session: SessionDep, response: Response,
                     if_match: IfMatch = None):
     """Write the estimated grasp frame into the door's a-priori X_DH (and X_WD for target door/both).
 

@@ -7,7 +7,8 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Response
 from sqlalchemy import select
 
-from app.api.deps import IfMatch, SessionDep, check_version, etag, expected_version
+from app.api.deps import (
+    IfMatch, Limit, Offset, PathId, QueryId, SessionDep, check_version, etag, expected_version)
 from app.core.errors import ApiError
 from app.db.models import DoorRow, MapRow
 from app.schemas import DoorCreate, DoorPublic, DoorUpdate, ErrorPublic
@@ -36,8 +37,8 @@ def publish_door(row: DoorRow, action: str) -> None:
 
 
 @router.get("", response_model=list[DoorPublic])
-def list_doors(session: SessionDep, map_id: int | None = None, limit: Annotated[int, Query(ge=1, le=500)] = 100,
-               offset: Annotated[int, Query(ge=0)] = 0):
+def list_doors(session: SessionDep, map_id: QueryId = None, limit: Limit = 100,
+               offset: Offset = 0):
     q = select(DoorRow).order_by(DoorRow.id)
     if map_id is not None:
         q = q.where(DoorRow.map_id == map_id)
@@ -58,7 +59,7 @@ def create_door(body: DoorCreate, session: SessionDep, response: Response):
 
 
 @router.get("/{door_id}", response_model=DoorPublic)
-def get_door(door_id: int, session: SessionDep, response: Response):
+def get_door(door_id: PathId, session: SessionDep, response: Response):
     row = get_door_or_404(session, door_id)
     response.headers.update(etag(row.version))
     return door_public(row)
@@ -66,7 +67,7 @@ def get_door(door_id: int, session: SessionDep, response: Response):
 
 @router.patch("/{door_id}", response_model=DoorPublic,
               responses={409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}, 428: {"model": ErrorPublic}})
-def update_door(door_id: int, body: DoorUpdate, session: SessionDep, response: Response, if_match: IfMatch = None):
+def update_door(door_id: PathId, body: DoorUpdate, session: SessionDep, response: Response, if_match: IfMatch = None):
     row = get_door_or_404(session, door_id)
     check_version(row.version, expected_version(if_match, body.version), f"door {door_id}")
     fields = body.model_fields_set
@@ -83,7 +84,7 @@ def update_door(door_id: int, body: DoorUpdate, session: SessionDep, response: R
 
 
 @router.delete("/{door_id}", status_code=204, responses={409: {"model": ErrorPublic}})
-def delete_door(door_id: int, session: SessionDep, if_match: IfMatch = None):
+def delete_door(door_id: PathId, session: SessionDep, if_match: IfMatch = None):
     row = get_door_or_404(session, door_id)
     if if_match is not None:
         check_version(row.version, expected_version(if_match, None), f"door {door_id}")

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Request
 from sqlalchemy import select
 
-from app.api.deps import SessionDep
+from app.api.deps import Limit, Offset, PathId, SessionDep
 from app.core.errors import ApiError, invalid
 from app.db.models import JobRow
 from app.schemas import ErrorPublic, JobCreate, JobPublic
@@ -44,8 +44,8 @@ def create_job(body: JobCreate, request: Request, session: SessionDep):
 
 
 @router.get("", response_model=list[JobPublic])
-def list_jobs(session: SessionDep, status: str | None = None, limit: Annotated[int, Query(ge=1, le=500)] = 100,
-              offset: Annotated[int, Query(ge=0)] = 0):
+def list_jobs(session: SessionDep, status: str | None = None, limit: Limit = 100,
+              offset: Offset = 0):
     q = select(JobRow).order_by(JobRow.id.desc())
     if status is not None:
         q = q.where(JobRow.status == status)
@@ -53,12 +53,12 @@ def list_jobs(session: SessionDep, status: str | None = None, limit: Annotated[i
 
 
 @router.get("/{job_id}", response_model=JobPublic)
-def get_job(job_id: int, session: SessionDep):
+def get_job(job_id: PathId, session: SessionDep):
     return job_public(get_job_or_404(session, job_id))
 
 
 @router.post("/{job_id}/cancel", response_model=JobPublic, responses={409: {"model": ErrorPublic}})
-def cancel_job(job_id: int, request: Request, session: SessionDep):
+def cancel_job(job_id: PathId, request: Request, session: SessionDep):
     row = get_job_or_404(session, job_id)
     if row.status not in ("queued", "running"):
         raise ApiError(409, f"job_id: job {job_id} is already {row.status}", "job_id")

@@ -21,7 +21,7 @@ import json
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import token_ok
+from app.api.deps import PathId, token_ok
 from app.core.errors import field_of
 from app.db.models import RobotRow
 from app.services.live import decode_frame
@@ -38,7 +38,7 @@ def _presented_token(websocket: WebSocket) -> str | None:
 
 
 @router.websocket("/{robot_id}/stream")
-async def robot_stream(websocket: WebSocket, robot_id: int):
+async def robot_stream(websocket: WebSocket, robot_id: PathId):
     app = websocket.app
     settings, services = app.state.settings, app.state.services
     if not token_ok(settings, _presented_token(websocket)):

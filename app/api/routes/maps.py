@@ -8,7 +8,8 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, File, Form, Query, Request, Response, UploadFile
 from sqlalchemy import func, select
 
-from app.api.deps import BlobsDep, IfMatch, SessionDep, check_version, etag, expected_version
+from app.api.deps import (
+    BlobsDep, IfMatch, Limit, Offset, PathId, SessionDep, check_version, etag, expected_version)
 from app.core.errors import ApiError, invalid
 from app.db.models import DoorRow, MapRow
 from app.schemas import ErrorPublic, MapPublic, MapUpdate
@@ -33,8 +34,8 @@ def _meta(row: MapRow) -> dict:
 
 
 @router.get("", response_model=list[MapPublic])
-def list_maps(session: SessionDep, limit: Annotated[int, Query(ge=1, le=500)] = 100,
-              offset: Annotated[int, Query(ge=0)] = 0):
+def list_maps(session: SessionDep, limit: Limit = 100,
+              offset: Offset = 0):
     rows = session.scalars(select(MapRow).order_by(MapRow.id).offset(offset).limit(limit))
     return [map_public(r) for r in rows]
 
@@ -73,7 +74,7 @@ def import_map(request: Request, session: SessionDep, blobs: BlobsDep,
 
 
 @router.get("/{map_id}", response_model=MapPublic)
-def get_map(map_id: int, session: SessionDep, response: Response):
+def get_map(map_id: PathId, session: SessionDep, response: Response):
     row = get_map_or_404(session, map_id)
     response.headers.update(etag(row.version))
     return map_public(row)
@@ -81,7 +82,7 @@ def get_map(map_id: int, session: SessionDep, response: Response):
 
 @router.patch("/{map_id}", response_model=MapPublic,
               responses={409: {"model": ErrorPublic}, 428: {"model": ErrorPublic}})
-def update_map(map_id: int, body: MapUpdate, session: SessionDep, response: Response, if_match: IfMatch = None):
+def update_map(map_id: PathId, body: MapUpdate, session: SessionDep, response: Response, if_match: IfMatch = None):
     row = get_map_or_404(session, map_id)
     check_version(row.version, expected_version(if_match, body.version), f"map {map_id}")
     if body.name is not None:
@@ -96,7 +97,7 @@ def update_map(map_id: int, body: MapUpdate, session: SessionDep, response: Resp
 
 
 @router.delete("/{map_id}", status_code=204, responses={409: {"model": ErrorPublic}})
-def delete_map(map_id: int, session: SessionDep, if_match: IfMatch = None):
+def delete_map(map_id: PathId, session: SessionDep, if_match: IfMatch = None):
     row = get_map_or_404(session, map_id)
     if if_match is not None:
         check_version(row.version, expected_version(if_match, None), f"map {map_id}")
@@ -111,7 +112,7 @@ def delete_map(map_id: int, session: SessionDep, if_match: IfMatch = None):
 
 @router.get("/{map_id}/image.png", response_class=Response,
             responses={200: {"content": {"image/png": {}}, "description": "map image, row 0 = top (+y)"}})
-def map_image(map_id: int, session: SessionDep, blobs: BlobsDep,
+def map_image(map_id: PathId, session: SessionDep, blobs: BlobsDep,
               style: Annotated[Literal["raw", "classified"], Query()] = "raw"):
     row = get_map_or_404(session, map_id)
     data = blobs.read(row.image_sha256, row.image_format)
@@ -127,7 +128,7 @@ def map_image(map_id: int, session: SessionDep, blobs: BlobsDep,
 
 @router.get("/{map_id}/export", response_class=Response,
             responses={200: {"content": {"application/zip": {}}, "description": "YAML + image (+ walls.json)"}})
-def export_map(map_id: int, session: SessionDep, blobs: BlobsDep,
+def export_map(map_id: PathId, session: SessionDep, blobs: BlobsDep,
                format: Annotated[Literal["pgm", "png"], Query()] = "pgm"):
     row = get_map_or_404(session, map_id)
     data = blobs.read(row.image_sha256, row.image_format)

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Request, Response
 from sqlalchemy import select
 
-from app.api.deps import SessionDep
+from app.api.deps import Limit, Offset, PathId, QueryId, SessionDep
 from app.api.routes.doors import get_door_or_404
 from app.api.routes.robots import get_robot_or_404
 from app.core.errors import ApiError, invalid
@@ -52,7 +52,7 @@ def build_and_store(services, session, door_row, *, face, robot_row, base_start,
 
 @door_router.post("/{door_id}/plans", response_model=PlanPublic, status_code=201,
                   responses={422: {"model": ErrorPublic}, 501: {"model": ErrorPublic}})
-def create_plan(door_id: int, body: PlanCreate, request: Request, session: SessionDep, response: Response):
+def create_plan(door_id: PathId, body: PlanCreate, request: Request, session: SessionDep, response: Response):
     """Plan grasp, turn and swing for the door. A plan the planner refuses is stored too (status refused,
     with its reason and colliding part)."""
     door_row = get_door_or_404(session, door_id)
@@ -73,8 +73,8 @@ def create_plan(door_id: int, body: PlanCreate, request: Request, session: Sessi
 
 
 @router.get("", response_model=list[PlanSummary])
-def list_plans(session: SessionDep, door_id: int | None = None, robot_id: int | None = None,
-               limit: Annotated[int, Query(ge=1, le=500)] = 100, offset: Annotated[int, Query(ge=0)] = 0):
+def list_plans(session: SessionDep, door_id: QueryId = None, robot_id: QueryId = None,
+               limit: Limit = 100, offset: Offset = 0):
     q = select(PlanRow).order_by(PlanRow.id)
     if door_id is not None:
         q = q.where(PlanRow.door_id == door_id)
@@ -84,7 +84,7 @@ def list_plans(session: SessionDep, door_id: int | None = None, robot_id: int | 
 
 
 @router.get("/{plan_id}", response_model=PlanPublic)
-def get_plan(plan_id: int, session: SessionDep):
+def get_plan(plan_id: PathId, session: SessionDep):
     row = session.get(PlanRow, plan_id)
     if row is None:
         raise ApiError(404, f"plan_id: plan {plan_id} not found", "plan_id")
@@ -92,7 +92,7 @@ def get_plan(plan_id: int, session: SessionDep):
 
 
 @router.delete("/{plan_id}", status_code=204)
-def delete_plan(plan_id: int, session: SessionDep):
+def delete_plan(plan_id: PathId, session: SessionDep):
     row = session.get(PlanRow, plan_id)
     if row is None:
         raise ApiError(404, f"plan_id: plan {plan_id} not found", "plan_id")

@@ -8,7 +8,7 @@ import numpy as np
 from fastapi import APIRouter, Query, Request, Response
 from sqlalchemy import select
 
-from app.api.deps import IfMatch, SessionDep, check_version, etag, expected_version
+from app.api.deps import IfMatch, Limit, Offset, PathId, SessionDep, check_version, etag, expected_version
 from app.core.errors import ApiError, invalid
 from app.db.models import DoorRow, MapRow, RobotRow
 from app.schemas import ErrorPublic, RobotCreate, RobotPublic, RobotUpdate
@@ -49,8 +49,8 @@ def _mount(mount) -> dict:
 
 
 @router.get("", response_model=list[RobotPublic])
-def list_robots(session: SessionDep, limit: Annotated[int, Query(ge=1, le=500)] = 100,
-                offset: Annotated[int, Query(ge=0)] = 0):
+def list_robots(session: SessionDep, limit: Limit = 100,
+                offset: Offset = 0):
     return [robot_public(r) for r in session.scalars(select(RobotRow).order_by(RobotRow.id).offset(offset).limit(limit))]
 
 
@@ -69,7 +69,7 @@ def create_robot(body: RobotCreate, session: SessionDep, response: Response):
 
 
 @router.get("/{robot_id}", response_model=RobotPublic)
-def get_robot(robot_id: int, request: Request, session: SessionDep, response: Response):
+def get_robot(robot_id: PathId, request: Request, session: SessionDep, response: Response):
     row = get_robot_or_404(session, robot_id)
     response.headers.update(etag(row.version))
     public = robot_public(row)
@@ -81,7 +81,7 @@ def get_robot(robot_id: int, request: Request, session: SessionDep, response: Re
 
 @router.patch("/{robot_id}", response_model=RobotPublic,
               responses={409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}, 428: {"model": ErrorPublic}})
-def update_robot(robot_id: int, body: RobotUpdate, session: SessionDep, response: Response, if_match: IfMatch = None):
+def update_robot(robot_id: PathId, body: RobotUpdate, session: SessionDep, response: Response, if_match: IfMatch = None):
     row = get_robot_or_404(session, robot_id)
     check_version(row.version, expected_version(if_match, body.version), f"robot {robot_id}")
     fields = body.model_fields_set - {"version"}
@@ -106,7 +106,7 @@ def update_robot(robot_id: int, body: RobotUpdate, session: SessionDep, response
 
 
 @router.delete("/{robot_id}", status_code=204)
-def delete_robot(robot_id: int, session: SessionDep, if_match: IfMatch = None):
+def delete_robot(robot_id: PathId, session: SessionDep, if_match: IfMatch = None):
     row = get_robot_or_404(session, robot_id)
     if if_match is not None:
         check_version(row.version, expected_version(if_match, None), f"robot {robot_id}")
@@ -118,7 +118,7 @@ def delete_robot(robot_id: int, session: SessionDep, if_match: IfMatch = None):
 @router.get("/{robot_id}/frame.jpg", response_class=Response,
             responses={200: {"content": {"image/jpeg": {}}, "description": "the latest live colour frame"},
                        404: {"model": ErrorPublic}})
-def latest_frame(robot_id: int, request: Request, session: SessionDep):
+def latest_frame(robot_id: PathId, request: Request, session: SessionDep):
     get_robot_or_404(session, robot_id)
     jpeg = request.app.state.services.live.latest_jpeg(robot_id)
     if jpeg is None:
