@@ -89,15 +89,15 @@ class DetectConfig:
     min_height_m: float = 0.012
     max_height_m: float = 0.15
     max_box_pixels: int = 40000
-    voxel_m: float = 0.003
-    dbscan_eps_m: float = 0.008
+    voxel_m: float = 0.004
+    dbscan_eps_m: float = 0.010
     dbscan_min_samples: int = 3
     n_clusters: int = 2
     min_cluster_points: int = 30
     fit_iterations: int = 12
-    max_fit_points: int = 1500
+    max_fit_points: int = 1000
     huber_k: float = 1.5
-    sigma_floor_m: float = 0.0003
+    sigma_floor_m: float = 0.00015
     frames: FrameSelectConfig = field(default_factory=FrameSelectConfig)
     seed: int = 0
 

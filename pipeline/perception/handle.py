@@ -215,8 +215,10 @@ def _end(s: np.ndarray, inset_m: float, window_m: float, cap_m: float) -> tuple[
     if n_window < 5 or C == 0:
         return rough, inset_m
     E = float(np.clip(C / lam - cap_m, 0.0, 3.0 * inset_m))
-    # Poisson counts in C and in the window
-    sigma = float(np.sqrt(C + n_window * (C / n_window) ** 2) / lam)
+    # Counting error of C and of the window: Poisson would give sqrt(count); pixels sample the
+    # surface on a regular grid, so only dropout and noise crossing the anchor randomise them,
+    # and the spread measured on the simulator is about 0.6 of Poisson.
+    sigma = float(0.6 * np.sqrt(C + n_window * (C / n_window) ** 2) / lam)
     return a + E, sigma
 
 
