@@ -1,7 +1,8 @@
 """``doorkit bench-loc``: localisation and base-control numbers on the sample office map.
 
 Runs scripted drives (corridor, out of an office through its doorway, the corridor among
-unmapped clutter, turning in place at random spots) from random initial errors of 1 m / 20 deg, and reports convergence, final errors, filter milliseconds per update,
+unmapped clutter, the corridor with the LiDARs seeing the true wall polylines instead of the
+grid, turning in place at random spots) from random initial errors of 1 m / 20 deg, and reports convergence, final errors, filter milliseconds per update,
 beside the odometry-only baseline in the same runs; plus LiDAR ray-casting time per scan and
 path-tracking errors of the PID base controller.
 """
@@ -17,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.control.tracking import TrackConfig, track_path
-from pipeline.io.ros_map import load_ros_map
+from pipeline.io.ros_map import load_ros_map, load_walls
 from pipeline.localisation.drive import DriveConfig, corridor_drive_path, run_drive, with_clutter
-from pipeline.localisation.lidar import LidarConfig, RayCaster, scan_points_M, simulate_scans
+from pipeline.localisation.lidar import LidarConfig, RayCaster, WallRayCaster, scan_points_M, simulate_scans
 from pipeline.localisation.particle_filter import LikelihoodField, ParticleFilter, ParticleFilterConfig
 
 DEFAULT_MAP = Path(__file__).resolve().parents[2] / "maps" / "office" / "office.yaml"
@@ -68,13 +69,19 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("n: expected >= 1")
     occupancy_map = load_ros_map(args.map)
     scenarios = {"corridor": corridor_drive_path(), "doorway": doorway_drive_path(),
-                 "corridor+clutter": corridor_drive_path(), "random-spot-turn": None}
+                 "corridor+clutter": corridor_drive_path(), "corridor@walls": corridor_drive_path(),
+                 "random-spot-turn": None}
     clutter = with_clutter(occupancy_map) if args.map == DEFAULT_MAP else None
+    walls_path = Path(args.map).parent / "walls.json"
+    wall_world = WallRayCaster(load_walls(walls_path)) if walls_path.exists() else None
     report: dict = {"map": str(args.map), "n_per_scenario": args.n, "initial_error": "1 m at a random bearing, 20 deg",
                     "scenarios": {}}
     for name, fixed_path in scenarios.items():
         if name.endswith("+clutter") and clutter is None:
             continue  # the clutter boxes are placed for the sample office
+        if name.endswith("@walls") and wall_world is None:
+            continue  # needs the polylines the map was made from
+        world = clutter if name.endswith("+clutter") else wall_world if name.endswith("@walls") else None
         final_pos, final_head, odom_pos, converge_s, update_ms, n_particles, settled = [], [], [], [], [], [], []
         for i in range(args.n):
             seed = args.seed + i
@@ -83,8 +90,7 @@ def run(args: argparse.Namespace) -> int:
             bearing = rng.uniform(-np.pi, np.pi)
             config = DriveConfig(initial_error_xytheta=(np.cos(bearing), np.sin(bearing),
                                                         float(np.deg2rad(20.0)) * rng.choice([-1.0, 1.0])), seed=seed)
-            result = run_drive(occupancy_map, path, times, config,
-                               world_map=clutter if name.endswith("+clutter") else None)
+            result = run_drive(occupancy_map, path, times, config, world_map=world)
             final_pos.append(result.position_error_m[-1])
             final_head.append(np.rad2deg(result.heading_error_rad[-1]))
             odom_pos.append(np.linalg.norm(result.odometry_xytheta[-1, :2] - result.truth_xytheta[-1, :2]))

@@ -14,7 +14,7 @@ import numpy as np
 from pipeline.control.mecanum import MecanumConfig
 from pipeline.control.tracking import TrackConfig, track_path, wheel_odometry, wrap_angle
 from pipeline.io.ros_map import OccupancyMap
-from pipeline.localisation.lidar import LidarConfig, RayCaster, scan_points_M, simulate_scans
+from pipeline.localisation.lidar import LidarConfig, RayCaster, WallRayCaster, scan_points_M, simulate_scans
 from pipeline.localisation.particle_filter import ParticleFilter, ParticleFilterConfig
 
 __all__ = ["DriveConfig", "DriveResult", "corridor_drive_path", "run_drive", "with_clutter", "OFFICE_CLUTTER_XYWH"]
@@ -88,9 +88,11 @@ def corridor_drive_path(n: int = 101, duration_s: float = 10.0) -> tuple[np.ndar
 
 
 def run_drive(occupancy_map: OccupancyMap, path_xytheta: np.ndarray, times: np.ndarray,
-              config: DriveConfig = DriveConfig(), world_map: OccupancyMap | None = None) -> DriveResult:
+              config: DriveConfig = DriveConfig(),
+              world_map: OccupancyMap | RayCaster | WallRayCaster | None = None) -> DriveResult:
     """Drive path_xytheta (N, 3) at times (N,) and localise on ``occupancy_map``. The LiDARs see
-    ``world_map`` (default: the same map); give it unmapped clutter to test robustness."""
+    ``world_map`` (default: the same map): another grid (e.g. with unmapped clutter) or a caster,
+    such as :class:`WallRayCaster` over the wall polylines the map was rasterised from."""
     seed = config.seed
     track_config = replace(config.track, seed=seed)
     tracked = track_path(path_xytheta, times, track_config)
@@ -98,7 +100,10 @@ def run_drive(occupancy_map: OccupancyMap, path_xytheta: np.ndarray, times: np.n
     odometry_base = MecanumConfig(wheel_radius_m=base.wheel_radius_m * (1.0 + config.odometry_radius_error),
                                   lx_m=base.lx_m, ly_m=base.ly_m, max_wheel_speed_rad_s=base.max_wheel_speed_rad_s)
     odometry = wheel_odometry(tracked, replace(track_config, base=odometry_base))
-    caster = RayCaster(occupancy_map if world_map is None else world_map)
+    if world_map is None or isinstance(world_map, OccupancyMap):
+        caster = RayCaster(occupancy_map if world_map is None else world_map)
+    else:
+        caster = world_map
     rng = np.random.default_rng(seed + 1)
     pf = ParticleFilter(occupancy_map, replace(config.filter, seed=seed))
     truth = tracked.pose_xytheta

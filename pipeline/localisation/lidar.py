@@ -18,10 +18,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
-from pipeline.io.ros_map import OccupancyMap
+from pipeline.io.ros_map import OccupancyMap, Wall
 
-__all__ = ["LidarMount", "LidarConfig", "LidarScan", "default_mounts", "RayCaster", "simulate_scans",
-           "scan_points_M"]
+__all__ = ["LidarMount", "LidarConfig", "LidarScan", "default_mounts", "RayCaster", "WallRayCaster",
+           "simulate_scans", "scan_points_M"]
 
 
 @dataclass(frozen=True)
@@ -154,11 +154,73 @@ class RayCaster:
         return ranges
 
 
+class WallRayCaster:
+    """Ray casting against the wall polylines themselves (the geometry a map is rasterised from):
+    each wall segment is a capsule of its thickness, i.e. two offset edges and round ends, as
+    :func:`pipeline.io.ros_map.rasterise_walls` draws it. Use it as the world the sensors see, so
+    the localisation map is only an approximation of it, as a real map is. Vectorised over rays x
+    edges; the interiors of filled walls are behind their outlines, so outlines suffice.
+    """
+
+    def __init__(self, walls: tuple[Wall, ...] | list[Wall]):
+        segments, halves = [], []
+        for wall in walls:
+            segs = wall.segments_W()
+            segments.append(segs)
+            halves.append(np.full(len(segs), wall.thickness_m / 2.0))
+        if not segments:
+            raise ValueError("walls: at least one wall is needed")
+        seg = np.concatenate(segments)  # (S, 2, 2)
+        half = np.concatenate(halves)  # (S,)
+        a, b = seg[:, 0], seg[:, 1]
+        length = np.linalg.norm(b - a, axis=1, keepdims=True)
+        normal = np.column_stack([-(b - a)[:, 1], (b - a)[:, 0]]) / np.maximum(length, 1e-12)
+        offset = normal * half[:, None]
+        keep = length[:, 0] > 1e-12
+        self._edge_start = np.concatenate([(a + offset)[keep], (a - offset)[keep]])  # (L, 2)
+        self._edge_vector = np.concatenate([(b - a)[keep], (b - a)[keep]])
+        self._circle_centre = np.concatenate([a, b])  # (C, 2)
+        self._circle_radius = np.concatenate([half, half])
+
+    def cast(self, origins_W: np.ndarray, angles_W: np.ndarray, max_range_m: float) -> np.ndarray:
+        """Ranges (R,) [m] to the first wall surface; inf beyond max_range_m; 0 from inside a wall."""
+        o = np.asarray(origins_W, dtype=float).reshape(-1, 2)
+        angles_W = np.asarray(angles_W, dtype=float).reshape(-1)
+        if len(o) != len(angles_W):
+            raise ValueError(f"angles_W: expected {len(o)} angles, got {len(angles_W)}")
+        d = np.column_stack([np.cos(angles_W), np.sin(angles_W)])
+        best = np.full(len(o), np.inf)
+        # Edges: o + t d = p + u e, t >= 0, u in [0, 1] (2D cross products).
+        p, e = self._edge_start, self._edge_vector
+        wx = p[None, :, 0] - o[:, None, 0]
+        wy = p[None, :, 1] - o[:, None, 1]
+        denom = d[:, 0:1] * e[None, :, 1] - d[:, 1:2] * e[None, :, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (wx * e[None, :, 1] - wy * e[None, :, 0]) / denom
+            u = (wx * d[:, 1:2] - wy * d[:, 0:1]) / denom
+        hit = (np.abs(denom) > 1e-12) & (t >= 0.0) & (u >= 0.0) & (u <= 1.0)
+        if hit.any():
+            best = np.minimum(best, np.where(hit, t, np.inf).min(axis=1))
+        # Round ends: first root of |o + t d - c|^2 = r^2.
+        oc_x = o[:, None, 0] - self._circle_centre[None, :, 0]
+        oc_y = o[:, None, 1] - self._circle_centre[None, :, 1]
+        half_b = d[:, 0:1] * oc_x + d[:, 1:2] * oc_y
+        c = oc_x ** 2 + oc_y ** 2 - self._circle_radius[None, :] ** 2
+        disc = half_b ** 2 - c
+        with np.errstate(invalid="ignore"):
+            t_circle = np.where(c <= 0.0, 0.0, -half_b - np.sqrt(disc))
+        ok = (disc >= 0.0) & (t_circle >= 0.0)
+        if ok.any():
+            best = np.minimum(best, np.where(ok, t_circle, np.inf).min(axis=1))
+        best[best > max_range_m] = np.inf
+        return best
+
+
 def _mount_arrays(mounts: tuple[LidarMount, ...]) -> np.ndarray:
     return np.array([m.xy_yaw for m in mounts], dtype=float).reshape(-1, 3)
 
 
-def simulate_scans(caster: RayCaster | OccupancyMap, base_xytheta: np.ndarray, config: LidarConfig = LidarConfig(),
+def simulate_scans(caster: RayCaster | WallRayCaster | OccupancyMap, base_xytheta: np.ndarray, config: LidarConfig = LidarConfig(),
                    rng: np.random.Generator | None = None) -> tuple[LidarScan, ...]:
     """Scans from every mounted sensor with the base at base_xytheta (3,) [m, m, rad] in W.
 

@@ -5,8 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.io.ros_map import OccupancyMap, load_ros_map
-from pipeline.localisation.lidar import LidarConfig, LidarMount, RayCaster, default_mounts, scan_points_M, simulate_scans
+from pipeline.io.ros_map import OccupancyMap, Wall, load_ros_map, load_walls
+from pipeline.localisation.lidar import (LidarConfig, LidarMount, RayCaster, WallRayCaster, default_mounts, scan_points_M,
+                                         simulate_scans)
 
 OFFICE = Path(__file__).resolve().parents[3] / "maps" / "office" / "office.yaml"
 
@@ -123,3 +124,25 @@ def test_bad_config_names_the_field():
         LidarConfig(min_range_m=5.0, max_range_m=1.0)
     with pytest.raises(ValueError, match="base_xytheta"):
         simulate_scans(_box_map(), np.zeros(2))
+
+
+def test_wall_caster_hits_capsule_surfaces():
+    caster = WallRayCaster([Wall("w", np.array([[2.0, 0.0], [2.0, 4.0]]), thickness_m=0.2)])
+    # Face-on: the face is at x = 1.9. Past the top end the round cap (radius 0.1 at (2, 4)) is hit.
+    ranges = caster.cast([[0.0, 2.0], [0.0, 4.05], [0.0, 4.2], [2.0, 6.0]], [0.0, 0.0, 0.0, -np.pi / 2], 25.0)
+    np.testing.assert_allclose(ranges[:2], [1.9, 2.0 - np.sqrt(0.1 ** 2 - 0.05 ** 2)], atol=1e-12)
+    assert ranges[2] == np.inf
+    np.testing.assert_allclose(ranges[3], 1.9, atol=1e-12)
+
+
+def test_wall_caster_and_the_rasterised_map_agree_to_a_cell():
+    m = load_ros_map(OFFICE)
+    walls = load_walls(OFFICE.parent / "walls.json")
+    config = LidarConfig(range_noise_std_m=0.0)
+    base = np.array([3.0, 5.0, 0.3])
+    from_walls = np.concatenate([s.ranges_m for s in simulate_scans(WallRayCaster(walls), base, config)])
+    from_grid = np.concatenate([s.ranges_m for s in simulate_scans(RayCaster(m), base, config)])
+    both = np.isfinite(from_walls) & np.isfinite(from_grid)
+    assert both.mean() > 0.95
+    difference = np.abs(from_walls[both] - from_grid[both])
+    assert np.median(difference) < 0.01 and np.mean(difference < 0.05) > 0.95  # grazing rays may differ more

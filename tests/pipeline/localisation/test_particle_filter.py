@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.io.ros_map import OccupancyMap, load_ros_map
+from pipeline.io.ros_map import OccupancyMap, load_ros_map, load_walls
 from pipeline.localisation.drive import DriveConfig, corridor_drive_path, run_drive, with_clutter
-from pipeline.localisation.lidar import LidarConfig, scan_points_M, simulate_scans
+from pipeline.localisation.lidar import LidarConfig, WallRayCaster, scan_points_M, simulate_scans
 from pipeline.localisation.particle_filter import (
     LikelihoodField,
     MotionNoise,
@@ -161,6 +161,16 @@ def test_stays_localised_among_unmapped_clutter():
     settled = result.t_s - result.t_s[0] > 2.0
     assert result.position_error_m[settled].max() < 0.10  # passing a trolley it did not know of
     assert result.position_error_m[-1] < 0.05 and result.heading_error_rad[-1] < np.deg2rad(2.0)
+
+
+def test_converges_when_the_world_is_the_true_wall_geometry():
+    # The sensors see the polylines the map was rasterised from; the map is off by up to half a cell.
+    m = load_ros_map(OFFICE)
+    world = WallRayCaster(load_walls(OFFICE.parent / "walls.json"))
+    path, times = corridor_drive_path()
+    result = run_drive(m, path, times, DriveConfig(seed=6), world_map=world)
+    assert result.position_error_m[-1] < 0.05 and result.heading_error_rad[-1] < np.deg2rad(2.0)
+    assert result.position_error_m[result.t_s - result.t_s[0] > 2.0].max() < 0.05
 
 
 def test_global_initialisation_and_bad_input():
