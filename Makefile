@@ -36,13 +36,13 @@ test: deps test-system-deps
 bench: deps
 	$(VENV)/bin/doorkit bench --json
 	$(VENV)/bin/doorkit bench-plan --n 200 --json
-	$(PY) -m pipeline.eval.load_bench
+	$(PY) -m app.bench_load
 
 eval: deps
 	$(VENV)/bin/doorkit eval --n 10000 --seed 0 --workers 2 --out results/eval
 
 fuzz: deps test-system-deps
-	$(PY) -m pytest -q tests/app/test_fuzz.py --fuzz-cases 1000
+	$(PY) -m pytest -q tests/app/test_api_fuzz.py --fuzz-cases 1000
 
 clean:
 	rm -rf $(VENV) build *.egg-info
