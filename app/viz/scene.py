@@ -377,6 +377,13 @@ class DoorkitScene:
                 self._remove(f"/gizmos/handle_{door_id}_{face}")
             self._set_status()
 
+    def enable_pose_editing(self, enabled: bool) -> None:
+        """Show (or hide) the transform controls on every door and handle (the GUI checkbox)."""
+        with self._lock:
+            self._gizmo_checkbox.value = bool(enabled)
+            for door_id in list(self._doors):
+                self._draw_gizmos(door_id)
+
     def _draw_gizmos(self, door_id: str) -> None:
         entry = self._doors.get(door_id)
         names = [f"/gizmos/door_{door_id}"] + [f"/gizmos/handle_{door_id}_{f}" for f in ("py", "ny")]

@@ -41,10 +41,10 @@ def test_make_X_DH_rejects_what_python_rejects(module_page):
     for bad, field in ((dict(face="+x"), "face"), (dict(handle_type="bar"), "type")):
         case = dict(width=0.9, thickness=0.04, face="+y", handle_type="lever", height=1.0, latch_offset=0.07,
                     standoff=0.06, length=0.13) | bad
-        with pytest.raises(ValueError, match=field):
+        with pytest.raises(ValueError, match=field) as python_error:
             make_X_DH(**case)
         message = js(module_page, "try { g.makeX_DH(arg); return null; } catch (e) { return e.message; }", case)
-        assert message is not None and message.startswith(f"{field}:")
+        assert message == str(python_error.value)
 
 
 def test_map_transforms_equal_ros_map(module_page):
@@ -109,6 +109,8 @@ def _spec(**over):
     lambda s: s["handles"][0]["X_DH"][2].__setitem__(3, 3.0),
     lambda s: s["X_WD"][0].__setitem__(0, 2.0),
     lambda s: s["handles"][0].pop("standoff"),
+    lambda s: s["handles"][0]["X_DH"][0].__setitem__(3, 1.2),
+    lambda s: s["handles"][0]["X_DH"][1].__setitem__(3, 0.01),
 ])
 def test_validation_mirrors_parse_door_spec(module_page, mutate):
     spec = _spec()
@@ -124,8 +126,7 @@ def test_validation_mirrors_parse_door_spec(module_page, mutate):
         assert errors == []
     else:
         assert errors, f"JS accepted what Python rejects: {python_error}"
-        field = python_error.split(":")[0]
-        assert errors[0].split(":")[0] == field, (errors, python_error)
+        assert errors[0] == python_error  # the same words the API's 422 carries
 
 
 def test_form_builds_the_canonical_spec(module_page):

@@ -152,6 +152,8 @@ async function drawImages() {
     ctx.font = `${Math.round(img.width / 50)}px sans-serif`;
     ctx.fillText(`${est.detector ?? "detector"} box`, x0, Math.max(12, y0 - 4));
   }
+  $("cluster-note").textContent = cluster.length ? `${cluster.length} handle-cluster pixels`
+    : "handle-cluster pixels: not provided by this server (the 3D view highlights the off-plane points at the estimate)";
   rgb.dataset.clusterPixels = String(cluster.length);
   rgb.dataset.hasBox = est.box_xyxy ? "1" : "0";
 }

@@ -73,9 +73,9 @@ export function distance3(a, b) {
 
 /** Port of pipeline.io.door_spec.make_X_DH: canonical grasp frame X_DH (4x4). */
 export function makeX_DH({ width, thickness, face, handle_type, height, latch_offset, standoff, length = 0.0 }) {
-  if (!FACES.includes(face)) throw new Error(`face: must be one of ${FACES.join(", ")}, got ${face}`);
+  if (!FACES.includes(face)) throw new Error(`face: must be one of ${pyTuple(FACES)}, got ${pyRepr(face)}`);
   if (!HANDLE_TYPES.includes(handle_type))
-    throw new Error(`type: must be one of ${HANDLE_TYPES.join(", ")}, got ${handle_type}`);
+    throw new Error(`type: must be one of ${pyTuple(HANDLE_TYPES)}, got ${pyRepr(handle_type)}`);
   const sign = face === "+y" ? 1.0 : -1.0;
   const z_H = [0.0, sign, 0.0];
   const y_surface = sign * (thickness / 2.0 + standoff);
@@ -166,13 +166,34 @@ export function worldToImage(map, p_W) {
 }
 
 // ------------------------------------------------------------------ door-spec checks
+/** A number as Python's repr(float) writes it (1 -> "1.0"), so messages match the API's word for word. */
+export function pyFloat(v) {
+  if (!Number.isFinite(v)) return String(v);
+  return Number.isInteger(v) ? v.toFixed(1) : String(v);
+}
+
+/** repr() of a JSON value as Python writes it in the API's messages ('x', None, True, 1.5). */
+export function pyRepr(v) {
+  if (v === null || v === undefined) return "None";
+  if (typeof v === "boolean") return v ? "True" : "False";
+  if (typeof v === "number") return pyFloat(v);
+  if (typeof v === "string") return v.includes("'") && !v.includes('"') ? `"${v}"` : `'${v.replace(/'/g, "\\'")}'`;
+  if (Array.isArray(v)) return `[${v.map(pyRepr).join(", ")}]`;
+  return `{${Object.entries(v).map(([k, x]) => `${pyRepr(k)}: ${pyRepr(x)}`).join(", ")}}`;
+}
+
+/** A Python tuple's repr: ('cw', 'ccw'). */
+export function pyTuple(items) {
+  return `(${items.map(pyRepr).join(", ")})`;
+}
+
 function checkNumber(d, key, where, bounds) {
   if (!(key in d) || d[key] === null || d[key] === undefined || d[key] === "") return `${where}${key}: missing`;
   const v = d[key];
-  if (typeof v !== "number" || Number.isNaN(v)) return `${where}${key}: expected a number in metres, got ${JSON.stringify(v)}`;
+  if (typeof v !== "number" || Number.isNaN(v)) return `${where}${key}: expected a number in metres, got ${pyRepr(v)}`;
   if (!Number.isFinite(v)) return `${where}${key}: must be finite`;
   if (bounds && !(bounds[0] <= v && v <= bounds[1]))
-    return `${where}${key}: ${v} m outside the plausible range [${bounds[0]}, ${bounds[1]}] m`;
+    return `${where}${key}: ${pyFloat(v)} m outside the plausible range [${pyFloat(bounds[0])}, ${pyFloat(bounds[1])}] m`;
   return null;
 }
 
@@ -205,7 +226,7 @@ export function validateDoorSpec(spec) {
     const e = checkNumber(spec, key, "", DOOR_BOUNDS[key]);
     if (e) errors.push(e);
   }
-  if (!SWINGS.includes(spec.swing)) errors.push(`swing: must be one of ${SWINGS.join(", ")}, got ${JSON.stringify(spec.swing)}`);
+  if (!SWINGS.includes(spec.swing)) errors.push(`swing: must be one of ${pyTuple(SWINGS)}, got ${pyRepr(spec.swing)}`);
   if (!("X_WD" in spec)) errors.push("X_WD: missing");
   else {
     const e = checkTransform(spec.X_WD, "X_WD");
@@ -216,10 +237,10 @@ export function validateDoorSpec(spec) {
   const seen = new Set();
   handles.forEach((h, i) => {
     const where = `handles[${i}].`;
-    if (!FACES.includes(h.face)) { errors.push(`${where}face: must be one of ${FACES.join(", ")}, got ${JSON.stringify(h.face)}`); return; }
+    if (!FACES.includes(h.face)) { errors.push(`${where}face: must be one of ${pyTuple(FACES)}, got ${pyRepr(h.face)}`); return; }
     if (seen.has(h.face)) errors.push(`${where}face: a handle on face ${h.face} is already given`);
     seen.add(h.face);
-    if (!HANDLE_TYPES.includes(h.type)) { errors.push(`${where}type: must be one of ${HANDLE_TYPES.join(", ")}, got ${JSON.stringify(h.type)}`); return; }
+    if (!HANDLE_TYPES.includes(h.type)) { errors.push(`${where}type: must be one of ${pyTuple(HANDLE_TYPES)}, got ${pyRepr(h.type)}`); return; }
     if (!h.X_DH) { errors.push(`${where}X_DH: missing`); return; }
     const e = checkTransform(h.X_DH, `${where}X_DH`);
     if (e) { errors.push(e); return; }
@@ -232,7 +253,7 @@ export function validateDoorSpec(spec) {
     const height = Number(spec.height);
     const thickness = Number(spec.thickness);
     if (!(-0.05 <= p[0] && p[0] <= width + 0.05 && 0.0 <= p[2] && p[2] <= height))
-      errors.push(`${where}X_DH: grasp point [${p.map((v) => Math.round(v * 1000) / 1000).join(", ")}] lies outside the door leaf`);
+      errors.push(`${where}X_DH: grasp point [${p.map((v) => pyFloat(Math.round(v * 1000) / 1000)).join(", ")}] lies outside the door leaf`);
     const sign = h.face === "+y" ? 1 : -1;
     if (Math.sign(p[1]) !== sign || Math.abs(p[1]) < thickness / 2.0)
       errors.push(`${where}X_DH: grasp point y=${p[1].toFixed(3)} m is not in front of face ${h.face}`);

@@ -2,9 +2,9 @@
 
 import { api, getToken, setToken } from "./api.js";
 import { initDetections, refreshCaptures } from "./detections.js";
-import { editorView, initEditor } from "./editor.js";
+import { currentSpec, editorView, initEditor } from "./editor.js";
 import { initLive } from "./live.js";
-import { initPlan, setViserUrl } from "./plan.js";
+import { initPlan, setViserUrl, showViser } from "./plan.js";
 import { on, refreshDoors, refreshMaps, selectMap, state } from "./state.js";
 
 const $ = (id) => document.getElementById(id);
@@ -13,6 +13,7 @@ function showTab(name) {
   for (const b of document.querySelectorAll("#tabs button")) b.classList.toggle("active", b.dataset.tab === name);
   for (const s of document.querySelectorAll(".tab")) s.classList.toggle("active", s.id === `tab-${name}`);
   if (name === "detect") refreshCaptures();
+  if (name === "plan") showViser();
   location.hash = name;
 }
 
@@ -51,7 +52,7 @@ async function main() {
   const tab = location.hash.replace("#", "");
   if (["map", "plan", "detect", "live"].includes(tab)) showTab(tab);
   // for scripted checks (tests/web): the live state and the map view's transforms
-  window.doorkitConsole = { state, editorView };
+  window.doorkitConsole = { state, editorView, currentSpec };
   document.body.dataset.ready = "1";
 }
 

@@ -24,10 +24,19 @@ export function initPlan() {
   loadRobots();
 }
 
+let viserUrl = null;
+
+/** The 3D view's address; the iframe loads it only once the Plan tab is shown (a WebGL page
+ * costs CPU even while hidden). */
 export function setViserUrl(url, note) {
-  const frame = $("viser-frame");
-  if (url && frame.src !== url) frame.src = url;
+  viserUrl = url;
   $("viser-note").textContent = note || "";
+  if ($("tab-plan").classList.contains("active")) showViser();
+}
+
+export function showViser() {
+  const frame = $("viser-frame");
+  if (viserUrl && frame.src !== viserUrl) frame.src = viserUrl;
 }
 
 async function loadRobots() {

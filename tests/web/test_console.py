@@ -1,0 +1,250 @@
+"""The console end to end in Chromium against the real app (SQLite, viser on its own port):
+import the office map, place a door by clicking its hinge and latch on a wall, fill the form,
+see live validation and a 409 shown plainly, build a plan and a refused one, open a detection
+and apply it — asserting on the page and on the API state after. Screenshots: test-output/web/."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import httpx
+import numpy as np
+import pytest
+from playwright.sync_api import expect
+
+from pipeline.io.door_spec import make_X_DH, parse_door_spec
+import scenario
+from conftest import REPO
+
+pytestmark = pytest.mark.browser
+
+OFFICE = REPO / "maps" / "office"
+# the office-n1 doorway: wall "corridor-north-0" ends at x = 1.45, "corridor-north-1" starts at 2.5 (y = 6)
+HINGE_CLICK_W, HINGE_SNAPPED_W = (1.47, 5.98), (1.45, 6.0)
+LATCH_CLICK_W, LATCH_SNAPPED_W = (2.48, 6.03), (2.5, 6.0)
+CORRIDOR_START = (1.9, 4.9, 90.0)  # x [m], y [m], θ [deg]: in the corridor, facing the doorway
+IN_WALL_START = (1.0, 6.0, 0.0)    # inside the wall: the planner must refuse
+
+
+STEPS: list = []
+
+
+def step(steps: list, name: str) -> None:
+    steps.append(time.perf_counter())
+    if len(steps) > 1:
+        print(f"step {len(steps) - 1}: {steps[-1] - steps[-2]:.1f} s")
+
+
+def wait_scene(scene, predicate, timeout_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        scene.wait_idle(2.0)
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def click_world(page, p_W) -> None:
+    x, y = page.evaluate("(p) => window.doorkitConsole.editorView().worldToScreen(p)", list(p_W))
+    box = page.locator("#map-canvas").bounding_box()
+    page.mouse.click(box["x"] + x, box["y"] + y)
+
+
+def fill(page, name: str, value) -> None:
+    page.locator(f"#door-form [name={name}]").fill(str(value))
+
+
+@pytest.fixture(scope="module")
+def console(app_server, browser, out_dir):
+    page = browser.new_page(viewport={"width": 1600, "height": 950})
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    # a refused write (409) logs "Failed to load resource" by design; anything else is a defect
+    page.on("console", lambda m: errors.append(f"console {m.type}: {m.text}")
+            if m.type == "error" and "Failed to load resource" not in m.text else None)
+    page.goto(app_server["base"] + "/")
+    page.wait_for_selector("body[data-ready='1']", timeout=20_000)
+    yield page, errors
+    page.close()
+
+
+def test_console_end_to_end(app_server, console, out_dir):
+    page, errors = console
+    base = app_server["base"]
+    scene = app_server["app"].state.services.viser_scene
+    assert scene is not None, "the lifespan did not start the viser scene"
+
+    step(STEPS, "")
+    # ---------------------------------------------------------------- import the ROS map through the form
+    page.locator("#map-io summary").click()
+    page.set_input_files("#map-import [name=yaml]", str(OFFICE / "office.yaml"))
+    page.set_input_files("#map-import [name=image]", str(OFFICE / "office.pgm"))
+    page.set_input_files("#map-import [name=walls]", str(OFFICE / "walls.json"))
+    page.click("#map-import button[type=submit]")
+    expect(page.locator("#map-io-msg")).to_contain_text("Imported map", timeout=15_000)
+    maps = httpx.get(f"{base}/api/maps").json()
+    assert [(m["name"], m["width_px"], m["height_px"]) for m in maps] == [("office", 340, 220)]
+    map_id = maps[0]["id"]
+    assert page.locator("#export-pgm").get_attribute("href") == f"/api/maps/{map_id}/export?format=pgm"
+    assert wait_scene(scene, lambda: "/map/walls" in scene.node_names() and "/map/floor" in scene.node_names())
+
+    step(STEPS, "")
+    # ---------------------------------------------------------------- place a door: hinge, then latch, on the wall
+    page.click("#place-door")
+    expect(page.locator("#place-hint")).to_contain_text("hinge")
+    click_world(page, HINGE_CLICK_W)
+    expect(page.locator("#place-hint")).to_contain_text("latch")
+    click_world(page, LATCH_CLICK_W)
+    expect(page.locator("#place-hint")).to_contain_text("Door placed")
+    width_clicked = math.dist(HINGE_SNAPPED_W, LATCH_SNAPPED_W)
+    assert float(page.input_value("#door-form [name=width]")) == pytest.approx(width_clicked, abs=1e-3)
+    assert float(page.input_value("#door-form [name=hinge_x]")) == pytest.approx(HINGE_SNAPPED_W[0], abs=1e-3)
+    assert float(page.input_value("#door-form [name=hinge_y]")) == pytest.approx(HINGE_SNAPPED_W[1], abs=1e-3)
+    assert float(page.input_value("#door-form [name=yaw_deg]")) == pytest.approx(0.0, abs=1e-6)
+
+    step(STEPS, "")
+    # ---------------------------------------------------------------- live validation mirrors the API's reasons
+    fill(page, "height", 0.5)
+    expect(page.locator("#door-errors")).to_contain_text("height: 0.5 m outside the plausible range [1.0, 4.0] m")
+    expect(page.locator("#door-save")).to_be_disabled()
+
+    # the form takes the simulated door's dims (the capture below shows that door)
+    sample = scenario.sim_sample()
+    form = scenario.form_from_prior(sample.prior)
+    fill(page, "name", "lab-door")
+    fill(page, "width", form.width)
+    fill(page, "height", form.height)
+    fill(page, "thickness", form.thickness)
+    page.select_option("#door-form [name=swing]", form.swing)
+    for face, key in (("+y", "py"), ("-y", "ny")):
+        h = form.handles[face]
+        page.locator(f"#door-form [name={key}_on]").set_checked(True)
+        page.select_option(f"#door-form [name={key}_type]", h["type"])
+        for field in ("height", "latch_offset", "length", "radius", "standoff"):
+            fill(page, f"{key}_{field}", h[field])
+    expect(page.locator("#door-errors li")).to_have_count(0)
+    page.screenshot(path=str(out_dir / "01-editor-door-placed.png"))
+    page.click("#door-save")
+    expect(page.locator("#door-msg")).to_contain_text("Saved door", timeout=10_000)
+
+    doors = httpx.get(f"{base}/api/doors", params={"map_id": map_id}).json()
+    assert len(doors) == 1 and doors[0]["name"] == "lab-door" and doors[0]["version"] == 1
+    door = doors[0]
+    spec = parse_door_spec(door["spec"])
+    np.testing.assert_allclose(spec.X_WD[:2, 3], HINGE_SNAPPED_W, atol=1e-9)
+    np.testing.assert_allclose(spec.X_WD[:3, :3], np.eye(3), atol=1e-9)
+    assert spec.width == pytest.approx(form.width)
+    for face, h in form.handles.items():
+        expected = make_X_DH(width=form.width, thickness=form.thickness, face=face, handle_type=h["type"],
+                             height=h["height"], latch_offset=h["latch_offset"], standoff=h["standoff"],
+                             length=h["length"])
+        np.testing.assert_allclose(spec.handle_on(face).X_DH, expected, atol=1e-9)
+    assert wait_scene(scene, lambda: f"/doors/{door['id']}/leaf" in scene.node_names())
+    assert f"/doors/{door['id']}/handles/py" in scene.node_names()
+
+    step(STEPS, "")
+    # ---------------------------------------------------------------- a stale save is refused and said so plainly
+    other = httpx.patch(f"{base}/api/doors/{door['id']}", json={"spec": {**door["spec"], "name": "renamed-elsewhere"}},
+                        headers={"If-Match": "1"})
+    assert other.status_code == 200 and other.json()["version"] == 2
+    fill(page, "height", round(form.height + 0.01, 3))
+    page.click("#door-save")
+    expect(page.locator("#door-msg")).to_contain_text("changed by someone else", timeout=10_000)
+    expect(page.locator("#banner")).to_contain_text("409")
+    page.screenshot(path=str(out_dir / "02-editor-conflict.png"))
+    assert httpx.get(f"{base}/api/doors/{door['id']}").json()["spec"]["height"] == pytest.approx(form.height)
+    page.click("text=Reload door from server")
+    expect(page.locator("#door-form-title")).to_contain_text("version 2")
+    assert page.input_value("#door-form [name=name]") == "renamed-elsewhere"
+
+    step(STEPS, "")
+    # ---------------------------------------------------------------- plan: refused (start in a wall), then built
+    page.click("#tabs button[data-tab=plan]")
+    page.click(f"#plan-door-list li[data-door-id='{door['id']}']")
+    for name, value in zip(("x", "y", "theta_deg"), IN_WALL_START):
+        page.fill(f"#plan-form [name={name}]", str(value))
+    page.click("#build-plan")
+    expect(page.locator("#plan-result.refused")).to_be_visible(timeout=60_000)
+    refused = httpx.get(f"{base}/api/plans", params={"door_id": door["id"]}).json()[-1]
+    assert refused["status"] == "refused" and refused["colliding_part"]
+    expect(page.locator("#plan-result .reason")).to_have_text(refused["reason"])
+    expect(page.locator("#plan-result .colliding")).to_have_text(refused["colliding_part"])
+
+    step(STEPS, "refused")
+    for name, value in zip(("x", "y", "theta_deg"), CORRIDOR_START):
+        page.fill(f"#plan-form [name={name}]", str(value))
+    page.click("#build-plan")
+    expect(page.locator("#plan-result.ok")).to_be_visible(timeout=60_000)
+    plans = httpx.get(f"{base}/api/plans", params={"door_id": door["id"]}).json()
+    built = plans[-1]
+    assert built["status"] == "ok" and built["n_waypoints"] >= 2
+    expect(page.locator("#plan-result")).to_contain_text(f"{built['n_waypoints']} waypoints")
+    step(STEPS, "ok")
+    expect(page.locator("#plan-list li")).to_have_count(2)
+    assert page.locator("#plan-t").is_enabled()
+    assert float(page.locator("#plan-t").get_attribute("max")) == pytest.approx(built["duration_s"], rel=1e-6)
+    # the 3D view follows: path nodes and the robot moved to the plan's start
+    assert wait_scene(scene, lambda: "/plan/base_path" in scene.node_names() and scene._plan["id"] == str(built["id"]))
+    full = httpx.get(f"{base}/api/plans/{built['id']}").json()
+    start = np.asarray(full["result"]["waypoints"][0]["base_xytheta"])
+    if scene._urdf is not None:
+        np.testing.assert_allclose(scene.server.scene.get_handle_by_name("/robot").position[:2], start[:2], atol=1e-6)
+    step(STEPS, "scene")
+    page.fill("#plan-t", str(round(built["duration_s"] / 2, 2)))
+    page.dispatch_event("#plan-t", "input")
+    expect(page.locator("#plan-t-label")).to_contain_text("s ·")
+    expect(page.frame_locator("#viser-frame").locator("canvas").first).to_be_visible(timeout=30_000)
+    step(STEPS, "iframe")
+    page.wait_for_timeout(1500)  # let the iframe draw the scene before the screenshot
+    page.screenshot(path=str(out_dir / "03-plan-preview.png"))
+
+    step(STEPS, "")
+    # ---------------------------------------------------------------- detection: capture of that door, inspect, apply
+    door_now = httpx.get(f"{base}/api/doors/{door['id']}").json()
+    capture = httpx.post(f"{base}/api/captures", files=scenario.npz_file(
+        scenario.moved_capture_npz(sample, np.asarray(door_now["spec"]["X_WD"])), "lab-door.npz")).json()
+    assert wait_scene(scene, lambda: "/capture/cloud" in scene.node_names())
+    page.click("#tabs button[data-tab=detect]")
+    page.select_option("#detect-form [name=door_id]", str(door["id"]))
+    expect(page.locator("#detect-form [name=capture_id] option")).to_have_count(1, timeout=10_000)
+    page.select_option("#detect-form [name=capture_id]", str(capture["id"]))
+    page.click("#detect-form button[type=submit]")
+    expect(page.locator("#detect-msg")).to_contain_text("handle found", timeout=60_000)
+    detection = httpx.get(f"{base}/api/detections", params={"door_id": door["id"]}).json()[-1]
+    assert detection["found"] and detection["capture_id"] == capture["id"]
+    expect(page.locator("#distance-mm")).to_have_text(f"{1000 * detection['distance_m']:.1f} mm")
+    expect(page.locator("#angle-deg")).to_have_text(f"{math.degrees(detection['angle_rad']):.2f}°")
+    expect(page.locator("#sigma-mm")).to_have_text(f"{1000 * detection['estimate']['sigma_p_m']:.1f} mm")
+    expect(page.locator("#timing-table")).to_contain_text("cluster")
+    expect(page.locator("#rgb-canvas")).to_have_attribute("data-has-box", "1")
+    rgb_size = page.evaluate("() => [document.getElementById('rgb-canvas').width, document.getElementById('rgb-canvas').height]")
+    assert rgb_size == [capture["width"], capture["height"]]
+    # the estimate in 3D: estimated and prior handle frames beside the tinted cloud
+    assert wait_scene(scene, lambda: {"/estimate/handle", "/estimate/prior"} <= set(scene.node_names()))
+    np.testing.assert_allclose(scene.server.scene.get_handle_by_name("/estimate/handle").position,
+                               detection["estimate"]["p_WH"], atol=1e-6)
+    page.screenshot(path=str(out_dir / "04-detection.png"))
+
+    version_before = httpx.get(f"{base}/api/doors/{door['id']}").json()["version"]
+    page.select_option("#apply-target", "handle")
+    page.click("#apply-detection")
+    expect(page.locator("#apply-msg")).to_contain_text(f"now at version {version_before + 1}", timeout=10_000)
+    after = httpx.get(f"{base}/api/doors/{door['id']}").json()
+    assert after["version"] == version_before + 1
+    applied = parse_door_spec(after["spec"])
+    X_WH_est = np.asarray(detection["estimate"]["X_WH"])
+    np.testing.assert_allclose(applied.X_WD @ applied.handle_on(detection["face"]).X_DH, X_WH_est, atol=1e-6)
+    assert httpx.get(f"{base}/api/detections/{detection['id']}").json()["applied_door_version"] == after["version"]
+
+    step(STEPS, "")
+    # ---------------------------------------------------------------- live page: the socket is up and saw the events
+    page.click("#tabs button[data-tab=live]")
+    expect(page.locator("#live-status")).to_contain_text("connected", timeout=10_000)
+    expect(page.locator("#live-log")).to_contain_text("detection.created")
+    page.screenshot(path=str(out_dir / "05-live.png"))
+    assert not errors, f"page errors: {errors}"
+    (out_dir / "api-state.json").write_text(json.dumps({"door": after, "plan": built, "detection": detection},
+                                                       indent=1, default=str))

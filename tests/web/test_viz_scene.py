@@ -1,0 +1,207 @@
+"""The viser 3D view, checked from the server side (scene nodes exist and update as the app's events
+arrive) and in Chromium (the viser page renders a WebGL canvas with something on it)."""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from types import SimpleNamespace
+
+import httpx
+import numpy as np
+import pytest
+from PIL import Image
+
+from app.services import events
+from app.viz import shapes
+from conftest import REPO
+from pipeline.geometry.se3 import invert, rot_z, rotation_to_quat_wxyz
+
+pytestmark = pytest.mark.browser
+
+OFFICE = REPO / "maps" / "office"
+
+
+def settle(scene, predicate, timeout_s: float = 15.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        scene.wait_idle(2.0)
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+@pytest.fixture(scope="module")
+def scene_and_door(app_server):
+    """The app's own scene, with the office map and one door put in through the REST API."""
+    base = app_server["base"]
+    scene = app_server["app"].state.services.viser_scene
+    maps = httpx.get(f"{base}/api/maps").json()
+    if maps:
+        map_id = maps[0]["id"]
+    else:
+        files = {"yaml": open(OFFICE / "office.yaml", "rb"), "image": open(OFFICE / "office.pgm", "rb"),
+                 "walls": open(OFFICE / "walls.json", "rb")}
+        map_id = httpx.post(f"{base}/api/maps", files=files).json()["id"]
+    spec = json.loads((OFFICE / "doors" / "office-s1.json").read_text())
+    door = httpx.post(f"{base}/api/doors", json={"map_id": map_id, "spec": spec}).json()
+    assert settle(scene, lambda: f"/doors/{door['id']}/leaf" in scene.node_names())
+    return scene, door, base
+
+
+def _door_cloud(n: int, seed: int, X_WD: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A door-plane cloud (n, 3) in W, 0.9 x 2.1 m, with a few mm of noise, and colours."""
+    rng = np.random.default_rng(seed)
+    p_D = np.column_stack([rng.uniform(0, 0.9, n), rng.normal(0, 0.002, n), rng.uniform(0, 2.1, n)])
+    return p_D @ X_WD[:3, :3].T + X_WD[:3, 3], rng.integers(0, 255, (n, 3), dtype=np.uint8)
+
+
+def test_scene_nodes_follow_the_events(scene_and_door):
+    scene, door, _ = scene_and_door
+    X_WD = np.asarray(door["spec"]["X_WD"])
+    names = set(scene.node_names())
+    assert {"/map/floor", "/map/walls", f"/doors/{door['id']}/hinge", f"/doors/{door['id']}/arc",
+            f"/doors/{door['id']}/handles/py", f"/doors/{door['id']}/handles/ny"} <= names
+
+    # a capture: sent once, downsampled to <= 200 k points, float16 since the cloud is compact
+    sends = scene.counters["cloud_sends"]
+    points_W, colors = _door_cloud(300_000, 0, X_WD)
+    events.publish("capture.created", {"capture_id": 991, "points_W": points_W, "colors": colors})
+    assert settle(scene, lambda: scene.counters["cloud_sends"] == sends + 1)
+    cloud = scene.server.scene.get_handle_by_name("/capture/cloud")
+    assert cloud.points.shape == (200_000, 3) and cloud.points.dtype == np.float16 and cloud.precision == "float16"
+    kept_W = cloud.points.astype(np.float64) + cloud.position
+    # every displayed point is within float16's rounding of an input point (the plane: |y_D| small)
+    y_D = (kept_W - X_WD[:3, 3]) @ X_WD[:3, 1]
+    assert np.max(np.abs(y_D)) < 0.002 * 5 + 0.002
+    first = cloud.points.copy()
+
+    # the estimate: handle frames, and the cloud re-tinted with the plane, the cluster highlighted
+    X_WH_prior = X_WD @ np.asarray(door["spec"]["handles"][0]["X_DH"])
+    X_WH_est = X_WH_prior.copy()
+    X_WH_est[:3, 3] += [0.004, -0.003, 0.002]
+    handle_pts = X_WH_est[:3, 3] + np.random.default_rng(1).normal(0, 0.01, (500, 3))
+    n_W = X_WD[:3, 1]
+    plane_W = [*n_W, -float(n_W @ X_WD[:3, 3])]
+    both = np.vstack([points_W[:1000], handle_pts + n_W * 0.05])
+    both_colors = np.vstack([colors[:1000], np.full((500, 3), 128, np.uint8)])
+    events.publish("capture.created", {"capture_id": 992, "points_W": both, "colors": both_colors})
+    estimate = {"found": True, "X_WH": X_WH_est.tolist(), "p_WH": X_WH_est[:3, 3].tolist(), "plane_W": plane_W,
+                "sigma_p_m": 0.003}
+    events.publish("detection.created", {"detection_id": 7, "door_id": door["id"], "capture_id": 992,
+                                         "estimate": estimate, "prior_X_WH": X_WH_prior.tolist()})
+    assert settle(scene, lambda: {"/estimate/handle", "/estimate/prior", "/capture/cluster"} <= set(scene.node_names()))
+    np.testing.assert_allclose(scene.server.scene.get_handle_by_name("/estimate/handle").position, X_WH_est[:3, 3])
+    np.testing.assert_allclose(scene.server.scene.get_handle_by_name("/estimate/prior").position, X_WH_prior[:3, 3])
+    cloud = scene.server.scene.get_handle_by_name("/capture/cloud")
+    assert cloud.points.shape[0] == 1500 and not np.array_equal(cloud.points[:10], first[:10])
+    on_plane = np.abs((cloud.points.astype(np.float64) + cloud.position) @ n_W + plane_W[3]) < 0.012
+    tinted = np.asarray(cloud.colors[on_plane], dtype=float)
+    raw = np.asarray(both_colors[:1000][on_plane[:1000]], dtype=float)
+    assert np.allclose(tinted[: len(raw)], 0.45 * raw + 0.55 * np.array([70, 130, 255]), atol=1.0)
+    assert scene.server.scene.get_handle_by_name("/capture/cluster").points.shape[0] > 100
+
+    # live frames replace the live cloud in place (the >= 10 Hz path), 100 k points
+    updates = scene.counters["live_updates"]
+    for seed in (2, 3):
+        pts, cols = _door_cloud(100_000, seed, X_WD)
+        events.publish("live.frame", {"robot_id": 1, "seq": seed, "points_W": pts, "colors": cols})
+        assert settle(scene, lambda: scene.counters["live_updates"] > updates)
+        updates = scene.counters["live_updates"]
+        live = scene.server.scene.get_handle_by_name("/live/cloud")
+        np.testing.assert_allclose(live.points.astype(np.float64).mean(axis=0) + live.position, pts.mean(axis=0),
+                                   atol=1e-3)
+
+
+def test_plan_timeline_animates_the_robot(scene_and_door):
+    scene, door, base = scene_and_door
+    office = httpx.get(f"{base}/api/doors/{door['id']}").json()
+    X_WD = np.asarray(office["spec"]["X_WD"])
+    start = X_WD[:3, 3] + X_WD[:3, :3] @ np.array([0.45, 1.2, 0.0])  # 1.2 m in front of the +y face
+    response = httpx.post(f"{base}/api/doors/{door['id']}/plans", timeout=120,
+                          json={"base_start_xytheta": [float(start[0]), float(start[1]), -np.pi / 2]})
+    assert response.status_code == 201, response.text
+    plan = response.json()
+    assert settle(scene, lambda: scene._plan is not None and scene._plan["id"] == str(plan["id"]))
+    if plan["status"] != "ok":
+        assert plan["reason"] in scene._phase_md.content
+        pytest.skip(f"the planner refused this door ({plan['reason']}); the refusal is shown")
+    waypoints = plan["result"]["waypoints"]
+    assert "/plan/base_path" in scene.node_names() and "/plan/ee_path" in scene.node_names()
+    path = scene.server.scene.get_handle_by_name("/plan/base_path").points
+    assert path.shape == (len(waypoints) - 1, 2, 3)
+    assert scene._time_slider.max == pytest.approx(waypoints[-1]["t"])
+    if scene._urdf is None:
+        pytest.skip("no robot URDF: the robot is not drawn")
+    robot = scene.server.scene.get_handle_by_name("/robot")
+    np.testing.assert_allclose(robot.position[:2], waypoints[0]["base_xytheta"][:2], atol=1e-6)
+    # scrub: the robot sits where the plan has it at t
+    t_mid = waypoints[-1]["t"] / 2
+    scene.set_time(t_mid)
+    base_mid, _, _ = shapes.interpolate_plan(waypoints, t_mid)
+    np.testing.assert_allclose(robot.position[:2], base_mid[:2], atol=1e-6)
+    assert scene._time_slider.value == pytest.approx(round(t_mid, 2))
+    # play runs the clock forward; pause stops it
+    scene.set_time(0.0)
+    scene.play()
+    time.sleep(0.6)
+    scene.pause()
+    t_paused = scene.plan_time
+    assert t_paused > 0.1
+    time.sleep(0.3)
+    assert scene.plan_time == t_paused
+
+
+def test_dragging_a_door_writes_through_the_api(scene_and_door):
+    scene, door, base = scene_and_door
+    current = httpx.get(f"{base}/api/doors/{door['id']}").json()
+    scene.enable_pose_editing(True)
+    gizmo_name = f"/gizmos/door_{door['id']}"
+    assert settle(scene, lambda: gizmo_name in scene.node_names())
+    gizmo = scene.server.scene.get_handle_by_name(gizmo_name)
+    X_WD = np.asarray(current["spec"]["X_WD"])
+    moved = X_WD.copy()
+    moved[:3, :3] = rot_z(0.05) @ X_WD[:3, :3]
+    moved[:2, 3] += [0.03, -0.02]
+    moved[2, 3] = 0.07  # a drag off the floor is put back on it
+    event = SimpleNamespace(phase="end", target=SimpleNamespace(wxyz=rotation_to_quat_wxyz(moved[:3, :3]),
+                                                                position=moved[:3, 3]))
+    for callback in gizmo._impl_aux.update_cb:  # what viser calls when the user lets go of the gizmo
+        callback(event)
+    after = httpx.get(f"{base}/api/doors/{door['id']}").json()
+    assert after["version"] == current["version"] + 1
+    expected = moved.copy()
+    expected[2, 3] = 0.0
+    np.testing.assert_allclose(np.asarray(after["spec"]["X_WD"]), expected, atol=1e-6)
+    assert "saved" in scene._write_md.content
+
+    # a stale version is refused (409) and the view says so
+    stale = scene.write_door_spec(str(door["id"]), after["spec"], current["version"])
+    assert stale["ok"] is False and stale["status"] == 409
+    # dragging a handle writes X_DH = X_WD^-1 X_WH
+    X_WH_new = np.asarray(after["spec"]["X_WD"]) @ np.asarray(after["spec"]["handles"][0]["X_DH"])
+    X_WH_new[2, 3] += 0.02
+    face = after["spec"]["handles"][0]["face"]
+    result = scene._write_door_pose(str(door["id"]), face=face, X_WH=X_WH_new)
+    assert result["ok"], result
+    final = httpx.get(f"{base}/api/doors/{door['id']}").json()
+    h = next(x for x in final["spec"]["handles"] if x["face"] == face)
+    np.testing.assert_allclose(np.asarray(h["X_DH"]), invert(np.asarray(final["spec"]["X_WD"])) @ X_WH_new, atol=1e-6)
+    scene.enable_pose_editing(False)
+
+
+def test_viser_page_renders_a_canvas(app_server, browser, scene_and_door, out_dir):
+    page = browser.new_page(viewport={"width": 900, "height": 600})
+    page.goto(f"http://127.0.0.1:{app_server['viser_port']}/")
+    canvas = page.locator("canvas").first
+    canvas.wait_for(state="visible", timeout=30_000)
+    size = canvas.bounding_box()
+    assert size["width"] > 300 and size["height"] > 200
+    assert page.evaluate("() => !!document.querySelector('canvas').getContext('webgl2')")
+    page.wait_for_timeout(2000)
+    png = page.screenshot(path=str(out_dir / "viser-scene.png"))
+    page.close()
+    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
+    assert pixels.std() > 10  # floor, walls, doors drawn: not a blank page
