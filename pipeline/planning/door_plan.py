@@ -473,6 +473,10 @@ def _target_angle(door: DoorSpec, robot: RobotModel, config: PlanConfig) -> floa
 
 def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0: float) -> dict:
     c, robot, door, handle = p.config, p.robot, p.door, p.handle
+    opening = float(robot.config.get("gripper", {}).get("max_opening_m", np.inf))
+    if 2.0 * (handle.radius or 0.0) > opening:
+        raise _Refusal(f"the {handle.type} ({2 * handle.radius * 1000:.0f} mm thick) does not fit the gripper "
+                       f"(opens {opening * 1000:.0f} mm)")
     turn = {"lever": c.lever_turn_rad, "knob": c.knob_turn_rad}.get(handle.type, 0.0)
     depress = c.push_bar_depress_m if handle.type == "push_bar" else 0.0
     d_pre = robot.pre_grasp_distance_m if c.pre_grasp_distance_m is None else c.pre_grasp_distance_m

@@ -23,7 +23,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--map", default=None, help="ROS map_server YAML (walls); omitted: no walls")
     parser.add_argument("--base-pose", required=True, help="x,y,theta of the base in W [m, m, rad]")
     parser.add_argument("--joints", default=None, help="7 arm joints [rad], comma-separated (default: tuck)")
-    parser.add_argument("--face", choices=["+y", "-y"], default=None, help="which handle (default: the robot's side)")
+    parser.add_argument("--face", nargs="?", choices=["+y", "-y"], default=None,
+                        help="which handle: +y or -y (default: the side the robot is on)")
+    # argparse reads a bare "-y" as an option; accept it so `--face -y` works as written
+    parser.add_argument("-y", dest="face", action="store_const", const="-y", help=argparse.SUPPRESS)
     parser.add_argument("--urdf", default=None, help="robot URDF (its YAML beside it); default: xArm 7 on mecanum")
     parser.add_argument("--opening-deg", type=float, default=90.0, help="target opening angle [deg]")
     parser.add_argument("--full-opening", action="store_true", help="do not stop once the gap lets the robot pass")

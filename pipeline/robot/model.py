@@ -8,6 +8,7 @@ inside this module and :mod:`pipeline.robot.kinematics`.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -79,7 +80,7 @@ class RobotModel:
         self.urdf_path = str(urdf_path)
         self.config = config
         self.model = pin.buildModelFromUrdf(str(urdf_path), pin.JointModelPlanar())
-        self.data = self.model.createData()
+        self._local = threading.local()  # pinocchio Data is scratch space: one per thread
         self.geom_model = pin.buildGeomFromUrdf(self.model, str(urdf_path), pin.GeometryType.COLLISION)
 
         names = list(self.model.names)
@@ -133,6 +134,14 @@ class RobotModel:
                                    g.get("X_HE_xyz", [0.0, 0.0, 0.0]))
         self.pre_grasp_distance_m = float(g.get("pre_grasp_distance_m", 0.10))
         self.collision_ignore_pairs = tuple(tuple(p) for p in config.get("collision", {}).get("ignore_pairs", []))
+
+    @property
+    def data(self) -> pin.Data:
+        """This thread's pinocchio Data (the model is shared, its scratch space is not)."""
+        d = getattr(self._local, "data", None)
+        if d is None:
+            d = self._local.data = self.model.createData()
+        return d
 
     # -- construction ------------------------------------------------------------------------
     @classmethod

@@ -166,3 +166,11 @@ def test_occupancy_built_in_the_test_is_honoured(robot):
     plan = plan_door_opening(door, "+y", robot, occupancy, np.array([2.0, 3.4, -1.2]))
     assert plan.ok, plan.reason
     assert validate_plan(plan, door, robot, occupancy) == []
+
+
+def test_handle_too_thick_for_the_gripper_is_refused(robot):
+    door = make_door(htype="knob")
+    fat = door.handles[0].__class__(**{**door.handles[0].__dict__, "radius": 0.05})
+    door = door.__class__(**{**door.__dict__, "handles": (fat,)})
+    plan = plan_door_opening(door, "+y", robot, None, start_in_front(door, "+y"))
+    assert not plan.ok and "gripper" in plan.reason

@@ -52,3 +52,12 @@ def test_bench_plan_reports_both_methods(capsys):
     assert rc == 0
     assert out["planner"]["n"] == 2 and out["baseline"]["n"] == 1
     assert 0.0 <= out["planner"]["success_rate"] <= 1.0 and out["planner"]["median_ms"] > 0
+
+
+def test_face_minus_y_is_accepted_as_written(tmp_path, capsys):
+    door = _write(tmp_path)
+    x, y, th = start_in_front(door, "+y")
+    rc = main(["plan", "--door", str(tmp_path / "door.json"), "--base-pose", f"{x},{y},{th}", "--face", "-y",
+               "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 1 and "no handle on face -y" in out["reason"]
