@@ -277,12 +277,13 @@ def _choose_detection(dets: list[Detection], prior_box: np.ndarray | None, plane
 
 def _choose_cluster(points: np.ndarray, uv: np.ndarray, labels: np.ndarray, largest: int,
                     box_i: tuple[int, int, int, int], stride: int, p_prior_C: np.ndarray | None,
-                    config: DetectConfig) -> np.ndarray:
+                    config: DetectConfig, loose_box: bool) -> np.ndarray:
     """The handle's cluster (N,) bool.
 
     ``paper``: the largest cluster, as published. ``refined``: the largest after discounting
-    clusters that run across the box (touch two opposite sides: a door frame, jamb or wall edge,
-    which a generous prior box often holds beside a handle near the latch edge) and, with a map,
+    clusters that run across a loose (prior) box (touch two opposite sides: a door frame, jamb or
+    wall edge, which the generous prior box often holds beside a handle near the latch edge; a
+    detector's tight box is touched by the handle itself, so not there) and, with a map,
     clusters far from the mapped grasp point (Gaussian weight, sigma = prior_uncertainty_m).
     """
     if config.method == "paper" or largest < 0:
@@ -299,7 +300,7 @@ def _choose_cluster(points: np.ndarray, uv: np.ndarray, labels: np.ndarray, larg
         touch = [int(np.sum(u <= x0 + edge)) >= 3, int(np.sum(u >= x1 - 1 - edge)) >= 3,
                  int(np.sum(v <= y0 + edge)) >= 3, int(np.sum(v >= y1 - 1 - edge)) >= 3]
         score = float(size)
-        if (touch[0] and touch[1]) or (touch[2] and touch[3]):
+        if loose_box and ((touch[0] and touch[1]) or (touch[2] and touch[3])):
             score *= 0.02
         if p_prior_C is not None:
             d = float(np.linalg.norm(points[m].mean(axis=0) - p_prior_C))
@@ -333,6 +334,35 @@ def _sign_x_axis(a: np.ndarray, handle_type: str, plane: Plane, ctx: _FrameConte
     if handle_type == "pull_bar" or abs(a @ ctx.up_C) > 0.7:
         return a if a @ ctx.up_C >= 0 else -a
     return a if a[0] >= 0 else -a
+
+
+def _neck_axis_t(neck_points: np.ndarray, plane: Plane, axis_point: np.ndarray, axis: np.ndarray,
+                 grip_radius: float) -> float | None:
+    """Axis coordinate of a lever's neck (a cylinder along the door normal): circle fit (Kasa,
+    then one robust refit) to its points projected on the door plane; None when it is not seen."""
+    if len(neck_points) < 15:
+        return None
+    n = plane.normal
+    e1 = axis - (axis @ n) * n
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    q = neck_points - axis_point
+    xy = np.stack([q @ e1, q @ e2], axis=1)
+    keep = np.ones(len(xy), bool)
+    centre = None
+    for _ in range(2):
+        A = np.c_[2 * xy[keep], np.ones(keep.sum())]
+        b = (xy[keep] ** 2).sum(axis=1)
+        sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+        centre = sol[:2]
+        radius = math.sqrt(max(sol[2] + centre @ centre, 0.0))
+        res = np.abs(np.linalg.norm(xy - centre, axis=1) - radius)
+        keep = res < max(3.0 * robust_sigma(res[keep]), 0.001)
+        if keep.sum() < 10:
+            return None
+    if not 0.3 * grip_radius < radius < 3.0 * grip_radius:
+        return None
+    return float(centre[0])
 
 
 def _refine(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, handle: HandleSpec | None,
@@ -441,8 +471,14 @@ def _refine(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, 
             g, sg = ext.low + length / 2.0, ext.sigma_low_m
     else:
         g, sg = (ext.low + ext.high) / 2.0, 0.5 * math.hypot(ext.sigma_low_m, ext.sigma_high_m)
-        if handle_type == "lever":  # no length: the spindle end's overhang past the neck is unknown
-            sg = math.hypot(sg, 0.5 * fit.radius)
+        if handle_type == "lever":
+            # no length: the grip runs from the neck (spindle axis) to the tip; the neck's axis
+            # is found by a circle fit to its points seen on the door plane, else the grip's end
+            t_neck = _neck_axis_t(points[below], plane, fit.point, a, fit.radius)
+            if t_neck is not None and ext.low - 2 * fit.radius < t_neck < ext.low + 3 * fit.radius:
+                g, sg = (t_neck + ext.high) / 2.0, math.hypot(ext.sigma_high_m / 2.0, 0.25 * fit.radius)
+            else:
+                sg = math.hypot(sg, 0.5 * fit.radius)
     p = fit.point + g * a
     return p, a, float(math.hypot(fit.sigma_centre_m, sg))
 
@@ -527,7 +563,8 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
     t0 = perf_counter()
     clusters = cluster_points(pts, config.clustering)
     p_prior_C = ctx.X_CH_prior[:3, 3] if ctx.X_CH_prior is not None else None
-    mask = _choose_cluster(pts, uv, clusters.labels, clusters.largest, box_i, stride, p_prior_C, config)
+    mask = _choose_cluster(pts, uv, clusters.labels, clusters.largest, box_i, stride, p_prior_C, config,
+                           loose_box=ctx.detector_name == "prior")
     timing["cluster"] += (perf_counter() - t0) * 1e3
     if mask.sum() < config.min_cluster_points:
         return f"no handle points: the largest cluster has {int(mask.sum())} points"
