@@ -15,13 +15,9 @@ _db_counter = itertools.count()
 
 
 def pytest_addoption(parser):
-    parser.addoption("--fuzz-cases", type=int, default=int(os.environ.get("DOORKIT_FUZZ_CASES", "100")),
-                     help="schemathesis cases in total per backend (make fuzz: 1000)")
-
-
-def pytest_configure(config):
-    # test_api_fuzz.py sizes its hypothesis settings at import, from here
-    os.environ["DOORKIT_FUZZ_CASES"] = str(config.getoption("--fuzz-cases"))
+    # Registered when this folder is on the command line (make fuzz); else DOORKIT_FUZZ_CASES or 100.
+    parser.addoption("--fuzz-cases", type=int, default=None,
+                     help="schemathesis cases per backend (make test: 100, make fuzz: 1000)")
 
 
 @pytest.fixture(scope="session")

@@ -32,7 +32,7 @@ def _seed(client: TestClient) -> None:
 
 
 def test_no_server_errors(database_url, tmp_path, request):
-    budget = int(request.config.getoption("--fuzz-cases"))
+    budget = request.config.getoption("--fuzz-cases", default=None) or int(os.environ.get("DOORKIT_FUZZ_CASES", "100"))
     app = create_app(Settings(data_dir=tmp_path / "data", database_url=database_url, viser_enabled=False,
                               web_dir=tmp_path / "no-web", max_upload_mb=2))
     failures: list[str] = []
