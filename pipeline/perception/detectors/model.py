@@ -232,7 +232,9 @@ class LossConfig:
     centre_radius: positives lie within this many strides of a box centre (and inside the box);
     size_ranges_px: per stride, the [min, max] longest box side [input px] it is responsible for
     (overlapping, so boundary sizes get positives at two strides); box_weight: GIoU loss weight;
-    qfl_beta: quality focal loss exponent.
+    qfl_beta: quality focal loss exponent; quality_floor: a positive cell's class target is
+    quality_floor + (1 - quality_floor) * IoU(predicted box, truth) - 0 is pure QFL, whose targets
+    stay tiny while small boxes are still badly regressed, starving the handle classifier early on.
     """
 
     centre_radius: float = 2.5
@@ -240,6 +242,7 @@ class LossConfig:
         default=((0.0, 64.0), (32.0, 160.0), (96.0, 1e9)))
     box_weight: float = 2.0
     qfl_beta: float = 2.0
+    quality_floor: float = 0.5
 
 
 def _pairwise_giou(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -313,7 +316,8 @@ def detection_loss(net: HandleNet, outputs: list[torch.Tensor], targets: list[to
             n_pos += len(idx)
             with torch.no_grad():
                 iou, _ = _pairwise_giou(pred_boxes[b, idx], gt[:, 1:5])
-            cls_target[b, idx, gt[:, 0].long()] = iou.clamp(min=0.0).to(cls_target.dtype)
+            quality = config.quality_floor + (1.0 - config.quality_floor) * iou.clamp(min=0.0)
+            cls_target[b, idx, gt[:, 0].long()] = quality.to(cls_target.dtype)
     prob = logits.sigmoid()
     qfl = F.binary_cross_entropy_with_logits(logits, cls_target, reduction="none")
     qfl = (qfl * (prob - cls_target).abs().pow(config.qfl_beta)).sum() / max(n_pos, 1)

@@ -43,6 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--weight-decay", type=float, default=0.05)
     parser.add_argument("--mosaic", type=float, default=0.5, help="probability of a mosaic sample")
     parser.add_argument("--close-mosaic", type=int, default=3, help="last epochs without mosaic")
+    parser.add_argument("--quality-floor", type=float, default=0.5,
+                        help="class target of a positive cell = floor + (1 - floor) x IoU (0 = pure QFL)")
     parser.add_argument("--val-fraction", type=float, default=0.15)
     parser.add_argument("--seed", type=int, default=0, help="split, init and augmentation seed")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
@@ -150,8 +152,12 @@ def run(args: argparse.Namespace) -> int:
     steps_per_epoch = max(1, len(train) // args.batch)
     total_steps = steps_per_epoch * args.epochs
     warmup = min(300, max(1, total_steps // 10))
-    loss_config = LossConfig()
+    if not 0.0 <= args.quality_floor <= 1.0:
+        raise ValueError(f"quality-floor: must be in [0, 1], got {args.quality_floor}")
+    loss_config = LossConfig(quality_floor=args.quality_floor)
     start_epoch, best, history, trained_s = 0, -1.0, [], 0.0
+    this_command = "doorkit train-detector " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+    invocations: list[dict] = []
     if args.resume:
         if not ckpt_path.exists():
             raise ValueError(f"resume: no checkpoint at {ckpt_path}")
@@ -162,7 +168,10 @@ def run(args: argparse.Namespace) -> int:
         optimiser.load_state_dict(ckpt["optimiser"])
         start_epoch, best, history = ckpt["epoch"] + 1, ckpt["best"], ckpt["history"]
         trained_s = ckpt.get("trained_s", 0.0)
+        invocations = ckpt.get("invocations", [{"command": "(not recorded in this checkpoint)", "from_epoch": 1}])
         print(f"resumed from {ckpt_path} at epoch {start_epoch}", file=sys.stderr)
+    invocations = invocations + [{"command": this_command, "from_epoch": start_epoch + 1,
+                                  "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}]
     print(f"HandleNet {count_parameters(net) / 1e6:.2f} M parameters, input {config.input_size}, "
           f"{steps_per_epoch} steps/epoch, {args.epochs} epochs", file=sys.stderr)
 
@@ -215,7 +224,7 @@ def run(args: argparse.Namespace) -> int:
         metrics = evaluate_net(ema.model, val, device=args.device)
         handle = metrics.by_name("handle")
         record = {"epoch": epoch + 1, "elapsed_s": round(time.time() - started, 1),
-                  "steps": steps_done, "progress": round(min(progress, 1.0), 4), "mosaic": use_mosaic,
+                  "steps": steps_done, "quality_floor": args.quality_floor, "progress": round(min(progress, 1.0), 4), "mosaic": use_mosaic,
                   **{k: round(v / max(steps_done, 1), 4) for k, v in sums.items()},
                   "val_map50": round(metrics.map50, 4), "val_map50_95": round(metrics.map50_95, 4),
                   "val_handle_ap50": round(handle.ap50, 4),
@@ -226,10 +235,12 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(record), file=sys.stderr, flush=True)
         with open(log_path, "a") as fh:
             fh.write(json.dumps(record) + "\n")
-        if handle.ap50 > best:
-            best = handle.ap50
+        # Model selection by handle AP50 (what the robot needs); mAP50 when the val set has no handle.
+        score = handle.ap50 if np.isfinite(handle.ap50) else (metrics.map50 if np.isfinite(metrics.map50) else 0.0)
+        if score > best:
+            best = score
             metadata = {
-                "command": "doorkit train-detector " + " ".join(shlex.quote(a) for a in sys.argv[2:]),
+                "command": this_command, "invocations": invocations,
                 "data": str(data_dir), "n_train": len(train_ids), "n_val": len(val_ids),
                 "n_synthetic": args.synthetic, "split": {"val_fraction": args.val_fraction, "seed": args.seed},
                 "epoch": epoch + 1, "epochs": args.epochs, "time_budget_min": args.time_budget_min,
@@ -240,7 +251,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"saved best (handle AP50 {best:.3f}) to {out}", file=sys.stderr, flush=True)
         ckpt_path.parent.mkdir(parents=True, exist_ok=True)
         torch.save({"epoch": epoch, "model": net.state_dict(), "ema": ema.model.state_dict(),
-                    "ema_updates": ema.updates, "trained_s": trained_s, "optimiser": optimiser.state_dict(), "best": best,
+                    "ema_updates": ema.updates, "trained_s": trained_s, "invocations": invocations, "optimiser": optimiser.state_dict(), "best": best,
                     "history": history, "config": config.to_dict(), "args": vars(args)}, ckpt_path)
     if out.exists():
         from .torch_detector import write_onnx_sidecar
