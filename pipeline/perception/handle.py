@@ -234,15 +234,15 @@ def cap_length_m(radius_m: float, cos_view: float) -> float:
 
 def grip_extent(t: np.ndarray, truncated_low: bool = False, truncated_high: bool = False,
                 noise_m: float = 0.001, cap_low_m: float = 0.0, cap_high_m: float = 0.0,
-                inset_m: float = 0.008, window_m: float = 0.012) -> GripExtent:
+                inset_m: float = 0.006, window_m: float = 0.02) -> GripExtent:
     """Both ends of the grip from axis coordinates t (N,) [m] of its points (see ``_end``).
 
-    ``noise_m`` is the points' noise [m]: the anchor sits inset_m + 3 noise_m inside each end.
+    ``noise_m`` is the points' noise [m]: the anchor sits inset_m + 2.5 noise_m inside each end.
     ``cap_low_m`` / ``cap_high_m`` from :func:`cap_length_m` for each end's cap.
     """
     t = np.asarray(t, dtype=float)
     span = float(np.ptp(t)) if len(t) else 0.0
-    inset = min(inset_m + 3.0 * noise_m, 0.3 * span)
+    inset = min(inset_m + 2.5 * noise_m, 0.3 * span)
     window = min(window_m, 0.3 * span)
     if window <= 0:
         m = float(np.mean(t)) if len(t) else 0.0
