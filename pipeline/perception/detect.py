@@ -423,6 +423,8 @@ def _refine(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, 
     on_grip = ((rho < fit.radius + 3.0 * fit.rms_m) & (plane.signed_distance(box_points) > top - 1.8 * r0)
                & (t_box > t_cluster.min() - 0.015) & (t_box < t_cluster.max() + 0.015))
     P_in, uv_in = box_points[on_grip], box_uv[on_grip]
+    if len(P_in) < config.min_cluster_points or not np.all(np.isfinite(fit.point)) or not np.isfinite(fit.radius):
+        return f"no handle points: the cylinder fit found only {len(P_in)} points on the grip"
     a = fit.axis
     # neck / legs: cluster points under the grip, near the axis line
     below = ~grip
@@ -586,6 +588,9 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
             timing["refine"] += (perf_counter() - t0) * 1e3
             return result
         p_C, x_C, sigma = result
+    if not (np.all(np.isfinite(p_C)) and np.all(np.isfinite(x_C)) and np.isfinite(sigma)):
+        timing["refine"] += (perf_counter() - t0) * 1e3
+        return "no handle points: the shape fit did not converge to a finite pose"
     R, t = X_WC[:3, :3], X_WC[:3, 3]
     estimate = FrameEstimate(p_W=R @ p_C + t, x_W=R @ x_C, n_W=R @ plane.normal,
                              plane_W=plane.transformed(X_WC).coefficients, sigma_m=sigma, frame_index=i,

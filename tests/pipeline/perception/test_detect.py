@@ -153,3 +153,24 @@ def test_bad_arguments_raise_value_error():
         DetectConfig(method="magic")
     with pytest.raises(ValueError, match="clusterer"):
         DetectConfig(clusterer="hdbscan")
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_garbage_depth_never_raises_nor_fabricates(seed):
+    """Random blobs of depth in front of a door: found or not, never an exception or a NaN pose."""
+    scene = make_scene("lever", seed=seed, noise=False)
+    rng = np.random.default_rng(seed)
+    arrays = scene.capture.to_arrays()
+    depth = arrays["depth"].astype(np.int64)
+    for _ in range(20):
+        v, u = rng.integers(0, depth.shape[1]), rng.integers(0, depth.shape[2])
+        size = rng.integers(2, 60)
+        depth[:, v:v + size, u:u + size] = rng.choice([0, rng.integers(200, 3000)])
+    depth[:, rng.random(depth.shape[1:]) < rng.uniform(0, 0.9)] = 0
+    depth[0, 0, 0] = 1000  # keep at least one valid pixel (an all-zero capture is a ValueError)
+    arrays["depth"] = depth.astype(np.uint16)
+    est = detect_handle(capture_from_arrays(arrays), scene.door)
+    if est.found:
+        assert np.all(np.isfinite(est.X_WH)) and np.isfinite(est.sigma_p_m)
+    else:
+        assert est.reason and est.p_WH is None
