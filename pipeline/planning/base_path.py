@@ -101,7 +101,8 @@ def plan_base_path(checker: FootprintChecker, start: np.ndarray, goal: np.ndarra
     except ImportError:  # pragma: no cover - ompl is a declared dependency
         return None, "the straight approach is blocked and OMPL is not installed"
     ou.setLogLevel(ou.LogLevel.LOG_NONE)
-    ou.RNG.setSeed(int(seed) + 1) if hasattr(ou, "RNG") else None
+    if hasattr(ou, "RNG"):  # OMPL honours the seed only before its first random generator exists
+        ou.RNG.setSeed(int(seed) + 1)
     space = ob.SE2StateSpace()
     lo, hi = checker.world.bounds_xy()
     bounds = ob.RealVectorBounds(2)

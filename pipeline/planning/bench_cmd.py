@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     ours_t, ours_ok, base_t, base_ok, ours_cpu, base_cpu = [], [], [], [], [], []
     per_combo: dict[str, list[int]] = defaultdict(lambda: [0, 0])
     refusals: dict[str, int] = defaultdict(int)
-    invalid, validated = 0, 0
+    invalid, validated, invalid_seeds = 0, 0, []
     feasible = []
     for i in range(args.n):
         case = make_case(args.seed + i)
@@ -67,7 +67,9 @@ def run(args: argparse.Namespace) -> int:
             refusals[res.reason.split(":")[0].split(" at ")[0][:60]] += 1
         elif not args.no_validate:
             validated += 1
-            invalid += int(bool(validate_plan(res, case.door, robot, case.occupancy, fast)))
+            if validate_plan(res, case.door, robot, case.occupancy, fast):
+                invalid += 1
+                invalid_seeds.append(args.seed + i)
         b_ok = False
         if i < n_base:
             t0, c0 = time.perf_counter(), time.process_time()
@@ -80,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
     out = {
         "cases": args.n,
         "planner": {**_summary(ours_t, ours_cpu, ours_ok), "invalid_returned": invalid, "validated": validated,
+                    "invalid_seeds": invalid_seeds,
                     "per_combination": {k: {"n": v[0], "ok": v[1]} for k, v in sorted(per_combo.items())},
                     "refusals": dict(sorted(refusals.items(), key=lambda kv: -kv[1]))},
         "baseline": {**_summary(base_t, base_cpu, base_ok),

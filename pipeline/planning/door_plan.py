@@ -59,7 +59,8 @@ class PlanConfig:
     grasp [m] (None: the robot's); retreat_distance_m: hand back-off after release [m];
     swing_step_rad, turn_step_rad [rad], cartesian_step_m [m]: waypoint spacing;
     collision_step_rad [rad], collision_step_m [m]: densest spacing of collision checks between
-    waypoints; base_clearance_m: 2D footprint margin to walls during the approach [m];
+    waypoints; collision_margin_m: clearance [m] the robot keeps from walls and the leaf at the
+    checked configurations, so nothing between them can touch; base_clearance_m: 2D footprint margin to walls during the approach [m];
     yaw_follow_options: base heading fractions κ tried for the swing [1];
     base_offsets_m: (back, lateral) shifts [m] of the base's grasp placement tried in order;
     min_cartesian_fraction: the refusal threshold [1]; ik_tol_pos_m [m], ik_tol_rot_rad [rad]:
@@ -93,6 +94,7 @@ class PlanConfig:
     cartesian_step_m: float = 0.02
     collision_step_rad: float = 0.05
     collision_step_m: float = 0.03
+    collision_margin_m: float = 0.015
     base_clearance_m: float = 0.03
     yaw_follow_options: tuple[float, ...] = (1.0, 0.6, 0.3, 0.0)
     base_offsets_m: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.0, 0.15), (0.0, -0.15), (0.1, 0.0),
@@ -251,7 +253,7 @@ class _Planner:
     def __init__(self, door: DoorSpec, handle: HandleSpec, robot: RobotModel, world: PlanningWorld,
                  config: PlanConfig):
         self.door, self.handle, self.robot, self.world, self.config = door, handle, robot, world, config
-        self.collide = CollisionChecker(robot, world)
+        self.collide = CollisionChecker(robot, world, margin_m=config.collision_margin_m)
         self.ik_arm = IKConfig(max_iters=60, damping=config.ik_damping, tol_pos_m=config.ik_tol_pos_m * 0.2,
                                tol_rot_rad=config.ik_tol_rot_rad * 0.2, move_base=False)
         self.ik_body = IKConfig(max_iters=80, damping=config.ik_damping, tol_pos_m=config.ik_tol_pos_m * 0.2,
@@ -280,13 +282,12 @@ class _Planner:
         return res.base_xytheta, res.q
 
     def grasp_base(self, X_WE: np.ndarray, back_m: float, lateral_m: float) -> np.ndarray:
-        """Base pose that puts the hand where the ready posture has it, shifted back/laterally."""
+        """Base pose facing the handle that puts the hand where the ready posture has it, with the
+        base ``back_m`` [m] further back and ``lateral_m`` [m] to its right."""
         a = X_WE[:3, 2]
         yaw = float(np.arctan2(a[1], a[0])) - self.ready_yaw_M
         R = rot_z(yaw)[:2, :2]
-        offset = self.ready_offset_M + np.array([back_m, -lateral_m]) * np.array([1.0, 1.0])
         p = X_WE[:2, 3] - R @ (self.ready_offset_M + np.array([back_m, lateral_m]))
-        del offset
         return np.array([p[0], p[1], _wrap(yaw)])
 
     # -- segments ---------------------------------------------------------------------------

@@ -216,9 +216,12 @@ class CollisionChecker:
 
     ``first_collision(base_xytheta, q, door_angle_rad) -> str | None`` names the colliding pair
     ("link4 vs walls"). Neighbouring links and the robot YAML's ignore_pairs are not checked.
+    ``margin_m`` [m]: base-vs-walls/leaf pairs closer than this count as colliding, arm links a
+    third of it (the planner checks configurations a few cm apart, the base moving furthest; the
+    margin covers what happens between them).
     """
 
-    def __init__(self, robot: RobotModel, world: PlanningWorld):
+    def __init__(self, robot: RobotModel, world: PlanningWorld, margin_m: float = 0.0):
         self.robot = robot
         self.world = world
         gm = robot.geom_model.copy()
@@ -251,6 +254,12 @@ class CollisionChecker:
                 gm.addCollisionPair(pin.CollisionPair(i, e))
         self.geom_model = gm
         self.geom_data = gm.createData()
+        if margin_m > 0.0:
+            for k, pair in enumerate(gm.collisionPairs):
+                if pair.second in env_ids:
+                    on_base = gm.geometryObjects[pair.first].parentJoint <= 1  # the planar root joint
+                    self.geom_data.collisionRequests[k].security_margin = float(margin_m if on_base
+                                                                                 else margin_m / 3.0)
         self.data = model.createData()
         self._names = link_of + ["door_leaf", "walls"][: len(env_ids)]
         self._leaf_angle = None
