@@ -54,8 +54,9 @@ def _start(app: FastAPI, settings: Settings) -> None:
 
         ids = seed_demo(session_factory, blobs, settings.demo_map_dir)
         if ids["robot_id"] is not None:
+            # The demo door takes the simulated scene's dims only when this start seeded it (never over edits).
             services.demo_robot = DemoRobot(settings.base_url, ids["robot_id"], ids["door_id"], settings.demo_rate_hz,
-                                            settings.demo_seed, settings.api_token).start()
+                                            settings.demo_seed, settings.api_token, adopt_door=ids["seeded"]).start()
 
 
 def _stop(app: FastAPI) -> None:

@@ -133,9 +133,10 @@ def _headers(token: str | None) -> dict:
     return {"Authorization": f"Bearer {token}"} if token else {}
 
 
-def adopt_door_spec(server: str, door_id: int, source: SimFrameSource, token: str | None) -> dict:
-    """Place the simulated scene on the mapped door and give that door the scene's a-priori dims and
-    handles (its X_WD is kept). An explicit, versioned write (If-Match), printed by the caller."""
+def adopt_door_spec(server: str, door_id: int, source: SimFrameSource, token: str | None,
+                    write_spec: bool = True) -> dict:
+    """Place the simulated scene on the mapped door; with ``write_spec`` also give that door the scene's
+    a-priori dims and handles (its X_WD is kept): an explicit, versioned write (If-Match)."""
     with httpx.Client(base_url=server, headers=_headers(token), timeout=30) as http:
         door = http.get(f"/api/doors/{door_id}")
         door.raise_for_status()
@@ -143,7 +144,7 @@ def adopt_door_spec(server: str, door_id: int, source: SimFrameSource, token: st
         source.relocate(np.asarray(door["spec"]["X_WD"], dtype=float))
         spec = source.prior_spec
         spec["name"] = door["spec"]["name"]
-        if json.dumps(spec, sort_keys=True) == json.dumps(door["spec"], sort_keys=True):
+        if not write_spec or json.dumps(spec, sort_keys=True) == json.dumps(door["spec"], sort_keys=True):
             return door
         r = http.patch(f"/api/doors/{door_id}", json={"spec": spec}, headers={"If-Match": f'"{door["version"]}"'})
         if r.status_code >= 400:
@@ -160,9 +161,10 @@ def stream_frames(server: str, robot_id: int, source, *, rate_hz: float = 2.0, n
     from websockets.sync.client import connect
 
     token = token if token is not None else os.environ.get("DOORKIT_API_TOKEN")
-    if adopt_door and door_id is not None and isinstance(source, SimFrameSource):
-        adopted = adopt_door_spec(server, door_id, source, token)
-        log.info("sim robot: door %s now has the simulated scene's prior (version %s)", door_id, adopted["version"])
+    if door_id is not None and isinstance(source, SimFrameSource):
+        placed = adopt_door_spec(server, door_id, source, token, write_spec=adopt_door)
+        if adopt_door:
+            log.info("sim robot: door %s has the simulated scene's prior (version %s)", door_id, placed["version"])
     url = server.rstrip("/").replace("http://", "ws://", 1).replace("https://", "wss://", 1)
     url += f"/api/robots/{robot_id}/stream" + (f"?door_id={door_id}" if door_id is not None else "")
     period = 1.0 / rate_hz

@@ -87,8 +87,8 @@ class DemoRobot:
     """The simulated robot client, in a thread, connected to this server once it answers."""
 
     def __init__(self, base_url: str, robot_id: int, door_id: int | None, rate_hz: float, seed: int,
-                 token: str | None):
-        self.base_url, self.robot_id, self.door_id = base_url, robot_id, door_id
+                 token: str | None, adopt_door: bool = True):
+        self.base_url, self.robot_id, self.door_id, self.adopt_door = base_url, robot_id, door_id, adopt_door
         self.rate_hz, self.seed, self.token = rate_hz, seed, token
         self.stop_event = threading.Event()
         self.thread = threading.Thread(target=self._run, name="doorkit-demo-robot", daemon=True)
@@ -101,7 +101,7 @@ class DemoRobot:
         self.stop_event.set()
 
     def _run(self) -> None:
-        from app.robot_client import SimFrameSource, stream_frames
+        from app.robot_client import SimFrameSource, adopt_door_spec, stream_frames
 
         deadline = time.monotonic() + 60
         while not self.stop_event.is_set() and time.monotonic() < deadline:
@@ -114,8 +114,13 @@ class DemoRobot:
         while not self.stop_event.is_set():
             try:
                 source = SimFrameSource(seed=self.seed)
+                if self.adopt_door and self.door_id is not None:
+                    door = adopt_door_spec(self.base_url, self.door_id, source, self.token, write_spec=True)
+                    log.info("demo: door %s takes the simulated scene's dims and handles (version %s)",
+                             self.door_id, door["version"])
+                    self.adopt_door = False  # once: a reconnect must not overwrite edits made meanwhile
                 stream_frames(self.base_url, self.robot_id, source, rate_hz=self.rate_hz, token=self.token,
-                              door_id=self.door_id, adopt_door=self.door_id is not None, stop_event=self.stop_event)
+                              door_id=self.door_id, stop_event=self.stop_event)
             except Exception as exc:  # keep the demo alive across server hiccups; say why
                 log.warning("demo robot: %s; retrying in 3 s", exc)
                 self.stop_event.wait(3.0)

@@ -588,8 +588,10 @@ class DoorkitScene:
                 self._remove("/plan/base_path")
                 self._remove("/plan/ee_path")
             if waypoints:
+                start = np.asarray(waypoints[0]["base_xytheta"], dtype=np.float64)
                 self._focus([np.asarray(w["X_WE"], dtype=np.float64)[:3, 3] for w in waypoints]
-                            + [np.r_[np.asarray(w["base_xytheta"], dtype=np.float64)[:2], 0.0] for w in waypoints])
+                            + [np.r_[np.asarray(w["base_xytheta"], dtype=np.float64)[:2], 0.0] for w in waypoints],
+                            from_xy=start[:2])
             duration = shapes.plan_duration(waypoints)
             has_motion = len(waypoints) >= 2 and duration > 0
             self._time_slider.max = max(duration, 0.01)
@@ -815,14 +817,19 @@ class DoorkitScene:
         return True
 
     # ------------------------------------------------------------------ helpers
-    def _focus(self, points_W: list[np.ndarray]) -> None:
-        """Point every viewer's camera (and new viewers') at these points, from above-behind."""
+    def _focus(self, points_W: list[np.ndarray], from_xy: np.ndarray | None = None) -> None:
+        """Point every viewer's camera (and new viewers') at these points, from above and from the
+        side of ``from_xy`` (the robot's start), so the walls behind the door do not hide the robot."""
         pts = np.asarray(points_W, dtype=np.float64).reshape(-1, 3)
         if not pts.size:
             return
         centre = (pts.min(axis=0) + pts.max(axis=0)) / 2
-        extent = float(max(np.ptp(pts[:, 0]), np.ptp(pts[:, 1]), 1.5))
-        eye = centre + np.array([-0.9 * extent, -1.2 * extent, 1.1 * extent])
+        extent = float(max(np.ptp(pts[:, 0]), np.ptp(pts[:, 1]), 2.5))
+        away = np.array([-0.5, -0.9])
+        if from_xy is not None and np.linalg.norm(np.asarray(from_xy) - centre[:2]) > 1e-6:
+            away = (np.asarray(from_xy) - centre[:2]) / np.linalg.norm(np.asarray(from_xy) - centre[:2])
+            away = np.array([[np.cos(0.5), -np.sin(0.5)], [np.sin(0.5), np.cos(0.5)]]) @ away  # a little off-axis
+        eye = centre + np.r_[1.3 * extent * away, 1.4 * extent]
         self.server.initial_camera.look_at = tuple(centre)
         self.server.initial_camera.position = tuple(eye)
         for client in self.server.get_clients().values():

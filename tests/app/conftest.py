@@ -66,6 +66,8 @@ def client(make_client) -> TestClient:
 @pytest.fixture(scope="session")
 def sim_sample():
     """One simulated door (640x360, 2 frames): capture + a-priori spec + truth. Rendered once per session."""
+    pytest.importorskip("pipeline.sim", reason="pipeline.sim (SIM) is not in this build")
+    pytest.importorskip("pipeline.perception.detect", reason="pipeline.perception.detect (PERC) is not in this build")
     from pipeline.sim import SimConfig, simulate
 
     return simulate(3, SimConfig(image_width=640, image_height=360), n_frames=2)
