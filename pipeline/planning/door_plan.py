@@ -28,9 +28,9 @@ import numpy as np
 from pipeline.geometry.se3 import invert, make_transform, rotation_about_axis, rot_z
 from pipeline.io.door_spec import DoorSpec, HandleSpec
 from pipeline.io.ros_map import OccupancyMap
-from pipeline.planning.base_path import FootprintChecker, densify, plan_base_path
+from pipeline.planning.base_path import FootprintChecker, plan_base_path
 from pipeline.planning.world import CollisionChecker, PlanningWorld, WorldConfig
-from pipeline.robot.kinematics import IKConfig, pose_error, solve_ik
+from pipeline.robot.kinematics import IKConfig, solve_ik
 from pipeline.robot.model import RobotModel, planar_to_transform
 
 __all__ = [

@@ -8,7 +8,7 @@ from pipeline.cli import main
 from pipeline.io.door_spec import save_door_spec
 from pipeline.io.ros_map import save_ros_map
 from pipeline.planning.scenarios import door_in_wall_map
-from test_door_plan import make_door, start_in_front  # noqa: E402  (same folder)
+from plan_helpers import make_door, start_in_front  # this folder
 
 
 def _write(tmp_path, boxes=()):

@@ -7,7 +7,7 @@ from pipeline.geometry.se3 import make_transform, rot_z, se3_distance
 from pipeline.planning.door_plan import plan_door_opening, validate_plan
 from pipeline.planning.replan import corrected_door, replan_if_needed, state_at
 from pipeline.planning.scenarios import door_in_wall_map
-from test_door_plan import make_door, start_in_front  # noqa: E402  (same folder)
+from plan_helpers import make_door, start_in_front  # this folder
 from pipeline.robot.model import load_default_robot
 
 
