@@ -46,13 +46,6 @@ def robust_sigma(residuals: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(residuals - med)))
 
 
-def _huber_weights(res: np.ndarray, k_sigma: float, floor_m: float) -> tuple[np.ndarray, float]:
-    sigma = max(robust_sigma(res), floor_m)
-    k = k_sigma * sigma
-    a = np.abs(res)
-    return np.where(a <= k, 1.0, k / np.maximum(a, 1e-12)), sigma
-
-
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
@@ -107,7 +100,7 @@ def fit_cylinder(points: np.ndarray, axis0: np.ndarray, point0: np.ndarray, radi
     w = np.ones(len(P))
     sigma = noise_floor_m
     JtJ = np.eye(5)
-    for _ in range(iterations):
+    for it in range(iterations):
         e1, e2 = _perp_basis(a)
         q = P - c
         s = q @ a
@@ -115,7 +108,10 @@ def fit_cylinder(points: np.ndarray, axis0: np.ndarray, point0: np.ndarray, radi
         rho = np.linalg.norm(d, axis=1)
         u = d / np.maximum(rho, 1e-12)[:, None]
         res = rho - r
-        w, sigma = _huber_weights(res, huber_k, noise_floor_m)
+        if it in (0, 2, 5):  # the robust scale (a median) settles fast; refresh it rarely
+            sigma = max(robust_sigma(res), noise_floor_m)
+        k = huber_k * sigma
+        w = np.minimum(1.0, k / np.maximum(np.abs(res), 1e-12))
         ue1, ue2 = u @ e1, u @ e2
         J = np.stack([-s * ue1, -s * ue2, -ue1, -ue2, -np.ones(len(P))], axis=1)
         if fix_radius:
@@ -154,12 +150,15 @@ def fit_sphere(points: np.ndarray, centre0: np.ndarray, radius0: float, fix_radi
     r = float(radius0)
     converged = False
     JtJ = np.eye(4)
-    for _ in range(iterations):
+    sigma = noise_floor_m
+    for it in range(iterations):
         q = P - c
         rho = np.linalg.norm(q, axis=1)
         u = q / np.maximum(rho, 1e-12)[:, None]
         res = rho - r
-        w, _ = _huber_weights(res, huber_k, noise_floor_m)
+        if it in (0, 2, 5):
+            sigma = max(robust_sigma(res), noise_floor_m)
+        w = np.minimum(1.0, huber_k * sigma / np.maximum(np.abs(res), 1e-12))
         J = np.concatenate([-u, -np.ones((len(P), 1))], axis=1)
         if fix_radius:
             J = J[:, :3]
