@@ -348,8 +348,10 @@ class DoorkitScene:
             wxyz, pos = _wxyz_pos(X_WD)
             self.server.scene.add_frame(root, show_axes=True, axes_length=0.25, axes_radius=0.008,
                                         wxyz=wxyz, position=pos)
+            # the leaf and its handles hang on a frame at the hinge, which the plan's timeline turns
+            self.server.scene.add_frame(f"{root}/swing", show_axes=False)
             centre, dims = shapes.door_leaf_box_D(w, h, t)
-            self.server.scene.add_box(f"{root}/leaf", color=DOOR_COLOR, dimensions=tuple(dims),
+            self.server.scene.add_box(f"{root}/swing/leaf", color=DOOR_COLOR, dimensions=tuple(dims),
                                       position=tuple(centre), opacity=0.8)
             hinge = np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, h + 0.1]]])
             self.server.scene.add_line_segments(f"{root}/hinge", hinge, colors=(20, 20, 20), thickness=0.015)
@@ -361,7 +363,7 @@ class DoorkitScene:
             for handle in spec.get("handles", []):
                 X_DH = np.asarray(handle["X_DH"], dtype=np.float64)
                 hw, hp = _wxyz_pos(X_DH)
-                self.server.scene.add_frame(f"{root}/handles/{_face_key(handle['face'])}", axes_length=0.08,
+                self.server.scene.add_frame(f"{root}/swing/handles/{_face_key(handle['face'])}", axes_length=0.08,
                                             axes_radius=0.005, wxyz=hw, position=hp)
             self._draw_gizmos(door_id)
             self.counters["door_sends"] += 1
@@ -567,7 +569,7 @@ class DoorkitScene:
 
     # ------------------------------------------------------------------ plans
     def show_plan(self, plan_id: Any, plan: dict, ok: bool | None = None, reason: str | None = None,
-                  colliding_part: str | None = None) -> None:
+                  colliding_part: str | None = None, door_id: Any = None) -> None:
         """Base path (green, on the floor), end-effector path (orange), robot animated along it."""
         waypoints = list(plan.get("waypoints", []))
         ok = bool(plan.get("ok", ok)) if ok is None else ok
@@ -575,7 +577,7 @@ class DoorkitScene:
         colliding_part = plan.get("colliding_part", colliding_part) if colliding_part is None else colliding_part
         with self._lock:
             self._plan = {"id": str(plan_id), "waypoints": waypoints, "ok": ok, "reason": reason or "",
-                          "colliding_part": colliding_part}
+                          "colliding_part": colliding_part, "door_id": None if door_id is None else str(door_id)}
             if len(waypoints) >= 2:
                 base = np.array([w["base_xytheta"] for w in waypoints], dtype=np.float64)
                 p = np.column_stack([base[:, :2], np.full(len(base), 0.02)])
@@ -617,6 +619,12 @@ class DoorkitScene:
             if not from_slider:
                 self._time_slider.value = round(self._plan_t, 2)
             self.set_robot(base, a)
+            door = self._doors.get(plan.get("door_id") or "")
+            swing = self.server.scene.get_handle_by_name(f"/doors/{plan.get('door_id')}/swing")
+            if door is not None and swing is not None:
+                sign = 1.0 if door["spec"].get("swing") == "ccw" else -1.0
+                opening = shapes.interpolate_door_angle(plan["waypoints"], self._plan_t)
+                swing.wxyz = rotation_to_quat_wxyz(rot_z(sign * opening))
             self._phase_md.content = f"plan {plan['id']}: t = {self._plan_t:.2f} s, phase **{phase}**"
 
     @property
@@ -737,7 +745,8 @@ class DoorkitScene:
             self.show_estimate(payload.get("estimate", {}), payload.get("prior_X_WH"))
         elif kind == "plan.created":
             self.show_plan(payload.get("plan_id", payload.get("id")), payload.get("plan", {}),
-                           payload.get("ok"), payload.get("reason"), payload.get("colliding_part"))
+                           payload.get("ok"), payload.get("reason"), payload.get("colliding_part"),
+                           payload.get("door_id"))
         elif kind == "robot.state":
             if not self._playing.is_set():
                 M = payload.get("M", payload.get("base_xytheta"))

@@ -17,6 +17,7 @@ __all__ = [
     "swing_arc_D",
     "door_leaf_box_D",
     "interpolate_plan",
+    "interpolate_door_angle",
     "plan_duration",
     "base_pose_to_X_WM",
     "cloud_labels",
@@ -196,3 +197,12 @@ def interpolate_plan(waypoints: list[dict], t: float) -> tuple[np.ndarray, np.nd
     base = np.array([b0[0] + u * (b1[0] - b0[0]), b0[1] + u * (b1[1] - b0[1]), b0[2] + u * dtheta])
     a = (1 - u) * np.asarray(w0["a"], float) + u * np.asarray(w1["a"], float)
     return base, a, str(w0["phase"])
+
+
+def interpolate_door_angle(waypoints: list[dict], t: float) -> float:
+    """The leaf's opening [rad] (>= 0, the swing's sign not applied) the plan assumes at time t [s]."""
+    if not waypoints:
+        return 0.0
+    ts = np.array([float(w["t"]) for w in waypoints])
+    angles = np.array([float(w.get("door_angle_rad", 0.0) or 0.0) for w in waypoints])
+    return float(np.interp(t, ts, angles))

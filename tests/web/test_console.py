@@ -142,8 +142,8 @@ def test_console_end_to_end(app_server, console, out_dir):
                              height=h["height"], latch_offset=h["latch_offset"], standoff=h["standoff"],
                              length=h["length"])
         np.testing.assert_allclose(spec.handle_on(face).X_DH, expected, atol=1e-9)
-    assert wait_scene(scene, lambda: f"/doors/{door['id']}/leaf" in scene.node_names())
-    assert f"/doors/{door['id']}/handles/py" in scene.node_names()
+    assert wait_scene(scene, lambda: f"/doors/{door['id']}/swing/leaf" in scene.node_names())
+    assert f"/doors/{door['id']}/swing/handles/py" in scene.node_names()
 
     step(STEPS, "")
     # ---------------------------------------------------------------- a stale save is refused and said so plainly
@@ -219,7 +219,9 @@ def test_console_end_to_end(app_server, console, out_dir):
     expect(page.locator("#angle-deg")).to_have_text(f"{math.degrees(detection['angle_rad']):.2f}°")
     expect(page.locator("#sigma-mm")).to_have_text(f"{1000 * detection['estimate']['sigma_p_m']:.1f} mm")
     expect(page.locator("#timing-table")).to_contain_text("cluster")
-    expect(page.locator("#rgb-canvas")).to_have_attribute("data-has-box", "1")
+    expect(page.locator("#rgb-canvas")).to_have_attribute("data-has-box", "1", timeout=20_000)
+    assert int(page.get_attribute("#rgb-canvas", "data-cluster-pixels")) > 50
+    expect(page.locator("#cluster-note")).to_contain_text("handle points")
     rgb_size = page.evaluate("() => [document.getElementById('rgb-canvas').width, document.getElementById('rgb-canvas').height]")
     assert rgb_size == [capture["width"], capture["height"]]
     # the estimate in 3D: estimated and prior handle frames beside the tinted cloud

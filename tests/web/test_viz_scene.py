@@ -47,7 +47,7 @@ def scene_and_door(app_server):
         map_id = httpx.post(f"{base}/api/maps", files=files).json()["id"]
     spec = json.loads((OFFICE / "doors" / "office-s1.json").read_text())
     door = httpx.post(f"{base}/api/doors", json={"map_id": map_id, "spec": spec}).json()
-    assert settle(scene, lambda: f"/doors/{door['id']}/leaf" in scene.node_names())
+    assert settle(scene, lambda: f"/doors/{door['id']}/swing/leaf" in scene.node_names())
     return scene, door, base
 
 
@@ -63,7 +63,7 @@ def test_scene_nodes_follow_the_events(scene_and_door):
     X_WD = np.asarray(door["spec"]["X_WD"])
     names = set(scene.node_names())
     assert {"/map/floor", "/map/walls", f"/doors/{door['id']}/hinge", f"/doors/{door['id']}/arc",
-            f"/doors/{door['id']}/handles/py", f"/doors/{door['id']}/handles/ny"} <= names
+            f"/doors/{door['id']}/swing/handles/py", f"/doors/{door['id']}/swing/handles/ny"} <= names
 
     # a capture: sent once, downsampled to <= 200 k points, float16 since the cloud is compact
     sends = scene.counters["cloud_sends"]
@@ -143,6 +143,14 @@ def test_plan_timeline_animates_the_robot(scene_and_door):
     base_mid, _, _ = shapes.interpolate_plan(waypoints, t_mid)
     np.testing.assert_allclose(robot.position[:2], base_mid[:2], atol=1e-6)
     assert scene._time_slider.value == pytest.approx(round(t_mid, 2))
+    # the leaf turns about the hinge by the plan's door angle (cw: negative about D's +z)
+    t_end = waypoints[-1]["t"]
+    scene.set_time(t_end)
+    opening = waypoints[-1]["door_angle_rad"]
+    assert opening > 0.3
+    sign = 1.0 if office["spec"]["swing"] == "ccw" else -1.0
+    np.testing.assert_allclose(scene.server.scene.get_handle_by_name(f"/doors/{door['id']}/swing").wxyz,
+                               rotation_to_quat_wxyz(rot_z(sign * opening)), atol=1e-9)
     # play runs the clock forward; pause stops it
     scene.set_time(0.0)
     scene.play()

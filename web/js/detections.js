@@ -4,7 +4,7 @@
 
 import { api } from "./api.js";
 import { escapeHtml } from "./editor.js";
-import { compareEstimate, translation } from "./geometry.js";
+import { compareEstimate, invert4, translation } from "./geometry.js";
 import { doorById, fmt, on, refreshDoors, setMsg, state } from "./state.js";
 
 const STAGES = ["select", "plane", "box", "points", "cluster", "refine", "fuse"];
@@ -137,10 +137,12 @@ async function drawImages() {
   drawInto(depth, dimg, "depth image unavailable");
   if (!img) return;
   const ctx = rgb.getContext("2d");
-  const cluster = clusterPixels();
+  const shown = detection.id;
+  const { uv: cluster, source, frameMismatch, project } = await clusterPixels(est, frame);
+  if (!detection || detection.id !== shown) return; // another detection was opened meanwhile
   if (cluster.length) {
     ctx.fillStyle = "rgba(255,0,220,0.85)";
-    const r = Math.max(1, Math.round(img.width / 640));
+    const r = Math.max(2, Math.round(img.width / 400));
     for (const [u, v] of cluster) ctx.fillRect(u - r / 2, v - r / 2, r, r);
   }
   if (est.box_xyxy) {
@@ -152,16 +154,77 @@ async function drawImages() {
     ctx.font = `${Math.round(img.width / 50)}px sans-serif`;
     ctx.fillText(`${est.detector ?? "detector"} box`, x0, Math.max(12, y0 - 4));
   }
-  $("cluster-note").textContent = cluster.length ? `${cluster.length} handle-cluster pixels`
-    : "handle-cluster pixels: not provided by this server (the 3D view highlights the off-plane points at the estimate)";
+  $("cluster-note").textContent = source === "cluster" ? `${cluster.length} handle-cluster pixels (from the detector)`
+    : source === "candidates"
+      ? `${cluster.length} handle points (magenta): the capture's cloud ${lo_hi()} off the estimated door plane, inside the box — `
+        + "the candidates whose largest cluster gives the estimate" + (frameMismatch ? " (cloud of the last frame, estimate of another)" : "")
+      : "no handle points to show";
+  if (project) { // grasp points: estimate (red) and prior (blue), projected into the frame
+    const marks = [[est.p_WH, "#ff2020"], [detection.prior_X_WH ? translation(detection.prior_X_WH) : null, "#2a7bff"]];
+    const s = Math.max(8, img.width / 45);
+    ctx.lineWidth = Math.max(2, img.width / 320);
+    for (const [p, color] of marks) {
+      const q = p && project(p);
+      if (!q) continue;
+      ctx.strokeStyle = color;
+      ctx.beginPath();
+      ctx.moveTo(q[0] - s, q[1]); ctx.lineTo(q[0] + s, q[1]);
+      ctx.moveTo(q[0], q[1] - s); ctx.lineTo(q[0], q[1] + s);
+      ctx.stroke();
+    }
+  }
   rgb.dataset.clusterPixels = String(cluster.length);
   rgb.dataset.hasBox = est.box_xyxy ? "1" : "0";
 }
 
-function clusterPixels() {
-  const d = detection.debug || detection.estimate?.debug || {};
-  const uv = d.cluster_uv || detection.cluster_uv || [];
-  return Array.isArray(uv) ? uv : [];
+// DetectConfig's defaults for candidate handle points: this far off the door plane, camera side [m]
+const MIN_HEIGHT_M = 0.012;
+const MAX_HEIGHT_M = 0.15;
+
+/** Pixels of the handle's points. The server's own cluster pixels when it sends them; else the
+ * detector's candidates rebuilt from the capture's cloud: points off the estimated door plane by
+ * min..max height on the camera side, projected into the reference frame, inside the box. */
+async function clusterPixels(est, frame) {
+  const given = detection.cluster_uv || detection.debug?.cluster_uv;
+  if (Array.isArray(given) && given.length) return { uv: given, source: "cluster" };
+  if (!est.found || !est.plane_W || !est.box_xyxy) return { uv: [], source: "none" };
+  const cap = await api.capture(detection.capture_id);
+  if (!cap.ok) return { uv: [], source: "none" };
+  const r = await fetch(`/api/captures/${detection.capture_id}/cloud?format=bin&max_points=400000`);
+  if (!r.ok) return { uv: [], source: "none" };
+  const n = Number(r.headers.get("X-Points"));
+  const xyz = new Float32Array(await r.arrayBuffer(), 0, 3 * n);
+  const X_WC = cap.body.X_WC ? cap.body.X_WC[Math.min(frame, cap.body.X_WC.length - 1)] : [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]];
+  const X_CW = invert4(X_WC);
+  const K = cap.body.K;
+  const [a, b, c, d] = est.plane_W;
+  const lo = Number(detection.config?.min_height_m ?? MIN_HEIGHT_M);
+  const hi = Number(detection.config?.max_height_m ?? MAX_HEIGHT_M);
+  const [x0, y0, x1, y1] = est.box_xyxy;
+  const uv = [];
+  for (let i = 0; i < n; i++) {
+    const px = xyz[3 * i], py = xyz[3 * i + 1], pz = xyz[3 * i + 2];
+    const h = a * px + b * py + c * pz + d; // n_W points to the camera side
+    if (h < lo || h > hi) continue;
+    const xc = X_CW[0][0] * px + X_CW[0][1] * py + X_CW[0][2] * pz + X_CW[0][3];
+    const yc = X_CW[1][0] * px + X_CW[1][1] * py + X_CW[1][2] * pz + X_CW[1][3];
+    const zc = X_CW[2][0] * px + X_CW[2][1] * py + X_CW[2][2] * pz + X_CW[2][3];
+    if (zc <= 1e-6) continue;
+    const u = K[0][0] * xc / zc + K[0][2];
+    const v = K[1][1] * yc / zc + K[1][2];
+    if (u >= x0 && u <= x1 && v >= y0 && v <= y1) uv.push([u, v]);
+  }
+  const project = (p) => {
+    const q = [0, 1, 2].map((k) => X_CW[k][0] * p[0] + X_CW[k][1] * p[1] + X_CW[k][2] * p[2] + X_CW[k][3]);
+    return q[2] > 1e-6 ? [K[0][0] * q[0] / q[2] + K[0][2], K[1][1] * q[1] / q[2] + K[1][2]] : null;
+  };
+  return { uv, source: "candidates", frameMismatch: frame !== cap.body.n_frames - 1, project };
+}
+
+function lo_hi() {
+  const lo = Number(detection.config?.min_height_m ?? MIN_HEIGHT_M) * 1000;
+  const hi = Number(detection.config?.max_height_m ?? MAX_HEIGHT_M) * 1000;
+  return `${lo.toFixed(0)}–${hi.toFixed(0)} mm`;
 }
 
 function drawInto(canvas, img, missing) {

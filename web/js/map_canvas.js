@@ -224,12 +224,15 @@ export function closestOnSegment(p, a, b) {
 }
 
 /** Draw a door (plan view) on a MapCanvas: leaf, hinge dot, swing arc, handle marks. */
-export function drawDoor(ctx, view, spec, { selected = false, color = "#b06a1f" } = {}) {
+export function drawDoor(ctx, view, spec, { selected = false, color = "#b06a1f", openingRad = 0 } = {}) {
   const X = spec.X_WD;
   const toW = (x, y) => [X[0][0] * x + X[0][1] * y + X[0][3], X[1][0] * x + X[1][1] * y + X[1][3]];
+  // the leaf turned about the hinge by the opening (ccw: +, cw: -)
+  const a = (spec.swing === "ccw" ? 1 : -1) * openingRad;
+  const leafW = (x, y) => toW(Math.cos(a) * x - Math.sin(a) * y, Math.sin(a) * x + Math.cos(a) * y);
   const w = spec.width;
   const t = spec.thickness;
-  const corners = [[0, -t / 2], [w, -t / 2], [w, t / 2], [0, t / 2]].map(([x, y]) => view.worldToScreen(toW(x, y)));
+  const corners = [[0, -t / 2], [w, -t / 2], [w, t / 2], [0, t / 2]].map(([x, y]) => view.worldToScreen(leafW(x, y)));
   ctx.save();
   ctx.fillStyle = selected ? "#ff9d2e" : color;
   ctx.strokeStyle = selected ? "#c21" : "#5a3000";
@@ -256,7 +259,7 @@ export function drawDoor(ctx, view, spec, { selected = false, color = "#b06a1f" 
   ctx.fill();
   for (const h of spec.handles || []) {
     const p = h.X_DH;
-    const [x, y] = view.worldToScreen(toW(p[0][3], p[1][3]));
+    const [x, y] = view.worldToScreen(leafW(p[0][3], p[1][3]));
     ctx.fillStyle = h.face === "+y" ? "#1e6fd9" : "#8a2be2";
     ctx.beginPath();
     ctx.arc(x, y, 3.5, 0, 2 * Math.PI);

@@ -116,7 +116,8 @@ function renderResult() {
   const timing = plan.result && plan.result.timing_ms ? Object.entries(plan.result.timing_ms).map(([k, v]) => `${k} ${fmt(v, 0)} ms`).join(", ") : "";
   res.className = `result ${ok ? "ok" : "refused"}`;
   res.innerHTML = ok
-    ? `<b>Plan #${plan.id} ok</b>: ${wps.length} waypoints, ${fmt(plan.duration_s, 1)} s, face ${escapeHtml(plan.face ?? "")}<br><span class="muted">${escapeHtml(timing)}</span>`
+    ? `<b>Plan #${plan.id} ok</b>: ${wps.length} waypoints, ${fmt(plan.duration_s, 1)} s${plan.face ? `, face ${escapeHtml(plan.face)}` : ""}`
+      + `<br>${escapeHtml(plan.reason || "")}<br><span class="muted">planner: ${escapeHtml(timing)}</span>`
     : `<b>Plan #${plan.id} refused</b>: <span class="reason">${escapeHtml(plan.reason)}</span>`
       + (plan.colliding_part ? `<br>colliding part: <b class="colliding">${escapeHtml(plan.colliding_part)}</b>` : "");
   if (wps.length) fitTo(wps.map((w) => w.base_xytheta));
@@ -151,8 +152,21 @@ function poseAt(t) {
   return wps[k];
 }
 
+function openingAt(t) {
+  const wps = waypoints();
+  if (!wps.length || plan.door_id !== doorId) return 0;
+  let k = 0;
+  while (k + 1 < wps.length && wps[k + 1].t <= t) k++;
+  const a0 = wps[k].door_angle_rad || 0;
+  if (k + 1 >= wps.length) return a0;
+  const u = (t - wps[k].t) / Math.max(1e-9, wps[k + 1].t - wps[k].t);
+  return a0 + u * ((wps[k + 1].door_angle_rad || 0) - a0);
+}
+
 function drawOverlay(ctx, v) {
-  for (const d of state.doors) drawDoor(ctx, v, d.spec, { selected: d.id === doorId });
+  const tNow = Number($("plan-t").value);
+  for (const d of state.doors)
+    drawDoor(ctx, v, d.spec, { selected: d.id === doorId, openingRad: d.id === doorId && plan ? openingAt(tNow) : 0 });
   const wps = waypoints();
   if (wps.length >= 2) {
     ctx.lineWidth = 3;
