@@ -7,6 +7,7 @@ separately from the simulator.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -150,6 +151,19 @@ def make_scene(handle_type: str = "lever", distance: float = 0.7, yaw: float = 0
                face: str = "+y", noise: bool = True, n_frames: int = 1, seed: int = 0,
                X_WD: np.ndarray | None = None, door: DoorSpec | None = None, with_pose: bool = True,
                dropout: float = 0.0) -> Scene:
+    """Render (or reuse: scenes are cached by their arguments and must not be mutated) a scene."""
+    if X_WD is None and door is None:
+        return _cached_scene(handle_type, distance, yaw, pitch, face, noise, n_frames, seed, with_pose, dropout)
+    return _make_scene(handle_type, distance, yaw, pitch, face, noise, n_frames, seed, X_WD, door, with_pose, dropout)
+
+
+@functools.lru_cache(maxsize=64)
+def _cached_scene(handle_type, distance, yaw, pitch, face, noise, n_frames, seed, with_pose, dropout) -> Scene:
+    return _make_scene(handle_type, distance, yaw, pitch, face, noise, n_frames, seed, None, None, with_pose, dropout)
+
+
+def _make_scene(handle_type, distance, yaw, pitch, face, noise, n_frames, seed, X_WD, door, with_pose,
+                dropout) -> Scene:
     rng = np.random.default_rng(seed)
     if X_WD is None:
         X_WD = make_transform(rot_x(0.0), [1.0, 2.0, 0.0])

@@ -15,9 +15,9 @@ def test_prior_box_covers_the_true_handle(handle_type):
     det = PriorHandleDetector(scene.door, scene.face, scene.capture.intrinsics, X_WC, uncertainty_m=0.0)
     (d,) = det.detect(scene.capture.color[0])
     assert d.class_name == "handle" and d.score == 1.0
-    with_handle = render_depth(scene.door, X_WC, intrinsics_K())
+    with_handle = scene.capture.depth_m(0)  # exact ray cast, quantised to 1 mm
     without = render_depth(scene.door, X_WC, intrinsics_K(), handle_present=False)
-    rows, cols = np.nonzero(np.abs(with_handle - without) > 1e-6)
+    rows, cols = np.nonzero(np.abs(with_handle - without) > 0.002)
     tight = np.array([cols.min(), rows.min(), cols.max() + 1, rows.max() + 1], float)
     # exact geometry, no margin: the outline sample covers the truth to within two pixels
     assert d.box_xyxy[0] <= tight[0] + 2 and d.box_xyxy[1] <= tight[1] + 2
@@ -28,7 +28,7 @@ def test_prior_box_covers_the_true_handle(handle_type):
 
 
 def test_uncertainty_grows_the_box_and_widen_clips():
-    scene = make_scene("lever", noise=False)
+    scene = make_scene("lever", noise=False, distance=0.7)
     args = (scene.door, scene.face, scene.capture.intrinsics, scene.capture.camera_pose(0))
     small = PriorHandleDetector(*args, uncertainty_m=0.0).project_box()
     big = PriorHandleDetector(*args, uncertainty_m=0.03).project_box()
@@ -39,7 +39,7 @@ def test_uncertainty_grows_the_box_and_widen_clips():
 
 
 def test_handle_behind_camera_gives_no_box():
-    scene = make_scene("lever", noise=False)
+    scene = make_scene("lever", noise=False, distance=0.7)
     X_WC = scene.capture.camera_pose(0).copy()
     X_WC[:3, :2] *= -1  # turn the camera around (rotation by pi about its y axis)
     X_WC[:3, 2] *= -1
@@ -49,7 +49,7 @@ def test_handle_behind_camera_gives_no_box():
 
 
 def test_missing_face_raises():
-    scene = make_scene("lever", noise=False)
+    scene = make_scene("lever", noise=False, distance=0.7)
     det = PriorHandleDetector(scene.door, "-y", scene.capture.intrinsics, scene.capture.camera_pose(0))
     with pytest.raises(ValueError, match="face"):
         det.detect(None)
