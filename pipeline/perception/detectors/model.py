@@ -234,7 +234,8 @@ class LossConfig:
     (overlapping, so boundary sizes get positives at two strides); box_weight: GIoU loss weight;
     qfl_beta: quality focal loss exponent; quality_floor: a positive cell's class target is
     quality_floor + (1 - quality_floor) * IoU(predicted box, truth) - 0 is pure QFL, whose targets
-    stay tiny while small boxes are still badly regressed, starving the handle classifier early on.
+    stay tiny while small boxes are still badly regressed, starving the handle classifier early on;
+    balance_objects: weigh objects, not cells (see detection_loss).
     """
 
     centre_radius: float = 2.5
@@ -243,6 +244,7 @@ class LossConfig:
     box_weight: float = 2.0
     qfl_beta: float = 2.0
     quality_floor: float = 0.5
+    balance_objects: bool = True
 
 
 def _pairwise_giou(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -300,12 +302,18 @@ def assign_targets(gt_boxes: torch.Tensor, centres: torch.Tensor, strides: torch
 
 def detection_loss(net: HandleNet, outputs: list[torch.Tensor], targets: list[torch.Tensor],
                    config: LossConfig = LossConfig()) -> tuple[torch.Tensor, dict[str, float]]:
-    """Loss of a batch. targets[b] is (G_b, 5) float rows [class, x0, y0, x1, y1] in input px."""
+    """Loss of a batch. targets[b] is (G_b, 5) float rows [class, x0, y0, x1, y1] in input px.
+
+    With ``config.balance_objects`` every object weighs the same in both terms, however many
+    cells it covers: a door spans dozens of positive cells, a handle one or two, and unbalanced
+    the handles' few cells barely move the loss.
+    """
     box_raw, logits, centres, strides = net.flatten(outputs)
     pred_boxes = net.decode_boxes(box_raw, centres, strides)
     cls_target = torch.zeros_like(logits)
-    pos_pred, pos_gt = [], []
-    n_pos = 0
+    cls_weight = torch.ones_like(logits)
+    pos_pred, pos_gt, pos_weight, pos_where = [], [], [], []
+    n_pos, n_objects = 0, 0
     for b, target in enumerate(targets):
         positive, gt_index = assign_targets(target[:, 1:5], centres, strides, config, net.config.input_size)
         if positive.any():
@@ -313,17 +321,28 @@ def detection_loss(net: HandleNet, outputs: list[torch.Tensor], targets: list[to
             gt = target[gt_index[idx]]
             pos_pred.append(pred_boxes[b, idx])
             pos_gt.append(gt[:, 1:5])
+            counts = torch.bincount(gt_index[idx], minlength=len(target)).to(pred_boxes.dtype)
+            pos_weight.append(1.0 / counts[gt_index[idx]])
+            pos_where.append((b, idx, gt[:, 0].long()))
             n_pos += len(idx)
+            n_objects += int((counts > 0).sum())
             with torch.no_grad():
                 iou, _ = _pairwise_giou(pred_boxes[b, idx], gt[:, 1:5])
             quality = config.quality_floor + (1.0 - config.quality_floor) * iou.clamp(min=0.0)
             cls_target[b, idx, gt[:, 0].long()] = quality.to(cls_target.dtype)
+    if config.balance_objects and n_pos:
+        # Positive cells of one object share that object's weight; the mean weight stays 1.
+        for (b, idx, cls), w in zip(pos_where, pos_weight):
+            cls_weight[b, idx, cls] = w * (n_pos / n_objects)
     prob = logits.sigmoid()
     qfl = F.binary_cross_entropy_with_logits(logits, cls_target, reduction="none")
-    qfl = (qfl * (prob - cls_target).abs().pow(config.qfl_beta)).sum() / max(n_pos, 1)
+    qfl = (cls_weight * qfl * (prob - cls_target).abs().pow(config.qfl_beta)).sum() / max(n_pos, 1)
     if n_pos:
         _, giou = _pairwise_giou(torch.cat(pos_pred), torch.cat(pos_gt))
-        box = (1.0 - giou).mean()
+        if config.balance_objects:
+            box = ((1.0 - giou) * torch.cat(pos_weight)).sum() / n_objects
+        else:
+            box = (1.0 - giou).mean()
     else:
         box = pred_boxes.sum() * 0.0
     total = qfl + config.box_weight * box

@@ -45,6 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--close-mosaic", type=int, default=3, help="last epochs without mosaic")
     parser.add_argument("--quality-floor", type=float, default=0.5,
                         help="class target of a positive cell = floor + (1 - floor) x IoU (0 = pure QFL)")
+    parser.add_argument("--balance-objects", type=int, choices=(0, 1), default=1,
+                        help="1: every object weighs the same in the loss, however many cells it covers")
     parser.add_argument("--val-fraction", type=float, default=0.15)
     parser.add_argument("--seed", type=int, default=0, help="split, init and augmentation seed")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
@@ -154,7 +156,7 @@ def run(args: argparse.Namespace) -> int:
     warmup = min(300, max(1, total_steps // 10))
     if not 0.0 <= args.quality_floor <= 1.0:
         raise ValueError(f"quality-floor: must be in [0, 1], got {args.quality_floor}")
-    loss_config = LossConfig(quality_floor=args.quality_floor)
+    loss_config = LossConfig(quality_floor=args.quality_floor, balance_objects=bool(args.balance_objects))
     start_epoch, best, history, trained_s = 0, -1.0, [], 0.0
     this_command = "doorkit train-detector " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     invocations: list[dict] = []
@@ -224,7 +226,8 @@ def run(args: argparse.Namespace) -> int:
         metrics = evaluate_net(ema.model, val, device=args.device)
         handle = metrics.by_name("handle")
         record = {"epoch": epoch + 1, "elapsed_s": round(time.time() - started, 1),
-                  "steps": steps_done, "quality_floor": args.quality_floor, "progress": round(min(progress, 1.0), 4), "mosaic": use_mosaic,
+                  "steps": steps_done, "quality_floor": args.quality_floor,
+                  "balance_objects": args.balance_objects, "progress": round(min(progress, 1.0), 4), "mosaic": use_mosaic,
                   **{k: round(v / max(steps_done, 1), 4) for k, v in sums.items()},
                   "val_map50": round(metrics.map50, 4), "val_map50_95": round(metrics.map50_95, 4),
                   "val_handle_ap50": round(handle.ap50, 4),
