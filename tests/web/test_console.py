@@ -5,9 +5,11 @@ and apply it — asserting on the page and on the API state after. Screenshots: 
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import time
+import zipfile
 
 import httpx
 import numpy as np
@@ -88,7 +90,11 @@ def test_console_end_to_end(app_server, console, out_dir):
     maps = httpx.get(f"{base}/api/maps").json()
     assert [(m["name"], m["width_px"], m["height_px"]) for m in maps] == [("office", 340, 220)]
     map_id = maps[0]["id"]
-    assert page.locator("#export-pgm").get_attribute("href") == f"/api/maps/{map_id}/export?format=pgm"
+    with page.expect_download() as download:
+        page.click("#export-pgm")
+    with zipfile.ZipFile(download.value.path()) as exported:
+        names = exported.namelist()
+        assert any(n.endswith(".yaml") for n in names) and any(n.endswith(".pgm") for n in names), names
     assert wait_scene(scene, lambda: "/map/walls" in scene.node_names() and "/map/floor" in scene.node_names())
 
     step(STEPS, "")
@@ -246,6 +252,27 @@ def test_console_end_to_end(app_server, console, out_dir):
     page.click("#tabs button[data-tab=live]")
     expect(page.locator("#live-status")).to_contain_text("connected", timeout=10_000)
     expect(page.locator("#live-log")).to_contain_text("detection.created")
+    # a robot streams two frames of the door: the live table shows it, its rate and its estimate
+    robot = httpx.post(f"{base}/api/robots", json={"name": "test-bot", "map_id": map_id,
+                                                   "target_door_id": door["id"]}).json()
+    frame = np.load(io.BytesIO(scenario.moved_capture_npz(sample, np.asarray(after["spec"]["X_WD"]))))
+    arrays = {k: frame[k] for k in frame.files}
+    buf = io.BytesIO()
+    np.savez(buf, **{k: (v[0] if k in ("color", "depth", "X_WC") else v) for k, v in arrays.items()})
+    from websockets.sync.client import connect
+
+    with connect(f"ws://{base.removeprefix('http://')}/api/robots/{robot['id']}/stream?door_id={door['id']}",
+                 max_size=None) as ws:
+        for _ in range(2):
+            ws.send(buf.getvalue())
+            reply = json.loads(ws.recv(timeout=60))
+            assert reply["type"] == "result", reply
+        row = page.locator(f"#live-robots tr[data-robot-id='{robot['id']}']")
+        expect(row).to_contain_text("test-bot", timeout=10_000)
+        expect(row).to_contain_text("streaming")
+        expect(row).to_contain_text("p_WH")
+        expect(row.locator(".fps")).not_to_have_text("— Hz")
+    assert wait_scene(scene, lambda: "/live/cloud" in scene.node_names())
     page.screenshot(path=str(out_dir / "05-live.png"))
     assert not errors, f"page errors: {errors}"
     (out_dir / "api-state.json").write_text(json.dumps({"door": after, "plan": built, "detection": detection},

@@ -2,11 +2,13 @@
 // Reconnects with back-off; frame rate is measured here from arriving live frames when the server
 // does not send one.
 
+import { api } from "./api.js";
 import { escapeHtml } from "./editor.js";
 import { fmt } from "./state.js";
 
 const $ = (id) => document.getElementById(id);
 const robots = new Map(); // robot_id -> {state, frameTimes: [], replans, lastEstimate}
+const names = new Map(); // robot_id -> name (from /api/robots)
 let socket = null;
 let retryMs = 500;
 let onEvent = null;
@@ -15,6 +17,7 @@ export function initLive(eventCallback) {
   onEvent = eventCallback;
   connect();
   setInterval(render, 500);
+  api.robots().then((r) => { if (r.ok) for (const robot of r.body) names.set(robot.id, robot.name); });
 }
 
 function connect() {
@@ -48,6 +51,10 @@ export function handle(msg) {
   const p = msg.payload || msg.data || msg;
   log(kind, p);
   if (onEvent) onEvent(kind, p);
+  if (kind === "hello") { // the server's snapshot of every robot it has seen since it started
+    for (const s of (p && p.robots) || []) if (s.robot_id != null) entry(s.robot_id).state = { ...s };
+    return;
+  }
   if (p == null || p.robot_id == null) return;
   const r = entry(p.robot_id);
   if (kind === "robot.state") {
@@ -60,7 +67,7 @@ export function handle(msg) {
     while (r.frameTimes.length && now - r.frameTimes[0] > 5000) r.frameTimes.shift();
     r.frames += 1;
     if (p.estimate) r.lastEstimate = p.estimate;
-    if (p.replan) r.replans = Math.max(r.replans, (r.state.replans ?? 0)) + (r.state.replans == null ? 1 : 0);
+    if (p.replan) { r.replans += 1; r.lastReplan = new Date().toLocaleTimeString(); }
     r.state.connected = true;
   }
 }
@@ -79,9 +86,9 @@ function render() {
     const fps = s.fps ?? measuredFps(r);
     const est = r.lastEstimate;
     const estText = est ? (est.found ? `p_WH ${est.p_WH.map((v) => fmt(v, 3)).join(", ")} m, σ ${fmt((est.sigma_p_m ?? 0) * 1000, 1)} mm` : `not found: ${escapeHtml(est.reason || "")}`) : "—";
-    rows.push(`<tr data-robot-id="${id}"><td>#${id} ${escapeHtml(s.name || "")}</td><td>${s.connected === false ? "offline" : "streaming"}</td>
+    rows.push(`<tr data-robot-id="${id}"><td>#${id} ${escapeHtml(names.get(Number(id)) || s.name || "")}</td><td>${s.connected === false ? "offline" : "streaming"}</td>
       <td class="num fps">${fps == null ? "—" : fps.toFixed(1)} Hz</td><td class="num">${s.frames ?? r.frames}</td>
-      <td class="num replans">${s.replans ?? r.replans}</td><td>${estText}</td></tr>`);
+      <td class="num replans">${Math.max(s.replans ?? 0, r.replans)}${r.lastReplan ? ` <span class="muted">(last ${r.lastReplan})</span>` : ""}</td><td>${estText}</td></tr>`);
   }
   tbody.innerHTML = rows.join("") || '<tr><td colspan="6" class="muted">no robot streaming</td></tr>';
 }
