@@ -65,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
             bar.update(k - last[0])
             last[0] = k
 
+    commit = _git_commit()  # the code this run imported (HEAD may move while it runs)
     args.out.mkdir(parents=True, exist_ok=True)
     settings = {"n": args.n, "seed": args.seed, "variants": [v.name for v in variants], "detector": args.detector,
                 "frames": args.frames, "image": f"{args.width}x{args.height}"}
@@ -105,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     meta = {"n": args.n, "n_done": len(results), "resumed_doors": len(done), "seed": args.seed,
             "workers": args.workers, "detector": args.detector, "frames": args.frames, "image": f"{args.width}x{args.height}", "variants": [v.name for v in variants],
             "wall_s": round(wall, 1),
-            "doors_per_s": round((len(results) - len(done)) / wall, 2) if wall > 0 else None, "commit": _git_commit()}
+            "doors_per_s": round((len(results) - len(done)) / wall, 2) if wall > 0 else None, "commit": commit}
     report = write_report(results, args.out, meta)
     if args.json:
         print(json.dumps(report))
