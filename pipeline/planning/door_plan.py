@@ -601,7 +601,11 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
         psi = float(np.clip(psi, -c.max_pivot_rad, c.max_pivot_rad))
         return make_transform(rotation_about_axis(pivot_axis_H, psi)) @ X_HE
 
-    modes = (False, True) if c.swing_whole_body is None else (bool(c.swing_whole_body),)
+    # measured: on push doors with a pivoting grasp the whole-body solve wins most often, so it goes first
+    if c.swing_whole_body is None:
+        modes = (True, False) if pivots[0] else (False, True)
+    else:
+        modes = (bool(c.swing_whole_body),)
     strategies = [(k, pv, mode) for mode in modes for pv in pivots for k in c.yaw_follow_options]
     pivot_used = 0.0
     for kappa, pivot, body_first in strategies:
