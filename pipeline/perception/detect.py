@@ -60,7 +60,8 @@ class DetectConfig:
     ransac_threshold_m / ransac_hypotheses / ransac_backend: RANSAC settings.
     min_height_m / max_height_m: candidate handle points lie this far off the plane on the camera
         side [m] (closer ones are the door and its rosette).
-    max_box_pixels: the box is subsampled with an integer stride to at most this many pixels.
+    max_box_pixels: the box is subsampled with an integer stride to at most this many pixels;
+    max_grip_pixels: the fitted grip's own region is then re-read at (up to) full resolution.
     voxel_m / dbscan_eps_m / dbscan_min_samples / n_clusters: clustering (see ClusterConfig).
     min_cluster_points: fewer handle points than this means "no handle points".
     fit_iterations / huber_k: robust shape fit settings (Gauss-Newton steps, Huber threshold in
@@ -88,7 +89,8 @@ class DetectConfig:
     ransac_backend: str = "numpy"
     min_height_m: float = 0.012
     max_height_m: float = 0.15
-    max_box_pixels: int = 40000
+    max_box_pixels: int = 25000
+    max_grip_pixels: int = 60000
     voxel_m: float = 0.004
     dbscan_eps_m: float = 0.010
     dbscan_min_samples: int = 3
@@ -367,7 +369,8 @@ def _neck_axis_t(neck_points: np.ndarray, plane: Plane, axis_point: np.ndarray, 
 
 def _refine(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, handle: HandleSpec | None,
             ctx: _FrameContext, box_i: tuple[int, int, int, int], stride: int, intr: CameraIntrinsics,
-            config: DetectConfig, box_points: np.ndarray, box_uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, float] | str:
+            config: DetectConfig, box_points: np.ndarray, box_uv: np.ndarray,
+            dense=None) -> tuple[np.ndarray, np.ndarray, float] | str:
     """Shape fit -> grasp point p_C (3,), grip axis x_C (3,), 1-sigma [m]; or a failure reason.
 
     points / uv (N, 3) / (N, 2): the handle's cluster; box_points / box_uv: every candidate point
@@ -423,6 +426,22 @@ def _refine(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, 
     on_grip = ((rho < fit.radius + 3.0 * fit.rms_m) & (plane.signed_distance(box_points) > top - 1.8 * r0)
                & (t_box > t_cluster.min() - 0.015) & (t_box < t_cluster.max() + 0.015))
     P_in, uv_in = box_points[on_grip], box_uv[on_grip]
+    if dense is not None and stride > 1 and len(uv_in) >= config.min_cluster_points:
+        # the box was subsampled for speed; the ends want every pixel: re-read the grip's region
+        pad = 2 * stride + 2
+        u0, v0 = uv_in.min(axis=0) - pad
+        u1, v1 = uv_in.max(axis=0) + pad + 1
+        gx0, gy0, gx1, gy1 = max(int(u0), box_i[0]), max(int(v0), box_i[1]), min(int(u1), box_i[2]), min(int(v1), box_i[3])
+        grip_stride = max(1, int(math.ceil(math.sqrt((gx1 - gx0) * (gy1 - gy0) / config.max_grip_pixels))))
+        if grip_stride < stride:
+            box_points, box_uv = dense(gx0, gy0, gx1, gy1, grip_stride)
+            stride = grip_stride
+            q = box_points - fit.point
+            t_box = q @ fit.axis
+            rho = np.linalg.norm(q - np.outer(t_box, fit.axis), axis=1)
+            on_grip = ((rho < fit.radius + 3.0 * fit.rms_m) & (plane.signed_distance(box_points) > top - 1.8 * r0)
+                       & (t_box > t_cluster.min() - 0.015) & (t_box < t_cluster.max() + 0.015))
+            P_in, uv_in = box_points[on_grip], box_uv[on_grip]
     if len(P_in) < config.min_cluster_points or not np.all(np.isfinite(fit.point)) or not np.isfinite(fit.radius):
         return f"no handle points: the cylinder fit found only {len(P_in)} points on the grip"
     a = fit.axis
@@ -583,7 +602,10 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
         x_C = _sign_x_axis(_grip_direction(P, plane, ctx), handle_type, plane, ctx, None)
         sigma = float(np.sqrt(np.sum(np.var(P, axis=0)) / len(P)) + robust_sigma(plane.signed_distance(P)))
     else:
-        result = _refine(P, uv_h, plane, handle_type, ctx.handle, ctx, box_i, stride, intr, config, pts, uv)
+        def dense(gx0: int, gy0: int, gx1: int, gy1: int, grip_stride: int):
+            return _deproject_region(depth, scale, intr, gx0, gy0, gx1, gy1, grip_stride)
+
+        result = _refine(P, uv_h, plane, handle_type, ctx.handle, ctx, box_i, stride, intr, config, pts, uv, dense)
         if isinstance(result, str):
             timing["refine"] += (perf_counter() - t0) * 1e3
             return result
