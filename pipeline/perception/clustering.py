@@ -148,7 +148,12 @@ def cluster_points(points: np.ndarray, config: ClusterConfig = ClusterConfig()) 
     if len(centroids) < 2:
         labels = np.zeros(n, dtype=int)
         return ClusterResult(labels, 0, np.ones(n, bool), 1)
-    voxel_labels = np.asarray(_labels_on(centroids, counts.astype(float), config), dtype=int)
+    # scikit-learn's OpenMP/BLAS pools spin badly on a small, shared machine (K-Means on 10^3
+    # points: ~1.5 s with the default pools vs ~20 ms single-threaded): run it single-threaded
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        voxel_labels = np.asarray(_labels_on(centroids, counts.astype(float), config), dtype=int)
     labels = voxel_labels[inverse]
     valid = labels >= 0
     if not np.any(valid):
