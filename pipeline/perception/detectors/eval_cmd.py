@@ -63,12 +63,16 @@ def time_per_frame_ms(detector, image: np.ndarray, repeats: int = 30,
     frame = cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
     for _ in range(min(3, repeats)):
         detector.predict(frame)
-    times = []
+    times, cpu_times = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         detector.predict(frame)
         times.append((time.perf_counter() - start) * 1000.0)
-    return {"median_ms": round(float(np.median(times)), 2), "min_ms": round(float(np.min(times)), 2)}
+        cpu_times.append((time.process_time() - cpu_start) * 1000.0)
+    # CPU time (all threads of this process) is what a frame costs when the machine is shared
+    # and wall time is mostly waiting for a core.
+    return {"median_ms": round(float(np.median(times)), 2), "min_ms": round(float(np.min(times)), 2),
+            "cpu_median_ms": round(float(np.median(cpu_times)), 2)}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -106,15 +110,25 @@ def run(args: argparse.Namespace) -> int:
         predictions.append(ImageBoxes(boxes, ids, scores))
         truths.append(ImageBoxes(sample.boxes, sample.class_ids))
     metrics = evaluate_detections(predictions, truths, class_names, score_threshold=args.score_threshold)
+    # Handle precision / recall at other thresholds, for choosing an operating point.
+    sweep = []
+    if "handle" in class_names:
+        for threshold in (0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5):
+            h = evaluate_detections(predictions, truths, class_names, score_threshold=threshold,
+                                    iou_thresholds=np.array([0.5])).by_name("handle")
+            sweep.append({"score_threshold": threshold, "precision": None if np.isnan(h.precision) else round(h.precision, 4),
+                          "recall": None if np.isnan(h.recall) else round(h.recall, 4), "n_detections": h.n_detections})
     repeats = max(1, args.timing_repeats)
     timing = time_per_frame_ms(detector, samples[0].image, repeats)
     side = getattr(detector, "input_size", None)
     at_input = time_per_frame_ms(detector, samples[0].image, repeats, (side, side)) if side else None
     report = {"detector": detector.name, **metrics.to_json(), **source,
               "ms_per_frame_1280x720": timing["median_ms"], "ms_per_frame_1280x720_min": timing["min_ms"],
+              "cpu_ms_per_frame_1280x720": timing["cpu_median_ms"],
               "ms_per_frame_at_input_size": at_input["median_ms"] if at_input else None,
+              "cpu_ms_per_frame_at_input_size": at_input["cpu_median_ms"] if at_input else None,
               "input_size": side,
-              "threads": args.threads, "mean_ms_per_image_during_eval": round(float(np.mean(times)), 2)}
+              "handle_operating_points": sweep, "threads": args.threads, "mean_ms_per_image_during_eval": round(float(np.mean(times)), 2)}
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -126,8 +140,12 @@ def run(args: argparse.Namespace) -> int:
                 return "   -" if np.isnan(v) else f"{v:.3f}"
             print(f"{c.name:<20}{fmt(c.ap50):>8}{fmt(c.ap50_95):>9}{fmt(c.precision):>8}{fmt(c.recall):>8}{c.n_truth:>7}")
         print(f"{'mean':<20}{metrics.map50:>8.3f}{metrics.map50_95:>9.3f}")
-        print(f"time per 1280x720 frame: {timing['median_ms']:.1f} ms median ({args.threads} threads)"
-              + (f"; at the {side}x{side} input size: {at_input['median_ms']:.1f} ms" if at_input else ""))
+        if sweep:
+            print("handle P/R by threshold: " + ", ".join(
+                f"{p['score_threshold']}: {p['precision']}/{p['recall']}" for p in sweep))
+        print(f"time per 1280x720 frame: {timing['median_ms']:.1f} ms median wall, {timing['cpu_median_ms']:.1f} ms CPU "
+              f"({args.threads} threads)" + (f"; at the {side}x{side} input size: {at_input['median_ms']:.1f} ms wall, "
+                                             f"{at_input['cpu_median_ms']:.1f} ms CPU" if at_input else ""))
     return 0
 
 
