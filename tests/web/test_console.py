@@ -30,15 +30,6 @@ CORRIDOR_START = (1.9, 4.9, 90.0)  # x [m], y [m], θ [deg]: in the corridor, fa
 IN_WALL_START = (1.0, 6.0, 0.0)    # inside the wall: the planner must refuse
 
 
-STEPS: list = []
-
-
-def step(steps: list, name: str) -> None:
-    steps.append(time.perf_counter())
-    if len(steps) > 1:
-        print(f"step {len(steps) - 1}: {steps[-1] - steps[-2]:.1f} s")
-
-
 def wait_scene(scene, predicate, timeout_s: float = 10.0) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -62,6 +53,11 @@ def fill(page, name: str, value) -> None:
 @pytest.fixture(scope="module")
 def console(app_server, browser, out_dir):
     page = browser.new_page(viewport={"width": 1600, "height": 950})
+    # The embedded 3D view is not loaded here: its first frame costs ~15 s of software WebGL on this
+    # machine; test_viz_scene renders the viser page itself and checks the scene from the server.
+    viser_origin = f"http://127.0.0.1:{app_server['viser_port']}"
+    page.route(f"{viser_origin}/**", lambda route: route.fulfill(status=200, content_type="text/html",
+                                                                 body="<p id='viser-stub'>3D view</p>"))
     errors: list[str] = []
     page.on("pageerror", lambda exc: errors.append(str(exc)))
     # a refused write (409) logs "Failed to load resource" by design; anything else is a defect
@@ -79,7 +75,6 @@ def test_console_end_to_end(app_server, console, out_dir):
     scene = app_server["app"].state.services.viser_scene
     assert scene is not None, "the lifespan did not start the viser scene"
 
-    step(STEPS, "")
     # ---------------------------------------------------------------- import the ROS map through the form
     page.locator("#map-io summary").click()
     page.set_input_files("#map-import [name=yaml]", str(OFFICE / "office.yaml"))
@@ -97,7 +92,6 @@ def test_console_end_to_end(app_server, console, out_dir):
         assert any(n.endswith(".yaml") for n in names) and any(n.endswith(".pgm") for n in names), names
     assert wait_scene(scene, lambda: "/map/walls" in scene.node_names() and "/map/floor" in scene.node_names())
 
-    step(STEPS, "")
     # ---------------------------------------------------------------- place a door: hinge, then latch, on the wall
     page.click("#place-door")
     expect(page.locator("#place-hint")).to_contain_text("hinge")
@@ -111,7 +105,6 @@ def test_console_end_to_end(app_server, console, out_dir):
     assert float(page.input_value("#door-form [name=hinge_y]")) == pytest.approx(HINGE_SNAPPED_W[1], abs=1e-3)
     assert float(page.input_value("#door-form [name=yaw_deg]")) == pytest.approx(0.0, abs=1e-6)
 
-    step(STEPS, "")
     # ---------------------------------------------------------------- live validation mirrors the API's reasons
     fill(page, "height", 0.5)
     expect(page.locator("#door-errors")).to_contain_text("height: 0.5 m outside the plausible range [1.0, 4.0] m")
@@ -151,7 +144,6 @@ def test_console_end_to_end(app_server, console, out_dir):
     assert wait_scene(scene, lambda: f"/doors/{door['id']}/swing/leaf" in scene.node_names())
     assert f"/doors/{door['id']}/swing/handles/py" in scene.node_names()
 
-    step(STEPS, "")
     # ---------------------------------------------------------------- a stale save is refused and said so plainly
     other = httpx.patch(f"{base}/api/doors/{door['id']}", json={"spec": {**door["spec"], "name": "renamed-elsewhere"}},
                         headers={"If-Match": "1"})
@@ -166,7 +158,6 @@ def test_console_end_to_end(app_server, console, out_dir):
     expect(page.locator("#door-form-title")).to_contain_text("version 2")
     assert page.input_value("#door-form [name=name]") == "renamed-elsewhere"
 
-    step(STEPS, "")
     # ---------------------------------------------------------------- plan: refused (start in a wall), then built
     page.click("#tabs button[data-tab=plan]")
     page.click(f"#plan-door-list li[data-door-id='{door['id']}']")
@@ -179,7 +170,6 @@ def test_console_end_to_end(app_server, console, out_dir):
     expect(page.locator("#plan-result .reason")).to_have_text(refused["reason"])
     expect(page.locator("#plan-result .colliding")).to_have_text(refused["colliding_part"])
 
-    step(STEPS, "refused")
     for name, value in zip(("x", "y", "theta_deg"), CORRIDOR_START):
         page.fill(f"#plan-form [name={name}]", str(value))
     page.click("#build-plan")
@@ -188,7 +178,6 @@ def test_console_end_to_end(app_server, console, out_dir):
     built = plans[-1]
     assert built["status"] == "ok" and built["n_waypoints"] >= 2
     expect(page.locator("#plan-result")).to_contain_text(f"{built['n_waypoints']} waypoints")
-    step(STEPS, "ok")
     expect(page.locator("#plan-list li")).to_have_count(2)
     assert page.locator("#plan-t").is_enabled()
     assert float(page.locator("#plan-t").get_attribute("max")) == pytest.approx(built["duration_s"], rel=1e-6)
@@ -198,16 +187,13 @@ def test_console_end_to_end(app_server, console, out_dir):
     start = np.asarray(full["result"]["waypoints"][0]["base_xytheta"])
     if scene._urdf is not None:
         np.testing.assert_allclose(scene.server.scene.get_handle_by_name("/robot").position[:2], start[:2], atol=1e-6)
-    step(STEPS, "scene")
     page.fill("#plan-t", str(round(built["duration_s"] / 2, 2)))
     page.dispatch_event("#plan-t", "input")
     expect(page.locator("#plan-t-label")).to_contain_text("s ·")
-    expect(page.frame_locator("#viser-frame").locator("canvas").first).to_be_visible(timeout=30_000)
-    step(STEPS, "iframe")
-    page.wait_for_timeout(1500)  # let the iframe draw the scene before the screenshot
+    assert page.get_attribute("#viser-frame", "src") == f"http://127.0.0.1:{app_server['viser_port']}/"
+    expect(page.frame_locator("#viser-frame").locator("#viser-stub")).to_be_visible()
     page.screenshot(path=str(out_dir / "03-plan-preview.png"))
 
-    step(STEPS, "")
     # ---------------------------------------------------------------- detection: capture of that door, inspect, apply
     door_now = httpx.get(f"{base}/api/doors/{door['id']}").json()
     capture = httpx.post(f"{base}/api/captures", files=scenario.npz_file(
@@ -247,7 +233,6 @@ def test_console_end_to_end(app_server, console, out_dir):
     np.testing.assert_allclose(applied.X_WD @ applied.handle_on(detection["face"]).X_DH, X_WH_est, atol=1e-6)
     assert httpx.get(f"{base}/api/detections/{detection['id']}").json()["applied_door_version"] == after["version"]
 
-    step(STEPS, "")
     # ---------------------------------------------------------------- live page: the socket is up and saw the events
     page.click("#tabs button[data-tab=live]")
     expect(page.locator("#live-status")).to_contain_text("connected", timeout=10_000)

@@ -58,6 +58,28 @@ def _door_cloud(n: int, seed: int, X_WD: np.ndarray) -> tuple[np.ndarray, np.nda
     return p_D @ X_WD[:3, :3].T + X_WD[:3, 3], rng.integers(0, 255, (n, 3), dtype=np.uint8)
 
 
+def test_viser_page_renders_a_canvas(app_server, browser, scene_and_door, out_dir):
+    scene = scene_and_door[0]
+    # clouds other tests left are hidden meanwhile: software WebGL draws 300 k points slowly
+    hidden = [h for h in (scene.server.scene.get_handle_by_name(n) for n in ("/capture", "/live")) if h is not None]
+    for h in hidden:
+        h.visible = False
+    page = browser.new_page(viewport={"width": 900, "height": 600})
+    page.goto(f"http://127.0.0.1:{app_server['viser_port']}/")
+    canvas = page.locator("canvas").first
+    canvas.wait_for(state="visible", timeout=30_000)
+    size = canvas.bounding_box()
+    assert size["width"] > 300 and size["height"] > 200
+    assert page.evaluate("() => !!document.querySelector('canvas').getContext('webgl2')")
+    page.wait_for_timeout(1000)
+    png = page.screenshot(path=str(out_dir / "viser-scene.png"))
+    page.close()
+    for h in hidden:
+        h.visible = True
+    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
+    assert pixels.std() > 10  # floor, walls, doors drawn: not a blank page
+
+
 def test_scene_nodes_follow_the_events(scene_and_door):
     scene, door, _ = scene_and_door
     X_WD = np.asarray(door["spec"]["X_WD"])
@@ -198,18 +220,3 @@ def test_dragging_a_door_writes_through_the_api(scene_and_door):
     h = next(x for x in final["spec"]["handles"] if x["face"] == face)
     np.testing.assert_allclose(np.asarray(h["X_DH"]), invert(np.asarray(final["spec"]["X_WD"])) @ X_WH_new, atol=1e-6)
     scene.enable_pose_editing(False)
-
-
-def test_viser_page_renders_a_canvas(app_server, browser, scene_and_door, out_dir):
-    page = browser.new_page(viewport={"width": 900, "height": 600})
-    page.goto(f"http://127.0.0.1:{app_server['viser_port']}/")
-    canvas = page.locator("canvas").first
-    canvas.wait_for(state="visible", timeout=30_000)
-    size = canvas.bounding_box()
-    assert size["width"] > 300 and size["height"] > 200
-    assert page.evaluate("() => !!document.querySelector('canvas').getContext('webgl2')")
-    page.wait_for_timeout(2000)
-    png = page.screenshot(path=str(out_dir / "viser-scene.png"))
-    page.close()
-    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
-    assert pixels.std() > 10  # floor, walls, doors drawn: not a blank page
