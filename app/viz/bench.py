@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import socket
+import sys
 import threading
 import time
 
@@ -80,7 +82,8 @@ def run_bench(n_points: int = 100_000, seconds: float = 5.0, rate_hz: float = 0.
     import viser  # noqa: PLC0415
 
     port = _free_port()
-    server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+    with contextlib.redirect_stdout(sys.stderr):  # viser prints a banner; stdout stays the result
+        server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
     scene = DoorkitScene(server, urdf_path=None)
     try:
         pts, cols = _door_cloud(n_points, seed)
@@ -128,7 +131,8 @@ def run_bench(n_points: int = 100_000, seconds: float = 5.0, rate_hz: float = 0.
             "target_hz": 10.0,
         }
     finally:
-        scene.stop()
+        with contextlib.redirect_stdout(sys.stderr):
+            scene.stop()
 
 
 def main(argv: list[str] | None = None) -> int:
