@@ -4,18 +4,22 @@ Phases (each waypoint is tagged): ``approach`` (arm to the driving posture, base
 handle: straight or OMPL around obstacles), ``pre_grasp`` (arm moves in joint space to a hand
 pose ``pre_grasp_distance`` in front of the handle), ``grasp`` (straight line onto the handle),
 ``turn`` (lever: about its spindle ~40°; knob: about its axis ~75°; bars: none), ``unlatch``
-(push bar: depress; all: open the leaf a few degrees with the arm alone), ``swing`` (the hand
-follows the hinge arc X_WE(φ) = X_WD · Rz(±φ) · X_DH(β) · X_HE while the base moves with it),
-``release`` (handle back, hand backs off), ``retreat`` (arm back to the driving posture).
+(push bar: depress; all: open the leaf a few degrees with the arm alone, then let the handle
+return), ``swing`` (the hand follows the hinge arc X_WE(φ) = X_WD · Rz(±φ) · X_DH · X_HE while
+the base moves with it), ``release`` (the hand backs off), ``retreat`` (arm back to the driving
+posture).
 
 Every waypoint is solved by the Jacobian-inverse IK (pipeline.robot.kinematics), warm-started
 from the previous one. The base's motion during the swing follows one of a few strategies:
 its heading turns with the leaf by a fraction κ (1: rigid with the hand, 0: fixed heading) and
 its position keeps the hand where it was at the grasp; the whole-body IK then absorbs what the
-arm alone cannot. The first strategy whose every waypoint is reachable, within limits and free
-of collisions (self, walls, leaf at the waypoint's angle, densely between waypoints) wins.
-A plan is refused, with a reason, if the Cartesian part cannot be followed (fraction < 0.99),
-a limit is broken or anything collides.
+arm alone cannot, while a null-space term pushes elbow, wrist and base away from walls. On
+push doors the released handle may pivot in a loose pinch so the hand clears the latch jamb.
+The first strategy whose every waypoint is reachable, within limits and free of collisions
+(self, walls, leaf at the waypoint's angle, densely between waypoints) wins.
+A plan is refused, with a reason, if the Cartesian part cannot be followed (a waypoint off by
+more than the IK tolerance, or a branch flip, ends the strategy, so a returned plan always has
+Cartesian fraction 1 ≥ 0.99), a limit is broken or anything collides.
 """
 
 from __future__ import annotations
@@ -63,7 +67,7 @@ class PlanConfig:
     checked configurations, so nothing between them can touch; base_clearance_m: 2D footprint margin to walls during the approach [m];
     yaw_follow_options: base heading fractions κ tried for the swing [1];
     base_offsets_m: (back, lateral) shifts [m] of the base's grasp placement tried in order;
-    min_cartesian_fraction: the refusal threshold [1]; ik_tol_pos_m [m], ik_tol_rot_rad [rad]:
+    ik_tol_pos_m [m], ik_tol_rot_rad [rad]:
     waypoint accuracy; ik_damping: the DLS λ [m or rad] (steadies steps near singularities); max_joint_jump_rad: largest joint change between Cartesian waypoints
     (larger means the IK flipped branch) [rad]; speed_fraction: share of each joint/base speed
     limit used [1]; max_hand_speed_mps: hand speed cap while touching the door [m/s];
@@ -99,7 +103,6 @@ class PlanConfig:
     yaw_follow_options: tuple[float, ...] = (1.0, 0.6, 0.3, 0.0)
     base_offsets_m: tuple[tuple[float, float], ...] = ((0.0, 0.0), (0.0, 0.15), (0.0, -0.15), (0.1, 0.0),
                                                       (-0.08, 0.0))
-    min_cartesian_fraction: float = 0.99
     ik_tol_pos_m: float = 1e-4
     ik_tol_rot_rad: float = 1e-3
     ik_damping: float = 0.02
@@ -145,7 +148,8 @@ class PlanResult:
     """ok: a plan was built; reason: why not (or a summary); waypoints: T; colliding_part: the
     pair that collided when refused for a collision ("link4 vs walls"); timing_ms: stage -> ms.
     face, handle_type: what was planned; opening_angle_rad: the final leaf angle [rad];
-    cartesian_fraction: share of Cartesian waypoints reached [1]; strategy: how the base moved."""
+    cartesian_fraction: share of the Cartesian segment reached (1 for a returned plan; for a
+    refusal, how far the failing segment got) [1]; strategy: how the base moved."""
 
     ok: bool
     reason: str
