@@ -375,7 +375,8 @@ def _refine(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, 
 
     points / uv (N, 3) / (N, 2): the handle's cluster; box_points / box_uv: every candidate point
     in the box, from which the grip's ends are re-collected around the fitted axis (a grazing end
-    cap is sampled sparsely and may fall out of the cluster).
+    cap is sampled sparsely and may fall out of the cluster); ``dense(x0, y0, x1, y1, stride)``
+    re-reads a region's depth (points, uv) finer than the box's stride.
     """
     n = plane.normal
     h = plane.signed_distance(points)
@@ -392,7 +393,7 @@ def _refine(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, 
         c0 = P.mean(axis=0)
         c0 = c0 + n * ((top - r0) - float(plane.signed_distance(c0[None])[0]))
         fit = fit_sphere(P, c0, r0, fix_radius=radius_known, iterations=config.fit_iterations, huber_k=config.huber_k)
-        if not radius_known:
+        if not radius_known and fit.inliers.sum() >= config.min_cluster_points:
             fit = fit_sphere(P[fit.inliers], fit.centre, fit.radius, fix_radius=False,
                              iterations=config.fit_iterations, huber_k=config.huber_k)
         x = _project_dir(ctx.X_CH_prior[:3, 0], n) if ctx.X_CH_prior is not None else None
@@ -400,7 +401,9 @@ def _refine(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, 
             x = _project_dir(np.cross(ctx.up_C, n), n)
             x = x if x is not None else _project_dir(np.array([1.0, 0, 0]), n)
             x = x if x[0] >= 0 else -x
-        return fit.centre, x, float(np.hypot(fit.sigma_centre_m, 0.0))
+        if not np.isfinite(fit.radius) or not 0.005 <= fit.radius <= 0.08:
+            return f"no handle points: the sphere fit gave an implausible knob radius {fit.radius * 1e3:.1f} mm"
+        return fit.centre, x, float(fit.sigma_centre_m)
 
     # cylinder handles: keep the grip (drop neck/legs/rosette below it)
     grip = h > top - 1.8 * r0
