@@ -24,7 +24,7 @@ from pipeline.io.door_spec import DoorSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.robot.model import RobotModel
 
-__all__ = ["WorldConfig", "PlanningWorld", "door_leaf_pose"]
+__all__ = ["WorldConfig", "PlanningWorld", "CollisionChecker", "door_leaf_pose"]
 
 
 @dataclass(frozen=True)
