@@ -517,8 +517,13 @@ class DoorkitScene:
             self._last_capture = {"id": capture_id, "points_W": np.asarray(points_W), "colors": colors}
         return cloud
 
-    def show_estimate(self, estimate: dict, prior_X_WH: np.ndarray | None = None) -> None:
-        """Estimated handle frame (red label) next to the a-priori one (blue), joined by a line."""
+    def show_estimate(self, estimate: dict, prior_X_WH: np.ndarray | None = None, capture_id: Any = None,
+                      retint: bool = True) -> None:
+        """Estimated handle frame (red dot, σ sphere) next to the a-priori one (blue), joined by a line.
+
+        With ``retint`` and the estimate's capture being the one on display, its cloud is sent again
+        with the plane inliers tinted and the handle cluster highlighted (once per detection; the
+        live path passes ``retint=False`` so frames never resend the capture cloud)."""
         with self._lock:
             if estimate.get("found") and estimate.get("X_WH") is not None:
                 X = np.asarray(estimate["X_WH"], dtype=np.float64)
@@ -544,7 +549,8 @@ class DoorkitScene:
                                                         thickness=0.003)
             # re-tint the last cloud with the estimate's plane and grasp point
             last = getattr(self, "_last_capture", None)
-        if last is not None and estimate.get("found"):
+        same_capture = last is not None and (capture_id is None or str(capture_id) == str(last["id"]))
+        if retint and same_capture and estimate.get("found"):
             cluster_mask = estimate.get("_cluster_mask")
             self.show_capture(last["id"], last["points_W"], last["colors"], plane_W=estimate.get("plane_W"),
                               p_WH=estimate.get("p_WH"), cluster_mask=cluster_mask)
@@ -742,7 +748,7 @@ class DoorkitScene:
                 self.show_capture(payload.get("capture_id"), np.asarray(payload["points_W"]),
                                   None if payload.get("colors") is None else np.asarray(payload["colors"]))
         elif kind == "detection.created":
-            self.show_estimate(payload.get("estimate", {}), payload.get("prior_X_WH"))
+            self.show_estimate(payload.get("estimate", {}), payload.get("prior_X_WH"), payload.get("capture_id"))
         elif kind == "plan.created":
             self.show_plan(payload.get("plan_id", payload.get("id")), payload.get("plan", {}),
                            payload.get("ok"), payload.get("reason"), payload.get("colliding_part"),
@@ -757,7 +763,7 @@ class DoorkitScene:
             self.update_live_cloud(np.asarray(payload["points_W"]),
                                    None if payload.get("colors") is None else np.asarray(payload["colors"]))
         if payload.get("estimate"):
-            self.show_estimate(payload["estimate"], payload.get("prior_X_WH"))
+            self.show_estimate(payload["estimate"], payload.get("prior_X_WH"), retint=False)
         M = payload.get("M")
         if M is not None and not self._playing.is_set():
             self.set_robot(np.asarray(M), payload.get("a"))

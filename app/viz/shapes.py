@@ -84,23 +84,27 @@ def downsample_for_display(points_W: np.ndarray, colors: np.ndarray | None, max_
 
 
 def cloud_labels(points_W: np.ndarray, plane_W: np.ndarray | None, plane_tol_m: float,
-                 p_WH: np.ndarray | None, cluster_radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+                 p_WH: np.ndarray | None, cluster_radius_m: float, min_height_m: float = 0.012,
+                 max_height_m: float = 0.15) -> tuple[np.ndarray, np.ndarray]:
     """Masks (N,) bool: plane inliers (|n.p + d| <= plane_tol_m) and handle-cluster points.
 
-    Without the detector's own cluster indices, the cluster is the off-plane points within
-    ``cluster_radius_m`` of the estimated grasp point: the same test the paper applies (off the
-    plane, at the handle), shown as such.
+    The detector's rule for handle candidates (DetectConfig's min/max height: this far off the
+    plane on the camera side, where plane_W's normal points), kept within ``cluster_radius_m`` of
+    the estimated grasp point: the points the estimate was made from, as far as the cloud shows.
+    Without a plane, the points near the grasp point.
     """
     n = points_W.shape[0]
     inlier = np.zeros(n, dtype=bool)
     cluster = np.zeros(n, dtype=bool)
+    height = None
     if plane_W is not None:
         plane = np.asarray(plane_W, dtype=np.float64)
-        dist = np.abs(points_W @ plane[:3] + plane[3]) / max(np.linalg.norm(plane[:3]), 1e-12)
-        inlier = dist <= plane_tol_m
+        height = (points_W @ plane[:3] + plane[3]) / max(np.linalg.norm(plane[:3]), 1e-12)
+        inlier = np.abs(height) <= plane_tol_m
     if p_WH is not None:
-        near = np.linalg.norm(points_W - np.asarray(p_WH, dtype=np.float64), axis=1) <= cluster_radius_m
-        cluster = near & ~inlier
+        cluster = np.linalg.norm(points_W - np.asarray(p_WH, dtype=np.float64), axis=1) <= cluster_radius_m
+        if height is not None:
+            cluster &= (height >= min_height_m) & (height <= max_height_m)
     return inlier, cluster
 
 

@@ -82,7 +82,10 @@ def test_plan_interpolation():
 
 
 def test_cloud_labels():
-    pts = np.array([[0, 0, 1.0], [0, 0.005, 1.0], [0.0, 0.06, 1.0], [0.0, 0.5, 1.0]])
-    inlier, cluster = shapes.cloud_labels(pts, np.array([0, 1.0, 0, 0]), 0.01, np.array([0, 0.07, 1.0]), 0.05)
-    np.testing.assert_array_equal(inlier, [True, True, False, False])
-    np.testing.assert_array_equal(cluster, [False, False, True, False])
+    # plane y = 0 with its normal toward +y (the camera side)
+    pts = np.array([[0, 0, 1.0], [0, 0.005, 1.0], [0.0, 0.06, 1.0], [0.0, 0.5, 1.0], [0.0, -0.06, 1.0],
+                    [0.0, 0.008, 1.02]])
+    inlier, cluster = shapes.cloud_labels(pts, np.array([0, 1.0, 0, 0]), 0.01, np.array([0, 0.04, 1.0]), 0.08)
+    np.testing.assert_array_equal(inlier, [True, True, False, False, False, True])
+    # on the camera side, 12-150 mm off the plane, near the grasp point; not behind the door
+    np.testing.assert_array_equal(cluster, [False, False, True, False, False, False])
