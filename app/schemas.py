@@ -185,7 +185,7 @@ class BagTopicsPublic(BaseModel):
 
 
 # ---------------------------------------------------------------- detections
-class DetectRequest(Strict):
+class DetectionCreate(Strict):
     capture_id: DbId
     frame_index: int | None = Field(None, ge=0, le=100_000, description="use one frame; default: all frames of the capture")
     method: Literal["refined", "paper"] | None = None
@@ -212,7 +212,7 @@ class DetectionPublic(BaseModel):
     created_at: datetime
 
 
-class ApplyRequest(Strict):
+class DetectionApply(Strict):
     target: Literal["handle", "door", "both"] = Field(
         "handle", description="handle: X_DH := X_WD^-1 X_WH(estimate); door: level X_WD, turn it to the estimated "
         "face normal and shift it in the floor plane so the prior handle meets the estimate; both: door, then X_DH "

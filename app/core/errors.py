@@ -10,6 +10,7 @@ from fastapi import FastAPI, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import DataError
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from sqlalchemy.orm.exc import StaleDataError
 
 from app.services.pipeline_bridge import Unavailable
@@ -53,8 +54,8 @@ def _json(status: int, detail: str, field: str | None = None, headers=None, **ex
 
 
 def install_error_handlers(app: FastAPI) -> None:
-    @app.exception_handler(HTTPException)
-    async def _http(request: Request, exc: HTTPException):
+    @app.exception_handler(StarletteHTTPException)  # also Starlette's own 404/405 and the static files' 404
+    async def _http(request: Request, exc: StarletteHTTPException):
         detail = exc.detail if isinstance(exc.detail, str) else json.dumps(exc.detail)
         return _json(exc.status_code, detail, getattr(exc, "field", None), headers=getattr(exc, "headers", None))
 

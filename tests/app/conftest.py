@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import itertools
+import atexit
 import os
 import pytest
 from fastapi.testclient import TestClient
@@ -11,7 +11,6 @@ from app.core.config import Settings
 from app.main import create_app
 from pg_cluster import PgCluster
 
-_db_counter = itertools.count()
 
 
 def pytest_addoption(parser):
@@ -22,9 +21,30 @@ def pytest_addoption(parser):
 
 @pytest.fixture(scope="session")
 def pg_cluster():
-    cluster = PgCluster().start()
+    cluster = PgCluster()
+    atexit.register(cluster.stop)  # also on an interrupted run
+    cluster.start()
     yield cluster
     cluster.stop()
+
+
+@pytest.fixture(scope="session")
+def pg_database(pg_cluster) -> str:
+    """One database for the session, migrated by the first app; each test starts from empty tables
+    (a database per test costs ~8 MB of catalogs each, and deleting them all takes longer than the tests)."""
+    return pg_cluster.create_database(f"doorkit_test_{os.getpid()}")
+
+
+def _empty_tables(url: str) -> None:
+    import psycopg
+
+    dsn = url.replace("postgresql+psycopg://", "postgresql://")
+    with psycopg.connect(dsn, autocommit=True) as conn:
+        conn.execute("SET lock_timeout = '20s'")
+        tables = [r[0] for r in conn.execute(
+            "SELECT tablename FROM pg_tables WHERE schemaname = 'public' AND tablename <> 'alembic_version'")]
+        if tables:
+            conn.execute("TRUNCATE TABLE " + ", ".join(f'"{t}"' for t in tables) + " RESTART IDENTITY CASCADE")
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
@@ -36,8 +56,9 @@ def backend(request):
 def database_url(backend, request, tmp_path):
     if backend == "sqlite":
         return f"sqlite:///{tmp_path / 'doorkit.sqlite'}"
-    cluster = request.getfixturevalue("pg_cluster")
-    return cluster.create_database(f"t{os.getpid()}_{next(_db_counter)}")
+    url = request.getfixturevalue("pg_database")
+    _empty_tables(url)
+    return url
 
 
 @pytest.fixture

@@ -80,13 +80,15 @@ class PgCluster:
     def admin_url(self) -> str:
         return f"postgresql+psycopg://doorkit@127.0.0.1:{self.port}/postgres"
 
-    def create_database(self, name: str) -> str:
+    def create_database(self, name: str, template: str | None = None) -> str:
+        """A new database (a file copy of ``template`` when given: much faster than migrating again)."""
         import psycopg
 
         with psycopg.connect(f"host=127.0.0.1 port={self.port} user=doorkit dbname=postgres", autocommit=True) as conn:
-            conn.execute(f'CREATE DATABASE "{name}"')
+            conn.execute(f'CREATE DATABASE "{name}"' + (f' TEMPLATE "{template}"' if template else ""))
         return f"postgresql+psycopg://doorkit@127.0.0.1:{self.port}/{name}"
 
     def stop(self) -> None:
-        self._run(self.pg_ctl, "-D", str(self.data), "-m", "immediate", "-w", "stop", check=False)
+        if self.data.exists():
+            self._run(self.pg_ctl, "-D", str(self.data), "-m", "immediate", "-w", "-t", "15", "stop", check=False)
         shutil.rmtree(self.root, ignore_errors=True)

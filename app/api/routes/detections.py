@@ -15,7 +15,7 @@ from app.api.routes.captures import get_capture_or_404
 from app.api.routes.doors import get_door_or_404, publish_door
 from app.core.errors import ApiError, invalid
 from app.db.models import DetectionRow
-from app.schemas import ApplyRequest, DetectionPublic, DetectRequest, DoorPublic, ErrorPublic
+from app.schemas import DetectionApply, DetectionCreate, DetectionPublic, DoorPublic, ErrorPublic
 from app.services import detection as det
 from app.services import events
 from app.services.doors import spec_of
@@ -27,7 +27,7 @@ door_router = APIRouter(prefix="/doors", tags=["detections"], responses={404: {"
 
 @door_router.post("/{door_id}/detect", response_model=DetectionPublic, status_code=201,
                   responses={422: {"model": ErrorPublic}, 501: {"model": ErrorPublic}})
-def detect(door_id: PathId, body: DetectRequest, request: Request, session: SessionDep, settings: SettingsDep):
+def detect(door_id: PathId, body: DetectionCreate, request: Request, session: SessionDep, settings: SettingsDep):
     """Estimate the handle in a stored capture, with the door's spec as the prior; the estimate is stored."""
     door_row = get_door_or_404(session, door_id)
     capture_row = get_capture_or_404(session, body.capture_id)
@@ -92,7 +92,7 @@ def get_detection(detection_id: PathId, session: SessionDep):
 
 @router.post("/{detection_id}/apply", response_model=DoorPublic,
              responses={409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}, 428: {"model": ErrorPublic}})
-def apply_detection(detection_id: PathId, body: ApplyRequest, session: SessionDep, response: Response,
+def apply_detection(detection_id: PathId, body: DetectionApply, session: SessionDep, response: Response,
                     if_match: IfMatch = None):
     """Write the estimated grasp frame into the door's a-priori X_DH (and X_WD for target door/both).
 
