@@ -189,7 +189,7 @@ function refreshPreview() {
     const k = FACE_KEYS[face];
     const type = form.elements[`${k}_type`].value;
     form.elements[`${k}_length`].disabled = !REQUIRED_DIMS[type].includes("length");
-    $(`${k}_xdh`).textContent = h ? h.X_DH.slice(0, 3).map((r) => r.map((v) => v.toFixed(3).padStart(6)).join(" ")).join("\n") : "";
+    $(`${k}_xdh`).textContent = h ? h.X_DH.slice(0, 3).map((r) => r.map((v) => v.toFixed(2).padStart(5)).join(" ")).join("\n") : "";
   }
   view.draw();
   emit("preview", spec);
