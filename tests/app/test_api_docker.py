@@ -1,0 +1,46 @@
+"""docker/: the compose file wires the app to PostgreSQL 15 with a data volume; `docker compose config`
+(or Debian's docker-compose) validates it where a client exists. No engine runs here: nothing is built."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+
+import pytest
+import yaml
+
+from api_helpers import REPO
+
+COMPOSE = REPO / "docker" / "docker-compose.yml"
+
+
+def test_compose_runs_app_with_postgres_and_a_data_volume():
+    spec = yaml.safe_load(COMPOSE.read_text())
+    db, app = spec["services"]["db"], spec["services"]["app"]
+    assert db["image"] == "postgres:15"
+    env = app["environment"]
+    assert env["DOORKIT_DATABASE_URL"].startswith("postgresql+psycopg://") and "@db:5432/" in env["DOORKIT_DATABASE_URL"]
+    assert env["DOORKIT_DATA_DIR"] == "/data"
+    assert any(v.split(":")[1] == "/data" for v in app["volumes"])
+    assert "doorkit-data" in spec["volumes"] and "pgdata" in spec["volumes"]
+    assert app["depends_on"]["db"]["condition"] == "service_healthy"
+    dockerfile = (REPO / "docker" / "Dockerfile").read_text()
+    assert "torch==2.13.0" in dockerfile and "libusb-1.0-0" in dockerfile
+
+
+def _compose_client() -> list[str] | None:
+    if shutil.which("docker") and subprocess.run(["docker", "compose", "version"], capture_output=True).returncode == 0:
+        return ["docker", "compose"]
+    if shutil.which("docker-compose"):
+        return ["docker-compose"]
+    return None
+
+
+def test_compose_config_is_valid():
+    client = _compose_client()
+    if client is None:
+        pytest.skip("no docker compose client on this machine")
+    out = subprocess.run([*client, "-f", str(COMPOSE), "config", "--quiet"], capture_output=True, text=True,
+                         env={**os.environ, "DOORKIT_API_TOKEN": "test-token"}, timeout=60)
+    assert out.returncode == 0, out.stderr
