@@ -1,0 +1,80 @@
+"""Background jobs with progress, and the Alembic migrations on both backends."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from alembic import command
+from alembic.autogenerate import compare_metadata
+from alembic.migration import MigrationContext
+from sqlalchemy import inspect
+
+from api_helpers import npz_bytes, synthetic_capture_arrays
+from app.db.migrate import alembic_config, upgrade_to_head
+from app.db.models import Base
+from app.db.session import make_engine
+
+
+def _wait(client, job_id: int, timeout_s: float = 60.0) -> dict:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        job = client.get(f"/api/jobs/{job_id}").json()
+        if job["status"] not in ("queued", "running"):
+            return job
+        time.sleep(0.1)
+    raise AssertionError(f"job {job_id} still {job['status']} after {timeout_s} s")
+
+
+def test_verify_blobs_job_finds_corruption(client):
+    for seed in range(3):
+        files = {"file": ("c.npz", npz_bytes(**synthetic_capture_arrays(seed=seed)))}
+        assert client.post("/api/captures", files=files).status_code == 201
+    r = client.post("/api/jobs", json={"kind": "verify-blobs"})
+    assert r.status_code == 202 and r.json()["status"] in ("queued", "running", "succeeded")
+    job = _wait(client, r.json()["id"])
+    assert job["status"] == "succeeded" and job["progress"] == 1.0
+    assert job["result"] == {"checked": 6, "corrupt": [], "missing": []}  # 3 bundles + 3 display clouds
+    capture = client.get("/api/captures").json()[0]
+    path = client.app.state.blobs.path_for(capture["sha256"], "npz")
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # one flipped byte on disk
+    path.write_bytes(bytes(data))
+    job = _wait(client, client.post("/api/jobs", json={"kind": "verify-blobs"}).json()["id"])
+    assert job["status"] == "failed" and job["result"]["corrupt"] == [f"{capture['sha256']}.npz"]
+    assert client.post("/api/jobs", json={"kind": "verify-blobs", "params": {"n": 1}}).json()["field"] == "params"
+    assert client.post("/api/jobs", json={"kind": "nope"}).status_code == 422
+
+
+def test_cli_job_runs_a_doorkit_command(client, backend):
+    if backend != "sqlite":
+        pytest.skip("the subprocess is backend-independent; one run is enough")
+    r = client.post("/api/jobs", json={"kind": "bench-plan", "params": {"n": 2, "baseline_n": 1, "json": True}})
+    assert r.status_code == 202, r.text
+    job = _wait(client, r.json()["id"], timeout_s=120)
+    assert job["status"] == "succeeded", job["message"]
+    assert job["result"]["command"][:2] == ["doorkit", "bench-plan"] and "baseline" in job["result"]
+    bad = client.post("/api/jobs", json={"kind": "bench-plan", "params": {"n": "--rm"}})
+    assert bad.status_code == 422 and bad.json()["field"] == "params.n"
+
+
+def test_migrations_reach_the_models_and_are_idempotent(database_url):
+    engine = make_engine(database_url)
+    try:
+        upgrade_to_head(engine)
+        upgrade_to_head(engine)  # a second start changes nothing
+        with engine.connect() as conn:
+            diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
+            version = conn.exec_driver_sql("SELECT version_num FROM alembic_version").scalar()
+        assert diff == [], diff
+        assert version == "0002"
+        cfg = alembic_config(engine.url.render_as_string(hide_password=False))
+        with engine.begin() as conn:
+            cfg.attributes["connection"] = conn
+            command.downgrade(cfg, "base")
+        assert set(inspect(engine).get_table_names()) <= {"alembic_version"}
+        upgrade_to_head(engine)
+        assert {"maps", "doors", "robots", "captures", "detections", "plans", "jobs"} <= set(
+            inspect(engine).get_table_names())
+    finally:
+        engine.dispose()

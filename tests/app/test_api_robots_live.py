@@ -1,0 +1,119 @@
+"""Robots, the live stream socket (detection per frame, replanning rule, state), viewers, auth and CORS."""
+
+from __future__ import annotations
+
+import base64
+import json
+import time
+
+import numpy as np
+import pytest
+from starlette.websockets import WebSocketDisconnect
+
+from api_helpers import npz_bytes
+from pipeline.geometry.se3 import needs_replan
+from pipeline.io.door_spec import door_spec_to_dict
+
+
+def _frame_bytes(sample, i: int) -> bytes:
+    c = sample.capture
+    return npz_bytes(color=c.color[i], depth=c.depth[i], K=c.K, depth_scale=np.float64(c.depth_scale),
+                     X_WC=c.X_WC[i], timestamp=c.timestamp[i:i + 1])
+
+
+def test_robot_crud_and_versions(client):
+    r = client.post("/api/robots", json={"name": "r1", "a": [0.0] * 7})
+    assert r.status_code == 201, r.text
+    robot = r.json()
+    assert robot["urdf"] == "default" and robot["camera_mount"]["X_PC"] == np.eye(4).tolist()
+    M = np.eye(4)
+    M[:2, 3] = [1.0, 2.0]
+    ok = client.patch(f"/api/robots/{robot['id']}", json={"M": M.tolist()}, headers={"If-Match": '"1"'})
+    assert ok.status_code == 200 and ok.json()["version"] == 2 and ok.json()["M"] == M.tolist()
+    assert client.patch(f"/api/robots/{robot['id']}", json={"name": "x", "version": 1}).status_code == 409
+    bad = client.patch(f"/api/robots/{robot['id']}", json={"M": (2 * M).tolist(), "version": 2})
+    assert bad.status_code == 422 and bad.json()["field"] == "M"
+    assert client.post("/api/robots", json={"name": "r2", "a": [0.0] * 6}).json()["field"] == "a"
+    assert client.post("/api/robots", json={"name": "r2", "target_door_id": 5}).json()["field"] == "target_door_id"
+
+
+def test_stream_detects_each_frame_and_applies_the_replanning_rule(client, sim_sample):
+    door = client.post("/api/doors", json={"spec": door_spec_to_dict(sim_sample.prior)}).json()
+    robot = client.post("/api/robots", json={"name": "live", "target_door_id": door["id"]}).json()
+    xi = client.app.state.settings.replan_xi_m
+    with client.websocket_connect("/api/live?kinds=robot.state,live.frame") as viewer:
+        hello = json.loads(viewer.receive_text())
+        assert hello["kind"] == "hello"
+        with client.websocket_connect(f"/api/robots/{robot['id']}/stream") as ws:
+            results = []
+            for i in range(2):
+                ws.send_bytes(_frame_bytes(sample=sim_sample, i=i))
+                results.append(ws.receive_json())
+            # the same frame as JSON + base64
+            ws.send_text(json.dumps({"type": "frame", "npz_b64": base64.b64encode(_frame_bytes(sim_sample, 0)).decode()}))
+            results.append(ws.receive_json())
+            ws.send_bytes(b"not an npz")
+            error = ws.receive_json()
+            ws.send_bytes(npz_bytes(color=np.zeros((4, 4, 3), np.uint8), depth=np.zeros((4, 4), np.uint16), K=np.eye(3)))
+            empty = ws.receive_json()
+        seen = {json.loads(viewer.receive_text())["kind"] for _ in range(4)}
+    assert error["type"] == "error" and error["field"] == "capture"
+    assert empty["type"] == "error" and empty["field"] == "depth"
+    assert all(r["type"] == "result" and r["door_id"] == door["id"] for r in results)
+    assert all(r["estimate"]["found"] for r in results), [r["estimate"]["reason"] for r in results]
+    prior = np.asarray(door["X_WH"][sim_sample.truth.face])
+    first = np.asarray(results[0]["estimate"]["X_WH"])
+    # the rule, replayed: the first estimate is compared with the prior, later ones with the last replan
+    assert results[0]["replan"] == needs_replan(prior, first, xi)
+    reference = first if results[0]["replan"] else prior
+    for r in results[1:]:
+        X = np.asarray(r["estimate"]["X_WH"])
+        assert r["replan"] == needs_replan(reference, X, xi)
+        reference = X if r["replan"] else reference
+    for _ in range(100):  # the server notices the closed socket a moment after the client
+        state = client.get(f"/api/robots/{robot['id']}").json()
+        if not state["state"]["connected"]:
+            break
+        time.sleep(0.05)
+    assert state["state"]["frames"] == 3 and state["state"]["connected"] is False
+    assert state["state"]["replans"] == sum(r["replan"] for r in results)
+    assert state["version"] == 1  # telemetry never bumps the editable version
+    assert {"robot.state", "live.frame"} <= seen
+    jpeg = client.get(f"/api/robots/{robot['id']}/frame.jpg")
+    assert jpeg.status_code == 200 and jpeg.content[:2] == b"\xff\xd8"
+
+
+def test_stream_unknown_robot_is_refused(client):
+    with pytest.raises(WebSocketDisconnect) as exc:
+        with client.websocket_connect("/api/robots/99/stream") as ws:
+            ws.receive_text()
+    assert exc.value.code == 1008
+
+
+def test_token_guards_writes_and_streams_not_reads(make_client):
+    client = make_client(api_token="s3cret")
+    assert client.get("/api/health").json()["auth_required"] is True
+    assert client.get("/api/doors").status_code == 200
+    r = client.post("/api/robots", json={"name": "r"})
+    assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer"
+    assert client.post("/api/robots", json={"name": "r"}, headers={"Authorization": "Bearer wrong"}).status_code == 403
+    ok = client.post("/api/robots", json={"name": "r"}, headers={"Authorization": "Bearer s3cret"})
+    assert ok.status_code == 201
+    with pytest.raises(WebSocketDisconnect) as exc:
+        with client.websocket_connect(f"/api/robots/{ok.json()['id']}/stream") as ws:
+            ws.receive_text()
+    assert exc.value.code == 1008
+    with client.websocket_connect(f"/api/robots/{ok.json()['id']}/stream?token=s3cret") as ws:
+        ws.send_text(json.dumps({"type": "hello", "door_id": None}))
+        assert ws.receive_json()["type"] == "hello"
+
+
+def test_cors_only_for_configured_origins(make_client):
+    client = make_client(cors_origins=["http://console.example"])
+    pre = {"Access-Control-Request-Method": "POST"}
+    good = client.options("/api/doors", headers={"Origin": "http://console.example", **pre})
+    assert good.headers.get("access-control-allow-origin") == "http://console.example"
+    evil = client.options("/api/doors", headers={"Origin": "http://evil.example", **pre})
+    assert "access-control-allow-origin" not in evil.headers
+    plain = client.get("/api/doors", headers={"Origin": "http://evil.example"})
+    assert "access-control-allow-origin" not in plain.headers
