@@ -16,7 +16,7 @@ from PIL import Image
 from app.services import events
 from app.viz import shapes
 from conftest import REPO
-from pipeline.geometry.se3 import invert, rot_z, rotation_to_quat_wxyz
+from pipeline.geometry.se3 import invert, quat_wxyz_to_rotation, rot_z, rotation_to_quat_wxyz
 
 pytestmark = pytest.mark.browser
 
@@ -165,6 +165,17 @@ def test_plan_timeline_animates_the_robot(scene_and_door):
     base_mid, _, _ = shapes.interpolate_plan(waypoints, t_mid)
     np.testing.assert_allclose(robot.position[:2], base_mid[:2], atol=1e-6)
     assert scene._time_slider.value == pytest.approx(round(t_mid, 2))
+    # the drawn robot is the planned one: URDF forward kinematics at (M, a) puts the hand at X_WE
+    from pipeline.robot.model import load_default_robot
+
+    ee_frame = load_default_robot().ee_frame
+    for k in (0, len(waypoints) // 2, len(waypoints) - 1):
+        scene.set_time(waypoints[k]["t"])
+        X_WM = np.eye(4)
+        X_WM[:3, :3] = quat_wxyz_to_rotation(np.asarray(robot.wxyz))
+        X_WM[:3, 3] = robot.position
+        X_ME = scene._urdf._urdf.get_transform(ee_frame, scene._urdf._urdf.base_link)
+        np.testing.assert_allclose((X_WM @ X_ME)[:3, 3], np.asarray(waypoints[k]["X_WE"])[:3, 3], atol=2e-3)
     # the leaf turns about the hinge by the plan's door angle (cw: negative about D's +z)
     t_end = waypoints[-1]["t"]
     scene.set_time(t_end)
