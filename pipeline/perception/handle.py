@@ -6,8 +6,8 @@ cluster holds. ``method="refined"`` removes that bias by fitting the handle's sh
 points with robust (Huber-weighted) Gauss-Newton:
 
 * lever / pull bar / push bar: a cylinder (axis point, axis direction, radius); the grasp point is
-  then placed along the fitted axis from the grip's measured extent (percentile edge estimates
-  that tolerate missing depth at the ends), per the contract: lever, the midpoint of the grip
+  then placed along the fitted axis from the grip's measured ends (count-conservation estimates
+  that tolerate depth noise, missing pixels and a visible end cap), per the contract: lever, the midpoint of the grip
   from the neck to the tip; bars, the midpoint of the bar.
 * knob: a sphere; the grasp point is its centre.
 

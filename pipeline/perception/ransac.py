@@ -3,8 +3,9 @@
 The numpy version draws all hypotheses at once, scores them against a random subset of the
 points in one matrix product, keeps the best, and refits the plane by total least squares on
 its inliers (twice, the second time with the threshold tightened to the inlier noise). Both
-back ends return the same :class:`PlaneFit`; ``benchmarks`` in ``docs/perception.md`` say which
-is faster here (numpy, by a wide margin on the subsampled clouds used in ``detect_handle``).
+back ends return the same :class:`PlaneFit`; on the 3000-point door clouds of ``detect_handle``
+they cost the same (~0.65 ms, ``python -m pipeline.perception.timing``), and numpy stays the
+default (seeded, no Open3D cloud copies).
 """
 
 from __future__ import annotations
