@@ -177,3 +177,11 @@ def test_garbage_depth_never_raises_nor_fabricates(seed):
         assert np.all(np.isfinite(est.X_WH)) and np.isfinite(est.sigma_p_m)
     else:
         assert est.reason and est.p_WH is None
+
+
+def test_holes_in_depth_are_tolerated():
+    """Shiny metal and edges leave holes: 40 % of pixels dropped at random, the fit still holds."""
+    scene = make_scene("lever", distance=0.5, yaw=0.35, pitch=-0.2, seed=1, dropout=0.4)
+    est = detect_handle(scene.capture, scene.door)
+    assert est.found, est.reason
+    assert _err_mm(est, scene) < 2.0
