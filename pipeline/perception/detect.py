@@ -29,7 +29,7 @@ from pipeline.io.door_spec import DoorSpec, HandleSpec
 from .clustering import CLUSTERERS, ClusterConfig, cluster_points
 from .detectors.base import Detection, HandleDetector, widen_box
 from .detectors.prior import PriorHandleDetector
-from .estimate import HandleEstimate
+from .estimate import CLUSTER_UV_MAX, HandleEstimate
 from .frames import FrameSelectConfig, select_frames
 from .fuse import FrameEstimate, fuse_estimates
 from .handle import cap_length_m, fit_cylinder, fit_sphere, grip_extent, guess_handle_type, in_plane_axes, robust_sigma
@@ -147,6 +147,12 @@ def _deproject_region(depth: np.ndarray, depth_scale: float, intr: CameraIntrins
     return pts, np.stack([u, v], axis=1)
 
 
+def _subsample_uv(uv: np.ndarray, max_points: int = CLUSTER_UV_MAX) -> np.ndarray:
+    """uv (N, 2) -> (<= max_points, 2) int32, every k-th pixel (keeps the cluster's spatial spread)."""
+    step = max(1, -(-len(uv) // max_points))
+    return np.ascontiguousarray(uv[::step], dtype=np.int32)
+
+
 def _oriented_to_camera(plane: Plane) -> Plane:
     """The camera (origin of C) is on the positive side: n . 0 + d > 0."""
     return plane if plane.offset > 0 else Plane(-plane.normal, -plane.offset)
@@ -193,6 +199,7 @@ class _FrameResult:
     handle_type: str
     detector_name: str
     note: str
+    cluster_uv: np.ndarray  # (N, 2) int32 [u, v] of the chosen cluster, <= CLUSTER_UV_MAX
 
 
 # ----------------------------------------------------------------------------------------------
@@ -621,7 +628,7 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
                              plane_W=plane.transformed(X_WC).coefficients, sigma_m=sigma, frame_index=i,
                              box_xyxy=box_w, n_points=int(len(P)))
     timing["refine"] += (perf_counter() - t0) * 1e3
-    return _FrameResult(estimate, handle_type, ctx.detector_name, ctx.note)
+    return _FrameResult(estimate, handle_type, ctx.detector_name, ctx.note, _subsample_uv(uv_h))
 
 
 def detect_handle(capture: Capture, door: DoorSpec | None = None, detector: HandleDetector | None = None,
@@ -687,5 +694,5 @@ def detect_handle(capture: Capture, door: DoorSpec | None = None, detector: Hand
         plane_W=fused.plane_W, box_xyxy=fused.box_xyxy, n_points=fused.n_points, sigma_p_m=fused.sigma_m,
         timing_ms=timing, handle_type=ref.handle_type,
         detector=used_detectors[0] if len(used_detectors) == 1 else "+".join(used_detectors),
-        frame_index=fused.frame_index,
+        frame_index=fused.frame_index, cluster_uv=ref.cluster_uv,
     )

@@ -6,7 +6,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["HandleEstimate"]
+__all__ = ["CLUSTER_UV_MAX", "HandleEstimate"]
+
+CLUSTER_UV_MAX = 4000  # pixels kept in cluster_uv: enough to draw, small in JSON
 
 
 @dataclass(frozen=True)
@@ -16,6 +18,8 @@ class HandleEstimate:
     p_WH (3,) grasp point in W [m]; n_W (3,) unit door normal pointing to the camera side;
     X_WH (4, 4) grasp frame; plane_W (4,) [a, b, c, d] with n.p + d = 0 in W;
     box_xyxy (4,) pixels in the reference frame; sigma_p_m the believed 1-sigma position error [m].
+    cluster_uv (N, 2) int32 [u, v] pixels of the handle cluster found in the reference frame (``frame_index``)
+    used, subsampled evenly to at most ``CLUSTER_UV_MAX`` points (None when not found / not given).
     When ``found`` is False every geometric field is None and ``reason`` says why.
     """
 
@@ -33,6 +37,7 @@ class HandleEstimate:
     handle_type: str | None = None
     detector: str | None = None
     frame_index: int | None = None
+    cluster_uv: np.ndarray | None = None
 
     @classmethod
     def not_found(cls, reason: str, method: str, timing_ms: dict | None = None, **extra) -> "HandleEstimate":
@@ -57,4 +62,5 @@ class HandleEstimate:
             "handle_type": self.handle_type,
             "detector": self.detector,
             "frame_index": self.frame_index,
+            "cluster_uv": None if self.cluster_uv is None else np.asarray(self.cluster_uv, dtype=np.int64).tolist(),
         }

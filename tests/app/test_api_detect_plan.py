@@ -53,6 +53,23 @@ def test_detect_stores_estimate_and_offset_from_prior(recorded_events, client, d
     assert cloud["points_W"].shape[1] == 3 and cloud["colors"].dtype == np.uint8
 
 
+def test_detection_stores_the_handle_cluster_pixels(client, door_and_capture, sim_sample):
+    door, cap = door_and_capture
+    for body in ({"capture_id": cap["id"]}, {"capture_id": cap["id"], "frame_index": 1}):
+        det = client.post(f"/api/doors/{door['id']}/detect", json=body).json()
+        assert det["found"], det["reason"]
+        est = det["estimate"]
+        uv = np.asarray(est["cluster_uv"])
+        assert uv.ndim == 2 and uv.shape[1] == 2 and 0 < len(uv) <= 4000 and np.issubdtype(uv.dtype, np.integer)
+        # pixels of the reference frame of the stored capture: they fall on the simulated handle there
+        mask = sim_sample.truth.handle_mask[est["frame_index"]]
+        assert mask[uv[:, 1], uv[:, 0]].mean() > 0.9
+        stored = client.get(f"/api/detections/{det['id']}").json()["estimate"]
+        assert stored["cluster_uv"] == est["cluster_uv"] and stored["frame_index"] == est["frame_index"]
+        assert stored == est
+    assert est["frame_index"] == 1
+
+
 def test_detect_rejects_bad_requests(client, door_and_capture):
     door, cap = door_and_capture
     r = client.post(f"/api/doors/{door['id']}/detect", json={"capture_id": cap["id"], "config": {"no_such": 1}})

@@ -212,8 +212,17 @@ def test_console_end_to_end(app_server, console, out_dir):
     expect(page.locator("#sigma-mm")).to_have_text(f"{1000 * detection['estimate']['sigma_p_m']:.1f} mm")
     expect(page.locator("#timing-table")).to_contain_text("cluster")
     expect(page.locator("#rgb-canvas")).to_have_attribute("data-has-box", "1", timeout=20_000)
-    assert int(page.get_attribute("#rgb-canvas", "data-cluster-pixels")) > 50
-    expect(page.locator("#cluster-note")).to_contain_text("handle points")
+    # the detector's own cluster pixels (stored in the estimate) are drawn, not the reconstruction
+    cluster_uv = detection["estimate"]["cluster_uv"]
+    assert cluster_uv and len(cluster_uv) > 50
+    assert page.get_attribute("#rgb-canvas", "data-cluster-source") == "cluster"
+    assert int(page.get_attribute("#rgb-canvas", "data-cluster-pixels")) == len(cluster_uv)
+    expect(page.locator("#cluster-note")).to_contain_text("handle-cluster pixels")
+    probe = cluster_uv[:: max(1, len(cluster_uv) // 25)]
+    rgba = page.evaluate("(uv) => { const c = document.getElementById('rgb-canvas').getContext('2d');"
+                         " return uv.map(([u, v]) => Array.from(c.getImageData(u, v, 1, 1).data)); }", probe)
+    magenta = [r > 180 and g < 90 and b > 150 for r, g, b, _ in rgba]
+    assert sum(magenta) >= 0.6 * len(probe), rgba  # the rest lie under the grasp-point crosses or the box
     rgb_size = page.evaluate("() => [document.getElementById('rgb-canvas').width, document.getElementById('rgb-canvas').height]")
     assert rgb_size == [capture["width"], capture["height"]]
     # the estimate in 3D: estimated and prior handle frames beside the tinted cloud

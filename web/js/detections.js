@@ -154,10 +154,12 @@ async function drawImages() {
     ctx.font = `${Math.round(img.width / 50)}px sans-serif`;
     ctx.fillText(`${est.detector ?? "detector"} box`, x0, Math.max(12, y0 - 4));
   }
-  $("cluster-note").textContent = source === "cluster" ? `${cluster.length} handle-cluster pixels (from the detector)`
+  $("cluster-note").textContent = source === "cluster"
+    ? `${cluster.length} handle-cluster pixels (magenta): the detector's own cluster in frame ${frame} (at most 4000, evenly subsampled)`
     : source === "candidates"
-      ? `${cluster.length} handle points (magenta): the capture's cloud ${lo_hi()} off the estimated door plane, inside the box — `
-        + "the candidates whose largest cluster gives the estimate" + (frameMismatch ? " (cloud of the last frame, estimate of another)" : "")
+      ? `Reconstruction (this detection was stored without cluster pixels): ${cluster.length} candidate points (magenta), `
+        + `the capture's cloud ${lo_hi()} off the estimated door plane, inside the box`
+        + (frameMismatch ? " (cloud of the last frame, estimate of another)" : "")
       : "no handle points to show";
   if (project) { // grasp points: estimate (red) and prior (blue), projected into the frame
     const marks = [[est.p_WH, "#ff2020"], [detection.prior_X_WH ? translation(detection.prior_X_WH) : null, "#2a7bff"]];
@@ -174,6 +176,7 @@ async function drawImages() {
     }
   }
   rgb.dataset.clusterPixels = String(cluster.length);
+  rgb.dataset.clusterSource = source;
   rgb.dataset.hasBox = est.box_xyxy ? "1" : "0";
 }
 
@@ -181,22 +184,27 @@ async function drawImages() {
 const MIN_HEIGHT_M = 0.012;
 const MAX_HEIGHT_M = 0.15;
 
-/** Pixels of the handle's points. The server's own cluster pixels when it sends them; else the
- * detector's candidates rebuilt from the capture's cloud: points off the estimated door plane by
- * min..max height on the camera side, projected into the reference frame, inside the box. */
+/** Pixels of the handle's points. The detector's own cluster pixels (`estimate.cluster_uv`, in the
+ * reference frame) when the detection has them; only for older detections stored without them, a
+ * reconstruction: points of the capture's cloud off the estimated door plane by min..max height on the
+ * camera side, projected into the reference frame, inside the box (labelled as such by the caller). */
 async function clusterPixels(est, frame) {
-  const given = detection.cluster_uv || detection.debug?.cluster_uv;
-  if (Array.isArray(given) && given.length) return { uv: given, source: "cluster" };
-  if (!est.found || !est.plane_W || !est.box_xyxy) return { uv: [], source: "none" };
-  const cap = await api.capture(detection.capture_id);
-  if (!cap.ok) return { uv: [], source: "none" };
+  const cap = detection.capture_id == null ? null : await api.capture(detection.capture_id);
+  const X_WC = cap?.ok && cap.body.X_WC ? cap.body.X_WC[Math.min(frame, cap.body.X_WC.length - 1)]
+    : [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]];
+  const X_CW = invert4(X_WC);
+  const K = cap?.ok ? cap.body.K : null;
+  const project = K ? (p) => {
+    const q = [0, 1, 2].map((k) => X_CW[k][0] * p[0] + X_CW[k][1] * p[1] + X_CW[k][2] * p[2] + X_CW[k][3]);
+    return q[2] > 1e-6 ? [K[0][0] * q[0] / q[2] + K[0][2], K[1][1] * q[1] / q[2] + K[1][2]] : null;
+  } : null;
+  const given = est.cluster_uv ?? detection.cluster_uv ?? detection.debug?.cluster_uv;
+  if (Array.isArray(given)) return { uv: given, source: given.length ? "cluster" : "none", project };
+  if (!est.found || !est.plane_W || !est.box_xyxy || !cap?.ok) return { uv: [], source: "none", project };
   const r = await fetch(`/api/captures/${detection.capture_id}/cloud?format=bin&max_points=400000`);
-  if (!r.ok) return { uv: [], source: "none" };
+  if (!r.ok) return { uv: [], source: "none", project };
   const n = Number(r.headers.get("X-Points"));
   const xyz = new Float32Array(await r.arrayBuffer(), 0, 3 * n);
-  const X_WC = cap.body.X_WC ? cap.body.X_WC[Math.min(frame, cap.body.X_WC.length - 1)] : [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]];
-  const X_CW = invert4(X_WC);
-  const K = cap.body.K;
   const [a, b, c, d] = est.plane_W;
   const lo = Number(detection.config?.min_height_m ?? MIN_HEIGHT_M);
   const hi = Number(detection.config?.max_height_m ?? MAX_HEIGHT_M);
@@ -214,10 +222,6 @@ async function clusterPixels(est, frame) {
     const v = K[1][1] * yc / zc + K[1][2];
     if (u >= x0 && u <= x1 && v >= y0 && v <= y1) uv.push([u, v]);
   }
-  const project = (p) => {
-    const q = [0, 1, 2].map((k) => X_CW[k][0] * p[0] + X_CW[k][1] * p[1] + X_CW[k][2] * p[2] + X_CW[k][3]);
-    return q[2] > 1e-6 ? [K[0][0] * q[0] / q[2] + K[0][2], K[1][1] * q[1] / q[2] + K[1][2]] : null;
-  };
   return { uv, source: "candidates", frameMismatch: frame !== cap.body.n_frames - 1, project };
 }
 

@@ -52,3 +52,40 @@ def test_detect_command_prints_contract_json(tmp_path, capsys):
     assert np.linalg.norm(np.array(out["p_WH"]) - sample.truth.p_WH) < 0.005
     code = main(["detect", str(tmp_path / "door.npz"), "--detector", "prior", "--json"])
     assert code == 2 and "needs --door" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("seed", [2, 7])
+def test_cluster_uv_pixels_lie_on_the_true_handle(seed):
+    sample = sim.simulate(seed, CONFIG, n_frames=2)
+    est = detect_handle(sample.capture, sample.prior)
+    assert est.found, est.reason
+    uv = est.cluster_uv
+    assert uv is not None and uv.ndim == 2 and uv.shape[1] == 2 and 0 < len(uv) <= 4000
+    assert np.issubdtype(uv.dtype, np.integer)
+    i = est.frame_index
+    x0, y0, x1, y1 = est.box_xyxy
+    assert np.all((uv[:, 0] >= x0) & (uv[:, 0] <= x1) & (uv[:, 1] >= y0) & (uv[:, 1] <= y1))
+    # the pixels are the handle's: on its rendered mask, and their depth deprojects onto it in W
+    on_mask = sample.truth.handle_mask[i][uv[:, 1], uv[:, 0]]
+    assert on_mask.mean() > 0.9, on_mask.mean()
+    intr = sample.capture.intrinsics
+    z = sample.capture.depth[i][uv[:, 1], uv[:, 0]].astype(float) * sample.capture.depth_scale
+    assert np.all(z > 0)
+    p_C = np.stack([(uv[:, 0] - intr.cx) * z / intr.fx, (uv[:, 1] - intr.cy) * z / intr.fy, z], axis=1)
+    X_WC = sample.capture.camera_pose(i)
+    p_W = p_C @ X_WC[:3, :3].T + X_WC[:3, 3]
+    handle = sample.truth.door.handle_on(sample.truth.face)
+    reach = (handle.length or 0.0) / 2 + handle.standoff + handle.radius + 0.01  # grasp point to any handle part
+    assert np.linalg.norm(p_W - sample.truth.p_WH, axis=1).max() < reach
+    # the cluster's pixels carry over to the contract JSON as [[u, v], ...]
+    assert est.to_json()["cluster_uv"] == uv.tolist()
+
+
+def test_cluster_uv_is_subsampled_evenly():
+    from pipeline.perception.detect import _subsample_uv
+
+    uv = np.stack(np.meshgrid(np.arange(100), np.arange(90)), axis=-1).reshape(-1, 2)  # 9000 pixels
+    sub = _subsample_uv(uv, 4000)
+    assert len(sub) <= 4000 and len(sub) >= 2900 and sub.dtype == np.int32
+    assert sub[:, 0].min() == 0 and sub[:, 1].max() >= 88  # spans the whole cluster
+    assert len(_subsample_uv(uv[:10], 4000)) == 10
