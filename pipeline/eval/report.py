@@ -139,29 +139,31 @@ def markdown_report(report: dict) -> str:
 
 
 def plot_histogram(results: list[DoorResult], path: str | Path, title: str = "") -> None:
-    """Error histogram per variant (like the paper's Fig. 9): counts over ||p_est - p_true|| [mm]."""
+    """Error histograms (like the paper's Fig. 9): one panel per variant, counts over
+    ||p_est - p_true|| [mm], each panel up to its own 99.5th percentile (the rest counted in the legend)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     names = list(results[0].outcomes)
-    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=120)
-    all_err = [r.outcomes[n]["error_mm"] for r in results for n in names if r.outcomes[n]["error_mm"] is not None]
-    hi = float(np.percentile(all_err, 98)) * 1.1 if all_err else 1.0
-    bins = np.linspace(0.0, max(hi, 0.5), 61)
-    for name in names:
+    fig, axes = plt.subplots(len(names), 1, figsize=(8, 2.8 * len(names) + 0.6), dpi=120, squeeze=False)
+    for ax, name in zip(axes[:, 0], names):
         e = np.array([r.outcomes[name]["error_mm"] for r in results if r.outcomes[name]["error_mm"] is not None])
         if len(e) == 0:
+            ax.set_title(f"{name}: no handle found")
             continue
-        over = int(np.sum(e > bins[-1]))
-        ax.hist(np.clip(e, 0, bins[-1]), bins=bins, histtype="step", linewidth=1.6,
-                label=f"{name}: mean {e.mean():.2f} mm, p95 {np.percentile(e, 95):.2f} mm" + (f" ({over} > {bins[-1]:.1f})" if over else ""))
-    ax.set_xlabel("handle position error ‖p_est − p_true‖ [mm]")
-    ax.set_ylabel("doors")
-    ax.set_title(title or f"Handle position error over {len(results)} simulated doors")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+        hi = max(float(np.percentile(e, 99.5)), 0.5)
+        over = int(np.sum(e > hi))
+        ax.hist(e[e <= hi], bins=60, range=(0.0, hi), color="tab:blue" if name.startswith("refined") else "tab:orange")
+        ax.axvline(e.mean(), color="k", linestyle="--", linewidth=1)
+        found = len(e) / len(results)
+        ax.set_title(f"{name}: mean {e.mean():.2f} mm, median {np.median(e):.2f} mm, p95 {np.percentile(e, 95):.2f} mm, "
+                     f"found {100 * found:.1f} %" + (f" ({over} > {hi:.1f} mm not shown)" if over else ""), fontsize=8)
+        ax.set_ylabel("doors")
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("handle position error ‖p_est − p_true‖ [mm]")
+    fig.suptitle(title or f"Handle position error over {len(results)} simulated doors", fontsize=11)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
