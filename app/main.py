@@ -52,7 +52,7 @@ def _start(app: FastAPI, settings: Settings) -> None:
     if settings.demo:
         from app.services.demo import DemoRobot, seed_demo
 
-        ids = seed_demo(session_factory, blobs, settings.demo_map_dir)
+        ids = seed_demo(session_factory, blobs, settings.demo_map_dir, seed=settings.demo_seed)
         if ids["robot_id"] is not None:
             # The demo door takes the simulated scene's dims only when this start seeded it (never over edits).
             services.demo_robot = DemoRobot(settings.base_url, ids["robot_id"], ids["door_id"], settings.demo_rate_hz,

@@ -22,8 +22,65 @@ from app.services.storage import blob_transaction
 log = logging.getLogger(__name__)
 
 
-def seed_demo(session_factory, blobs, map_dir: Path) -> dict:
-    """Import the sample map once (an empty database only); returns the ids the demo robot uses."""
+# The demo base's footprint (pipeline/robot/urdf/xarm7_mecanum.yaml: 0.60 x 0.50 m) and a clearance margin.
+DEMO_FOOTPRINT_M = (0.60, 0.50)
+DEMO_CLEARANCE_M = 0.05
+
+
+def footprint_is_free(occupancy, X_WM: np.ndarray, footprint_m=DEMO_FOOTPRINT_M,
+                      margin_m: float = DEMO_CLEARANCE_M) -> bool:
+    """Whether the base's rectangle (grown by margin_m) at X_WM covers only known free cells of the map."""
+    length, width = footprint_m[0] / 2 + margin_m, footprint_m[1] / 2 + margin_m
+    step = occupancy.resolution_m / 2
+    a, b = np.meshgrid(np.linspace(-length, length, int(np.ceil(2 * length / step)) + 1),
+                       np.linspace(-width, width, int(np.ceil(2 * width / step)) + 1))
+    X_WM = np.asarray(X_WM, dtype=float)
+    p_W = np.stack([a.ravel(), b.ravel()], axis=1) @ X_WM[:2, :2].T + X_WM[:2, 3]
+    rc = occupancy.world_to_grid(p_W)
+    H, W = occupancy.occupancy.shape
+    if not np.all((rc[:, 0] >= 0) & (rc[:, 0] < H) & (rc[:, 1] >= 0) & (rc[:, 1] < W)):
+        return False
+    values = occupancy.occupancy[rc[:, 0], rc[:, 1]]
+    return bool(np.all((values >= 0) & (values < occupancy.free_thresh)))
+
+
+def demo_base_poses(source, X_WD: np.ndarray) -> list[np.ndarray]:
+    """The base poses X_WM the simulated robot streams when its scene is placed on a door at X_WD."""
+    from app.robot_client import base_pose_under_camera
+
+    source.relocate(X_WD)
+    return [base_pose_under_camera(source.X_W_scene @ X_WC) for X_WC in source.X_WC_scene]
+
+
+def choose_demo_door(occupancy, specs: list[dict], seed: int) -> tuple[int, list | None]:
+    """Index of the first door on which the demo robot (``SimFrameSource(seed)``, its camera on the scene's
+    side of the door) stands in free space at every view, and its first (farthest) base pose X_WM.
+
+    The scene is placed on the door by X_WD, so the camera's side follows the scene; a door whose that side
+    is outdoors or a small landing (the map's edge) would put the robot in a wall, and every live replan
+    would be refused. Falls back to the first door (and the pose 1.2 m in front of it) without the simulator.
+    """
+    if not specs:
+        return 0, None
+    try:
+        from app.robot_client import SimFrameSource
+
+        source = SimFrameSource(seed=seed)
+    except ImportError:
+        return 0, _base_facing(specs[0])
+    for i, spec in enumerate(specs):
+        poses = demo_base_poses(source, np.asarray(spec["X_WD"], dtype=float))
+        if all(footprint_is_free(occupancy, X_WM) for X_WM in poses):
+            return i, poses[0].tolist()
+    log.warning("demo: no door of the map leaves the simulated robot free space; using the first")
+    return 0, _base_facing(specs[0])
+
+
+def seed_demo(session_factory, blobs, map_dir: Path, seed: int = 0) -> dict:
+    """Import the sample map once (an empty database only); returns the ids the demo robot uses.
+
+    ``seed`` is the demo robot's (``DEMO_SEED``): the target door is one where that simulated robot's
+    base poses are free in the map (``choose_demo_door``)."""
     map_dir = Path(map_dir)
     with session_factory() as s:
         if s.scalar(select(func.count()).select_from(MapRow)):
@@ -57,8 +114,8 @@ def seed_demo(session_factory, blobs, map_dir: Path) -> dict:
                 doors.append(DoorRow(map_id=map_row.id, name=spec["name"], spec=spec))
             s.add_all(doors)
             s.flush()
-            target = doors[0] if doors else None
-            M = _base_facing(target.spec) if target else None
+            index, M = choose_demo_door(occupancy_map, [d.spec for d in doors], seed)
+            target = doors[index] if doors else None
             robot = RobotRow(name="demo-robot", urdf="default", map_id=map_row.id,
                              target_door_id=target.id if target else None, M=M, a=None,
                              camera_mount={"parent_frame": "camera_color_optical_frame",
