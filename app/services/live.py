@@ -182,21 +182,54 @@ class LiveHub:
             self._replanning.add(robot_id)
         self._replan_pool.submit(self._replan, robot_id, door_id, spec, face, X_WH_new, M, a)
 
-    def _replan(self, robot_id, door_id, spec, face, X_WH_new, M, a) -> None:
+    def replan(self, robot_id: int, door_id: int, spec: dict, face: str, X_WH_new: np.ndarray, M, a) -> dict:
+        """The plan for a live estimate that tripped the rule: PLAN's ``replan_if_needed`` from the current
+        waypoint of the robot's plan in progress for this door (``plan_in_progress``), else, with none, a
+        fresh plan from the robot's current base pose M. Returns {"mode", "plan_id" | None, ...}."""
         from app.api.routes.plans import build_and_store
-        from app.services.planning import planar_from_M
+        from app.services import planning as plan_svc
 
-        try:
-            door = parse_door_spec(applied_spec(spec, face, X_WH_new, "handle"))
-            with self.session_factory() as s:
-                door_row, robot_row = s.get(DoorRow, door_id), s.get(RobotRow, robot_id)
-                if door_row is None or robot_row is None:
-                    return
+        with self.session_factory() as s:
+            door_row, robot_row = s.get(DoorRow, door_id), s.get(RobotRow, robot_id)
+            if door_row is None or robot_row is None:
+                return {"mode": "none", "plan_id": None}
+            active = plan_svc.plan_in_progress(s, robot_id, door_row)
+            extra = {"X_WH_estimate": np.asarray(X_WH_new, dtype=float).tolist()}
+            if active is not None:
+                previous, t_now = active
+                X_WH_planned = plan_svc.planned_X_WH(previous, door_row.spec, face)
+                door = parse_door_spec(applied_spec(spec, face, X_WH_planned, "handle"))  # its handle where planned
+                result, seconds, start, planned_door = plan_svc.replan_mid_trajectory(
+                    previous, t_now, X_WH_planned, X_WH_new, door, face,
+                    plan_svc.robot_model(robot_row.urdf), self.services.occupancy_for(s, door_row.map_id),
+                    plan_svc.make_plan_config((previous.request or {}).get("config") or {}),
+                    self.settings.replan_xi_m, self.settings.replan_w_m_per_rad)
+                if result is None:  # within xi of what the running plan was built for: it stays
+                    return {"mode": "kept", "plan_id": previous.id}
+                extra.update(mode="mid-trajectory", replanned_from=previous.id, t_now=round(t_now, 4),
+                             start_phase=start.phase)
                 row = build_and_store(self.services, s, door_row, face=face, robot_row=robot_row,
-                                      base_start=planar_from_M(M), q_start=a, config_overrides={}, trigger="replan",
-                                      door_spec=door, extra_request={"X_WH_estimate": X_WH_new.tolist()})
-                with self._lock:
-                    self._states.setdefault(robot_id, {})["last_plan_id"] = row.id
+                                      base_start=np.asarray(start.base_xytheta, dtype=float).tolist(),
+                                      q_start=np.asarray(start.a, dtype=float).tolist(),
+                                      config_overrides=(previous.request or {}).get("config") or {}, trigger="replan",
+                                      door_spec=planned_door, extra_request=extra, result=(result, seconds))
+            else:
+                extra["mode"] = "fresh"
+                row = build_and_store(self.services, s, door_row, face=face, robot_row=robot_row,
+                                      base_start=plan_svc.planar_from_M(M), q_start=a, config_overrides={},
+                                      trigger="replan", door_spec=parse_door_spec(applied_spec(spec, face, X_WH_new,
+                                                                                               "handle")),
+                                      extra_request=extra)
+            return {"mode": extra["mode"], "plan_id": row.id, "status": row.status, "reason": row.reason}
+
+    def _replan(self, robot_id, door_id, spec, face, X_WH_new, M, a) -> None:
+        try:
+            outcome = self.replan(robot_id, door_id, spec, face, X_WH_new, M, a)
+            with self._lock:
+                state = self._states.setdefault(robot_id, {})
+                state["last_replan_mode"] = outcome["mode"]
+                if outcome.get("plan_id") is not None:
+                    state["last_plan_id"] = outcome["plan_id"]
         except Exception as exc:  # replanning is best effort on the live path; the reason is kept in the state
             log.info("live replan for robot %s failed: %s", robot_id, exc)
             with self._lock:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from datetime import datetime, timezone
 
 import numpy as np
 
@@ -59,3 +60,66 @@ def result_fields(result) -> dict:
     return {"status": "ok" if result.ok else "refused", "reason": str(result.reason or ""),
             "colliding_part": result.colliding_part, "n_waypoints": len(waypoints),
             "duration_s": float(waypoints[-1].t) if waypoints else 0.0, "result": result.to_json()}
+
+
+def plan_from_json(d: dict):
+    """PlanResult back from its ``to_json()`` dict (as stored in PlanRow.result)."""
+    PlanResult = require("pipeline.planning.door_plan", "PlanResult")
+    Waypoint = require("pipeline.planning.door_plan", "Waypoint")
+    waypoints = tuple(Waypoint(t=float(w["t"]), phase=str(w["phase"]), base_xytheta=np.asarray(w["base_xytheta"], float),
+                               M=np.asarray(w["M"], float), a=np.asarray(w["a"], float),
+                               X_WE=np.asarray(w["X_WE"], float), door_angle_rad=float(w.get("door_angle_rad", 0.0)),
+                               handle_angle_rad=float(w.get("handle_angle_rad", 0.0)))
+                      for w in d.get("waypoints", []))
+    return PlanResult(ok=bool(d["ok"]), reason=str(d.get("reason", "")), waypoints=waypoints,
+                     colliding_part=d.get("colliding_part"), timing_ms=dict(d.get("timing_ms", {})),
+                     face=d.get("face"), handle_type=d.get("handle_type"),
+                     opening_angle_rad=float(d.get("opening_angle_rad", 0.0)),
+                     cartesian_fraction=float(d.get("cartesian_fraction", 0.0)), strategy=str(d.get("strategy", "")))
+
+
+def plan_in_progress(session, robot_id: int, door_row, now: datetime | None = None):
+    """(PlanRow, t_now [s]) of the robot's newest ok plan for this door version while it is still running, or None.
+
+    The API has no execution feedback from the robot, so a plan counts as running from the moment it is
+    stored until its duration has elapsed; t_now is the time since then (where the robot is on T).
+    """
+    from sqlalchemy import select
+
+    from app.db.models import PlanRow
+
+    now = now or datetime.now(timezone.utc)
+    row = session.scalars(select(PlanRow).where(PlanRow.robot_id == robot_id, PlanRow.door_id == door_row.id,
+                                                PlanRow.status == "ok").order_by(PlanRow.id.desc()).limit(1)).first()
+    if row is None or row.door_version != door_row.version or not row.n_waypoints:
+        return None
+    created = row.created_at if row.created_at.tzinfo else row.created_at.replace(tzinfo=timezone.utc)
+    t_now = (now - created).total_seconds()
+    if not 0.0 <= t_now < float(row.duration_s):
+        return None
+    return row, t_now
+
+
+def planned_X_WH(plan_row, door_spec: dict, face: str) -> np.ndarray:
+    """The handle pose a stored plan was built for: the live estimate it was replanned on, else the door's prior."""
+    estimate = (plan_row.request or {}).get("X_WH_estimate")
+    if estimate is not None:
+        return np.asarray(estimate, dtype=float)
+    handle = next(h for h in door_spec["handles"] if h["face"] == face)
+    return np.asarray(door_spec["X_WD"], dtype=float) @ np.asarray(handle["X_DH"], dtype=float)
+
+
+def replan_mid_trajectory(plan_row, t_now: float, X_WH_planned, X_WH_new, door: DoorSpec, face: str, robot,
+                          occupancy, config, xi_m: float, w_m_per_rad: float):
+    """PLAN's ``replan_if_needed`` on a stored plan: (PlanResult | None, seconds, start waypoint, door planned for).
+
+    None while the new estimate is within xi of what the plan was built for (the plan stays)."""
+    replan = require("pipeline.planning.replan", "replan_if_needed")
+    state_at = require("pipeline.planning.replan", "state_at")
+    corrected_door = require("pipeline.planning.replan", "corrected_door")
+    plan = plan_from_json(plan_row.result)
+    t0 = time.perf_counter()
+    result = replan(plan, t_now, X_WH_planned, X_WH_new, xi_m, door=door, robot=robot, occupancy=occupancy, face=face,
+                    config=config, w_m_per_rad=w_m_per_rad)
+    return (result, time.perf_counter() - t0, state_at(plan, t_now),
+            corrected_door(door, X_WH_planned, X_WH_new))

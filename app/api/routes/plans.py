@@ -23,8 +23,10 @@ door_router = APIRouter(prefix="/doors", tags=["plans"], responses={404: {"model
 
 
 def build_and_store(services, session, door_row, *, face, robot_row, base_start, q_start, config_overrides,
-                    trigger: str = "request", door_spec=None, extra_request: dict | None = None) -> PlanRow:
-    """Run the planner and add + commit the PlanRow (status ok | refused); publishes plan.created."""
+                    trigger: str = "request", door_spec=None, extra_request: dict | None = None,
+                    result: tuple | None = None) -> PlanRow:
+    """Run the planner (or take ``result`` = (PlanResult, seconds) already planned) and add + commit the
+    PlanRow (status ok | refused); publishes plan.created."""
     try:
         config = plan_svc.make_plan_config(config_overrides)
         robot = plan_svc.robot_model(robot_row.urdf if robot_row is not None else "default")
@@ -32,10 +34,13 @@ def build_and_store(services, session, door_row, *, face, robot_row, base_start,
         raise invalid(str(exc)) from None
     occupancy = services.occupancy_for(session, door_row.map_id)
     door = door_spec if door_spec is not None else spec_of(door_row.spec)
-    try:
-        result, seconds = plan_svc.run_plan(door, face, robot, occupancy, base_start, q_start, config)
-    except ValueError as exc:
-        raise invalid(str(exc)) from None
+    if result is not None:
+        result, seconds = result
+    else:
+        try:
+            result, seconds = plan_svc.run_plan(door, face, robot, occupancy, base_start, q_start, config)
+        except ValueError as exc:
+            raise invalid(str(exc)) from None
     fields = plan_svc.result_fields(result)
     req = {"face": face, "robot_id": robot_row.id if robot_row else None, "base_start_xytheta": list(base_start),
            "q_start": None if q_start is None else list(q_start), "config": config_overrides,
