@@ -11,7 +11,6 @@ import json
 import subprocess
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from pipeline.eval.report import write_report

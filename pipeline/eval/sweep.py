@@ -6,14 +6,12 @@ same capture, record errors and stage timings. Reproducible from the base seed; 
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 import time
 from dataclasses import dataclass, field, replace
-from typing import Callable, Iterator
+from typing import Callable
 
 import numpy as np
 
-from pipeline.geometry.se3 import rotation_angle
 from pipeline.sim.config import SimConfig
 from pipeline.sim.sample import SimSample, door_seed, simulate
 
@@ -224,12 +222,3 @@ def run_sweep(config: EvalConfig, progress: Callable[[int], None] | None = None,
 
 def door_result_from_json(d: dict) -> DoorResult:
     return DoorResult(**d)
-
-
-def iter_chunks(n: int, size: int) -> Iterator[range]:
-    for start in range(0, n, size):
-        yield range(start, min(n, start + size))
-
-
-def cpu_count() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)

@@ -56,13 +56,6 @@ def _coarse_grid(width: int, height: int, step: int) -> tuple[np.ndarray, np.nda
     return rows, cols, flat, cell_r, cell_c
 
 
-@lru_cache(maxsize=8)
-def _ray_xy(width: int, height: int, fx: float, fy: float, cx: float, cy: float) -> tuple[np.ndarray, np.ndarray]:
-    """Contiguous x and y components (H*W,) of the rays' directions."""
-    rays = _rays(width, height, fx, fy, cx, cy)
-    return np.ascontiguousarray(rays[:, 3]), np.ascontiguousarray(rays[:, 4])
-
-
 def _cast(rc: o3d.t.geometry.RaycastingScene, rays: np.ndarray, threads: int) -> dict[str, np.ndarray]:
     hit = rc.cast_rays(o3d.core.Tensor(rays), nthreads=int(threads))
     return {k: hit[k].numpy() for k in ("t_hit", "primitive_ids", "primitive_uvs", "primitive_normals")}

@@ -91,8 +91,8 @@ def _u(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
     return float(rng.uniform(lo_hi[0], lo_hi[1]))
 
 
-def handle_mesh(builder: MeshBuilder, handle: HandleSpec, X_DH: np.ndarray, thickness: float,
-                params: SceneParams, part: int, rosette: bool) -> None:
+def handle_mesh(builder: MeshBuilder, handle: HandleSpec, X_DH: np.ndarray, params: SceneParams, part: int,
+                rosette: bool) -> None:
     """Add the handle's meshes, built in its grasp frame H (contract geometry), to ``builder``.
 
     In H: +z is the face normal, the door surface lies at z = -standoff, the grip axis at z = 0.
@@ -245,7 +245,7 @@ def sample_scene(rng: np.random.Generator, config: SimConfig = SimConfig(), name
         b.add(Part.FRAME, box([-g, y0, h + g], [w + g, y1, h + g + c]))
     b.add(Part.FLOOR, box([-4.0, -5.0, -0.05], [w + 4.0, 5.0, 0.0]))
     for k, hs in enumerate(handles):
-        handle_mesh(b, hs, hs.X_DH, t, p, Part.HANDLE if k == 0 else Part.HANDLE_OTHER,
+        handle_mesh(b, hs, hs.X_DH, p, Part.HANDLE if k == 0 else Part.HANDLE_OTHER,
                     config.rosette and hs.type in ("lever", "knob"))
     if config.background == "clutter":
         _add_clutter(b, rng, config, p, 1.0 if p.face == "+y" else -1.0)

@@ -10,8 +10,9 @@ import pytest
 
 from pipeline.geometry.camera import CameraIntrinsics, deproject_depth, project_points
 from pipeline.geometry.se3 import invert, rotation_angle, transform_points
-from pipeline.io.door_spec import parse_door_spec
-from pipeline.sim import Part, SimConfig, load_sample, render_frame, sample_camera_poses, sample_scene, save_sample, simulate
+from pipeline.io.door_spec import door_spec_to_dict, parse_door_spec
+from pipeline.sim import (Part, SimConfig, load_sample, perturb_door, render_frame, sample_camera_poses, sample_scene,
+                          save_sample, simulate)
 from pipeline.sim.sample import mask_to_rle, rle_to_mask
 
 SMALL = dict(image_width=640, image_height=360)
@@ -170,11 +171,9 @@ def test_prior_is_truth_perturbed_within_bounds():
     config = SimConfig(image_width=64, image_height=36)
     for seed in range(10):
         rng = np.random.default_rng(seed)
-        from pipeline.sim import perturb_door
-
         scene = sample_scene(rng, config)
         prior = perturb_door(rng, scene.door, 0.03, 0.052)
-        parse_door_spec(json.loads(json.dumps(__import__("pipeline.io.door_spec", fromlist=["x"]).door_spec_to_dict(prior))))
+        parse_door_spec(json.loads(json.dumps(door_spec_to_dict(prior))))
         pivot = np.array([scene.door.width / 2, 0, scene.door.height / 2])
         assert np.linalg.norm(transform_points(prior.X_WD, pivot[None]) - transform_points(scene.door.X_WD, pivot[None])) <= 0.03 + 1e-9
         assert rotation_angle(prior.X_WD[:3, :3].T @ scene.door.X_WD[:3, :3]) <= 0.052 + 1e-9
