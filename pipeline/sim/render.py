@@ -262,14 +262,18 @@ def shade_color(scene: SimScene, config: SimConfig, depth_true_m: np.ndarray, pa
     p_C = dirs_C * depth_true_m.reshape(-1)[:, None]
     if config.textures:
         X_DC = (invert(scene.door.X_WD) @ X_WC).astype(np.float32)
+        pattern = np.ones(len(flat_part), dtype=np.float32)
         for k, kind in enumerate(mat.texture):
             if kind == "plain":
                 continue
             sel = np.flatnonzero(flat_part == k)
             if len(sel):
-                p_D = p_C[sel] @ X_DC[:3, :3].T + X_DC[:3, 3]
-                albedo[sel] *= _texture(kind, p_D, float(mat.texture_scale[k]),
-                                        float(mat.texture_phase[k])).astype(np.float32)[:, None]
+                q = p_C[sel]
+                # explicit 3x3 products: numpy's (N, 3) @ (3, 3) takes a slow path here
+                p_D = np.stack([q[:, 0] * X_DC[i, 0] + q[:, 1] * X_DC[i, 1] + q[:, 2] * X_DC[i, 2] + X_DC[i, 3]
+                                for i in range(3)], axis=1)
+                pattern[sel] = _texture(kind, p_D, float(mat.texture_scale[k]), float(mat.texture_phase[k]))
+        albedo *= pattern[:, None]
     n = normal_C.reshape(-1, 3)
     light = mat.light_dir_C.astype(np.float32)
     shade = np.float32(mat.ambient) + np.float32(mat.diffuse) * np.clip(n @ light, 0.0, None)
