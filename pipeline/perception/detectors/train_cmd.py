@@ -20,7 +20,6 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .base import DOORDETECT_CLASSES
 from .boxes import select_detections
 from .dataset import (augment, letterbox_sample, list_ids, load_samples, mosaic, resolve_data_dir,
                       split_ids, synthetic_samples)
