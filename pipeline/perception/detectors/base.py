@@ -7,7 +7,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Detection", "HandleDetector", "DOORDETECT_CLASSES", "widen_box"]
+__all__ = ["Detection", "HandleDetector", "DOORDETECT_CLASSES", "widen_box", "detections_from_arrays"]
 
 # Class order of the DoorDetect dataset (obj.names).
 DOORDETECT_CLASSES = ("door", "handle", "cabinet door", "refrigerator door")
@@ -40,3 +40,10 @@ def widen_box(box_xyxy: np.ndarray, margin_px: float, width: int, height: int) -
     x0, y0, x1, y1 = np.asarray(box_xyxy, dtype=float)
     return np.array([max(0.0, x0 - margin_px), max(0.0, y0 - margin_px),
                      min(float(width), x1 + margin_px), min(float(height), y1 + margin_px)])
+
+
+def detections_from_arrays(boxes_xyxy: np.ndarray, scores: np.ndarray, class_ids: np.ndarray,
+                           class_names: tuple[str, ...] | list[str]) -> list[Detection]:
+    """Kept boxes (K, 4), scores (K,) and class ids (K,) -> Detection objects in the same order."""
+    return [Detection(box_xyxy=b, score=float(s), class_name=class_names[int(c)])
+            for b, s, c in zip(boxes_xyxy, scores, class_ids)]

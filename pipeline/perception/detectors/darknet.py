@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .base import Detection
+from .base import Detection, detections_from_arrays
 from .boxes import letterbox as letterbox_image
 from .boxes import select_detections
 
@@ -344,5 +344,4 @@ class DarknetYoloDetector:
 
     def detect(self, color: np.ndarray) -> list[Detection]:
         boxes, scores, ids = self.predict(color)
-        return [Detection(box_xyxy=b, score=float(s), class_name=self.class_names[int(c)])
-                for b, s, c in zip(boxes, scores, ids)]
+        return detections_from_arrays(boxes, scores, ids, self.class_names)

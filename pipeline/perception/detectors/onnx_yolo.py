@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import Detection
+from .base import Detection, detections_from_arrays
 from .boxes import letterbox, select_detections
 
 __all__ = ["OnnxYoloDetector", "decode_yolo_output"]
@@ -128,5 +128,4 @@ class OnnxYoloDetector:
 
     def detect(self, color: np.ndarray) -> list[Detection]:
         boxes, scores, ids = self.predict(color)
-        return [Detection(box_xyxy=b, score=float(s), class_name=self.class_names[int(c)])
-                for b, s, c in zip(boxes, scores, ids)]
+        return detections_from_arrays(boxes, scores, ids, self.class_names)

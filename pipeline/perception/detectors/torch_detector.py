@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .base import Detection
+from .base import Detection, detections_from_arrays
 from .boxes import letterbox, select_detections
 from .model import DetectorConfig, HandleNet, YoloLayoutExport
 
@@ -196,8 +196,7 @@ class TorchHandleDetector:
     def detect(self, color: np.ndarray) -> list[Detection]:
         """Boxes of all classes scoring >= score_threshold, best first."""
         boxes, scores, ids = self.predict(color)
-        return [Detection(box_xyxy=b, score=float(s), class_name=self.class_names[int(c)])
-                for b, s, c in zip(boxes, scores, ids)]
+        return detections_from_arrays(boxes, scores, ids, self.class_names)
 
 
 def load_default_detector(score_threshold: float = 0.3) -> TorchHandleDetector:
