@@ -95,7 +95,7 @@ class LiveHub:
             door_id = door_row.id if door_row else None
             door_version = door_row.version if door_row else None
             door_spec_dict = dict(door_row.spec) if door_row else None
-            robot_urdf, robot_M = robot.urdf, robot.M
+            robot_M = robot.M
         M = capture.M[last].tolist() if capture.M is not None else robot_M
         a = capture.a[last].tolist() if capture.a is not None else None
         estimate_json, error, cmp, replan = None, None, {}, False

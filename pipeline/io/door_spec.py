@@ -13,7 +13,7 @@ upward if vertical; knob: D's +x), +y = z x x.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 

@@ -11,7 +11,6 @@ import json
 import math
 import os
 
-import pytest
 import schemathesis
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pipeline.geometry.camera import CameraIntrinsics, deproject_depth, pixel_grid, project_points
-from pipeline.geometry.plane import Plane, fit_plane_least_squares
+from pipeline.geometry.plane import fit_plane_least_squares
 from pipeline.geometry.se3 import make_transform, rot_x, rot_z
 
 INTR = CameraIntrinsics(910.0, 905.0, 639.5, 359.5, 1280, 720)

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from perception_scenes import make_door, make_scene, perturbed
+from perception_scenes import make_scene, perturbed
 from pipeline.geometry.se3 import rotation_angle
 from pipeline.io.capture import capture_from_arrays
 from pipeline.perception.detect import STAGES, DetectConfig, detect_handle

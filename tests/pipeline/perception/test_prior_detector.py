@@ -5,7 +5,6 @@ import pytest
 
 from perception_scenes import make_scene, render_depth, intrinsics_K
 from pipeline.perception.detectors import PriorHandleDetector, widen_box
-from pipeline.geometry.se3 import invert
 
 
 @pytest.mark.parametrize("handle_type", ["lever", "knob", "pull_bar", "push_bar"])
