@@ -103,3 +103,14 @@ def app_server(tmp_path_factory):
     yield {"base": base, "viser_port": viser_port, "data": data, "app": app, "settings": settings}
     server.should_exit = True
     thread.join(timeout=15)
+
+
+def wait_for_scene(scene, predicate, timeout_s: float) -> bool:
+    """Poll the viser scene until ``predicate()`` holds or ``timeout_s`` [s] passes (events arrive on threads)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        scene.wait_idle(2.0)
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False

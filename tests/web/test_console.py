@@ -8,8 +8,8 @@ from __future__ import annotations
 import io
 import json
 import math
-import time
 import zipfile
+from functools import partial
 
 import httpx
 import numpy as np
@@ -18,7 +18,7 @@ from playwright.sync_api import expect
 
 from pipeline.io.door_spec import make_X_DH, parse_door_spec
 import scenario
-from conftest import REPO
+from conftest import REPO, wait_for_scene
 
 pytestmark = pytest.mark.browser
 
@@ -30,14 +30,7 @@ CORRIDOR_START = (1.9, 4.9, 90.0)  # x [m], y [m], θ [deg]: in the corridor, fa
 IN_WALL_START = (1.0, 6.0, 0.0)    # inside the wall: the planner must refuse
 
 
-def wait_scene(scene, predicate, timeout_s: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        scene.wait_idle(2.0)
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return False
+wait_scene = partial(wait_for_scene, timeout_s=10.0)
 
 
 def click_world(page, p_W) -> None:

@@ -7,6 +7,7 @@ import io
 import json
 import time
 from types import SimpleNamespace
+from functools import partial
 
 import httpx
 import numpy as np
@@ -15,7 +16,7 @@ from PIL import Image
 
 from app.services import events
 from app.viz import shapes
-from conftest import REPO
+from conftest import REPO, wait_for_scene
 from pipeline.geometry.se3 import invert, quat_wxyz_to_rotation, rot_z, rotation_to_quat_wxyz
 
 pytestmark = pytest.mark.browser
@@ -23,14 +24,7 @@ pytestmark = pytest.mark.browser
 OFFICE = REPO / "maps" / "office"
 
 
-def settle(scene, predicate, timeout_s: float = 15.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        scene.wait_idle(2.0)
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return False
+settle = partial(wait_for_scene, timeout_s=15.0)
 
 
 @pytest.fixture(scope="module")
