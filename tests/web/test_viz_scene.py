@@ -6,8 +6,8 @@ from __future__ import annotations
 import io
 import json
 import time
-from types import SimpleNamespace
 from functools import partial
+from types import SimpleNamespace
 
 import httpx
 import numpy as np
