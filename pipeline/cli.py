@@ -55,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog=f"doorkit {name}", description=help_)
     module.add_arguments(parser)
     args = parser.parse_args(rest)
+    args.command_line = ["doorkit", name, *rest]  # as typed, for provenance records
     try:
         return int(module.run(args) or 0)
     except ValueError as exc:

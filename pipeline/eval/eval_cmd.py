@@ -26,8 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print report.json to stdout")
     parser.add_argument("--methods", nargs="+", default=["refined", "paper"], help="refined and/or paper")
     parser.add_argument("--clusterers", nargs="+", default=["dbscan"], help="dbscan kmeans optics em (OPTICS is slow)")
-    parser.add_argument("--detector", choices=("prior", "learned"), default="prior",
-                        help="prior: project the a-priori handle; learned: DET's torch detector")
+    parser.add_argument("--detector", choices=("prior", "learned"), default="learned",
+                        help="learned (default): the shipped torch detector, falling back to the prior box "
+                             "when it boxes no handle agreeing with the map; prior: project the a-priori handle")
     parser.add_argument("--frames", type=int, default=1, help="frames per capture")
     parser.add_argument("--width", type=int, default=1280, help="image width [px]")
     parser.add_argument("--height", type=int, default=720, help="image height [px]")

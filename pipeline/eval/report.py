@@ -72,6 +72,12 @@ def summarise(results: list[DoorResult], meta: dict | None = None) -> dict:
                 key = o["reason"].split(":")[0]
                 reasons[key] = reasons.get(key, 0) + 1
         entry["not_found_reasons"] = reasons
+        # Which detector's box each estimate used ("prior" here under a learned detector = fallback).
+        sources: dict[str, int] = {}
+        for r in results:
+            source = str(r.outcomes[name].get("box_source") or "unknown")
+            sources[source] = sources.get(source, 0) + 1
+        entry["box_source"] = sources
         entry["exceptions"] = [{"index": r.index, "seed": r.seed, "reason": r.outcomes[name]["reason"]}
                                for r in results if r.outcomes[name].get("exception")][:20]
         worst = sorted((r for r in results if r.outcomes[name]["error_mm"] is not None),
@@ -132,6 +138,13 @@ def markdown_report(report: dict) -> str:
         cells = [f"{_fmt(v['timing_ms'][s]['median'], 1)} / {_fmt(v['timing_ms'][s]['p95'], 1)}" if s in v["timing_ms"] else "—"
                  for s in stages]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    sources = sorted({s for v in report["variants"].values() for s in v.get("box_source", {})})
+    lines += ["", "## Box source (whose box each estimate used)", "", "| variant | " + " | ".join(sources) + " |"]
+    lines.append("|---|" + "---|" * len(sources))
+    for name, v in report["variants"].items():
+        counts = v.get("box_source", {})
+        lines.append(f"| {name} | " + " | ".join(f"{counts.get(s, 0)} ({100 * counts.get(s, 0) / report['n_doors']:.1f} %)"
+                                                  for s in sources) + " |")
     lines += ["", f"Rendering: median {report['render_ms']['median']:.0f} ms, p95 {report['render_ms']['p95']:.0f} ms per door "
               f"(wall). CPU per door (render + all variants): mean {report['cpu_ms_per_door']['mean']:.0f} ms; "
               f"total {report['cpu_s_total']:.0f} CPU-s, i.e. {report['cpu_s_total'] / 2 / 60:.1f} min on 2 idle cores.", ""]

@@ -131,7 +131,7 @@ def evaluate_sample(sample: SimSample, variants: tuple[Variant, ...], detector=N
             continue
         wall_ms = (time.perf_counter() - t0) * 1e3
         out = {"found": bool(est.found), "reason": est.reason, "error_mm": None, "normal_error_deg": None,
-               "sigma_mm": None, "n_points": int(est.n_points),
+               "sigma_mm": None, "n_points": int(est.n_points), "box_source": est.detector,
                "timing_ms": {**{k: float(x) for k, x in est.timing_ms.items()}, "wall": wall_ms}}
         if est.found:
             out["error_mm"] = float(np.linalg.norm(np.asarray(est.p_WH) - truth.p_WH) * 1e3)

@@ -36,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="pipeline/perception/detectors/weights/handlenet.pt", help="best weights file")
     parser.add_argument("--checkpoint", default=None, help="resumable checkpoint (default checkpoints/<out stem>.ckpt)")
     parser.add_argument("--resume", action="store_true", help="continue from --checkpoint")
+    parser.add_argument("--init", default=None,
+                        help="start from these HandleNet weights (fine-tuning, e.g. at a new --input-size) "
+                             "with a fresh optimiser and schedule; their provenance is kept in the metadata")
     parser.add_argument("--input-size", type=int, default=320, help="network input side [px]")
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--lr", type=float, default=2e-3, help="peak AdamW learning rate")
@@ -156,9 +159,11 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.quality_floor <= 1.0:
         raise ValueError(f"quality-floor: must be in [0, 1], got {args.quality_floor}")
     loss_config = LossConfig(quality_floor=args.quality_floor, balance_objects=bool(args.balance_objects))
-    start_epoch, best, history, trained_s = 0, -1.0, [], 0.0
-    this_command = "doorkit train-detector " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+    start_epoch, best, history, trained_s, init_from = 0, -1.0, [], 0.0, None
+    this_command = " ".join(shlex.quote(a) for a in getattr(args, "command_line", ["doorkit", "train-detector"]))
     invocations: list[dict] = []
+    if args.init and args.resume:
+        raise ValueError("init: --init starts a new schedule and cannot be combined with --resume")
     if args.resume:
         if not ckpt_path.exists():
             raise ValueError(f"resume: no checkpoint at {ckpt_path}")
@@ -169,8 +174,24 @@ def run(args: argparse.Namespace) -> int:
         optimiser.load_state_dict(ckpt["optimiser"])
         start_epoch, best, history = ckpt["epoch"] + 1, ckpt["best"], ckpt["history"]
         trained_s = ckpt.get("trained_s", 0.0)
+        init_from = ckpt.get("init_from")
         invocations = ckpt.get("invocations", [{"command": "(not recorded in this checkpoint)", "from_epoch": 1}])
         print(f"resumed from {ckpt_path} at epoch {start_epoch}", file=sys.stderr)
+    if args.init:
+        blob = torch.load(args.init, map_location=args.device, weights_only=False)
+        if blob.get("format") != WEIGHTS_FORMAT:
+            raise ValueError(f"init: {args.init} is not a {WEIGHTS_FORMAT} weights file")
+        if DetectorConfig.from_dict({**blob["config"], "input_size": config.input_size}) != config:
+            raise ValueError(f"init: {args.init} has another architecture than this run's")
+        net.load_state_dict(blob["state_dict"])
+        ema.model.load_state_dict(blob["state_dict"])
+        ema.updates = 10_000  # the EMA starts from converged weights, not from noise
+        parent = blob.get("metadata", {})
+        init_from = {"path": str(args.init), "epoch": parent.get("epoch"), "input_size": blob["config"]["input_size"],
+                     "invocations": parent.get("invocations"), "init_from": parent.get("init_from")}
+        invocations = []
+        print(f"initialised from {args.init} (epoch {parent.get('epoch')}, input {blob['config']['input_size']})",
+              file=sys.stderr)
     invocations = invocations + [{"command": this_command, "from_epoch": start_epoch + 1,
                                   "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}]
     print(f"HandleNet {count_parameters(net) / 1e6:.2f} M parameters, input {config.input_size}, "
@@ -242,7 +263,7 @@ def run(args: argparse.Namespace) -> int:
         if score > best:
             best = score
             metadata = {
-                "command": this_command, "invocations": invocations,
+                "command": this_command, "invocations": invocations, "init_from": init_from,
                 "data": str(data_dir), "n_train": len(train_ids), "n_val": len(val_ids),
                 "n_synthetic": args.synthetic, "split": {"val_fraction": args.val_fraction, "seed": args.seed},
                 "epoch": epoch + 1, "epochs": args.epochs, "time_budget_min": args.time_budget_min,
@@ -253,7 +274,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"saved best (handle AP50 {best:.3f}) to {out}", file=sys.stderr, flush=True)
         ckpt_path.parent.mkdir(parents=True, exist_ok=True)
         torch.save({"epoch": epoch, "model": net.state_dict(), "ema": ema.model.state_dict(),
-                    "ema_updates": ema.updates, "trained_s": trained_s, "invocations": invocations, "optimiser": optimiser.state_dict(), "best": best,
+                    "ema_updates": ema.updates, "trained_s": trained_s, "init_from": init_from, "invocations": invocations, "optimiser": optimiser.state_dict(), "best": best,
                     "history": history, "config": config.to_dict(), "args": vars(args)}, ckpt_path)
     if out.exists():
         from .torch_detector import write_onnx_sidecar

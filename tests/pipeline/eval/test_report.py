@@ -64,13 +64,17 @@ def test_sweep_is_reproducible_and_independent_of_worker_count():
             assert a.outcomes[name]["error_mm"] == b.outcomes[name]["error_mm"]
 
 
-def test_learned_detector_missing_or_present_gives_clear_outcome():
+def test_learned_detector_sweep_reports_whose_box_was_used():
     from pipeline.eval.sweep import load_detector
 
     assert load_detector("prior") is None
-    try:
-        det = load_detector("learned")
-    except ValueError as exc:  # DET's weights/module absent: a clear message, not a traceback
-        assert "learned" in str(exc) or "detector" in str(exc)
-    else:
-        assert hasattr(det, "detect")
+    assert hasattr(load_detector("learned"), "detect")  # shipped weights load
+    with pytest.raises(ValueError, match="detector"):
+        EvalConfig(n_doors=1, detector="yolo")
+    sim = SimConfig(image_width=640, image_height=360, render_color="full", raycast_threads=1)
+    results = run_sweep(EvalConfig(n_doors=3, seed=2, variants=(Variant("refined"),), sim=sim,
+                                   detector="learned", workers=1))
+    report = summarise(results)
+    sources = report["variants"]["refined-dbscan"]["box_source"]
+    assert sum(sources.values()) == 3 and set(sources) <= {"torch", "prior"}
+    assert "Box source" in markdown_report(report)

@@ -29,3 +29,31 @@ def test_train_resume_and_eval(tmp_path, capsys):
     assert handle["n_truth"] == 11
     assert report["ms_per_frame_1280x720"] > 0 and report["ms_per_frame_at_input_size"] > 0
     assert report["input_size"] == 64
+
+
+def test_init_fine_tunes_at_a_new_input_size_and_keeps_provenance(tmp_path, capsys):
+    import torch
+
+    data = tmp_path / "data"
+    write_doordetect(data, n=12, seed=2)
+    common = ["--data", str(data), "--batch", "4", "--threads", "1", "--close-mosaic", "1", "--epochs", "1"]
+    parent = tmp_path / "parent.pt"
+    assert main(["train-detector", *common, "--input-size", "64", "--out", str(parent),
+                 "--checkpoint", str(tmp_path / "p.ckpt")]) == 0
+    child = tmp_path / "child.pt"
+    assert main(["train-detector", *common, "--input-size", "96", "--init", str(parent), "--out", str(child),
+                 "--checkpoint", str(tmp_path / "c.ckpt")]) == 0
+    blob = torch.load(child, weights_only=False)
+    assert blob["config"]["input_size"] == 96
+    init = blob["metadata"]["init_from"]
+    assert init["path"] == str(parent) and init["input_size"] == 64 and init["epoch"] == 1
+    assert "--input-size 64" in init["invocations"][0]["command"]
+    capsys.readouterr()
+    assert main(["train-detector", *common, "--init", str(parent), "--resume", "--out", str(child),
+                 "--checkpoint", str(tmp_path / "c.ckpt")]) == 2
+    assert "cannot be combined with --resume" in capsys.readouterr().err
+    bogus = tmp_path / "bogus.pt"
+    torch.save({"format": "something else"}, bogus)
+    assert main(["train-detector", *common, "--init", str(bogus), "--out", str(tmp_path / "x.pt"),
+                 "--checkpoint", str(tmp_path / "x.ckpt")]) == 2
+    assert "not a doorkit-handlenet-v1 weights file" in capsys.readouterr().err
