@@ -51,6 +51,20 @@ def run_detect(capture: Capture, door: DoorSpec | None, *, detector_name: str, c
     return detect_handle(capture, door, load_detector(detector_name), config)
 
 
+def cluster_points_W(capture: Capture, estimate: HandleEstimate) -> np.ndarray | None:
+    """The chosen handle cluster in W, (K, 3) float32: the estimate's ``cluster_uv`` pixels (at most
+    CLUSTER_UV_MAX, spread over the cluster) deprojected in the frame it came from. None when the
+    estimate has no cluster. This is what the 3D view highlights, rather than re-deriving it."""
+    from pipeline.geometry.camera import deproject_pixels
+    from pipeline.geometry.se3 import transform_points
+
+    if not estimate.found or estimate.cluster_uv is None or len(estimate.cluster_uv) == 0:
+        return None
+    i = int(estimate.frame_index or 0)
+    points_C = deproject_pixels(estimate.cluster_uv, capture.depth_m(i), capture.intrinsics)
+    return transform_points(capture.camera_pose(i), points_C).astype(np.float32)
+
+
 def seen_face(door: DoorSpec, estimate: HandleEstimate) -> str | None:
     """The door face whose outward normal points toward the camera (the estimate's n_W)."""
     if not door.handles:

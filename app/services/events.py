@@ -10,7 +10,8 @@ Kinds and payloads (ids plus the pipeline objects viewers need; arrays are numpy
   capture.created    {"capture_id", "robot_id", "map_id", "points_W": (N,3) float32, "colors": (N,3) uint8,
                       "X_WC": (4,4) list | None}
   detection.created  {"detection_id", "door_id", "capture_id", "estimate": estimate JSON, "prior_X_WH",
-                      "distance_m", "angle_rad"}
+                      "distance_m", "angle_rad", "cluster_points_W": (K,3) float32 or None (the estimate's
+                      cluster pixels deprojected)}
   plan.created       {"plan_id", "door_id", "robot_id", "status", "plan": PlanResult.to_json() dict}
   robot.state        {"robot_id", "M", "a", "fps", "frames", "replans", "connected", "last_estimate", ...}
   live.frame         {"robot_id", "seq", "door_id", "estimate", "replan": bool, "X_WC", "M", "a",

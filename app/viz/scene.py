@@ -483,9 +483,14 @@ class DoorkitScene:
     # ------------------------------------------------------------------ clouds and estimates
     def show_capture(self, capture_id: Any, points_W: np.ndarray, colors: np.ndarray | None,
                      plane_W: np.ndarray | None = None, p_WH: np.ndarray | None = None,
-                     cluster_mask: np.ndarray | None = None) -> shapes.DisplayCloud:
+                     cluster_mask: np.ndarray | None = None,
+                     cluster_points_W: np.ndarray | None = None) -> shapes.DisplayCloud:
         """Send a capture's cloud once: downsampled to ≤ max_display_points, float16 where precision
-        allows, plane inliers tinted, the handle cluster drawn on top in a highlight colour."""
+        allows, plane inliers tinted, the handle cluster drawn on top in a highlight colour.
+
+        ``cluster_points_W`` (K, 3), when given, is the detector's own cluster (deprojected from the
+        estimate's ``cluster_uv``) and is drawn as is; otherwise the cluster is approximated by the
+        candidate rule around ``p_WH`` (``shapes.cloud_labels``) or taken from ``cluster_mask``."""
         cfg = self.config
         cloud = shapes.downsample_for_display(points_W, colors, cfg.max_display_points,
                                               cfg.float16_tolerance_m, cfg.seed)
@@ -500,12 +505,18 @@ class DoorkitScene:
             colors_out = tinted.astype(np.uint8)
         else:
             cluster = np.zeros(pts_W.shape[0], dtype=bool)
+        exact = None if cluster_points_W is None else np.asarray(cluster_points_W, dtype=np.float64).reshape(-1, 3)
         with self._lock:
             self.server.scene.add_point_cloud("/capture/cloud", cloud.points_local, colors_out,
                                               point_size=cfg.point_size_m, precision=cloud.precision,
                                               position=cloud.origin_W, point_shape="square",
                                               point_shading="flat")
-            if cluster.any():
+            if exact is not None and len(exact):
+                local = (exact - cloud.origin_W).astype(cloud.points_local.dtype)
+                self.server.scene.add_point_cloud("/capture/cluster", local, CLUSTER_COLOR,
+                                                  point_size=cfg.point_size_m * 1.8, precision=cloud.precision,
+                                                  position=cloud.origin_W, point_shading="flat")
+            elif cluster.any():
                 local = cloud.points_local[cluster]
                 self.server.scene.add_point_cloud("/capture/cluster", local, CLUSTER_COLOR,
                                                   point_size=cfg.point_size_m * 1.8, precision=cloud.precision,
@@ -518,7 +529,7 @@ class DoorkitScene:
         return cloud
 
     def show_estimate(self, estimate: dict, prior_X_WH: np.ndarray | None = None, capture_id: Any = None,
-                      retint: bool = True) -> None:
+                      retint: bool = True, cluster_points_W: np.ndarray | None = None) -> None:
         """Estimated handle frame (red dot, σ sphere) next to the a-priori one (blue), joined by a line.
 
         With ``retint`` and the estimate's capture being the one on display, its cloud is sent again
@@ -553,7 +564,8 @@ class DoorkitScene:
         if retint and same_capture and estimate.get("found"):
             cluster_mask = estimate.get("_cluster_mask")
             self.show_capture(last["id"], last["points_W"], last["colors"], plane_W=estimate.get("plane_W"),
-                              p_WH=estimate.get("p_WH"), cluster_mask=cluster_mask)
+                              p_WH=estimate.get("p_WH"), cluster_mask=cluster_mask,
+                              cluster_points_W=cluster_points_W)
 
     def update_live_cloud(self, points_W: np.ndarray, colors: np.ndarray | None) -> None:
         """Replace the live cloud's points (the ≥ 10 Hz path): same node, new arrays."""
@@ -748,7 +760,8 @@ class DoorkitScene:
                 self.show_capture(payload.get("capture_id"), np.asarray(payload["points_W"]),
                                   None if payload.get("colors") is None else np.asarray(payload["colors"]))
         elif kind == "detection.created":
-            self.show_estimate(payload.get("estimate", {}), payload.get("prior_X_WH"), payload.get("capture_id"))
+            self.show_estimate(payload.get("estimate", {}), payload.get("prior_X_WH"), payload.get("capture_id"),
+                               cluster_points_W=payload.get("cluster_points_W"))
         elif kind == "plan.created":
             self.show_plan(payload.get("plan_id", payload.get("id")), payload.get("plan", {}),
                            payload.get("ok"), payload.get("reason"), payload.get("colliding_part"),

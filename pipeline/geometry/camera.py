@@ -69,6 +69,21 @@ def deproject_depth(depth_m: np.ndarray, intrinsics: CameraIntrinsics, stride: i
     return np.stack([x, y, zz], axis=1), flat
 
 
+def deproject_pixels(uv: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
+    """Pixels uv (N, 2) [u, v] (integers, in the image) of a depth image (H, W) [m] -> points_C (K, 3)
+    of those with valid depth (finite, > 0), in the order given. Out-of-image pixels raise."""
+    uv = np.asarray(uv).reshape(-1, 2)
+    H, W = depth_m.shape
+    u = uv[:, 0].astype(np.int64)
+    v = uv[:, 1].astype(np.int64)
+    if len(uv) and (u.min() < 0 or v.min() < 0 or u.max() >= W or v.max() >= H):
+        raise ValueError(f"uv: pixels outside the {W}x{H} depth image")
+    z = depth_m[v, u].astype(float)
+    ok = np.isfinite(z) & (z > 0)
+    u, v, z = u[ok].astype(float), v[ok].astype(float), z[ok]
+    return np.stack([(u - intrinsics.cx) / intrinsics.fx * z, (v - intrinsics.cy) / intrinsics.fy * z, z], axis=1)
+
+
 def project_points(points_C: np.ndarray, intrinsics: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
     """points_C (N, 3) -> pixels uv (N, 2) and a mask (N,) of points in front of the camera."""
     points_C = np.asarray(points_C, dtype=float)

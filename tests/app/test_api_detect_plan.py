@@ -49,6 +49,12 @@ def test_detect_stores_estimate_and_offset_from_prior(recorded_events, client, d
     assert "detection.created" in kinds and "capture.created" in kinds
     payload = next(p for k, p in recorded_events if k == "detection.created")
     assert payload["estimate"]["p_WH"] == est["p_WH"] and payload["detection_id"] == det["id"]
+    # the detector's cluster, deprojected for the 3D view: on the handle, in front of the door plane
+    cluster_W = payload["cluster_points_W"]
+    assert cluster_W.shape[1] == 3 and len(cluster_W) > 20
+    assert np.median(np.linalg.norm(cluster_W - truth.p_WH, axis=1)) < 0.12
+    plane = np.asarray(est["plane_W"])
+    assert np.median(cluster_W @ plane[:3] + plane[3]) > 0.01
     cloud = next(p for k, p in recorded_events if k == "capture.created")
     assert cloud["points_W"].shape[1] == 3 and cloud["colors"].dtype == np.uint8
 

@@ -119,6 +119,16 @@ def test_scene_nodes_follow_the_events(scene_and_door):
     assert np.allclose(tinted[: len(raw)], 0.45 * raw + 0.55 * np.array([70, 130, 255]), atol=1.0)
     assert scene.server.scene.get_handle_by_name("/capture/cluster").points.shape[0] > 100
 
+    # with the detector's own cluster points in the event, exactly those are highlighted
+    exact = (handle_pts[:37] + n_W * 0.05).astype(np.float32)
+    sends = scene.counters["cloud_sends"]
+    events.publish("detection.created", {"detection_id": 8, "door_id": door["id"], "capture_id": 992,
+                                         "estimate": estimate, "prior_X_WH": X_WH_prior.tolist(),
+                                         "cluster_points_W": exact})
+    assert settle(scene, lambda: scene.counters["cloud_sends"] == sends + 1)
+    node = scene.server.scene.get_handle_by_name("/capture/cluster")
+    np.testing.assert_allclose(node.points.astype(np.float64) + node.position, exact, atol=2e-3)
+
     # live frames replace the live cloud in place (the >= 10 Hz path), 100 k points
     updates = scene.counters["live_updates"]
     for seed in (2, 3):

@@ -62,6 +62,7 @@ def detect(door_id: PathId, body: DetectionCreate, request: Request, session: Se
     public = detection_public(row)
     events.publish("detection.created", {"detection_id": row.id, "door_id": door_id, "capture_id": capture_row.id,
                                          "estimate": est_json, "prior_X_WH": cmp["prior_X_WH"],
+                                         "cluster_points_W": det.cluster_points_W(capture, estimate),
                                          "distance_m": cmp["distance_m"], "angle_rad": cmp["angle_rad"]})
     return public
 

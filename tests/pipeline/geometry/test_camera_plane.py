@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pipeline.geometry.camera import CameraIntrinsics, deproject_depth, pixel_grid, project_points
+from pipeline.geometry.camera import CameraIntrinsics, deproject_depth, deproject_pixels, pixel_grid, project_points
 from pipeline.geometry.plane import fit_plane_least_squares
 from pipeline.geometry.se3 import make_transform, rot_x, rot_z
 
@@ -22,6 +22,24 @@ def test_deproject_project_round_trip():
     u, v = pixel_grid(720, 1280)
     np.testing.assert_allclose(uv[:, 0], u.reshape(-1)[flat], atol=1e-9)
     np.testing.assert_allclose(uv[:, 1], v.reshape(-1)[flat], atol=1e-9)
+
+
+def test_deproject_pixels_matches_the_full_deprojection_and_skips_holes():
+    rng = np.random.default_rng(3)
+    depth = rng.uniform(0.3, 4.0, size=(720, 1280))
+    depth[rng.random(depth.shape) < 0.2] = 0.0
+    depth[5, 7] = np.nan
+    all_points, flat = deproject_depth(np.nan_to_num(depth), INTR)
+    uv = np.stack([rng.integers(0, 1280, 500), rng.integers(0, 720, 500)], axis=1)
+    uv[0] = (7, 5)
+    points = deproject_pixels(uv, depth, INTR)
+    valid = np.isfinite(depth[uv[:, 1], uv[:, 0]]) & (depth[uv[:, 1], uv[:, 0]] > 0)
+    assert len(points) == valid.sum() and not valid[0]
+    lookup = dict(zip(flat.tolist(), range(len(flat))))
+    expected = all_points[[lookup[v * 1280 + u] for u, v in uv[valid]]]
+    np.testing.assert_allclose(points, expected)
+    with pytest.raises(ValueError, match="outside"):
+        deproject_pixels(np.array([[1280, 0]]), depth, INTR)
 
 
 def test_deproject_stride_keeps_full_image_indices():
