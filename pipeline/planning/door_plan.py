@@ -33,6 +33,7 @@ from pipeline.geometry.se3 import invert, make_transform, rotation_about_axis, r
 from pipeline.io.door_spec import DoorSpec, HandleSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.planning.base_path import FootprintChecker, plan_base_path
+from pipeline.planning.timing import AccelerationLimits, limit_acceleration, waypoint_accelerations
 from pipeline.planning.world import CollisionChecker, PlanningWorld, WorldConfig
 from pipeline.robot.kinematics import IKConfig, solve_ik
 from pipeline.robot.model import RobotModel, planar_to_transform
@@ -70,7 +71,8 @@ class PlanConfig:
     ik_tol_pos_m [m], ik_tol_rot_rad [rad]:
     waypoint accuracy; ik_damping: the DLS λ [m or rad] (steadies steps near singularities); max_joint_jump_rad: largest joint change between Cartesian waypoints
     (larger means the IK flipped branch) [rad]; speed_fraction: share of each joint/base speed
-    limit used [1]; max_hand_speed_mps: hand speed cap while touching the door [m/s];
+    limit used [1]; accel_fraction: share of each acceleration limit used, with stops between
+    phases (0: no acceleration pass, speed limits only) [1]; max_hand_speed_mps: hand speed cap while touching the door [m/s];
     min_segment_s: shortest segment [s]; approach_time_limit_s: OMPL budget [s];
     wall_avoidance_gain [1/s], wall_influence_m [m]: null-space push of the wrist, forearm and
     base away from walls closer than the influence distance (0 turns it off);
@@ -108,6 +110,7 @@ class PlanConfig:
     ik_damping: float = 0.02
     max_joint_jump_rad: float = 0.6
     speed_fraction: float = 0.8
+    accel_fraction: float = 0.8
     max_hand_speed_mps: float = 0.2
     min_segment_s: float = 0.02
     approach_time_limit_s: float = 0.5
@@ -398,9 +401,36 @@ def _line(n_steps: int) -> np.ndarray:
     return np.linspace(0.0, 1.0, n_steps + 1)[1:]
 
 
+def _phase_stops(phases: list[str]) -> np.ndarray:
+    """(N,) bool: the last waypoint of each phase, where the robot comes to rest (the gripper
+    closes or opens, the handle is released); the trajectory's ends are stops too."""
+    stops = np.zeros(len(phases), dtype=bool)
+    stops[:-1] = [a != b for a, b in zip(phases[:-1], phases[1:])]
+    if len(phases):
+        stops[[0, -1]] = True
+    return stops
+
+
+def trajectory_coordinates(base_xytheta: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(N, 3 + n_arm) coordinates [x, y, yaw unwrapped, q...] of N waypoints, for acceleration checks."""
+    base = np.asarray(base_xytheta, dtype=np.float64).copy()
+    base[:, 2] = np.unwrap(base[:, 2])
+    return np.hstack([base, np.asarray(q, dtype=np.float64)])
+
+
+def acceleration_limits(robot: RobotModel, fraction: float = 1.0) -> AccelerationLimits:
+    """Per-coordinate limits for ``trajectory_coordinates``: the base's planar limit split over x and
+    y (so the planar norm stays within it), its turn limit, and the joints'; times ``fraction``."""
+    a_lin = robot.base.max_linear_accel_mps2 / np.sqrt(2.0)
+    return AccelerationLimits(tuple(float(a) * fraction for a in
+                                    (a_lin, a_lin, robot.base.max_angular_accel_radps2, *robot.a_max)))
+
+
 def _time_parametrise(samples: list[_Sample], robot: RobotModel, config: PlanConfig) -> list[float]:
-    """Segment durations within joint, base and hand speed limits (straight interpolation)."""
-    t = [0.0]
+    """Times of the waypoints: segment durations within the joint, base and hand speed limits
+    (straight interpolation), then stretched to the acceleration limits with stops between the
+    phases (``timing.limit_acceleration``)."""
+    durations = []
     v_joint = robot.v_max * config.speed_fraction
     v_lin = robot.base.max_linear_speed_mps * config.speed_fraction
     v_ang = robot.base.max_angular_speed_radps * config.speed_fraction
@@ -412,8 +442,12 @@ def _time_parametrise(samples: list[_Sample], robot: RobotModel, config: PlanCon
         if b.cartesian:
             dt = max(dt, float(np.linalg.norm(hand - prev_hand)) / config.max_hand_speed_mps)
         prev_hand = hand
-        t.append(t[-1] + float(dt))
-    return t
+        durations.append(float(dt))
+    if config.accel_fraction > 0 and durations:
+        coords = trajectory_coordinates(np.array([s.base for s in samples]), np.array([s.q for s in samples]))
+        durations = limit_acceleration(coords, np.asarray(durations), acceleration_limits(robot, config.accel_fraction),
+                                       rest=_phase_stops([s.phase for s in samples])).tolist()
+    return [0.0, *np.cumsum(durations).tolist()]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -663,7 +697,9 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
 def validate_plan(plan: PlanResult, door: DoorSpec, robot: RobotModel, occupancy: OccupancyMap | None,
                   config: PlanConfig = PlanConfig(), step_rad: float = 0.02, step_m: float = 0.01) -> list[str]:
     """Problems found in ``plan`` (empty when it is sound): joint limits, joint and base speeds
-    between waypoints, collisions sampled densely (``step_rad`` [rad], ``step_m`` [m]) along T."""
+    between waypoints, accelerations at the waypoints (``config.accel_fraction`` of the robot's
+    limits, stops between phases; the planar base acceleration by its norm), collisions sampled
+    densely (``step_rad`` [rad], ``step_m`` [m]) along T."""
     problems: list[str] = []
     wps = plan.waypoints
     if not wps:
@@ -674,6 +710,18 @@ def validate_plan(plan: PlanResult, door: DoorSpec, robot: RobotModel, occupancy
     for i, w in enumerate(wps):
         if not robot.within_limits(w.a):
             problems.append(f"waypoint {i}: joint limit")
+    durations = np.diff([w.t for w in wps])
+    if config.accel_fraction > 0 and len(wps) > 1 and np.all(durations > 0):
+        coords = trajectory_coordinates(np.array([w.base_xytheta for w in wps]), np.array([w.a for w in wps]))
+        acc = waypoint_accelerations(coords, durations, _phase_stops([w.phase for w in wps]))
+        f = config.accel_fraction * (1.0 + 1e-6)
+        over_base = np.linalg.norm(acc[:, :2], axis=1) > robot.base.max_linear_accel_mps2 * f
+        over_turn = acc[:, 2] > robot.base.max_angular_accel_radps2 * f
+        over_arm = np.any(np.abs(acc[:, 3:]) > robot.a_max * f, axis=1)
+        for what, over in (("base acceleration", over_base), ("base angular acceleration", over_turn),
+                           ("joint acceleration", over_arm)):
+            for i in np.flatnonzero(over)[:5]:
+                problems.append(f"waypoint {i}: {what} above the limit")
     for i, (a, b) in enumerate(zip(wps[:-1], wps[1:])):
         dt = b.t - a.t
         if dt <= 0:

@@ -47,7 +47,8 @@ def transform_to_planar(X_WM: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class BaseSpec:
     """Mecanum base data. footprint_m: (length along x, width along y) [m], centred on M;
-    wheel_radius_m, lx_m (half wheelbase), ly_m (half track) [m]; speed caps [m/s], [rad/s]."""
+    wheel_radius_m, lx_m (half wheelbase), ly_m (half track) [m]; speed caps [m/s], [rad/s];
+    acceleration caps [m/s²] (of the planar speed), [rad/s²]."""
 
     footprint_m: tuple[float, float]
     wheel_radius_m: float
@@ -55,6 +56,8 @@ class BaseSpec:
     ly_m: float
     max_linear_speed_mps: float
     max_angular_speed_radps: float
+    max_linear_accel_mps2: float = 0.5
+    max_angular_accel_radps2: float = 1.0
 
 
 def _require(d: dict, key: str, where: str) -> Any:
@@ -69,7 +72,7 @@ class RobotModel:
     Attributes: ``model``/``data`` (pinocchio, planar root joint), ``geom_model`` (collision
     primitives from the URDF), ``arm_joint_names``, ``n_arm``, frame names ``ee_frame``,
     ``camera_frame``, ``base_frame``, ``flange_frame``, ``arm_base_frame``; limits
-    ``q_lower``/``q_upper`` (n_arm,) [rad], ``v_max`` (n_arm,) [rad/s]; ``base``: BaseSpec;
+    ``q_lower``/``q_upper`` (n_arm,) [rad], ``v_max`` (n_arm,) [rad/s], ``a_max`` (n_arm,) [rad/s²]; ``base``: BaseSpec;
     ``posture_q``, ``tuck_q`` (n_arm,) [rad]; ``X_HE`` (4, 4) grasp offset; ``pre_grasp_distance_m``.
     """
 
@@ -116,6 +119,9 @@ class RobotModel:
         self.v_max = np.minimum(np.where(v_urdf > 0, v_urdf, vcap), vcap)
         if not np.all(np.isfinite(self.v_max)) or np.any(self.v_max <= 0):
             raise ValueError("arm.max_joint_speed_radps: needed when the URDF gives no joint velocity limits")
+        self.a_max = np.full(self.n_arm, float(arm.get("max_joint_accel_radps2", 6.0)))
+        if not np.all(np.isfinite(self.a_max)) or np.any(self.a_max <= 0):
+            raise ValueError("arm.max_joint_accel_radps2: must be finite and > 0")
         self.posture_q = self._arm_vector(arm.get("posture_q", np.zeros(self.n_arm)), "arm.posture_q")
         self.tuck_q = self._arm_vector(arm.get("tuck_q", self.posture_q), "arm.tuck_q")
 
@@ -128,7 +134,11 @@ class RobotModel:
             ly_m=float(_require(b, "ly_m", "base.")),
             max_linear_speed_mps=float(b.get("max_linear_speed_mps", 0.5)),
             max_angular_speed_radps=float(b.get("max_angular_speed_radps", 1.0)),
+            max_linear_accel_mps2=float(b.get("max_linear_accel_mps2", 0.5)),
+            max_angular_accel_radps2=float(b.get("max_angular_accel_radps2", 1.0)),
         )
+        if min(self.base.max_linear_accel_mps2, self.base.max_angular_accel_radps2) <= 0:
+            raise ValueError("base.max_linear_accel_mps2, base.max_angular_accel_radps2: must be > 0")
         g = config.get("gripper", {})
         self.X_HE = make_transform(rpy_to_rotation(*g.get("X_HE_rpy", [np.pi, 0.0, 0.0])),
                                    g.get("X_HE_xyz", [0.0, 0.0, 0.0]))

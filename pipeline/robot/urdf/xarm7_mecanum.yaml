@@ -16,10 +16,15 @@ base:
   ly_m: 0.20                      # half track (y)
   max_linear_speed_mps: 0.5
   max_angular_speed_radps: 1.0
+  max_linear_accel_mps2: 0.5      # of the planar speed; gentle for a mecanum base carrying an arm
+  max_angular_accel_radps2: 1.0
 
 arm:
   # joint speed limits come from the URDF <limit velocity>; this caps them (rad/s)
   max_joint_speed_radps: 3.14
+  # joint acceleration cap (rad/s^2) the time parametrisation keeps to; conservative, set on
+  # purpose well below what the controller accepts, since the hand may be holding a door
+  max_joint_accel_radps2: 6.0
   # ready posture [rad]: the null-space target, and where the hand sits in M when the planner
   # places the base in front of a handle (E at (0.70, 0, 1.0) m in M, approach along +x_M,
   # wrist bent ~36 deg away from its singularity)

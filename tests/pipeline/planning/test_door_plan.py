@@ -155,3 +155,30 @@ def test_handle_too_thick_for_the_gripper_is_refused(robot):
     door = door.__class__(**{**door.__dict__, "handles": (fat,)})
     plan = plan_door_opening(door, "+y", robot, None, start_in_front(door, "+y"))
     assert not plan.ok and "gripper" in plan.reason
+
+
+def test_plans_keep_the_acceleration_limits_and_stop_between_phases(pull_lever, robot):
+    import dataclasses
+
+    from pipeline.planning.door_plan import acceleration_limits, trajectory_coordinates
+    from pipeline.planning.timing import waypoint_accelerations
+
+    door, occupancy, plan = pull_lever
+    wps = plan.waypoints
+    coords = trajectory_coordinates(np.array([w.base_xytheta for w in wps]), np.array([w.a for w in wps]))
+    dt = np.diff([w.t for w in wps])
+    stops = np.array([a.phase != b.phase for a, b in zip(wps[:-1], wps[1:])] + [True])
+    stops[0] = True
+    acc = waypoint_accelerations(coords, dt, stops)
+    a_max = np.asarray(acceleration_limits(robot, PlanConfig().accel_fraction).a_max)
+    assert np.all(np.abs(acc) <= a_max * (1 + 1e-6))
+    # at each phase boundary the robot can stop: every coordinate reaches it within a_max dt / 2
+    v_in = np.abs(np.diff(coords, axis=0)) / dt[:, None]
+    assert np.all(v_in[stops[1:]] <= a_max * dt[stops[1:], None] / 2 * (1 + 1e-6))
+    # the same path three times faster breaks the limits, and the check says so
+    fast = dataclasses.replace(plan, waypoints=tuple(dataclasses.replace(w, t=w.t / 3.0) for w in wps))
+    assert any("acceleration above the limit" in p for p in validate_plan(fast, door, robot, occupancy))
+    # without the acceleration pass the same plan is shorter (speed limits only)
+    quick = plan_door_opening(door, "+y", robot, occupancy, start_in_front(door, "+y"),
+                              config=PlanConfig(accel_fraction=0.0))
+    assert quick.ok and quick.waypoints[-1].t < wps[-1].t
