@@ -250,6 +250,16 @@ class PlanPublic(PlanSummary):
     result: dict[str, Any] = Field(description="PlanResult.to_json()")
 
 
+class PlanCursor(Strict):
+    t_s: float = Field(ge=0.0, allow_inf_nan=False, description="time along the plan's trajectory [s], 0..duration_s")
+
+
+class PlanCursorPublic(BaseModel):
+    plan_id: int
+    t_s: float
+    phase: str = Field(description="the phase of the segment at t_s")
+
+
 # ---------------------------------------------------------------- jobs
 JobKind = Literal["eval", "bench", "bench-plan", "train-detector", "eval-detector", "verify-blobs"]
 

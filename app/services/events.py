@@ -13,6 +13,7 @@ Kinds and payloads (ids plus the pipeline objects viewers need; arrays are numpy
                       "distance_m", "angle_rad", "cluster_points_W": (K,3) float32 or None (the estimate's
                       cluster pixels deprojected)}
   plan.created       {"plan_id", "door_id", "robot_id", "status", "plan": PlanResult.to_json() dict}
+  plan.cursor        {"plan_id", "t_s", "phase"}: a viewer's scrubber moved (the 3D view follows)
   robot.state        {"robot_id", "M", "a", "fps", "frames", "replans", "connected", "last_estimate", ...}
   live.frame         {"robot_id", "seq", "door_id", "estimate", "replan": bool, "X_WC", "M", "a",
                       "points_W": (N,3) float32, "colors": (N,3) uint8, "timestamp"}
@@ -28,7 +29,7 @@ __all__ = ["KINDS", "subscribe", "unsubscribe", "publish", "Callback"]
 
 log = logging.getLogger(__name__)
 
-KINDS = ("map.changed", "door.changed", "capture.created", "detection.created", "plan.created",
+KINDS = ("map.changed", "door.changed", "capture.created", "detection.created", "plan.created", "plan.cursor",
          "robot.state", "live.frame")
 
 Callback = Callable[[str, dict], None]

@@ -150,7 +150,7 @@ class DoorkitScene:
         self._live_wakeup = threading.Event()
         self._unsubscribe: Callable[[], None] | None = None
         self.counters: dict[str, int] = {"cloud_sends": 0, "live_updates": 0, "plan_sends": 0,
-                                          "door_sends": 0, "writes_ok": 0, "writes_failed": 0}
+                                          "door_sends": 0, "writes_ok": 0, "writes_failed": 0, "cursor_moves": 0}
         self.last_write: dict | None = None
         self.last_cloud_precision: str | None = None
         self._map_id: Any = None
@@ -658,6 +658,23 @@ class DoorkitScene:
     def pause(self) -> None:
         self._playing.clear()
 
+    def follow_cursor(self, plan_id: Any, t: float) -> bool:
+        """Another viewer (the console's scrubber) moved plan ``plan_id`` to time t [s]: stop playing
+        and show the robot there, fetching the plan from the API first if another one is on display.
+        False when the plan cannot be had."""
+        with self._lock:
+            shown = self._plan is not None and self._plan["id"] == str(plan_id)
+        if not shown:
+            plan = self._fetch_plan(plan_id)
+            if plan is None:
+                return False
+            self.show_plan(plan["id"], plan.get("result", {}), plan.get("status") == "ok", plan.get("reason"),
+                           plan.get("colliding_part"), plan.get("door_id"))
+        self.pause()
+        self.set_time(t)
+        self.counters["cursor_moves"] += 1
+        return True
+
     @property
     def playing(self) -> bool:
         return self._playing.is_set()
@@ -766,6 +783,8 @@ class DoorkitScene:
             self.show_plan(payload.get("plan_id", payload.get("id")), payload.get("plan", {}),
                            payload.get("ok"), payload.get("reason"), payload.get("colliding_part"),
                            payload.get("door_id"))
+        elif kind == "plan.cursor":
+            self.follow_cursor(payload.get("plan_id"), float(payload.get("t_s", 0.0)))
         elif kind == "robot.state":
             if not self._playing.is_set():
                 M = payload.get("M", payload.get("base_xytheta"))
@@ -787,6 +806,20 @@ class DoorkitScene:
 
         response = httpx.get(f"{self.api_base_url}{path}", timeout=self.config.http_timeout_s)
         response.raise_for_status()
+        return response.json()
+
+    def _fetch_plan(self, plan_id: Any) -> dict | None:
+        """The API's PlanPublic of ``plan_id``, or None (no API, not found, unreachable)."""
+        if self.api_base_url is None or plan_id is None:
+            return None
+        import httpx  # noqa: PLC0415
+
+        try:
+            response = httpx.get(f"{self.api_base_url}/api/plans/{plan_id}", timeout=self.config.http_timeout_s)
+            response.raise_for_status()
+        except httpx.HTTPError as exc:
+            log.warning("plan %s unavailable to the 3D view: %s", plan_id, exc)
+            return None
         return response.json()
 
     def _fetch_occupancy(self, map_id: Any, meta: dict) -> np.ndarray | None:

@@ -143,6 +143,26 @@ def test_plan_is_built_stored_and_listed(recorded_events, client, door_and_captu
     assert [p["id"] for p in listed] == [plan["id"]] and "result" not in listed[0]
     created = next(p for k, p in recorded_events if k == "plan.created")
     assert created["plan_id"] == plan["id"] and created["plan"] == plan["result"]
+    if plan["status"] != "ok":
+        cur = client.post(f"/api/plans/{plan['id']}/cursor", json={"t_s": 0.0})
+        assert cur.status_code == 422 and "refused" in cur.json()["detail"]
+        return
+    # the scrubber: POST a time along T, every 3D view is told (plan.cursor), nothing is stored
+    waypoints = plan["result"]["waypoints"]
+    k = len(waypoints) // 2
+    t_mid = 0.5 * (waypoints[k - 1]["t"] + waypoints[k]["t"])
+    cur = client.post(f"/api/plans/{plan['id']}/cursor", json={"t_s": t_mid})
+    assert cur.status_code == 202, cur.text
+    assert cur.json() == {"plan_id": plan["id"], "t_s": pytest.approx(t_mid), "phase": waypoints[k]["phase"]}
+    moved = [p for kind, p in recorded_events if kind == "plan.cursor"]
+    assert moved == [{"plan_id": plan["id"], "t_s": pytest.approx(t_mid), "phase": waypoints[k]["phase"]}]
+    assert client.post(f"/api/plans/{plan['id']}/cursor", json={"t_s": plan["duration_s"]}).status_code == 202
+    past = client.post(f"/api/plans/{plan['id']}/cursor", json={"t_s": plan["duration_s"] + 1.0})
+    assert past.status_code == 422 and past.json()["field"] == "t_s" and "past the end" in past.json()["detail"]
+    assert client.post(f"/api/plans/{plan['id']}/cursor", json={"t_s": -0.1}).status_code == 422
+    assert client.post(f"/api/plans/{plan['id']}/cursor", json={"t": 1.0}).status_code == 422
+    assert client.post(f"/api/plans/{plan['id'] + 999}/cursor", json={"t_s": 0.0}).status_code == 404
+    assert client.get(f"/api/plans/{plan['id']}").json() == plan
 
 
 def test_plan_refused_is_stored_with_reason(client, door_and_capture, sim_sample):

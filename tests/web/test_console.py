@@ -180,9 +180,14 @@ def test_console_end_to_end(app_server, console, out_dir):
     start = np.asarray(full["result"]["waypoints"][0]["base_xytheta"])
     if scene._urdf is not None:
         np.testing.assert_allclose(scene.server.scene.get_handle_by_name("/robot").position[:2], start[:2], atol=1e-6)
-    page.fill("#plan-t", str(round(built["duration_s"] / 2, 2)))
+    moves = scene.counters["cursor_moves"]
+    t_half = round(built["duration_s"] / 2, 2)
+    page.fill("#plan-t", str(t_half))
     page.dispatch_event("#plan-t", "input")
     expect(page.locator("#plan-t-label")).to_contain_text("s ·")
+    # the scrubber drives the 3D view as well (through POST /api/plans/{id}/cursor)
+    assert wait_scene(scene, lambda: scene.counters["cursor_moves"] > moves and abs(scene.plan_time - t_half) < 0.011)
+    expect(page.locator("#plan-cursor-msg")).to_have_text("")
     assert page.get_attribute("#viser-frame", "src") == f"http://127.0.0.1:{app_server['viser_port']}/"
     expect(page.frame_locator("#viser-frame").locator("#viser-stub")).to_be_visible()
     page.screenshot(path=str(out_dir / "03-plan-preview.png"))

@@ -188,6 +188,19 @@ def test_plan_timeline_animates_the_robot(scene_and_door):
     sign = 1.0 if office["spec"]["swing"] == "ccw" else -1.0
     np.testing.assert_allclose(scene.server.scene.get_handle_by_name(f"/doors/{door['id']}/swing").wxyz,
                                rotation_to_quat_wxyz(rot_z(sign * opening)), atol=1e-9)
+    # the console's scrubber (POST .../cursor -> plan.cursor) moves the 3D robot too, even when
+    # another plan is on display (the scene then fetches this one from the API)
+    scene.show_plan("other", {"waypoints": waypoints[:2], "ok": True})
+    t_q = waypoints[-1]["t"] / 4
+    moves = scene.counters["cursor_moves"]
+    cursor = httpx.post(f"{base}/api/plans/{plan['id']}/cursor", json={"t_s": t_q})
+    assert cursor.status_code == 202, cursor.text
+    assert settle(scene, lambda: scene.counters["cursor_moves"] == moves + 1)
+    # (the slider's 0.01 s step may round the time the robot is shown at)
+    assert scene._plan["id"] == str(plan["id"]) and scene.plan_time == pytest.approx(t_q, abs=0.006)
+    np.testing.assert_allclose(robot.position[:2], shapes.interpolate_plan(waypoints, scene.plan_time)[0][:2],
+                               atol=1e-6)
+    assert scene._time_slider.value == pytest.approx(round(t_q, 2))
     # play runs the clock forward; pause stops it
     scene.set_time(0.0)
     scene.play()

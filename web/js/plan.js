@@ -20,7 +20,7 @@ export function initPlan() {
   on("doors", () => renderDoors());
   on("door-selected", (door) => { doorId = door.id; renderDoors(); });
   $("plan-form").addEventListener("submit", (e) => { e.preventDefault(); buildPlan(); });
-  $("plan-t").addEventListener("input", () => view.draw());
+  $("plan-t").addEventListener("input", () => { view.draw(); sendCursor(); });
   loadRobots();
 }
 
@@ -101,6 +101,20 @@ async function buildPlan() {
   renderResult();
   loadPlans();
   view.draw();
+}
+
+// The 3D view follows the scrubber through the API (POST /api/plans/{id}/cursor -> plan.cursor):
+// at most one request in flight, the latest position sent when it returns.
+let cursorBusy = false;
+let cursorPending = false;
+async function sendCursor() {
+  if (!plan || plan.status !== "ok") return;
+  if (cursorBusy) { cursorPending = true; return; }
+  cursorBusy = true;
+  const r = await api.planCursor(plan.id, Number($("plan-t").value));
+  cursorBusy = false;
+  setMsg($("plan-cursor-msg"), r.ok ? "" : `3D view not moved: ${r.reason}`, r.ok ? "" : "error");
+  if (cursorPending) { cursorPending = false; sendCursor(); }
 }
 
 function waypoints() {

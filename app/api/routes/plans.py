@@ -10,7 +10,7 @@ from app.api.routes.doors import get_door_or_404
 from app.api.routes.robots import get_robot_or_404
 from app.core.errors import ApiError, invalid
 from app.db.models import PlanRow
-from app.schemas import ErrorPublic, PlanCreate, PlanPublic, PlanSummary
+from app.schemas import ErrorPublic, PlanCreate, PlanCursor, PlanCursorPublic, PlanPublic, PlanSummary
 from app.services import events
 from app.services import planning as plan_svc
 from app.services.doors import spec_of
@@ -92,6 +92,24 @@ def get_plan(plan_id: PathId, session: SessionDep):
     if row is None:
         raise ApiError(404, f"plan_id: plan {plan_id} not found", "plan_id")
     return plan_public(row)
+
+
+@router.post("/{plan_id}/cursor", response_model=PlanCursorPublic, status_code=202,
+             responses={422: {"model": ErrorPublic}})
+def move_cursor(plan_id: PathId, body: PlanCursor, session: SessionDep):
+    """Show the plan at time t_s in every 3D view (the console's scrubber drives this): publishes
+    plan.cursor; nothing is stored."""
+    row = session.get(PlanRow, plan_id)
+    if row is None:
+        raise ApiError(404, f"plan_id: plan {plan_id} not found", "plan_id")
+    waypoints = (row.result or {}).get("waypoints") or []
+    if row.status != "ok" or not waypoints:
+        raise ApiError(422, f"plan_id: plan {plan_id} was refused and has no trajectory to show", "plan_id")
+    if body.t_s > row.duration_s + 1e-9:
+        raise ApiError(422, f"t_s: {body.t_s:g} s is past the end of plan {plan_id} ({row.duration_s:.3f} s)", "t_s")
+    phase = next((w["phase"] for w in waypoints if float(w["t"]) >= body.t_s), waypoints[-1]["phase"])
+    events.publish("plan.cursor", {"plan_id": plan_id, "t_s": float(body.t_s), "phase": phase})
+    return PlanCursorPublic(plan_id=plan_id, t_s=float(body.t_s), phase=phase)
 
 
 @router.delete("/{plan_id}", status_code=204)
