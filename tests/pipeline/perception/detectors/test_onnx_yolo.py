@@ -24,10 +24,11 @@ def test_exported_handlenet_loads_back_with_same_boxes(torch_detector, tmp_path,
     onnx_path = torch_detector.export_onnx(tmp_path / f"handlenet_{layout}.onnx", layout=layout)
     model = onnx.load(str(onnx_path))
     out_shape = [d.dim_value for d in model.graph.output[0].type.tensor_type.shape.dim]
-    n_cells = sum((320 // s) ** 2 for s in (8, 16, 32))
+    size = torch_detector.input_size
+    n_cells = sum((size // s) ** 2 for s in (8, 16, 32))
     assert out_shape == ([1, 8, n_cells] if layout == "v8" else [1, n_cells, 9])
     detector = OnnxYoloDetector(onnx_path, DOORDETECT_CLASSES, score_threshold=0.4, iou_threshold=0.5)
-    assert detector.input_size == 320
+    assert detector.input_size == size
     # Square noise: no padding, whose identical cells would tie scores and make the order arbitrary.
     image = np.random.default_rng(1).integers(0, 255, (600, 600, 3), dtype=np.uint8)
     ref_boxes, ref_scores, ref_ids = torch_detector.predict(image)
@@ -41,7 +42,7 @@ def test_exported_handlenet_loads_back_with_same_boxes(torch_detector, tmp_path,
         assert same.any() and np.abs(ref_scores[same] - score).min() < 1e-4
     # And the same dense predictions before NMS.
     from pipeline.perception.detectors.boxes import letterbox
-    padded, _ = letterbox(image, 320)
+    padded, _ = letterbox(image, size)
     raw = detector._session.run(None, {"images": padded.transpose(2, 0, 1)[None].astype(np.float32) / 255})[0]
     dense_boxes, dense_scores, _ = decode_yolo_output(raw, 4)
     ref_dense_boxes, ref_dense_scores, _ = torch_detector._dense(image)

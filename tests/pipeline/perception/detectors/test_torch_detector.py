@@ -24,7 +24,7 @@ def test_default_detector_implements_the_interface(detector):
     assert isinstance(detector, HandleDetector)
     assert detector.name == "torch"
     assert detector.class_names == DOORDETECT_CLASSES
-    assert detector.input_size == 320
+    assert detector.input_size == detector.metadata["input_size"] == 416
     assert detector.metadata["split"] == {"val_fraction": 0.15, "seed": 0}
 
 
