@@ -49,6 +49,10 @@ class DetectConfig:
     method: "refined" (shape fit, default) or "paper" (largest-cluster centroid).
     clusterer: "dbscan" | "kmeans" | "optics" | "em".
     box_margin_px: the paper's fixed widening of the detector box [px].
+    learned_box_margin_frac: a learned detector's box is also widened by this fraction of its
+        width / height on each side [1] (its boxes are loosely fitted: a box that cuts a lever or
+        bar short moves the grip-end estimate); the widened box is then treated as loose, like
+        the prior box, so a frame edge running across it is discounted.
     prior_uncertainty_m: how far the mapped handle may be off; inflates the prior box [m].
     plane_stride_px: pixel stride of the depth used for the plane fit [px].
     plane_max_points: RANSAC input is subsampled to at most this many points.
@@ -76,6 +80,7 @@ class DetectConfig:
     method: str = "refined"
     clusterer: str = "dbscan"
     box_margin_px: float = 5.0
+    learned_box_margin_frac: float = 0.2
     prior_uncertainty_m: float = 0.04
     plane_stride_px: int = 8
     plane_max_points: int = 3000
@@ -112,6 +117,8 @@ class DetectConfig:
             raise ValueError(f"ransac_backend: must be 'numpy' or 'open3d', got {self.ransac_backend!r}")
         if self.box_margin_px < 0:
             raise ValueError(f"box_margin_px: must be >= 0 px, got {self.box_margin_px}")
+        if not 0.0 <= self.learned_box_margin_frac <= 2.0:
+            raise ValueError(f"learned_box_margin_frac: must be in [0, 2], got {self.learned_box_margin_frac}")
         if not 0 <= self.min_height_m < self.max_height_m:
             raise ValueError("min_height_m / max_height_m: need 0 <= min < max [m]")
         if self.plane_stride_px < 1 or self.max_box_pixels < 100:
@@ -555,6 +562,9 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
         name = getattr(detector, "name", type(detector).__name__)
         if det is not None:
             box = np.asarray(det.box_xyxy, dtype=float)
+            if config.learned_box_margin_frac > 0:
+                pad = config.learned_box_margin_frac * np.array([box[2] - box[0], box[3] - box[1]])
+                box = box + np.r_[-pad, pad]
             ctx.detector_name = name
         elif ctx.prior_box is not None:
             box = ctx.prior_box
@@ -595,7 +605,7 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
     clusters = cluster_points(pts, config.clustering)
     p_prior_C = ctx.X_CH_prior[:3, 3] if ctx.X_CH_prior is not None else None
     mask = _choose_cluster(pts, uv, clusters.labels, clusters.largest, box_i, stride, p_prior_C, config,
-                           loose_box=ctx.detector_name == "prior")
+                           loose_box=ctx.detector_name == "prior" or config.learned_box_margin_frac > 0)
     timing["cluster"] += (perf_counter() - t0) * 1e3
     if mask.sum() < config.min_cluster_points:
         return f"no handle points: the largest cluster has {int(mask.sum())} points"
