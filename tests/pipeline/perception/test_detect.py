@@ -185,3 +185,22 @@ def test_holes_in_depth_are_tolerated():
     est = detect_handle(scene.capture, scene.door)
     assert est.found, est.reason
     assert _err_mm(est, scene) < 2.0
+
+
+@pytest.mark.parametrize("handle_type", ["lever", "pull_bar"])
+def test_learned_box_cutting_the_handle_short_is_widened(handle_type):
+    """A learned box 15 % short of the handle at one end (as loosely fitted network boxes are):
+    used as is, the grip end moves; widened by learned_box_margin_frac (default), it does not."""
+    from pipeline.perception.detectors.prior import PriorHandleDetector
+
+    scene = make_scene(handle_type, distance=0.7, seed=4)
+    tight = PriorHandleDetector(scene.door, scene.face, scene.capture.intrinsics, scene.capture.camera_pose(0),
+                                0.0).project_box()
+    short = np.r_[tight[:2], tight[2:] - 0.15 * (tight[2:] - tight[:2])]
+    widened = detect_handle(scene.capture, scene.door, FixedBoxDetector([short]))
+    as_is = detect_handle(scene.capture, scene.door, FixedBoxDetector([short]), DetectConfig(learned_box_margin_frac=0.0))
+    assert widened.found and widened.detector == "fixed" and as_is.found
+    assert _err_mm(widened, scene) < 1.5
+    assert _err_mm(as_is, scene) > _err_mm(widened, scene) + 1.0
+    with pytest.raises(ValueError, match="learned_box_margin_frac"):
+        DetectConfig(learned_box_margin_frac=-0.1)
