@@ -211,8 +211,9 @@ def run_sweep(config: EvalConfig, progress: Callable[[int], None] | None = None,
         for i in todo:
             take(_worker_door(i))
     else:
-        # fork is cheapest; torch (learned detector) is not fork-safe, so spawn then
-        method = "fork" if config.detector == "prior" and "fork" in mp.get_all_start_methods() else "spawn"
+        # Never fork: a caller that has loaded torch or onnxruntime (their thread pools) would hang
+        # the forked children; forkserver children come from a clean single-threaded server.
+        method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         ctx = mp.get_context(method)
         with ctx.Pool(config.workers, initializer=_init_worker, initargs=(config,)) as pool:
             for r in pool.imap_unordered(_worker_door, todo, chunksize=chunksize):
