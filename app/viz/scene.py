@@ -808,34 +808,37 @@ class DoorkitScene:
         response.raise_for_status()
         return response.json()
 
-    def _fetch_plan(self, plan_id: Any) -> dict | None:
-        """The API's PlanPublic of ``plan_id``, or None (no API, not found, unreachable)."""
-        if self.api_base_url is None or plan_id is None:
+    def _api_get_or_none(self, path: str, what: str):
+        """GET ``path`` from the API: the response, or None (logged) when there is no API or it fails."""
+        if self.api_base_url is None:
             return None
         import httpx  # noqa: PLC0415
 
         try:
-            response = httpx.get(f"{self.api_base_url}/api/plans/{plan_id}", timeout=self.config.http_timeout_s)
+            response = httpx.get(f"{self.api_base_url}{path}", timeout=self.config.http_timeout_s)
             response.raise_for_status()
         except httpx.HTTPError as exc:
-            log.warning("plan %s unavailable to the 3D view: %s", plan_id, exc)
+            log.warning("%s unavailable to the 3D view: %s", what, exc)
             return None
-        return response.json()
+        return response
+
+    def _fetch_plan(self, plan_id: Any) -> dict | None:
+        """The API's PlanPublic of ``plan_id``, or None (no API, not found, unreachable)."""
+        if plan_id is None:
+            return None
+        response = self._api_get_or_none(f"/api/plans/{plan_id}", f"plan {plan_id}")
+        return None if response is None else response.json()
 
     def _fetch_occupancy(self, map_id: Any, meta: dict) -> np.ndarray | None:
         """Occupancy (H, W) p in [0, 1] from the API's map image (map_server's p = (255 - v) / 255)."""
-        if self.api_base_url is None or map_id is None:
+        if map_id is None:
             return None
         import io  # noqa: PLC0415
 
-        import httpx  # noqa: PLC0415
         from PIL import Image  # noqa: PLC0415
 
-        try:
-            response = httpx.get(f"{self.api_base_url}/api/maps/{map_id}/image.png", timeout=self.config.http_timeout_s)
-            response.raise_for_status()
-        except httpx.HTTPError as exc:
-            log.warning("map %s image unavailable to the 3D view: %s", map_id, exc)
+        response = self._api_get_or_none(f"/api/maps/{map_id}/image.png", f"map {map_id} image")
+        if response is None:
             return None
         grey = np.asarray(Image.open(io.BytesIO(response.content)).convert("L"), dtype=np.float64)
         return grey / 255.0 if meta.get("negate") else (255.0 - grey) / 255.0
