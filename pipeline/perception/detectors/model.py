@@ -2,9 +2,10 @@
 
 Layout (input ``S x S`` RGB, S = 320 by default):
 
-- backbone: a plain residual CNN written here (no pretrained weights exist offline), five stride-2
-  stages, features C3/C4/C5 at strides 8/16/32, an SPPF block on C5 for a wide receptive field
-  (doors fill the frame, handles are ~10-30 px);
+- backbone: ``residual``, a plain CNN written here (five stride-2 stages, trained from random
+  weights), or ``efficientnet_lite0`` (backbones.py, started from ImageNet weights); either gives
+  C3/C4/C5 at strides 8/16/32, with an SPPF block on C5 for a wide receptive field (doors fill
+  the frame, handles are ~10-30 px);
 - neck: an FPN top-down path to ``neck_channels`` at each stride;
 - head: one small decoupled head per stride (depthwise-separable convs), predicting per cell the
   class logits (C) and a box (dx, dy, log w, log h) in units of the stride (YOLOX-style, so a
@@ -22,9 +23,13 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .backbones import EfficientNetLite0
 from .base import DOORDETECT_CLASSES
 
 __all__ = ["DetectorConfig", "HandleNet", "LossConfig", "detection_loss", "count_parameters"]
+
+
+BACKBONES = ("residual", "efficientnet_lite0")
 
 
 @dataclass(frozen=True)
@@ -33,7 +38,9 @@ class DetectorConfig:
 
     input_size: square network input side [px], a multiple of 32; widths: channels of the five
     backbone stages; depths: residual blocks in stages 2..5; neck_channels: FPN channels;
-    class_names: output classes in order; strides: output strides [px] (fixed at 8, 16, 32).
+    class_names: output classes in order; strides: output strides [px] (fixed at 8, 16, 32);
+    backbone: "residual" (the plain CNN below, sized by widths/depths) or "efficientnet_lite0"
+    (backbones.EfficientNetLite0, which can start from ImageNet weights; widths/depths unused).
     """
 
     input_size: int = 320
@@ -42,8 +49,11 @@ class DetectorConfig:
     neck_channels: int = 64
     class_names: tuple[str, ...] = DOORDETECT_CLASSES
     strides: tuple[int, int, int] = (8, 16, 32)
+    backbone: str = "residual"
 
     def __post_init__(self) -> None:
+        if self.backbone not in BACKBONES:
+            raise ValueError(f"backbone: expected one of {BACKBONES}, got {self.backbone!r}")
         if self.input_size <= 0 or self.input_size % 32:
             raise ValueError(f"input_size: must be a positive multiple of 32, got {self.input_size}")
         if len(self.widths) != 5 or len(self.depths) != 4:
@@ -139,27 +149,38 @@ class HandleNet(nn.Module):
     def __init__(self, config: DetectorConfig = DetectorConfig()) -> None:
         super().__init__()
         self.config = config
-        w, d = config.widths, config.depths
-        self.stem = _conv_bn(3, w[0], 3, 2)
-        stages = []
-        for i in range(4):
-            blocks = [_conv_bn(w[i], w[i + 1], 3, 2)] + [_Residual(w[i + 1]) for _ in range(d[i])]
-            stages.append(nn.Sequential(*blocks))
-        self.stage2, self.stage3, self.stage4, self.stage5 = stages
-        self.sppf = _SPPF(w[4])
+        if config.backbone == "efficientnet_lite0":
+            self.backbone = EfficientNetLite0()
+            c3, c4, c5 = EfficientNetLite0.out_channels
+        else:
+            w, d = config.widths, config.depths
+            self.stem = _conv_bn(3, w[0], 3, 2)
+            stages = []
+            for i in range(4):
+                blocks = [_conv_bn(w[i], w[i + 1], 3, 2)] + [_Residual(w[i + 1]) for _ in range(d[i])]
+                stages.append(nn.Sequential(*blocks))
+            self.stage2, self.stage3, self.stage4, self.stage5 = stages
+            c3, c4, c5 = w[2], w[3], w[4]
+        self.sppf = _SPPF(c5)
         n = config.neck_channels
-        self.lateral3 = _conv_bn(w[2], n, 1)
-        self.lateral4 = _conv_bn(w[3], n, 1)
-        self.lateral5 = _conv_bn(w[4], n, 1)
+        self.lateral3 = _conv_bn(c3, n, 1)
+        self.lateral4 = _conv_bn(c4, n, 1)
+        self.lateral5 = _conv_bn(c5, n, 1)
         self.smooth3 = _dw_separable(n)
         self.smooth4 = _dw_separable(n)
         self.heads = nn.ModuleList(_Head(n, config.num_classes) for _ in config.strides)
 
-    def forward(self, images: torch.Tensor) -> list[torch.Tensor]:
-        c2 = self.stage2(self.stem(images))
-        c3 = self.stage3(c2)
+    def features(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Backbone features C3, C4, C5 at strides 8, 16, 32."""
+        if self.config.backbone == "efficientnet_lite0":
+            return self.backbone(images)
+        c3 = self.stage3(self.stage2(self.stem(images)))
         c4 = self.stage4(c3)
-        c5 = self.sppf(self.stage5(c4))
+        return c3, c4, self.stage5(c4)
+
+    def forward(self, images: torch.Tensor) -> list[torch.Tensor]:
+        c3, c4, c5 = self.features(images)
+        c5 = self.sppf(c5)
         p5 = self.lateral5(c5)
         p4 = self.smooth4(self.lateral4(c4) + F.interpolate(p5, scale_factor=2.0, mode="nearest"))
         p3 = self.smooth3(self.lateral3(c3) + F.interpolate(p4, scale_factor=2.0, mode="nearest"))

@@ -57,3 +57,30 @@ def test_init_fine_tunes_at_a_new_input_size_and_keeps_provenance(tmp_path, caps
     assert main(["train-detector", *common, "--init", str(bogus), "--out", str(tmp_path / "x.pt"),
                  "--checkpoint", str(tmp_path / "x.ckpt")]) == 2
     assert "not a doorkit-handlenet-v1 weights file" in capsys.readouterr().err
+
+
+def test_pretrained_lite0_backbone_trains_records_its_source_and_loads_back(tmp_path):
+    import torch
+
+    from pipeline.perception.detectors.backbones import efficientnet_lite0_weights_path
+    from pipeline.perception.detectors.torch_detector import TorchHandleDetector
+
+    data = tmp_path / "data"
+    write_doordetect(data, n=8, seed=3)
+    out = tmp_path / "lite.pt"
+    assert main(["train-detector", "--data", str(data), "--batch", "4", "--threads", "1", "--close-mosaic", "1",
+                 "--epochs", "1", "--input-size", "64", "--backbone", "efficientnet_lite0", "--out", str(out),
+                 "--checkpoint", str(tmp_path / "lite.ckpt")]) == 0
+    blob = torch.load(out, weights_only=False)
+    assert blob["config"]["backbone"] == "efficientnet_lite0"
+    meta = blob["metadata"]
+    assert meta["frozen_blocks"] == 3
+    assert meta["pretrained"]["weights"] == efficientnet_lite0_weights_path().name
+    source = torch.load(efficientnet_lite0_weights_path(), map_location="cpu", weights_only=True)
+    # Frozen layers leave training exactly as ImageNet left them (EMA of identical values).
+    torch.testing.assert_close(blob["state_dict"]["backbone.blocks.1.depthwise.0.weight"],
+                               source["_blocks.1._depthwise_conv.weight"])
+    detector = TorchHandleDetector(out, num_threads=1)
+    assert detector.config.backbone == "efficientnet_lite0"
+    boxes, scores, classes = detector.predict(torch.randint(0, 255, (48, 80, 3), dtype=torch.uint8).numpy())
+    assert boxes.shape[1:] == (4,) and len(scores) == len(classes)
