@@ -29,6 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sim", type=int, default=0, metavar="N", help="score on N simulator frames instead")
     parser.add_argument("--sim-seed", type=int, default=5_000_000, help="first simulator seed (training used 1,000,000+)")
     parser.add_argument("--weights", default=None, help="HandleNet weights (default: the shipped ones)")
+    parser.add_argument("--input-size", type=int, default=None,
+                        help="HandleNet input side [px] (default: the one stored with the weights)")
     parser.add_argument("--onnx", default=None, help="score a YOLOv5/v8 ONNX model instead")
     parser.add_argument("--darknet-cfg", default=None, help="score a Darknet model (with --darknet-weights)")
     parser.add_argument("--darknet-weights", default=None)
@@ -52,7 +54,8 @@ def _make_detector(args: argparse.Namespace):
         from .darknet import DarknetYoloDetector
         return DarknetYoloDetector(args.darknet_cfg, args.darknet_weights, names, score_threshold=args.score_threshold)
     from .torch_detector import TorchHandleDetector
-    return TorchHandleDetector(args.weights, score_threshold=args.score_threshold, num_threads=args.threads)
+    return TorchHandleDetector(args.weights, score_threshold=args.score_threshold, num_threads=args.threads,
+                               input_size=args.input_size)
 
 
 def time_per_frame_ms(detector, image: np.ndarray, repeats: int = 30,

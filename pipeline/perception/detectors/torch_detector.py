@@ -8,6 +8,7 @@ the torch weights at load, in memory): about 4x faster than eager torch for this
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import warnings
@@ -98,14 +99,16 @@ class TorchHandleDetector:
     weights_path: a ``train-detector`` weights file (default: the shipped
     ``weights/handlenet.pt``); score_threshold: minimum class score of a returned box [0, 1];
     iou_threshold: per-class NMS overlap; device: "cpu" or a torch device; backend:
-    "onnxruntime" (CPU default, faster) or "torch"; num_threads: CPU threads for inference.
+    "onnxruntime" (CPU default, faster) or "torch"; num_threads: CPU threads for inference;
+    input_size: network input side [px] (a multiple of 32; default: the one stored with the
+    weights) - the network is fully convolutional, so a smaller side trades accuracy for time.
     """
 
     name = "torch"
 
     def __init__(self, weights_path: str | Path | None = None, score_threshold: float = 0.3,
                  device: str = "cpu", iou_threshold: float = 0.5, backend: str | None = None,
-                 num_threads: int = 2, max_detections: int = 100) -> None:
+                 num_threads: int = 2, max_detections: int = 100, input_size: int | None = None) -> None:
         if not 0.0 <= score_threshold <= 1.0:
             raise ValueError(f"score_threshold: must be in [0, 1], got {score_threshold}")
         if not 0.0 < iou_threshold <= 1.0:
@@ -123,6 +126,8 @@ class TorchHandleDetector:
         self.backend = backend
         self.num_threads = int(num_threads)
         net, self.metadata = load_handlenet(self.weights_path)
+        if input_size is not None and input_size != net.config.input_size:
+            net.config = dataclasses.replace(net.config, input_size=int(input_size))  # validates the side
         self.config: DetectorConfig = net.config
         self.class_names: tuple[str, ...] = tuple(net.config.class_names)
         self.input_size = net.config.input_size
@@ -140,7 +145,7 @@ class TorchHandleDetector:
         if sidecar.exists():
             session = ort.InferenceSession(str(sidecar), options, providers=["CPUExecutionProvider"])
             tag = session.get_modelmeta().custom_metadata_map.get("doorkit_weights_sha256")
-            if tag == _sha256(self.weights_path):
+            if tag == _sha256(self.weights_path) and session.get_inputs()[0].shape[-1] == self.input_size:
                 self.onnx_source = str(sidecar)
                 return session
         self.onnx_source = "exported at load"

@@ -84,3 +84,21 @@ def test_onnx_sidecar_is_used_only_while_it_matches_the_weights(tmp_path):
     reference = TorchHandleDetector(weights, backend="torch", num_threads=1)
     np.testing.assert_allclose(fresh._dense(image)[1], reference._dense(image)[1], atol=1e-4)
     assert np.abs(with_sidecar._dense(image)[1] - reference._dense(image)[1]).max() > 1e-3
+
+
+def test_input_size_override_runs_the_network_at_that_side(tmp_path):
+    from handlenet_files import write_random_handlenet
+    from pipeline.perception.detectors.torch_detector import write_onnx_sidecar
+
+    weights = write_random_handlenet(tmp_path / "w.pt", seed=3, input_size=64)
+    write_onnx_sidecar(weights)  # a 64-px sidecar must not be used for a 96-px detector
+    image = np.random.default_rng(1).integers(0, 255, (72, 128, 3), dtype=np.uint8)
+    onnx = TorchHandleDetector(weights, num_threads=1, input_size=96)
+    assert onnx.input_size == 96 and onnx.onnx_source == "exported at load"
+    eager = TorchHandleDetector(weights, backend="torch", num_threads=1, input_size=96)
+    dense_boxes, dense_scores, _ = onnx._dense(image)
+    assert len(dense_scores) == (12 * 12 + 6 * 6 + 3 * 3)  # cells at strides 8, 16, 32 of 96 px
+    np.testing.assert_allclose(dense_scores, eager._dense(image)[1], atol=1e-4)
+    assert TorchHandleDetector(weights, num_threads=1).onnx_source == str(weights.with_suffix(".onnx"))
+    with pytest.raises(ValueError, match="input_size"):
+        TorchHandleDetector(weights, num_threads=1, input_size=100)
