@@ -46,7 +46,7 @@ def load_handlenet(weights_path: str | Path) -> tuple[HandleNet, dict]:
     return net.eval(), dict(blob.get("metadata", {}))
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
@@ -69,7 +69,7 @@ def write_onnx_sidecar(weights_path: str | Path) -> Path:
     net, _ = load_handlenet(weights_path)
     model = onnx.load_from_string(_export_onnx_bytes(_fuse_conv_bn(net), "v5"))
     entry = model.metadata_props.add()
-    entry.key, entry.value = "doorkit_weights_sha256", _sha256(weights_path)
+    entry.key, entry.value = "doorkit_weights_sha256", file_sha256(weights_path)
     out = weights_path.with_suffix(".onnx")
     onnx.save(model, str(out))
     return out
@@ -145,7 +145,7 @@ class TorchHandleDetector:
         if sidecar.exists():
             session = ort.InferenceSession(str(sidecar), options, providers=["CPUExecutionProvider"])
             tag = session.get_modelmeta().custom_metadata_map.get("doorkit_weights_sha256")
-            if tag == _sha256(self.weights_path) and session.get_inputs()[0].shape[-1] == self.input_size:
+            if tag == file_sha256(self.weights_path) and session.get_inputs()[0].shape[-1] == self.input_size:
                 self.onnx_source = str(sidecar)
                 return session
         self.onnx_source = "exported at load"
