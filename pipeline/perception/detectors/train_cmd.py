@@ -67,6 +67,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="wall-clock training budget [min]: the LR schedule follows max(step, time) "
                              "progress and training stops when either runs out (shared CPUs)")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--precision", choices=("fp32", "bf16"), default="fp32",
+                        help="bf16: autocast convolutions to bfloat16 (about 2x per step on CPUs with AMX or "
+                             "AVX512-BF16, and on GPUs); the loss and the optimiser stay in float32")
 
 
 class ModelEMA:
@@ -264,7 +267,9 @@ def run(args: argparse.Namespace) -> int:
                 else:
                     items.append(augment(train[index], config.input_size, rng))
             images, targets = _batch_tensors(items, args.device)
-            loss, parts = detection_loss(net, net(images), targets, loss_config)
+            with torch.autocast(torch.device(args.device).type, dtype=torch.bfloat16, enabled=args.precision == "bf16"):
+                outputs = net(images)
+            loss, parts = detection_loss(net, [o.float() for o in outputs], targets, loss_config)
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), 10.0)
@@ -303,7 +308,7 @@ def run(args: argparse.Namespace) -> int:
                 "n_synthetic": args.synthetic, "split": {"val_fraction": args.val_fraction, "seed": args.seed},
                 "epoch": epoch + 1, "epochs": args.epochs, "time_budget_min": args.time_budget_min,
                 "steps": global_step + 1, "input_size": config.input_size, "train_time_s": round(time.time() - started, 1),
-                "val": metrics.to_json(), "torch": str(torch.__version__),
+                "val": metrics.to_json(), "torch": str(torch.__version__), "precision": args.precision,
             }
             save_weights(out, ema.model, config, metadata)
             print(f"saved best (handle AP50 {best:.3f}) to {out}", file=sys.stderr, flush=True)
