@@ -19,8 +19,8 @@ from .base import DOORDETECT_CLASSES
 from .boxes import PAD_VALUE
 
 __all__ = ["DEFAULT_DATA_DIR", "resolve_data_dir", "list_ids", "read_labels", "split_ids", "Sample",
-           "load_samples", "augment", "mosaic", "letterbox_sample", "synthetic_samples", "training_sim_config",
-           "IMAGE_SUFFIXES"]
+           "load_samples", "augment", "mosaic", "colour_jitter", "letterbox_sample", "synthetic_samples",
+           "training_sim_config", "IMAGE_SUFFIXES"]
 
 _REPO_ROOT = Path(__file__).resolve().parents[3]
 # Relative to the repository root (the data lives beside the checkout, never inside it).
@@ -171,7 +171,7 @@ def letterbox_sample(sample: Sample, size: int) -> tuple[np.ndarray, np.ndarray,
     return _place(sample, size, scale, ((size - new_w) // 2, (size - new_h) // 2))
 
 
-def _colour_jitter(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def colour_jitter(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """HSV gains (hue +-0.015, saturation and value x[0.5, 1.5]) through lookup tables."""
     gains = rng.uniform(-1, 1, 3) * np.array([0.015, 0.5, 0.4]) + 1
     hue, sat, val = cv2.split(cv2.cvtColor(image, cv2.COLOR_RGB2HSV))
@@ -201,7 +201,7 @@ def augment(sample: Sample, size: int, rng: np.random.Generator,
     image, boxes, ids = _place(sample, size, scale, (ox, oy))
     if rng.random() < 0.5:
         image, boxes = _flip(image, boxes)
-    return _colour_jitter(image, rng), boxes, ids
+    return colour_jitter(image, rng), boxes, ids
 
 
 def mosaic(samples: list[Sample], size: int, rng: np.random.Generator,
@@ -229,7 +229,7 @@ def mosaic(samples: list[Sample], size: int, rng: np.random.Generator,
     image, boxes, ids = _place(window, size, 1.0, (size / 2 - xc, size / 2 - yc))
     if rng.random() < 0.5:
         image, boxes = _flip(image, boxes)
-    return _colour_jitter(image, rng), boxes, ids
+    return colour_jitter(image, rng), boxes, ids
 
 
 def training_sim_config(image_width: int = 640):
