@@ -31,6 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--weights", default=None, help="HandleNet weights (default: the shipped ones)")
     parser.add_argument("--input-size", type=int, default=None,
                         help="HandleNet input side [px] (default: the one stored with the weights)")
+    parser.add_argument("--refiner", default="default",
+                        help="handle-box refiner weights for --weights' HandleNet: 'default' (the shipped one when it "
+                             "matches the weights), a path, or 'none' for HandleNet alone")
     parser.add_argument("--onnx", default=None, help="score a YOLOv5/v8 ONNX model instead")
     parser.add_argument("--darknet-cfg", default=None, help="score a Darknet model (with --darknet-weights)")
     parser.add_argument("--darknet-weights", default=None)
@@ -54,19 +57,26 @@ def _make_detector(args: argparse.Namespace):
         from .darknet import DarknetYoloDetector
         return DarknetYoloDetector(args.darknet_cfg, args.darknet_weights, names, score_threshold=args.score_threshold)
     from .torch_detector import TorchHandleDetector
+    refiner = None if args.refiner.lower() == "none" else args.refiner
     return TorchHandleDetector(args.weights, score_threshold=args.score_threshold, num_threads=args.threads,
-                               input_size=args.input_size)
+                               input_size=args.input_size, refiner=refiner)
 
 
-def time_per_frame_ms(detector, image: np.ndarray, repeats: int = 30,
+def time_per_frame_ms(detector, image, repeats: int = 30,
                       size: tuple[int, int] = (1280, 720)) -> dict[str, float]:
-    """Median / min wall time [ms] of ``detector.predict`` (letterbox + network + NMS) on ``image``
-    resized to ``size`` (width, height)."""
-    frame = cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
-    for _ in range(min(3, repeats)):
+    """Median / min wall time [ms] of ``detector.predict`` (letterbox + network + NMS, and the
+    refiner where there is one) on ``image`` - one (H, W, 3) array or a list of them, taken in
+    turn: the refiner's cost depends on how many candidates a frame has - resized to ``size``
+    (width, height)."""
+    images = image if isinstance(image, (list, tuple)) else [image]
+    if not images:
+        raise ValueError("image: no frames to time")
+    frames = [cv2.resize(im, size, interpolation=cv2.INTER_LINEAR) for im in images]
+    for frame in frames[:3]:
         detector.predict(frame)
     times, cpu_times = [], []
-    for _ in range(repeats):
+    for i in range(repeats):
+        frame = frames[i % len(frames)]
         start, cpu_start = time.perf_counter(), time.process_time()
         detector.predict(frame)
         times.append((time.perf_counter() - start) * 1000.0)
@@ -121,10 +131,13 @@ def run(args: argparse.Namespace) -> int:
             sweep.append({"score_threshold": threshold, "precision": None if np.isnan(h.precision) else round(h.precision, 4),
                           "recall": None if np.isnan(h.recall) else round(h.recall, 4), "n_detections": h.n_detections})
     repeats = max(1, args.timing_repeats)
-    timing = time_per_frame_ms(detector, samples[0].image, repeats)
+    timed = [s.image for s in samples[:10]]  # several frames: the refiner's work varies with the image
+    timing = time_per_frame_ms(detector, timed, repeats)
     side = getattr(detector, "input_size", None)
-    at_input = time_per_frame_ms(detector, samples[0].image, repeats, (side, side)) if side else None
-    report = {"detector": detector.name, **metrics.to_json(), **source,
+    at_input = time_per_frame_ms(detector, timed, repeats, (side, side)) if side else None
+    refiner = getattr(detector, "refiner", None)
+    report = {"detector": detector.name, "refiner": refiner.source if refiner is not None else None,
+              **metrics.to_json(), **source,
               "ms_per_frame_1280x720": timing["median_ms"], "ms_per_frame_1280x720_min": timing["min_ms"],
               "cpu_ms_per_frame_1280x720": timing["cpu_median_ms"],
               "ms_per_frame_at_input_size": at_input["median_ms"] if at_input else None,
@@ -134,7 +147,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report, indent=2))
     else:
-        print(f"{detector.name} on {report.get('data', 'simulator')} ({report.get('split', 'sim')}), "
+        print(f"{detector.name}{' + refiner' if refiner is not None else ''} on "
+              f"{report.get('data', 'simulator')} ({report.get('split', 'sim')}), "
               f"{metrics.n_images} images, operating threshold {args.score_threshold}")
         print(f"{'class':<20}{'AP50':>8}{'AP50:95':>9}{'P':>8}{'R':>8}{'truth':>7}")
         for c in metrics.classes:

@@ -1,9 +1,11 @@
 """``TorchHandleDetector``: doorkit's own learned detector (HandleNet, trained here, weights shipped).
 
-The image is letterboxed to the network's square input (320 px), the network predicts class
-scores and boxes per cell at strides 8/16/32, and per-class NMS keeps the final boxes, mapped back
-to the original image. On the CPU the network runs through onnxruntime by default (exported from
-the torch weights at load, in memory): about 4x faster than eager torch for this small net.
+The image is letterboxed to the network's square input (416 px for the shipped weights), the
+network predicts class scores and boxes per cell at strides 8/16/32, and per-class NMS keeps the
+final boxes, mapped back to the original image. Handle boxes then go through the second stage
+(refiner.py), which re-boxes and re-scores each on a crop of the original image. On the CPU both
+networks run through onnxruntime by default (HandleNet from its ONNX sidecar, else exported at
+load): about 4x faster than eager torch for these small nets.
 """
 
 from __future__ import annotations
@@ -101,14 +103,18 @@ class TorchHandleDetector:
     iou_threshold: per-class NMS overlap; device: "cpu" or a torch device; backend:
     "onnxruntime" (CPU default, faster) or "torch"; num_threads: CPU threads for inference;
     input_size: network input side [px] (a multiple of 32; default: the one stored with the
-    weights) - the network is fully convolutional, so a smaller side trades accuracy for time.
+    weights) - the network is fully convolutional, so a smaller side trades accuracy for time;
+    refiner: second stage for handle boxes (refiner.py) - "default" uses the shipped
+    ``weights/handle_refiner.pt`` when it was trained on these weights' candidates, a path loads
+    that file, a ``BoxRefiner`` is used as given, None runs HandleNet alone.
     """
 
     name = "torch"
 
     def __init__(self, weights_path: str | Path | None = None, score_threshold: float = 0.3,
                  device: str = "cpu", iou_threshold: float = 0.5, backend: str | None = None,
-                 num_threads: int = 2, max_detections: int = 100, input_size: int | None = None) -> None:
+                 num_threads: int = 2, max_detections: int = 100, input_size: int | None = None,
+                 refiner="default") -> None:
         if not 0.0 <= score_threshold <= 1.0:
             raise ValueError(f"score_threshold: must be in [0, 1], got {score_threshold}")
         if not 0.0 < iou_threshold <= 1.0:
@@ -132,7 +138,24 @@ class TorchHandleDetector:
         self.class_names: tuple[str, ...] = tuple(net.config.class_names)
         self.input_size = net.config.input_size
         self._net = _fuse_conv_bn(net).to(device).to(memory_format=torch.channels_last)
+        self.refiner = self._load_refiner(refiner)
         self._session = self._make_session() if backend == "onnxruntime" else None
+
+    def _load_refiner(self, refiner):
+        from .refiner import DEFAULT_REFINER_WEIGHTS, BoxRefiner, load_refiner
+
+        if refiner is None or isinstance(refiner, BoxRefiner):
+            return refiner
+        backend = "onnxruntime" if self.device == "cpu" else "torch"
+        if isinstance(refiner, str) and refiner == "default":
+            if not DEFAULT_REFINER_WEIGHTS.exists():
+                return None
+            loaded = load_refiner(DEFAULT_REFINER_WEIGHTS, backend=backend, num_threads=self.num_threads)
+            # A refiner learnt the score scale and box errors of one stage-1 network.
+            return loaded if loaded.metadata.get("detector_sha256") == file_sha256(self.weights_path) else None
+        if isinstance(refiner, (str, Path)):
+            return load_refiner(refiner, backend=backend, num_threads=self.num_threads)
+        raise ValueError(f"refiner: expected 'default', None, a path or a BoxRefiner, got {type(refiner).__name__}")
 
     def _make_session(self):
         import onnxruntime as ort
@@ -141,6 +164,9 @@ class TorchHandleDetector:
         options.intra_op_num_threads = self.num_threads
         options.inter_op_num_threads = 1
         options.log_severity_level = 3
+        if self.refiner is not None:
+            # Two sessions take turns on the same cores: spinning idle threads would slow the other.
+            options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         sidecar = self.weights_path.with_suffix(".onnx")
         if sidecar.exists():
             session = ort.InferenceSession(str(sidecar), options, providers=["CPUExecutionProvider"])
@@ -194,9 +220,34 @@ class TorchHandleDetector:
         """color (H, W, 3) uint8 RGB -> (boxes (K, 4) original px, scores (K,), class_ids (K,))."""
         boxes, scores, box = self._dense(color)
         threshold = self.score_threshold if score_threshold is None else score_threshold
-        kept_boxes, kept_scores, kept_ids = select_detections(boxes, scores, threshold, self.iou_threshold,
+        return self._select(color, boxes, scores, box, threshold)
+
+    def _select(self, color: np.ndarray, boxes: np.ndarray, scores: np.ndarray, box, threshold: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Dense outputs -> final boxes in original pixels; handle boxes through the refiner."""
+        if self.refiner is None or "handle" not in self.class_names:
+            kept_boxes, kept_scores, kept_ids = select_detections(boxes, scores, threshold, self.iou_threshold,
+                                                                  self.max_detections)
+            return box.to_original(kept_boxes), kept_scores, kept_ids
+        handle = self.class_names.index("handle")
+        others = scores.copy()
+        others[:, handle] = 0.0
+        kept_boxes, kept_scores, kept_ids = select_detections(boxes, others, max(threshold, 1e-9), self.iou_threshold,
                                                               self.max_detections)
-        return box.to_original(kept_boxes), kept_scores, kept_ids
+        # Handle candidates on their own (many cabinet doors must not crowd them out), below the
+        # operating threshold too: the refiner's score may lift them over it.
+        handles_only = np.zeros_like(scores)
+        handles_only[:, handle] = scores[:, handle]
+        cap = self.refiner.config.max_candidates
+        cand_boxes, cand_scores, _ = select_detections(boxes, handles_only, max(self.refiner.min_candidate_score(threshold), 1e-9),
+                                                       self.iou_threshold, cap, max_candidates=8 * cap)
+        handle_boxes, handle_scores = self.refiner.refine(color, box.to_original(cand_boxes), cand_scores,
+                                                          score_threshold=threshold)
+        all_boxes = np.concatenate([box.to_original(kept_boxes), handle_boxes])
+        all_scores = np.concatenate([kept_scores, handle_scores])
+        all_ids = np.concatenate([kept_ids, np.full(len(handle_scores), handle, dtype=kept_ids.dtype)])
+        order = np.argsort(-all_scores, kind="stable")[:self.max_detections]
+        return all_boxes[order], all_scores[order], all_ids[order]
 
     def detect(self, color: np.ndarray) -> list[Detection]:
         """Boxes of all classes scoring >= score_threshold, best first."""

@@ -85,3 +85,51 @@ def test_pretrained_lite0_backbone_trains_records_its_source_and_loads_back(tmp_
     assert detector.config.backbone == "efficientnet_lite0"
     boxes, scores, classes = detector.predict(torch.randint(0, 255, (48, 80, 3), dtype=torch.uint8).numpy())
     assert boxes.shape[1:] == (4,) and len(scores) == len(classes)
+
+
+def test_bf16_training_records_its_precision(tmp_path):
+    import math
+
+    import torch
+
+    data = tmp_path / "data"
+    write_doordetect(data, n=8, seed=5)
+    out = tmp_path / "bf16.pt"
+    assert main(["train-detector", "--data", str(data), "--batch", "4", "--threads", "1", "--close-mosaic", "1",
+                 "--epochs", "1", "--input-size", "64", "--precision", "bf16", "--out", str(out),
+                 "--checkpoint", str(tmp_path / "bf16.ckpt")]) == 0
+    blob = torch.load(out, weights_only=False)
+    assert blob["metadata"]["precision"] == "bf16"
+    assert all(v.dtype == torch.float32 for v in blob["state_dict"].values() if v.is_floating_point())
+    log = json.loads(out.with_suffix(".log.jsonl").read_text().splitlines()[0])
+    assert math.isfinite(log["loss"]) and log["loss"] > 0
+
+
+def test_train_refiner_then_eval_with_it(tmp_path, capsys):
+    import torch
+    from handlenet_files import write_random_handlenet
+    from pipeline.perception.detectors.torch_detector import TorchHandleDetector, file_sha256
+
+    data = tmp_path / "data"
+    write_doordetect(data, n=12, seed=6)
+    stage1 = write_random_handlenet(tmp_path / "stage1.pt", seed=2, input_size=64)
+    out = tmp_path / "refiner.pt"
+    common = ["train-refiner", "--data", str(data), "--detector-weights", str(stage1), "--out", str(out),
+              "--checkpoint", str(tmp_path / "r.ckpt"), "--batch", "16", "--threads", "1", "--crop-size", "48"]
+    assert main([*common, "--epochs", "1"]) == 0
+    assert main([*common, "--epochs", "2", "--resume"]) == 0
+    log = [json.loads(line) for line in out.with_suffix(".log.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in log] == [1, 2]
+    assert all(0.0 <= r["val_handle_ap50"] <= 1.0 and r["crops"] > 0 for r in log)
+    meta = torch.load(out, weights_only=False)["metadata"]
+    assert meta["detector_sha256"] == file_sha256(stage1) and "--crop-size 48" in meta["invocations"][0]["command"]
+    detector = TorchHandleDetector(stage1, refiner=out, num_threads=1)
+    assert detector.refiner is not None and detector.refiner.config.crop_size == 48
+    capsys.readouterr()
+    assert main(["eval-detector", "--data", str(data), "--weights", str(stage1), "--refiner", str(out),
+                 "--split", "all", "--json", "--threads", "1", "--timing-repeats", "2"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["refiner"] == str(out) and report["n_images"] == 12
+    assert main(["eval-detector", "--data", str(data), "--weights", str(stage1), "--refiner", "none",
+                 "--split", "all", "--json", "--threads", "1", "--timing-repeats", "2"]) == 0
+    assert json.loads(capsys.readouterr().out)["refiner"] is None
