@@ -102,3 +102,42 @@ def test_input_size_override_runs_the_network_at_that_side(tmp_path):
     assert TorchHandleDetector(weights, num_threads=1).onnx_source == str(weights.with_suffix(".onnx"))
     with pytest.raises(ValueError, match="input_size"):
         TorchHandleDetector(weights, num_threads=1, input_size=100)
+
+
+def test_default_detector_uses_the_shipped_refiner_made_for_its_weights(detector):
+    from pipeline.perception.detectors.refiner import DEFAULT_REFINER_WEIGHTS
+    from pipeline.perception.detectors.torch_detector import file_sha256
+
+    assert DEFAULT_REFINER_WEIGHTS.exists() and DEFAULT_REFINER_WEIGHTS.stat().st_size < 5e6
+    assert detector.refiner is not None and detector.refiner.source == str(DEFAULT_REFINER_WEIGHTS)
+    assert detector.refiner.metadata["detector_sha256"] == file_sha256(DEFAULT_WEIGHTS)
+    assert TorchHandleDetector(refiner=None).refiner is None
+
+
+@pytest.mark.skipif(not (DATA / "images").is_dir(), reason=f"DoorDetect data not found at {DATA} (set DOORKIT_DATA)")
+def test_shipped_refiner_raises_handle_ap_on_the_validation_split(detector):
+    from pipeline.perception.detectors.metrics import ImageBoxes, evaluate_detections
+
+    _, val_ids = split_ids(list_ids(DATA), 0.15, seed=0)
+    samples = load_samples(DATA, val_ids)
+    refiner = detector.refiner
+    runs = {"stage1": [], "two_stage": []}
+    try:
+        for sample in samples:
+            dense = detector._dense(sample.image)  # the network once, both selections on it
+            detector.refiner = None
+            runs["stage1"].append(ImageBoxes(*_reorder(detector._select(sample.image, *dense, 0.001))))
+            detector.refiner = refiner
+            runs["two_stage"].append(ImageBoxes(*_reorder(detector._select(sample.image, *dense, 0.001))))
+    finally:
+        detector.refiner = refiner
+    truths = [ImageBoxes(s.boxes, s.class_ids) for s in samples]
+    ap = {k: evaluate_detections(v, truths, detector.class_names).by_name("handle") for k, v in runs.items()}
+    # Recorded: 0.378 -> 0.4+ AP50 (docs/detector.md); the tighter boxes show most at AP50:95.
+    assert ap["two_stage"].ap50 > ap["stage1"].ap50 + 0.03
+    assert ap["two_stage"].ap50_95 > ap["stage1"].ap50_95 + 0.02
+
+
+def _reorder(selected):
+    boxes, scores, ids = selected
+    return boxes, ids, scores
