@@ -26,7 +26,7 @@ from torch import nn
 from .backbones import EfficientNetLite0
 from .base import DOORDETECT_CLASSES
 
-__all__ = ["DetectorConfig", "HandleNet", "LossConfig", "detection_loss", "count_parameters"]
+__all__ = ["DetectorConfig", "HandleNet", "LossConfig", "detection_loss", "count_parameters", "pairwise_giou"]
 
 
 BACKBONES = ("residual", "efficientnet_lite0")
@@ -268,7 +268,7 @@ class LossConfig:
     balance_objects: bool = True
 
 
-def _pairwise_giou(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def pairwise_giou(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Element-wise IoU and GIoU of matching boxes a, b (K, 4)."""
     area_a = (a[:, 2] - a[:, 0]).clamp(min=0) * (a[:, 3] - a[:, 1]).clamp(min=0)
     area_b = (b[:, 2] - b[:, 0]).clamp(min=0) * (b[:, 3] - b[:, 1]).clamp(min=0)
@@ -348,7 +348,7 @@ def detection_loss(net: HandleNet, outputs: list[torch.Tensor], targets: list[to
             n_pos += len(idx)
             n_objects += int((counts > 0).sum())
             with torch.no_grad():
-                iou, _ = _pairwise_giou(pred_boxes[b, idx], gt[:, 1:5])
+                iou, _ = pairwise_giou(pred_boxes[b, idx], gt[:, 1:5])
             quality = config.quality_floor + (1.0 - config.quality_floor) * iou.clamp(min=0.0)
             cls_target[b, idx, gt[:, 0].long()] = quality.to(cls_target.dtype)
     if config.balance_objects and n_pos:
@@ -359,7 +359,7 @@ def detection_loss(net: HandleNet, outputs: list[torch.Tensor], targets: list[to
     qfl = F.binary_cross_entropy_with_logits(logits, cls_target, reduction="none")
     qfl = (cls_weight * qfl * (prob - cls_target).abs().pow(config.qfl_beta)).sum() / max(n_pos, 1)
     if n_pos:
-        _, giou = _pairwise_giou(torch.cat(pos_pred), torch.cat(pos_gt))
+        _, giou = pairwise_giou(torch.cat(pos_pred), torch.cat(pos_gt))
         if config.balance_objects:
             box = ((1.0 - giou) * torch.cat(pos_weight)).sum() / n_objects
         else:

@@ -27,10 +27,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from .boxes import PAD_VALUE, box_iou, nms
+from .model import pairwise_giou
 
 __all__ = ["RefinerConfig", "HandleRefinerNet", "BoxRefiner", "candidate_windows", "extract_crops",
            "normalise_boxes", "denormalise_boxes", "refiner_loss", "load_refiner", "save_refiner",
-           "REFINER_FORMAT", "DEFAULT_REFINER_WEIGHTS"]
+           "match_candidates", "REFINER_FORMAT", "DEFAULT_REFINER_WEIGHTS"]
 
 REFINER_FORMAT = "doorkit-handle-refiner-v1"
 DEFAULT_REFINER_WEIGHTS = Path(__file__).resolve().parent / "weights" / "handle_refiner.pt"
@@ -194,18 +195,6 @@ class HandleRefinerNet(nn.Module):
         return refined, self.iou_out(h).float().squeeze(1)
 
 
-def _giou(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Row-wise IoU and GIoU of boxes (N, 4)."""
-    lt, rb = torch.maximum(a[:, :2], b[:, :2]), torch.minimum(a[:, 2:], b[:, 2:])
-    inter = (rb - lt).clamp(min=0).prod(1)
-    area_a = (a[:, 2:] - a[:, :2]).clamp(min=0).prod(1)
-    area_b = (b[:, 2:] - b[:, :2]).clamp(min=0).prod(1)
-    union = area_a + area_b - inter + 1e-9
-    iou = inter / union
-    hull = (torch.maximum(a[:, 2:], b[:, 2:]) - torch.minimum(a[:, :2], b[:, :2])).clamp(min=0).prod(1) + 1e-9
-    return iou, iou - (hull - union) / hull
-
-
 def refiner_loss(refined: torch.Tensor, iou_logit: torch.Tensor, target: torch.Tensor,
                  positive: torch.Tensor) -> tuple[torch.Tensor, dict]:
     """Box loss (GIoU + L1, positives only) + IoU-score loss (BCE towards the refined box's IoU
@@ -217,7 +206,7 @@ def refiner_loss(refined: torch.Tensor, iou_logit: torch.Tensor, target: torch.T
     score_target = torch.zeros_like(iou_logit)
     box = refined.new_zeros(())
     if positive.any():
-        iou, giou = _giou(refined[positive], target[positive])
+        iou, giou = pairwise_giou(refined[positive], target[positive])
         box = (1.0 - giou).mean() + 5.0 * F.l1_loss(refined[positive], target[positive])
         score_target[positive] = iou.detach()
     score = F.binary_cross_entropy_with_logits(iou_logit, score_target)

@@ -132,6 +132,7 @@ class TorchHandleDetector:
         self.backend = backend
         self.num_threads = int(num_threads)
         net, self.metadata = load_handlenet(self.weights_path)
+        self._weights_sha256 = file_sha256(self.weights_path)  # pairs the ONNX sidecar and the refiner
         if input_size is not None and input_size != net.config.input_size:
             net.config = dataclasses.replace(net.config, input_size=int(input_size))  # validates the side
         self.config: DetectorConfig = net.config
@@ -152,7 +153,7 @@ class TorchHandleDetector:
                 return None
             loaded = load_refiner(DEFAULT_REFINER_WEIGHTS, backend=backend, num_threads=self.num_threads)
             # A refiner learnt the score scale and box errors of one stage-1 network.
-            return loaded if loaded.metadata.get("detector_sha256") == file_sha256(self.weights_path) else None
+            return loaded if loaded.metadata.get("detector_sha256") == self._weights_sha256 else None
         if isinstance(refiner, (str, Path)):
             return load_refiner(refiner, backend=backend, num_threads=self.num_threads)
         raise ValueError(f"refiner: expected 'default', None, a path or a BoxRefiner, got {type(refiner).__name__}")
@@ -171,7 +172,7 @@ class TorchHandleDetector:
         if sidecar.exists():
             session = ort.InferenceSession(str(sidecar), options, providers=["CPUExecutionProvider"])
             tag = session.get_modelmeta().custom_metadata_map.get("doorkit_weights_sha256")
-            if tag == file_sha256(self.weights_path) and session.get_inputs()[0].shape[-1] == self.input_size:
+            if tag == self._weights_sha256 and session.get_inputs()[0].shape[-1] == self.input_size:
                 self.onnx_source = str(sidecar)
                 return session
         self.onnx_source = "exported at load"
@@ -239,8 +240,9 @@ class TorchHandleDetector:
         handles_only = np.zeros_like(scores)
         handles_only[:, handle] = scores[:, handle]
         cap = self.refiner.config.max_candidates
-        cand_boxes, cand_scores, _ = select_detections(boxes, handles_only, max(self.refiner.min_candidate_score(threshold), 1e-9),
-                                                       self.iou_threshold, cap, max_candidates=8 * cap)
+        lowest = max(self.refiner.min_candidate_score(threshold), 1e-9)  # > 0: zeroed columns never pass
+        cand_boxes, cand_scores, _ = select_detections(boxes, handles_only, lowest, self.iou_threshold, cap,
+                                                       max_candidates=8 * cap)
         handle_boxes, handle_scores = self.refiner.refine(color, box.to_original(cand_boxes), cand_scores,
                                                           score_threshold=threshold)
         all_boxes = np.concatenate([box.to_original(kept_boxes), handle_boxes])
