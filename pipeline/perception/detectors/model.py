@@ -18,6 +18,7 @@ Training targets: FCOS-style centre sampling with size ranges per stride, qualit
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import torch
 import torch.nn.functional as F
@@ -26,14 +27,35 @@ from torch import nn
 from .backbones import EfficientNetLite0
 from .base import DOORDETECT_CLASSES
 
-__all__ = ["DetectorConfig", "HandleNet", "LossConfig", "detection_loss", "count_parameters", "pairwise_giou"]
+__all__ = ["DetectorConfig", "HandleNet", "LossConfig", "detection_loss", "count_parameters", "pairwise_giou",
+           "JsonConfig", "save_network"]
 
 
 BACKBONES = ("residual", "efficientnet_lite0")
 
 
+class JsonConfig:
+    """A frozen-dataclass config <-> a JSON/torch-safe dict (tuples stored as lists)."""
+
+    def to_dict(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, data: dict):
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+
+
+def save_network(path: str | Path, file_format: str, net: nn.Module, config: JsonConfig, metadata: dict) -> None:
+    """Write {format, config, state_dict (CPU copies), metadata}: the file layout every doorkit
+    network shares (HandleNet, the refiner), loadable with ``torch.load(weights_only=True)``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
+    torch.save({"format": file_format, "config": config.to_dict(), "state_dict": state, "metadata": metadata}, path)
+
+
 @dataclass(frozen=True)
-class DetectorConfig:
+class DetectorConfig(JsonConfig):
     """Architecture of ``HandleNet``.
 
     input_size: square network input side [px], a multiple of 32; widths: channels of the five
@@ -66,13 +88,6 @@ class DetectorConfig:
     @property
     def num_classes(self) -> int:
         return len(self.class_names)
-
-    def to_dict(self) -> dict:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
-
-    @classmethod
-    def from_dict(cls, data: dict) -> "DetectorConfig":
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
 
 def _conv_bn(c_in: int, c_out: int, kernel: int = 3, stride: int = 1, groups: int = 1) -> nn.Sequential:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import io
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -27,7 +27,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .boxes import PAD_VALUE, box_iou, nms
-from .model import pairwise_giou
+from .model import JsonConfig, pairwise_giou, save_network
 
 __all__ = ["RefinerConfig", "HandleRefinerNet", "BoxRefiner", "candidate_windows", "extract_crops",
            "normalise_boxes", "denormalise_boxes", "refiner_loss", "load_refiner", "save_refiner",
@@ -38,7 +38,7 @@ DEFAULT_REFINER_WEIGHTS = Path(__file__).resolve().parent / "weights" / "handle_
 
 
 @dataclass(frozen=True)
-class RefinerConfig:
+class RefinerConfig(JsonConfig):
     """The refiner network and how candidates become crops.
 
     crop_size: crop side fed to the network [px]; context: window side / candidate box longest
@@ -74,13 +74,6 @@ class RefinerConfig:
             raise ValueError("candidate_threshold and score_weight: must be in [0, 1]")
         if not 0.0 < self.nms_iou <= 1.0:
             raise ValueError(f"nms_iou: must be in (0, 1], got {self.nms_iou}")
-
-    def to_dict(self) -> dict:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
-
-    @classmethod
-    def from_dict(cls, data: dict) -> RefinerConfig:
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
 
 def candidate_windows(boxes_xyxy: np.ndarray, context: float, min_window_px: float) -> np.ndarray:
@@ -310,11 +303,7 @@ class BoxRefiner:
 
 
 def save_refiner(path: str | Path, net: HandleRefinerNet, metadata: dict) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
-    torch.save({"format": REFINER_FORMAT, "config": net.config.to_dict(), "state_dict": state,
-                "metadata": metadata}, path)
+    save_network(path, REFINER_FORMAT, net, net.config, metadata)
 
 
 def load_refiner(path: str | Path, backend: str = "onnxruntime", num_threads: int = 2,

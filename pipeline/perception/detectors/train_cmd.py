@@ -25,7 +25,8 @@ from .boxes import select_detections
 from .dataset import (augment, letterbox_sample, list_ids, load_samples, mosaic, resolve_data_dir,
                       split_ids, synthetic_samples)
 from .metrics import ImageBoxes, evaluate_detections
-from .model import BACKBONES, DetectorConfig, HandleNet, LossConfig, count_parameters, detection_loss
+from .model import (BACKBONES, DetectorConfig, HandleNet, LossConfig, count_parameters, detection_loss,
+                    save_network)
 from .torch_detector import WEIGHTS_FORMAT, file_sha256, write_onnx_sidecar
 
 
@@ -140,10 +141,7 @@ def _backbone_weights_origin(path: Path) -> str:
 
 
 def save_weights(path: Path, net: torch.nn.Module, config: DetectorConfig, metadata: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
-    torch.save({"format": WEIGHTS_FORMAT, "config": config.to_dict(), "state_dict": state,
-                "metadata": metadata}, path)
+    save_network(path, WEIGHTS_FORMAT, net, config, metadata)
 
 
 def run(args: argparse.Namespace) -> int:

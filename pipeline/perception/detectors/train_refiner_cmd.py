@@ -174,7 +174,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"stage 1 alone: val handle AP50 {baseline:.4f}", file=sys.stderr)
     budget_s = args.time_budget_min * 60.0 if args.time_budget_min else float("inf")
     autocast = args.precision == "bf16"
-    steps_per_epoch = None
     for epoch in range(start_epoch, args.epochs):
         rng = np.random.default_rng([args.seed, epoch])
         epoch_start = time.time()
