@@ -39,7 +39,8 @@ def _summary(times: list[float], cpu: list[float], oks: list[bool]) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pipeline.planning.door_plan import PlanConfig, plan_door_opening, validate_plan
+    from pipeline.planning.door_plan import PlanConfig, plan_door_opening
+    from pipeline.planning.validate import validate_plan
     from pipeline.planning.scenarios import make_case
     from pipeline.robot.model import load_default_robot
 

@@ -33,7 +33,7 @@ from pipeline.geometry.se3 import invert, make_transform, rotation_about_axis, r
 from pipeline.io.door_spec import DoorSpec, HandleSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.planning.base_path import FootprintChecker, plan_base_path
-from pipeline.planning.timing import AccelerationLimits, limit_acceleration, waypoint_accelerations
+from pipeline.planning.timing import AccelerationLimits, limit_acceleration
 from pipeline.planning.world import CollisionChecker, PlanningWorld, WorldConfig
 from pipeline.robot.kinematics import IKConfig, solve_ik
 from pipeline.robot.model import RobotModel, planar_to_transform
@@ -46,7 +46,6 @@ __all__ = [
     "hand_pose_W",
     "handle_pose_D",
     "passable_angle_rad",
-    "validate_plan",
     "PHASES",
 ]
 
@@ -80,7 +79,11 @@ class PlanConfig:
     only where needed (False), or try both in that order (None);
     push_pivot_options: on push doors, fractions of the leaf angle by which a knob or lever
     (about the finger pads' axis) or a pull bar (about its own axis) may turn in the hand [1];
-    max_pivot_rad: the largest such turn [rad];
+    max_pivot_rad: the largest such turn [rad]; push_overswing_rad: on push doors the swing goes
+    on past the passable angle by up to this much where the arm can follow [rad] (a pushed leaf
+    lags the hand);
+    grasp_yaw_options_rad: grasps turned about that same axis by these angles [rad], tried
+    after the square ones (the hand's body then stands off the latch jamb);
     warm_start: seed each waypoint's IK with the previous solution (False: from the ready
     posture every time, the naive baseline);
     world: obstacle settings; seed: OMPL's random seed.
@@ -117,6 +120,8 @@ class PlanConfig:
     warm_start: bool = True
     push_pivot_options: tuple[float, ...] = (1.0, 0.0)
     max_pivot_rad: float = float(np.deg2rad(50.0))
+    push_overswing_rad: float = float(np.deg2rad(8.0))
+    grasp_yaw_options_rad: tuple[float, ...] = (float(np.deg2rad(30.0)), float(np.deg2rad(-30.0)))
     wall_avoidance_gain: float = 1.0
     wall_influence_m: float = 0.20
     swing_whole_body: bool | None = None
@@ -340,10 +345,18 @@ class _Planner:
 
     def cartesian(self, samples: list[_Sample], poses: list[tuple[np.ndarray, float, float]], phase: str,
                   allow_base: bool, base_nominals: list[np.ndarray] | None = None,
-                  body_first: bool = False) -> list[_Sample]:
-        """Follow hand poses [(X_WE, door angle, turn)] from the last sample; raises _Refusal."""
-        out = []
-        prev = samples[-1]
+                  body_first: bool = False, enough: int | None = None) -> list[_Sample]:
+        """Follow hand poses [(X_WE, door angle, turn)] from the last sample; raises _Refusal,
+        unless ``enough`` poses were followed before it (then those are returned)."""
+        out: list[_Sample] = []
+        try:
+            self._follow(samples[-1], poses, phase, allow_base, base_nominals, body_first, out)
+        except _Refusal:
+            if enough is None or len(out) < enough:
+                raise
+        return out
+
+    def _follow(self, prev: _Sample, poses, phase, allow_base, base_nominals, body_first, out: list) -> None:
         for k, (X_WE, door_angle, turn) in enumerate(poses):
             base_start = prev.base if base_nominals is None else base_nominals[k]
             q_seed = prev.q if self.config.warm_start else self.seed_q
@@ -368,7 +381,6 @@ class _Planner:
                 raise _Refusal(f"{phase}: collision ({hit}) at door {np.rad2deg(door_angle):.0f}°", part=hit)
             out.append(s)
             prev = s
-        return out
 
     def joint_move(self, start: _Sample, q_goal: np.ndarray, phase: str, door_angle: float, turn: float) -> list[_Sample]:
         s = _Sample(phase, start.base.copy(), q_goal.copy(), door_angle, turn)
@@ -537,6 +549,16 @@ def _target_angle(door: DoorSpec, robot: RobotModel, config: PlanConfig) -> floa
     return float(max(target, config.unlatch_angle_rad + 1e-3))
 
 
+# pivot axes in H: knob and lever about the finger pads' axis (H's y, vertical), pull bar about
+# the bar itself (H's x, vertical); the push bar is pushed flat and keeps its grasp
+_PIVOT_AXIS_H = {"knob": np.array([0.0, 1.0, 0.0]), "lever": np.array([0.0, 1.0, 0.0]),
+                 "pull_bar": np.array([1.0, 0.0, 0.0])}
+
+
+def _is_push(door: DoorSpec, handle: HandleSpec) -> bool:
+    return (handle.face == "+y") != (door.swing == "ccw")
+
+
 def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0: float) -> dict:
     c, robot, door, handle = p.config, p.robot, p.door, p.handle
     opening = float(robot.config.get("gripper", {}).get("max_opening_m", np.inf))
@@ -549,40 +571,47 @@ def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0:
     target = _target_angle(door, robot, c)
     # (grasp offset, handle turn held through the swing [rad])
     X_HE_options = [(robot.X_HE, 0.0), (robot.X_HE @ make_transform(rot_z(np.pi)), 0.0)]
-    if handle.type == "knob" and (handle.face == "+y") != (door.swing == "ccw"):
-        # a knob on a push door: first a grasp that the turn brings upright and that keeps the knob
-        # turned until the release, so the gripper's wide side (its fingers' stroke) stands
-        # vertical, clear of the latch jamb, while the hand follows the leaf into the doorway
-        X_HE_options = [(robot.X_HE @ make_transform(rot_z(turn + a)), turn) for a in (0.0, np.pi)] + X_HE_options
+    if handle.type == "knob":
+        # a grasp that the turn brings upright and that keeps the knob turned until the release:
+        # the gripper's wide side (its fingers' stroke) then stands vertical, clear of the latch
+        # jamb; first choice on a push door, where the hand follows the leaf into the doorway
+        held = [(robot.X_HE @ make_transform(rot_z(turn + a)), turn) for a in (0.0, np.pi)]
+        X_HE_options = held + X_HE_options if _is_push(door, handle) else X_HE_options + held
+    groups = [X_HE_options]
+    axis_H = _PIVOT_AXIS_H.get(handle.type)
+    if axis_H is not None and c.grasp_yaw_options_rad:
+        # last resort, once no placement works square: the hand yawed about the pivot axis, so its
+        # body stands off towards the hinge or the room and clears the latch jamb and the wall
+        groups.append([(make_transform(rotation_about_axis(rot_z(-hold) @ axis_H, a)) @ X_HE, hold)
+                       for a in c.grasp_yaw_options_rad for X_HE, hold in X_HE_options[:2]])
 
     # 1. where to stand and how to hold the handle: placements in order, each tried to the end
     failure: _Refusal | None = None
-    for back, lateral in c.base_offsets_m:
-        for X_HE, hold in X_HE_options:
-            X_grasp = hand_pose_W(door, handle, X_HE, 0.0)
-            base_g = p.grasp_base(X_grasp, back, lateral)
-            # seed: the ready posture with the wrist (last joint) already rolled to the grip
-            X_M_grasp = invert(planar_to_transform(base_g)) @ X_grasp
-            R_rel = p.X_ME_ready[:3, :3].T @ X_M_grasp[:3, :3]
-            seed = robot.posture_q.copy()
-            seed[-1] = _wrap(seed[-1] + float(np.arctan2(R_rel[1, 0], R_rel[0, 0])))
-            p.seed_q = seed
-            sol = p.reach(X_grasp, base_g, seed, allow_base=False)
-            if sol is None:
-                failure = failure or _Refusal("the handle is out of the arm's reach from every base placement")
-                continue
-            q_g = sol[1]
-            hit = p.collide.first_collision(base_g, q_g, 0.0)
-            if hit:
-                if failure is None or failure.part is None:
-                    failure = _Refusal(f"grasp pose collides ({hit})", part=hit)
-                continue
-            try:
-                return _plan_from_grasp(p, base_start, q0, X_HE, base_g, q_g, turn, depress, d_pre, target,
-                                        timing, t0, hold)
-            except _Refusal as r:
-                if failure is None or (r.fraction or 0.0) >= (failure.fraction or 0.0):
-                    failure = r
+    for (back, lateral), (X_HE, hold) in ((b, g) for group in groups for b in c.base_offsets_m for g in group):
+        X_grasp = hand_pose_W(door, handle, X_HE, 0.0)
+        base_g = p.grasp_base(X_grasp, back, lateral)
+        # seed: the ready posture with the wrist (last joint) already rolled to the grip
+        X_M_grasp = invert(planar_to_transform(base_g)) @ X_grasp
+        R_rel = p.X_ME_ready[:3, :3].T @ X_M_grasp[:3, :3]
+        seed = robot.posture_q.copy()
+        seed[-1] = _wrap(seed[-1] + float(np.arctan2(R_rel[1, 0], R_rel[0, 0])))
+        p.seed_q = seed
+        sol = p.reach(X_grasp, base_g, seed, allow_base=False)
+        if sol is None:
+            failure = failure or _Refusal("the handle is out of the arm's reach from every base placement")
+            continue
+        q_g = sol[1]
+        hit = p.collide.first_collision(base_g, q_g, 0.0)
+        if hit:
+            if failure is None or failure.part is None:
+                failure = _Refusal(f"grasp pose collides ({hit})", part=hit)
+            continue
+        try:
+            return _plan_from_grasp(p, base_start, q0, X_HE, base_g, q_g, turn, depress, d_pre, target,
+                                    timing, t0, hold)
+        except _Refusal as r:
+            if failure is None or (r.fraction or 0.0) >= (failure.fraction or 0.0):
+                failure = r
     raise failure or _Refusal("no grasp pose found")
 
 
@@ -647,6 +676,12 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     phi0 = c.unlatch_angle_rad
     n = max(1, int(np.ceil((target - phi0) / c.swing_step_rad)))
     phis = phi0 + (target - phi0) * _line(n)
+    enough = None
+    if _is_push(door, handle) and c.push_overswing_rad > 0 and target < c.opening_angle_rad:
+        # a pushed leaf lags the hand (a loose pinch, the closer): aim further where the arm can
+        far = min(target + c.push_overswing_rad, c.opening_angle_rad)
+        extra = phis[-1] + c.swing_step_rad * np.arange(1, int(np.ceil((far - target) / c.swing_step_rad)) + 1)
+        enough, phis = len(phis), np.concatenate([phis, np.minimum(extra, far)])
     sign = 1.0 if door.swing == "ccw" else -1.0
     last = samples[-1]
     X_hand0 = robot.ee_pose(last.base, last.q)
@@ -655,11 +690,8 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     failure: _Refusal | None = None
     swing = None
     strategy = ""
-    is_push = (handle.face == "+y") != (door.swing == "ccw")
-    # pivot axes in H: knob and lever about the finger pads' axis (H's y, vertical), pull bar about
-    # the bar itself (H's x, vertical); the push bar is pushed flat and keeps its grasp
-    pivot_axis_H = {"knob": np.array([0.0, 1.0, 0.0]), "lever": np.array([0.0, 1.0, 0.0]),
-                    "pull_bar": np.array([1.0, 0.0, 0.0])}.get(handle.type)
+    is_push = _is_push(door, handle)
+    pivot_axis_H = _PIVOT_AXIS_H.get(handle.type)
     pivots = c.push_pivot_options if (is_push and pivot_axis_H is not None) else (0.0,)
 
     def X_HE_at(phi: float, pivot: float) -> np.ndarray:
@@ -693,7 +725,7 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
             nominals.append(np.array([xy[0], xy[1], _wrap(yaw)]))
         try:
             swing = p.cartesian(samples, poses, "swing", allow_base=True, base_nominals=nominals,
-                                body_first=body_first)
+                                body_first=body_first, enough=enough)
             strategy = f"swing with base heading following the leaf by kappa={kappa:g}" + (
                 ", whole-body IK" if body_first else ", arm IK (base when needed)") + (
                 f", handle pivoting in the hand ({pivot:g} of the leaf angle)" if pivot else "")
@@ -705,6 +737,7 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     if swing is None:
         raise failure
     samples += swing
+    target = float(swing[-1].door)  # with an overswing: as far as the arm got
     timing["swing"] = (time.perf_counter() - t0) * 1e3
 
     # 7. release: the hand backs off along its approach axis; 8. retreat
@@ -726,62 +759,3 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
               f"{'pull' if (handle.face == '+y') == (door.swing == 'ccw') else 'push'}; approach {how})")
     return {"waypoints": waypoints, "reason": reason, "angle": target, "strategy": strategy,
             "pivots": bool(pivot_used)}
-
-
-# ---------------------------------------------------------------------------------------------
-# independent check of a returned plan
-# ---------------------------------------------------------------------------------------------
-
-def validate_plan(plan: PlanResult, door: DoorSpec, robot: RobotModel, occupancy: OccupancyMap | None,
-                  config: PlanConfig = PlanConfig(), step_rad: float = 0.02, step_m: float = 0.01) -> list[str]:
-    """Problems found in ``plan`` (empty when it is sound): joint limits, joint and base speeds
-    between waypoints, accelerations at the waypoints (``config.accel_fraction`` of the robot's
-    limits, stops between phases; the planar base acceleration by its norm), collisions sampled
-    densely (``step_rad`` [rad], ``step_m`` [m]) along T."""
-    problems: list[str] = []
-    wps = plan.waypoints
-    if not wps:
-        return ["no waypoints"]
-    world = PlanningWorld(door, occupancy, wps[0].base_xytheta[:2], config.world)
-    checker = CollisionChecker(robot, world)
-    tol = 1e-6
-    for i, w in enumerate(wps):
-        if not robot.within_limits(w.a):
-            problems.append(f"waypoint {i}: joint limit")
-    durations = np.diff([w.t for w in wps])
-    if config.accel_fraction > 0 and len(wps) > 1 and np.all(durations > 0):
-        coords = trajectory_coordinates(np.array([w.base_xytheta for w in wps]), np.array([w.a for w in wps]))
-        acc = waypoint_accelerations(coords, durations, _phase_stops([w.phase for w in wps]))
-        f = config.accel_fraction * (1.0 + 1e-6)
-        over_base = np.linalg.norm(acc[:, :2], axis=1) > robot.base.max_linear_accel_mps2 * f
-        over_turn = acc[:, 2] > robot.base.max_angular_accel_radps2 * f
-        over_arm = np.any(np.abs(acc[:, 3:]) > robot.a_max * f, axis=1)
-        for what, over in (("base acceleration", over_base), ("base angular acceleration", over_turn),
-                           ("joint acceleration", over_arm)):
-            for i in np.flatnonzero(over)[:5]:
-                problems.append(f"waypoint {i}: {what} above the limit")
-    for i, (a, b) in enumerate(zip(wps[:-1], wps[1:])):
-        dt = b.t - a.t
-        if dt <= 0:
-            problems.append(f"segment {i}: time does not increase")
-            continue
-        if np.any(np.abs(b.a - a.a) / dt > robot.v_max + tol):
-            problems.append(f"segment {i}: joint speed above the limit")
-        if np.linalg.norm(b.base_xytheta[:2] - a.base_xytheta[:2]) / dt > robot.base.max_linear_speed_mps + tol:
-            problems.append(f"segment {i}: base speed above the limit")
-        if abs(_wrap(b.base_xytheta[2] - a.base_xytheta[2])) / dt > robot.base.max_angular_speed_radps + tol:
-            problems.append(f"segment {i}: base turn rate above the limit")
-        dq = float(np.max(np.abs(b.a - a.a)))
-        dth = abs(_wrap(b.base_xytheta[2] - a.base_xytheta[2]))
-        dd = abs(b.door_angle_rad - a.door_angle_rad)
-        n = int(max(1, np.ceil(max(dq, dth, dd) / step_rad),
-                    np.ceil(np.linalg.norm(b.base_xytheta[:2] - a.base_xytheta[:2]) / step_m)))
-        for s in np.linspace(0.0, 1.0, n + 1)[1:] if i else np.linspace(0.0, 1.0, n + 1):
-            base = a.base_xytheta + s * np.array([*(b.base_xytheta[:2] - a.base_xytheta[:2]),
-                                                  _wrap(b.base_xytheta[2] - a.base_xytheta[2])])
-            hit = checker.first_collision(base, a.a + s * (b.a - a.a),
-                                          a.door_angle_rad + s * (b.door_angle_rad - a.door_angle_rad))
-            if hit:
-                problems.append(f"segment {i} ({b.phase}): collision {hit}")
-                break
-    return problems

@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.geometry.se3 import invert, needs_replan
+from pipeline.geometry.se3 import invert, make_transform, needs_replan, rot_z
 from pipeline.io.door_spec import DoorSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.planning.door_plan import PlanConfig, PlanResult, Waypoint, plan_door_opening
 from pipeline.robot.model import RobotModel
 
-__all__ = ["state_at", "corrected_door", "replan_if_needed"]
+__all__ = ["state_at", "corrected_door", "upright_handle_pose", "replan_if_needed"]
 
 
 def state_at(plan: PlanResult, t_now: float) -> Waypoint:
@@ -30,6 +30,27 @@ def corrected_door(door: DoorSpec, X_WH_planned: np.ndarray, X_WH_new: np.ndarra
     X_WD' = X_WH_new · X_HW_planned · X_WD (the handle stays where it is on the leaf)."""
     return door.with_pose(np.asarray(X_WH_new, dtype=float) @ invert(np.asarray(X_WH_planned, dtype=float))
                           @ door.X_WD)
+
+
+def upright_handle_pose(door: DoorSpec, face: str, p_WH: np.ndarray, n_W: np.ndarray) -> np.ndarray:
+    """X_WH (4, 4) of the handle on ``face`` of ``door`` moved so the handle sits at the seen point
+    ``p_WH`` (3,) [m] and the leaf's face looks along the seen normal ``n_W`` (3,), the hinge kept
+    vertical (doors hang plumb; a camera fixes the normal well but not the roll about it, and a
+    roll carried from the map would swing the far hinge by centimetres). ValueError when the
+    normal is nearly vertical (no door face looks that way)."""
+    handle = door.handle_on(face)
+    if handle is None:
+        raise ValueError(f"face: door {door.name!r} has no handle on face {face!r}")
+    n = np.asarray(n_W, dtype=float).reshape(3)
+    horizontal = float(np.hypot(n[0], n[1]))
+    if horizontal < 0.5 * max(float(np.linalg.norm(n)), 1e-12):
+        raise ValueError(f"n_W: {n.tolist()} is more than 60 deg from horizontal; not a door face normal")
+    X_DH = np.asarray(handle.X_DH, dtype=float)
+    n_D = handle.normal_D  # the leaf's face, not the mapped handle's own (perhaps tilted) axis
+    yaw = float(np.arctan2(n[1], n[0]) - np.arctan2(n_D[1], n_D[0]))
+    R_WD = rot_z(yaw)
+    X_WD = make_transform(R_WD, np.asarray(p_WH, dtype=float).reshape(3) - R_WD @ X_DH[:3, 3])
+    return X_WD @ X_DH
 
 
 def replan_if_needed(plan: PlanResult, t_now: float, X_WH_planned: np.ndarray, X_WH_new: np.ndarray, xi_m: float,

@@ -19,6 +19,13 @@ def make_door(swing="ccw", face="+y", htype="lever", handle_height=1.0, door_hei
                             "X_WD": X_WD.tolist(), "handles": [handle]})
 
 
+def ring_of_walls_D(y_near: float, y_far: float, x_min: float = -0.6, x_max: float = 1.5, thickness: float = 0.1):
+    """Four wall boxes (x_min, y_min, x_max, y_max) in D [m] closing a ring in front of the +y face."""
+    t = thickness
+    return ((x_min, y_near, x_max, y_near + t), (x_min, y_far - t, x_max, y_far),
+            (x_min, y_near, x_min + t, y_far), (x_max - t, y_near, x_max, y_far))
+
+
 def start_in_front(door, face, distance=1.8, heading=0.0):
     side = 1.0 if face == "+y" else -1.0
     p = door.X_WD @ np.array([0.45, side * distance, 0.0, 1.0])

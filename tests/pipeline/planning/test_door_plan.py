@@ -7,11 +7,11 @@ import pytest
 
 from pipeline.geometry.se3 import make_transform, rot_z
 from pipeline.io.ros_map import make_occupancy_map
-from pipeline.planning.door_plan import (PHASES, PlanConfig, handle_pose_D, passable_angle_rad, plan_door_opening,
-                                         validate_plan)
+from pipeline.planning.door_plan import PHASES, PlanConfig, handle_pose_D, passable_angle_rad, plan_door_opening
+from pipeline.planning.validate import validate_plan
 from pipeline.planning.scenarios import COMBINATIONS, door_in_wall_map, make_case
 from pipeline.robot.model import load_default_robot
-from plan_helpers import make_door, start_in_front  # this folder
+from plan_helpers import make_door, ring_of_walls_D, start_in_front  # this folder
 
 
 @pytest.fixture(scope="module")
@@ -59,6 +59,26 @@ def test_swing_keeps_the_hand_on_the_hinge_arc(pull_lever):
     assert plan.opening_angle_rad == pytest.approx(passable_angle_rad(door, 0.5 + 2 * 0.05), abs=1e-9)
 
 
+def test_a_push_door_is_swung_past_the_passable_angle_where_the_arm_can(robot):
+    door = make_door(swing="cw", face="+y", htype="pull_bar")  # it opens away from the robot
+    occupancy = door_in_wall_map(door.X_WD, door.width)
+    start = start_in_front(door, "+y")
+    passable = passable_angle_rad(door, robot.base.footprint_m[1] + 2 * PlanConfig().passage_clearance_m)
+    plain = plan_door_opening(door, "+y", robot, occupancy, start, config=PlanConfig(push_overswing_rad=0.0))
+    further = plan_door_opening(door, "+y", robot, occupancy, start)
+    assert plain.ok and further.ok, (plain.reason, further.reason)
+    assert plain.opening_angle_rad == pytest.approx(passable, abs=1e-9)
+    assert passable < further.opening_angle_rad <= passable + PlanConfig().push_overswing_rad + 1e-9
+    swing = [w.door_angle_rad for w in further.waypoints if w.phase == "swing"]
+    assert swing[-1] == pytest.approx(further.opening_angle_rad) and np.all(np.diff(swing) > 0)
+    assert validate_plan(further, door, robot, occupancy) == []
+    # a pull door is not swung further (the leaf comes towards the robot)
+    pull = make_door(swing="ccw", face="+y", htype="pull_bar")
+    pulled = plan_door_opening(pull, "+y", robot, door_in_wall_map(pull.X_WD, pull.width), start_in_front(pull, "+y"))
+    assert pulled.ok and pulled.opening_angle_rad == pytest.approx(
+        passable_angle_rad(pull, robot.base.footprint_m[1] + 2 * PlanConfig().passage_clearance_m), abs=1e-9)
+
+
 def test_returned_plans_pass_limit_and_collision_checks_for_every_combination(robot):
     ok = 0
     for seed in range(len(COMBINATIONS)):
@@ -94,9 +114,7 @@ def test_unreachable_handle_is_refused(robot):
 def test_walled_in_robot_is_refused(robot):
     door = make_door()
     start = start_in_front(door, "+y", distance=2.2)
-    # a closed ring of walls around the start
-    box = ((-0.6, 1.4, 1.5, 1.5), (-0.6, 2.9, 1.5, 3.0), (-0.6, 1.4, -0.5, 3.0), (1.4, 1.4, 1.5, 3.0))
-    occupancy = door_in_wall_map(door.X_WD, door.width, boxes_D=box)
+    occupancy = door_in_wall_map(door.X_WD, door.width, boxes_D=ring_of_walls_D(1.4, 3.0))  # around the start
     plan = plan_door_opening(door, "+y", robot, occupancy, start)
     assert not plan.ok
     assert "base path" in plan.reason

@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from pipeline.geometry.se3 import make_transform, rot_z, se3_distance
-from pipeline.planning.door_plan import plan_door_opening, validate_plan
-from pipeline.planning.replan import corrected_door, replan_if_needed, state_at
+from pipeline.geometry.se3 import invert, make_transform, rotation_about_axis, rot_z, se3_distance
+from pipeline.planning.door_plan import plan_door_opening
+from pipeline.planning.validate import validate_plan
+from pipeline.planning.replan import corrected_door, replan_if_needed, state_at, upright_handle_pose
 from pipeline.planning.scenarios import door_in_wall_map
 from plan_helpers import make_door, start_in_front  # this folder
 from pipeline.robot.model import load_default_robot
@@ -55,3 +56,31 @@ def test_no_replan_once_the_hand_holds_the_handle(setup):
     X_new = make_transform(None, [0.1, 0, 0]) @ X_WH
     res = replan_if_needed(plan, t_swing, X_WH, X_new, xi_m=0.02, door=door, robot=robot, occupancy=occupancy)
     assert res is not None and not res.ok and "swing" in res.reason
+
+
+@pytest.mark.parametrize("face", ["+y", "-y"])
+def test_upright_pose_puts_a_tilted_map_door_back_plumb_through_the_seen_handle(face):
+    true = make_door(face=face)
+    handle = true.handle_on(face)
+    X_WH_true = true.X_WD @ handle.X_DH
+    # the map's door: 2 deg rolled about its face normal through the handle, 2 deg yawed, 3 cm off
+    tilt = make_transform(rotation_about_axis(X_WH_true[:3, 2], np.deg2rad(2.0)) @ rot_z(np.deg2rad(2.0)))
+    pivot = make_transform(None, X_WH_true[:3, 3])
+    mapped = true.with_pose(make_transform(None, [0.03, -0.02, 0.01]) @ pivot @ tilt @ invert(pivot) @ true.X_WD)
+    X_WH_mapped = mapped.X_WD @ handle.X_DH
+    # a camera sees the handle point and the leaf's normal exactly
+    X_WH_seen = upright_handle_pose(mapped, face, X_WH_true[:3, 3], X_WH_true[:3, 2])
+    fixed = corrected_door(mapped, X_WH_mapped, X_WH_seen)
+    assert np.allclose(fixed.X_WD, true.X_WD, atol=1e-9)
+    # carrying the map's roll about the normal instead leaves the hinge centimetres off
+    X_WH_carried = make_transform(X_WH_mapped[:3, :3], X_WH_true[:3, 3])
+    hinge_off = np.linalg.norm(corrected_door(mapped, X_WH_mapped, X_WH_carried).X_WD[:3, 3] - true.X_WD[:3, 3])
+    assert hinge_off > 0.02
+
+
+def test_upright_pose_refuses_a_normal_no_door_has():
+    door = make_door()
+    with pytest.raises(ValueError, match="horizontal"):
+        upright_handle_pose(door, "+y", np.zeros(3), np.array([0.1, 0.0, 1.0]))
+    with pytest.raises(ValueError, match="no handle"):
+        upright_handle_pose(door, "-y", np.zeros(3), np.array([0.0, 1.0, 0.0]))
