@@ -68,6 +68,8 @@ class ExecutorConfig:
     grasp_settle_s [s], grasp_settle_m [m]: before closing, wait up to this long for the hand to
     come within this distance of its target; grasp_depth_m: the hand closes this much deeper than
     the plan's grasp along its approach axis (the fingers reach past the TCP only 15 mm) [m];
+    swing_follows_filter: during the swing the frozen belief drifts slowly towards the particle
+    filter's (Localiser.follow_filter_slowly; False: odometry alone until the release);
     compliance_config, door_model: their settings."""
 
     control_rate_hz: float = 100.0
@@ -94,6 +96,7 @@ class ExecutorConfig:
     blend_s: float = 1.0
     backoff_m: float = 0.08
     retries: int = 1
+    swing_follows_filter: bool = True
     time_limit_factor: float = 1.6
     time_limit_extra_s: float = 15.0
     ik_iters: int = 1
@@ -225,6 +228,10 @@ class Executor:
         self._set_plan(plan, door)
         self.replans += 1
         self.tau = 0.0
+
+    def abort(self, cause: str, phase: str = "") -> None:
+        """Stop the run here, saying why (a hook that finds nothing to execute, say)."""
+        raise _Stop(cause, phase)
 
     # -- robot interface: what the controller sends and reads ---------------------------------
     def read_q(self) -> np.ndarray:
@@ -546,6 +553,8 @@ class Executor:
             perceive(self)
             end_approach = self._end_of("approach") or 0.0
             self.follow(end_approach)
+        if self.ref.phase_span("grasp") is None:
+            raise _Stop("no plan: the plan ends before the grasp and nothing replaced it", "plan")
         self.record.event(self.world.time_s, "arrived")
         attempts = 0
         while True:
@@ -560,6 +569,8 @@ class Executor:
                 self.record.event(self.world.time_s, f"regrasp after a slip in {slip.phase}")
                 self._regrasp()
         self.phase = "swing"
+        if self.config.swing_follows_filter:
+            self.localiser.follow_filter_slowly()  # the base drives now: bound the odometry's drift
         self.follow(self._end_of("swing") or self.tau)
         self.record.event(self.world.time_s, "swing done")
         end_release = self._end_of("release")

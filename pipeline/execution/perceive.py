@@ -40,7 +40,8 @@ class PerceptionConfig:
     ξ [m] under se3_distance (w = 0.1 m/rad); refine: a second look from the pre-grasp pose,
     backed off by refine_backoff_m along the approach [m], whose position correction (at most
     refine_max_correction_m [m]) moves the grasp: from there the arm is in nearly the grasp's
-    configuration, so its kinematic error and the camera's largely cancel; sim: the renderer's
+    configuration, so its kinematic error and the camera's largely cancel; a larger one is taken
+    (by a replan) only when a second capture from there repeats it within refine_agreement_m [m]; sim: the renderer's
     sensor and image settings; detect: estimator settings."""
 
     look_distances_m: tuple[float, ...] = (0.55, 0.65, 0.45)
@@ -54,6 +55,7 @@ class PerceptionConfig:
     refine: bool = True
     refine_backoff_m: float = 0.10
     refine_max_correction_m: float = 0.03
+    refine_agreement_m: float = 0.008
     sim: SimConfig = field(default_factory=SimConfig)
     detect: DetectConfig = field(default_factory=DetectConfig)
 

@@ -33,7 +33,8 @@ from pipeline.io.ros_map import OccupancyMap
 from pipeline.physics.dynamics import DoorDynamics, DynamicsRanges, nominal_door_dynamics, sample_door_dynamics
 from pipeline.physics.world import PhysicsConfig, build_world
 from pipeline.planning.door_plan import PlanConfig, PlanResult, passable_angle_rad, plan_door_opening
-from pipeline.planning.replan import corrected_door, replan_if_needed
+from pipeline.planning.look_approach import is_approach_only, plan_look_approach
+from pipeline.planning.replan import corrected_door, replan_if_needed, upright_handle_pose
 from pipeline.planning.scenarios import COMBINATIONS, make_case
 from pipeline.planning.world import CollisionChecker, PlanningWorld
 from pipeline.control.mecanum import mecanum_config_from_base
@@ -57,7 +58,9 @@ class TrialConfig:
     plan: the stages' settings (the planner keeps 3 cm from walls with the base, 1 cm with the
     arm: twice its default, for a robot that knows its pose only to a centimetre or two);
     plan_fallback_margin_m: when no plan keeps those margins, the planner is asked again with this
-    one [m] (None: no second try); seed: mixed into every draw (the trial's own seed comes from
+    one [m] (None: no second try); look_when_no_plan: in perception mode, when the map's door
+    gives no plan, drive to a standoff in front of the handle, look, and plan on what was seen
+    (False: the trial ends with the map's refusal); seed: mixed into every draw (the trial's own seed comes from
     :func:`run_trial`)."""
 
     mode: str = "perception"
@@ -73,6 +76,7 @@ class TrialConfig:
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     plan: PlanConfig = field(default_factory=lambda: PlanConfig(collision_margin_m=0.03))
     plan_fallback_margin_m: float | None = PlanConfig().collision_margin_m
+    look_when_no_plan: bool = True
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -170,11 +174,17 @@ def success_angle_rad(door: DoorSpec, robot: RobotModel, config: TrialConfig) ->
 
 
 def _plan_configs(config: TrialConfig) -> list[PlanConfig]:
-    """The planner settings tried in order: the trial's wide wall margins, then the planner's own
-    (a tighter plan beats none)."""
-    out = [config.plan]
-    if config.plan_fallback_margin_m is not None and config.plan_fallback_margin_m < config.plan.collision_margin_m:
-        out.append(replace(config.plan, collision_margin_m=config.plan_fallback_margin_m))
+    """The planner settings tried in order: the trial's wide wall margins with square grasps, the
+    planner's own margins (a tighter plan beats none), then those with the yawed grasps as well
+    (a hand held askew is the last resort)."""
+    square = replace(config.plan, grasp_yaw_options_rad=())
+    out = [square]
+    margin = config.plan.collision_margin_m
+    if config.plan_fallback_margin_m is not None and config.plan_fallback_margin_m < margin:
+        margin = config.plan_fallback_margin_m
+        out.append(replace(square, collision_margin_m=margin))
+    if config.plan.grasp_yaw_options_rad:
+        out.append(replace(config.plan, collision_margin_m=margin))
     return out
 
 
@@ -186,9 +196,10 @@ class _Perception:
     """The look–detect–replan step, handed to the executor."""
 
     def __init__(self, case: TrialCase, prior: DoorSpec, errors: TrialErrors, robot: RobotModel, config: TrialConfig,
-                 detector, rng: np.random.Generator):
+                 detector, rng: np.random.Generator, map_refusal: str = ""):
         self.case, self.prior, self.errors, self.robot, self.config = case, prior, errors, robot, config
         self.detector, self.rng = detector, rng
+        self.map_refusal = map_refusal  # why the map's door gave no plan (the robot came only to look)
         self.scene = scene_for_door(case.door, case.face, rng, config.perception.sim, wall_thickness_m=0.10)
         self.estimate = None
 
@@ -236,13 +247,24 @@ class _Perception:
             return None
         X_WH_planned = door.X_WD @ door.handle_on(self.case.face).X_DH
         delta = np.asarray(est.p_WH) - X_WH_planned[:3, 3]
+        confirmed = False
         if np.linalg.norm(delta) > c.refine_max_correction_m:
-            ex.record.event(ex.world.time_s, f"refine: correction of {np.linalg.norm(delta) * 1e3:.0f} mm refused "
-                                             "(larger than the bound); grasping on the first estimate")
-            return None
+            # the close look disagrees with the far one by more than either should err: a second
+            # capture from here decides (the close one is the better measurement when it repeats)
+            again = self._look(ex, door, "refine")
+            gap = np.linalg.norm(np.asarray(again.p_WH) - np.asarray(est.p_WH)) if again.found else np.inf
+            if gap > c.refine_agreement_m:
+                ex.record.event(ex.world.time_s, f"refine: correction of {np.linalg.norm(delta) * 1e3:.0f} mm refused "
+                                                 "(larger than the bound, not repeated by a second look); "
+                                                 "grasping on the first estimate")
+                return None
+            p_seen = 0.5 * (np.asarray(est.p_WH) + np.asarray(again.p_WH))
+            delta, confirmed = p_seen - X_WH_planned[:3, 3], True
+            ex.record.event(ex.world.time_s, f"refine: two close looks agree within {gap * 1e3:.1f} mm, "
+                                             f"{np.linalg.norm(delta) * 1e3:.0f} mm off the first estimate")
         if np.linalg.norm(delta) > c.xi_m:
             # far enough to matter for the clearances the plan was checked with: plan again
-            X_WH_new = make_transform(X_WH_planned[:3, :3], est.p_WH)  # the door's orientation from the wide look
+            X_WH_new = make_transform(X_WH_planned[:3, :3], X_WH_planned[:3, 3] + delta)  # orientation: the wide look
             for plan_config in _plan_configs(self.config):
                 new = replan_if_needed(ex.plan, ex.tau, X_WH_planned, X_WH_new, c.xi_m, door=door, robot=robot,
                                        occupancy=self.case.occupancy, face=self.case.face, config=plan_config,
@@ -252,6 +274,9 @@ class _Perception:
                     ex.record.event(ex.world.time_s, f"refine: the handle is {np.linalg.norm(delta) * 1e3:.1f} mm off "
                                                      f"the plan; replanned ({new.duration_s:.1f} s)")
                     return None
+        if confirmed:
+            ex.record.event(ex.world.time_s, "refine: no plan on the close looks; grasping on the first estimate")
+            return None
         ex.record.event(ex.world.time_s, f"refine: grasp moved by {np.linalg.norm(delta) * 1e3:.1f} mm")
         return make_transform(None, delta)
 
@@ -259,21 +284,33 @@ class _Perception:
         c, robot = self.config.perception, self.robot
         door = ex.planned_door
         X_WH_planned = door.X_WD @ door.handle_on(self.case.face).X_DH
+        came_to_look = is_approach_only(ex.plan)
         checker = CollisionChecker(robot, PlanningWorld(door, self.case.occupancy, ex.base_est[:2]),
                                    margin_m=0.01)
         look = look_configuration(robot, X_WH_planned, ex.base_est, ex.read_q(), checker, c)
         if look is None:
+            if came_to_look:
+                ex.abort(f"no plan: {self.map_refusal}; and no look pose from the standoff", "plan")
             ex.record.event(ex.world.time_s, "perception: no reachable, collision-free look pose; prior plan kept")
             return
         ex.joint_move(look[0], "observe")
         ex.hold(c.settle_s, "observe")
         est = self.estimate = self._look(ex, self.prior, "look")
         if not est.found:
+            if came_to_look:
+                ex.abort(f"no plan: {self.map_refusal}; and the handle was not seen ({est.reason})", "plan")
             ex.record.event(ex.world.time_s, f"perception: handle not found ({est.reason}); prior plan kept")
+            return
+        try:  # the door through the seen handle, plumb (see upright_handle_pose)
+            X_WH_seen = upright_handle_pose(door, self.case.face, est.p_WH, est.n_W)
+        except ValueError:
+            X_WH_seen = np.asarray(est.X_WH, dtype=float)
+        if came_to_look:
+            self._plan_on_estimate(ex, door, X_WH_planned, X_WH_seen)
             return
         new = None
         for plan_config in _plan_configs(self.config):
-            new = replan_if_needed(ex.plan, ex.tau, X_WH_planned, est.X_WH, c.xi_m, door=door, robot=robot,
+            new = replan_if_needed(ex.plan, ex.tau, X_WH_planned, X_WH_seen, c.xi_m, door=door, robot=robot,
                                    occupancy=self.case.occupancy, face=self.case.face, config=plan_config,
                                    base_now=ex.base_est, q_now=ex.read_q())
             if new is None or new.ok:
@@ -283,8 +320,24 @@ class _Perception:
         elif not new.ok:
             ex.record.event(ex.world.time_s, f"perception: replan refused ({new.reason}); prior plan kept")
         else:
-            ex.replace_plan(new, corrected_door(door, X_WH_planned, est.X_WH))
+            ex.replace_plan(new, corrected_door(door, X_WH_planned, X_WH_seen))
             ex.record.event(ex.world.time_s, f"perception: replanned ({new.duration_s:.1f} s)")
+
+
+    def _plan_on_estimate(self, ex: Executor, door: DoorSpec, X_WH_planned: np.ndarray, X_WH_seen: np.ndarray) -> None:
+        """The whole opening planned on the door moved onto the estimate, from where the robot
+        stands (it came only to look), whatever ξ says; the run stops when none is found."""
+        seen = corrected_door(door, X_WH_planned, X_WH_seen)
+        new = None
+        for plan_config in _plan_configs(self.config):
+            new = plan_door_opening(seen, self.case.face, self.robot, self.case.occupancy, ex.base_est, ex.read_q(),
+                                    plan_config)
+            if new.ok:
+                break
+        if new is None or not new.ok:
+            ex.abort(f"no plan: {self.map_refusal}; after looking: {new.reason if new else 'none tried'}", "plan")
+        ex.replace_plan(new, seen)
+        ex.record.event(ex.world.time_s, f"perception: planned on the estimate after looking ({new.duration_s:.1f} s)")
 
 
 def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detector=None,
@@ -321,6 +374,13 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
                 break
     elif plan.ok and plan.face != case.face:
         raise ValueError(f"plan: made for face {plan.face!r}, the case opens face {case.face!r}")
+    map_refusal = ""
+    if not plan.ok and config.mode == "perception" and config.look_when_no_plan:
+        # the map's door gives no plan: go and look, then plan on what was seen
+        look_plan = plan_look_approach(known, case.face, robot, case.occupancy, errors.start_guess_xytheta,
+                                       robot.tuck_q, config.plan)
+        if look_plan.ok:
+            map_refusal, plan = plan.reason, look_plan
     target = success_angle_rad(case.door, robot, config)
     base_info = dict(index=index, seed=int(seed), mode=config.mode, compliance=config.compliance, label=case.label,
                      handle_type=handle.type, push=_is_push(case.door, case.face),
@@ -347,7 +407,7 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
                         seed=int(seed % (2**31)), telemetry=telemetry)
     perception = None
     if config.mode == "perception":
-        perception = _Perception(case, errors.prior, errors, robot, config, detector, sim_rng)
+        perception = _Perception(case, known, errors, robot, config, detector, sim_rng, map_refusal)
     refine = perception.refine if perception is not None and config.perception.refine else None
     outcome = executor.run(perception, refine)
     record = executor.record.build()

@@ -13,7 +13,7 @@ from pipeline.execution.compliance import Admittance, ComplianceConfig, contact_
 from pipeline.execution.door_model import OnlineDoorModel, fit_hinge
 from pipeline.execution.errors import ErrorConfig
 from pipeline.execution.executor import ExecutorConfig
-from pipeline.execution.localiser import Localiser
+from pipeline.execution.localiser import Localiser, LocaliserConfig
 from pipeline.execution.reference import PlanReference
 from pipeline.execution.trial import TrialConfig, make_trial_case, run_trial, trial_seed
 from pipeline.geometry.se3 import make_transform, rot_z
@@ -119,6 +119,38 @@ def test_localiser_frozen_follows_odometry_alone(robot):
     assert travelled == pytest.approx(1.0 * 2.0 * loc.base.wheel_radius_m, rel=1e-6)
 
 
+def test_localiser_following_slowly_bounds_the_odometry_drift_at_a_limited_rate(robot):
+    case = make_trial_case(0, trial_seed(0, 0))
+    config = LocaliserConfig(odometry_radius_error=0.08)  # odometry believes 8 % more travel
+    runs = {}
+    for slow in (False, True):
+        loc = Localiser(case.occupancy, mecanum_config_from_base(robot.base), case.start_xytheta, config)
+        for _ in range(40):
+            loc.step(np.zeros(4), 0.01, case.start_xytheta)
+        loc.freeze()
+        if slow:
+            loc.follow_filter_slowly()
+        wheels = np.full(4, 2.0)
+        true = case.start_xytheta.copy()
+        v = 2.0 * robot.base.wheel_radius_m  # what the wheels really move the base by [m/s]
+        worst_jump = 0.0
+        for _ in range(600):  # 6 s straight ahead
+            true = true + 0.01 * v * np.array([np.cos(true[2]), np.sin(true[2]), 0.0])
+            odom_before, belief_before = loc.odom.copy(), loc.estimate.copy()
+            loc.step(wheels, 0.01, true)
+            # the belief's step beyond the odometry's: the slow correction alone
+            extra = (loc.estimate[:2] - belief_before[:2]) - (loc.odom[:2] - odom_before[:2])
+            worst_jump = max(worst_jump, float(np.linalg.norm(extra)))
+        runs[slow] = (float(np.linalg.norm(loc.estimate[:2] - true[:2])), worst_jump)
+    drift, _ = runs[False]
+    bounded, jump = runs[True]
+    assert drift > 0.06  # 8 % of 0.9 m
+    assert bounded < 0.5 * drift
+    assert jump <= config.slow_follow_max_mps * 0.01 + 1e-9  # millimetres per second, never a jump
+    with pytest.raises(ValueError, match="freeze"):
+        Localiser(case.occupancy, mecanum_config_from_base(robot.base), case.start_xytheta).follow_filter_slowly()
+
+
 @pytest.mark.parametrize("index", [0, 1, 2, 6])  # lever, knob, pull bar, push bar
 def test_a_trial_in_perception_mode_opens_each_handle_type(index, robot, detector):
     result, record = run_trial(index, trial_seed(0, index), TrialConfig(mode="perception", record=True),
@@ -129,6 +161,19 @@ def test_a_trial_in_perception_mode_opens_each_handle_type(index, robot, detecto
     assert result.replans >= 1 and result.estimate_found
     assert record.arrays["leaf_angle_rad"].max() >= np.deg2rad(result.success_angle_deg)
     assert record.arrays["t_s"].shape[0] == len(record.phase) > 100
+
+
+def test_a_far_look_overruled_by_two_agreeing_close_looks_replans_the_grasp(robot, detector):
+    # door 191: the far look is ~4 cm off (the wrist's joint offsets, amplified over half a metre
+    # of viewing distance); from the pre-grasp the camera is where the grasp puts it
+    index = 191
+    result, record = run_trial(index, trial_seed(0, index), TrialConfig(mode="perception", record=True),
+                               detector=detector, robot=robot)
+    events = " | ".join(text for _, text in record.events)
+    looks = [e for e in record.estimates if e["stage"] == "refine"]
+    assert len(looks) == 2 and "two close looks agree" in events, events
+    assert looks[0]["error_mm"] < 20.0 < record.estimates[0]["error_mm"]
+    assert result.success, result.cause
 
 
 def test_the_same_seed_gives_the_same_outcome(robot):
