@@ -195,19 +195,26 @@ class BagTopicsPublic(BaseModel):
 
 
 # ---------------------------------------------------------------- detections
-class DetectionCreate(Strict):
-    capture_id: DbId
+class CaptureDetectionCreate(Strict):
+    """How to detect: the body of POST /captures/{id}/detect (no door), and with capture_id of POST /doors/{id}/detect."""
+
     frame_index: int | None = Field(None, ge=0, le=100_000, description="use one frame; default: all frames of the capture")
     method: Literal["refined", "paper"] | None = None
-    detector: Literal["prior", "torch"] | None = None
+    detector: Literal["prior", "torch"] | None = Field(
+        None, description="box source; default: the server's default_detector (without a door: torch, the prior "
+        "box needs the mapped handle)")
     config: dict[str, Scalar] = Field(default_factory=dict, description="DetectConfig fields to override")
+
+
+class DetectionCreate(CaptureDetectionCreate):
+    capture_id: DbId
 
 
 class DetectionPublic(BaseModel):
     id: int
-    door_id: int
+    door_id: int | None = Field(description="the door whose spec was the prior; null: detected without a door (no map)")
     capture_id: int | None
-    door_version: int
+    door_version: int | None = Field(description="the door's version at detection; null without a door")
     face: str | None
     found: bool
     reason: str
@@ -218,6 +225,8 @@ class DetectionPublic(BaseModel):
     angle_rad: float | None = Field(description="rotation angle between estimated and prior X_WH [rad]")
     se3_distance_m: float | None
     applied_at: datetime | None
+    applied_door_id: int | None = Field(description="the door it was applied to (null: not applied, or that door "
+                                        "was deleted)")
     applied_door_version: int | None
     created_at: datetime
 
@@ -228,6 +237,9 @@ class DetectionApply(Strict):
         "face normal and shift it in the floor plane so the prior handle meets the estimate; both: door, then X_DH "
         "absorbs the rest")
     version: int | None = Field(None, ge=0, le=2**31 - 1, description="the door's current version (or send If-Match)")
+    door_id: DbId | None = Field(None, description="the door to write into: required for a detection made without a "
+                                 "door (its face is then the one whose normal faces the estimate's); for a detection "
+                                 "against a door it may only name that door")
 
 
 # ---------------------------------------------------------------- plans

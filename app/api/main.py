@@ -9,6 +9,7 @@ api_router = APIRouter(dependencies=[Depends(check_write_auth)])
 for module in (health, maps, doors, robots, captures, detections, plans, trials, jobs, recordings):
     api_router.include_router(module.router)
 api_router.include_router(detections.door_router)
+api_router.include_router(detections.capture_router)
 api_router.include_router(plans.door_router)
 api_router.include_router(trials.plan_router)
 

@@ -121,13 +121,14 @@ class CaptureRow(Timestamps, Base):
 
 
 class DetectionRow(Timestamps, Base):
-    """One run of detect_handle on a capture against a door's prior, and whether it was applied."""
+    """One run of detect_handle on a capture, against a door's prior or (door_id null) without a door
+    (no map: no prior, so face, prior_X_WH and the offsets are null too), and whether it was applied."""
 
     __tablename__ = "detections"
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    door_id: Mapped[int] = mapped_column(ForeignKey("doors.id", ondelete="CASCADE"), index=True)
+    door_id: Mapped[int | None] = mapped_column(ForeignKey("doors.id", ondelete="CASCADE"), index=True)
     capture_id: Mapped[int | None] = mapped_column(ForeignKey("captures.id", ondelete="SET NULL"), index=True)
-    door_version: Mapped[int] = mapped_column(Integer)
+    door_version: Mapped[int | None] = mapped_column(Integer)
     face: Mapped[str | None] = mapped_column(String(4))
     found: Mapped[bool] = mapped_column(Boolean)
     reason: Mapped[str] = mapped_column(Text)
@@ -139,6 +140,9 @@ class DetectionRow(Timestamps, Base):
     se3_distance_m: Mapped[float | None] = mapped_column(Float)
     applied_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     applied_door_version: Mapped[int | None] = mapped_column(Integer)
+    # the door it was applied to: its own door, or for a door-less detection the one the request named
+    applied_door_id: Mapped[int | None] = mapped_column(
+        ForeignKey("doors.id", ondelete="SET NULL", name="fk_detections_applied_door_id_doors"))
 
 
 class PlanRow(Timestamps, Base):

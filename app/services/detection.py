@@ -1,5 +1,6 @@
-"""Detection around pipeline.perception.detect.detect_handle: run it, compare with the door's prior,
-and (only when asked) write the refined pose back into the door spec."""
+"""Detection around pipeline.perception.detect.detect_handle: run it on a stored capture (against a door's
+prior, or without a door: no map), store it, compare with the prior, and (only when asked) write the
+refined pose back into the door spec."""
 
 from __future__ import annotations
 
@@ -7,6 +8,11 @@ import dataclasses
 
 import numpy as np
 
+from app.core.errors import ApiError, invalid
+from app.db.models import CaptureRow, DetectionRow, DoorRow
+from app.schemas import CaptureDetectionCreate
+from app.services import events
+from app.services.doors import spec_of
 from app.services.pipeline_bridge import load_detector, require
 from pipeline.geometry.se3 import invert, make_transform, rotation_angle, se3_distance
 from pipeline.io.capture import Capture
@@ -51,6 +57,88 @@ def run_detect(capture: Capture, door: DoorSpec | None, *, detector_name: str, c
     return detect_handle(capture, door, load_detector(detector_name), config)
 
 
+NO_PRIOR = {"face": None, "prior_X_WH": None, "distance_m": None, "angle_rad": None, "se3_distance_m": None}
+
+
+def detect_and_store(session, services, settings, capture_row: CaptureRow, options: CaptureDetectionCreate,
+                     door_row: DoorRow | None = None) -> DetectionRow:
+    """Run detect_handle on a stored capture, with ``door_row``'s spec as the prior or, when it is None,
+    without a door (no map: the plane is fitted around the learned detector's box; there is no prior, so
+    face, prior_X_WH, the offsets and door_version stay null). Stores the detection, publishes
+    ``detection.created`` and returns the row. Bad input raises ApiError (422 naming the field)."""
+    if options.frame_index is not None and options.frame_index >= capture_row.n_frames:
+        raise ApiError(422, f"frame_index: capture {capture_row.id} has {capture_row.n_frames} frame(s)",
+                       "frame_index")
+    door = None
+    if door_row is not None:
+        door = spec_of(door_row.spec)
+        if not door.handles:
+            raise ApiError(422, f"door_id: door {door_row.id} has no handles to look for", "door_id")
+        detector_name = options.detector or settings.default_detector
+    elif options.detector == "prior":
+        raise ApiError(422, "detector: without a door the prior box has no mapped handle to project; "
+                            "use torch (the learned detector) or detect against a door", "detector")
+    else:
+        detector_name = options.detector or "torch"
+    try:
+        config = make_config(options.method, options.config)
+    except ValueError as exc:
+        raise invalid(str(exc)) from None
+    capture = services.captures.get(capture_row.sha256)
+    if options.frame_index is not None:
+        capture = capture.frame(options.frame_index)
+    try:
+        estimate = run_detect(capture, door, detector_name=detector_name, config=config)
+    except ValueError as exc:
+        raise invalid(str(exc)) from None
+    est_json = estimate.to_json()
+    if options.frame_index is not None and est_json.get("frame_index") is not None:
+        est_json["frame_index"] = options.frame_index  # index into the stored capture, not the one-frame slice
+    cmp = compare_to_prior(door, estimate, settings.replan_w_m_per_rad) if door is not None else NO_PRIOR
+    row = DetectionRow(door_id=door_row.id if door_row is not None else None, capture_id=capture_row.id,
+                       door_version=door_row.version if door_row is not None else None, face=cmp["face"],
+                       found=bool(estimate.found), reason=str(estimate.reason or ""), estimate=est_json,
+                       config={"method": config.method, "detector": detector_name,
+                               "frame_index": options.frame_index, **options.config},
+                       prior_X_WH=cmp["prior_X_WH"], distance_m=cmp["distance_m"], angle_rad=cmp["angle_rad"],
+                       se3_distance_m=cmp["se3_distance_m"])
+    session.add(row)
+    session.commit()
+    events.publish("detection.created", {"detection_id": row.id, "door_id": row.door_id, "capture_id": capture_row.id,
+                                         "estimate": est_json, "prior_X_WH": cmp["prior_X_WH"],
+                                         "cluster_points_W": cluster_points_W(capture, estimate),
+                                         "distance_m": cmp["distance_m"], "angle_rad": cmp["angle_rad"]})
+    return row
+
+
+def apply_door_id(row: DetectionRow, requested: int | None) -> int:
+    """The door an apply request writes into: the detection's own door (``requested`` may only repeat it), or
+    for a detection made without a door the one the request names; otherwise a 422 saying why."""
+    if row.door_id is None:
+        if requested is None:
+            raise ApiError(422, f"door_id: detection {row.id} was made without a door (no map), so there is no "
+                                "door to write it into; name one (body door_id)", "door_id")
+        return requested
+    if requested is not None and requested != row.door_id:
+        raise ApiError(422, f"door_id: detection {row.id} was made against door {row.door_id}'s prior; it applies "
+                            f"only to that door (detect on door {requested} to refine it)", "door_id")
+    return row.door_id
+
+
+def apply_face(row: DetectionRow, door_row: DoorRow) -> str:
+    """The face an apply writes: the detection's (against a door), or for a door-less detection the face of
+    ``door_row`` whose outward normal points toward the estimate's n_W (the side the camera saw)."""
+    if row.door_id is not None:
+        if row.face is None:
+            raise ApiError(422, "face: the detection is not tied to a face of the door", "face")
+        return row.face
+    door = spec_of(door_row.spec)
+    face = face_toward(door, row.estimate.get("n_W"))
+    if face is None:
+        raise ApiError(422, f"door_id: door {door_row.id} has no handles to write the estimate into", "door_id")
+    return face
+
+
 def cluster_points_W(capture: Capture, estimate: HandleEstimate) -> np.ndarray | None:
     """The chosen handle cluster in W, (K, 3) float32: the estimate's ``cluster_uv`` pixels (at most
     CLUSTER_UV_MAX, spread over the cluster) deprojected in the frame it came from. None when the
@@ -67,12 +155,18 @@ def cluster_points_W(capture: Capture, estimate: HandleEstimate) -> np.ndarray |
 
 def seen_face(door: DoorSpec, estimate: HandleEstimate) -> str | None:
     """The door face whose outward normal points toward the camera (the estimate's n_W)."""
+    return face_toward(door, estimate.n_W)
+
+
+def face_toward(door: DoorSpec, n_W) -> str | None:
+    """The face (of those with a handle) whose outward normal in W is closest to ``n_W``; the first
+    handle's face when n_W is None; None without handles."""
     if not door.handles:
         return None
-    if estimate.n_W is None:
+    if n_W is None:
         return door.handles[0].face
     R_WD = np.asarray(door.X_WD)[:3, :3]
-    scores = {h.face: float((R_WD @ h.normal_D) @ np.asarray(estimate.n_W)) for h in door.handles}
+    scores = {h.face: float((R_WD @ h.normal_D) @ np.asarray(n_W, dtype=float)) for h in door.handles}
     return max(scores, key=scores.get)
 
 

@@ -62,16 +62,23 @@ def capture_recording(services, session, row: CaptureRow) -> tuple[Path, Recordi
 
 
 def detection_recording(services, session, row: DetectionRow) -> tuple[Path, RecordingSummary]:
-    door_row = session.get(DoorRow, row.door_id)
+    """The capture, the estimate and the door it was made against with its prior (none for a detection
+    made without a door: capture and estimate only)."""
+    door_row = session.get(DoorRow, row.door_id) if row.door_id is not None else None
     capture_row = session.get(CaptureRow, row.capture_id) if row.capture_id is not None else None
-    notes = [("info", f"doorkit detection {row.id} of door {row.door_id} ({door_row.name})")]
+    if door_row is not None:
+        notes = [("info", f"doorkit detection {row.id} of door {row.door_id} ({door_row.name})")]
+    else:
+        notes = [("info", f"doorkit detection {row.id} without a door (no map: no prior)")]
     if capture_row is None:
-        notes.append(("warning", "the detection's capture was deleted: door and estimate only"))
-    if (note := _door_note(door_row, row.door_version, "detection")) is not None:
+        notes.append(("warning", "the detection's capture was deleted: "
+                                 + ("door and estimate only" if door_row is not None else "estimate only")))
+    if door_row is not None and (note := _door_note(door_row, row.door_version, "detection")) is not None:
         notes.append(note)
     capture = services.captures.get(capture_row.sha256) if capture_row is not None else None
     robot_id = capture_row.robot_id if capture_row is not None else None
-    return _write(f"detection-{row.id}", capture=capture, door=spec_of(door_row.spec), estimate=row.estimate,
+    door = spec_of(door_row.spec) if door_row is not None else None
+    return _write(f"detection-{row.id}", capture=capture, door=door, estimate=row.estimate,
                   prior_X_WH=row.prior_X_WH, robot=_robot_of(session, robot_id), notes=tuple(notes))
 
 

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from datetime import datetime, timezone
+
 import pytest
+import sqlalchemy as sa
 from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
@@ -59,7 +62,7 @@ def test_migrations_reach_the_models_and_are_idempotent(database_url):
             diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
             version = conn.exec_driver_sql("SELECT version_num FROM alembic_version").scalar()
         assert diff == [], diff
-        assert version == "0004"
+        assert version == "0005"
         cfg = alembic_config(engine.url.render_as_string(hide_password=False))
         with engine.begin() as conn:
             cfg.attributes["connection"] = conn
@@ -70,4 +73,64 @@ def test_migrations_reach_the_models_and_are_idempotent(database_url):
                 "event_payloads"} <= set(
             inspect(engine).get_table_names())
     finally:
+        engine.dispose()
+
+
+def _migrate(engine, action, revision: str) -> None:
+    cfg = alembic_config(engine.url.render_as_string(hide_password=False))
+    with engine.begin() as conn:
+        cfg.attributes["connection"] = conn
+        action(cfg, revision)
+
+
+def test_detections_without_door_migration_up_and_down(database_url):
+    """0005: detections.door_id / door_version nullable, applied_door_id backfilled for applied rows; the
+    downgrade drops the door-less rows the old schema cannot hold and keeps the others."""
+    now = datetime.now(timezone.utc)
+    doors = sa.table("doors", sa.column("id", sa.Integer), sa.column("name", sa.String), sa.column("spec", sa.JSON),
+                     sa.column("version", sa.Integer), sa.column("updated_at", sa.DateTime(timezone=True)),
+                     sa.column("created_at", sa.DateTime(timezone=True)))
+    columns = [sa.column("id", sa.Integer), sa.column("door_id", sa.Integer), sa.column("door_version", sa.Integer),
+               sa.column("found", sa.Boolean), sa.column("reason", sa.Text), sa.column("estimate", sa.JSON),
+               sa.column("config", sa.JSON), sa.column("applied_at", sa.DateTime(timezone=True)),
+               sa.column("applied_door_version", sa.Integer), sa.column("created_at", sa.DateTime(timezone=True))]
+    detections = sa.table("detections", *columns)
+
+    def detection(id_, door_id, applied):
+        return dict(id=id_, door_id=door_id, door_version=None if door_id is None else 1, found=True, reason="ok",
+                    estimate={"found": True}, config={}, applied_at=now if applied else None,
+                    applied_door_version=2 if applied else None, created_at=now)
+
+    engine = make_engine(database_url)
+    try:
+        upgrade_to_head(engine)
+        _migrate(engine, command.downgrade, "0004")
+        with engine.begin() as conn:
+            conn.execute(doors.insert(), [dict(id=1, name="d", spec={}, version=2, updated_at=now, created_at=now)])
+            conn.execute(detections.insert(), [detection(1, 1, True), detection(2, 1, False)])
+        with pytest.raises(sa.exc.IntegrityError):  # 0004: a detection needs a door
+            with engine.begin() as conn:
+                conn.execute(detections.insert(), [detection(3, None, False)])
+        upgrade_to_head(engine)
+        nullable = {c["name"]: c["nullable"] for c in inspect(engine).get_columns("detections")}
+        assert nullable["door_id"] and nullable["door_version"] and nullable["applied_door_id"]
+        with engine.begin() as conn:
+            conn.execute(detections.insert(), [detection(3, None, False)])
+            rows = conn.execute(sa.text("SELECT id, door_id, applied_door_id FROM detections ORDER BY id")).all()
+            diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
+        assert [tuple(r) for r in rows] == [(1, 1, 1), (2, 1, None), (3, None, None)]  # applied: to its own door
+        assert diff == [], diff
+        _migrate(engine, command.downgrade, "0004")
+        with engine.connect() as conn:
+            kept = conn.execute(sa.text("SELECT id FROM detections ORDER BY id")).scalars().all()
+        assert kept == [1, 2]  # the door-less detection went; the others are as they were
+        nullable = {c["name"]: c["nullable"] for c in inspect(engine).get_columns("detections")}
+        assert not nullable["door_id"] and not nullable["door_version"] and "applied_door_id" not in nullable
+        assert {i["name"] for i in inspect(engine).get_indexes("detections")} >= {"ix_detections_door_id",
+                                                                                "ix_detections_capture_id"}
+    finally:
+        upgrade_to_head(engine)
+        with engine.begin() as conn:
+            conn.execute(sa.text("DELETE FROM detections"))
+            conn.execute(sa.text("DELETE FROM doors"))
         engine.dispose()
