@@ -73,7 +73,8 @@ class CloudLayer:
 
     def show_estimate(self, estimate: dict, prior_X_WH: np.ndarray | None = None, capture_id: Any = None,
                       retint: bool = True, cluster_points_W: np.ndarray | None = None) -> None:
-        """Estimated handle frame (red dot, σ sphere) next to the a-priori one (blue), joined by a line.
+        """Estimated handle frame (red dot, σ sphere) next to the a-priori one (blue), joined by a line;
+        without a prior (a detection made without a door) the estimate alone.
 
         With ``retint`` and the estimate's capture being the one on display, its cloud is sent again
         with the plane inliers tinted and the handle cluster highlighted (once per detection; the
@@ -97,10 +98,13 @@ class CloudLayer:
                 self.server.scene.add_frame("/estimate/prior", axes_length=0.12, axes_radius=0.004,
                                             wxyz=wxyz, position=pos)
                 self.server.scene.add_icosphere("/estimate/prior/dot", radius=0.010, color=PRIOR_COLOR)
-                if estimate.get("found") and estimate.get("X_WH") is not None:
-                    seg = np.array([[Xp[:3, 3], np.asarray(estimate["X_WH"])[:3, 3]]])
-                    self.server.scene.add_line_segments("/estimate/offset", seg, colors=(0, 0, 0),
-                                                        thickness=0.003)
+            else:  # a detection without a door (no map) has no prior: drop the last one's
+                self._remove("/estimate/prior")
+            if prior_X_WH is not None and estimate.get("found") and estimate.get("X_WH") is not None:
+                seg = np.array([[Xp[:3, 3], np.asarray(estimate["X_WH"])[:3, 3]]])
+                self.server.scene.add_line_segments("/estimate/offset", seg, colors=(0, 0, 0), thickness=0.003)
+            else:
+                self._remove("/estimate/offset")
             # re-tint the last cloud with the estimate's plane and grasp point
             last = getattr(self, "_last_capture", None)
         same_capture = last is not None and (capture_id is None or str(capture_id) == str(last["id"]))
