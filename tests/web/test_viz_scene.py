@@ -168,6 +168,33 @@ def test_scene_nodes_follow_the_events(scene_and_door):
                                    atol=1e-3)
 
 
+def test_door_less_detection_draws_the_estimate_without_a_prior(scene_and_door):
+    """A detection made without a door (no map) has no prior: the estimate is drawn, the last detection's
+    prior frame and offset line go (they belonged to another detection), nothing fails."""
+    scene, door, _ = scene_and_door
+    X_WD = np.asarray(door["spec"]["X_WD"])
+    X_WH_prior = X_WD @ np.asarray(door["spec"]["handles"][0]["X_DH"])
+    first = {"found": True, "X_WH": X_WH_prior.tolist(), "p_WH": X_WH_prior[:3, 3].tolist(), "sigma_p_m": 0.003}
+    events.publish("detection.created", {"detection_id": 21, "door_id": door["id"], "capture_id": None,
+                                         "estimate": first, "prior_X_WH": X_WH_prior.tolist()})
+    assert settle(scene, lambda: {"/estimate/prior", "/estimate/offset"} <= set(scene.node_names()))
+    X_WH = X_WH_prior.copy()
+    X_WH[:3, 3] += [0.3, 0.0, 0.1]
+    estimate = {"found": True, "X_WH": X_WH.tolist(), "p_WH": X_WH[:3, 3].tolist(), "sigma_p_m": 0.004,
+                "handle_type": "flush"}
+    events.publish("detection.created", {"detection_id": 22, "door_id": None, "capture_id": None, "estimate": estimate,
+                                         "prior_X_WH": None, "cluster_points_W": None, "distance_m": None,
+                                         "angle_rad": None})
+
+    def drawn():
+        handle = scene.server.scene.get_handle_by_name("/estimate/handle")
+        return handle is not None and np.allclose(handle.position, X_WH[:3, 3]) and not any(
+            n.startswith(("/estimate/prior", "/estimate/offset")) for n in scene.node_names())
+
+    assert settle(scene, drawn), scene.node_names()
+    assert "/estimate/handle/sigma" in scene.node_names()
+
+
 def test_plan_timeline_animates_the_robot(scene_and_door):
     scene, door, base = scene_and_door
     office = httpx.get(f"{base}/api/doors/{door['id']}").json()
