@@ -69,8 +69,12 @@ export const api = {
   captures: () => request("GET", "/api/captures"),
   capture: (id) => request("GET", `/api/captures/${id}`),
   detect: (doorId, body) => request("POST", `/api/doors/${doorId}/detect`, { json: body }),
+  detectWithoutMap: (captureId, body) => request("POST", `/api/captures/${captureId}/detect`, { json: body }),
   detections: (doorId) => request("GET", doorId == null ? "/api/detections" : `/api/detections?door_id=${doorId}`),
+  doorlessDetections: (captureId) => request("GET", `/api/detections?capture_id=${captureId}&has_door=false`),
   detection: (id) => request("GET", `/api/detections/${id}`),
-  applyDetection: (id, target, version) => request("POST", `/api/detections/${id}/apply`, { json: { target }, ifMatch: version }),
+  // doorId: the door to write a detection made without a map into (the API refuses one without it)
+  applyDetection: (id, target, version, doorId) => request("POST", `/api/detections/${id}/apply`,
+    { json: doorId == null ? { target } : { target, door_id: doorId }, ifMatch: version }),
   robots: () => request("GET", "/api/robots"),
 };

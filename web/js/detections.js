@@ -1,6 +1,8 @@
-// Detections tab: run detect on a capture against a door's prior; inspect one detection (RGB with
-// the detector's box and the handle-cluster pixels, depth, estimate vs prior, per-stage timings);
-// "Apply to door" writes the refined pose through the API (never silently: the user presses it).
+// Detections tab: run detect on a capture against a door's prior, or without a map (no door, no prior:
+// the learned detector boxes the handle); inspect one detection (RGB with the detector's box and the
+// handle-cluster pixels, depth, estimate vs prior, per-stage timings); "Apply to door" writes the refined
+// pose through the API (never silently: the user presses it; a detection made without a map goes into
+// the door picked in the form).
 
 import { api } from "./api.js";
 import { escapeHtml } from "./editor.js";
@@ -15,7 +17,8 @@ export function initDetections() {
   on("doors", () => renderDoorSelect());
   $("detect-form").addEventListener("submit", (e) => { e.preventDefault(); runDetect(); });
   $("detect-form").elements.door_id.addEventListener("change", () => loadDetections());
-  $("detect-form").elements.capture_id.addEventListener("change", () => showCaptureLink());
+  $("detect-form").elements.capture_id.addEventListener("change", () => { showCaptureLink(); loadNoMapDetections(); });
+  $("detect-no-map").addEventListener("click", () => runDetectWithoutMap());
   $("apply-detection").addEventListener("click", () => applyDetection());
 }
 
@@ -27,6 +30,7 @@ export async function refreshCaptures() {
   if (r.ok) for (const c of r.body.slice().reverse()) sel.appendChild(new Option(`#${c.id} ${c.name} (${c.n_frames} fr, ${c.width}×${c.height})`, c.id));
   if (keep) sel.value = keep;
   showCaptureLink();
+  await loadNoMapDetections();
 }
 
 /** The selected capture's MCAP download, beside the capture select. */
@@ -63,6 +67,50 @@ async function loadDetections() {
   if (!r.body.length) ul.innerHTML = '<li class="muted">none yet for this door</li>';
 }
 
+/** The selected capture's detections made without a door: found / reason, grasp point, handle type, σ. */
+async function loadNoMapDetections() {
+  const captureId = $("detect-form").elements.capture_id.value;
+  const ul = $("no-map-list");
+  $("no-map-title").textContent = captureId ? `(capture #${captureId})` : "";
+  ul.replaceChildren();
+  if (!captureId) return;
+  const r = await api.doorlessDetections(Number(captureId));
+  if (!r.ok) { ul.innerHTML = `<li class="muted">${escapeHtml(r.reason)}</li>`; return; }
+  if ($("detect-form").elements.capture_id.value !== captureId) return; // another capture was picked meanwhile
+  for (const d of r.body.slice().reverse()) {
+    const est = d.estimate || {};
+    const li = document.createElement("li");
+    li.dataset.detectionId = d.id;
+    li.classList.toggle("selected", detection && detection.id === d.id);
+    const what = d.found
+      ? `<span class="grasp" title="grasp point p_WH [m]">(${est.p_WH.map((v) => fmt(v, 3)).join(", ")}) m</span>`
+        + ` · <span class="handle-type">${escapeHtml(est.handle_type ?? "—")}</span>`
+        + ` · <span class="sigma" title="1-σ position">σ ${est.sigma_p_m == null ? "—" : (1000 * est.sigma_p_m).toFixed(1)} mm</span>`
+      : `<span class="reason">${escapeHtml(d.reason)}</span>`;
+    const applied = d.applied_at ? ` · applied to door ${d.applied_door_id ?? "(deleted)"}` : "";
+    li.innerHTML = `<span class="found">#${d.id} ${d.found ? "found" : "not found"}</span><span class="muted">${what}${applied}</span>`;
+    li.appendChild(recordingLink("detections", d.id));
+    li.addEventListener("click", () => showDetection(d.id));
+    ul.appendChild(li);
+  }
+  if (!r.body.length) ul.innerHTML = '<li class="muted">none yet for this capture</li>';
+}
+
+/** Detect on the selected capture with no door: no prior to box the handle, so the learned detector does. */
+async function runDetectWithoutMap() {
+  const el = $("detect-form").elements;
+  if (!el.capture_id.value) { setMsg($("detect-msg"), "Pick a capture.", "bad"); return; }
+  const body = {};
+  if (el.method.value) body.method = el.method.value;
+  if (el.detector.value) body.detector = el.detector.value;
+  setMsg($("detect-msg"), "detecting without a map…");
+  const r = await api.detectWithoutMap(Number(el.capture_id.value), body);
+  if (!r.ok) { setMsg($("detect-msg"), `Detection failed (${r.status}): ${r.reason}`, "bad"); return; }
+  setMsg($("detect-msg"), `Detection #${r.body.id} without a map: ${r.body.found ? "handle found" : `not found — ${r.body.reason}`}`, r.body.found ? "ok" : "bad");
+  await loadNoMapDetections();
+  await showDetection(r.body.id);
+}
+
 async function runDetect() {
   const el = $("detect-form").elements;
   if (!el.door_id.value || !el.capture_id.value) { setMsg($("detect-msg"), "Pick a door and a capture.", "bad"); return; }
@@ -81,8 +129,9 @@ export async function showDetection(id) {
   const r = await api.detection(id);
   if (!r.ok) { setMsg($("apply-msg"), r.reason, "bad"); return; }
   detection = r.body;
-  for (const li of $("detection-list").children) li.classList.toggle("selected", li.dataset.detectionId === String(id));
-  setMsg($("apply-msg"), detection.applied_at ? `Applied to door (version ${detection.applied_door_version}).` : "");
+  for (const li of [...$("detection-list").children, ...$("no-map-list").children]) li.classList.toggle("selected", li.dataset.detectionId === String(id));
+  setMsg($("apply-msg"), detection.applied_at ? `Applied to door ${detection.applied_door_id ?? detection.door_id ?? "(deleted)"} (version ${detection.applied_door_version}).`
+    : detection.door_id == null ? "Made without a map: Apply writes it into the door picked above." : "");
   $("apply-detection").disabled = !detection.found;
   renderTable();
   renderTimings();
@@ -105,11 +154,11 @@ function renderTable() {
       <tr><th>found</th><td>${est.found ? "yes" : `no — ${escapeHtml(est.reason || detection.reason || "")}`}</td></tr>
       <tr><th>distance to prior</th><td class="num" id="distance-mm">${cmp ? cmp.distance_mm.toFixed(1) : "—"} mm</td></tr>
       <tr><th>angle to prior</th><td class="num" id="angle-deg">${cmp ? cmp.angle_deg.toFixed(2) : "—"}°</td></tr>
-      <tr><th>σ (1-σ position)</th><td class="num" id="sigma-mm">${cmp && cmp.sigma_mm != null ? cmp.sigma_mm.toFixed(1) : "—"} mm</td></tr>
+      <tr><th>σ (1-σ position)</th><td class="num" id="sigma-mm">${est.found && est.sigma_p_m != null ? (1000 * est.sigma_p_m).toFixed(1) : "—"} mm</td></tr>
       <tr><th>points in cluster</th><td class="num">${est.n_points ?? "—"}</td></tr>
       <tr><th>method / detector</th><td>${escapeHtml(est.method ?? "—")} / ${escapeHtml(est.detector ?? "—")}</td></tr>
       <tr><th>handle type</th><td>${escapeHtml(est.handle_type ?? "—")}</td></tr>
-      <tr><th>door version at detection</th><td>${detection.door_version}</td></tr>
+      <tr><th>door</th><td id="detection-door">${detection.door_id == null ? "none (detected without a map: no prior)" : `#${detection.door_id}, version ${detection.door_version} at detection`}</td></tr>
     </tbody></table>`;
 }
 
@@ -256,14 +305,22 @@ function drawInto(canvas, img, missing) {
 
 async function applyDetection() {
   if (!detection) return;
-  const door = doorById(detection.door_id);
+  // a detection made without a map has no door of its own: it goes into the door picked in the form
+  const noMap = detection.door_id == null;
+  const doorId = noMap ? Number($("detect-form").elements.door_id.value) || null : detection.door_id;
+  if (noMap && doorId == null) {
+    setMsg($("apply-msg"), "Not applied: this detection was made without a map; pick the door to write it into (Door, above).", "bad");
+    return;
+  }
+  const door = doorById(doorId);
   const target = $("apply-target").value;
-  const r = await api.applyDetection(detection.id, target, door ? door.version : undefined);
+  const r = await api.applyDetection(detection.id, target, door ? door.version : undefined, noMap ? doorId : undefined);
   if (r.ok) {
     const v = r.body.version ?? r.body.door?.version;
-    setMsg($("apply-msg"), `Applied: door ${detection.door_id} now at version ${v}.`, "ok");
+    setMsg($("apply-msg"), `Applied: door ${doorId} now at version ${v}.`, "ok");
     await refreshDoors();
     await loadDetections();
+    await loadNoMapDetections();
   } else if (r.status === 409) {
     setMsg($("apply-msg"), `Not applied — the door changed since this page loaded it (409: ${r.reason}). Reloaded the door list; press Apply again to apply to the new version.`, "bad");
     await refreshDoors();
