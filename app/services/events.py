@@ -16,7 +16,8 @@ Kinds and payloads (ids plus the pipeline objects viewers need; arrays are numpy
                       "X_WC": (4,4) list | None}
   detection.created  {"detection_id", "door_id", "capture_id", "estimate": estimate JSON, "prior_X_WH",
                       "distance_m", "angle_rad", "cluster_points_W": (K,3) float32 or None (the estimate's
-                      cluster pixels deprojected)}
+                      cluster pixels deprojected)}; door_id, prior_X_WH and the offsets None for a detection
+                      made without a door (POST /api/captures/{id}/detect)
   plan.created       {"plan_id", "door_id", "robot_id", "status", "plan": PlanResult.to_json() dict}
   plan.cursor        {"plan_id", "t_s", "phase"}: a viewer's scrubber moved (the 3D view follows)
   view.focus         {"door_id", "from_xy": (2,) | None}: a viewer picked a door; 3D views frame it (from the
