@@ -101,6 +101,9 @@ def test_detect_without_a_map_in_the_console(app_server, page, out_dir):
     record = httpx.get(f"{base}/api/detections/{det['id']}").json()
     assert record["applied_door_id"] == door["id"] and record["applied_door_version"] == 2
     expect(row).to_contain_text(f"applied to door {door['id']}")
+    # the door goes again: the later tests of this session share the app and its map
+    assert httpx.delete(f"{base}/api/doors/{door['id']}", headers={"If-Match": '"2"'}).status_code == 204
+    assert httpx.get(f"{base}/api/detections/{det['id']}").json()["applied_door_id"] is None  # SET NULL
 
     # a capture with no handle in it (a bare wall): not found, and the row says why
     wall = httpx.post(f"{base}/api/captures", files=scenario.npz_file(_wall_npz(), "wall.npz")).json()
