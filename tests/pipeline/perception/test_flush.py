@@ -11,7 +11,7 @@ from pipeline.geometry.se3 import invert, transform_points
 from pipeline.io.door_spec import door_spec_to_dict, make_X_DH, parse_door_spec
 from pipeline.perception.detect import detect_handle
 from pipeline.perception.detectors.base import Detection
-from pipeline.sim import Part, SimConfig, simulate
+from pipeline.sim import SimConfig, simulate
 
 FLUSH = dict(image_width=640, image_height=360, handle_types=("flush",), render_color="flat",
              camera_distance_m=(0.4, 0.8))
