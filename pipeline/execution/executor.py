@@ -68,6 +68,9 @@ class ExecutorConfig:
     grasp_settle_s [s], grasp_settle_m [m]: before closing, wait up to this long for the hand to
     come within this distance of its target; grasp_depth_m: the hand closes this much deeper than
     the plan's grasp along its approach axis (the fingers reach past the TCP only 15 mm) [m];
+    let_go_at_aim: on a plan whose swing runs past its aim (a push door's margin), let go and
+    retreat once the leaf is within let_go_before_aim_rad [rad] of the aim (the aim keeps 5 cm
+    each side of the base, the success angle 2 cm: some 5° more);
     swing_follows_filter: during the swing the frozen belief drifts slowly towards the particle
     filter's (Localiser.follow_filter_slowly; False: odometry alone until the release);
     compliance_config, door_model: their settings."""
@@ -97,6 +100,8 @@ class ExecutorConfig:
     backoff_m: float = 0.08
     retries: int = 1
     swing_follows_filter: bool = True
+    let_go_at_aim: bool = True
+    let_go_before_aim_rad: float = float(np.deg2rad(2.0))
     time_limit_factor: float = 1.6
     time_limit_extra_s: float = 15.0
     ik_iters: int = 1
@@ -375,8 +380,9 @@ class Executor:
         return res.q
 
     # -- activities ----------------------------------------------------------------------------
-    def follow(self, t_end: float) -> None:
-        """Follow the plan from the current clock to ``t_end`` [s] of plan time."""
+    def follow(self, t_end: float, until=None) -> bool:
+        """Follow the plan from the current clock to ``t_end`` [s] of plan time, or until
+        ``until()`` (checked every period) is true: then True."""
         c = self.config
         blend_from = None
         paused = 0.0
@@ -435,6 +441,9 @@ class Executor:
                 if lag > c.lag_limit_rad:
                     raise _Stall(sample.phase, f"the leaf does not follow (behind the plan by {np.rad2deg(lag):.0f}°)")
             self.tau = min(self.tau + rate * self.dt, t_end)
+            if until is not None and until():
+                return True
+        return False
 
     def _cap_base_velocity(self, vel: np.ndarray) -> np.ndarray:
         """Feed-forward within the base's speed limits (a re-targeted reference may jump)."""
@@ -571,7 +580,22 @@ class Executor:
         self.phase = "swing"
         if self.config.swing_follows_filter:
             self.localiser.follow_filter_slowly()  # the base drives now: bound the odometry's drift
-        self.follow(self._end_of("swing") or self.tau)
+        aim = self.plan.aim_angle_rad
+        until = None
+        if self.config.let_go_at_aim and aim is not None and aim < self.plan.opening_angle_rad - 1e-9:
+            # the plan's aim reached (less a little), as the door model reads the hand
+            until = lambda: (self.door_model.leaf_angle(self.measured_hand()[:3, 3])  # noqa: E731
+                             >= aim - self.config.let_go_before_aim_rad)
+        if self.follow(self._end_of("swing") or self.tau, until=until):
+            self.record.event(self.world.time_s, f"the leaf is at the plan's aim ({np.rad2deg(aim):.0f}°): "
+                                                 "letting go before the swing's margin")
+            self.phase = "release"
+            self.open_gripper()
+            self.back_off(self.config.backoff_m)
+            self.localiser.unfreeze()
+            self.joint_move(self.robot.tuck_q, "retreat")
+            self.record.event(self.world.time_s, "plan done")
+            return
         self.record.event(self.world.time_s, "swing done")
         end_release = self._end_of("release")
         if end_release is not None:

@@ -156,6 +156,8 @@ class PlanResult:
     """ok: a plan was built; reason: why not (or a summary); waypoints: T; colliding_part: the
     pair that collided when refused for a collision ("link4 vs walls"); timing_ms: stage -> ms.
     face, handle_type: what was planned; opening_angle_rad: the final leaf angle [rad];
+    aim_angle_rad: the opening the plan is for [rad] (None: opening_angle_rad; a push door's swing
+    goes on past it, as margin, and an executor may let go once the leaf is there);
     cartesian_fraction: share of the Cartesian segment reached (1 for a returned plan; for a
     refusal, how far the failing segment got) [1]; strategy: how the base moved;
     grasp_pivots: during the swing the handle turns in a loose pinch (push doors; an executor
@@ -169,6 +171,7 @@ class PlanResult:
     face: str | None = None
     handle_type: str | None = None
     opening_angle_rad: float = 0.0
+    aim_angle_rad: float | None = None
     cartesian_fraction: float = 0.0
     strategy: str = ""
     grasp_pivots: bool = False
@@ -180,7 +183,8 @@ class PlanResult:
     def to_json(self) -> dict:
         return {"ok": self.ok, "reason": self.reason, "colliding_part": self.colliding_part,
                 "face": self.face, "handle_type": self.handle_type,
-                "opening_angle_rad": self.opening_angle_rad, "cartesian_fraction": self.cartesian_fraction,
+                "opening_angle_rad": self.opening_angle_rad, "aim_angle_rad": self.aim_angle_rad,
+                "cartesian_fraction": self.cartesian_fraction,
                 "strategy": self.strategy, "grasp_pivots": self.grasp_pivots, "duration_s": self.duration_s,
                 "n_waypoints": len(self.waypoints),
                 "timing_ms": dict(self.timing_ms), "waypoints": [w.to_json() for w in self.waypoints]}
@@ -199,6 +203,7 @@ class PlanResult:
                        colliding_part=d.get("colliding_part"), timing_ms=dict(d.get("timing_ms", {})),
                        face=d.get("face"), handle_type=d.get("handle_type"),
                        opening_angle_rad=float(d.get("opening_angle_rad", 0.0)),
+                       aim_angle_rad=None if d.get("aim_angle_rad") is None else float(d["aim_angle_rad"]),
                        cartesian_fraction=float(d.get("cartesian_fraction", 0.0)), strategy=str(d.get("strategy", "")),
                        grasp_pivots=bool(d.get("grasp_pivots", False)))
         except (KeyError, TypeError) as exc:
@@ -536,7 +541,7 @@ def plan_door_opening(door: DoorSpec, face: str | None, robot: RobotModel, occup
                           handle_type=htype, cartesian_fraction=r.fraction or 0.0)
     timing["total"] = (time.perf_counter() - t0) * 1e3
     return PlanResult(ok=True, reason=result["reason"], waypoints=result["waypoints"], timing_ms=timing,
-                      face=face_used, handle_type=htype, opening_angle_rad=result["angle"],
+                      face=face_used, handle_type=htype, opening_angle_rad=result["angle"], aim_angle_rad=result["aim"],
                       cartesian_fraction=1.0, strategy=result["strategy"], grasp_pivots=result["pivots"])
 
 
@@ -737,7 +742,7 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     if swing is None:
         raise failure
     samples += swing
-    target = float(swing[-1].door)  # with an overswing: as far as the arm got
+    aim, target = target, float(swing[-1].door)  # with an overswing the swing ends where the arm got
     timing["swing"] = (time.perf_counter() - t0) * 1e3
 
     # 7. release: the hand backs off along its approach axis; 8. retreat
@@ -757,5 +762,5 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
         for t, s in zip(times, samples))
     reason = (f"opened to {np.rad2deg(target):.0f}° ({handle.type}, face {handle.face}, "
               f"{'pull' if (handle.face == '+y') == (door.swing == 'ccw') else 'push'}; approach {how})")
-    return {"waypoints": waypoints, "reason": reason, "angle": target, "strategy": strategy,
+    return {"waypoints": waypoints, "reason": reason, "angle": target, "aim": aim, "strategy": strategy,
             "pivots": bool(pivot_used)}
