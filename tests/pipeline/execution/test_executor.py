@@ -161,6 +161,9 @@ def test_a_trial_in_perception_mode_opens_each_handle_type(index, robot, detecto
     assert result.replans >= 1 and result.estimate_found
     assert record.arrays["leaf_angle_rad"].max() >= np.deg2rad(result.success_angle_deg)
     assert record.arrays["t_s"].shape[0] == len(record.phase) > 100
+    plan = record.meta["plan"]
+    if result.push:  # the swing runs on past the plan's aim, as margin for a pushed leaf's lag
+        assert plan["aim_angle_rad"] < plan["opening_angle_rad"]
 
 
 def test_a_far_look_overruled_by_two_agreeing_close_looks_replans_the_grasp(robot, detector):

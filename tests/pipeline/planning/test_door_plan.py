@@ -7,7 +7,8 @@ import pytest
 
 from pipeline.geometry.se3 import make_transform, rot_z
 from pipeline.io.ros_map import make_occupancy_map
-from pipeline.planning.door_plan import PHASES, PlanConfig, handle_pose_D, passable_angle_rad, plan_door_opening
+from pipeline.planning.door_plan import (PHASES, PlanConfig, PlanResult, handle_pose_D, passable_angle_rad,
+                                         plan_door_opening)
 from pipeline.planning.validate import validate_plan
 from pipeline.planning.scenarios import COMBINATIONS, door_in_wall_map, make_case
 from pipeline.robot.model import load_default_robot
@@ -72,6 +73,8 @@ def test_a_push_door_is_swung_past_the_passable_angle_where_the_arm_can(robot):
     swing = [w.door_angle_rad for w in further.waypoints if w.phase == "swing"]
     assert swing[-1] == pytest.approx(further.opening_angle_rad) and np.all(np.diff(swing) > 0)
     assert validate_plan(further, door, robot, occupancy) == []
+    assert further.aim_angle_rad == pytest.approx(passable, abs=1e-9)  # what an executor may stop at
+    assert PlanResult.from_json(json.loads(json.dumps(further.to_json()))).aim_angle_rad == further.aim_angle_rad
     # a pull door is not swung further (the leaf comes towards the robot)
     pull = make_door(swing="ccw", face="+y", htype="pull_bar")
     pulled = plan_door_opening(pull, "+y", robot, door_in_wall_map(pull.X_WD, pull.width), start_in_front(pull, "+y"))
