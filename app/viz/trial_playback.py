@@ -15,6 +15,8 @@ stored door; this only writes the panel and the force arrow.
 
 from __future__ import annotations
 
+from collections import deque
+
 import functools
 import threading
 import time
@@ -89,9 +91,9 @@ class TrialView:
         self.hidden_door: str | None = None
         self._t = 0.0
         self._playing = threading.Event()
-        # the slider follows set_time: its (rounded) value, echoed at once or later by a browser, is
-        # not a user's move
-        self._slider_echo: float | None = None
+        # the slider follows set_time: its (rounded) values, echoed at once or later by a browser
+        # (perhaps after the next set_time), are not a user's move
+        self._slider_echoes: deque[float] = deque(maxlen=8)
         self.counters = {"loads": 0, "live_samples": 0}
         gui = scene.server.gui
         with gui.add_folder("Trial"):
@@ -105,7 +107,8 @@ class TrialView:
         @self.slider.on_update
         def _(_event) -> None:
             value = float(self.slider.value)
-            echo = self._slider_echo is not None and abs(value - self._slider_echo) < 1e-9
+            # (a browser may send it back through float32: within a tenth of a step is the echo)
+            echo = any(abs(value - v) < 1e-3 for v in self._slider_echoes)
             if not self._playing.is_set() and not echo:
                 self.set_time(value, from_slider=True)
 
@@ -180,8 +183,8 @@ class TrialView:
         now = sample_at(arrays, self._t)
         k = int(np.clip(np.searchsorted(arrays["t_s"], self._t, side="right") - 1, 0, len(record) - 1))
         if not from_slider:
-            self._slider_echo = round(self._t, 2)
-            self.slider.value = self._slider_echo
+            self._slider_echoes.append(round(self._t, 2))
+            self.slider.value = self._slider_echoes[-1]
         self.scene.set_robot(now["base_xytheta"], now["q"])
         self.scene.set_door_state(self.door_id, float(now["leaf_angle_rad"]), self.face,
                                   float(now["handle_position"]))

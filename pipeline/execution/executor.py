@@ -594,6 +594,7 @@ class Executor:
             self.back_off(self.config.backoff_m)
             self.localiser.unfreeze()
             self.joint_move(self.robot.tuck_q, "retreat")
+            self.hold(self.config.arrive_settle_s, "retreat")  # the base settles, as at a plan's end
             self.record.event(self.world.time_s, "plan done")
             return
         self.record.event(self.world.time_s, "swing done")
