@@ -9,6 +9,7 @@ from fastapi.testclient import TestClient
 
 from app.core.config import Settings
 from app.main import create_app
+from app.services import events
 from pg_cluster import PgCluster
 
 
@@ -101,3 +102,10 @@ def sim_npz(sim_sample) -> bytes:
     return capture_to_bytes(sim_sample.capture, compressed=False)
 
 
+@pytest.fixture
+def recorded_events():
+    """Every event published while the test runs, as (kind, payload)."""
+    seen: list[tuple[str, dict]] = []
+    unsubscribe = events.subscribe(lambda kind, payload: seen.append((kind, payload)))
+    yield seen
+    unsubscribe()

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from app.db.models import DetectionRow
-from app.services import events
 from pipeline.io.door_spec import door_spec_to_dict
 from pipeline.recording.reader import iter_decoded, recording_topics
 
@@ -20,14 +19,6 @@ def capture(client, sim_npz):
     cap = client.post("/api/captures", files={"file": ("sim.npz", sim_npz)})
     assert cap.status_code == 201, cap.text
     return cap.json()
-
-
-@pytest.fixture
-def recorded_events():
-    seen: list[tuple[str, dict]] = []
-    unsubscribe = events.subscribe(lambda kind, payload: seen.append((kind, payload)))
-    yield seen
-    unsubscribe()
 
 
 def test_detect_without_door_finds_the_handle_and_stores_no_prior(recorded_events, client, capture, sim_sample):

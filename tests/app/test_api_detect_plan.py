@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.services import events
 from pipeline.geometry.se3 import rotation_angle
 from pipeline.io.door_spec import door_spec_to_dict
 
@@ -17,14 +16,6 @@ def door_and_capture(client, sim_sample, sim_npz):
     cap = client.post("/api/captures", files={"file": ("sim.npz", sim_npz)})
     assert cap.status_code == 201, cap.text
     return door.json(), cap.json()
-
-
-@pytest.fixture
-def recorded_events():
-    seen: list[tuple[str, dict]] = []
-    unsubscribe = events.subscribe(lambda kind, payload: seen.append((kind, payload)))
-    yield seen
-    unsubscribe()
 
 
 def test_detect_stores_estimate_and_offset_from_prior(recorded_events, client, door_and_capture, sim_sample):
