@@ -188,6 +188,16 @@ def _plan_configs(config: TrialConfig) -> list[PlanConfig]:
     return out
 
 
+def _first_plan(config: TrialConfig, door: DoorSpec, face: str, robot: RobotModel, occupancy: OccupancyMap,
+                base_xytheta: np.ndarray, q: np.ndarray) -> PlanResult:
+    """The first plan found under :func:`_plan_configs`' settings in turn (else the last refusal)."""
+    for plan_config in _plan_configs(config):
+        plan = plan_door_opening(door, face, robot, occupancy, base_xytheta, q, plan_config)
+        if plan.ok:
+            break
+    return plan
+
+
 def _is_push(door: DoorSpec, face: str) -> bool:
     return _is_push_combination(door.swing, face)
 
@@ -323,19 +333,13 @@ class _Perception:
             ex.replace_plan(new, corrected_door(door, X_WH_planned, X_WH_seen))
             ex.record.event(ex.world.time_s, f"perception: replanned ({new.duration_s:.1f} s)")
 
-
     def _plan_on_estimate(self, ex: Executor, door: DoorSpec, X_WH_planned: np.ndarray, X_WH_seen: np.ndarray) -> None:
         """The whole opening planned on the door moved onto the estimate, from where the robot
         stands (it came only to look), whatever ξ says; the run stops when none is found."""
         seen = corrected_door(door, X_WH_planned, X_WH_seen)
-        new = None
-        for plan_config in _plan_configs(self.config):
-            new = plan_door_opening(seen, self.case.face, self.robot, self.case.occupancy, ex.base_est, ex.read_q(),
-                                    plan_config)
-            if new.ok:
-                break
-        if new is None or not new.ok:
-            ex.abort(f"no plan: {self.map_refusal}; after looking: {new.reason if new else 'none tried'}", "plan")
+        new = _first_plan(self.config, seen, self.case.face, self.robot, self.case.occupancy, ex.base_est, ex.read_q())
+        if not new.ok:
+            ex.abort(f"no plan: {self.map_refusal}; after looking: {new.reason}", "plan")
         ex.replace_plan(new, seen)
         ex.record.event(ex.world.time_s, f"perception: planned on the estimate after looking ({new.duration_s:.1f} s)")
 
@@ -367,11 +371,7 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
     plan_cfg = replace(config.plan, seed=int(seed % (2**31)))
     config = replace(config, plan=plan_cfg)
     if plan is None:
-        for plan_config in _plan_configs(config):
-            plan = plan_door_opening(known, case.face, robot, case.occupancy, errors.start_guess_xytheta,
-                                     robot.tuck_q, plan_config)
-            if plan.ok:
-                break
+        plan = _first_plan(config, known, case.face, robot, case.occupancy, errors.start_guess_xytheta, robot.tuck_q)
     elif plan.ok and plan.face != case.face:
         raise ValueError(f"plan: made for face {plan.face!r}, the case opens face {case.face!r}")
     map_refusal = ""

@@ -302,6 +302,11 @@ class _Planner:
         X_ME = robot.ee_pose(np.zeros(3), robot.posture_q)
         self.X_ME_ready = X_ME
         self.seed_q = robot.posture_q.copy()  # IK seed without warm start
+        # the base's footprint for driving, the tucked arm's reach beyond its front edge included
+        tuck_reach = max(0.0, float(robot.ee_pose(np.zeros(3), robot.tuck_q)[0, 3]) + 0.03
+                         - robot.base.footprint_m[0] / 2.0)
+        self.footprint = FootprintChecker(world, robot.base.footprint_m[0], robot.base.footprint_m[1],
+                                          config.base_clearance_m, front_extra_m=tuck_reach)
         self.ready_offset_M = X_ME[:2, 3].copy()
         self.ready_yaw_M = float(np.arctan2(X_ME[1, 2], X_ME[0, 2]))  # heading of the approach axis
 
@@ -386,6 +391,31 @@ class _Planner:
                 raise _Refusal(f"{phase}: collision ({hit}) at door {np.rad2deg(door_angle):.0f}°", part=hit)
             out.append(s)
             prev = s
+
+    def tuck(self, base_start: np.ndarray, q0: np.ndarray) -> list[_Sample]:
+        """The start, then the arm to the driving posture unless it is there already."""
+        start = _Sample("approach", base_start.copy(), q0.copy())
+        if np.max(np.abs(q0 - self.robot.tuck_q)) <= 1e-6:
+            return [start]
+        return [start, *self.joint_move(start, self.robot.tuck_q, "approach", 0.0, 0.0)]
+
+    def drive(self, last: _Sample, goal_xytheta: np.ndarray) -> tuple[list[_Sample], str]:
+        """The tucked robot's base path from ``last`` to ``goal_xytheta`` (3,): its samples after
+        ``last``, each segment collision-checked, and how it was found; _Refusal when there is none."""
+        c = self.config
+        path, how = plan_base_path(self.footprint, last.base, goal_xytheta, time_limit_s=c.approach_time_limit_s,
+                                   step_m=0.25, step_rad=0.3, seed=c.seed)
+        if path is None:
+            raise _Refusal(how, part="base_link vs walls" if "wall" in how or "room" in how else None)
+        out, prev = [], last
+        for b in path[1:]:
+            s = _Sample("approach", b, self.robot.tuck_q.copy())
+            hit = self.check_segment(prev, s, step_m=max(c.collision_step_m, 0.1))
+            if hit:
+                raise _Refusal(f"approach: collision ({hit}) on the base path", part=hit)
+            out.append(s)
+            prev = s
+        return out, how
 
     def joint_move(self, start: _Sample, q_goal: np.ndarray, phase: str, door_angle: float, turn: float) -> list[_Sample]:
         s = _Sample(phase, start.base.copy(), q_goal.copy(), door_angle, turn)
@@ -488,6 +518,15 @@ def _time_parametrise(samples: list[_Sample], robot: RobotModel, config: PlanCon
         durations = limit_acceleration(coords, np.asarray(durations), acceleration_limits(robot, config.accel_fraction),
                                        rest=_phase_stops([s.phase for s in samples])).tolist()
     return [0.0, *np.cumsum(durations).tolist()]
+
+
+def _waypoints(samples: list[_Sample], robot: RobotModel, config: PlanConfig) -> tuple[Waypoint, ...]:
+    """T from the samples: timed (:func:`_time_parametrise`), each with its hand pose by FK."""
+    times = _time_parametrise(samples, robot, config)
+    return tuple(
+        Waypoint(t=t, phase=s.phase, base_xytheta=s.base.copy(), M=planar_to_transform(s.base), a=s.q.copy(),
+                 X_WE=robot.ee_pose(s.base, s.q), door_angle_rad=float(s.door), handle_angle_rad=float(s.turn))
+        for t, s in zip(times, samples))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -631,26 +670,10 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     q_pre = sol[1]
 
     # 3. approach: arm to the driving posture, base drives to the grasp placement
-    start = _Sample("approach", base_start.copy(), q0.copy())
-    samples = [start]
-    if np.max(np.abs(q0 - robot.tuck_q)) > 1e-6:
-        samples += p.joint_move(start, robot.tuck_q, "approach", 0.0, 0.0)
-    tuck_reach = max(0.0, float(robot.ee_pose(np.zeros(3), robot.tuck_q)[0, 3]) + 0.03
-                     - robot.base.footprint_m[0] / 2.0)
-    footprint = FootprintChecker(p.world, robot.base.footprint_m[0], robot.base.footprint_m[1],
-                                 c.base_clearance_m, front_extra_m=tuck_reach)
-    path, how = plan_base_path(footprint, base_start, base_g, time_limit_s=c.approach_time_limit_s,
-                               step_m=0.25, step_rad=0.3, seed=c.seed)
-    if path is None:
-        part = "base_link vs walls" if "wall" in how or "room" in how else None
-        raise _Refusal(how, part=part)
+    samples = p.tuck(base_start, q0)
+    driven, how = p.drive(samples[-1], base_g)
+    samples += driven
     timing["approach"] = (time.perf_counter() - t0) * 1e3
-    for b in path[1:]:
-        s = _Sample("approach", b, robot.tuck_q.copy())
-        hit = p.check_segment(samples[-1], s, step_m=max(c.collision_step_m, 0.1))
-        if hit:
-            raise _Refusal(f"approach: collision ({hit}) on the base path", part=hit)
-        samples.append(s)
 
     # 4. pre-grasp, grasp
     samples += p.joint_move(samples[-1], q_pre, "pre_grasp", 0.0, 0.0)
@@ -755,12 +778,8 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     samples += p.cartesian(samples, poses, "release", allow_base=True)
     samples += p.joint_move(samples[-1], robot.tuck_q, "retreat", target, 0.0)
 
-    times = _time_parametrise(samples, robot, c)
-    waypoints = tuple(
-        Waypoint(t=t, phase=s.phase, base_xytheta=s.base.copy(), M=planar_to_transform(s.base), a=s.q.copy(),
-                 X_WE=robot.ee_pose(s.base, s.q), door_angle_rad=float(s.door), handle_angle_rad=float(s.turn))
-        for t, s in zip(times, samples))
+    waypoints = _waypoints(samples, robot, c)
     reason = (f"opened to {np.rad2deg(target):.0f}° ({handle.type}, face {handle.face}, "
-              f"{'pull' if (handle.face == '+y') == (door.swing == 'ccw') else 'push'}; approach {how})")
+              f"{'push' if _is_push(door, handle) else 'pull'}; approach {how})")
     return {"waypoints": waypoints, "reason": reason, "angle": target, "aim": aim, "strategy": strategy,
             "pivots": bool(pivot_used)}

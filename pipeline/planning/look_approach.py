@@ -15,11 +15,10 @@ import numpy as np
 
 from pipeline.io.door_spec import DoorSpec
 from pipeline.io.ros_map import OccupancyMap
-from pipeline.planning.base_path import FootprintChecker, plan_base_path
-from pipeline.planning.door_plan import (PlanConfig, PlanResult, Waypoint, _choose_face, _Planner, _Refusal,
-                                         _Sample, _time_parametrise, hand_pose_W)
+from pipeline.planning.door_plan import (PlanConfig, PlanResult, _choose_face, _Planner, _Refusal, _Sample,
+                                         _waypoints, hand_pose_W)
 from pipeline.planning.world import PlanningWorld
-from pipeline.robot.model import RobotModel, planar_to_transform
+from pipeline.robot.model import RobotModel
 
 __all__ = ["plan_look_approach", "is_approach_only"]
 
@@ -49,52 +48,28 @@ def plan_look_approach(door: DoorSpec, face: str | None, robot: RobotModel, occu
         handle = _choose_face(door, face, base_start)
     except _Refusal as r:
         return PlanResult(ok=False, reason=r.reason, face=face)
-    world = PlanningWorld(door, occupancy, base_start[:2], c.world)
-    p = _Planner(door, handle, robot, world, c)
+    p = _Planner(door, handle, robot, PlanningWorld(door, occupancy, base_start[:2], c.world), c)
     X_grasp = hand_pose_W(door, handle, robot.X_HE, 0.0)
-    tuck_reach = max(0.0, float(robot.ee_pose(np.zeros(3), robot.tuck_q)[0, 3]) + 0.03
-                     - robot.base.footprint_m[0] / 2.0)
-    footprint = FootprintChecker(world, robot.base.footprint_m[0], robot.base.footprint_m[1], c.base_clearance_m,
-                                 front_extra_m=tuck_reach)
-    start = _Sample("approach", base_start.copy(), q0.copy())
-    head = [start]
-    if np.max(np.abs(q0 - robot.tuck_q)) > 1e-6:
-        try:
-            head += p.joint_move(start, robot.tuck_q, "approach", 0.0, 0.0)
-        except _Refusal as r:
-            return PlanResult(ok=False, reason=r.reason, colliding_part=r.part, face=handle.face,
-                              handle_type=handle.type)
+    try:
+        head = p.tuck(base_start, q0)
+    except _Refusal as r:
+        return PlanResult(ok=False, reason=r.reason, colliding_part=r.part, face=handle.face, handle_type=handle.type)
     why, why_room = "", "no placement tried"  # a placement that was free says more than one that was not
     for back in standoffs_m:
         for lateral in laterals_m:
-            goal = p.grasp_base(X_grasp, back, lateral)
-            path, how = plan_base_path(footprint, base_start, goal, time_limit_s=c.approach_time_limit_s,
-                                       step_m=0.25, step_rad=0.3, seed=c.seed)
-            if path is None:
-                if "no room" in how:
-                    why_room = how
+            try:
+                driven, how = p.drive(head[-1], p.grasp_base(X_grasp, back, lateral))
+            except _Refusal as r:
+                if "no room" in r.reason:
+                    why_room = r.reason
                 else:
-                    why = how
+                    why = r.reason
                 continue
-            samples = list(head)
-            hit = None
-            for b in path[1:]:
-                s = _Sample("approach", b, robot.tuck_q.copy())
-                hit = p.check_segment(samples[-1], s, step_m=max(c.collision_step_m, 0.1))
-                if hit:
-                    break
-                samples.append(s)
-            if hit:
-                why = f"approach: collision ({hit}) on the base path"
-                continue
+            samples = head + driven
             if len(samples) < 2:  # already there: one waypoint to stand still on
                 samples.append(_Sample("approach", samples[-1].base.copy(), samples[-1].q.copy()))
-            times = _time_parametrise(samples, robot, c)
-            waypoints = tuple(Waypoint(t=t, phase="approach", base_xytheta=s.base.copy(),
-                                       M=planar_to_transform(s.base), a=s.q.copy(), X_WE=robot.ee_pose(s.base, s.q))
-                              for t, s in zip(times, samples))
             return PlanResult(ok=True, reason=f"approach only: to {back:.2f} m behind the grasp placement "
                                               f"({lateral:+.2f} m lateral) to look at the {handle.type} ({how})",
-                              waypoints=waypoints, face=handle.face, handle_type=handle.type,
+                              waypoints=_waypoints(samples, robot, c), face=handle.face, handle_type=handle.type,
                               cartesian_fraction=1.0, strategy="look approach")
     return PlanResult(ok=False, reason=f"approach only: {why or why_room}", face=handle.face, handle_type=handle.type)
