@@ -114,3 +114,23 @@ def wait_for_scene(scene, predicate, timeout_s: float) -> bool:
             return True
         time.sleep(0.05)
     return False
+
+
+def open_console(app_server, browser, path: str = "/", console_errors: bool = True):
+    """A new console page at ``path``, ready, with the embedded 3D view stubbed (its first frame
+    costs ~15 s of software WebGL on this machine; test_viz_scene renders the viser page itself and
+    checks the scene from the server). Returns (page, errors): uncaught page errors and, with
+    ``console_errors``, console errors other than "Failed to load resource" (a refused write, a 409,
+    logs that by design; anything else is a defect)."""
+    page = browser.new_page(viewport={"width": 1600, "height": 950})
+    viser_origin = f"http://127.0.0.1:{app_server['viser_port']}"
+    page.route(f"{viser_origin}/**", lambda route: route.fulfill(status=200, content_type="text/html",
+                                                                 body="<p id='viser-stub'>3D view</p>"))
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    if console_errors:
+        page.on("console", lambda m: errors.append(f"console {m.type}: {m.text}")
+                if m.type == "error" and "Failed to load resource" not in m.text else None)
+    page.goto(app_server["base"] + path)
+    page.wait_for_selector("body[data-ready='1']", timeout=20_000)
+    return page, errors

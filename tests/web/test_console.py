@@ -19,7 +19,7 @@ from playwright.sync_api import expect
 from pipeline.io.door_spec import make_X_DH, parse_door_spec
 from pipeline.recording.reader import recording_topics
 import scenario
-from conftest import REPO, wait_for_scene
+from conftest import REPO, open_console, wait_for_scene
 
 pytestmark = pytest.mark.browser
 
@@ -46,19 +46,7 @@ def fill(page, name: str, value) -> None:
 
 @pytest.fixture(scope="module")
 def console(app_server, browser, out_dir):
-    page = browser.new_page(viewport={"width": 1600, "height": 950})
-    # The embedded 3D view is not loaded here: its first frame costs ~15 s of software WebGL on this
-    # machine; test_viz_scene renders the viser page itself and checks the scene from the server.
-    viser_origin = f"http://127.0.0.1:{app_server['viser_port']}"
-    page.route(f"{viser_origin}/**", lambda route: route.fulfill(status=200, content_type="text/html",
-                                                                 body="<p id='viser-stub'>3D view</p>"))
-    errors: list[str] = []
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
-    # a refused write (409) logs "Failed to load resource" by design; anything else is a defect
-    page.on("console", lambda m: errors.append(f"console {m.type}: {m.text}")
-            if m.type == "error" and "Failed to load resource" not in m.text else None)
-    page.goto(app_server["base"] + "/")
-    page.wait_for_selector("body[data-ready='1']", timeout=20_000)
+    page, errors = open_console(app_server, browser, "/")
     yield page, errors
     page.close()
 

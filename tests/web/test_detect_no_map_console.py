@@ -13,7 +13,7 @@ import pytest
 from playwright.sync_api import expect
 
 import scenario
-from conftest import wait_for_scene
+from conftest import open_console, wait_for_scene
 from pipeline.io.capture import capture_to_bytes
 from pipeline.io.door_spec import door_spec_to_dict
 
@@ -22,16 +22,7 @@ pytestmark = pytest.mark.browser
 
 @pytest.fixture(scope="module")
 def page(app_server, browser):
-    page = browser.new_page(viewport={"width": 1600, "height": 950})
-    viser_origin = f"http://127.0.0.1:{app_server['viser_port']}"  # checked server-side (see test_console)
-    page.route(f"{viser_origin}/**", lambda route: route.fulfill(status=200, content_type="text/html",
-                                                                 body="<p>3D view</p>"))
-    errors: list[str] = []
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
-    page.on("console", lambda m: errors.append(f"console {m.type}: {m.text}")
-            if m.type == "error" and "Failed to load resource" not in m.text else None)
-    page.goto(app_server["base"] + "/#detect")
-    page.wait_for_selector("body[data-ready='1']", timeout=20_000)
+    page, errors = open_console(app_server, browser, "/#detect")
     yield page, errors
     page.close()
 

@@ -18,7 +18,7 @@ from playwright.sync_api import expect
 from app.services import events
 from app.viz.shapes import base_pose_to_X_WM
 from app.viz.trial_playback import TRIAL_DOOR_ID, sample_at
-from conftest import REPO, wait_for_scene
+from conftest import REPO, open_console, wait_for_scene
 from pipeline.geometry.se3 import quat_wxyz_to_rotation, rot_z, rotation_to_quat_wxyz
 
 pytestmark = pytest.mark.browser
@@ -51,14 +51,7 @@ def _same_rotation(q1, q2, tol: float = 1e-6) -> bool:
 
 @pytest.fixture(scope="module")
 def page(app_server, browser):
-    page = browser.new_page(viewport={"width": 1600, "height": 950})
-    viser_origin = f"http://127.0.0.1:{app_server['viser_port']}"  # checked server-side (see test_console)
-    page.route(f"{viser_origin}/**", lambda route: route.fulfill(status=200, content_type="text/html",
-                                                                 body="<p>3D view</p>"))
-    errors: list[str] = []
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
-    page.goto(app_server["base"] + "/#plan")
-    page.wait_for_selector("body[data-ready='1']", timeout=20_000)
+    page, errors = open_console(app_server, browser, "/#plan", console_errors=False)
     yield page
     page.close()
     assert not errors, errors
