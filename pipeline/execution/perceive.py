@@ -24,7 +24,7 @@ from pipeline.planning.world import CollisionChecker
 from pipeline.robot.kinematics import IKConfig, solve_ik
 from pipeline.robot.model import RobotModel
 from pipeline.sim.config import SimConfig
-from pipeline.sim.render import render_frame
+from pipeline.sim.render import render_scene
 from pipeline.sim.scene import SimScene
 
 __all__ = ["PerceptionConfig", "look_configuration", "render_capture", "estimate_handle"]
@@ -99,7 +99,8 @@ def render_capture(scene: SimScene, X_WC_true: np.ndarray, X_WC_believed: np.nda
                    rng: np.random.Generator, t0_s: float = 0.0) -> Capture:
     """``n_frames`` frames from the true camera pose, labelled with the believed one."""
     sim = replace(config.sim, render_color="full")
-    frames = [render_frame(scene, X_WC_true, sim, rng) for _ in range(config.n_frames)]
+    X_true = np.repeat(np.asarray(X_WC_true, dtype=float)[None], config.n_frames, axis=0)
+    frames = render_scene(scene, X_true, sim, rng)  # one ray cast, n_frames noise draws
     X = np.repeat(np.asarray(X_WC_believed, dtype=float)[None], config.n_frames, axis=0)
     return capture_from_arrays({
         "color": np.stack([f.color for f in frames]), "depth": np.stack([f.depth for f in frames]),

@@ -225,7 +225,13 @@ def shade_color(scene: SimScene, config: SimConfig, depth_true_m: np.ndarray, pa
                 normal_C: np.ndarray | None, dirs_C: np.ndarray, X_WC: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """RGB (H, W, 3) uint8. "full": textured albedo, Lambertian + Blinn-Phong (metals) shading,
     sensor noise; "flat": per-part albedo only (fast; for geometry-only evaluation)."""
-    H, W = part.shape
+    clean = _clean_color(scene, config, depth_true_m, part, normal_C, dirs_C, X_WC)
+    return _add_color_noise(scene, clean, part.shape, rng)
+
+
+def _clean_color(scene: SimScene, config: SimConfig, depth_true_m: np.ndarray, part: np.ndarray,
+                 normal_C: np.ndarray | None, dirs_C: np.ndarray, X_WC: np.ndarray) -> np.ndarray:
+    """The noise-free image: "full" as float32 (H*W, 3) in [0, 255+], "flat" as uint8 (H, W, 3)."""
     mat = scene.materials
     if config.render_color == "flat" or normal_C is None:
         lut = np.vstack([np.round(mat.albedo * 255)]).astype(np.uint8)
@@ -261,26 +267,73 @@ def shade_color(scene: SimScene, config: SimConfig, depth_true_m: np.ndarray, pa
         rgb[metal] += (255.0 * spec[:, None]).astype(np.float32)
     miss = flat_part == Part.NONE
     rgb[miss] = (mat.background_rgb * 255).astype(np.float32)
+    return rgb
+
+
+def _add_color_noise(scene: SimScene, clean: np.ndarray, shape: tuple[int, int],
+                     rng: np.random.Generator) -> np.ndarray:
+    """RGB (H, W, 3) uint8 of image size ``shape`` from :func:`_clean_color`'s image (which is not
+    modified, so one clean image serves every frame from one pose)."""
+    if clean.dtype == np.uint8:  # "flat": no sensor noise
+        return clean
+    H, W = shape
+    rgb = clean
     if scene.color_noise_std > 0:  # luminance noise: one draw per pixel, shared by the channels
-        rgb += (rng.standard_normal(len(rgb), dtype=np.float32) * np.float32(scene.color_noise_std))[:, None]
+        rgb = rgb + (rng.standard_normal(len(rgb), dtype=np.float32) * np.float32(scene.color_noise_std))[:, None]
     return np.clip(rgb, 0, 255).astype(np.uint8).reshape(H, W, 3)
 
 
 def render_frame(scene: SimScene, X_WC: np.ndarray, config: SimConfig, rng: np.random.Generator) -> RenderedFrame:
     """Render one frame from camera pose X_WC (4, 4) at ``config``'s image size."""
-    K = config.K
-    depth_true, part, normal_C, dirs = raycast(scene, X_WC, K, config.image_width, config.image_height,
+    return _noisy_frame(scene, X_WC, config, _clean_view(scene, X_WC, config), rng)
+
+
+def render_scene(scene: SimScene, X_WC: np.ndarray, config: SimConfig, rng: np.random.Generator) -> list[RenderedFrame]:
+    """Render frames for camera poses X_WC (l, 4, 4) or (4, 4). Frames from one pose (a camera
+    held still) share one ray cast and shading; only the sensor's noise is drawn anew, in the
+    same order as frame by frame, so the frames are those :func:`render_frame` gives."""
+    X_WC = np.asarray(X_WC, dtype=float)
+    if X_WC.ndim == 2:
+        X_WC = X_WC[None]
+    frames, view, last = [], None, None
+    for X in X_WC:
+        if last is None or not np.array_equal(X, last):
+            view, last = _clean_view(scene, X, config), X
+        frames.append(_noisy_frame(scene, X, config, view, rng))
+    return frames
+
+
+@dataclass(frozen=True)
+class _CleanView:
+    """What a pose sees before the sensor's noise: the ray cast's outputs and the clean image."""
+
+    depth_true_m: np.ndarray
+    part: np.ndarray
+    normal_C: np.ndarray | None
+    dirs_C: np.ndarray
+    clean_color: np.ndarray
+
+
+def _clean_view(scene: SimScene, X_WC: np.ndarray, config: SimConfig) -> _CleanView:
+    depth_true, part, normal_C, dirs = raycast(scene, X_WC, config.K, config.image_width, config.image_height,
                                                config.raycast_threads, normals=config.render_color == "full",
                                                coarse_step_px=config.raycast_coarse_step_px)
+    clean = _clean_color(scene, config, depth_true, part, normal_C, dirs, X_WC)
+    return _CleanView(depth_true, part, normal_C, dirs, clean)
+
+
+def _noisy_frame(scene: SimScene, X_WC: np.ndarray, config: SimConfig, view: _CleanView,
+                 rng: np.random.Generator) -> RenderedFrame:
+    fx = float(config.K[0, 0])
+    depth_true, part = view.depth_true_m, view.part
     if config.sensor == "d435i-realistic":
         state = scene.sensor if scene.sensor is not None else draw_sensor_state(rng, config)
         leaf_normal_C = (invert(X_WC) @ scene.door.X_WD)[:3, :3] @ scene.seen_handle.normal_D
-        depth = realistic_depth(depth_true, part, dirs, leaf_normal_C, scene, state, config, float(K[0, 0]), rng)
-        color = realistic_color(shade_color(scene, config, depth_true, part, normal_C, dirs, X_WC, rng), state,
-                                config, rng)
+        depth = realistic_depth(depth_true, part, view.dirs_C, leaf_normal_C, scene, state, config, fx, rng)
+        color = realistic_color(_add_color_noise(scene, view.clean_color, part.shape, rng), state, config, rng)
     else:
-        depth = apply_depth_noise(depth_true, part, scene, config, float(K[0, 0]), rng)
-        color = shade_color(scene, config, depth_true, part, normal_C, dirs, X_WC, rng)
+        depth = apply_depth_noise(depth_true, part, scene, config, fx, rng)
+        color = _add_color_noise(scene, view.clean_color, part.shape, rng)
     if config.blurry_frame_prob > 0 and rng.random() < config.blurry_frame_prob:
         import cv2
 
@@ -288,15 +341,7 @@ def render_frame(scene: SimScene, X_WC: np.ndarray, config: SimConfig, rng: np.r
         kernel = np.zeros((length, length), np.float32)
         kernel[length // 2, :] = 1.0 / length
         color = cv2.filter2D(color, -1, kernel)
-    return RenderedFrame(color=color, depth=depth, depth_true_m=depth_true, part=part, normal_C=normal_C)
-
-
-def render_scene(scene: SimScene, X_WC: np.ndarray, config: SimConfig, rng: np.random.Generator) -> list[RenderedFrame]:
-    """Render frames for camera poses X_WC (l, 4, 4) or (4, 4)."""
-    X_WC = np.asarray(X_WC, dtype=float)
-    if X_WC.ndim == 2:
-        X_WC = X_WC[None]
-    return [render_frame(scene, X, config, rng) for X in X_WC]
+    return RenderedFrame(color=color, depth=depth, depth_true_m=depth_true, part=part, normal_C=view.normal_C)
 
 
 def box_from_mask(mask: np.ndarray) -> np.ndarray:
