@@ -175,8 +175,9 @@ def success_angle_rad(door: DoorSpec, robot: RobotModel, config: TrialConfig) ->
 
 def _plan_configs(config: TrialConfig) -> list[PlanConfig]:
     """The planner settings tried in order: the trial's wide wall margins with square grasps, the
-    planner's own margins (a tighter plan beats none), then those with the yawed grasps as well
-    (a hand held askew is the last resort)."""
+    planner's own margins (a tighter plan beats none), then the yawed grasps (a hand held askew
+    is the last resort) at those margins. The last repeats none of the square grasps, which the
+    one before it has just tried with the same margins (the planner is deterministic)."""
     square = replace(config.plan, grasp_yaw_options_rad=())
     out = [square]
     margin = config.plan.collision_margin_m
@@ -184,18 +185,56 @@ def _plan_configs(config: TrialConfig) -> list[PlanConfig]:
         margin = config.plan_fallback_margin_m
         out.append(replace(square, collision_margin_m=margin))
     if config.plan.grasp_yaw_options_rad:
-        out.append(replace(config.plan, collision_margin_m=margin))
+        out.append(replace(config.plan, collision_margin_m=margin, square_grasps=False))
     return out
 
 
-def _first_plan(config: TrialConfig, door: DoorSpec, face: str, robot: RobotModel, occupancy: OccupancyMap,
-                base_xytheta: np.ndarray, q: np.ndarray) -> PlanResult:
-    """The first plan found under :func:`_plan_configs`' settings in turn (else the last refusal)."""
-    for plan_config in _plan_configs(config):
-        plan = plan_door_opening(door, face, robot, occupancy, base_xytheta, q, plan_config)
-        if plan.ok:
-            break
-    return plan
+class _PlanSearch:
+    """:func:`_plan_configs`' settings in turn, remembering which settings and which candidate
+    (:attr:`PlanResult.candidate`) gave the plan in force: a replan for the door moved onto a new
+    estimate tries those first (it is nearly the same door), then the rest in the usual order."""
+
+    def __init__(self, config: TrialConfig):
+        self.configs = _plan_configs(config)
+        self.last: tuple[int, tuple[int, int]] | None = None
+
+    def order(self) -> list[tuple[int, PlanConfig]]:
+        out = list(enumerate(self.configs))
+        if self.last is None:
+            return out
+        k, candidate = self.last
+        return [(k, replace(self.configs[k], prefer_candidate=candidate))] + [kc for kc in out if kc[0] != k]
+
+    def note(self, k: int, plan: PlanResult) -> PlanResult:
+        if plan.ok and plan.candidate is not None:
+            self.last = (k, plan.candidate)
+        return plan
+
+    def first_plan(self, door: DoorSpec, face: str, robot: RobotModel, occupancy: OccupancyMap,
+                   base_xytheta: np.ndarray, q: np.ndarray) -> PlanResult:
+        """The first plan found (else the refusal that got furthest along its path, the later
+        one on a tie)."""
+        refusal = None
+        for k, plan_config in self.order():
+            plan = plan_door_opening(door, face, robot, occupancy, base_xytheta, q, plan_config)
+            if plan.ok:
+                return self.note(k, plan)
+            if refusal is None or plan.cartesian_fraction >= refusal.cartesian_fraction:
+                refusal = plan
+        return refusal
+
+    def replan(self, plan: PlanResult, t_now: float, X_WH_planned: np.ndarray, X_WH_new: np.ndarray, xi_m: float,
+               **kwargs) -> PlanResult | None:
+        """:func:`replan_if_needed` under the settings in turn: None when within ξ, else the first
+        plan found or the last refusal."""
+        new = None
+        for k, plan_config in self.order():
+            new = replan_if_needed(plan, t_now, X_WH_planned, X_WH_new, xi_m, config=plan_config, **kwargs)
+            if new is None:
+                return None
+            if new.ok:
+                return self.note(k, new)
+        return new
 
 
 def _is_push(door: DoorSpec, face: str) -> bool:
@@ -206,8 +245,9 @@ class _Perception:
     """The look–detect–replan step, handed to the executor."""
 
     def __init__(self, case: TrialCase, prior: DoorSpec, errors: TrialErrors, robot: RobotModel, config: TrialConfig,
-                 detector, rng: np.random.Generator, map_refusal: str = ""):
+                 detector, rng: np.random.Generator, search: _PlanSearch, map_refusal: str = ""):
         self.case, self.prior, self.errors, self.robot, self.config = case, prior, errors, robot, config
+        self.search = search
         self.detector, self.rng = detector, rng
         self.map_refusal = map_refusal  # why the map's door gave no plan (the robot came only to look)
         self.scene = scene_for_door(case.door, case.face, rng, config.perception.sim, wall_thickness_m=0.10)
@@ -275,15 +315,14 @@ class _Perception:
         if np.linalg.norm(delta) > c.xi_m:
             # far enough to matter for the clearances the plan was checked with: plan again
             X_WH_new = make_transform(X_WH_planned[:3, :3], X_WH_planned[:3, 3] + delta)  # orientation: the wide look
-            for plan_config in _plan_configs(self.config):
-                new = replan_if_needed(ex.plan, ex.tau, X_WH_planned, X_WH_new, c.xi_m, door=door, robot=robot,
-                                       occupancy=self.case.occupancy, face=self.case.face, config=plan_config,
-                                       base_now=ex.base_est, q_now=ex.read_q())
-                if new is not None and new.ok:
-                    ex.replace_plan(new, corrected_door(door, X_WH_planned, X_WH_new))
-                    ex.record.event(ex.world.time_s, f"refine: the handle is {np.linalg.norm(delta) * 1e3:.1f} mm off "
-                                                     f"the plan; replanned ({new.duration_s:.1f} s)")
-                    return None
+            new = self.search.replan(ex.plan, ex.tau, X_WH_planned, X_WH_new, c.xi_m, door=door, robot=robot,
+                                     occupancy=self.case.occupancy, face=self.case.face, base_now=ex.base_est,
+                                     q_now=ex.read_q())
+            if new is not None and new.ok:
+                ex.replace_plan(new, corrected_door(door, X_WH_planned, X_WH_new))
+                ex.record.event(ex.world.time_s, f"refine: the handle is {np.linalg.norm(delta) * 1e3:.1f} mm off "
+                                                 f"the plan; replanned ({new.duration_s:.1f} s)")
+                return None
         if confirmed:
             ex.record.event(ex.world.time_s, "refine: no plan on the close looks; grasping on the first estimate")
             return None
@@ -318,13 +357,9 @@ class _Perception:
         if came_to_look:
             self._plan_on_estimate(ex, door, X_WH_planned, X_WH_seen)
             return
-        new = None
-        for plan_config in _plan_configs(self.config):
-            new = replan_if_needed(ex.plan, ex.tau, X_WH_planned, X_WH_seen, c.xi_m, door=door, robot=robot,
-                                   occupancy=self.case.occupancy, face=self.case.face, config=plan_config,
-                                   base_now=ex.base_est, q_now=ex.read_q())
-            if new is None or new.ok:
-                break
+        new = self.search.replan(ex.plan, ex.tau, X_WH_planned, X_WH_seen, c.xi_m, door=door, robot=robot,
+                                 occupancy=self.case.occupancy, face=self.case.face, base_now=ex.base_est,
+                                 q_now=ex.read_q())
         if new is None:
             ex.record.event(ex.world.time_s, "perception: estimate within ξ of the plan; no replan")
         elif not new.ok:
@@ -337,7 +372,7 @@ class _Perception:
         """The whole opening planned on the door moved onto the estimate, from where the robot
         stands (it came only to look), whatever ξ says; the run stops when none is found."""
         seen = corrected_door(door, X_WH_planned, X_WH_seen)
-        new = _first_plan(self.config, seen, self.case.face, self.robot, self.case.occupancy, ex.base_est, ex.read_q())
+        new = self.search.first_plan(seen, self.case.face, self.robot, self.case.occupancy, ex.base_est, ex.read_q())
         if not new.ok:
             ex.abort(f"no plan: {self.map_refusal}; after looking: {new.reason}", "plan")
         ex.replace_plan(new, seen)
@@ -370,8 +405,9 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
     known = planned_door or (case.door if config.mode == "oracle" else errors.prior)
     plan_cfg = replace(config.plan, seed=int(seed % (2**31)))
     config = replace(config, plan=plan_cfg)
+    search = _PlanSearch(config)
     if plan is None:
-        plan = _first_plan(config, known, case.face, robot, case.occupancy, errors.start_guess_xytheta, robot.tuck_q)
+        plan = search.first_plan(known, case.face, robot, case.occupancy, errors.start_guess_xytheta, robot.tuck_q)
     elif plan.ok and plan.face != case.face:
         raise ValueError(f"plan: made for face {plan.face!r}, the case opens face {case.face!r}")
     map_refusal = ""
@@ -407,7 +443,7 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
                         seed=int(seed % (2**31)), telemetry=telemetry)
     perception = None
     if config.mode == "perception":
-        perception = _Perception(case, known, errors, robot, config, detector, sim_rng, map_refusal)
+        perception = _Perception(case, known, errors, robot, config, detector, sim_rng, search, map_refusal)
     refine = perception.refine if perception is not None and config.perception.refine else None
     outcome = executor.run(perception, refine)
     record = executor.record.build()

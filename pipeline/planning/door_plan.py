@@ -83,7 +83,11 @@ class PlanConfig:
     on past the passable angle by up to this much where the arm can follow [rad] (a pushed leaf
     lags the hand);
     grasp_yaw_options_rad: grasps turned about that same axis by these angles [rad], tried
-    after the square ones (the hand's body then stands off the latch jamb);
+    after the square ones (the hand's body then stands off the latch jamb); square_grasps: try
+    the square grasps (False: the yawed ones only, for a caller that has just found no square
+    plan with the same settings); prefer_candidate: (placement-and-grasp, swing strategy) indices
+    of an earlier plan's :attr:`PlanResult.candidate`, tried before the usual order (a replan for a
+    door that moved a little keeps the grasp, stance and swing that worked);
     warm_start: seed each waypoint's IK with the previous solution (False: from the ready
     posture every time, the naive baseline);
     world: obstacle settings; seed: OMPL's random seed.
@@ -122,6 +126,8 @@ class PlanConfig:
     max_pivot_rad: float = float(np.deg2rad(50.0))
     push_overswing_rad: float = float(np.deg2rad(8.0))
     grasp_yaw_options_rad: tuple[float, ...] = (float(np.deg2rad(30.0)), float(np.deg2rad(-30.0)))
+    square_grasps: bool = True
+    prefer_candidate: tuple[int, int] | None = None
     wall_avoidance_gain: float = 1.0
     wall_influence_m: float = 0.20
     swing_whole_body: bool | None = None
@@ -161,7 +167,8 @@ class PlanResult:
     cartesian_fraction: share of the Cartesian segment reached (1 for a returned plan; for a
     refusal, how far the failing segment got) [1]; strategy: how the base moved;
     grasp_pivots: during the swing the handle turns in a loose pinch (push doors; an executor
-    lowers the grip force)."""
+    lowers the grip force); candidate: (placement-and-grasp, swing strategy) indices of the plan
+    in the planner's search order (:attr:`PlanConfig.prefer_candidate`; None for a refusal)."""
 
     ok: bool
     reason: str
@@ -175,6 +182,7 @@ class PlanResult:
     cartesian_fraction: float = 0.0
     strategy: str = ""
     grasp_pivots: bool = False
+    candidate: tuple[int, int] | None = None
 
     @property
     def duration_s(self) -> float:
@@ -186,6 +194,7 @@ class PlanResult:
                 "opening_angle_rad": self.opening_angle_rad, "aim_angle_rad": self.aim_angle_rad,
                 "cartesian_fraction": self.cartesian_fraction,
                 "strategy": self.strategy, "grasp_pivots": self.grasp_pivots, "duration_s": self.duration_s,
+                "candidate": None if self.candidate is None else list(self.candidate),
                 "n_waypoints": len(self.waypoints),
                 "timing_ms": dict(self.timing_ms), "waypoints": [w.to_json() for w in self.waypoints]}
 
@@ -205,7 +214,8 @@ class PlanResult:
                        opening_angle_rad=float(d.get("opening_angle_rad", 0.0)),
                        aim_angle_rad=None if d.get("aim_angle_rad") is None else float(d["aim_angle_rad"]),
                        cartesian_fraction=float(d.get("cartesian_fraction", 0.0)), strategy=str(d.get("strategy", "")),
-                       grasp_pivots=bool(d.get("grasp_pivots", False)))
+                       grasp_pivots=bool(d.get("grasp_pivots", False)),
+                       candidate=None if d.get("candidate") is None else tuple(int(i) for i in d["candidate"]))
         except (KeyError, TypeError) as exc:
             raise ValueError(f"plan: not a plan record ({type(exc).__name__}: {exc})") from None
 
@@ -449,10 +459,9 @@ class _WallRepulsion:
         pin = self.pin
         oMb = data.oMi[self.base_joint]
         p_base = self.base_points_M @ oMb.rotation.T + oMb.translation
-        p_arm = np.array([data.oMi[j].translation for j in self.arm_joints])
-        p_W = np.vstack([p_arm, p_base])
+        p_W = np.concatenate([[data.oMi[j].translation for j in self.arm_joints], p_base])
         d, g = self.world.wall_distance_gradient(p_W[:, :2])
-        near = np.nonzero((d < self.influence) & (np.abs(g).sum(axis=1) > 1e-9))[0]
+        near = np.flatnonzero((d < self.influence) & (np.abs(g).sum(axis=1) > 1e-9))
         if len(near) == 0:
             return None
         n_arm = len(self.arm_joints)
@@ -581,7 +590,8 @@ def plan_door_opening(door: DoorSpec, face: str | None, robot: RobotModel, occup
     timing["total"] = (time.perf_counter() - t0) * 1e3
     return PlanResult(ok=True, reason=result["reason"], waypoints=result["waypoints"], timing_ms=timing,
                       face=face_used, handle_type=htype, opening_angle_rad=result["angle"], aim_angle_rad=result["aim"],
-                      cartesian_fraction=1.0, strategy=result["strategy"], grasp_pivots=result["pivots"])
+                      cartesian_fraction=1.0, strategy=result["strategy"], grasp_pivots=result["pivots"],
+                      candidate=result["candidate"])
 
 
 def _target_angle(door: DoorSpec, robot: RobotModel, config: PlanConfig) -> float:
@@ -621,17 +631,25 @@ def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0:
         # jamb; first choice on a push door, where the hand follows the leaf into the doorway
         held = [(robot.X_HE @ make_transform(rot_z(turn + a)), turn) for a in (0.0, np.pi)]
         X_HE_options = held + X_HE_options if _is_push(door, handle) else X_HE_options + held
-    groups = [X_HE_options]
+    groups = [X_HE_options] if c.square_grasps else []
     axis_H = _PIVOT_AXIS_H.get(handle.type)
     if axis_H is not None and c.grasp_yaw_options_rad:
         # last resort, once no placement works square: the hand yawed about the pivot axis, so its
         # body stands off towards the hinge or the room and clears the latch jamb and the wall
         groups.append([(make_transform(rotation_about_axis(rot_z(-hold) @ axis_H, a)) @ X_HE, hold)
                        for a in c.grasp_yaw_options_rad for X_HE, hold in X_HE_options[:2]])
+    if not groups:
+        raise _Refusal(f"no grasp to try: square grasps are off and a {handle.type} has no yawed ones")
 
     # 1. where to stand and how to hold the handle: placements in order, each tried to the end
+    candidates = [(b, g) for group in groups for b in c.base_offsets_m for g in group]
+    order, strategy_first = list(range(len(candidates))), None
+    if c.prefer_candidate is not None and 0 <= c.prefer_candidate[0] < len(candidates):
+        first = c.prefer_candidate[0]
+        order, strategy_first = [first] + [k for k in order if k != first], c.prefer_candidate[1]
     failure: _Refusal | None = None
-    for (back, lateral), (X_HE, hold) in ((b, g) for group in groups for b in c.base_offsets_m for g in group):
+    for k in order:
+        (back, lateral), (X_HE, hold) = candidates[k]
         X_grasp = hand_pose_W(door, handle, X_HE, 0.0)
         base_g = p.grasp_base(X_grasp, back, lateral)
         # seed: the ready posture with the wrist (last joint) already rolled to the grip
@@ -651,8 +669,10 @@ def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0:
                 failure = _Refusal(f"grasp pose collides ({hit})", part=hit)
             continue
         try:
-            return _plan_from_grasp(p, base_start, q0, X_HE, base_g, q_g, turn, depress, d_pre, target,
-                                    timing, t0, hold)
+            result = _plan_from_grasp(p, base_start, q0, X_HE, base_g, q_g, turn, depress, d_pre, target,
+                                      timing, t0, hold, strategy_first if k == order[0] else None)
+            result["candidate"] = (k, result["candidate"])
+            return result
         except _Refusal as r:
             if failure is None or (r.fraction or 0.0) >= (failure.fraction or 0.0):
                 failure = r
@@ -660,7 +680,7 @@ def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0:
 
 
 def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depress, d_pre, target, timing, t0,
-                     hold: float = 0.0):
+                     hold: float = 0.0, strategy_first: int | None = None):
     c, robot, door, handle = p.config, p.robot, p.door, p.handle
     # 2. pre-grasp configuration (arm only, base at the grasp placement)
     X_pre = hand_pose_W(door, handle, X_HE, 0.0, back_off_m=d_pre)
@@ -741,8 +761,12 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     else:
         modes = (bool(c.swing_whole_body),)
     strategies = [(k, pv, mode) for mode in modes for pv in pivots for k in c.yaw_follow_options]
-    pivot_used = 0.0
-    for kappa, pivot, body_first in strategies:
+    order = list(range(len(strategies)))
+    if strategy_first is not None and 0 <= strategy_first < len(strategies):
+        order = [strategy_first] + [i for i in order if i != strategy_first]
+    pivot_used, strategy_index = 0.0, -1
+    for strategy_index in order:
+        kappa, pivot, body_first = strategies[strategy_index]
         poses, nominals = [], []
         for phi in phis:
             X_WE = hand_pose_W(door, handle, X_HE_at(phi, pivot), phi, hold, depress)
@@ -782,4 +806,4 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     reason = (f"opened to {np.rad2deg(target):.0f}° ({handle.type}, face {handle.face}, "
               f"{'push' if _is_push(door, handle) else 'pull'}; approach {how})")
     return {"waypoints": waypoints, "reason": reason, "angle": target, "aim": aim, "strategy": strategy,
-            "pivots": bool(pivot_used)}
+            "pivots": bool(pivot_used), "candidate": strategy_index}

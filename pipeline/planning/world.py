@@ -79,6 +79,7 @@ class PlanningWorld:
                  config: WorldConfig = WorldConfig()):
         self.door = door
         self.config = config
+        self._jambs_D = None
         start_xy = np.asarray(start_xy, dtype=float).reshape(2)
         if occupancy is not None:
             obstacle = occupancy.occupied_mask()
@@ -151,35 +152,36 @@ class PlanningWorld:
         alone, or 0 and 0."""
         p_W = np.asarray(p_W, dtype=float).reshape(-1, 2)
         row, col, inside = self._cells(p_W)
-        d = np.zeros(len(p_W))
-        g = np.zeros((len(p_W), 2))
-        d[inside] = self._wall_edt_m[row[inside], col[inside]]
-        g[inside] = self._wall_grad_G[row[inside], col[inside]] @ self._R_WG.T
-        d[~inside] = np.inf
+        # the IK's wall term asks every iteration for a dozen points: clipped gathers and selects
+        # instead of masked assignments (the same values, a third of the time)
+        row, col = np.clip(row, 0, self.shape[0] - 1), np.clip(col, 0, self.shape[1] - 1)
+        d = np.where(inside, self._wall_edt_m[row, col], np.inf)
+        g = np.where(inside[:, None], self._wall_grad_G[row, col] @ self._R_WG.T, 0.0)
         d_j, g_j = self._jamb_distance(p_W)
         closer = d_j < d
-        d[closer], g[closer] = d_j[closer], g_j[closer]
-        d[~np.isfinite(d)] = 0.0
-        return d, g
+        d = np.where(closer, d_j, d)
+        g = np.where(closer[:, None], g_j, g)
+        return np.where(np.isfinite(d), d, 0.0), g
 
     def _jamb_distance(self, p_W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N,) planar distance [m] to the nearest jamb rectangle and (N, 2) the unit direction away
         from it in W (the jambs are thinner than a cell, so the grid does not hold them)."""
-        X_DW = invert(self.door.X_WD)
-        p_D = p_W @ X_DW[:2, :2].T + X_DW[:2, 3]
-        best_d = np.full(len(p_W), np.inf)
-        best_g = np.zeros((len(p_W), 2))
-        for _, X_WJ, size in jamb_boxes_W(self.door, self.config):
-            c_D = (X_DW @ X_WJ)[:2, 3]
-            half = np.array(size[:2]) / 2.0
-            off = p_D - c_D
-            outside = np.maximum(np.abs(off) - half, 0.0) * np.sign(off)  # vector from the box to the point
-            dist = np.linalg.norm(outside, axis=1)
-            use = dist < best_d
-            best_d[use] = dist[use]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                unit = outside / dist[:, None]
-            best_g[use] = np.nan_to_num(unit[use])
+        if self._jambs_D is None:  # the IK's wall term asks every iteration: the door is fixed
+            X_DW = invert(self.door.X_WD)
+            boxes = jamb_boxes_W(self.door, self.config)
+            self._jambs_D = (X_DW[:2, :2].T.copy(), X_DW[:2, 3].copy(),
+                             np.array([(X_DW @ X_WJ)[:2, 3] for _, X_WJ, _ in boxes]),
+                             np.array([np.array(size[:2]) / 2.0 for _, _, size in boxes]))
+        R_DW_T, t_DW, centres_D, halves = self._jambs_D
+        p_D = p_W @ R_DW_T + t_DW
+        off = p_D[:, None, :] - centres_D[None]  # (N, jambs, 2)
+        outside = np.maximum(np.abs(off) - halves[None], 0.0) * np.sign(off)  # from the box to the point
+        dist = np.sqrt((outside * outside).sum(axis=2))
+        nearest = np.argmin(dist, axis=1)  # the first jamb on a tie
+        rows = np.arange(len(p_W))
+        best_d, best_out = dist[rows, nearest], outside[rows, nearest]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            best_g = np.where(best_d[:, None] > 0.0, best_out / best_d[:, None], 0.0)
         return best_d, best_g @ self.door.X_WD[:2, :2].T
 
     def same_free_region(self, p_a: np.ndarray, p_b: np.ndarray, radius_m: float) -> bool:
