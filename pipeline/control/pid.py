@@ -93,7 +93,7 @@ def pid_step(config: PidConfig, state: PidState, error: np.ndarray, dt_s: float)
     # Forward-Euler integral, then the law; anti-windup decides what the integrator keeps.
     integral_candidate = state.integral_term + config.ki * error * dt_s
     u_raw = config.kp * error + integral_candidate + config.kd * derivative
-    u_sat = np.clip(u_raw, -config.u_max, config.u_max)
+    u_sat = np.minimum(np.maximum(u_raw, -config.u_max), config.u_max)  # np.clip's values, without its wrapper
     if config.anti_windup == "clamp":
         pushing_out = (u_raw != u_sat) & (np.sign(error) == np.sign(u_raw))
         integral_term = np.where(pushing_out, state.integral_term, integral_candidate)

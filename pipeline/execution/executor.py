@@ -254,7 +254,8 @@ class Executor:
     def _tick(self, q_cmd: np.ndarray, base_ref: np.ndarray, base_vel_ref: np.ndarray) -> None:
         """One control period: command, step the world, read the sensors, check the monitors."""
         c, w = self.config, self.world
-        step = np.clip(q_cmd - self.q_cmd, -self.robot.v_max * self.dt, self.robot.v_max * self.dt)
+        v_step = self.robot.v_max * self.dt
+        step = np.minimum(np.maximum(q_cmd - self.q_cmd, -v_step), v_step)  # np.clip's values, at 100 Hz
         self.q_cmd = self.q_cmd + step
         # velocity feed-forward for the servos: a two-tap mean (zero gain at the control rate's
         # Nyquist frequency, where per-period IK jitter would otherwise be amplified into a

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from pipeline.control.mecanum import MecanumConfig, forward_kinematics
+from pipeline.control.mecanum import MecanumConfig, fk_matrix
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.localisation.lidar import LidarConfig, RayCaster, scan_points_M, simulate_scans
 from pipeline.localisation.particle_filter import ParticleFilter, ParticleFilterConfig, wrap_angle
@@ -66,6 +66,7 @@ class Localiser:
         self.config = config
         self.rng = np.random.default_rng(config.seed)
         self.base = replace(base, wheel_radius_m=base.wheel_radius_m * (1.0 + config.odometry_radius_error))
+        self._fk_T = fk_matrix(self.base).T  # forward_kinematics' matrix, built once (this runs at 100 Hz)
         self.caster = RayCaster(occupancy)
         self.pf = ParticleFilter(occupancy, replace(config.filter, seed=config.seed + 1))
         self.odom = np.asarray(start_guess_xytheta, dtype=float).copy()
@@ -101,7 +102,7 @@ class Localiser:
     def step(self, measured_wheel_speeds: np.ndarray, dt_s: float, true_xytheta: np.ndarray) -> np.ndarray:
         """Integrate the encoders over ``dt_s`` and, when due, update the filter with scans taken
         at the true pose (what the sensors see). Returns the belief (3,)."""
-        vx, vy, wz = forward_kinematics(np.asarray(measured_wheel_speeds, dtype=float), self.base)
+        vx, vy, wz = np.asarray(measured_wheel_speeds, dtype=float) @ self._fk_T
         h = self.odom[2] + 0.5 * wz * dt_s
         self.odom = self.odom + dt_s * np.array([np.cos(h) * vx - np.sin(h) * vy, np.sin(h) * vx + np.cos(h) * vy, wz])
         self._since += dt_s

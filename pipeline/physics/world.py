@@ -98,6 +98,7 @@ class PhysicsWorld:
         self._ki = self._kp * config.robot.arm_integral_per_s
         self._torque_limit = m.actuator_forcerange[self._arm_act, 1].copy()
         self._integral = np.zeros(len(self._arm_act))
+        self._integral_on = bool(np.any(self._ki > 0))
         self._finger_q = np.array([m.jnt_qposadr[jid(f"{s}_slide")] for s in ("finger_left", "finger_right")])
         self._finger_act = aid("gripper_servo")
         self._stroke = config.robot.gripper_stroke_m
@@ -198,17 +199,19 @@ class PhysicsWorld:
         n = max(1, int(round(duration_s / dt)))
         start = self._arm_cmd
         target = getattr(self, "_arm_target", start)
-        d = self.data
-        integral = bool(np.any(self._ki > 0))
-        for k in range(1, n + 1):
-            goal = start + (target - start) * (k / n)
+        d, model = self.data, self.model
+        delta = target - start
+        integral = self._integral_on
+        ctrl, qpos, arm_act, arm_q = d.ctrl, d.qpos, self._arm_act, self._arm_q
+        lo, hi = -self._torque_limit, self._torque_limit
+        for k in range(1, n + 1):  # runs at the physics rate: ufuncs, not np.clip's wrapper
+            goal = start + delta * (k / n)
             if integral:  # PI-D servo: the error's integral added to the P-D actuator's target,
                 # bounded so it never asks for more than the torque limit
-                self._integral = np.clip(self._integral + self._ki * (goal - d.qpos[self._arm_q]) * dt,
-                                         -self._torque_limit, self._torque_limit)
+                self._integral = np.minimum(np.maximum(self._integral + self._ki * (goal - qpos[arm_q]) * dt, lo), hi)
                 goal = goal + self._integral / self._kp
-            d.ctrl[self._arm_act] = goal
-            mujoco.mj_step(self.model, d)
+            ctrl[arm_act] = goal
+            mujoco.mj_step(model, d)
         self._arm_cmd = target.copy()
         self._update_latch()
 

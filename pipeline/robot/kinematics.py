@@ -130,7 +130,7 @@ def solve_ik(robot: RobotModel, X_W_target: np.ndarray, base_xytheta: np.ndarray
                 break
             active[iv[blocked]] = 0.0
         qp = pin.integrate(model, qp, v)
-        qp[robot._idx_q] = np.clip(qp[robot._idx_q], lo, hi)
+        qp[robot._idx_q] = np.minimum(np.maximum(qp[robot._idx_q], lo), hi)  # np.clip's values, per iteration
     base, q = robot.from_pin(qp)
     # final residual measured on the returned configuration
     pin.forwardKinematics(model, data, qp)
