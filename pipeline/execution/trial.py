@@ -32,7 +32,7 @@ from pipeline.io.door_spec import DoorSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.physics.dynamics import DoorDynamics, DynamicsRanges, nominal_door_dynamics, sample_door_dynamics
 from pipeline.physics.world import PhysicsConfig, build_world
-from pipeline.planning.door_plan import PlanConfig, PlanResult, passable_angle_rad, plan_door_opening
+from pipeline.planning.door_plan import PlanConfig, PlanResult, has_yawed_grasps, passable_angle_rad, plan_door_opening
 from pipeline.planning.look_approach import is_approach_only, plan_look_approach
 from pipeline.planning.replan import corrected_door, replan_if_needed, upright_handle_pose
 from pipeline.planning.scenarios import COMBINATIONS, make_case
@@ -198,12 +198,16 @@ class _PlanSearch:
         self.configs = _plan_configs(config)
         self.last: tuple[int, tuple[int, int]] | None = None
 
-    def order(self) -> list[tuple[int, PlanConfig]]:
-        out = list(enumerate(self.configs))
+    def order(self, door: DoorSpec | None = None, face: str | None = None) -> list[tuple[int, PlanConfig]]:
+        """(index, settings) in the order to try; with the door and face, settings that can add
+        nothing for its handle (yawed grasps only, for a push bar) are left out."""
+        handle = door.handle_on(face) if door is not None and face is not None else None
+        out = [(k, c) for k, c in enumerate(self.configs)
+               if handle is None or c.square_grasps or has_yawed_grasps(handle.type)]
         if self.last is None:
             return out
         k, candidate = self.last
-        return [(k, replace(self.configs[k], prefer_candidate=candidate))] + [kc for kc in out if kc[0] != k]
+        return [(k, replace(self.configs[k], prefer_candidate=candidate))] + [(j, c) for j, c in out if j != k]
 
     def note(self, k: int, plan: PlanResult) -> PlanResult:
         if plan.ok and plan.candidate is not None:
@@ -215,7 +219,7 @@ class _PlanSearch:
         """The first plan found (else the refusal that got furthest along its path, the later
         one on a tie)."""
         refusal = None
-        for k, plan_config in self.order():
+        for k, plan_config in self.order(door, face):
             plan = plan_door_opening(door, face, robot, occupancy, base_xytheta, q, plan_config)
             if plan.ok:
                 return self.note(k, plan)
@@ -228,7 +232,7 @@ class _PlanSearch:
         """:func:`replan_if_needed` under the settings in turn: None when within ξ, else the first
         plan found or the last refusal."""
         new = None
-        for k, plan_config in self.order():
+        for k, plan_config in self.order(kwargs.get("door"), kwargs.get("face")):
             new = replan_if_needed(plan, t_now, X_WH_planned, X_WH_new, xi_m, config=plan_config, **kwargs)
             if new is None:
                 return None

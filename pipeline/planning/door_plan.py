@@ -609,6 +609,12 @@ _PIVOT_AXIS_H = {"knob": np.array([0.0, 1.0, 0.0]), "lever": np.array([0.0, 1.0,
                  "pull_bar": np.array([1.0, 0.0, 0.0])}
 
 
+def has_yawed_grasps(handle_type: str) -> bool:
+    """Whether :attr:`PlanConfig.grasp_yaw_options_rad` applies to a handle of this type (those
+    with a pivot axis: knob, lever, pull bar; a push bar is pushed flat)."""
+    return handle_type in _PIVOT_AXIS_H
+
+
 def _is_push(door: DoorSpec, handle: HandleSpec) -> bool:
     return (handle.face == "+y") != (door.swing == "ccw")
 

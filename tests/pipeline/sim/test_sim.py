@@ -274,3 +274,20 @@ def test_prior_dim_error_scales_handle_dims_within_bounds():
         for k in ("length", "radius", "standoff"):
             ratio = getattr(a, k) / getattr(b, k)
             assert 0.9 <= ratio <= 1.1 and ratio != 1.0
+
+
+@pytest.mark.parametrize("sensor", ["d435i-iid", "d435i-realistic"])
+def test_frames_from_one_pose_share_the_cast_yet_equal_frame_by_frame_rendering(sensor):
+    from pipeline.sim import render_scene
+
+    config = SimConfig(image_width=320, image_height=180, render_color="full", sensor=sensor)
+    scene = sample_scene(np.random.default_rng(5), config)
+    X = sample_camera_poses(np.random.default_rng(6), scene, config, 2)
+    poses = np.stack([X[0], X[0], X[0], X[1]])  # a camera held still for three frames, then moved
+    together = render_scene(scene, poses, config, np.random.default_rng(7))
+    rng = np.random.default_rng(7)
+    one_by_one = [render_frame(scene, P, config, rng) for P in poses]
+    for a, b in zip(together, one_by_one):
+        assert np.array_equal(a.color, b.color) and np.array_equal(a.depth, b.depth)
+        assert np.array_equal(a.depth_true_m, b.depth_true_m) and np.array_equal(a.part, b.part)
+    assert not np.array_equal(together[0].depth, together[1].depth)  # the noise is drawn per frame
