@@ -34,6 +34,7 @@ from pipeline.io.door_spec import DoorSpec, HandleSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.planning.base_path import FootprintChecker, plan_base_path
 from pipeline.planning.timing import AccelerationLimits, limit_acceleration
+from pipeline.planning.wall_repulsion import WallRepulsion
 from pipeline.planning.world import CollisionChecker, PlanningWorld, WorldConfig
 from pipeline.robot.kinematics import IKConfig, solve_ik
 from pipeline.robot.model import RobotModel, planar_to_transform
@@ -308,7 +309,8 @@ class _Planner:
                                tol_rot_rad=config.ik_tol_rot_rad * 0.2, move_base=False)
         self.ik_body = IKConfig(max_iters=80, damping=config.ik_damping, tol_pos_m=config.ik_tol_pos_m * 0.2,
                                 tol_rot_rad=config.ik_tol_rot_rad * 0.2, move_base=True, base_weight=2.0)
-        self.avoid = _WallRepulsion(robot, world, config) if config.wall_avoidance_gain > 0 else None
+        self.avoid = (WallRepulsion(robot, world, config.wall_avoidance_gain, config.wall_influence_m)
+                      if config.wall_avoidance_gain > 0 else None)
         X_ME = robot.ee_pose(np.zeros(3), robot.posture_q)
         self.X_ME_ready = X_ME
         self.seed_q = robot.posture_q.copy()  # IK seed without warm start
@@ -433,47 +435,6 @@ class _Planner:
         if hit:
             raise _Refusal(f"{phase}: collision ({hit}) while moving the arm", part=hit)
         return [s]
-
-
-class _WallRepulsion:
-    """Null-space secondary task for the IK: the wrist and forearm joints and points around the
-    base that come within ``wall_influence_m`` of a wall get a velocity away from it (2D distance
-    field gradient), mapped to the joints by the transpose of their point Jacobians."""
-
-    def __init__(self, robot: RobotModel, world: PlanningWorld, config: PlanConfig):
-        import pinocchio as pin
-
-        self.pin = pin
-        self.world = world
-        self.gain = config.wall_avoidance_gain
-        self.influence = config.wall_influence_m
-        model = robot.model
-        # arm joints from the third on (elbow, forearm, wrist), by pinocchio joint id
-        self.arm_joints = [model.getJointId(j) for j in robot.arm_joint_names[2:]]
-        L, W = robot.base.footprint_m
-        pts = [(x, y, 0.2) for x in (-L / 2, 0.0, L / 2) for y in (-W / 2, 0.0, W / 2) if x or y]
-        self.base_points_M = np.array(pts)
-        self.base_joint = 1  # the planar root joint
-
-    def __call__(self, model, data, qp):
-        pin = self.pin
-        oMb = data.oMi[self.base_joint]
-        p_base = self.base_points_M @ oMb.rotation.T + oMb.translation
-        p_W = np.concatenate([[data.oMi[j].translation for j in self.arm_joints], p_base])
-        d, g = self.world.wall_distance_gradient(p_W[:, :2])
-        near = np.flatnonzero((d < self.influence) & (np.abs(g).sum(axis=1) > 1e-9))
-        if len(near) == 0:
-            return None
-        n_arm = len(self.arm_joints)
-        v = np.zeros(model.nv)
-        for k in near:
-            j = self.arm_joints[k] if k < n_arm else self.base_joint
-            J = pin.getJointJacobian(model, data, j, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-            r = p_W[k] - data.oMi[j].translation
-            Jp = J[:3] - np.cross(r, J[3:].T).T if k >= n_arm else J[:3]
-            u = np.array([g[k, 0], g[k, 1], 0.0]) / np.linalg.norm(g[k]) * (self.influence - d[k]) / self.influence
-            v += Jp.T @ u
-        return self.gain * v
 
 
 def _line(n_steps: int) -> np.ndarray:
