@@ -140,12 +140,10 @@ class Admittance:
         self.dp, self.dtheta = np.zeros(3), np.zeros(3)
 
     def update(self, force_W: np.ndarray, torque_W: np.ndarray, dt_s: float, motion_dir_W: np.ndarray | None = None,
-               turn_axis_W: np.ndarray | None = None, grip_axis_W: np.ndarray | None = None,
-               hold_axis_W: np.ndarray | None = None) -> None:
+               turn_axis_W: np.ndarray | None = None, grip_axis_W: np.ndarray | None = None) -> None:
         """One period: the offset yields to the wrench, stiffly along the unit ``motion_dir_W``
-        (3,) and about the unit ``turn_axis_W`` (3,) and ``hold_axis_W`` (3,) (a handle held
-        turned against its spring), and freely about ``grip_axis_W`` (3,), the axis a pinch
-        cannot hold a torque about (None: soft)."""
+        (3,) and about the unit ``turn_axis_W`` (3,), and freely about ``grip_axis_W`` (3,), the
+        axis a pinch cannot hold a torque about (None: soft)."""
         c = self.config
         f = _deadband(np.asarray(force_W, dtype=float), c.deadband_n)
         t = _deadband(np.asarray(torque_W, dtype=float), c.deadband_nm)
@@ -153,8 +151,6 @@ class Admittance:
         along = [] if motion_dir_W is None else [(motion_dir_W, (c.task_stiffness_n_per_m, c.task_damping_ns_per_m))]
         about = [] if turn_axis_W is None else [(turn_axis_W, (c.task_rot_stiffness_nm_per_rad,
                                                                c.task_rot_damping_nms_per_rad))]
-        if hold_axis_W is not None:
-            about.append((hold_axis_W, (c.task_rot_stiffness_nm_per_rad, c.task_rot_damping_nms_per_rad)))
         if grip_axis_W is not None:
             about.append((grip_axis_W, (c.grip_rot_stiffness_nm_per_rad, c.grip_rot_damping_nms_per_rad)))
         self.dp = _first_order(self.dp, f, along, soft_t, dt_s)

@@ -73,9 +73,6 @@ class ExecutorConfig:
     each side of the base, the success angle 2 cm: some 5° more);
     swing_follows_filter: during the swing the frozen belief drifts slowly towards the particle
     filter's (Localiser.follow_filter_slowly; False: odometry alone until the release);
-    stiff_held_turn: while unlatching and swinging with the handle held turned (the plan's turn
-    still above 0.05), the admittance is stiff in rotation about the hand's approach axis (the
-    spindle), as during the turn (False: soft there, as in every other direction);
     compliance_config, door_model: their settings."""
 
     control_rate_hz: float = 100.0
@@ -103,7 +100,6 @@ class ExecutorConfig:
     backoff_m: float = 0.08
     retries: int = 1
     swing_follows_filter: bool = True
-    stiff_held_turn: bool = True
     let_go_at_aim: bool = True
     let_go_before_aim_rad: float = float(np.deg2rad(2.0))
     time_limit_factor: float = 1.6
@@ -413,12 +409,7 @@ class Executor:
                         # the planner's pivot axes (a pull bar about itself, a knob or lever
                         # about the vertical) are parallel to the hinge, whichever way the hand holds
                         about = self.planned_door.X_WD[:3, 2]
-                    # a handle held turned (a knob through the swing, any handle while unlatching)
-                    # pulls the hand back with its spring: a soft roll would let it turn back in
-                    # the pinch, and the pads, no longer square to the pivot, bind and slip off
-                    hold = (self.X_WE_measured[:3, 2] if c.stiff_held_turn and self.holding
-                            and sample.phase in ("unlatch", "swing") and sample.handle_angle_rad > 0.05 else None)
-                    self.admittance.update(self.force_W, self.torque_W, self.dt, along, about, grip, hold)
+                    self.admittance.update(self.force_W, self.torque_W, self.dt, along, about, grip)
                     X_ref = self.admittance.apply(X_ref)
                 q_target = self._solve(X_ref, sample.q)
                 if self.holding and sample.phase == "swing":
