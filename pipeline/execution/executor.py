@@ -52,8 +52,8 @@ class ExecutorConfig:
     admittance in contact (False: stiff tracking, the ablation); online_door_model: re-target the
     swing onto the hinge estimated from the hand's path; hand_force_limit_n [N]: the hand force's
     mean over force_limit_hold_s [s] above it stops the robot; slow_force_n [N] / pause_force_n [N]: the plan's clock
-    slows above the first and stops at the second; grip_force_n [N] (loose_grip_force_n [N] when
-    the handle pivots in the hand); grip_close_s / grip_open_s: time allowed to close / open [s];
+    slows above the first and stops at the second; grip_force_n [N]: the fingers' force while
+    holding (a handle the plan lets pivot turns between the pads at the same force); grip_close_s / grip_open_s: time allowed to close / open [s];
     min_grip_fraction: fingers closed below this share of the handle's diameter mean nothing is
     held [1]; overturn_rad [rad], overdepress_m [m]: beyond the plan's turn / depression, so the
     handle reaches its stop; retry_overturn_rad [rad], retry_overdepress_m [m]: added on the retry;
@@ -84,7 +84,6 @@ class ExecutorConfig:
     slow_force_n: float = 30.0
     pause_force_n: float = 55.0
     grip_force_n: float = 30.0
-    loose_grip_force_n: float = 15.0
     grip_close_s: float = 0.8
     grip_open_s: float = 0.3
     min_grip_fraction: float = 0.6

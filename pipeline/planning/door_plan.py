@@ -167,8 +167,8 @@ class PlanResult:
     goes on past it, as margin, and an executor may let go once the leaf is there);
     cartesian_fraction: share of the Cartesian segment reached (1 for a returned plan; for a
     refusal, how far the failing segment got) [1]; strategy: how the base moved;
-    grasp_pivots: during the swing the handle turns in a loose pinch (push doors; an executor
-    lowers the grip force); candidate: (placement-and-grasp, swing strategy) indices of the plan
+    grasp_pivots: during the swing the handle turns between the pads (push doors; an executor
+    keeps the hand's heading about the hinge axis stiff and lets the handle turn); candidate: (placement-and-grasp, swing strategy) indices of the plan
     in the planner's search order (:attr:`PlanConfig.prefer_candidate`; None for a refusal)."""
 
     ok: bool
