@@ -11,13 +11,7 @@ from pipeline.planning.door_plan import (PHASES, PlanConfig, PlanResult, handle_
                                          plan_door_opening)
 from pipeline.planning.validate import validate_plan
 from pipeline.planning.scenarios import COMBINATIONS, door_in_wall_map, make_case
-from pipeline.robot.model import load_default_robot
 from plan_helpers import make_door, ring_of_walls_D, start_in_front  # this folder
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_default_robot()
 
 
 @pytest.fixture(scope="module")

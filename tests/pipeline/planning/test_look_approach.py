@@ -9,13 +9,7 @@ from pipeline.planning.door_plan import hand_pose_W, plan_door_opening
 from pipeline.planning.look_approach import is_approach_only, plan_look_approach
 from pipeline.planning.scenarios import door_in_wall_map
 from pipeline.planning.world import PlanningWorld
-from pipeline.robot.model import load_default_robot
 from plan_helpers import make_door, ring_of_walls_D, start_in_front  # this folder
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_default_robot()
 
 
 @pytest.mark.parametrize("face", ["+y", "-y"])

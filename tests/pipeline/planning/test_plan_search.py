@@ -8,13 +8,7 @@ import pytest
 
 from pipeline.planning.door_plan import PlanConfig, PlanResult, plan_door_opening
 from pipeline.planning.scenarios import door_in_wall_map
-from pipeline.robot.model import load_default_robot
 from plan_helpers import make_door, start_in_front  # this folder
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_default_robot()
 
 
 @pytest.fixture(scope="module")
