@@ -228,12 +228,13 @@ class _PlanSearch:
         return refusal
 
     def replan(self, plan: PlanResult, t_now: float, X_WH_planned: np.ndarray, X_WH_new: np.ndarray, xi_m: float,
-               **kwargs) -> PlanResult | None:
+               *, door: DoorSpec, face: str, **kwargs) -> PlanResult | None:
         """:func:`replan_if_needed` under the settings in turn: None when within ξ, else the first
         plan found or the last refusal."""
         new = None
-        for k, plan_config in self.order(kwargs.get("door"), kwargs.get("face")):
-            new = replan_if_needed(plan, t_now, X_WH_planned, X_WH_new, xi_m, config=plan_config, **kwargs)
+        for k, plan_config in self.order(door, face):
+            new = replan_if_needed(plan, t_now, X_WH_planned, X_WH_new, xi_m, door=door, face=face,
+                                   config=plan_config, **kwargs)
             if new is None:
                 return None
             if new.ok:

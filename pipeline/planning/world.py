@@ -131,10 +131,7 @@ class PlanningWorld:
     def distance_m(self, p_W: np.ndarray) -> np.ndarray:
         """(N,) clearance [m] of points p_W (N, 2) from walls and the closed leaf (cell centres)."""
         p_W = np.asarray(p_W, dtype=float).reshape(-1, 2)
-        p_G = (p_W - self.origin_xyyaw[:2]) @ self._R_WG
-        col = np.floor(p_G[:, 0] / self.resolution_m).astype(np.int64)
-        row = self.shape[0] - 1 - np.floor(p_G[:, 1] / self.resolution_m).astype(np.int64)
-        inside = (row >= 0) & (row < self.shape[0]) & (col >= 0) & (col < self.shape[1])
+        row, col, inside = self._cells(p_W)
         d = np.zeros(len(p_W))
         d[inside] = self._edt_m[row[inside], col[inside]]
         return d
@@ -154,7 +151,8 @@ class PlanningWorld:
         row, col, inside = self._cells(p_W)
         # the IK's wall term asks every iteration for a dozen points: clipped gathers and selects
         # instead of masked assignments (the same values, a third of the time)
-        row, col = np.clip(row, 0, self.shape[0] - 1), np.clip(col, 0, self.shape[1] - 1)
+        row = np.minimum(np.maximum(row, 0), self.shape[0] - 1)  # np.clip's values, without its wrapper
+        col = np.minimum(np.maximum(col, 0), self.shape[1] - 1)
         d = np.where(inside, self._wall_edt_m[row, col], np.inf)
         g = np.where(inside[:, None], self._wall_grad_G[row, col] @ self._R_WG.T, 0.0)
         d_j, g_j = self._jamb_distance(p_W)

@@ -19,7 +19,7 @@ from pipeline.sim.config import HANDLE_PARTS, Part, SimConfig
 from pipeline.sim.scene import SimScene
 from pipeline.sim.sensor import depth_edges, draw_sensor_state, occlusion_shadow, realistic_color, realistic_depth
 
-__all__ = ["RenderedFrame", "render_scene", "render_frame", "raycast", "apply_depth_noise", "shade_color",
+__all__ = ["RenderedFrame", "render_scene", "render_frame", "raycast", "apply_depth_noise",
            "box_from_mask"]
 
 
@@ -221,17 +221,11 @@ def _texture(kind: str, p_D: np.ndarray, scale: float, phase: float) -> np.ndarr
     return np.ones(len(p_D))
 
 
-def shade_color(scene: SimScene, config: SimConfig, depth_true_m: np.ndarray, part: np.ndarray,
-                normal_C: np.ndarray | None, dirs_C: np.ndarray, X_WC: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """RGB (H, W, 3) uint8. "full": textured albedo, Lambertian + Blinn-Phong (metals) shading,
-    sensor noise; "flat": per-part albedo only (fast; for geometry-only evaluation)."""
-    clean = _clean_color(scene, config, depth_true_m, part, normal_C, dirs_C, X_WC)
-    return _add_color_noise(scene, clean, part.shape, rng)
-
-
 def _clean_color(scene: SimScene, config: SimConfig, depth_true_m: np.ndarray, part: np.ndarray,
                  normal_C: np.ndarray | None, dirs_C: np.ndarray, X_WC: np.ndarray) -> np.ndarray:
-    """The noise-free image: "full" as float32 (H*W, 3) in [0, 255+], "flat" as uint8 (H, W, 3)."""
+    """The noise-free image. "full": textured albedo, Lambertian + Blinn-Phong (metals) shading,
+    as float32 (H*W, 3) in [0, 255+]; "flat": per-part albedo only (fast; for geometry-only
+    evaluation) as uint8 (H, W, 3). :func:`_add_color_noise` adds the sensor's noise."""
     mat = scene.materials
     if config.render_color == "flat" or normal_C is None:
         lut = np.vstack([np.round(mat.albedo * 255)]).astype(np.uint8)
