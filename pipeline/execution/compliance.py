@@ -142,13 +142,14 @@ class Admittance:
     def update(self, force_W: np.ndarray, torque_W: np.ndarray, dt_s: float, motion_dir_W: np.ndarray | None = None,
                turn_axis_W: np.ndarray | None = None, grip_axis_W: np.ndarray | None = None) -> None:
         """One period: the offset yields to the wrench, stiffly along the unit ``motion_dir_W``
-        (3,) and about the unit ``turn_axis_W`` (3,), and freely about ``grip_axis_W`` (3,), the
-        axis a pinch cannot hold a torque about (None: soft)."""
+        (3,) (or along each row of a (k, 3) array of them) and about the unit ``turn_axis_W`` (3,),
+        and freely about ``grip_axis_W`` (3,), the axis a pinch cannot hold a torque about (None: soft)."""
         c = self.config
         f = _deadband(np.asarray(force_W, dtype=float), c.deadband_n)
         t = _deadband(np.asarray(torque_W, dtype=float), c.deadband_nm)
         soft_t, soft_r = (c.stiffness_n_per_m, c.damping_ns_per_m), (c.rot_stiffness_nm_per_rad, c.rot_damping_nms_per_rad)
-        along = [] if motion_dir_W is None else [(motion_dir_W, (c.task_stiffness_n_per_m, c.task_damping_ns_per_m))]
+        task = (c.task_stiffness_n_per_m, c.task_damping_ns_per_m)
+        along = [] if motion_dir_W is None else [(a, task) for a in np.reshape(motion_dir_W, (-1, 3))]
         about = [] if turn_axis_W is None else [(turn_axis_W, (c.task_rot_stiffness_nm_per_rad,
                                                                c.task_rot_damping_nms_per_rad))]
         if grip_axis_W is not None:

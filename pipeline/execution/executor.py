@@ -56,8 +56,17 @@ class ExecutorConfig:
     holding (a handle the plan lets pivot turns between the pads at the same force); grip_close_s / grip_open_s: time allowed to close / open [s];
     min_grip_fraction: fingers closed below this share of the handle's diameter mean nothing is
     held [1]; overturn_rad [rad], overdepress_m [m]: beyond the plan's turn / depression, so the
-    handle reaches its stop; retry_overturn_rad [rad], retry_overdepress_m [m]: added on the retry;
+    handle reaches its stop; knob_overturn_rad [rad]: the same for a knob (none: the plan's knob
+    turn, 85°, already passes the deepest release, and a knob held turned through the swing keeps
+    the gripper upright, clear of the latch jamb, only at the plan's angle: 10° further tilted the
+    gripper's body onto the jamb, v8 doors 88 and 172); retry_overturn_rad [rad], retry_overdepress_m [m]: added on the retry;
     unlatch_open_rad: the leaf must have opened this much by the end of the unlatch phase [rad];
+    latched_force_n [N], latched_hold_s [s], latched_check_until_rad [rad]: with a turned handle
+    (lever, knob) held, in the unlatch and in the swing until the hand's path reads this leaf
+    angle, the hand force above latched_force_n for latched_hold_s means the bolt is still in the
+    strike, which the retry answers by a regrasp and a further turn (a leaf that has given needs
+    less: the unlatch peaks of opened lever and knob doors measure 21-41 N; a pinched handle pushed
+    or pulled harder slides between the pads, so the hand's own path cannot tell);
     stall_s: the clock stopped this long is a stall [s]; lag_limit_rad: the leaf behind the plan
     by more is a stall [rad]; torque_saturation_s: a joint at its torque limit this long stops [s];
     blend_s: joint offsets at a switch to free motion decay over this [s]; backoff_m: hand
@@ -88,10 +97,14 @@ class ExecutorConfig:
     grip_open_s: float = 0.3
     min_grip_fraction: float = 0.6
     overturn_rad: float = float(np.deg2rad(10.0))
+    knob_overturn_rad: float = 0.0
     overdepress_m: float = 0.004
     retry_overturn_rad: float = float(np.deg2rad(10.0))
     retry_overdepress_m: float = 0.004
     unlatch_open_rad: float = float(np.deg2rad(1.0))
+    latched_force_n: float = 45.0
+    latched_hold_s: float = 0.3
+    latched_check_until_rad: float = float(np.deg2rad(10.0))
     stall_s: float = 2.0
     lag_limit_rad: float = float(np.deg2rad(15.0))
     torque_saturation_s: float = 0.2
@@ -155,6 +168,14 @@ class _Stall(Exception):
         self.phase, self.why = phase, why
 
 
+class _Latched(Exception):
+    """The leaf does not give in the unlatch: the bolt is still in the strike."""
+
+    def __init__(self, phase: str, why: str):
+        super().__init__(why)
+        self.phase, self.why = phase, why
+
+
 class _Slip(Exception):
     def __init__(self, phase: str):
         super().__init__(phase)
@@ -209,7 +230,11 @@ class Executor:
         self._refine = None
         self.motion_dir: np.ndarray | None = None
         self.turn_axis: np.ndarray | None = None
-        self.extra_turn = config.overturn_rad
+        # the axis the handle turned about and the direction the hand moved in at the end of the
+        # turn, kept for the unlatch
+        self.handle_axis: np.ndarray | None = None
+        self.handle_motion_dir: np.ndarray | None = None
+        self.extra_turn = config.knob_overturn_rad if self.handle.type == "knob" else config.overturn_rad
         self.extra_depress = config.overdepress_m
         self.phase = "approach"
         self.tau = 0.0
@@ -346,6 +371,24 @@ class Executor:
         X_WL = self.planned_door.X_WD @ make_transform(rot_z(sign * sample.door_angle_rad))
         return X_WL @ X_DH1 @ invert(X_DH0) @ invert(X_WL)
 
+    def _unlatch_task_frame(self, door_angle_rad: float) -> tuple[np.ndarray, np.ndarray | None]:
+        """(stiff directions (k, 3), stiff axis (3,) or None) in W while the bolt clears the strike:
+        the hand holds the leaf open against a closer, so stiff along the believed leaf's normal
+        whichever way the reference moves (D's +y swung with the leaf), and holds the handle turned
+        against its spring, so stiff about the handle's axis and, for a lever, along the arc its
+        grip point turned on (else the spring lifts the hand and the bolt drops back)."""
+        sign = 1.0 if self.planned_door.swing == "ccw" else -1.0
+        a = sign * door_angle_rad
+        normal = self.planned_door.X_WD[:3, :3] @ np.array([-np.sin(a), np.cos(a), 0.0])
+        arc = self.handle_motion_dir
+        if arc is None or self.handle.type != "lever":
+            return normal[None, :], self.handle_axis
+        arc = arc - (arc @ normal) * normal
+        n = float(np.linalg.norm(arc))
+        if n < 0.5:  # the turn did not move the hand across the leaf's normal
+            return normal[None, :], self.handle_axis
+        return np.stack([normal, arc / n]), self.handle_axis
+
     def _contact_targets(self, sample) -> tuple[np.ndarray, np.ndarray]:
         """(X_WE reference (4, 4), base reference (3,)) in contact."""
         X_plan = self.robot.ee_pose(sample.base_xytheta, sample.q)
@@ -385,7 +428,7 @@ class Executor:
         ``until()`` (checked every period) is true: then True."""
         c = self.config
         blend_from = None
-        paused = 0.0
+        paused = pressed = 0.0
         last_base = None
         while self.tau < t_end - 1e-9:
             sample = self.ref.sample(self.tau)
@@ -400,6 +443,10 @@ class Executor:
                     # letting go, when a closer may bring the leaf back against the hand
                     along = None if sample.phase == "release" else self.motion_dir
                     about = self.turn_axis if sample.phase == "turn" else None
+                    if sample.phase == "turn":
+                        self.handle_axis, self.handle_motion_dir = self.turn_axis, self.motion_dir
+                    elif sample.phase == "unlatch":
+                        along, about = self._unlatch_task_frame(sample.door_angle_rad)
                     # a pinch cannot hold a torque about the grip's long axis: let the hand follow
                     # the handle there, unless the plan means the handle to pivot in the hand
                     # (then the hand keeps its heading and the handle turns between the pads)
@@ -432,6 +479,15 @@ class Executor:
             last_base = base_ref
             self._tick(q_target, base_ref, vel)
             rate = self._rate(sample.phase)
+            if self.holding and self.handle.type in ("lever", "knob") and (
+                    sample.phase == "unlatch" or (sample.phase == "swing" and self.door_model.leaf_angle(
+                        self.measured_hand()[:3, 3]) < c.latched_check_until_rad)):
+                pressed = pressed + self.dt if np.linalg.norm(self.force_W) > c.latched_force_n else 0.0
+                if pressed >= c.latched_hold_s:
+                    raise _Latched(sample.phase, f"the leaf does not give (hand force over {c.latched_force_n:.0f} N "
+                                                 f"for {c.latched_hold_s:.1f} s): still latched")
+            else:
+                pressed = 0.0
             paused = paused + self.dt if rate <= 0.0 else 0.0
             if paused >= c.stall_s:
                 raise _Stall(sample.phase, f"the robot could not move on for {c.stall_s:.1f} s "
@@ -528,6 +584,8 @@ class Executor:
             cause, stopped = f"stalled: {stall.why}", stall.phase
         except _Slip as slip:
             cause, stopped = "the handle slipped out of the grip", slip.phase
+        except _Latched as latched:
+            cause, stopped = f"the latch did not release: {latched.why}", latched.phase
         if cause:
             self.record.event(self.world.time_s, f"stop in {stopped}: {cause}")
             self._safe_stop()
@@ -569,25 +627,35 @@ class Executor:
         while True:
             try:
                 self._grasp_and_unlatch()
+                at_aim = self._swing()
                 break
             except _Slip as slip:
-                if attempts >= self.config.retries or self.world.leaf_angle() > np.deg2rad(6.0):
+                if slip.phase == "swing" or attempts >= self.config.retries or \
+                        self.world.leaf_angle() > np.deg2rad(6.0):
                     raise
                 attempts += 1
-                self.retries.append((slip.phase, "handle slipped: regrasp"))
+                if slip.phase == "unlatch" and self.handle.type in ("lever", "knob"):
+                    # pulled or pushed off in the unlatch: most likely against a bolt still in
+                    # the strike, so the regrasp turns further too
+                    self.retries.append((slip.phase, "handle slipped: regrasp, turn further"))
+                    self.extra_turn += self.config.retry_overturn_rad
+                else:
+                    self.retries.append((slip.phase, "handle slipped: regrasp"))
                 self.record.event(self.world.time_s, f"regrasp after a slip in {slip.phase}")
                 self._regrasp()
-        self.phase = "swing"
-        if self.config.swing_follows_filter:
-            self.localiser.follow_filter_slowly()  # the base drives now: bound the odometry's drift
-        aim = self.plan.aim_angle_rad
-        until = None
-        if self.config.let_go_at_aim and aim is not None and aim < self.plan.opening_angle_rad - 1e-9:
-            # the plan's aim reached (less a little), as the door model reads the hand
-            until = lambda: (self.door_model.leaf_angle(self.measured_hand()[:3, 3])  # noqa: E731
-                             >= aim - self.config.let_go_before_aim_rad)
-        if self.follow(self._end_of("swing") or self.tau, until=until):
-            self.record.event(self.world.time_s, f"the leaf is at the plan's aim ({np.rad2deg(aim):.0f}°): "
+            except _Latched as latched:
+                if attempts >= self.config.retries:
+                    raise
+                # pushed against the bolt, the handle has slid in the pinch: grasp it afresh and
+                # turn it further
+                attempts += 1
+                self.retries.append((latched.phase, f"{latched.why}: regrasp, turn further"))
+                self.record.event(self.world.time_s, f"{latched.phase} retry: {latched.why}; regrasp, turn further")
+                self.extra_turn += self.config.retry_overturn_rad
+                self.localiser.freeze()  # back to hand-eye work in a frame that does not jump
+                self._regrasp()
+        if at_aim:
+            self.record.event(self.world.time_s, f"the leaf is at the plan's aim ({np.rad2deg(self.plan.aim_angle_rad):.0f}°): "
                                                  "letting go before the swing's margin")
             self.phase = "release"
             self.open_gripper()
@@ -607,6 +675,19 @@ class Executor:
         self.localiser.unfreeze()
         self.follow(self.ref.duration_s)
         self.record.event(self.world.time_s, "plan done")
+
+    def _swing(self) -> bool:
+        """Follow the swing; True when the leaf reached the plan's aim before the swing's end."""
+        self.phase = "swing"
+        if self.config.swing_follows_filter:
+            self.localiser.follow_filter_slowly()  # the base drives now: bound the odometry's drift
+        aim = self.plan.aim_angle_rad
+        until = None
+        if self.config.let_go_at_aim and aim is not None and aim < self.plan.opening_angle_rad - 1e-9:
+            # the plan's aim reached (less a little), as the door model reads the hand
+            until = lambda: (self.door_model.leaf_angle(self.measured_hand()[:3, 3])  # noqa: E731
+                             >= aim - self.config.let_go_before_aim_rad)
+        return self.follow(self._end_of("swing") or self.tau, until=until)
 
     def _regrasp(self) -> None:
         self.open_gripper()

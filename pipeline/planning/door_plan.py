@@ -3,7 +3,7 @@
 Phases (each waypoint is tagged): ``approach`` (arm to the driving posture, base drives to the
 handle: straight or OMPL around obstacles), ``pre_grasp`` (arm moves in joint space to a hand
 pose ``pre_grasp_distance`` in front of the handle), ``grasp`` (straight line onto the handle),
-``turn`` (lever: about its spindle ~40°; knob: about its axis ~75°; bars: none), ``unlatch``
+``turn`` (lever: about its spindle ~40°; knob: about its axis ~85°; bars: none), ``unlatch``
 (push bar: depress; all: open the leaf a few degrees with the arm alone, then let the handle
 return), ``swing`` (the hand follows the hinge arc X_WE(φ) = X_WD · Rz(±φ) · X_DH · X_HE while
 the base moves with it), ``release`` (the hand backs off), ``retreat`` (arm back to the driving
@@ -70,7 +70,8 @@ class PlanConfig:
     base_offsets_m: (back, lateral) shifts [m] of the base's grasp placement tried in order;
     ik_tol_pos_m [m], ik_tol_rot_rad [rad]:
     waypoint accuracy; ik_damping: the DLS λ [m or rad] (steadies steps near singularities); max_joint_jump_rad: largest joint change between Cartesian waypoints
-    (larger means the IK flipped branch) [rad]; speed_fraction: share of each joint/base speed
+    (larger means the IK flipped branch) [rad]; max_step_halvings: a step that jumps more is halved
+    up to this many times before it counts as a flip [1]; speed_fraction: share of each joint/base speed
     limit used [1]; accel_fraction: share of each acceleration limit used, with stops between
     phases (0: no acceleration pass, speed limits only) [1]; max_hand_speed_mps: hand speed cap while touching the door [m/s];
     min_segment_s: shortest segment [s]; approach_time_limit_s: OMPL budget [s];
@@ -98,7 +99,7 @@ class PlanConfig:
     stop_when_passable: bool = True
     passage_clearance_m: float = 0.05
     lever_turn_rad: float = float(np.deg2rad(40.0))
-    knob_turn_rad: float = float(np.deg2rad(75.0))
+    knob_turn_rad: float = float(np.deg2rad(85.0))
     unlatch_angle_rad: float = float(np.deg2rad(4.0))
     push_bar_depress_m: float = 0.015
     pre_grasp_distance_m: float | None = None
@@ -117,6 +118,7 @@ class PlanConfig:
     ik_tol_rot_rad: float = 1e-3
     ik_damping: float = 0.02
     max_joint_jump_rad: float = 0.6
+    max_step_halvings: int = 3
     speed_fraction: float = 0.8
     accel_fraction: float = 0.8
     max_hand_speed_mps: float = 0.2
@@ -292,6 +294,15 @@ class _Refusal(Exception):
         self.reason, self.part, self.fraction = reason, part, fraction
 
 
+def _halfway(X_a: np.ndarray, X_b: np.ndarray) -> np.ndarray:
+    """The pose (4, 4) halfway from X_a to X_b: the positions' midpoint, half the rotation between."""
+    R_ab = X_a[:3, :3].T @ X_b[:3, :3]
+    w = np.array([R_ab[2, 1] - R_ab[1, 2], R_ab[0, 2] - R_ab[2, 0], R_ab[1, 0] - R_ab[0, 1]])
+    angle = float(np.arctan2(np.linalg.norm(w) / 2.0, (np.trace(R_ab) - 1.0) / 2.0))
+    R = X_a[:3, :3] if angle < 1e-9 else X_a[:3, :3] @ rotation_about_axis(w / np.linalg.norm(w), angle / 2.0)
+    return make_transform(R, (X_a[:3, 3] + X_b[:3, 3]) / 2.0)
+
+
 def _wrap(a: float) -> float:
     return float((a + np.pi) % (2.0 * np.pi) - np.pi)
 
@@ -381,28 +392,51 @@ class _Planner:
     def _follow(self, prev: _Sample, poses, phase, allow_base, base_nominals, body_first, out: list) -> None:
         for k, (X_WE, door_angle, turn) in enumerate(poses):
             base_start = prev.base if base_nominals is None else base_nominals[k]
-            q_seed = prev.q if self.config.warm_start else self.seed_q
-            if body_first:  # whole-body IK at once, keeping the base near its nominal pose
-                res = solve_ik(self.robot, X_WE, base_start, q_seed, self.ik_body, q_posture=prev.q,
-                               base_posture_xytheta=base_start, secondary=self.avoid)
-                sol = (res.base_xytheta, res.q) if res.success else self.reach(
-                    X_WE, base_start, q_seed, allow_base, base_nominal=base_start, avoid=True)
-            else:
-                sol = self.reach(X_WE, base_start, q_seed, allow_base, base_nominal=base_start,
-                                 avoid=phase in ("unlatch", "swing"))
-            if sol is None:
+            steps = self._steps(prev, X_WE, door_angle, turn, base_start, phase, allow_base, body_first, 0)
+            if steps is None:
                 raise _Refusal(f"{phase}: the hand cannot follow the handle at waypoint {k + 1}/{len(poses)} "
                                f"(door {np.rad2deg(door_angle):.0f}°)", fraction=k / len(poses))
-            base, q = sol
-            if np.max(np.abs(q - prev.q)) > self.config.max_joint_jump_rad:
+            if not steps:
                 raise _Refusal(f"{phase}: the arm would flip configuration at waypoint {k + 1}/{len(poses)}",
                                fraction=k / len(poses))
-            s = _Sample(phase, base, q, door_angle, turn, cartesian=True)
-            hit = self.check_segment(prev, s)
-            if hit:
-                raise _Refusal(f"{phase}: collision ({hit}) at door {np.rad2deg(door_angle):.0f}°", part=hit)
-            out.append(s)
-            prev = s
+            for s in steps:
+                hit = self.check_segment(prev, s)
+                if hit:
+                    raise _Refusal(f"{phase}: collision ({hit}) at door {np.rad2deg(s.door):.0f}°", part=hit)
+                out.append(s)
+                prev = s
+
+    def _steps(self, prev: _Sample, X_WE: np.ndarray, door_angle: float, turn: float, base_start: np.ndarray,
+               phase: str, allow_base: bool, body_first: bool, depth: int) -> list[_Sample] | None:
+        """Samples from ``prev`` to the hand pose ``X_WE``: one, or where the joints would jump
+        more than ``max_joint_jump_rad`` on the way, the step halved (up to ``max_step_halvings``
+        times; a coarse step across a near-singular stretch jumps, a real change of IK branch
+        jumps however fine the steps). None: unreachable; []: the arm flips."""
+        q_seed = prev.q if self.config.warm_start else self.seed_q
+        if body_first:  # whole-body IK at once, keeping the base near its nominal pose
+            res = solve_ik(self.robot, X_WE, base_start, q_seed, self.ik_body, q_posture=prev.q,
+                           base_posture_xytheta=base_start, secondary=self.avoid)
+            sol = (res.base_xytheta, res.q) if res.success else self.reach(
+                X_WE, base_start, q_seed, allow_base, base_nominal=base_start, avoid=True)
+        else:
+            sol = self.reach(X_WE, base_start, q_seed, allow_base, base_nominal=base_start,
+                             avoid=phase in ("unlatch", "swing"))
+        if sol is None:
+            return None
+        base, q = sol
+        if np.max(np.abs(q - prev.q)) <= self.config.max_joint_jump_rad:
+            return [_Sample(phase, base, q, door_angle, turn, cartesian=True)]
+        if depth >= self.config.max_step_halvings:
+            return []
+        X_mid = _halfway(self.robot.ee_pose(prev.base, prev.q), X_WE)
+        base_mid = np.array([(prev.base[0] + base_start[0]) / 2.0, (prev.base[1] + base_start[1]) / 2.0,
+                             prev.base[2] + _wrap(base_start[2] - prev.base[2]) / 2.0])
+        first = self._steps(prev, X_mid, (prev.door + door_angle) / 2.0, (prev.turn + turn) / 2.0, base_mid,
+                            phase, allow_base, body_first, depth + 1)
+        if not first:
+            return first
+        second = self._steps(first[-1], X_WE, door_angle, turn, base_start, phase, allow_base, body_first, depth + 1)
+        return second if not second else first + second
 
     def tuck(self, base_start: np.ndarray, q0: np.ndarray) -> list[_Sample]:
         """The start, then the arm to the driving posture unless it is there already."""

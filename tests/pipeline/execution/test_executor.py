@@ -17,6 +17,7 @@ from pipeline.execution.localiser import Localiser, LocaliserConfig
 from pipeline.execution.reference import PlanReference
 from pipeline.execution.trial import TrialConfig, make_trial_case, run_trial, trial_seed
 from pipeline.geometry.se3 import make_transform, rot_z
+from pipeline.physics.dynamics import nominal_door_dynamics
 from pipeline.planning.door_plan import plan_door_opening
 from pipeline.robot.model import load_default_robot
 
@@ -48,6 +49,23 @@ def test_admittance_settles_at_force_over_stiffness_per_axis():
     np.testing.assert_allclose(X[:3, 3], adm.dp)
     adm.reset()
     assert not adm.dp.any()
+
+
+def test_admittance_is_stiff_along_each_of_several_task_directions():
+    c = ComplianceConfig()
+    adm = Admittance(c)
+    f = np.array([10.0, 10.0, 10.0])
+    # the unlatch's frame: stiff along the leaf normal and along the lever's arc, soft across both
+    stiff = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    for _ in range(3000):
+        adm.update(f, np.zeros(3), 0.01, motion_dir_W=stiff)
+    scale = 1.0 - c.deadband_n / np.linalg.norm(f)
+    np.testing.assert_allclose(adm.dp, 10.0 * scale / np.array([c.stiffness_n_per_m, c.task_stiffness_n_per_m,
+                                                                 c.task_stiffness_n_per_m]), rtol=1e-3)
+    one = Admittance(c)
+    for _ in range(3000):
+        one.update(f, np.zeros(3), 0.01, motion_dir_W=stiff[0])
+    assert one.dp[2] == pytest.approx(10.0 * scale / c.stiffness_n_per_m, rel=1e-3)
 
 
 def test_contact_wrench_removes_the_tool_weight_and_refers_torque_to_the_tcp():
@@ -212,3 +230,24 @@ def test_compliance_takes_a_hinge_three_centimetres_off_the_stiff_execution_does
     assert soft.success, soft.cause
     assert soft.peak_force_n < 45.0
     assert (not stiff.success) or stiff.peak_force_n > 1.5 * soft.peak_force_n, (soft.peak_force_n, stiff.peak_force_n)
+
+
+@pytest.mark.parametrize("index, symptom", [(157, "latch did not release"),  # push: the leaf does not give
+                                            (0, "slipped")])  # pull: the lever slides out of the pinch
+def test_a_bolt_the_first_turn_does_not_clear_is_regrasped_and_turned_further(index, symptom, robot):
+    # a lever door whose bolt clears the strike only at 97 % of a 50° travel: the plan's turn and
+    # the executor's overturn leave the lever short of it (the pinch lags under the spring), and
+    # only the retry (regrasp, turn further) opens the door
+    case = make_trial_case(index, trial_seed(0, index))
+    assert case.door.handles[0].type == "lever"
+    stiff_latch = replace(nominal_door_dynamics(case.door, "lever"), latch_release_fraction=0.97,
+                          handle_travel=float(np.deg2rad(50.0)))
+    runs = {}
+    for retries in (1, 0):
+        config = TrialConfig(mode="oracle", errors=EXACT, executor=ExecutorConfig(retries=retries))
+        runs[retries], _ = run_trial(index, trial_seed(0, index), config, robot=robot, case=case,
+                                     dynamics=stiff_latch)
+    retried, once = runs[1], runs[0]
+    assert not once.success and symptom in once.cause, once.cause
+    assert retried.success, retried.cause
+    assert len(retried.retries) == 1 and "turn further" in retried.retries[0][1], retried.retries
