@@ -382,14 +382,16 @@ class _Planner:
         """Follow hand poses [(X_WE, door angle, turn)] from the last sample; raises _Refusal,
         unless ``enough`` poses were followed before it (then those are returned)."""
         out: list[_Sample] = []
+        followed = [0]  # poses reached (a halved step adds more samples than poses)
         try:
-            self._follow(samples[-1], poses, phase, allow_base, base_nominals, body_first, out)
+            self._follow(samples[-1], poses, phase, allow_base, base_nominals, body_first, out, followed)
         except _Refusal:
-            if enough is None or len(out) < enough:
+            if enough is None or followed[0] < enough:
                 raise
         return out
 
-    def _follow(self, prev: _Sample, poses, phase, allow_base, base_nominals, body_first, out: list) -> None:
+    def _follow(self, prev: _Sample, poses, phase, allow_base, base_nominals, body_first, out: list,
+                followed: list[int]) -> None:
         for k, (X_WE, door_angle, turn) in enumerate(poses):
             base_start = prev.base if base_nominals is None else base_nominals[k]
             steps = self._steps(prev, X_WE, door_angle, turn, base_start, phase, allow_base, body_first, 0)
@@ -405,6 +407,7 @@ class _Planner:
                     raise _Refusal(f"{phase}: collision ({hit}) at door {np.rad2deg(s.door):.0f}°", part=hit)
                 out.append(s)
                 prev = s
+            followed[0] = k + 1
 
     def _steps(self, prev: _Sample, X_WE: np.ndarray, door_angle: float, turn: float, base_start: np.ndarray,
                phase: str, allow_base: bool, body_first: bool, depth: int) -> list[_Sample] | None:
