@@ -149,15 +149,17 @@ def test_execute_in_simulation_streams_shows_the_outcome_and_replays(app_server,
         leaf = scene.server.scene.get_handle_by_name(f"/doors/{TRIAL_DOOR_ID}/swing")
         assert _same_rotation(leaf.wxyz, _leaf_quat(record.meta["door"], float(now["leaf_angle_rad"])), 1e-9)
         X_WM = base_pose_to_X_WM(now["base_xytheta"])
-        np.testing.assert_allclose(robot_node.position, X_WM[:3, 3], atol=1e-9)
+        # viser keeps a node's pose when the new one is within np.allclose of it (rtol 1e-5: 0.05 mm
+        # at 5 m), so two times 13 ms apart at a standstill may show the same pose
+        np.testing.assert_allclose(robot_node.position, X_WM[:3, 3], rtol=1e-5, atol=1e-8)
         from pipeline.io.door_spec import parse_door_spec
         from pipeline.planning.door_plan import handle_pose_D
 
         handle = parse_door_spec(record.meta["door"]).handle_on("-y")
         node = scene.server.scene.get_handle_by_name(f"/doors/{TRIAL_DOOR_ID}/swing/handles/ny")
         X_DH = handle_pose_D(handle, turn_rad=float(now["handle_position"]))
-        # 10 µm: on a lever 0.4 mrad past its rest the drawn grip point sat 2 µm off handle_pose_D's
-        # (not yet explained; a wrong turn or face would be off by millimetres)
+        # 10 µm: on a lever 0.4 mrad past its rest the drawn grip point sat 2 µm off handle_pose_D's,
+        # the same no-op of viser's setters as above (a wrong turn or face would be off by millimetres)
         np.testing.assert_allclose(node.position, X_DH[:3, 3], atol=1e-5)
         assert _same_rotation(node.wxyz, rotation_to_quat_wxyz(X_DH[:3, :3]), 1e-4)
     assert float(np.rad2deg(record.arrays["leaf_angle_rad"][k])) >= trial["result"]["success_angle_deg"]
