@@ -14,6 +14,7 @@ __all__ = [
     "make_transform",
     "invert",
     "rotation_about_axis",
+    "interpolate_pose",
     "frame_from_axis",
     "rot_x",
     "rot_y",
@@ -149,6 +150,26 @@ def rotation_angle(R: np.ndarray) -> np.ndarray:
     R = np.asarray(R, dtype=float)
     cos = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
     return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def interpolate_pose(X_a: np.ndarray, X_b: np.ndarray, s: float) -> np.ndarray:
+    """The pose (4, 4) a share ``s`` [1] of the way from X_a to X_b: positions interpolated
+    linearly, the rotation turned by s of the angle between them about its axis (s = 0: X_a, 1: X_b)."""
+    X_a, X_b = np.asarray(X_a, dtype=float), np.asarray(X_b, dtype=float)
+    R_ab = X_a[:3, :3].T @ X_b[:3, :3]
+    w = np.array([R_ab[2, 1] - R_ab[1, 2], R_ab[0, 2] - R_ab[2, 0], R_ab[1, 0] - R_ab[0, 1]])
+    angle = float(np.arctan2(np.linalg.norm(w) / 2.0, (np.trace(R_ab) - 1.0) / 2.0))
+    if angle < 1e-9:
+        R = X_a[:3, :3]
+    else:
+        if np.linalg.norm(w) > 1e-9:
+            axis = w / np.linalg.norm(w)
+        else:  # a half turn: the axis is the column of (R + I) / 2 = a aᵀ that is not zero
+            M = (R_ab + np.eye(3)) / 2.0
+            axis = M[:, int(np.argmax(np.linalg.norm(M, axis=0)))]
+            axis = axis / np.linalg.norm(axis)
+        R = X_a[:3, :3] @ rotation_about_axis(axis, s * angle)
+    return make_transform(R, (1.0 - s) * X_a[:3, 3] + s * X_b[:3, 3])
 
 
 def se3_distance(X: np.ndarray, Y: np.ndarray, w_m_per_rad: float = 0.1) -> float:

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.geometry.se3 import invert, make_transform, rotation_about_axis, rot_z
+from pipeline.geometry.se3 import interpolate_pose, invert, make_transform, rotation_about_axis, rot_z
 from pipeline.io.door_spec import DoorSpec, HandleSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.planning.base_path import FootprintChecker, plan_base_path
@@ -294,15 +294,6 @@ class _Refusal(Exception):
         self.reason, self.part, self.fraction = reason, part, fraction
 
 
-def _halfway(X_a: np.ndarray, X_b: np.ndarray) -> np.ndarray:
-    """The pose (4, 4) halfway from X_a to X_b: the positions' midpoint, half the rotation between."""
-    R_ab = X_a[:3, :3].T @ X_b[:3, :3]
-    w = np.array([R_ab[2, 1] - R_ab[1, 2], R_ab[0, 2] - R_ab[2, 0], R_ab[1, 0] - R_ab[0, 1]])
-    angle = float(np.arctan2(np.linalg.norm(w) / 2.0, (np.trace(R_ab) - 1.0) / 2.0))
-    R = X_a[:3, :3] if angle < 1e-9 else X_a[:3, :3] @ rotation_about_axis(w / np.linalg.norm(w), angle / 2.0)
-    return make_transform(R, (X_a[:3, 3] + X_b[:3, 3]) / 2.0)
-
-
 def _wrap(a: float) -> float:
     return float((a + np.pi) % (2.0 * np.pi) - np.pi)
 
@@ -431,7 +422,7 @@ class _Planner:
             return [_Sample(phase, base, q, door_angle, turn, cartesian=True)]
         if depth >= self.config.max_step_halvings:
             return []
-        X_mid = _halfway(self.robot.ee_pose(prev.base, prev.q), X_WE)
+        X_mid = interpolate_pose(self.robot.ee_pose(prev.base, prev.q), X_WE, 0.5)
         base_mid = np.array([(prev.base[0] + base_start[0]) / 2.0, (prev.base[1] + base_start[1]) / 2.0,
                              prev.base[2] + _wrap(base_start[2] - prev.base[2]) / 2.0])
         first = self._steps(prev, X_mid, (prev.door + door_angle) / 2.0, (prev.turn + turn) / 2.0, base_mid,

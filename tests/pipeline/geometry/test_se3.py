@@ -6,6 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pipeline.geometry.se3 import (
+    interpolate_pose,
     invert, make_transform, needs_replan, project_to_so3, quat_wxyz_to_rotation, rot_x, rot_y, rot_z,
     rotation_about_axis, rotation_angle, rotation_to_quat_wxyz, rotation_to_rpy, rpy_to_rotation, se3_distance,
     transform_points, validate_transform,
@@ -117,3 +118,17 @@ def test_rotation_angle_and_projection():
 def test_validate_transform_names_the_field(bad, match):
     with pytest.raises(ValueError, match=f"X_test.*{match}|X_test: .*{match}"):
         validate_transform(bad, "X_test")
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.4, 2.0, np.pi])  # a half turn included
+def test_interpolate_pose_ends_halfway_and_composes(angle):
+    axis = np.array([1.0, -2.0, 0.5]) / np.linalg.norm([1.0, -2.0, 0.5])
+    X_a = make_transform(rotation_about_axis(np.array([0.0, 0.0, 1.0]), 0.3), [0.2, -0.1, 1.0])
+    X_b = X_a @ make_transform(rotation_about_axis(axis, angle), [0.4, 0.2, -0.2])
+    np.testing.assert_allclose(interpolate_pose(X_a, X_b, 0.0), X_a, atol=1e-12)
+    np.testing.assert_allclose(interpolate_pose(X_a, X_b, 1.0), X_b, atol=1e-9)
+    mid = interpolate_pose(X_a, X_b, 0.5)
+    np.testing.assert_allclose(mid[:3, 3], (X_a[:3, 3] + X_b[:3, 3]) / 2.0, atol=1e-12)
+    # half the angle from each end, so halfway twice is the whole way
+    assert rotation_angle(X_a[:3, :3].T @ mid[:3, :3]) == pytest.approx(angle / 2.0, abs=1e-9)
+    assert rotation_angle(mid[:3, :3].T @ X_b[:3, :3]) == pytest.approx(angle / 2.0, abs=1e-9)
