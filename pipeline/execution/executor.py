@@ -479,9 +479,11 @@ class Executor:
             last_base = base_ref
             self._tick(q_target, base_ref, vel)
             rate = self._rate(sample.phase)
+            # the leaf's opening as the hand's path reads it, once a period while swinging it
+            leaf_read = self.door_model.leaf_angle(self.measured_hand()[:3, 3]) \
+                if self.holding and sample.phase == "swing" else None
             if self.holding and self.handle.type in ("lever", "knob") and (
-                    sample.phase == "unlatch" or (sample.phase == "swing" and self.door_model.leaf_angle(
-                        self.measured_hand()[:3, 3]) < c.latched_check_until_rad)):
+                    sample.phase == "unlatch" or (leaf_read is not None and leaf_read < c.latched_check_until_rad)):
                 pressed = pressed + self.dt if np.linalg.norm(self.force_W) > c.latched_force_n else 0.0
                 if pressed >= c.latched_hold_s:
                     raise _Latched(sample.phase, f"the leaf does not give (hand force over {c.latched_force_n:.0f} N "
@@ -492,8 +494,8 @@ class Executor:
             if paused >= c.stall_s:
                 raise _Stall(sample.phase, f"the robot could not move on for {c.stall_s:.1f} s "
                                            f"(hand force {np.linalg.norm(self.force_W):.0f} N)")
-            if self.holding and sample.phase == "swing":
-                lag = sample.door_angle_rad - self.door_model.leaf_angle(self.measured_hand()[:3, 3])
+            if leaf_read is not None:
+                lag = sample.door_angle_rad - leaf_read
                 if lag > c.lag_limit_rad:
                     raise _Stall(sample.phase, f"the leaf does not follow (behind the plan by {np.rad2deg(lag):.0f}°)")
             self.tau = min(self.tau + rate * self.dt, t_end)
