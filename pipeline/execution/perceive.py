@@ -20,6 +20,7 @@ from pipeline.io.capture import Capture, capture_from_arrays
 from pipeline.io.door_spec import DoorSpec
 from pipeline.perception.detect import DetectConfig, detect_handle
 from pipeline.perception.estimate import HandleEstimate
+from pipeline.perception.leaf_edge import LeafEdgeConfig
 from pipeline.planning.world import CollisionChecker
 from pipeline.robot.kinematics import IKConfig, solve_ik
 from pipeline.robot.model import RobotModel
@@ -41,8 +42,11 @@ class PerceptionConfig:
     backed off by refine_backoff_m along the approach [m], whose position correction (at most
     refine_max_correction_m [m]) moves the grasp: from there the arm is in nearly the grasp's
     configuration, so its kinematic error and the camera's largely cancel; a larger one is taken
-    (by a replan) only when a second capture from there repeats it within refine_agreement_m [m]; sim: the renderer's
-    sensor and image settings; detect: estimator settings."""
+    (by a replan) only when a second capture from there repeats it within refine_agreement_m [m];
+    leaf_from_depth: correct the map's handle offset on the leaf by the leaf's face plane and its
+    latch edge as seen in the first look's depth (``leaf_edge``), by at most
+    max_leaf_correction_m [m] (False: the door moved onto the seen handle, the map's offset kept);
+    sim: the renderer's sensor and image settings; detect: estimator settings."""
 
     look_distances_m: tuple[float, ...] = (0.55, 0.65, 0.45)
     look_heights_m: tuple[float, ...] = (0.10, 0.0, 0.20)
@@ -56,6 +60,9 @@ class PerceptionConfig:
     refine_backoff_m: float = 0.10
     refine_max_correction_m: float = 0.03
     refine_agreement_m: float = 0.008
+    leaf_from_depth: bool = True
+    leaf_edge: LeafEdgeConfig = field(default_factory=LeafEdgeConfig)
+    max_leaf_correction_m: float = 0.05
     sim: SimConfig = field(default_factory=SimConfig)
     detect: DetectConfig = field(default_factory=DetectConfig)
 

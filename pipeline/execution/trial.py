@@ -34,11 +34,13 @@ from pipeline.physics.dynamics import DoorDynamics, DynamicsRanges, nominal_door
 from pipeline.physics.world import PhysicsConfig, build_world
 from pipeline.planning.door_plan import PlanConfig, PlanResult, has_yawed_grasps, passable_angle_rad, plan_door_opening
 from pipeline.planning.look_approach import is_approach_only, plan_look_approach
-from pipeline.planning.replan import corrected_door, replan_if_needed, upright_handle_pose
+from pipeline.perception.leaf_edge import capture_points_W, latch_edge_distance
+from pipeline.planning.replan import (corrected_door, door_on_estimate, replan_for_door, replan_if_needed,
+                                      upright_handle_pose)
 from pipeline.planning.scenarios import COMBINATIONS, make_case
 from pipeline.planning.world import CollisionChecker, PlanningWorld
 from pipeline.control.mecanum import mecanum_config_from_base
-from pipeline.geometry.se3 import invert, make_transform
+from pipeline.geometry.se3 import invert, make_transform, needs_replan
 from pipeline.robot.kinematics import IKConfig, solve_ik
 from pipeline.robot.model import RobotModel, load_default_robot, planar_to_transform
 from pipeline.sim.scene import scene_for_door
@@ -227,6 +229,16 @@ class _PlanSearch:
                 refusal = plan
         return refusal
 
+    def replan_door(self, plan: PlanResult, t_now: float, door: DoorSpec, *, face: str, **kwargs) -> PlanResult:
+        """:func:`replan_for_door` under the settings in turn: the first plan found or the last
+        refusal."""
+        new = None
+        for k, plan_config in self.order(door, face):
+            new = replan_for_door(plan, t_now, door, face=face, config=plan_config, **kwargs)
+            if new.ok:
+                return self.note(k, new)
+        return new
+
     def replan(self, plan: PlanResult, t_now: float, X_WH_planned: np.ndarray, X_WH_new: np.ndarray, xi_m: float,
                *, door: DoorSpec, face: str, **kwargs) -> PlanResult | None:
         """:func:`replan_if_needed` under the settings in turn: None when within ξ, else the first
@@ -264,6 +276,7 @@ class _Perception:
         X_WC_true = ex.world.camera_pose() @ self.errors.camera_error
         capture = render_capture(self.scene, X_WC_true, ex.believed_camera(), c, self.rng, ex.world.time_s)
         est = estimate_handle(capture, door, self.detector, c)
+        self.capture = capture
         ex.hold(c.latency_s, "observe")
         truth = self.case.door.X_WD @ self.case.door.handle_on(self.case.face).X_DH
         # the robot works in the frame it believes it is in: the estimate's error that matters is
@@ -359,24 +372,42 @@ class _Perception:
             X_WH_seen = upright_handle_pose(door, self.case.face, est.p_WH, est.n_W)
         except ValueError:
             X_WH_seen = np.asarray(est.X_WH, dtype=float)
+        seen = self._door_seen(ex, door, X_WH_seen, est)
         if came_to_look:
-            self._plan_on_estimate(ex, door, X_WH_planned, X_WH_seen)
+            self._plan_on_estimate(ex, seen)
             return
-        new = self.search.replan(ex.plan, ex.tau, X_WH_planned, X_WH_seen, c.xi_m, door=door, robot=robot,
-                                 occupancy=self.case.occupancy, face=self.case.face, base_now=ex.base_est,
-                                 q_now=ex.read_q())
-        if new is None:
+        if not (needs_replan(X_WH_planned, X_WH_seen, c.xi_m) or needs_replan(door.X_WD, seen.X_WD, c.xi_m)):
             ex.record.event(ex.world.time_s, "perception: estimate within ξ of the plan; no replan")
-        elif not new.ok:
+            return
+        new = self.search.replan_door(ex.plan, ex.tau, seen, robot=robot, occupancy=self.case.occupancy,
+                                      face=self.case.face, base_now=ex.base_est, q_now=ex.read_q())
+        if not new.ok:
             ex.record.event(ex.world.time_s, f"perception: replan refused ({new.reason}); prior plan kept")
         else:
-            ex.replace_plan(new, corrected_door(door, X_WH_planned, X_WH_seen))
+            ex.replace_plan(new, seen)
             ex.record.event(ex.world.time_s, f"perception: replanned ({new.duration_s:.1f} s)")
 
-    def _plan_on_estimate(self, ex: Executor, door: DoorSpec, X_WH_planned: np.ndarray, X_WH_seen: np.ndarray) -> None:
-        """The whole opening planned on the door moved onto the estimate, from where the robot
-        stands (it came only to look), whatever ξ says; the run stops when none is found."""
-        seen = corrected_door(door, X_WH_planned, X_WH_seen)
+    def _door_seen(self, ex: Executor, door: DoorSpec, X_WH_seen: np.ndarray, est) -> DoorSpec:
+        """The door through the seen handle with the leaf's face and latch edge as measured
+        (:func:`door_on_estimate`); the map's offsets where they were not."""
+        c, handle = self.config.perception, door.handle_on(self.case.face)
+        if not c.leaf_from_depth:
+            return corrected_door(door, door.X_WD @ handle.X_DH, X_WH_seen)
+        X_WD = X_WH_seen @ invert(handle.X_DH)
+        mapped = door.width - handle.X_DH[0, 3]  # the map's grasp point to latch edge [m]
+        edge_config = replace(c.leaf_edge, search_m=max(c.leaf_edge.search_m, mapped + 0.08))
+        clear = (handle.radius or 0.0) + 0.01 if handle.type == "pull_bar" else 0.0
+        edge = latch_edge_distance(capture_points_W(self.capture, est.frame_index, edge_config.stride_px),
+                                   est.plane_W, X_WH_seen[:3, 3], X_WD[:3, 0], edge_config, clear)
+        seen, note = door_on_estimate(door, self.case.face, X_WH_seen, est.plane_W,
+                                      edge.distance_m if edge.found else None, c.max_leaf_correction_m)
+        ex.record.event(ex.world.time_s, "perception: " + (note or "the map's handle offset on the leaf kept")
+                        + ("" if edge.found else f" (latch edge not measured: {edge.reason})"))
+        return seen
+
+    def _plan_on_estimate(self, ex: Executor, seen: DoorSpec) -> None:
+        """The whole opening planned on the door as seen, from where the robot stands (it came
+        only to look), whatever ξ says; the run stops when none is found."""
         new = self.search.first_plan(seen, self.case.face, self.robot, self.case.occupancy, ex.base_est, ex.read_q())
         if not new.ok:
             ex.abort(f"no plan: {self.map_refusal}; after looking: {new.reason}", "plan")

@@ -7,13 +7,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from dataclasses import replace
+
 from pipeline.geometry.se3 import invert, make_transform, needs_replan, rot_z
 from pipeline.io.door_spec import DoorSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.planning.door_plan import PlanConfig, PlanResult, Waypoint, plan_door_opening
 from pipeline.robot.model import RobotModel
 
-__all__ = ["state_at", "corrected_door", "upright_handle_pose", "replan_if_needed"]
+__all__ = ["state_at", "corrected_door", "upright_handle_pose", "door_on_estimate", "replan_for_door",
+           "replan_if_needed"]
 
 
 def state_at(plan: PlanResult, t_now: float) -> Waypoint:
@@ -53,6 +56,66 @@ def upright_handle_pose(door: DoorSpec, face: str, p_WH: np.ndarray, n_W: np.nda
     return X_WD @ X_DH
 
 
+def door_on_estimate(door: DoorSpec, face: str, X_WH_seen: np.ndarray, plane_W: np.ndarray | None = None,
+                     latch_distance_m: float | None = None, max_correction_m: float = 0.05) -> tuple[DoorSpec, str]:
+    """The door as seen: its handle at ``X_WH_seen`` (4, 4) and, where measured, the leaf's face on
+    ``plane_W`` (4,) [a, b, c, d] and its latch edge ``latch_distance_m`` [m] along the leaf from
+    the grasp point's foot on the face (:func:`pipeline.perception.leaf_edge.latch_edge_distance`).
+
+    The map's handle offset on the leaf (X_DH) is corrected by what was measured, so that the
+    hinge and the jambs land where the leaf is, not where the map put the handle on it; a
+    correction over ``max_correction_m`` [m] (more than the map can be off: a misread edge or
+    plane) is not taken. Returns the door and a note of what was corrected (empty: nothing was).
+    """
+    handle = door.handle_on(face)
+    if handle is None:
+        raise ValueError(f"face: door {door.name!r} has no handle on face {face!r}")
+    X_WH_seen = np.asarray(X_WH_seen, dtype=float)
+    X_DH = np.array(handle.X_DH, dtype=float)
+    notes = []
+    if latch_distance_m is not None:
+        x_new = door.width - float(latch_distance_m)
+        dx = x_new - X_DH[0, 3]
+        if abs(dx) <= max_correction_m:
+            X_DH[0, 3] = x_new
+            notes.append(f"handle {dx * 1e3:+.0f} mm along the leaf (latch edge seen)")
+        else:
+            notes.append(f"latch edge {dx * 1e3:+.0f} mm off the map refused")
+    if plane_W is not None:
+        plane = np.asarray(plane_W, dtype=float).reshape(4)
+        norm = float(np.linalg.norm(plane[:3]))
+        # the grasp point's height over the face, on the side the handle stands out to
+        n_out_W = X_WH_seen[:3, :3] @ handle.X_DH[:3, :3].T @ handle.normal_D
+        signed = (plane[:3] @ X_WH_seen[:3, 3] + plane[3]) / norm * float(np.sign(plane[:3] @ n_out_W) or 1.0)
+        side = float(handle.normal_D[1])
+        mapped = side * X_DH[1, 3] - door.thickness / 2.0  # the map's height of the grasp point over the face
+        if abs(signed - mapped) <= max_correction_m:
+            X_DH[1, 3] = side * (door.thickness / 2.0 + signed)
+            if abs(signed - mapped) >= 5e-4:
+                notes.append(f"grasp point {signed * 1e3:.0f} mm off the face, not {mapped * 1e3:.0f} (plane seen)")
+        else:
+            notes.append(f"grasp point {signed * 1e3:.0f} mm off the face against the map's {mapped * 1e3:.0f} "
+                         "refused")
+    handles = tuple(replace(h, X_DH=X_DH) if h is handle else h for h in door.handles)
+    seen = replace(door, X_WD=X_WH_seen @ invert(X_DH), handles=handles)
+    return seen, "; ".join(notes)
+
+
+def replan_for_door(plan: PlanResult, t_now: float, new_door: DoorSpec, *, robot: RobotModel,
+                    occupancy: OccupancyMap | None = None, face: str | None = None,
+                    config: PlanConfig = PlanConfig(), base_now: np.ndarray | None = None,
+                    q_now: np.ndarray | None = None) -> PlanResult:
+    """A new plan for ``new_door`` from the robot's state (``base_now`` (3,) and ``q_now`` (n_arm,),
+    else the plan's waypoint at ``t_now``); refused with a reason once the hand holds the handle."""
+    now = state_at(plan, t_now)
+    if now.phase not in ("approach", "pre_grasp"):
+        return PlanResult(ok=False, reason=f"replan requested during '{now.phase}': the hand already holds the "
+                                           "handle, the plan stays", face=plan.face, handle_type=plan.handle_type)
+    base = now.base_xytheta if base_now is None else np.asarray(base_now, dtype=float)
+    q = now.a if q_now is None else np.asarray(q_now, dtype=float)
+    return plan_door_opening(new_door, face or plan.face, robot, occupancy, base, q, config)
+
+
 def replan_if_needed(plan: PlanResult, t_now: float, X_WH_planned: np.ndarray, X_WH_new: np.ndarray, xi_m: float,
                      *, door: DoorSpec, robot: RobotModel, occupancy: OccupancyMap | None = None,
                      face: str | None = None, config: PlanConfig = PlanConfig(),
@@ -68,11 +131,5 @@ def replan_if_needed(plan: PlanResult, t_now: float, X_WH_planned: np.ndarray, X
     """
     if not needs_replan(X_WH_planned, X_WH_new, xi_m, w_m_per_rad):
         return None
-    now = state_at(plan, t_now)
-    if now.phase not in ("approach", "pre_grasp"):
-        return PlanResult(ok=False, reason=f"replan requested during '{now.phase}': the hand already holds the "
-                                           "handle, the plan stays", face=plan.face, handle_type=plan.handle_type)
-    new_door = corrected_door(door, X_WH_planned, X_WH_new)
-    base = now.base_xytheta if base_now is None else np.asarray(base_now, dtype=float)
-    q = now.a if q_now is None else np.asarray(q_now, dtype=float)
-    return plan_door_opening(new_door, face or plan.face, robot, occupancy, base, q, config)
+    return replan_for_door(plan, t_now, corrected_door(door, X_WH_planned, X_WH_new), robot=robot,
+                           occupancy=occupancy, face=face, config=config, base_now=base_now, q_now=q_now)

@@ -1,12 +1,15 @@
 """Replanning when the handle estimate moves by more than xi."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from pipeline.geometry.se3 import invert, make_transform, rotation_about_axis, rot_z, se3_distance
 from pipeline.planning.door_plan import plan_door_opening
 from pipeline.planning.validate import validate_plan
-from pipeline.planning.replan import corrected_door, replan_if_needed, state_at, upright_handle_pose
+from pipeline.planning.replan import (corrected_door, door_on_estimate, replan_if_needed, state_at,
+                                      upright_handle_pose)
 from pipeline.planning.scenarios import door_in_wall_map
 from plan_helpers import make_door, start_in_front  # this folder
 from pipeline.robot.model import load_default_robot
@@ -84,3 +87,42 @@ def test_upright_pose_refuses_a_normal_no_door_has():
         upright_handle_pose(door, "+y", np.zeros(3), np.array([0.1, 0.0, 1.0]))
     with pytest.raises(ValueError, match="no handle"):
         upright_handle_pose(door, "-y", np.zeros(3), np.array([0.0, 1.0, 0.0]))
+
+
+@pytest.mark.parametrize("face", ["+y", "-y"])
+def test_door_on_estimate_puts_the_hinge_where_the_seen_leaf_says(face):
+    true = make_door(face=face)
+    handle = true.handle_on(face)
+    X_WH_true = true.X_WD @ handle.X_DH
+    # the map has the handle 2.2 cm too near the latch edge and 1.5 cm too far out from the face
+    sign = 1.0 if face == "+y" else -1.0
+    X_DH_mapped = handle.X_DH.copy()
+    X_DH_mapped[0, 3] += 0.022
+    X_DH_mapped[1, 3] += sign * 0.015
+    mapped = replace(true, handles=(replace(handle, X_DH=X_DH_mapped),))
+    # what a camera measures: the handle, the face plane (normal to the camera side) and the edge
+    n_W = true.X_WD[:3, :3] @ handle.normal_D
+    p_face = (true.X_WD @ np.array([0.5, sign * true.thickness / 2, 1.0, 1.0]))[:3]
+    plane_W = np.append(n_W, -n_W @ p_face)
+    latch = true.width - handle.X_DH[0, 3]
+    seen, note = door_on_estimate(mapped, face, X_WH_true, plane_W, latch)
+    np.testing.assert_allclose(seen.X_WD, true.X_WD, atol=1e-9)
+    np.testing.assert_allclose(seen.X_WD @ seen.handle_on(face).X_DH, X_WH_true, atol=1e-12)
+    assert "-22 mm along the leaf" in note and "60 mm off the face, not 75" in note
+    # moving the door onto the seen handle alone keeps the map's offset at the hinge
+    kept = corrected_door(mapped, mapped.X_WD @ X_DH_mapped, X_WH_true)
+    assert np.linalg.norm(kept.X_WD[:3, 3] - true.X_WD[:3, 3]) > 0.02
+
+
+def test_door_on_estimate_refuses_a_correction_larger_than_a_map_can_be_off():
+    door = make_door()
+    X_WH = door.X_WD @ door.handle_on("+y").X_DH
+    latch = door.width - door.handle_on("+y").X_DH[0, 3]
+    seen, note = door_on_estimate(door, "+y", X_WH, None, latch + 0.08)
+    np.testing.assert_allclose(seen.X_WD, door.X_WD, atol=1e-12)
+    assert "refused" in note
+    same, note = door_on_estimate(door, "+y", X_WH, None, None)
+    np.testing.assert_allclose(same.X_WD, door.X_WD, atol=1e-12)
+    assert note == ""
+    with pytest.raises(ValueError, match="no handle"):
+        door_on_estimate(door, "-y", X_WH)
