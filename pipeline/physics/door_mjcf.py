@@ -174,7 +174,8 @@ def add_walls(spec: mujoco.MjSpec, door: DoorSpec, occupancy: OccupancyMap | Non
     if occupancy is None:
         return 0
     world = PlanningWorld(door, occupancy, start_xy, WorldConfig(wall_height_m=config.wall_height_m,
-                                                                 window_margin_m=config.wall_window_m))
+                                                                 window_margin_m=config.wall_window_m,
+                                                                 doorway_carve_inset_m=0.0))
     rects = world.wall_rectangles()
     for k, quad in enumerate(rects):
         ex, ey = quad[1] - quad[0], quad[3] - quad[0]

@@ -8,7 +8,10 @@ Two views of the same walls:
   across rows that span the same columns), cropped
   to a window around the door and the start, for arm + base + self collision at every waypoint.
 The doorway itself (x in [0, width], |y| <= doorway_clear_depth_m in D) is cleared from the grid:
-maps draw a closed door as wall, and the leaf is modelled exactly instead.
+maps draw a closed door as wall, and the leaf is modelled exactly instead. The door is where the
+robot believes it, off by its localisation error (about a centimetre), so the cells cleared stop
+doorway_carve_inset_m short of the doorway's half-cell rim: a wall cell just past the frame is not
+cleared away because the door was believed a centimetre over.
 """
 
 from __future__ import annotations
@@ -36,7 +39,9 @@ class WorldConfig:
     grid_margin_m: size of the synthetic grid around door and start when there is no map [m];
     grid_resolution_m: its cell size [m]; jamb_width_m [m], jamb_gap_m [m], jamb_depth_m [m]: the
     door frame's jambs on either side of the closed leaf (a gap from its edges, their depth across
-    the wall) — too thin for a 5 cm map to show, there on every real door."""
+    the wall) — too thin for a 5 cm map to show, there on every real door; doorway_carve_inset_m:
+    cells within this of the cleared band's ends along the leaf are kept [m] (0 for the world as
+    it is, where the door is known exactly)."""
 
     wall_height_m: float = 2.5
     unknown_is_obstacle: bool = True
@@ -47,6 +52,7 @@ class WorldConfig:
     jamb_width_m: float = 0.02
     jamb_gap_m: float = 0.003
     jamb_depth_m: float = 0.10
+    doorway_carve_inset_m: float = 0.015
 
 
 def door_leaf_pose(door: DoorSpec, angle_rad: float) -> np.ndarray:
@@ -101,7 +107,8 @@ class PlanningWorld:
         centres_W = _cell_centres_W(obstacle.shape, res, origin)
         X_DW = invert(door.X_WD)
         c_D = centres_W @ X_DW[:2, :2].T + X_DW[:2, 3]  # the door frame's z is vertical
-        doorway = ((c_D[..., 0] >= -0.5 * res) & (c_D[..., 0] <= door.width + 0.5 * res)
+        rim = 0.5 * res - config.doorway_carve_inset_m
+        doorway = ((c_D[..., 0] >= -rim) & (c_D[..., 0] <= door.width + rim)
                    & (np.abs(c_D[..., 1]) <= max(config.doorway_clear_depth_m, door.thickness / 2.0)))
         walls = obstacle & ~doorway
         self.walls_mask = walls

@@ -38,3 +38,22 @@ def test_jamb_distances_and_gradients_match_the_rectangles():
     eps = 1e-4
     d_step, _ = world.wall_distance_gradient(p_W[outside] + eps * g[outside])
     assert np.allclose(d_step - d[outside], eps, atol=1e-7)
+
+
+def test_a_door_believed_a_centimetre_over_keeps_the_wall_beside_its_frame():
+    from pipeline.geometry.se3 import make_transform
+    from pipeline.planning.scenarios import door_in_wall_map
+
+    true = make_door(yaw=0.0, origin=(1.0, 0.5))
+    # a 5 cm wall cell centred 32 mm past the latch edge (its grid is laid out from the door)
+    occupancy = door_in_wall_map(true.X_WD, true.width, room_half_m=2.993, clearance_m=0.025)
+    start = np.array([1.45, 1.5])
+    exact = PlanningWorld(true, occupancy, start, WorldConfig(doorway_carve_inset_m=0.0)).walls_mask
+    for shift in (-0.012, 0.012):  # along the leaf, as a localisation error would move it
+        believed = true.with_pose(make_transform(None, [shift, 0.0, 0.0]) @ true.X_WD)
+        kept = PlanningWorld(believed, occupancy, start, WorldConfig()).walls_mask
+        assert np.array_equal(kept, exact)
+    # clearing the doorway's whole half-cell rim loses a column of wall beside the frame
+    believed = true.with_pose(make_transform(None, [0.012, 0.0, 0.0]) @ true.X_WD)
+    lost = PlanningWorld(believed, occupancy, start, WorldConfig(doorway_carve_inset_m=0.0)).walls_mask
+    assert np.count_nonzero(exact & ~lost) > 0
