@@ -72,6 +72,9 @@ class ExecutorConfig:
     blend_s: joint offsets at a switch to free motion decay over this [s]; backoff_m: hand
     retreat before a regrasp [m]; retries: how many; time_limit_factor [1], time_limit_extra_s
     [s]: the trial's time limit is factor · plan duration + extra; ik_iters: IK steps per period;
+    ik_damping: the damped least-squares factor of those steps [m] (near an aligned-axes
+    posture of the arm — joints 1/3 and 5/7 — a small one lets an error the arm cannot remove
+    drive the joints along the singular direction by tens of degrees in a fraction of a second);
     feedforward_filter_s: low-pass time constant of the servos' velocity feed-forward [s];
     arrive_settle_s: the base settles this long after the approach before the hand works [s];
     grasp_settle_s [s], grasp_settle_m [m]: before closing, wait up to this long for the hand to
@@ -117,6 +120,7 @@ class ExecutorConfig:
     time_limit_factor: float = 1.6
     time_limit_extra_s: float = 15.0
     ik_iters: int = 1
+    ik_damping: float = 0.05
     feedforward_filter_s: float = 0.03
     arrive_settle_s: float = 0.6
     grasp_settle_s: float = 0.6
@@ -201,7 +205,7 @@ class Executor:
                                               seed=seed))
         self.admittance = Admittance(config.compliance_config)
         self.wrench = WrenchFilter(config.compliance_config.filter_time_s, self.dt)
-        self.ik = IKConfig(max_iters=config.ik_iters, tol_pos_m=2e-5, tol_rot_rad=2e-4, damping=0.01,
+        self.ik = IKConfig(max_iters=config.ik_iters, tol_pos_m=2e-5, tol_rot_rad=2e-4, damping=config.ik_damping,
                            max_step_rad=0.2, posture_gain=0.02)
         self.record = RecordBuilder(robot.n_arm)
         self._set_plan(plan, planned_door)
