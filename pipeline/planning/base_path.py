@@ -119,8 +119,10 @@ def plan_base_path(checker: FootprintChecker, start: np.ndarray, goal: np.ndarra
     extent = float(np.linalg.norm(hi - lo))
     si.setStateValidityCheckingResolution(min(0.5, step_m / max(extent, 1e-6)))
     s0, s1 = space.allocState(), space.allocState()
-    s0.setX(float(start[0])); s0.setY(float(start[1])); s0.setYaw(float(start[2]))
-    s1.setX(float(goal[0])); s1.setY(float(goal[1])); s1.setYaw(float(goal[2]))
+    # SE2's yaw bounds are [-pi, pi]: a start believed at 3.17 rad is out of them, and OMPL then
+    # gives up at once
+    s0.setX(float(start[0])); s0.setY(float(start[1])); s0.setYaw(float(_wrap(start[2])))
+    s1.setX(float(goal[0])); s1.setY(float(goal[1])); s1.setYaw(float(_wrap(goal[2])))
     ss.setStartAndGoalStates(s0, s1)
     ss.setPlanner(og.RRTConnect(si))
     solved = ss.solve(float(time_limit_s))
