@@ -60,15 +60,23 @@ def run_detect(capture: Capture, door: DoorSpec | None, *, detector_name: str, c
 NO_PRIOR = {"face": None, "prior_X_WH": None, "distance_m": None, "angle_rad": None, "se3_distance_m": None}
 
 
-def detect_and_store(session, services, settings, capture_row: CaptureRow, options: CaptureDetectionCreate,
-                     door_row: DoorRow | None = None) -> DetectionRow:
-    """Run detect_handle on a stored capture, with ``door_row``'s spec as the prior or, when it is None,
-    without a door (no map: the plane is fitted around the learned detector's box; there is no prior, so
-    face, prior_X_WH, the offsets and door_version stay null). Stores the detection, publishes
-    ``detection.created`` and returns the row. Bad input raises ApiError (422 naming the field)."""
-    if options.frame_index is not None and options.frame_index >= capture_row.n_frames:
-        raise ApiError(422, f"frame_index: capture {capture_row.id} has {capture_row.n_frames} frame(s)",
-                       "frame_index")
+@dataclasses.dataclass(frozen=True)
+class DetectionRequest:
+    """What to detect with, checked: the door row and its spec (None: no map), the detector by name, the
+    DetectConfig, the one frame to use (None: all) and the request's config overrides (stored with the row)."""
+
+    door_row: DoorRow | None
+    door: DoorSpec | None
+    detector_name: str
+    config: object
+    frame_index: int | None
+    overrides: dict
+
+
+def resolve_request(settings, options: CaptureDetectionCreate, door_row: DoorRow | None = None) -> DetectionRequest:
+    """The request's door, detector and config, or an ApiError (422 naming the field) saying what is wrong
+    with them. The detector defaults to the server's ``default_detector`` against a door, to torch without
+    one (the prior box is the mapped handle, so it is refused there)."""
     door = None
     if door_row is not None:
         door = spec_of(door_row.spec)
@@ -84,31 +92,60 @@ def detect_and_store(session, services, settings, capture_row: CaptureRow, optio
         config = make_config(options.method, options.config)
     except ValueError as exc:
         raise invalid(str(exc)) from None
-    capture = services.captures.get(capture_row.sha256)
-    if options.frame_index is not None:
-        capture = capture.frame(options.frame_index)
+    return DetectionRequest(door_row, door, detector_name, config, options.frame_index, dict(options.config))
+
+
+def check_frame_index(capture_row: CaptureRow, frame_index: int | None) -> None:
+    if frame_index is not None and frame_index >= capture_row.n_frames:
+        raise ApiError(422, f"frame_index: capture {capture_row.id} has {capture_row.n_frames} frame(s)",
+                       "frame_index")
+
+
+def detect_and_store(session, services, settings, capture_row: CaptureRow, options: CaptureDetectionCreate,
+                     door_row: DoorRow | None = None) -> DetectionRow:
+    """Run detect_handle on a stored capture, with ``door_row``'s spec as the prior or, when it is None,
+    without a door (no map: the plane is fitted around the learned detector's box; there is no prior, so
+    face, prior_X_WH, the offsets and door_version stay null). Stores the detection, publishes
+    ``detection.created`` and returns the row. Bad input raises ApiError (422 naming the field)."""
+    check_frame_index(capture_row, options.frame_index)
+    request = resolve_request(settings, options, door_row)
+    detect_in_capture = require("pipeline.perception.capture_detect", "detect_in_capture")
     try:
-        estimate = run_detect(capture, door, detector_name=detector_name, config=config)
+        detection = detect_in_capture(services.captures.get(capture_row.sha256), request.door,
+                                      load_detector(request.detector_name), request.config, request.frame_index)
     except ValueError as exc:
         raise invalid(str(exc)) from None
-    est_json = estimate.to_json()
-    if options.frame_index is not None and est_json.get("frame_index") is not None:
-        est_json["frame_index"] = options.frame_index  # index into the stored capture, not the one-frame slice
-    cmp = compare_to_prior(door, estimate, settings.replan_w_m_per_rad) if door is not None else NO_PRIOR
-    row = DetectionRow(door_id=door_row.id if door_row is not None else None, capture_id=capture_row.id,
-                       door_version=door_row.version if door_row is not None else None, face=cmp["face"],
-                       found=bool(estimate.found), reason=str(estimate.reason or ""), estimate=est_json,
-                       config={"method": config.method, "detector": detector_name,
-                               "frame_index": options.frame_index, **options.config},
-                       prior_X_WH=cmp["prior_X_WH"], distance_m=cmp["distance_m"], angle_rad=cmp["angle_rad"],
-                       se3_distance_m=cmp["se3_distance_m"])
+    row = detection_row(settings, request, capture_row.id, detection)
     session.add(row)
     session.commit()
-    events.publish("detection.created", {"detection_id": row.id, "door_id": row.door_id, "capture_id": capture_row.id,
-                                         "estimate": est_json, "prior_X_WH": cmp["prior_X_WH"],
-                                         "cluster_points_W": cluster_points_W(capture, estimate),
-                                         "distance_m": cmp["distance_m"], "angle_rad": cmp["angle_rad"]})
+    publish_detection(row, detection)
     return row
+
+
+def detection_row(settings, request: DetectionRequest, capture_id: int, detection, job_id: int | None = None
+                  ) -> DetectionRow:
+    """The row a detection is stored as (not added to a session); ``job_id``: the batch job that made it,
+    recorded in its ``config`` (a detection made by a request has none)."""
+    door, door_row, estimate = request.door, request.door_row, detection.estimate
+    cmp = compare_to_prior(door, estimate, settings.replan_w_m_per_rad) if door is not None else NO_PRIOR
+    config = {"method": request.config.method, "detector": request.detector_name,
+              "frame_index": request.frame_index, **request.overrides}
+    if job_id is not None:
+        config["job_id"] = job_id
+    return DetectionRow(door_id=door_row.id if door_row is not None else None, capture_id=capture_id,
+                        door_version=door_row.version if door_row is not None else None, face=cmp["face"],
+                        found=bool(estimate.found), reason=str(estimate.reason or ""),
+                        estimate=detection.estimate_json, config=config, prior_X_WH=cmp["prior_X_WH"],
+                        distance_m=cmp["distance_m"], angle_rad=cmp["angle_rad"],
+                        se3_distance_m=cmp["se3_distance_m"])
+
+
+def publish_detection(row: DetectionRow, detection) -> None:
+    """``detection.created`` for a committed row (the 3D view draws the cluster, the console lists it)."""
+    events.publish("detection.created", {"detection_id": row.id, "door_id": row.door_id, "capture_id": row.capture_id,
+                                         "estimate": detection.estimate_json, "prior_X_WH": row.prior_X_WH,
+                                         "cluster_points_W": detection.cluster_points_W,
+                                         "distance_m": row.distance_m, "angle_rad": row.angle_rad})
 
 
 def apply_door_id(row: DetectionRow, requested: int | None) -> int:
@@ -137,20 +174,6 @@ def apply_face(row: DetectionRow, door_row: DoorRow) -> str:
     if face is None:
         raise ApiError(422, f"door_id: door {door_row.id} has no handles to write the estimate into", "door_id")
     return face
-
-
-def cluster_points_W(capture: Capture, estimate: HandleEstimate) -> np.ndarray | None:
-    """The chosen handle cluster in W, (K, 3) float32: the estimate's ``cluster_uv`` pixels (at most
-    CLUSTER_UV_MAX, spread over the cluster) deprojected in the frame it came from. None when the
-    estimate has no cluster. This is what the 3D view highlights, rather than re-deriving it."""
-    from pipeline.geometry.camera import deproject_pixels
-    from pipeline.geometry.se3 import transform_points
-
-    if not estimate.found or estimate.cluster_uv is None or len(estimate.cluster_uv) == 0:
-        return None
-    i = int(estimate.frame_index or 0)
-    points_C = deproject_pixels(estimate.cluster_uv, capture.depth_m(i), capture.intrinsics)
-    return transform_points(capture.camera_pose(i), points_C).astype(np.float32)
 
 
 def seen_face(door: DoorSpec, estimate: HandleEstimate) -> str | None:
