@@ -16,6 +16,7 @@ packages are read from each node's own installation.
 
 from __future__ import annotations
 
+import itertools
 import os
 import uuid
 from pathlib import Path
@@ -29,6 +30,8 @@ RAY_ADDRESS_ENV = "RAY_ADDRESS"
 # 10,000-door sweep does not sit in the object store at once
 _IN_FLIGHT_PER_CPU = 2
 _MAX_RETRIES = 3
+
+_NO_TASK = object()
 
 # per-worker-process state: which run this process was initialised for
 _INITIALISED: dict[str, Any] = {}
@@ -80,8 +83,10 @@ class ray_session:
             _import_ray().shutdown()
 
 
-def _chunks(tasks: list, size: int) -> list[list]:
-    return [tasks[i:i + size] for i in range(0, len(tasks), size)]
+def _chunks(tasks: Iterator, size: int) -> Iterator[list]:
+    """Lists of ``size`` tasks (the last one shorter), taken from ``tasks`` only as each is asked for."""
+    while chunk := list(itertools.islice(tasks, size)):
+        yield chunk
 
 
 def _run_chunk(run_key: str, setup: tuple, worker: Callable[[Any], Any], chunk: list) -> list:
@@ -100,10 +105,13 @@ def imap_on_ray(worker: Callable[[Any], Any], tasks: Iterable, initializer: Call
 
     ``workers``: CPUs of the local Ray this starts (ignored on a cluster, which has its own);
     ``address``: a cluster (``ray start --head`` prints it; default ``$RAY_ADDRESS``, else local).
+    ``tasks`` is read a chunk at a time, as a chunk can be sent: a task may be large (the service's
+    batch detection ships each capture's bytes), so only the chunks in flight are held at once.
     No tasks: Ray is not started.
     """
-    tasks = list(tasks)
-    if not tasks:
+    pending = iter(tasks)
+    first = next(pending, _NO_TASK)
+    if first is _NO_TASK:
         return
     if chunksize < 1:
         raise ValueError(f"chunksize: must be >= 1, got {chunksize}")
@@ -112,10 +120,12 @@ def imap_on_ray(worker: Callable[[Any], Any], tasks: Iterable, initializer: Call
         setup = ray.put((initializer, initargs))
         run_key = uuid.uuid4().hex
         cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
-        waiting = _chunks(tasks, chunksize)[::-1]  # popped from the end: first chunks first
+        waiting = _chunks(itertools.chain([first], pending), chunksize)  # first chunks first
         in_flight: list = []
-        while waiting or in_flight:
-            while waiting and len(in_flight) < _IN_FLIGHT_PER_CPU * cpus:
-                in_flight.append(remote.remote(run_key, setup, worker, waiting.pop()))
+        while True:
+            while len(in_flight) < _IN_FLIGHT_PER_CPU * cpus and (chunk := next(waiting, None)) is not None:
+                in_flight.append(remote.remote(run_key, setup, worker, chunk))
+            if not in_flight:
+                return
             done, in_flight = ray.wait(in_flight, num_returns=1)
             yield from ray.get(done[0])
