@@ -210,6 +210,22 @@ class DetectionCreate(CaptureDetectionCreate):
     capture_id: DbId
 
 
+# the most captures one detect-batch job takes (its params list them all)
+MAX_BATCH_CAPTURES = 10_000
+
+
+class DetectBatchParams(CaptureDetectionCreate):
+    """The params of a ``detect-batch`` job: which stored captures (``capture_ids``, and/or the captures
+    list's filters ``map_id`` / ``robot_id``: a capture must match every one given), against which door
+    (``door_id``: that door's spec is the prior, as POST /doors/{id}/detect; none: no map, as POST
+    /captures/{id}/detect), and the single endpoints' detection options."""
+
+    capture_ids: list[DbId] | None = Field(None, min_length=1, max_length=MAX_BATCH_CAPTURES)
+    map_id: DbId | None = None
+    robot_id: DbId | None = None
+    door_id: DbId | None = None
+
+
 class DetectionPublic(BaseModel):
     id: int
     door_id: int | None = Field(description="the door whose spec was the prior; null: detected without a door (no map)")
@@ -283,13 +299,16 @@ class PlanCursorPublic(BaseModel):
 
 
 # ---------------------------------------------------------------- jobs
-JobKind = Literal["eval", "bench", "bench-plan", "train-detector", "eval-detector", "verify-blobs"]
+JobKind = Literal["eval", "bench", "bench-plan", "train-detector", "eval-detector", "verify-blobs", "detect-batch"]
+# a job parameter: a command option's value; detect-batch also takes a list (capture_ids) and a mapping (config)
+JobParam = Scalar | list[Scalar] | dict[str, Scalar]
 
 
 class JobCreate(Strict):
     kind: JobKind
-    params: dict[str, Scalar] = Field(default_factory=dict,
-                                      description="command options, e.g. {'n': 100, 'seed': 0} -> --n 100 --seed 0")
+    params: dict[str, JobParam] = Field(
+        default_factory=dict, description="command options, e.g. {'n': 100, 'seed': 0} -> --n 100 --seed 0; "
+        "detect-batch: DetectBatchParams, e.g. {'capture_ids': [1, 2], 'door_id': 3}")
 
 
 class JobPublic(BaseModel):

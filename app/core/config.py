@@ -45,9 +45,13 @@ class Settings(BaseSettings):
     display_cloud_points: int = Field(200_000, ge=1, description="points kept in a capture's display cloud")
     live_state_write_period_s: float = Field(0.5, ge=0, description="least time between robot-state DB writes")
     job_workers: int = Field(1, ge=1, le=8, description="background jobs run at once")
-    ray_address: str | None = Field(None, description="eval jobs run on Ray: a cluster's address (ray://host:10001 "
-                                    "or host:6379), or 'local' for a Ray in the job's process; unset: the "
-                                    "process pool (docs/scaling.md)")
+    ray_address: str | None = Field(None, description="eval and detect-batch jobs run on Ray: a cluster's address "
+                                    "(ray://host:10001 or host:6379), or 'local' for a Ray in the job's process "
+                                    "(detect-batch: in the service's, started at its first batch); unset: the "
+                                    "process pool, and detect-batch in the service's threads (docs/scaling.md)")
+    detect_batch_workers: int = Field(1, ge=1, le=32, description="captures a detect-batch job detects at once "
+                                      "without Ray: threads in the service process (1: one after another in the "
+                                      "job's thread); with ray_address=local, the CPUs of that Ray")
     demo: bool = Field(False, description="seed maps/office and stream a simulated robot (doorkit serve --demo)")
     demo_map_dir: Path = Field(REPO_ROOT / "maps" / "office")
     demo_rate_hz: float = Field(1.0, gt=0, description="frame rate of the demo's simulated robot [Hz]")

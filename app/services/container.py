@@ -8,6 +8,7 @@ from collections import OrderedDict
 
 from app.db.models import MapRow
 from app.services.captures import CaptureCache
+from app.services.detect_batch import DETECT_BATCH_JOB_KIND, DetectBatchRunner
 from app.services.jobs import JobRunner
 from app.services.live import LiveHub, ViewerHub
 from app.services.pipeline_bridge import Unavailable
@@ -37,6 +38,8 @@ class Services:
         self.live = LiveHub(settings, session_factory, self)
         self.trials = TrialRunner(self)
         self.jobs.register(TRIAL_JOB_KIND, self.trials, on_abort=self.trials.aborted)
+        self.detect_batch = DetectBatchRunner(self)
+        self.jobs.register(DETECT_BATCH_JOB_KIND, self.detect_batch)
         self.viewers = ViewerHub()
         self.viser_scene = None
         self.foxglove = None
@@ -74,7 +77,7 @@ class Services:
     def close(self) -> None:
         """Stop everything; one part failing to stop never keeps the others (the job runner above
         all: a runner left claiming would run the next app's jobs on a shared database)."""
-        steps = [self.jobs.shutdown]
+        steps = [self.jobs.shutdown, self.detect_batch.close]
         if self.demo_robot is not None:
             steps.append(self.demo_robot.stop)
         if self.viser_scene is not None:

@@ -1,5 +1,5 @@
 """Background jobs: a doorkit sub-command (eval, bench, training, ...) in a subprocess, or an in-process
-task (verify-blobs), with progress in the database. Progress is read from the command's output:
+task (verify-blobs; trial and detect-batch, registered by their services), with progress in the database. Progress is read from the command's output:
 tqdm bars (``42%|``), ``progress: 0.42`` lines or ``i/n`` counters."""
 
 from __future__ import annotations
@@ -48,6 +48,8 @@ def cli_args(kind: str, params: dict, out_dir: Path) -> list[str]:
         if not _KEY.match(key):
             raise ValueError(f"params.{key}: option names are lower-case letters, digits, - and _")
         flag = "--" + key.replace("_", "-")
+        if isinstance(value, (list, dict)):
+            raise ValueError(f"params.{key}: a command option takes one value, not a list or mapping")
         if key == "out":
             value = str(out_dir)  # never a path the client picks
         if isinstance(value, bool):

@@ -18,6 +18,7 @@ from app.db.models import DetectionRow
 from app.schemas import (CaptureDetectionCreate, DetectionApply, DetectionCreate, DetectionPublic, DoorPublic,
                          ErrorPublic)
 from app.services import detection as det
+from app.services.detect_batch import made_by_job
 from app.services.records import detection_public, door_public
 
 router = APIRouter(prefix="/detections", tags=["detections"], responses={404: {"model": ErrorPublic}})
@@ -53,8 +54,11 @@ def detect_without_door(capture_id: PathId, body: CaptureDetectionCreate, reques
 def list_detections(session: SessionDep, door_id: QueryId = None, capture_id: QueryId = None,
                     has_door: bool | None = Query(None, description="true: only detections against a door; "
                                                   "false: only those made without a door (no map)"),
-                    limit: Limit = 100, offset: Offset = 0):
+                    job_id: QueryId = None, limit: Limit = 100, offset: Offset = 0):
+    """``job_id``: the detections a detect-batch job stored (they arrive while it runs)."""
     q = select(DetectionRow).order_by(DetectionRow.id)
+    if job_id is not None:
+        q = q.where(made_by_job(job_id))
     if door_id is not None:
         q = q.where(DetectionRow.door_id == door_id)
     if has_door is not None:

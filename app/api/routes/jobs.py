@@ -1,4 +1,5 @@
-"""Jobs: long work (an eval sweep, a training run, a blob check) in the background with progress."""
+"""Jobs: long work (an eval sweep, a training run, a blob check, detection on many captures) in the background
+with progress."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from app.api.deps import Limit, Offset, PathId, SessionDep
 from app.core.errors import ApiError, invalid
 from app.db.models import JobRow
 from app.schemas import ErrorPublic, JobCreate, JobPublic
+from app.services.detect_batch import DETECT_BATCH_JOB_KIND, check_batch_params
 from app.services.jobs import CLI_KINDS, check_kind_available, cli_args
 from app.services.records import job_public
 
@@ -25,16 +27,21 @@ def get_job_or_404(session, job_id: int) -> JobRow:
 @router.post("", response_model=JobPublic, status_code=202,
              responses={422: {"model": ErrorPublic}, 501: {"model": ErrorPublic}})
 def create_job(body: JobCreate, request: Request, session: SessionDep):
-    """Queue a job. CLI kinds run ``doorkit <kind> --<param> <value> ...``; poll ``GET /api/jobs/{id}``."""
+    """Queue a job. CLI kinds run ``doorkit <kind> --<param> <value> ...``; ``detect-batch`` detects on stored
+    captures in the service (its params are checked now, and stored with the filters resolved to
+    ``capture_ids``; its detections are listed by ``GET /api/detections?job_id=``); poll ``GET /api/jobs/{id}``."""
     check_kind_available(body.kind)
+    params = body.params
     if body.kind in CLI_KINDS:
         try:
-            cli_args(body.kind, body.params, request.app.state.settings.data_dir)
+            cli_args(body.kind, params, request.app.state.settings.data_dir)
         except ValueError as exc:
             raise invalid(str(exc)) from None
-    elif body.params:
+    elif body.kind == DETECT_BATCH_JOB_KIND:
+        params = check_batch_params(session, request.app.state.settings, params)
+    elif params:
         raise ApiError(422, f"params: job kind {body.kind} takes no parameters", "params")
-    row = JobRow(kind=body.kind, params=body.params, status="queued", progress=0.0, message="")
+    row = JobRow(kind=body.kind, params=params, status="queued", progress=0.0, message="")
     session.add(row)
     session.commit()
     request.app.state.services.jobs.submit(row.id)
