@@ -11,6 +11,8 @@ detector by name (loaded once per worker process) and the DetectConfig.
 from __future__ import annotations
 
 import threading
+import zipfile
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,10 +89,20 @@ class CaptureTaskResult:
     error: str = ""
 
 
+# how np.load fails on damaged bytes besides ValueError (as app.services.captures.load_capture_bytes lists them)
+_UNREADABLE = (zipfile.BadZipFile, zlib.error, KeyError, IndexError, TypeError, OverflowError, EOFError)
+
+
 def run_capture_task(task: CaptureTask, detector) -> CaptureTaskResult:
     """Decode the bundle and detect in it with ``detector`` (the object ``task.detector_name`` names)."""
     try:
         capture = load_capture(task.capture_npz)
+    except ValueError as exc:  # the contract's check, naming the field
+        return CaptureTaskResult(task.capture_id, None, str(exc))
+    except _UNREADABLE as exc:  # a blob damaged on disk: this capture's result, not the batch's end
+        return CaptureTaskResult(task.capture_id, None,
+                                 f"capture: not a readable .npz file ({type(exc).__name__}: {exc})")
+    try:
         detection = detect_in_capture(capture, task.door, detector, task.config, task.frame_index)
     except ValueError as exc:
         return CaptureTaskResult(task.capture_id, None, str(exc))

@@ -252,8 +252,8 @@ def test_ray_local_stores_the_same_numbers_as_the_service_threads(tmp_path, door
                             detect_batch_workers=2)
         with TestClient(create_app(settings)) as client:
             door = client.post("/api/doors", json={"spec": door_spec_to_dict(door_sample.prior)}).json()
-            ids = [client.post("/api/captures", files={"file": (f"f{i}.npz", _capture_npz(door_sample, i))}).json()["id"]
-                   for i in range(3)]
+            files = [{"file": (f"f{i}.npz", _capture_npz(door_sample, i))} for i in range(3)]
+            ids = [client.post("/api/captures", files=f).json()["id"] for f in files]
             job = run_job(client, {"capture_ids": ids, "door_id": door["id"]}, timeout_s=240)
             assert job["status"] == "succeeded", job["message"]
             assert job["result"]["backend"] == ("ray" if address else "local")
@@ -263,3 +263,27 @@ def test_ray_local_stores_the_same_numbers_as_the_service_threads(tmp_path, door
         assert not ray.is_initialized()  # the service's own Ray stops with it
     assert len(stored[None]) == 3 and all(d["found"] for d in stored[None])
     assert stored["local"] == stored[None]
+
+
+def test_a_damaged_or_deleted_capture_is_reported_and_the_others_are_stored(client, door_and_captures):
+    door, caps = door_and_captures
+    ids = [c["id"] for c in caps]
+    services = client.app.state.services
+    with services.session_factory() as s:  # queued now; what happens to its captures before it runs is below
+        params = check_batch_params(s, services.settings, {"capture_ids": ids, "door_id": door["id"]})
+        row = JobRow(kind="detect-batch", params=params, status="running", worker_id=services.registry.id,
+                     attempts=1, progress=0.0, message="")
+        s.add(row)
+        s.commit()
+        job_id = row.id
+    path = services.blobs.path_for(caps[1]["sha256"], "npz")
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # one flipped byte on disk
+    path.write_bytes(bytes(data))
+    assert client.delete(f"/api/captures/{ids[2]}").status_code == 204
+    status, message, result = services.detect_batch(job_id, params, lambda f: None, cancelled=lambda: False)
+    assert status == "succeeded", message
+    assert result["stored"] == 1 and result["missing"] == [ids[2]] and result["n_errors"] == 1
+    assert result["errors"][str(ids[1])].startswith("capture: not a readable .npz file")
+    assert [d["capture_id"] for d in job_detections(client, job_id)] == [ids[0]]
+    assert client.get(f"/api/jobs/{job_id}").json()["progress"] == 1.0  # all three were dealt with
