@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections import Counter
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 
@@ -113,8 +114,8 @@ def check_batch_params(session, settings, raw: dict) -> dict:
 def _select_captures(session, params: DetectBatchParams) -> list:
     q = select(CaptureRow.id, CaptureRow.n_frames, CaptureRow.map_id, CaptureRow.robot_id).order_by(CaptureRow.id)
     if params.capture_ids is not None:
-        if len(set(params.capture_ids)) != len(params.capture_ids):
-            twice = next(i for i in params.capture_ids if params.capture_ids.count(i) > 1)
+        twice = next((i for i, n in Counter(params.capture_ids).items() if n > 1), None)
+        if twice is not None:
             raise ApiError(422, f"params.capture_ids: capture {twice} is listed twice", "params.capture_ids")
         rows = {r.id: r for r in session.execute(q.where(CaptureRow.id.in_(params.capture_ids)))}
         unknown = next((i for i in params.capture_ids if i not in rows), None)
