@@ -50,7 +50,7 @@ class PerceptionConfig:
 
     look_distances_m: tuple[float, ...] = (0.55, 0.65, 0.45)
     look_heights_m: tuple[float, ...] = (0.10, 0.0, 0.20)
-    joint_margin_rad: float = 0.05
+    joint_margin_rad: float = 0.15
     n_frames: int = 3
     frame_rate_hz: float = 30.0
     latency_s: float = 0.3

@@ -333,11 +333,16 @@ class _Perception:
         if np.linalg.norm(delta) > c.xi_m:
             # far enough to matter for the clearances the plan was checked with: plan again
             X_WH_new = make_transform(X_WH_planned[:3, :3], X_WH_planned[:3, 3] + delta)  # orientation: the wide look
-            new = self.search.replan(ex.plan, ex.tau, X_WH_planned, X_WH_new, c.xi_m, door=door, robot=robot,
-                                     occupancy=self.case.occupancy, face=self.case.face, base_now=ex.base_est,
-                                     q_now=ex.read_q())
-            if new is not None and new.ok:
-                ex.replace_plan(new, corrected_door(door, X_WH_planned, X_WH_new))
+            # the door moved with the handle; when two close looks overrule the first look, its
+            # face as that look measured it goes with it, and the face is taken from the close
+            # looks (their latch edge is not: from 15-25 cm the bare strips beside the handle are
+            # at the frame's border)
+            seen = (self._door_seen(ex, door, X_WH_new, again, latch_edge=False) if confirmed
+                    else corrected_door(door, X_WH_planned, X_WH_new))
+            new = self.search.replan_door(ex.plan, ex.tau, seen, robot=robot, occupancy=self.case.occupancy,
+                                          face=self.case.face, base_now=ex.base_est, q_now=ex.read_q())
+            if new.ok:
+                ex.replace_plan(new, seen)
                 ex.record.event(ex.world.time_s, f"refine: the handle is {np.linalg.norm(delta) * 1e3:.1f} mm off "
                                                  f"the plan; replanned ({new.duration_s:.1f} s)")
                 return None
@@ -387,22 +392,27 @@ class _Perception:
             ex.replace_plan(new, seen)
             ex.record.event(ex.world.time_s, f"perception: replanned ({new.duration_s:.1f} s)")
 
-    def _door_seen(self, ex: Executor, door: DoorSpec, X_WH_seen: np.ndarray, est) -> DoorSpec:
-        """The door through the seen handle with the leaf's face and latch edge as measured
-        (:func:`door_on_estimate`); the map's offsets where they were not."""
+    def _door_seen(self, ex: Executor, door: DoorSpec, X_WH_seen: np.ndarray, est,
+                   latch_edge: bool = True) -> DoorSpec:
+        """The door through the seen handle with the leaf's face and (``latch_edge``) its latch
+        edge as measured in the last capture (:func:`door_on_estimate`); the offsets ``door``
+        has where they were not."""
         c, handle = self.config.perception, door.handle_on(self.case.face)
         if not c.leaf_from_depth:
             return corrected_door(door, door.X_WD @ handle.X_DH, X_WH_seen)
-        X_WD = X_WH_seen @ invert(handle.X_DH)
-        mapped = door.width - handle.X_DH[0, 3]  # the map's grasp point to latch edge [m]
-        edge_config = replace(c.leaf_edge, search_m=max(c.leaf_edge.search_m, mapped + 0.08))
-        clear = (handle.radius or 0.0) + 0.01 if handle.type == "pull_bar" else 0.0
-        edge = latch_edge_distance(capture_points_W(self.capture, est.frame_index, edge_config.stride_px),
-                                   est.plane_W, X_WH_seen[:3, 3], X_WD[:3, 0], edge_config, clear)
+        edge = None
+        if latch_edge:
+            X_WD = X_WH_seen @ invert(handle.X_DH)
+            mapped = door.width - handle.X_DH[0, 3]  # the grasp point to latch edge as believed [m]
+            edge_config = replace(c.leaf_edge, search_m=max(c.leaf_edge.search_m, mapped + 0.08))
+            clear = (handle.radius or 0.0) + 0.01 if handle.type == "pull_bar" else 0.0
+            edge = latch_edge_distance(capture_points_W(self.capture, est.frame_index, edge_config.stride_px),
+                                       est.plane_W, X_WH_seen[:3, 3], X_WD[:3, 0], edge_config, clear)
+        found = edge is not None and edge.found
         seen, note = door_on_estimate(door, self.case.face, X_WH_seen, est.plane_W,
-                                      edge.distance_m if edge.found else None, c.max_leaf_correction_m)
-        ex.record.event(ex.world.time_s, "perception: " + (note or "the map's handle offset on the leaf kept")
-                        + ("" if edge.found else f" (latch edge not measured: {edge.reason})"))
+                                      edge.distance_m if found else None, c.max_leaf_correction_m)
+        ex.record.event(ex.world.time_s, "perception: " + (note or "the handle's offset on the leaf kept")
+                        + ("" if edge is None or found else f" (latch edge not measured: {edge.reason})"))
         return seen
 
     def _plan_on_estimate(self, ex: Executor, seen: DoorSpec) -> None:

@@ -31,7 +31,7 @@ def is_approach_only(plan: PlanResult) -> bool:
 def plan_look_approach(door: DoorSpec, face: str | None, robot: RobotModel, occupancy: OccupancyMap | None,
                        base_start_xytheta: np.ndarray, q_start: np.ndarray | None = None,
                        config: PlanConfig = PlanConfig(),
-                       standoffs_m: tuple[float, ...] = (0.25, 0.45),
+                       standoffs_m: tuple[float, ...] = (0.25, 0.45, 0.10),
                        laterals_m: tuple[float, ...] = (0.0, 0.15, -0.15)) -> PlanResult:
     """Approach waypoints from ``base_start_xytheta`` (3,) [m, m, rad] and ``q_start`` (n_arm,)
     [rad] to a base placement facing the handle on ``face``, ``standoffs_m`` [m] further back
