@@ -61,3 +61,24 @@ def test_look_approach_refuses_bad_input(robot):
     with pytest.raises(ValueError):
         plan_look_approach(door, "+y", robot, None, start[:2])
     assert not plan_look_approach(door, "-y", robot, None, start).ok  # no handle on that face
+
+
+def test_look_approach_stands_closer_when_the_room_behind_the_grasp_placement_is_short(robot):
+    door = make_door()
+    occupancy_open = door_in_wall_map(door.X_WD, door.width)
+    start = start_in_front(door, "+y", distance=1.2)
+    full = plan_door_opening(door, "+y", robot, occupancy_open, start)
+    assert full.ok, full.reason
+    grasp_base = [w for w in full.waypoints if w.phase == "approach"][-1].base_xytheta
+    y_grasp_D = (invert(door.X_WD) @ np.array([grasp_base[0], grasp_base[1], 0.0, 1.0]))[1]
+    # a wall across the room behind the grasp placement: a base 0.10 m further back fits, 0.25 m not
+    half_length = robot.base.footprint_m[0] / 2.0
+    y_wall = y_grasp_D + half_length + 0.20
+    occupancy = door_in_wall_map(door.X_WD, door.width, boxes_D=((-0.6, y_wall, 1.5, y_wall + 0.1),))
+    # the robot comes in from the side, between the wall and the door
+    side = door.X_WD @ np.array([2.4, y_grasp_D, 0.0, 1.0])
+    beside = np.array([side[0], side[1], grasp_base[2]])
+    assert not plan_look_approach(door, "+y", robot, occupancy, beside, standoffs_m=(0.25, 0.45)).ok
+    look = plan_look_approach(door, "+y", robot, occupancy, beside)
+    assert look.ok and is_approach_only(look), look.reason
+    assert "0.10 m behind" in look.reason
