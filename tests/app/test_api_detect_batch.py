@@ -66,6 +66,17 @@ def job_detections(client, job_id: int) -> list[dict]:
     return client.get("/api/detections", params={"job_id": job_id}).json()
 
 
+
+def _running_job(services, capture_ids, door):
+    """A detect-batch job over ``capture_ids`` with ``door``, claimed by this worker as running: (params, id)."""
+    with services.session_factory() as s:
+        params = check_batch_params(s, services.settings, {"capture_ids": capture_ids, "door_id": door["id"]})
+        row = JobRow(kind="detect-batch", params=params, status="running", worker_id=services.registry.id,
+                     attempts=1, progress=0.0, message="")
+        s.add(row)
+        s.commit()
+        return params, row.id
+
 def test_a_batch_stores_what_the_single_endpoint_stores_for_each_capture(client, door_and_captures, recorded_events):
     door, caps = door_and_captures
     ids = [c["id"] for c in caps]
@@ -185,13 +196,7 @@ def test_a_job_run_again_after_its_worker_died_resumes_and_counts_each_capture_o
     ids = [c["id"] for c in caps]
     services = client.app.state.services
     # The first run: claimed by this worker, it gets through one capture and stops (its worker "dies").
-    with services.session_factory() as s:
-        params = check_batch_params(s, services.settings, {"capture_ids": ids, "door_id": door["id"]})
-        row = JobRow(kind="detect-batch", params=params, status="running", worker_id=services.registry.id,
-                     attempts=1, progress=0.0, message="")
-        s.add(row)
-        s.commit()
-        job_id = row.id
+    params, job_id = _running_job(services, ids, door)
     stored_so_far = lambda: len(job_detections(client, job_id))  # noqa: E731
     status, _, result = services.detect_batch(job_id, params, lambda f: None, cancelled=lambda: stored_so_far() >= 1)
     assert status == "cancelled" and result["stored"] == 1 and result["detected_now"] == 1
@@ -269,13 +274,8 @@ def test_a_damaged_or_deleted_capture_is_reported_and_the_others_are_stored(clie
     door, caps = door_and_captures
     ids = [c["id"] for c in caps]
     services = client.app.state.services
-    with services.session_factory() as s:  # queued now; what happens to its captures before it runs is below
-        params = check_batch_params(s, services.settings, {"capture_ids": ids, "door_id": door["id"]})
-        row = JobRow(kind="detect-batch", params=params, status="running", worker_id=services.registry.id,
-                     attempts=1, progress=0.0, message="")
-        s.add(row)
-        s.commit()
-        job_id = row.id
+    # claimed now; what happens to its captures before it runs is below
+    params, job_id = _running_job(services, ids, door)
     path = services.blobs.path_for(caps[1]["sha256"], "npz")
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0xFF  # one flipped byte on disk
