@@ -80,6 +80,9 @@ class ExecutorConfig:
     grasp_settle_s [s], grasp_settle_m [m]: before closing, wait up to this long for the hand to
     come within this distance of its target; grasp_depth_m: the hand closes this much deeper than
     the plan's grasp along its approach axis (the fingers reach past the TCP only 15 mm) [m];
+    knob_grasp_depth_m: the same for a knob [m] (its pinch closes on the knob's ball at the plan's
+    depth; 12 mm deeper took the gripper's body into the latch jamb on push doors, where the
+    plan had checked it 12–14 mm clear at its own depth);
     let_go_at_aim: on a plan whose swing runs past its aim (a push door's margin), let go and
     retreat once the leaf is within let_go_before_aim_rad [rad] of the aim (the aim keeps 5 cm
     each side of the base, the success angle 2 cm: some 5° more);
@@ -126,6 +129,7 @@ class ExecutorConfig:
     grasp_settle_s: float = 0.6
     grasp_settle_m: float = 0.002
     grasp_depth_m: float = 0.012
+    knob_grasp_depth_m: float = 0.0
     compliance_config: ComplianceConfig = field(default_factory=ComplianceConfig)
     door_model: DoorModelConfig = field(default_factory=DoorModelConfig)
 
@@ -400,10 +404,11 @@ class Executor:
         # before the grasp, a close look's correction; after it, the measured grasp carries it
         T, T_base = self.door_model.corrections(sample.door_angle_rad) if started else (self.pre_correction, np.eye(4))
         X_ref = T @ self._extra_turn_W(sample) @ X_plan
-        if sample.phase == "grasp" and self.config.grasp_depth_m > 0:
+        depth = self.config.knob_grasp_depth_m if self.handle.type == "knob" else self.config.grasp_depth_m
+        if sample.phase == "grasp" and depth > 0:
             start, end = self.ref.phase_span("grasp")
             s = float(np.clip((sample.t - start) / max(end - start, 1e-9), 0.0, 1.0))
-            X_ref = X_ref @ make_transform(None, [0.0, 0.0, self.config.grasp_depth_m * s])
+            X_ref = X_ref @ make_transform(None, [0.0, 0.0, depth * s])
         base_ref = transform_to_planar(T_base @ planar_to_transform(sample.base_xytheta))
         return X_ref, base_ref
 
