@@ -1,6 +1,7 @@
 """Perception inside the loop, as in the paper: look at the handle with the eye-in-hand camera,
-capture a few RGB-D frames, estimate the handle (``detect_handle``) and replan when the estimate
-moves more than ξ from the plan's (``replan_if_needed``).
+capture a few RGB-D frames, estimate the handle (``detect_handle``) and replan when the estimate,
+or the door as seen through it, moves more than ξ from the plan's (``needs_replan``, then
+``replan_for_door``; pipeline.execution.trial).
 
 Frames are rendered by the project's ray-cast renderer and D435i depth model
 (``pipeline.sim.render``) from the camera's *true* pose in the physics world (its mount error

@@ -35,8 +35,7 @@ from pipeline.physics.world import PhysicsConfig, build_world
 from pipeline.planning.door_plan import PlanConfig, PlanResult, has_yawed_grasps, passable_angle_rad, plan_door_opening
 from pipeline.planning.look_approach import is_approach_only, plan_look_approach
 from pipeline.perception.leaf_edge import capture_points_W, latch_edge_distance
-from pipeline.planning.replan import (corrected_door, door_on_estimate, replan_for_door, replan_if_needed,
-                                      upright_handle_pose)
+from pipeline.planning.replan import corrected_door, door_on_estimate, replan_for_door, upright_handle_pose
 from pipeline.planning.scenarios import COMBINATIONS, make_case
 from pipeline.planning.world import CollisionChecker, PlanningWorld
 from pipeline.control.mecanum import mecanum_config_from_base
@@ -239,20 +238,6 @@ class _PlanSearch:
                 return self.note(k, new)
         return new
 
-    def replan(self, plan: PlanResult, t_now: float, X_WH_planned: np.ndarray, X_WH_new: np.ndarray, xi_m: float,
-               *, door: DoorSpec, face: str, **kwargs) -> PlanResult | None:
-        """:func:`replan_if_needed` under the settings in turn: None when within ξ, else the first
-        plan found or the last refusal."""
-        new = None
-        for k, plan_config in self.order(door, face):
-            new = replan_if_needed(plan, t_now, X_WH_planned, X_WH_new, xi_m, door=door, face=face,
-                                   config=plan_config, **kwargs)
-            if new is None:
-                return None
-            if new.ok:
-                return self.note(k, new)
-        return new
-
 
 def _is_push(door: DoorSpec, face: str) -> bool:
     return _is_push_combination(door.swing, face)
@@ -269,6 +254,7 @@ class _Perception:
         self.map_refusal = map_refusal  # why the map's door gave no plan (the robot came only to look)
         self.scene = scene_for_door(case.door, case.face, rng, config.perception.sim, wall_thickness_m=0.10)
         self.estimate = None
+        self.capture = None  # the last look's frames, for what else they show of the leaf
 
     def _look(self, ex: Executor, door: DoorSpec, stage: str):
         """Capture from where the camera is now, estimate against ``door``, log the entry."""

@@ -112,7 +112,8 @@ def latch_edge_distance(points_W: np.ndarray, plane_W: np.ndarray, p_WH: np.ndar
         raise ValueError(f"clear_m: {clear_m} m leaves nothing of the {config.search_m} m searched")
     on_strip = (np.abs(h) >= near) & (np.abs(h) <= far) & (s >= start) & (s < config.search_m)
     s = s[on_strip]
-    leaf = np.abs(points_W[on_strip] @ n + d) < config.inlier_m
+    height = points_W[on_strip] @ n + d  # over the face, toward the camera side
+    leaf = np.abs(height) < config.inlier_m
     if len(s) == 0:
         return LeafEdge(False, "no depth points on the leaf beside the handle")
     n_bins = int(np.ceil((config.search_m - start) / config.bin_m))
@@ -141,11 +142,11 @@ def latch_edge_distance(points_W: np.ndarray, plane_W: np.ndarray, p_WH: np.ndar
     # a camera on the handle side; its own inner edge, a door gap further on, places the edge then.
     # Its edge is the first bin past the leaf as dense as the leaf and mostly proud: the sparse
     # mixed depths a real sensor spreads across a depth step (flying pixels) are not the frame
-    proud = (points_W[on_strip] @ n + d) > config.inlier_m
+    proud = height > config.inlier_m
     proud_count = np.bincount(k, weights=proud, minlength=n_bins)
     dense = all_count >= 0.5 * float(np.median(all_count[is_leaf]))
-    window = np.arange(n_bins)
-    window = (window >= first) & (window < first + int(round(config.occlusion_max_m / config.bin_m)))
+    bins = np.arange(n_bins)
+    window = (bins >= first) & (bins < first + int(round(config.occlusion_max_m / config.bin_m)))
     frame_bins = np.flatnonzero(window & dense & (proud_count >= 0.5 * all_count))
     if len(frame_bins):
         in_bin = (k == frame_bins[0]) & proud

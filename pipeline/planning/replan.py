@@ -5,9 +5,9 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from dataclasses import replace
+
+import numpy as np
 
 from pipeline.geometry.se3 import invert, make_transform, needs_replan, rot_z
 from pipeline.io.door_spec import DoorSpec
