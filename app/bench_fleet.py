@@ -161,7 +161,7 @@ def _warm_up(url: str, robot: dict, n: int = 2) -> None:
     from websockets.sync.client import connect
 
     ws_url = url.replace("http://", "ws://") + f"/api/robots/{robot['robot_id']}/stream?door_id={robot['door_id']}"
-    with connect(ws_url, max_size=None, open_timeout=30, close_timeout=5) as ws:
+    with connect(ws_url, max_size=None, open_timeout=30, close_timeout=5, compression=None) as ws:
         for frame in robot["frames"][:n]:
             ws.send(frame)
             ws.recv(timeout=120)
@@ -176,7 +176,7 @@ def _robot(url: str, robot: dict, rate_hz: float, stop: threading.Event, out: di
     ws_url = url.replace("http://", "ws://") + f"/api/robots/{robot['robot_id']}/stream?door_id={robot['door_id']}"
     sent_at: dict[int, float] = {}
     latencies, answered, errors, reported, process_ms = [], set(), [0], [0], []
-    with connect(ws_url, max_size=None, open_timeout=30, close_timeout=5) as ws:
+    with connect(ws_url, max_size=None, open_timeout=30, close_timeout=5, compression=None) as ws:
 
         def receive():
             stopped_at = None

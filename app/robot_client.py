@@ -191,8 +191,10 @@ def stream_frames(server: str, robot_id: int, source, *, rate_hz: float = 2.0, n
     url += f"/api/robots/{robot_id}/stream" + (f"?door_id={door_id}" if door_id is not None else "")
     period = 1.0 / rate_hz
     sent, results, latencies, errors = 0, [], [], []
+    # no permessage-deflate: deflating megabyte frames costs both ends far more CPU than a LAN saves
+    # (stream_frames(compressed=True), np.savez_compressed, where the link is thin)
     with connect(url, additional_headers=_headers(token), max_size=None, open_timeout=20,
-                 close_timeout=5) as ws:
+                 close_timeout=5, compression=None) as ws:
         next_t = time.monotonic()
         for arrays in source.frames():
             if (n_frames is not None and sent >= n_frames) or (stop_event is not None and stop_event.is_set()):

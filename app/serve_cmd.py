@@ -103,12 +103,14 @@ def run(args: argparse.Namespace) -> int:
               + (f", 3D view port {settings.viser_port} in the primary worker" if settings.viser_enabled else "")
               + ")", flush=True)
         uvicorn.run("app.main:create_app", factory=True, workers=args.workers, host=args.host, port=args.port,
-                    log_level=args.log_level, ws_max_size=settings.max_upload_bytes)
+                    log_level=args.log_level, ws_max_size=settings.max_upload_bytes,
+                    ws_per_message_deflate=settings.ws_deflate)
         return 0
     app = create_app(settings)
     print(f"doorkit: console on {settings.base_url}/  (API docs {settings.base_url}/api/docs"
           + (f", 3D view port {settings.viser_port}" if settings.viser_enabled else "")
           + (f", Foxglove ws://{settings.foxglove_host}:{settings.foxglove_port}" if settings.foxglove_port else "")
           + ")", flush=True)
-    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, ws_max_size=settings.max_upload_bytes)
+    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, ws_max_size=settings.max_upload_bytes,
+                ws_per_message_deflate=settings.ws_deflate)
     return 0

@@ -44,6 +44,15 @@ class Settings(BaseSettings):
     live_cloud_points: int = Field(30_000, ge=0, description="points per live frame sent to event subscribers")
     display_cloud_points: int = Field(200_000, ge=1, description="points kept in a capture's display cloud")
     live_state_write_period_s: float = Field(0.5, ge=0, description="least time between robot-state DB writes")
+    live_detect_threads: int = Field(2, ge=1, le=32, description="threads of a worker that detect live frames: "
+                                     "every robot's newest frame waits for one in arrival order (more threads than "
+                                     "cores only share them, and the GIL, more finely)")
+    plan_threads: int = Field(2, ge=1, le=16, description="plans a worker builds at once (more requests wait)")
+    plan_nice: int = Field(10, ge=0, le=19, description="how far below the live path plans run (nice steps): "
+                           "operators building plans never starve robots' frames")
+    ws_deflate: bool = Field(False, description="offer permessage-deflate on websockets: off, since inflating a "
+                             "robot's megabyte frames runs in the event loop every socket shares (a robot on a thin "
+                             "link sends np.savez_compressed frames instead, inflated in a worker thread)")
     job_workers: int = Field(1, ge=1, le=8, description="background jobs run at once")
     ray_address: str | None = Field(None, description="eval and detect-batch jobs run on Ray: a cluster's address "
                                     "(ray://host:10001 or host:6379), or 'local' for a Ray in the job's process "

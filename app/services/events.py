@@ -57,10 +57,17 @@ _relay: Callback | None = None
 MAX_ARRAY_ELEMENTS = 64
 
 
-def subscribe(callback: Callback) -> Callable[[], None]:
-    """Register ``callback(kind, payload)``; returns a function that unsubscribes it."""
+_summarising: set[int] = set()  # ids of subscribers that reduce large arrays to {shape, dtype} anyway
+
+
+def subscribe(callback: Callback, summarises_arrays: bool = False) -> Callable[[], None]:
+    """Register ``callback(kind, payload)``; returns a function that unsubscribes it.
+    ``summarises_arrays``: the callback passes large arrays on only as ``{shape, dtype}`` (a JSON fan-out),
+    so a publisher need not compute them for it (:func:`wants_arrays`)."""
     with _lock:
         _subscribers.append(callback)
+        if summarises_arrays:
+            _summarising.add(id(callback))
     return lambda: unsubscribe(callback)
 
 
@@ -68,6 +75,15 @@ def unsubscribe(callback: Callback) -> None:
     with _lock:
         if callback in _subscribers:
             _subscribers.remove(callback)
+            if callback not in _subscribers:
+                _summarising.discard(id(callback))
+
+
+def wants_arrays() -> bool:
+    """Whether a subscriber of this process uses large arrays (a 3D view, a Foxglove server, a recorder):
+    without one, a publisher may leave them out (a live frame's display cloud)."""
+    with _lock:
+        return any(id(callback) not in _summarising for callback in _subscribers)
 
 
 def set_relay(relay: Callback | None) -> None:

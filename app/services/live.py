@@ -22,6 +22,7 @@ from app.services.captures import display_cloud, load_capture_bytes
 from app.services.detection import applied_spec, compare_to_prior, make_config, run_detect
 from app.services.doors import spec_of
 from app.services.pipeline_bridge import Unavailable
+from app.services.priority import low_priority_pool
 from pipeline.geometry.se3 import needs_replan
 from pipeline.io.arrays import checked_array
 from pipeline.io.capture import Capture
@@ -110,7 +111,12 @@ class LiveHub:
         self._reference: dict[tuple[int, int, int], np.ndarray] = {}  # (robot, door, version) -> X_WH planned for
         self._last_write: dict[int, float] = {}
         self._replanning: set[int] = set()
-        self._replan_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="doorkit-replan")
+        self._replan_pool = low_priority_pool(1, settings.plan_nice, "doorkit-replan")  # planning: below frames
+        # Frames of all robots share a few threads of their own (not the 40 of the request pool): a robot has
+        # at most one frame here at a time (its socket waits for the result), so the queue is bounded by the
+        # robots, served in arrival order, and requests (plans, edits) keep the request pool.
+        self.frame_pool = ThreadPoolExecutor(max_workers=settings.live_detect_threads,
+                                             thread_name_prefix="doorkit-live")
         self._detect_config = None
 
     # ---------------------------------------------------------------- queries
@@ -190,7 +196,9 @@ class LiveHub:
         t0 = time.perf_counter()
         last = capture.n_frames - 1
         with self.session_factory() as s:
-            robot = s.get(RobotRow, robot_id)
+            # only the columns a frame needs: the row's state (written by this very path) is not read back
+            robot = s.execute(select(RobotRow.target_door_id, RobotRow.map_id, RobotRow.M)
+                              .where(RobotRow.id == robot_id)).first()
             if robot is None:
                 raise ValueError(f"robot_id: robot {robot_id} no longer exists")
             door_row = self._choose_door(s, robot, door_hint, capture)
@@ -241,7 +249,7 @@ class LiveHub:
             state["frames"] = state.get("frames", 0) + 1
             state["session_frames"] = state.get("session_frames", 0) + 1
             state["replans"] = state.get("replans", 0) + int(replan)
-            state.update(last_seen=_iso(), door_id=door_id, M=M, a=a, last_estimate=estimate_json,
+            state.update(last_seen=_iso(), door_id=door_id, M=M, a=a, last_estimate=_without_pixels(estimate_json),
                          last_error=error, last_distance_m=cmp.get("distance_m"),
                          last_angle_rad=cmp.get("angle_rad"), process_ms=round(elapsed_ms, 2), seq=seq)
             if replan:
@@ -249,13 +257,16 @@ class LiveHub:
         self._store_jpeg(robot_id, capture.color[last])
         self._publish_state(robot_id, force_write=replan)
         # Only the primary worker draws clouds (its 3D view, its Foxglove server); another worker's events
-        # reach viewers as {shape, dtype} anyway, so it spends nothing on a cloud nobody gets.
+        # reach viewers as {shape, dtype} anyway, so it spends nothing on a cloud nobody gets. Nor does the
+        # primary when nothing in it draws (no 3D view, no Foxglove, no recorder: ≈ 3 ms a 640×360 frame).
         registry = getattr(self.services, "registry", None)
-        want_cloud = self.settings.live_cloud_points and (registry is None or registry.primary)
+        want_cloud = (self.settings.live_cloud_points and (registry is None or registry.primary)
+                      and events.wants_arrays())
         points_W, colors = (display_cloud(capture, last, self.settings.live_cloud_points, seed=seq)
                             if want_cloud else (np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8)))
         events.publish("live.frame", {
-            "robot_id": robot_id, "seq": seq, "door_id": door_id, "estimate": estimate_json, "replan": replan,
+            "robot_id": robot_id, "seq": seq, "door_id": door_id, "estimate": _pixels_as_array(estimate_json),
+            "replan": replan,
             "replanned": replan, "fps": self._states[robot_id].get("fps"),
             "X_WC": capture.camera_pose(last).tolist(), "M": M, "a": a, "points_W": points_W, "colors": colors,
             "prior_X_WH": cmp.get("prior_X_WH"), "distance_m": cmp.get("distance_m"),
@@ -283,7 +294,9 @@ class LiveHub:
         self._publish_state(robot_id)
         return sample
 
-    def _choose_door(self, session, robot: RobotRow, hint: int | None, capture: Capture) -> DoorRow | None:
+    def _choose_door(self, session, robot, hint: int | None, capture: Capture) -> DoorRow | None:
+        """The door a frame is detected against: the stream's hint, else the robot's target door, else the
+        map door whose handle is nearest the camera (within 5 m). ``robot``: its target_door_id and map_id."""
         for door_id in (hint, robot.target_door_id):
             if door_id is not None:
                 row = session.get(DoorRow, door_id)
@@ -397,6 +410,24 @@ class LiveHub:
 
     def shutdown(self) -> None:
         self._replan_pool.shutdown(wait=False, cancel_futures=True)
+        self.frame_pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _without_pixels(estimate_json: dict | None) -> dict | None:
+    """The estimate a robot's state keeps: without ``cluster_uv`` (up to 4,000 pixel pairs, ≈ 7 kB of
+    JSON), since the state is written to the robot's row and published on every frame."""
+    if estimate_json is None:
+        return None
+    return {k: v for k, v in estimate_json.items() if k != "cluster_uv"}
+
+
+def _pixels_as_array(estimate_json: dict | None) -> dict | None:
+    """The estimate a ``live.frame`` event carries: ``cluster_uv`` as an (N, 2) int32 array, so the
+    subscribers in this process draw it, and the bus and the /api/live sockets summarise it as
+    ``{shape, dtype}`` like every large array (a JSON list of pairs would be walked element by element)."""
+    if estimate_json is None or estimate_json.get("cluster_uv") is None:
+        return estimate_json
+    return dict(estimate_json, cluster_uv=np.asarray(estimate_json["cluster_uv"], dtype=np.int32).reshape(-1, 2))
 
 
 def _handle_positions(spec: dict) -> list[np.ndarray]:
@@ -414,7 +445,7 @@ class ViewerHub:
     def __init__(self):
         self._lock = threading.Lock()
         self._viewers: list[tuple[asyncio.AbstractEventLoop, asyncio.Queue, frozenset]] = []
-        self._unsubscribe = events.subscribe(self._on_event)
+        self._unsubscribe = events.subscribe(self._on_event, summarises_arrays=True)
 
     def add(self, loop, queue: asyncio.Queue, kinds: frozenset) -> None:
         with self._lock:

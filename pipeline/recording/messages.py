@@ -377,7 +377,7 @@ def box_annotations(estimate: dict, t_ns: int) -> ImageAnnotations:
                                                Point2(x=x0, y=y1)],
                                        outline_color=_rgba(1.0, 0.85, 0.1), thickness=2.0))
     uv = estimate.get("cluster_uv")
-    if uv:
+    if uv is not None and len(uv):
         points.append(PointsAnnotation(timestamp=stamp(t_ns), type=PointsAnnotationType.Points,
                                        points=[Point2(x=float(u), y=float(v)) for u, v in uv],
                                        outline_color=_rgba(1.0, 0.1, 0.9), thickness=2.0))

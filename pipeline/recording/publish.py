@@ -89,7 +89,8 @@ def estimate(sink: Sink, est: dict, t_ns: int, *, prior_X_WH=None, cluster_point
     else:
         note(sink, "error", f"no handle found: {est.get('reason') or 'no reason given'}", t_ns, "doorkit.detect")
     sink.publish("/handle/estimate/scene", msg.estimate_entities(est, t_ns, prior_X_WH), t_ns)
-    if est.get("box_xyxy") is not None or est.get("cluster_uv"):
+    cluster_uv = est.get("cluster_uv")  # a list from JSON, an (N, 2) array from a live frame
+    if est.get("box_xyxy") is not None or (cluster_uv is not None and len(cluster_uv)):
         sink.publish("/camera/color/annotations", msg.box_annotations(est, t_ns), t_ns)
     if cluster_points is not None and len(cluster_points):
         sink.publish("/handle/cluster", msg.point_cloud(cluster_points, None, t_ns, cluster_frame), t_ns)

@@ -76,11 +76,48 @@ def test_stream_detects_each_frame_and_applies_the_replanning_rule(client, sim_s
             break
         time.sleep(0.05)
     assert state["state"]["frames"] == 3 and state["state"]["connected"] is False
+    # the robot hears its cluster's pixels; its state (a row written every frame) keeps the estimate without
+    assert len(results[-1]["estimate"]["cluster_uv"]) > 10
+    last = state["state"]["last_estimate"]
+    assert "cluster_uv" not in last and last["X_WH"] == results[-1]["estimate"]["X_WH"]
     assert state["state"]["replans"] == sum(r["replan"] for r in results)
     assert state["version"] == 1  # telemetry never bumps the editable version
     assert {"robot.state", "live.frame"} <= seen
     jpeg = client.get(f"/api/robots/{robot['id']}/frame.jpg")
     assert jpeg.status_code == 200 and jpeg.content[:2] == b"\xff\xd8"
+
+
+def test_live_frames_run_on_their_pool_and_plans_run_niced(client, sim_sample, monkeypatch):
+    """Frames are detected on the live pool's threads; a plan is built on a plan-pool thread niced
+    plan_nice steps below the request that asked for it (operators never starve robots' frames)."""
+    import os
+    import threading
+
+    from app.services import live as live_svc
+    from app.services import planning as plan_svc
+
+    seen: dict[str, tuple[str, int]] = {}
+
+    def spy(name, fn):
+        def wrapped(*args, **kwargs):
+            seen[name] = (threading.current_thread().name, os.getpriority(os.PRIO_PROCESS, threading.get_native_id()))
+            return fn(*args, **kwargs)
+        return wrapped
+
+    monkeypatch.setattr(live_svc, "run_detect", spy("detect", live_svc.run_detect))
+    monkeypatch.setattr(plan_svc, "run_plan", spy("plan", plan_svc.run_plan))
+    door = client.post("/api/doors", json={"spec": door_spec_to_dict(sim_sample.prior)}).json()
+    robot = client.post("/api/robots", json={"name": "pools", "target_door_id": door["id"]}).json()
+    with client.websocket_connect(f"/api/robots/{robot['id']}/stream") as ws:
+        ws.send_bytes(_frame_bytes(sim_sample, 0))
+        assert ws.receive_json()["type"] == "result"
+    plan = client.post(f"/api/doors/{door['id']}/plans", json={"face": sim_sample.truth.face,
+                                                               "base_start_xytheta": [0.0, 0.0, 0.0]})
+    assert plan.status_code == 201, plan.text
+    base = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    nice = client.app.state.settings.plan_nice
+    assert seen["detect"][0].startswith("doorkit-live") and seen["detect"][1] == base
+    assert seen["plan"][0].startswith("doorkit-plan") and seen["plan"][1] == min(19, base + nice)
 
 
 def test_stream_unknown_robot_is_refused(client):

@@ -203,8 +203,9 @@ def test_serve_workers_share_events_jobs_and_robot_state(two_workers):
     spec = json.loads(sorted((OFFICE / "doors").glob("*.json"))[0].read_text())
     ws_url = server.base.replace("http://", "ws://") + "/api/live?kinds=door.changed"
     created, heard = [], []
-    with connect(ws_url, open_timeout=20) as viewer:
+    with connect(ws_url, open_timeout=20) as viewer:  # offers permessage-deflate, as websockets does by default
         assert json.loads(viewer.recv(timeout=10))["kind"] == "hello"
+        assert viewer.protocol.extensions == []  # the server declines it (settings.ws_deflate)
         for i in range(12):  # a fresh connection each: the doors are made by both workers
             r = httpx.post(f"{server.base}/api/doors", json={"spec": dict(spec, name=f"door-{i}")}, timeout=10)
             assert r.status_code == 201, r.text

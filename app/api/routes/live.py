@@ -21,6 +21,7 @@ from __future__ import annotations
 import asyncio
 import base64
 import binascii
+import functools
 import json
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
@@ -77,8 +78,9 @@ async def robot_stream(websocket: WebSocket, robot_id: PathId):
             seq += 1
             number, capture = item
             try:
-                result = await run_in_threadpool(hub.process_frame, robot_id, capture, pending.get("door"), seq,
-                                                 number)
+                result = await asyncio.get_running_loop().run_in_executor(
+                    hub.frame_pool, functools.partial(hub.process_frame, robot_id, capture, pending.get("door"), seq,
+                                                      number))
             except ValueError as exc:
                 result = {"type": "error", "detail": str(exc), "field": field_of(str(exc)), "seq": seq,
                           "frame": number}

@@ -36,7 +36,9 @@ def build_and_store(services, session, door_row, *, face, robot_row, base_start,
         result, seconds = result
     else:
         try:
-            result, seconds = plan_svc.run_plan(door, face, robot, occupancy, base_start, q_start, config)
+            # in the worker's niced plan pool: a plan waits for the live path, never the other way round
+            result, seconds = services.plan_pool.submit(plan_svc.run_plan, door, face, robot, occupancy, base_start,
+                                                        q_start, config).result()
         except ValueError as exc:
             raise invalid(str(exc)) from None
     fields = plan_svc.result_fields(result)
