@@ -28,6 +28,11 @@ class ApiError(HTTPException):
         self.field = field
 
 
+class StoredDataUnreadable(Exception):
+    """A stored blob the service cannot read back (deleted from the data dir, or damaged on disk): the
+    server's fault, not the request's, answered 500 with what is wrong and how to find the others."""
+
+
 class BodyTooLarge(ApiError):
     def __init__(self, limit_bytes: int):
         super().__init__(413, f"request body exceeds the upload limit of {limit_bytes} bytes "
@@ -81,6 +86,10 @@ def install_error_handlers(app: FastAPI) -> None:
     async def _data(request: Request, exc: DataError):
         # The database refused a value the schema let through (a number out of its column's range).
         return _json(422, f"body: a value is out of range for the database ({type(exc.orig).__name__})")
+
+    @app.exception_handler(StoredDataUnreadable)
+    async def _unreadable(request: Request, exc: StoredDataUnreadable):
+        return _json(500, f"{exc} (a verify-blobs job lists every damaged blob)")
 
     @app.exception_handler(Unavailable)
     async def _unavailable(request: Request, exc: Unavailable):

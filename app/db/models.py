@@ -143,6 +143,8 @@ class DetectionRow(Timestamps, Base):
     # the door it was applied to: its own door, or for a door-less detection the one the request named
     applied_door_id: Mapped[int | None] = mapped_column(
         ForeignKey("doors.id", ondelete="SET NULL", name="fk_detections_applied_door_id_doors"))
+    # the detect-batch job that stored it (also in config.job_id, as the API shows it); null: a request's
+    job_id: Mapped[int | None] = mapped_column(Integer, index=True)
 
 
 class PlanRow(Timestamps, Base):

@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from app.core.errors import StoredDataUnreadable
 from pipeline.geometry.camera import deproject_depth
 from pipeline.geometry.se3 import transform_points
 from pipeline.io.capture import Capture, capture_from_arrays, capture_to_bytes, load_capture
@@ -444,7 +445,10 @@ class CaptureCache:
             if sha256 in self._items:
                 self._items.move_to_end(sha256)
                 return self._items[sha256]
-        capture = load_capture(self.blobs.read(sha256, "npz"))
+        try:
+            capture = load_capture(self.blobs.read(sha256, "npz"))
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:  # checked at upload: the file changed
+            raise StoredDataUnreadable(f"the stored capture {sha256[:12]}… cannot be read back: {exc}") from None
         with self._lock:
             self._items[sha256] = capture
             while len(self._items) > self.max_items:

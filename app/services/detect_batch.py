@@ -50,8 +50,8 @@ _MAX_LISTED_ERRORS = 100
 
 
 def made_by_job(job_id: int):
-    """The detections a batch job stored (its id is in their ``config``)."""
-    return DetectionRow.config["job_id"].as_integer() == job_id
+    """The detections a batch job stored (an indexed column; their ``config`` says it too)."""
+    return DetectionRow.job_id == job_id
 
 
 def _params_error(exc: ValidationError) -> ApiError:
@@ -210,7 +210,7 @@ class DetectBatchRunner:
                     if cancelled():
                         break
             finally:
-                results.close()  # stops handing out captures (in-flight Ray tasks finish unread)
+                results.close()  # stops handing out captures; Ray tasks in flight are cancelled
         summary = self._summary(job_id, counts)
         if cancelled():
             return "cancelled", f"cancelled after {summary['stored']} of {counts.captures} captures", summary
@@ -273,8 +273,7 @@ class DetectBatchRunner:
                 return
             ray_session = require("pipeline.eval.ray_backend", "ray_session")
             settings = self.services.settings
-            address = None if settings.ray_address == "local" else settings.ray_address
-            session = ray_session(address, settings.detect_batch_workers)
+            session = ray_session(settings.ray_address, settings.detect_batch_workers)  # "local" is understood
             session.__enter__()
             self._ray_session = session
 

@@ -137,7 +137,7 @@ def detection_row(settings, request: DetectionRequest, capture_id: int, detectio
                         found=bool(estimate.found), reason=str(estimate.reason or ""),
                         estimate=detection.estimate_json, config=config, prior_X_WH=cmp["prior_X_WH"],
                         distance_m=cmp["distance_m"], angle_rad=cmp["angle_rad"],
-                        se3_distance_m=cmp["se3_distance_m"])
+                        se3_distance_m=cmp["se3_distance_m"], job_id=job_id)
 
 
 def publish_detection(row: DetectionRow, detection) -> None:

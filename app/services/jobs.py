@@ -74,7 +74,7 @@ def with_ray_backend(kind: str, params: dict, ray_address: str | None) -> dict:
     if not ray_address or kind not in RAY_KINDS or "backend" in params:
         return params
     params = {**params, "backend": "ray"}
-    if ray_address != "local" and "address" not in params:
+    if "address" not in params:  # "local" too: the job's own Ray even where $RAY_ADDRESS is set
         params["address"] = ray_address
     return params
 

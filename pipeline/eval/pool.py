@@ -64,7 +64,8 @@ def add_backend_arguments(parser: argparse.ArgumentParser) -> None:
                              "the cluster at --address")
     parser.add_argument("--address", default=None,
                         help="with --backend ray: the cluster to join, e.g. 10.0.0.5:6379 (what `ray start --head` "
-                             "prints; default $RAY_ADDRESS, else a local Ray)")
+                             "prints; default $RAY_ADDRESS, else a local Ray; 'local': a Ray of this process even "
+                             "where $RAY_ADDRESS is set)")
     parser.add_argument("--ship-code", action="store_true",
                         help="with --backend ray: upload this checkout's pipeline package to the workers "
                              "(runtime_env py_modules) instead of using the doorkit installed on each node")

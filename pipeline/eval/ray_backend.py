@@ -22,10 +22,11 @@ import uuid
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
-__all__ = ["imap_on_ray", "ray_session", "RAY_ADDRESS_ENV"]
+__all__ = ["imap_on_ray", "ray_session", "RAY_ADDRESS_ENV", "LOCAL"]
 
 # the environment variable a Ray cluster's address is read from when none is given (Ray's own)
 RAY_ADDRESS_ENV = "RAY_ADDRESS"
+LOCAL = "local"  # the address that means: start a Ray in this process, whatever $RAY_ADDRESS says
 # tasks per CPU kept in flight: enough that a worker never waits for the driver, few enough that a
 # 10,000-door sweep does not sit in the object store at once
 _IN_FLIGHT_PER_CPU = 2
@@ -54,7 +55,8 @@ class ray_session:
     """
 
     def __init__(self, address: str | None = None, num_cpus: int | None = None, ship_code: bool = False):
-        self.address = address or os.environ.get(RAY_ADDRESS_ENV) or None
+        # "local": a Ray of this process's own even where $RAY_ADDRESS names a cluster
+        self.address = None if address == LOCAL else (address or os.environ.get(RAY_ADDRESS_ENV) or None)
         self.num_cpus, self.ship_code = num_cpus, ship_code
         self._started = False
 
@@ -73,7 +75,8 @@ class ray_session:
             except ConnectionError as exc:
                 raise ValueError(f"address: no Ray cluster reachable at {self.address!r} ({exc})") from None
         else:
-            ray.init(num_cpus=self.num_cpus, include_dashboard=False, log_to_driver=False,
+            # address="local": start one, never attach to a cluster `ray start` left on this machine
+            ray.init(address="local", num_cpus=self.num_cpus, include_dashboard=False, log_to_driver=False,
                      runtime_env=runtime_env, object_store_memory=256 * 2**20)
         self._started = True
         return ray
@@ -122,10 +125,14 @@ def imap_on_ray(worker: Callable[[Any], Any], tasks: Iterable, initializer: Call
         cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
         waiting = _chunks(itertools.chain([first], pending), chunksize)  # first chunks first
         in_flight: list = []
-        while True:
-            while len(in_flight) < _IN_FLIGHT_PER_CPU * cpus and (chunk := next(waiting, None)) is not None:
-                in_flight.append(remote.remote(run_key, setup, worker, chunk))
-            if not in_flight:
-                return
-            done, in_flight = ray.wait(in_flight, num_returns=1)
-            yield from ray.get(done[0])
+        try:
+            while True:
+                while len(in_flight) < _IN_FLIGHT_PER_CPU * cpus and (chunk := next(waiting, None)) is not None:
+                    in_flight.append(remote.remote(run_key, setup, worker, chunk))
+                if not in_flight:
+                    return
+                done, in_flight = ray.wait(in_flight, num_returns=1)
+                yield from ray.get(done[0])
+        finally:  # the caller stopped early (a cancelled job) or failed: nobody will read the chunks in flight
+            for ref in in_flight:
+                ray.cancel(ref, recursive=False)

@@ -173,3 +173,21 @@ def test_door_less_detection_recording_has_no_door_or_prior(client, capture):
     assert "/handle/prior" not in topics and "/door/spec" not in topics
     logs = [m.message for _, _, _, m in iter_decoded(r.content, ["/log"])]
     assert any(f"detection {det['id']} without a door" in text for text in logs), logs
+
+
+@pytest.mark.parametrize("damage", ["truncated", "deleted"])
+def test_detect_on_a_stored_capture_damaged_on_disk_says_so(client, capture, damage):
+    """The stored bundle changed after upload (a disk fault, a hand in the data dir): a 500 naming the
+    capture's blob and the job that finds the others, not a bare traceback; nothing is stored."""
+    services = client.app.state.services
+    path = services.blobs.path_for(capture["sha256"], "npz")
+    if damage == "deleted":
+        path.unlink()
+    else:
+        path.write_bytes(path.read_bytes()[:1000])
+    services.captures._items.clear()  # as after a restart: nothing decoded in memory
+    before = client.get("/api/detections").json()
+    r = client.post(f"/api/captures/{capture['id']}/detect", json={})
+    assert r.status_code == 500
+    assert capture["sha256"][:12] in r.json()["detail"] and "verify-blobs" in r.json()["detail"]
+    assert client.get("/api/detections").json() == before

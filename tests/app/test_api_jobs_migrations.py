@@ -62,7 +62,7 @@ def test_migrations_reach_the_models_and_are_idempotent(database_url):
             diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
             version = conn.exec_driver_sql("SELECT version_num FROM alembic_version").scalar()
         assert diff == [], diff
-        assert version == "0005"
+        assert version == "0006"
         cfg = alembic_config(engine.url.render_as_string(hide_password=False))
         with engine.begin() as conn:
             cfg.attributes["connection"] = conn
@@ -133,4 +133,38 @@ def test_detections_without_door_migration_up_and_down(database_url):
         with engine.begin() as conn:
             conn.execute(sa.text("DELETE FROM detections"))
             conn.execute(sa.text("DELETE FROM doors"))
+        engine.dispose()
+
+
+def test_detections_job_id_migration_backfills_from_config(database_url):
+    """0006: detections.job_id, indexed, filled from config.job_id for the batch rows stored before it;
+    a request's detection keeps null; down again, the rows stay (config still names the job)."""
+    now = datetime.now(timezone.utc)
+    detections = sa.table("detections", sa.column("id", sa.Integer), sa.column("found", sa.Boolean),
+                          sa.column("reason", sa.Text), sa.column("estimate", sa.JSON), sa.column("config", sa.JSON),
+                          sa.column("created_at", sa.DateTime(timezone=True)))
+    engine = make_engine(database_url)
+    try:
+        upgrade_to_head(engine)
+        _migrate(engine, command.downgrade, "0005")
+        with engine.begin() as conn:
+            conn.execute(detections.insert(), [
+                dict(id=i, found=True, reason="ok", estimate={"found": True}, config=config, created_at=now)
+                for i, config in ((1, {"method": "refined", "job_id": 7}), (2, {"method": "refined"}),
+                                  (3, {"job_id": 12, "detector": "prior"}))])
+        upgrade_to_head(engine)
+        with engine.begin() as conn:
+            rows = conn.execute(sa.text("SELECT id, job_id FROM detections ORDER BY id")).all()
+            diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
+        assert [tuple(r) for r in rows] == [(1, 7), (2, None), (3, 12)]
+        assert diff == [], diff
+        assert "ix_detections_job_id" in {i["name"] for i in inspect(engine).get_indexes("detections")}
+        _migrate(engine, command.downgrade, "0005")
+        assert "job_id" not in {c["name"] for c in inspect(engine).get_columns("detections")}
+        with engine.connect() as conn:
+            assert conn.execute(sa.text("SELECT count(*) FROM detections")).scalar() == 3
+    finally:
+        upgrade_to_head(engine)
+        with engine.begin() as conn:
+            conn.execute(sa.text("DELETE FROM detections"))
         engine.dispose()

@@ -313,15 +313,18 @@ def test_ray_address_puts_eval_jobs_on_ray_unless_the_job_names_a_backend():
     assert with_ray_backend("eval", {"n": 4}, None) == {"n": 4}  # unset: today's pool
     assert cli_args("eval", with_ray_backend("eval", {"n": 4}, "ray://head:10001"), out) == [
         "eval", "--n", "4", "--backend", "ray", "--address", "ray://head:10001"]
-    assert with_ray_backend("eval", {"n": 4}, "local") == {"n": 4, "backend": "ray"}  # Ray in the job's process
+    # Ray in the job's process, said outright: the job's environment may name a cluster in $RAY_ADDRESS
+    assert with_ray_backend("eval", {"n": 4}, "local") == {"n": 4, "backend": "ray", "address": "local"}
     assert with_ray_backend("eval", {"backend": "pool"}, "head:6379") == {"backend": "pool"}  # the job's own word
     assert with_ray_backend("bench", {"n": 4}, "head:6379") == {"n": 4}  # no --backend there
 
 
-def test_an_eval_job_runs_on_local_ray_with_the_pools_numbers(tmp_path):
+def test_an_eval_job_runs_on_local_ray_with_the_pools_numbers(tmp_path, monkeypatch):
     """DOORKIT_RAY_ADDRESS=local: the service's eval job runs on a Ray started in the job's process and
-    gives the same per-variant numbers as the same job on the process pool (one SQLite service)."""
+    gives the same per-variant numbers as the same job on the process pool (one SQLite service), even
+    where the environment names a cluster in $RAY_ADDRESS (nothing listens there)."""
     pytest.importorskip("ray")
+    monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:9")
     from fastapi.testclient import TestClient
 
     from app.core.config import Settings
@@ -342,7 +345,8 @@ def test_an_eval_job_runs_on_local_ray_with_the_pools_numbers(tmp_path):
         assert job["status"] == "succeeded", job["message"]
         results[address] = job["result"]
     assert "--backend" not in results[None]["command"]
-    assert results["local"]["command"][-2:] == ["--backend", "ray"] and results["local"]["meta"]["backend"] == "ray"
+    assert results["local"]["command"][-4:] == ["--backend", "ray", "--address", "local"]
+    assert results["local"]["meta"]["backend"] == "ray"
     def accuracy(result):  # the numbers, without the timings
         return {v: {k: x for k, x in row.items() if not k.startswith("timing")}
                 for v, row in result["variants"].items()}

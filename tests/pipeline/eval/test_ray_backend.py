@@ -132,6 +132,51 @@ def test_the_generic_helper_retries_a_task_whose_worker_was_killed(local_ray, tm
     assert sorted(results) == [(i, i * i) for i in range(5)]
 
 
+def _sleepy(marks_and_task: tuple[str, int]) -> int:
+    """Task 0 answers at once; the others work 20 s and then leave a mark. In short steps: Ray cancels a
+    running task by raising in its thread, which Python sees between bytecodes, never inside one sleep."""
+    marks, task = marks_and_task
+    if task:
+        for _ in range(200):
+            time.sleep(0.1)
+        (Path(marks) / f"done{task}").write_text("")
+    return task
+
+
+def test_stopping_early_cancels_the_tasks_in_flight(local_ray, tmp_path):
+    """A consumer that stops after the first result (a cancelled batch job) leaves no Ray worker busy
+    with tasks nobody will read: they are cancelled, not run to their end."""
+    from ray import cloudpickle
+
+    from pipeline.eval.ray_backend import imap_on_ray
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        results = imap_on_ray(_sleepy, [(str(tmp_path), i) for i in range(6)], _no_setup)
+        assert next(results) == 0
+        deadline = time.monotonic() + 10
+        while not _ray_worker_pids() and time.monotonic() < deadline:  # the slow ones have started
+            time.sleep(0.05)
+        assert _ray_worker_pids()
+        results.close()
+        deadline = time.monotonic() + 10
+        while _ray_worker_pids() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not _ray_worker_pids()  # interrupted within seconds, not after their 20 s
+        assert not list(tmp_path.glob("done*"))
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+
+
+def test_local_means_a_ray_of_our_own_whatever_ray_address_says(monkeypatch):
+    from pipeline.eval.ray_backend import ray_session
+
+    monkeypatch.setenv("RAY_ADDRESS", "10.0.0.5:6379")
+    assert ray_session().address == "10.0.0.5:6379"  # unset: the environment's cluster, as Ray does
+    assert ray_session("local").address is None  # local: started here
+    assert ray_session("head:6379").address == "head:6379"
+
+
 def test_eval_command_on_ray_resumes_a_killed_sweep_without_redoing_doors(local_ray, tmp_path, pool_results):
     common = ["--seed", "11", "--workers", "2", "--width", "320", "--height", "180", "--no-progress", "--detector",
               "prior", "--methods", "refined", "paper", "--clusterers", "dbscan", "--backend", "ray",
