@@ -190,9 +190,12 @@ class LiveHub:
 
     # ---------------------------------------------------------------- frames
     def process_frame(self, robot_id: int, capture: Capture, door_hint: int | None, seq: int,
-                      frame: int | None = None) -> dict:
+                      frame: int | None = None, with_pixels: bool = False) -> dict:
         """Detect, check the replanning rule, update state, publish. Runs in a worker thread. ``frame``:
-        the frame's number among those received on this connection (``count_received``)."""
+        the frame's number among those received on this connection (``count_received``). The result's
+        estimate carries the cluster's pixels (``cluster_uv``) only ``with_pixels``; the robot's state never
+        does (its row is written, and published, every frame); the ``live.frame`` event has them as an
+        array (drawn in this process, summarised as {shape, dtype} beyond it)."""
         t0 = time.perf_counter()
         last = capture.n_frames - 1
         with self.session_factory() as s:
@@ -219,7 +222,7 @@ class LiveHub:
                     self._detect_config = make_config(None, {})
                 estimate = run_detect(capture, door, detector_name=self.settings.default_detector,
                                       config=self._detect_config)
-                estimate_json = estimate.to_json()
+                estimate_json = estimate.to_json(with_pixels=False)
                 cmp = compare_to_prior(door, estimate, self.settings.replan_w_m_per_rad)
             except (Unavailable, ValueError) as exc:
                 error = str(exc)
@@ -249,7 +252,7 @@ class LiveHub:
             state["frames"] = state.get("frames", 0) + 1
             state["session_frames"] = state.get("session_frames", 0) + 1
             state["replans"] = state.get("replans", 0) + int(replan)
-            state.update(last_seen=_iso(), door_id=door_id, M=M, a=a, last_estimate=_without_pixels(estimate_json),
+            state.update(last_seen=_iso(), door_id=door_id, M=M, a=a, last_estimate=estimate_json,
                          last_error=error, last_distance_m=cmp.get("distance_m"),
                          last_angle_rad=cmp.get("angle_rad"), process_ms=round(elapsed_ms, 2), seq=seq)
             if replan:
@@ -265,13 +268,15 @@ class LiveHub:
         points_W, colors = (display_cloud(capture, last, self.settings.live_cloud_points, seed=seq)
                             if want_cloud else (np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8)))
         events.publish("live.frame", {
-            "robot_id": robot_id, "seq": seq, "door_id": door_id, "estimate": _pixels_as_array(estimate_json),
+            "robot_id": robot_id, "seq": seq, "door_id": door_id, "estimate": _with_pixel_array(estimate_json, estimate),
             "replan": replan,
             "replanned": replan, "fps": self._states[robot_id].get("fps"),
             "X_WC": capture.camera_pose(last).tolist(), "M": M, "a": a, "points_W": points_W, "colors": colors,
             "prior_X_WH": cmp.get("prior_X_WH"), "distance_m": cmp.get("distance_m"),
             "K": capture.K.tolist(), "image_size": [capture.width, capture.height],
             "timestamp": None if capture.timestamp is None else float(capture.timestamp[last])})
+        if with_pixels and estimate is not None and estimate.cluster_uv is not None:
+            estimate_json = dict(estimate_json, cluster_uv=np.asarray(estimate.cluster_uv, dtype=np.int64).tolist())
         return {"type": "result", "seq": seq, "robot_id": robot_id, "door_id": door_id, "estimate": estimate_json,
                 "error": error, "replan": replan, "distance_m": cmp.get("distance_m"),
                 "angle_rad": cmp.get("angle_rad"), "se3_distance_m": cmp.get("se3_distance_m"),
@@ -413,21 +418,13 @@ class LiveHub:
         self.frame_pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _without_pixels(estimate_json: dict | None) -> dict | None:
-    """The estimate a robot's state keeps: without ``cluster_uv`` (up to 4,000 pixel pairs, ≈ 7 kB of
-    JSON), since the state is written to the robot's row and published on every frame."""
-    if estimate_json is None:
-        return None
-    return {k: v for k, v in estimate_json.items() if k != "cluster_uv"}
-
-
-def _pixels_as_array(estimate_json: dict | None) -> dict | None:
-    """The estimate a ``live.frame`` event carries: ``cluster_uv`` as an (N, 2) int32 array, so the
+def _with_pixel_array(estimate_json: dict | None, estimate) -> dict | None:
+    """The estimate a ``live.frame`` event carries: ``cluster_uv`` as the (N, 2) array it is, so the
     subscribers in this process draw it, and the bus and the /api/live sockets summarise it as
-    ``{shape, dtype}`` like every large array (a JSON list of pairs would be walked element by element)."""
-    if estimate_json is None or estimate_json.get("cluster_uv") is None:
+    ``{shape, dtype}`` like every large array."""
+    if estimate_json is None or estimate is None or estimate.cluster_uv is None:
         return estimate_json
-    return dict(estimate_json, cluster_uv=np.asarray(estimate_json["cluster_uv"], dtype=np.int32).reshape(-1, 2))
+    return dict(estimate_json, cluster_uv=np.asarray(estimate.cluster_uv))
 
 
 def _handle_positions(spec: dict) -> list[np.ndarray]:

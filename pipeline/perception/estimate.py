@@ -43,7 +43,9 @@ class HandleEstimate:
     def not_found(cls, reason: str, method: str, timing_ms: dict | None = None, **extra) -> "HandleEstimate":
         return cls(found=False, reason=reason, method=method, timing_ms=dict(timing_ms or {}), **extra)
 
-    def to_json(self) -> dict:
+    def to_json(self, with_pixels: bool = True) -> dict:
+        """As JSON; ``with_pixels=False`` leaves ``cluster_uv`` out (None): up to 4,000 pixel pairs,
+        about 7 kB, that a live stream's state and events do not need."""
         def arr(a):
             return None if a is None else np.asarray(a, dtype=float).tolist()
 
@@ -62,5 +64,6 @@ class HandleEstimate:
             "handle_type": self.handle_type,
             "detector": self.detector,
             "frame_index": self.frame_index,
-            "cluster_uv": None if self.cluster_uv is None else np.asarray(self.cluster_uv, dtype=np.int64).tolist(),
+            "cluster_uv": (None if self.cluster_uv is None or not with_pixels
+                           else np.asarray(self.cluster_uv, dtype=np.int64).tolist()),
         }

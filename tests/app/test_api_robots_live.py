@@ -76,10 +76,15 @@ def test_stream_detects_each_frame_and_applies_the_replanning_rule(client, sim_s
             break
         time.sleep(0.05)
     assert state["state"]["frames"] == 3 and state["state"]["connected"] is False
-    # the robot hears its cluster's pixels; its state (a row written every frame) keeps the estimate without
-    assert len(results[-1]["estimate"]["cluster_uv"]) > 10
+    # no cluster pixels unless asked (?with_pixels), and never in the state (a row written every frame)
     last = state["state"]["last_estimate"]
-    assert "cluster_uv" not in last and last["X_WH"] == results[-1]["estimate"]["X_WH"]
+    assert last["cluster_uv"] is None and last["X_WH"] == results[-1]["estimate"]["X_WH"]
+    assert all(r["estimate"]["cluster_uv"] is None for r in results)
+    with client.websocket_connect(f"/api/robots/{robot['id']}/stream?with_pixels=true") as ws:
+        ws.send_bytes(_frame_bytes(sim_sample, 0))
+        uv = np.asarray(ws.receive_json()["estimate"]["cluster_uv"])
+    c = sim_sample.capture
+    assert uv.ndim == 2 and len(uv) > 10 and (uv >= 0).all() and (uv[:, 0] < c.width).all() and (uv[:, 1] < c.height).all()
     assert state["state"]["replans"] == sum(r["replan"] for r in results)
     assert state["version"] == 1  # telemetry never bumps the editable version
     assert {"robot.state", "live.frame"} <= seen

@@ -60,6 +60,8 @@ async def robot_stream(websocket: WebSocket, robot_id: PathId):
         return
     door_hint = websocket.query_params.get("door_id")
     door_hint = int(door_hint) if door_hint and door_hint.isdigit() else None
+    # ?with_pixels=true: results carry the handle cluster's pixels (estimate.cluster_uv), ≈ 7 kB a frame
+    with_pixels = (websocket.query_params.get("with_pixels") or "").lower() in ("1", "true", "yes")
     await websocket.accept()
     hub = services.live
     await run_in_threadpool(hub.connected, robot_id)
@@ -80,7 +82,7 @@ async def robot_stream(websocket: WebSocket, robot_id: PathId):
             try:
                 result = await asyncio.get_running_loop().run_in_executor(
                     hub.frame_pool, functools.partial(hub.process_frame, robot_id, capture, pending.get("door"), seq,
-                                                      number))
+                                                      number, with_pixels))
             except ValueError as exc:
                 result = {"type": "error", "detail": str(exc), "field": field_of(str(exc)), "seq": seq,
                           "frame": number}
