@@ -21,7 +21,8 @@ deleted afterwards; every worker count gets a fresh database.
   door's version history (versions must be exactly v0+1..v0+k for k successful writes, and the door
   ends with the last one's name); must be 0.
 - **CPU per worker**: user+system CPU seconds of each service worker process during the load, over
-  the load's wall time (1.0 = one core busy).
+  the load's wall time (1.0 = one core busy); **CPU of the planner processes**: the same for all the
+  workers' planner processes together (``DOORKIT_PLAN_PROCESSES``, niced: they take what is left).
 """
 
 from __future__ import annotations
@@ -116,6 +117,19 @@ def _cpu_seconds(pids: list[int]) -> dict[int, float]:
             out[pid] = t.user + t.system
         except psutil.NoSuchProcess:
             out[pid] = float("nan")
+    return out
+
+
+def _children(pids: list[int]) -> list[int]:
+    """The workers' child processes (their planner processes)."""
+    import psutil
+
+    out = []
+    for pid in pids:
+        try:
+            out += [c.pid for c in psutil.Process(pid).children(recursive=True)]
+        except psutil.NoSuchProcess:
+            pass
     return out
 
 
@@ -272,13 +286,14 @@ def run_fleet(database_url: str, workers: int, args, data_dir: Path, log: Path) 
         threads += [threading.Thread(target=_operator, args=(server.url, k, prepared, stop, o,
                                                              np.random.default_rng(args.seed + 100 + k)))
                     for k, o in enumerate(operator_out)]
-        cpu0, t0 = _cpu_seconds(pids), time.monotonic()
+        planners = _children(pids)
+        cpu0, t0 = _cpu_seconds(pids + planners), time.monotonic()
         for t in threads:
             t.start()
         stop.wait(args.duration)
         stop.set()
         wall = time.monotonic() - t0
-        cpu1 = _cpu_seconds(pids)
+        cpu1 = _cpu_seconds(pids + planners)
         for t in threads:
             t.join(timeout=120)
         lat = np.asarray([x for o in robot_out for x in o.get("latencies", [])]) * 1e3
@@ -302,6 +317,7 @@ def run_fleet(database_url: str, workers: int, args, data_dir: Path, log: Path) 
             "plans": plans, "plans_per_min": round(plans / wall * 60, 1),
             "plan_failures": sum(o.get("plan_failures", 0) for o in operator_out),
             "cpu_per_worker": [round((cpu1[p] - cpu0[p]) / wall, 2) for p in pids],
+            "cpu_planners": round(sum(cpu1[p] - cpu0[p] for p in planners) / wall, 2),
             "load_avg_1m": round(os.getloadavg()[0], 2), "cpu_count": os.cpu_count(),
         }
     finally:
@@ -310,12 +326,14 @@ def run_fleet(database_url: str, workers: int, args, data_dir: Path, log: Path) 
 
 def _table(reports: list[dict]) -> str:
     lines = ["| workers | robots × Hz | operators | frames sent / answered / dropped / silent | detection p50 / p99 [ms] "
-             "| edits / 409 / lost | plans/min | CPU per worker [cores] |", "|---|---|---|---|---|---|---|---|"]
+             "| edits / 409 / lost | plans/min | CPU per worker [cores] | CPU of the planner processes [cores] |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in reports:
         lines.append(f"| {r['workers']} | {r['robots']} × {r['rate_hz']:g} | {r['operators']} | {r['frames_sent']} / "
                      f"{r['frames_answered']} / {r['frames_dropped']} / {r['silent_drops']} | {r['latency_ms']['p50']} / "
                      f"{r['latency_ms']['p99']} | {r['edits']} / {r['conflicts_409']} / {r['lost_updates']} | "
-                     f"{r['plans_per_min']} | {', '.join(f'{c:.2f}' for c in r['cpu_per_worker'])} |")
+                     f"{r['plans_per_min']} | {', '.join(f'{c:.2f}' for c in r['cpu_per_worker'])} | "
+                     f"{r['cpu_planners']:.2f} |")
     return "\n".join(lines)
 
 

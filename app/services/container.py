@@ -12,7 +12,7 @@ from app.services.detect_batch import DETECT_BATCH_JOB_KIND, DetectBatchRunner
 from app.services.jobs import JobRunner
 from app.services.live import LiveHub, ViewerHub
 from app.services.pipeline_bridge import Unavailable
-from app.services.priority import low_priority_pool
+from app.services.plan_pool import PlanPool
 from app.services.trials import TRIAL_JOB_KIND, TrialRunner
 from app.services.workers import WorkerRegistry
 
@@ -36,7 +36,7 @@ class Services:
 
             self.bus = PgEventBus(engine, self.registry.id, on_control=self.jobs.on_control).start()
             self.jobs.bus = self.bus
-        self.plan_pool = low_priority_pool(settings.plan_threads, settings.plan_nice, "doorkit-plan")
+        self.plans = PlanPool(settings.plan_processes, settings.plan_threads, settings.plan_nice)
         self.live = LiveHub(settings, session_factory, self)
         self.trials = TrialRunner(self)
         self.jobs.register(TRIAL_JOB_KIND, self.trials, on_abort=self.trials.aborted)
@@ -86,8 +86,7 @@ class Services:
             steps.append(self.viser_scene.stop)
         if self.foxglove is not None:
             steps.append(self.foxglove.stop)
-        steps += [self.viewers.close, self.live.shutdown,
-                  lambda: self.plan_pool.shutdown(wait=False, cancel_futures=True)]
+        steps += [self.viewers.close, self.live.shutdown, self.plans.close]
         if self.bus is not None:
             steps.append(self.bus.close)
         steps.append(self.registry.close)

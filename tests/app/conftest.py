@@ -69,7 +69,7 @@ def make_client(database_url, tmp_path):
 
     def make(**overrides) -> TestClient:
         settings = Settings(data_dir=tmp_path / "data", database_url=database_url, viser_enabled=False,
-                            web_dir=tmp_path / "no-web", **overrides)
+                            web_dir=tmp_path / "no-web", **{"plan_processes": 0, **overrides})
         client = TestClient(create_app(settings))
         client.__enter__()
         opened.append(client)

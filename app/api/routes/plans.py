@@ -27,7 +27,8 @@ def build_and_store(services, session, door_row, *, face, robot_row, base_start,
     PlanRow (status ok | refused); publishes plan.created."""
     try:
         config = plan_svc.make_plan_config(config_overrides)
-        robot = plan_svc.robot_model(robot_row.urdf if robot_row is not None else "default")
+        urdf = robot_row.urdf if robot_row is not None else "default"
+        plan_svc.robot_model(urdf)  # a bad URDF is a 422 here, before anything is planned
     except ValueError as exc:
         raise invalid(str(exc)) from None
     occupancy = services.occupancy_for(session, door_row.map_id)
@@ -36,9 +37,8 @@ def build_and_store(services, session, door_row, *, face, robot_row, base_start,
         result, seconds = result
     else:
         try:
-            # in the worker's niced plan pool: a plan waits for the live path, never the other way round
-            result, seconds = services.plan_pool.submit(plan_svc.run_plan, door, face, robot, occupancy, base_start,
-                                                        q_start, config).result()
+            # in the worker's niced planner process: a plan waits for the live path, never the other way round
+            result, seconds = services.plans.run_plan(door, face, urdf, occupancy, base_start, q_start, config)
         except ValueError as exc:
             raise invalid(str(exc)) from None
     fields = plan_svc.result_fields(result)

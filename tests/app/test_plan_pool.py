@@ -1,0 +1,74 @@
+"""Planner processes (app/services/plan_pool.py): the same plan as in the worker's own threads, built
+niced, a killed planner process replaced without losing the plan, the planner's ValueError passed on."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from app.services import planning as plan_svc
+from app.services.plan_pool import PlanPool
+from pipeline.io.door_spec import parse_door_spec
+from pipeline.io.ros_map import load_ros_map
+
+OFFICE = Path(__file__).resolve().parents[2] / "maps" / "office"
+BASE = [1.975, 4.5, 1.5708]
+
+
+@pytest.fixture(scope="module")
+def office():
+    door = parse_door_spec(json.loads((OFFICE / "doors" / "office-n1.json").read_text()))
+    return door, load_ros_map(OFFICE / "office.yaml"), plan_svc.make_plan_config({})
+
+
+@pytest.fixture(scope="module")
+def processes():
+    pool = PlanPool(processes=1, threads=1, nice=5)
+    yield pool
+    pool.close()
+
+
+def _plan_json(result) -> str:
+    """The plan without how long its stages took."""
+    return json.dumps({k: v for k, v in result.to_json().items() if k != "timing_ms"}, sort_keys=True)
+
+
+def test_a_planner_process_gives_the_threads_plan_niced(office, processes):
+    door, occupancy, config = office
+    threads = PlanPool(processes=0, threads=1, nice=5)
+    try:
+        in_thread, _ = threads.run_plan(door, "-y", "default", occupancy, BASE, None, config)
+    finally:
+        threads.close()
+    in_process, seconds = processes.run_plan(door, "-y", "default", occupancy, BASE, None, config)
+    assert in_process.ok and seconds > 0
+    assert _plan_json(in_process) == _plan_json(in_thread)  # byte-identical waypoints
+    (pid,) = processes.planner_pids()
+    assert pid != os.getpid()
+    assert psutil.Process(pid).nice() == min(19, os.getpriority(os.PRIO_PROCESS, 0) + 5)
+
+
+def test_the_planners_value_error_comes_back_as_is(office, processes):
+    door, occupancy, config = office
+    with pytest.raises(ValueError, match="base_xytheta: expected 3 finite numbers"):
+        processes.run_plan(door, "-y", "default", occupancy, [1.0, float("nan"), 0.0], None, config)
+
+
+def test_a_killed_planner_process_is_replaced_and_the_plan_still_built(office, processes):
+    door, occupancy, config = office
+    processes.run_plan(door, "-y", "default", occupancy, BASE, None, config)
+    (pid,) = processes.planner_pids()
+    os.kill(pid, signal.SIGKILL)
+    deadline = time.monotonic() + 10
+    while psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE \
+            and time.monotonic() < deadline:
+        time.sleep(0.05)
+    result, _ = processes.run_plan(door, "-y", "default", occupancy, BASE, None, config)
+    assert result.ok
+    assert processes.planner_pids() and processes.planner_pids()[0] != pid
