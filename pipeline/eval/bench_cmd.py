@@ -16,7 +16,8 @@ from pipeline.sim.config import SimConfig
 from pipeline.sim.sample import door_seed, simulate
 
 STAGES = ("plane", "box", "points", "cluster", "refine", "total")
-GEOMETRY_TARGET_MS = 20.0
+GEOMETRY_TARGET_MS = 20.0  # the geometry alone, the handle boxed by the map (--detector prior)
+NETWORK_TARGET_MS = 33.0  # the whole detection with the learned network boxing the handle (--detector learned)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,6 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--width", type=int, default=1280, help="image width [px]")
     parser.add_argument("--height", type=int, default=720, help="image height [px]")
     parser.add_argument("--no-baseline", action="store_true", help="time ours only")
+    parser.add_argument("--detector", choices=("prior", "learned"), default="prior",
+                        help="prior: the map's handle boxes it (geometry only, target 20 ms); learned: the shipped "
+                             "network boxes it on its own 2 threads, its time in the box stage (target 33 ms)")
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -36,10 +40,15 @@ def _stats(values: list[float]) -> dict:
 def run(args: argparse.Namespace) -> int:
     from threadpoolctl import threadpool_limits
 
+    from pipeline.eval.sweep import load_detector
     from pipeline.perception.detect import DetectConfig, detect_handle
 
     if args.n < 1:
         raise ValueError(f"--n: must be >= 1, got {args.n}")
+    detector = load_detector(args.detector)
+    target_ms = NETWORK_TARGET_MS if detector is not None else GEOMETRY_TARGET_MS
+    if detector is not None:
+        args.no_baseline = True  # the baseline boxes by the map: beside a network's time, the ratio would say nothing
     sim = SimConfig(image_width=args.width, image_height=args.height, render_color="flat")
     samples = [simulate(door_seed(args.seed, i), sim) for i in range(args.n)]
     timings = {"refined": {s: [] for s in STAGES}, "paper": {s: [] for s in STAGES}, "baseline": {s: [] for s in STAGES}}
@@ -48,10 +57,12 @@ def run(args: argparse.Namespace) -> int:
     stages_ours = ("select", "plane", "box", "points", "cluster", "refine", "fuse", "total")
     for k in ("refined", "paper"):
         timings[k] = {s: [] for s in stages_ours}
-    with threadpool_limits(1):  # single-threaded, like one eval worker
+    if detector is not None:  # warm: the network's first run allocates its buffers
+        detect_handle(samples[0].capture, samples[0].prior, detector, DetectConfig(seed=0))
+    with threadpool_limits(1):  # single-threaded geometry, like one eval worker (the network has its own threads)
         for i, sample in enumerate(samples):
             for method in ("refined", "paper"):
-                est = detect_handle(sample.capture, sample.prior, None, DetectConfig(method=method, seed=i))
+                est = detect_handle(sample.capture, sample.prior, detector, DetectConfig(method=method, seed=i))
                 for s in stages_ours:
                     timings[method][s].append(est.timing_ms.get(s, 0.0))
                 if est.found:
@@ -64,8 +75,8 @@ def run(args: argparse.Namespace) -> int:
                 if res.found:
                     found["baseline"] += 1
                     errors["baseline"].append(float(np.linalg.norm(res.p_WH - sample.truth.p_WH) * 1e3))
-    report = {"n_frames": args.n, "image": f"{args.width}x{args.height}", "threads": 1,
-              "geometry_target_median_ms": GEOMETRY_TARGET_MS, "stages_ms": {}, "error_mm": {}, "found": {}}
+    report = {"n_frames": args.n, "image": f"{args.width}x{args.height}", "threads": 1, "detector": args.detector,
+              "target_median_ms": target_ms, "stages_ms": {}, "error_mm": {}, "found": {}}
     for k in timings:
         if k == "baseline" and args.no_baseline:
             continue
@@ -76,13 +87,14 @@ def run(args: argparse.Namespace) -> int:
         report["ratio_baseline_over_ours"] = {
             k: {s: report["stages_ms"]["baseline"][s]["median"] / max(report["stages_ms"][k][s]["median"], 1e-6)
                 for s in STAGES} for k in ("refined", "paper")}
-    report["meets_geometry_target"] = {k: report["stages_ms"][k]["total"]["median"] <= GEOMETRY_TARGET_MS
-                                       for k in ("refined", "paper")}
+    report["meets_target"] = {k: report["stages_ms"][k]["total"]["median"] <= target_ms for k in ("refined", "paper")}
     if args.json:
         print(json.dumps(report, indent=1))
         return 0
     cols = [k for k in ("refined", "paper", "baseline") if k in report["stages_ms"]]
-    print(f"{args.n} frames {report['image']}, median / p95 ms per stage (1 thread)")
+    print(f"{args.n} frames {report['image']}, median / p95 ms per stage (geometry on 1 thread), handle boxed by "
+          f"{'the learned network (2 threads, in box)' if detector is not None else 'the map'}; "
+          f"target {target_ms:g} ms median")
     print(f"{'stage':8s}" + "".join(f"{c:>22s}" for c in cols) + ("   ratio base/refined" if "baseline" in cols else ""))
     for s in ("select", "plane", "box", "points", "cluster", "refine", "fuse", "total"):
         row = f"{s:8s}"

@@ -35,6 +35,21 @@ def test_bench_command_json(capsys):
     report = json.loads(capsys.readouterr().out)
     assert set(report["stages_ms"]) == {"refined", "paper", "baseline"}
     assert report["ratio_baseline_over_ours"]["refined"]["total"] > 0
+    assert report["detector"] == "prior" and report["target_median_ms"] == 20.0
+
+
+def test_bench_command_times_the_learned_network_in_the_box_stage(capsys):
+    """--detector learned: the shipped network boxes the handle (its time in the box stage, against the
+    33 ms target), found on a simulated 1280×720 door; no baseline ratio beside a network's time."""
+    assert main(["bench", "--n", "2", "--detector", "learned", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["detector"] == "learned" and report["target_median_ms"] == 33.0
+    assert set(report["stages_ms"]) == {"refined", "paper"} and "ratio_baseline_over_ours" not in report
+    assert report["found"]["refined"] == 1.0
+    assert main(["bench", "--n", "2", "--no-baseline", "--json"]) == 0
+    prior = json.loads(capsys.readouterr().out)
+    # the network's few ms are in the box stage, which the map's projection does in well under one
+    assert report["stages_ms"]["refined"]["box"]["median"] > prior["stages_ms"]["refined"]["box"]["median"] + 1.0
 
 
 def test_demo_command_writes_overlay(tmp_path, capsys):
