@@ -96,6 +96,24 @@ def _finite(name: str, arr: np.ndarray) -> None:
         raise ValueError(f"{name}: contains NaN or inf")
 
 
+def depth_at_color_resolution(depth: np.ndarray, H: int, W: int, aspect_tol: float = 0.01) -> np.ndarray:
+    """Depth aligned to the colour camera but at another resolution (a RealSense streaming depth at
+    640×360 beside 1280×720 colour, aligned with rs2.align), resampled to colour's (H, W) by nearest
+    neighbour on pixel centres: each colour pixel takes the depth pixel it lies in, so no depth is
+    blended across an edge (no flying pixels made). ``depth`` (l, h, w) uint16; returns (l, H, W).
+    ValueError when the two are not one view (aspect ratios differ by more than ``aspect_tol``): depth in
+    its own camera's frame must be aligned to colour first."""
+    l, h, w = depth.shape
+    if h == 0 or w == 0:
+        raise ValueError(f"depth: empty frame, shape {depth.shape}")
+    if abs((h / w) / (H / W) - 1.0) > aspect_tol:
+        raise ValueError(f"depth: shape {depth.shape} is neither color's (l, {H}, {W}) nor the same view at another "
+                         f"resolution (aspect {w}:{h} against {W}:{H}); align depth to colour first (rs2.align)")
+    rows = np.minimum(((np.arange(H) + 0.5) * (h / H)).astype(np.int64), h - 1)
+    cols = np.minimum(((np.arange(W) + 0.5) * (w / W)).astype(np.int64), w - 1)
+    return depth[:, rows[:, None], cols[None, :]]
+
+
 def capture_from_arrays(arrays: dict) -> Capture:
     """Validate raw arrays (a dict or an ``np.load`` result) into a :class:`Capture`.
 
@@ -122,8 +140,10 @@ def capture_from_arrays(arrays: dict) -> Capture:
     l, H, W = color.shape[:3]
     if l == 0 or H == 0 or W == 0:
         raise ValueError(f"color: empty capture, shape {color.shape}")
-    if depth.shape != (l, H, W):
-        raise ValueError(f"depth: shape {depth.shape} does not match color {color.shape[:3]} (l, H, W)")
+    if depth.shape[0] != l:
+        raise ValueError(f"depth: has {depth.shape[0]} frames but color has {l}")
+    if depth.shape[1:] != (H, W):
+        depth = depth_at_color_resolution(depth, H, W)
     if not np.any(depth):
         raise ValueError("depth: all zero (no depth data in any frame)")
     depth_scale = 0.001

@@ -102,3 +102,28 @@ def test_unreadable_file_is_a_value_error(tmp_path):
         load_capture(path)
     with pytest.raises(ValueError, match="capture"):
         load_capture(b"\x00\x01")
+
+
+def test_depth_at_half_resolution_is_taken_to_colours_by_nearest_pixel():
+    """Depth aligned to colour but streamed at half resolution: each colour pixel gets the depth pixel
+    it lies in (no value blended), the same view as full-resolution depth made blocky."""
+    rng = np.random.default_rng(3)
+    half = rng.integers(1, 4000, (L, H // 2, W // 2)).astype(np.uint16)
+    cap = capture_from_arrays(_good(depth=half))
+    assert cap.depth.shape == (L, H, W)
+    np.testing.assert_array_equal(cap.depth, np.repeat(np.repeat(half, 2, axis=1), 2, axis=2))
+    assert set(np.unique(cap.depth)) <= set(np.unique(half))  # nothing new: no flying pixels made
+
+
+def test_depth_at_another_resolution_with_a_non_integer_ratio():
+    # colour 24×32, depth 18×24 (×0.75): the pixel centres map to the depth pixel they fall in
+    depth = (np.arange(18 * 24, dtype=np.uint16).reshape(1, 18, 24) + 1).repeat(L, axis=0)
+    cap = capture_from_arrays(_good(depth=depth))
+    v, u = 13, 29  # colour pixel centre (29.5, 13.5) -> depth pixel (22.125, 10.125) -> (22, 10)
+    assert cap.depth[0, v, u] == depth[0, 10, 22]
+
+
+@pytest.mark.parametrize("shape, match", [((L, 24, 24), "align depth to colour"), ((L + 1, H, W), "frames")])
+def test_depth_of_another_view_or_frame_count_is_refused(shape, match):
+    with pytest.raises(ValueError, match=match):
+        capture_from_arrays(_good(depth=np.ones(shape, np.uint16)))

@@ -95,3 +95,19 @@ def test_cluster_uv_is_subsampled_evenly():
     assert len(sub) <= 4000 and len(sub) >= 2900 and sub.dtype == np.int32
     assert sub[:, 0].min() == 0 and sub[:, 1].max() >= 88  # spans the whole cluster
     assert len(_subsample_uv(uv[:10], 4000)) == 10
+
+
+def test_depth_streamed_at_half_the_colour_resolution_still_finds_the_handle():
+    """A RealSense streaming 1280×720 colour beside depth aligned at 640×360: the capture takes depth to
+    colour's pixels (nearest), and the handle is found within 5 mm of the truth against the map's prior."""
+    from pipeline.io.capture import capture_from_arrays
+
+    for seed in (1, 4, 7):
+        sample = sim.simulate(seed, sim.SimConfig(image_width=1280, image_height=720, render_color="flat"))
+        c = sample.capture
+        half = capture_from_arrays({"color": c.color, "depth": c.depth[:, ::2, ::2], "K": c.K,
+                                    "depth_scale": np.float64(c.depth_scale), "X_WC": c.X_WC})
+        assert half.depth.shape == c.depth.shape
+        est = detect_handle(half, sample.prior)
+        assert est.found, (seed, est.reason)
+        assert np.linalg.norm(est.p_WH - sample.truth.p_WH) < 0.005, seed
