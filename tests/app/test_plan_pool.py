@@ -72,3 +72,37 @@ def test_a_killed_planner_process_is_replaced_and_the_plan_still_built(office, p
     result, _ = processes.run_plan(door, "-y", "default", occupancy, BASE, None, config)
     assert result.ok
     assert processes.planner_pids() and processes.planner_pids()[0] != pid
+
+
+def test_a_planner_process_does_not_outlive_its_worker_killed(tmp_path):
+    """A service worker SIGKILLed (nothing of it runs to clean up): its planner process sees its parent
+    gone and exits within seconds, so no orphan keeps a core or memory."""
+    import subprocess
+    import sys
+
+    script = ("import sys, time\n"
+              "from app.services.plan_pool import PlanPool\n"
+              "pool = PlanPool(processes=1, threads=1, nice=5)\n"
+              "import os\n"
+              "print(pool._process_pool().submit(os.getpid).result(timeout=60), flush=True)\n"
+              "time.sleep(120)\n")
+    worker = subprocess.Popen([sys.executable, "-c", script], cwd=Path(__file__).resolve().parents[2],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        planner = int(worker.stdout.readline())
+        assert psutil.pid_exists(planner)
+        worker.send_signal(signal.SIGKILL)
+        worker.wait(timeout=10)
+        deadline = time.monotonic() + 10
+        while psutil.pid_exists(planner) and time.monotonic() < deadline:
+            try:
+                if psutil.Process(planner).status() == psutil.STATUS_ZOMBIE:
+                    break
+            except psutil.NoSuchProcess:
+                break
+            time.sleep(0.1)
+        gone = not psutil.pid_exists(planner) or psutil.Process(planner).status() == psutil.STATUS_ZOMBIE
+        assert gone, "the planner process outlived its worker"
+    finally:
+        if worker.poll() is None:
+            worker.kill()
