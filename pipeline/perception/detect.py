@@ -83,6 +83,9 @@ class DetectConfig:
         ``widen_to_leaf``): its normal (n_W, X_WH's z) from every depth pixel on it at
         leaf_stride_px [px], within max(leaf_band_min_m [m], 3 sigma) of the plane; refused when
         it turns more than leaf_max_turn_rad [rad] from the local plane.
+    ray_ends: place each grip end by the rays through the fitted cylinder (grip_ends.py: a ray
+        stopped on the grip or passed it; holes answer nothing) instead of by counting points,
+        reading the depth within ray_ends_pad_m [m] of the grip's pixels (inside the box).
     frames: frame selection thresholds.
     seed: RANSAC / clusterer seed.
     """
@@ -122,6 +125,8 @@ class DetectConfig:
     leaf_stride_px: int = 8
     leaf_band_min_m: float = 0.004
     leaf_max_turn_rad: float = 0.2
+    ray_ends: bool = True
+    ray_ends_pad_m: float = 0.03
     frames: FrameSelectConfig = field(default_factory=FrameSelectConfig)
     seed: int = 0
 
@@ -393,7 +398,11 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
         def dense(gx0: int, gy0: int, gx1: int, gy1: int, grip_stride: int):
             return deproject_region(depth, scale, intr, gx0, gy0, gx1, gy1, grip_stride)
 
-        result = refine_grip(P, uv_h, plane, handle_type, ctx.handle, ctx, box_i, stride, intr, config, pts, uv, dense)
+        def depth_window(gx0: int, gy0: int, gx1: int, gy1: int) -> np.ndarray:
+            return depth[gy0:gy1, gx0:gx1].astype(np.float64) * scale
+
+        result = refine_grip(P, uv_h, plane, handle_type, ctx.handle, ctx, box_i, stride, intr, config, pts, uv, dense,
+                             depth_window)
         if isinstance(result, str):
             timing["refine"] += (perf_counter() - t0) * 1e3
             return _flush_or(result, ctx, depth, scale, intr, box_i, box_w, plane_fit, config, timing)

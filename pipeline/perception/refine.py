@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -13,6 +14,7 @@ from pipeline.geometry.plane import Plane
 from pipeline.io.door_spec import HandleSpec
 
 from .context import FrameContext, project_dir
+from .grip_ends import RayEndsConfig, ray_grip_ends
 from .handle import cap_length_m, fit_cylinder, fit_sphere, grip_extent, in_plane_axes, robust_sigma
 
 if TYPE_CHECKING:
@@ -78,16 +80,41 @@ def neck_axis_t(neck_points: np.ndarray, plane: Plane, axis_point: np.ndarray, a
     return float(centre[0])
 
 
+def _ray_extent(ext, depth_window, uv_in: np.ndarray, P_in: np.ndarray, point: np.ndarray, a: np.ndarray,
+                radius: float, noise_m: float, box_i: tuple[int, int, int, int], intr: CameraIntrinsics,
+                config: DetectConfig):
+    """ext with each end replaced by the rays' (grip_ends.py) where they decide it. An end that
+    touched the box or image border counts as a true end again when rays inside the window are
+    seen passing beyond it (the grip's pixels merely reach the border's last pixels)."""
+    z_grip = float(np.median(P_in[:, 2]))
+    pad = int(math.ceil(config.ray_ends_pad_m * intr.fx / max(z_grip, 0.05))) + 2
+    x0, y0 = max(int(uv_in[:, 0].min()) - pad, box_i[0]), max(int(uv_in[:, 1].min()) - pad, box_i[1])
+    x1, y1 = min(int(uv_in[:, 0].max()) + pad + 1, box_i[2]), min(int(uv_in[:, 1].max()) + pad + 1, box_i[3])
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return ext
+    low, high = ray_grip_ends(depth_window(x0, y0, x1, y1), x0, y0, intr, point, a, radius, noise_m,
+                              ext.low, ext.high)
+    min_beyond = RayEndsConfig().min_rays
+    if low is not None and (not ext.truncated_low or low.n_beyond >= min_beyond):
+        ext = replace(ext, low=low.t, sigma_low_m=low.sigma_m, truncated_low=False)
+    if high is not None and (not ext.truncated_high or high.n_beyond >= min_beyond):
+        ext = replace(ext, high=high.t, sigma_high_m=high.sigma_m, truncated_high=False)
+    return ext
+
+
 def refine_grip(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, handle: HandleSpec | None,
             ctx: FrameContext, box_i: tuple[int, int, int, int], stride: int, intr: CameraIntrinsics,
             config: DetectConfig, box_points: np.ndarray, box_uv: np.ndarray,
-            dense=None) -> tuple[np.ndarray, np.ndarray, float] | str:
+            dense=None, depth_window=None) -> tuple[np.ndarray, np.ndarray, float] | str:
     """Shape fit -> grasp point p_C (3,), grip axis x_C (3,), 1-sigma [m]; or a failure reason.
 
     points / uv (N, 3) / (N, 2): the handle's cluster; box_points / box_uv: every candidate point
     in the box, from which the grip's ends are re-collected around the fitted axis (a grazing end
     cap is sampled sparsely and may fall out of the cluster); ``dense(x0, y0, x1, y1, stride)``
-    re-reads a region's depth (points, uv) finer than the box's stride.
+    re-reads a region's depth (points, uv) finer than the box's stride; ``depth_window(x0, y0, x1,
+    y1)`` returns that region's depth (h, w) [m, 0 = none] at full resolution: with it (and
+    ``config.ray_ends``) each end not cut by the box is placed by the rays through the fitted
+    cylinder (grip_ends.py), which holes in blobs do not move.
     """
     n = plane.normal
     h = plane.signed_distance(points)
@@ -181,6 +208,8 @@ def refine_grip(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: s
         p_end = fit.point + t_end * a
         caps.append(cap_length_m(fit.radius, float(-(p_end / np.linalg.norm(p_end)) @ outward)))
     ext = grip_extent(t, trunc_lo, trunc_hi, noise_m=fit.rms_m, cap_low_m=caps[0], cap_high_m=caps[1])
+    if depth_window is not None and config.ray_ends and ext.low < ext.high:
+        ext = _ray_extent(ext, depth_window, uv_in, P_in, fit.point, a, fit.radius, fit.rms_m, box_i, intr, config)
     length = float(handle.length) if handle is not None and handle.length is not None else None
     if length is not None and ext.truncated_low and ext.truncated_high:
         # both ends cut off by the image: the grip's centre g lies where both seen ends fit inside

@@ -1,6 +1,7 @@
 """detect_handle on exactly ray-cast scenes (plane + handle, D435i-like noise) and on the simulator."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -190,17 +191,24 @@ def test_holes_in_depth_are_tolerated():
 @pytest.mark.parametrize("handle_type", ["lever", "pull_bar"])
 def test_learned_box_cutting_the_handle_short_is_widened(handle_type):
     """A learned box 15 % short of the handle at one end (as loosely fitted network boxes are):
-    used as is, the grip end moves; widened by learned_box_margin_frac (default), it does not."""
+    with the ends counted from points (ray_ends=False), used as is, the grip end moves; widened by
+    learned_box_margin_frac (default), it does not. With the rays' ends (default) the cut end is
+    recognised as cut and the other end places the grasp point either way."""
     from pipeline.perception.detectors.prior import PriorHandleDetector
 
     scene = make_scene(handle_type, distance=0.7, seed=4)
     tight = PriorHandleDetector(scene.door, scene.face, scene.capture.intrinsics, scene.capture.camera_pose(0),
                                 0.0).project_box()
     short = np.r_[tight[:2], tight[2:] - 0.15 * (tight[2:] - tight[:2])]
-    widened = detect_handle(scene.capture, scene.door, FixedBoxDetector([short]))
-    as_is = detect_handle(scene.capture, scene.door, FixedBoxDetector([short]), DetectConfig(learned_box_margin_frac=0.0))
+    counted = DetectConfig(ray_ends=False)
+    widened = detect_handle(scene.capture, scene.door, FixedBoxDetector([short]), counted)
+    as_is = detect_handle(scene.capture, scene.door, FixedBoxDetector([short]),
+                          replace(counted, learned_box_margin_frac=0.0))
     assert widened.found and widened.detector == "fixed" and as_is.found
     assert _err_mm(widened, scene) < 1.5
     assert _err_mm(as_is, scene) > _err_mm(widened, scene) + 1.0
+    for margin in (0.0, DetectConfig().learned_box_margin_frac):
+        rays = detect_handle(scene.capture, scene.door, FixedBoxDetector([short]), DetectConfig(learned_box_margin_frac=margin))
+        assert rays.found and _err_mm(rays, scene) < 1.5
     with pytest.raises(ValueError, match="learned_box_margin_frac"):
         DetectConfig(learned_box_margin_frac=-0.1)
