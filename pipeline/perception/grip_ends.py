@@ -112,10 +112,11 @@ def depth_discontinuity(z_m: np.ndarray, jump_m: float) -> np.ndarray:
 
 
 def ray_labels(z_m: np.ndarray, u0: int, v0: int, intr: CameraIntrinsics, point_C: np.ndarray, axis_C: np.ndarray,
-               radius_m: float, noise_m: float, config: RayEndsConfig = RayEndsConfig()
+               radius_m: float, noise_m: float, config: RayEndsConfig = RayEndsConfig(), stride: int = 1
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rays of the depth window z_m (h, w) [m, 0 = none] at image offset (u0, v0) that pass within
-    core_frac x radius of the axis (point_C, unit axis_C) and answer.
+    """Rays of the depth window z_m (h, w) [m, 0 = none] at image offset (u0, v0) (its pixels
+    ``stride`` image pixels apart) that pass within core_frac x radius of the axis (point_C, unit
+    axis_C) and answer.
 
     Returns s_high, s_low (M,) axis coordinates [m] and stopped (M,) bool. stopped: the ray stopped
     on the cylinder's skin where it enters (a side hit, or an end cap seen near its rim); else it
@@ -129,6 +130,8 @@ def ray_labels(z_m: np.ndarray, u0: int, v0: int, intr: CameraIntrinsics, point_
         raise ValueError(f"radius_m: must be a positive finite radius [m], got {radius_m}")
     if z_m.ndim != 2:
         raise ValueError(f"z_m: expected a 2-D depth image, got shape {z_m.shape}")
+    if stride < 1:
+        raise ValueError(f"stride: must be >= 1 px, got {stride}")
     a = np.asarray(axis_C, dtype=float)
     a = a / np.linalg.norm(a)
     c = np.asarray(point_C, dtype=float)
@@ -137,7 +140,8 @@ def ray_labels(z_m: np.ndarray, u0: int, v0: int, intr: CameraIntrinsics, point_
     rr, cc = np.nonzero(z_m > 0)
     z = z_m[rr, cc].astype(float)
     at_edge = edge[rr, cc]
-    d = np.stack([(u0 + cc - intr.cx) / intr.fx, (v0 + rr - intr.cy) / intr.fy, np.ones(len(z))], axis=1)
+    d = np.stack([(u0 + stride * cc - intr.cx) / intr.fx, (v0 + stride * rr - intr.cy) / intr.fy, np.ones(len(z))],
+                 axis=1)
     # ray x(lam) = lam d (lam is the depth z); distance to the axis squared = A lam^2 - 2 B lam + C
     da = d @ a
     d_perp = d - np.outer(da, a)
@@ -190,19 +194,23 @@ def step_threshold(s: np.ndarray, on: np.ndarray) -> tuple[int, float | None, fl
 
 def ray_grip_ends(z_m: np.ndarray, u0: int, v0: int, intr: CameraIntrinsics, point_C: np.ndarray,
                   axis_C: np.ndarray, radius_m: float, noise_m: float, t_low_rough: float, t_high_rough: float,
-                  config: RayEndsConfig = RayEndsConfig()) -> tuple[RayEnd | None, RayEnd | None]:
+                  config: RayEndsConfig = RayEndsConfig(), reach_m: float | None = None,
+                  stride: int = 1) -> tuple[RayEnd | None, RayEnd | None]:
     """Both ends (low, high) of a grip along its fitted axis (coordinate t = (p - point_C) . axis_C
-    [m]) from the depth window z_m (h, w) [m] at image offset (u0, v0); ``t_*_rough`` are rough ends
-    (e.g. from point counts). An end without enough deciding rays on both sides is None."""
+    [m]) from the depth window z_m (h, w) [m] at image offset (u0, v0), its pixels ``stride`` apart;
+    ``t_*_rough`` are rough ends (e.g. from point counts): each end is sought from window_m inside
+    to ``reach_m`` [m] (default window_m) outside its rough end. An end without enough deciding
+    rays on both sides is None."""
     if not t_low_rough < t_high_rough:
         raise ValueError(f"t_low_rough < t_high_rough required, got {t_low_rough}, {t_high_rough}")
-    s_high, s_low, stopped = ray_labels(z_m, u0, v0, intr, point_C, axis_C, radius_m, noise_m, config)
+    s_high, s_low, stopped = ray_labels(z_m, u0, v0, intr, point_C, axis_C, radius_m, noise_m, config, stride)
     mid = 0.5 * (t_low_rough + t_high_rough)
     window = min(config.window_m, 0.5 * (t_high_rough - t_low_rough))
+    reach = window if reach_m is None else max(float(reach_m), window)
     ends: list[RayEnd | None] = []
     # the low end mirrored (s = -s_low), then the high end; only rays on that end's half of the grip
     for s, rough, half, sign in ((-s_low, -t_low_rough, -mid, -1.0), (s_high, t_high_rough, mid, 1.0)):
-        near = (s > half) & (np.abs(s - rough) < window)
+        near = (s > half) & (s > rough - window) & (s < rough + reach)
         on = stopped[near]
         if int(on.sum()) < config.min_rays or int((~on).sum()) < config.min_rays:
             ends.append(None)
@@ -220,11 +228,11 @@ def ray_grip_ends(z_m: np.ndarray, u0: int, v0: int, intr: CameraIntrinsics, poi
             sigma_t = noise_m * cos_out
             k = int(np.count_nonzero(on & (s[near] > last_on - 3.0 * sigma_t)))
             E = last_on - math.sqrt(2.0 * math.log(max(k, 1))) * sigma_t
-            delta = max(sigma_t, float(p_end[2]) / intr.fx)
+            delta = max(sigma_t, stride * float(p_end[2]) / intr.fx)
         else:
             # a side hit's entry is exact; its pixel centre lies inside the end by a fraction of the
             # pixel footprint along the axis, delta = (z / f) / sin(angle between view ray and axis)
-            delta = float(p_end[2]) / intr.fx / max(math.sqrt(max(1.0 - cos_out**2, 0.0)), 0.2)
+            delta = stride * float(p_end[2]) / intr.fx / max(math.sqrt(max(1.0 - cos_out**2, 0.0)), 0.2)
             E = last_on + config.inside_px * delta
         if first_off is not None:
             E = min(E, first_off)

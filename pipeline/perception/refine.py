@@ -102,6 +102,38 @@ def _ray_extent(ext, depth_window, uv_in: np.ndarray, P_in: np.ndarray, point: n
     return ext
 
 
+def _on_grip(box_points: np.ndarray, fit, plane: Plane, min_height_m: float, t_range: tuple[float, float]) -> np.ndarray:
+    """(N,) bool: box points not outside the fitted cylinder, above min_height_m over the plane,
+    with axis coordinates in t_range [m]."""
+    q = box_points - fit.point
+    t_box = q @ fit.axis
+    rho = np.linalg.norm(q - np.outer(t_box, fit.axis), axis=1)
+    return ((rho < fit.radius + 3.0 * fit.rms_m) & (plane.signed_distance(box_points) > min_height_m)
+            & (t_box > t_range[0]) & (t_box < t_range[1]))
+
+
+def _bridge_range(t_range: tuple[float, float], depth_window, fit, box_i: tuple[int, int, int, int], stride: int,
+                  intr: CameraIntrinsics, handle: HandleSpec | None, config: DetectConfig
+                  ) -> tuple[tuple[float, float], bool]:
+    """The axis range [m] to collect the grip from, widened where the rays through the fitted
+    cylinder see it go on beyond the cluster: holes in blobs (chrome) can cut a grip into pieces
+    that the clusterer keeps apart. Looks up to the grip's length (else 0.1 m) beyond, over the
+    box at its stride; returns (range, widened)."""
+    x0, y0, x1, y1 = box_i
+    if x1 - x0 < 3 * stride or y1 - y0 < 3 * stride:
+        return t_range, False
+    z = depth_window(x0, y0, x1, y1)[::stride, ::stride]
+    lo, hi = t_range[0] + 0.015, t_range[1] - 0.015
+    if not lo < hi:
+        return t_range, False
+    length = float(handle.length) if handle is not None and handle.length is not None else 0.1
+    low, high = ray_grip_ends(z, x0, y0, intr, fit.point, fit.axis, fit.radius, fit.rms_m, lo, hi,
+                              reach_m=max(length - (hi - lo), 0.0) + 0.025, stride=stride)
+    new_lo = min(t_range[0], low.t - 0.005) if low is not None else t_range[0]
+    new_hi = max(t_range[1], high.t + 0.005) if high is not None else t_range[1]
+    return (new_lo, new_hi), (new_lo, new_hi) != t_range
+
+
 def refine_grip(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, handle: HandleSpec | None,
             ctx: FrameContext, box_i: tuple[int, int, int, int], stride: int, intr: CameraIntrinsics,
             config: DetectConfig, box_points: np.ndarray, box_uv: np.ndarray,
@@ -161,11 +193,21 @@ def refine_grip(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: s
     # extents use every grip point not outside the fitted surface: the side and the end caps
     # (cap points lie inside the radius, so they are outliers of the radial fit but not of the ends)
     t_cluster = (P - fit.point) @ fit.axis
-    q = box_points - fit.point
-    t_box = q @ fit.axis
-    rho = np.linalg.norm(q - np.outer(t_box, fit.axis), axis=1)
-    on_grip = ((rho < fit.radius + 3.0 * fit.rms_m) & (plane.signed_distance(box_points) > top - 1.8 * r0)
-               & (t_box > t_cluster.min() - 0.015) & (t_box < t_cluster.max() + 0.015))
+    t_range = (float(t_cluster.min()) - 0.015, float(t_cluster.max()) + 0.015)
+    if depth_window is not None and config.ray_ends:
+        t_range, bridged = _bridge_range(t_range, depth_window, fit, box_i, stride, intr, handle, config)
+        if bridged:  # holes split the grip: refit on all of it
+            on = _on_grip(box_points, fit, plane, top - 1.8 * r0, t_range)
+            if on.sum() >= config.min_cluster_points:
+                P_all = box_points[on]
+                if len(P_all) > config.max_fit_points:
+                    P_all = P_all[np.random.default_rng(config.seed).integers(0, len(P_all), config.max_fit_points)]
+                fit = fit_cylinder(P_all, fit.axis, fit.point, fit.radius, fix_radius=radius_known,
+                                   iterations=config.fit_iterations, huber_k=config.huber_k)
+                P = box_points[on]
+                t_cluster = (P - fit.point) @ fit.axis
+                t_range = (float(t_cluster.min()) - 0.015, float(t_cluster.max()) + 0.015)
+    on_grip = _on_grip(box_points, fit, plane, top - 1.8 * r0, t_range)
     P_in, uv_in = box_points[on_grip], box_uv[on_grip]
     if dense is not None and stride > 1 and len(uv_in) >= config.min_cluster_points:
         # the box was subsampled for speed; the ends want every pixel: re-read the grip's region
@@ -177,11 +219,7 @@ def refine_grip(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: s
         if grip_stride < stride:
             box_points, box_uv = dense(gx0, gy0, gx1, gy1, grip_stride)
             stride = grip_stride
-            q = box_points - fit.point
-            t_box = q @ fit.axis
-            rho = np.linalg.norm(q - np.outer(t_box, fit.axis), axis=1)
-            on_grip = ((rho < fit.radius + 3.0 * fit.rms_m) & (plane.signed_distance(box_points) > top - 1.8 * r0)
-                       & (t_box > t_cluster.min() - 0.015) & (t_box < t_cluster.max() + 0.015))
+            on_grip = _on_grip(box_points, fit, plane, top - 1.8 * r0, t_range)
             P_in, uv_in = box_points[on_grip], box_uv[on_grip]
     if len(P_in) < config.min_cluster_points or not np.all(np.isfinite(fit.point)) or not np.isfinite(fit.radius):
         return f"no handle points: the cylinder fit found only {len(P_in)} points on the grip"

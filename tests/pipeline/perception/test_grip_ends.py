@@ -21,10 +21,11 @@ def _blobs(shape, size_px, rng):
     return np.kron(rng.standard_normal((gh, gw)), np.ones((size_px, size_px)))[:shape[0], :shape[1]]
 
 
-def _scene(handle_type, seed, distance=0.6, yaw=0.3, pitch=-0.15, chrome=0.0, flying=0.0, shadow_px=0):
+def _scene(handle_type, seed, distance=0.6, yaw=0.3, pitch=-0.15, chrome=0.0, flying=0.0, shadow_px=0, cut=None):
     """(capture, door, p_WH, x_W): a D435-like noisy depth of the door, with holes in blobs of 3 px
     over a share ``chrome`` of the handle, mixed depths on a share ``flying`` of the depth-edge
-    pixels, and the leaf missing for ``shadow_px`` px left of the handle."""
+    pixels, the leaf missing for ``shadow_px`` px left of the handle and, with cut = (t0, t1) [m],
+    no depth on the handle between those coordinates along its grip."""
     rng = np.random.default_rng(seed)
     door = make_door(handle_type, length=0.3 if handle_type != "lever" else 0.13, X_WD=make_transform(rot_x(0.0), [1.0, 2.0, 0.0]))
     X_WH = door.X_WD @ door.handles[0].X_DH
@@ -47,6 +48,12 @@ def _scene(handle_type, seed, distance=0.6, yaw=0.3, pitch=-0.15, chrome=0.0, fl
 
         holes = handle & (_blobs(z.shape, 3, rng) < NormalDist().inv_cdf(chrome))
         noisy[holes] = 0.0
+    if cut is not None:
+        v, u = np.mgrid[0:H, 0:W].astype(float)
+        p_C = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], axis=-1)
+        p_W = p_C @ X_WC[:3, :3].T + X_WC[:3, 3]
+        t = (p_W - X_WH[:3, 3]) @ X_WH[:3, 0]
+        noisy[handle & (t > cut[0]) & (t < cut[1])] = 0.0
     if shadow_px > 0:
         band = np.zeros_like(handle)
         for j in range(1, shadow_px + 1):
@@ -91,6 +98,18 @@ def test_flying_pixels_and_shadow_band_leave_the_ends_unbiased(yaw):
     assert np.max(np.abs(err)) < 1.5
     clean = _axis_errors_mm("push_bar", range(2), yaw=yaw)
     np.testing.assert_allclose(_axis_errors_mm("push_bar", range(2), yaw=yaw, shadow_px=8), clean, atol=0.05)
+
+
+def test_a_grip_cut_in_two_by_holes_is_joined():
+    """No depth over 3 cm of a 30 cm bar (a chrome blob across it): the clusterer keeps the pieces
+    apart and the larger is taken; the rays through its fitted cylinder see the grip go on past
+    the gap (stopped rays, none passing) and the whole bar is fitted."""
+    capture, door, p_WH, x_W = _scene("pull_bar", 0, distance=0.7, cut=(0.04, 0.07))
+    joined = detect_handle(capture, door)
+    counted = detect_handle(capture, door, config=DetectConfig(ray_ends=False))
+    assert joined.found and counted.found
+    assert np.linalg.norm(joined.p_WH - p_WH) < 1.5e-3
+    assert np.linalg.norm(counted.p_WH - p_WH) > 10e-3  # the piece's own ends
 
 
 def test_ray_ends_on_a_clean_cylinder():
