@@ -41,8 +41,11 @@ class RayEndsConfig:
         more than tol beyond its exit.
     tol_sigmas: see tol_min_m [1].
     tol_max_radius_frac: tol is at most this fraction of the radius [1]: a post or neck under the
-        very end is hit about a radius deeper than the skin; noisier side hits are then missed at
-        random (which moves no end) rather than such hits taken for the grip.
+        very end is hit less than a radius deeper than the skin; noisier side hits are then missed
+        at random rather than such hits taken for the grip. A compromise: at 0.4 the post under a
+        ray-cast test bar's end (tests/.../test_detect.py, fused frames) was taken for the grip
+        in one view; at 0.3 two noisy chrome lever tips at 1 m (simulator, seed 0) lost their
+        last side hits (+1 mm each).
     edge_jump_m: a pixel with an 8-neighbour more than max(edge_jump_m, 2 x tol) nearer or farther
         is at a depth discontinuity: it may be a side hit, never "passed" [m].
     window_m: only rays whose axis coordinate lies within this of the rough end are used [m].
@@ -56,12 +59,12 @@ class RayEndsConfig:
     core_frac: float = 0.7
     tol_min_m: float = 0.004
     tol_sigmas: float = 3.0
-    tol_max_radius_frac: float = 0.4
+    tol_max_radius_frac: float = 0.35
     edge_jump_m: float = 0.012
     window_m: float = 0.025
     min_rays: int = 6
     inside_px: float = 0.25
-    sigma_px: float = 0.5
+    sigma_px: float = 0.35
 
     def __post_init__(self) -> None:
         if not 0.0 < self.core_frac <= 1.0:

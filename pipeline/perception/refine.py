@@ -80,25 +80,45 @@ def neck_axis_t(neck_points: np.ndarray, plane: Plane, axis_point: np.ndarray, a
     return float(centre[0])
 
 
-def _ray_extent(ext, depth_window, uv_in: np.ndarray, P_in: np.ndarray, point: np.ndarray, a: np.ndarray,
-                radius: float, noise_m: float, box_i: tuple[int, int, int, int], intr: CameraIntrinsics,
-                config: DetectConfig):
-    """ext with each end replaced by the rays' (grip_ends.py) where they decide it. An end that
-    touched the box or image border counts as a true end again when rays inside the window are
-    seen passing beyond it (the grip's pixels merely reach the border's last pixels)."""
-    z_grip = float(np.median(P_in[:, 2]))
-    pad = int(math.ceil(config.ray_ends_pad_m * intr.fx / max(z_grip, 0.05))) + 2
-    x0, y0 = max(int(uv_in[:, 0].min()) - pad, box_i[0]), max(int(uv_in[:, 1].min()) - pad, box_i[1])
-    x1, y1 = min(int(uv_in[:, 0].max()) + pad + 1, box_i[2]), min(int(uv_in[:, 1].max()) + pad + 1, box_i[3])
-    if x1 - x0 < 3 or y1 - y0 < 3:
-        return ext
-    low, high = ray_grip_ends(depth_window(x0, y0, x1, y1), x0, y0, intr, point, a, radius, noise_m,
-                              ext.low, ext.high)
+def _segment_window(point: np.ndarray, a: np.ndarray, t0: float, t1: float, radius: float, intr: CameraIntrinsics,
+                    box_i: tuple[int, int, int, int]) -> tuple[int, int, int, int] | None:
+    """Pixel window (x0, y0, x1, y1) of the cylinder piece t in [t0, t1] around the axis, inside
+    the box; None when it is empty or not in front of the camera."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(a, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    corners = (point + np.outer([t0, t1], a)[:, None, :]
+               + radius * np.array([e1 + e2, e1 - e2, -e1 + e2, -e1 - e2])[None, :, :]).reshape(-1, 3)
+    if np.any(corners[:, 2] <= 0.05):
+        return None
+    u = intr.fx * corners[:, 0] / corners[:, 2] + intr.cx
+    v = intr.fy * corners[:, 1] / corners[:, 2] + intr.cy
+    x0, y0 = max(int(math.floor(u.min())) - 2, box_i[0]), max(int(math.floor(v.min())) - 2, box_i[1])
+    x1, y1 = min(int(math.ceil(u.max())) + 3, box_i[2]), min(int(math.ceil(v.max())) + 3, box_i[3])
+    return (x0, y0, x1, y1) if x1 - x0 >= 3 and y1 - y0 >= 3 else None
+
+
+def _ray_extent(ext, depth_window, point: np.ndarray, a: np.ndarray, radius: float, noise_m: float,
+                box_i: tuple[int, int, int, int], intr: CameraIntrinsics, config: DetectConfig):
+    """ext with each end replaced by the rays' (grip_ends.py) where they decide it, each from the
+    depth of the window around its own end (window_m inside to ray_ends_pad_m outside it). An end
+    that touched the box or image border counts as a true end again when rays inside the window
+    are seen passing beyond it (the grip's pixels merely reach the border's last pixels)."""
     min_beyond = RayEndsConfig().min_rays
-    if low is not None and (not ext.truncated_low or low.n_beyond >= min_beyond):
-        ext = replace(ext, low=low.t, sigma_low_m=low.sigma_m, truncated_low=False)
-    if high is not None and (not ext.truncated_high or high.n_beyond >= min_beyond):
-        ext = replace(ext, high=high.t, sigma_high_m=high.sigma_m, truncated_high=False)
+    inside = min(RayEndsConfig().window_m, 0.5 * (ext.high - ext.low))
+    for sign, rough in ((-1.0, ext.low), (1.0, ext.high)):
+        t0, t1 = sorted((rough - sign * inside, rough + sign * config.ray_ends_pad_m))
+        win = _segment_window(point, a, t0, t1, radius, intr, box_i)
+        if win is None:
+            continue
+        x0, y0, x1, y1 = win
+        low, high = ray_grip_ends(depth_window(x0, y0, x1, y1), x0, y0, intr, point, a, radius, noise_m,
+                                  ext.low, ext.high)
+        if sign < 0 and low is not None and (not ext.truncated_low or low.n_beyond >= min_beyond):
+            ext = replace(ext, low=low.t, sigma_low_m=low.sigma_m, truncated_low=False)
+        if sign > 0 and high is not None and (not ext.truncated_high or high.n_beyond >= min_beyond):
+            ext = replace(ext, high=high.t, sigma_high_m=high.sigma_m, truncated_high=False)
     return ext
 
 
@@ -247,7 +267,7 @@ def refine_grip(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: s
         caps.append(cap_length_m(fit.radius, float(-(p_end / np.linalg.norm(p_end)) @ outward)))
     ext = grip_extent(t, trunc_lo, trunc_hi, noise_m=fit.rms_m, cap_low_m=caps[0], cap_high_m=caps[1])
     if depth_window is not None and config.ray_ends and ext.low < ext.high:
-        ext = _ray_extent(ext, depth_window, uv_in, P_in, fit.point, a, fit.radius, fit.rms_m, box_i, intr, config)
+        ext = _ray_extent(ext, depth_window, fit.point, a, fit.radius, fit.rms_m, box_i, intr, config)
     length = float(handle.length) if handle is not None and handle.length is not None else None
     if length is not None and ext.truncated_low and ext.truncated_high:
         # both ends cut off by the image: the grip's centre g lies where both seen ends fit inside
