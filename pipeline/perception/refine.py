@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -13,6 +14,7 @@ from pipeline.geometry.plane import Plane
 from pipeline.io.door_spec import HandleSpec
 
 from .context import FrameContext, project_dir
+from .grip_ends import RayEndsConfig, ray_grip_ends
 from .handle import cap_length_m, fit_cylinder, fit_sphere, grip_extent, in_plane_axes, robust_sigma
 
 if TYPE_CHECKING:
@@ -78,16 +80,93 @@ def neck_axis_t(neck_points: np.ndarray, plane: Plane, axis_point: np.ndarray, a
     return float(centre[0])
 
 
+def _segment_window(point: np.ndarray, a: np.ndarray, t0: float, t1: float, radius: float, intr: CameraIntrinsics,
+                    box_i: tuple[int, int, int, int]) -> tuple[int, int, int, int] | None:
+    """Pixel window (x0, y0, x1, y1) of the cylinder piece t in [t0, t1] around the axis, inside
+    the box; None when it is empty or not in front of the camera."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(a, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    corners = (point + np.outer([t0, t1], a)[:, None, :]
+               + radius * np.array([e1 + e2, e1 - e2, -e1 + e2, -e1 - e2])[None, :, :]).reshape(-1, 3)
+    if np.any(corners[:, 2] <= 0.05):
+        return None
+    u = intr.fx * corners[:, 0] / corners[:, 2] + intr.cx
+    v = intr.fy * corners[:, 1] / corners[:, 2] + intr.cy
+    x0, y0 = max(int(math.floor(u.min())) - 2, box_i[0]), max(int(math.floor(v.min())) - 2, box_i[1])
+    x1, y1 = min(int(math.ceil(u.max())) + 3, box_i[2]), min(int(math.ceil(v.max())) + 3, box_i[3])
+    return (x0, y0, x1, y1) if x1 - x0 >= 3 and y1 - y0 >= 3 else None
+
+
+def _ray_extent(ext, depth_window, point: np.ndarray, a: np.ndarray, radius: float, noise_m: float,
+                box_i: tuple[int, int, int, int], intr: CameraIntrinsics, config: DetectConfig):
+    """ext with each end replaced by the rays' (grip_ends.py) where they decide it, each from the
+    depth of the window around its own end (window_m inside to ray_ends_pad_m outside it). An end
+    that touched the box or image border counts as a true end again when rays inside the window
+    are seen passing beyond it (the grip's pixels merely reach the border's last pixels)."""
+    min_beyond = RayEndsConfig().min_rays
+    inside = min(RayEndsConfig().window_m, 0.5 * (ext.high - ext.low))
+    for sign, rough in ((-1.0, ext.low), (1.0, ext.high)):
+        t0, t1 = sorted((rough - sign * inside, rough + sign * config.ray_ends_pad_m))
+        win = _segment_window(point, a, t0, t1, radius, intr, box_i)
+        if win is None:
+            continue
+        x0, y0, x1, y1 = win
+        low, high = ray_grip_ends(depth_window(x0, y0, x1, y1), x0, y0, intr, point, a, radius, noise_m,
+                                  ext.low, ext.high)
+        if sign < 0 and low is not None and (not ext.truncated_low or low.n_beyond >= min_beyond):
+            ext = replace(ext, low=low.t, sigma_low_m=low.sigma_m, truncated_low=False)
+        if sign > 0 and high is not None and (not ext.truncated_high or high.n_beyond >= min_beyond):
+            ext = replace(ext, high=high.t, sigma_high_m=high.sigma_m, truncated_high=False)
+    return ext
+
+
+def _on_grip(box_points: np.ndarray, fit, plane: Plane, min_height_m: float, t_range: tuple[float, float]) -> np.ndarray:
+    """(N,) bool: box points not outside the fitted cylinder, above min_height_m over the plane,
+    with axis coordinates in t_range [m]."""
+    q = box_points - fit.point
+    t_box = q @ fit.axis
+    rho = np.linalg.norm(q - np.outer(t_box, fit.axis), axis=1)
+    return ((rho < fit.radius + 3.0 * fit.rms_m) & (plane.signed_distance(box_points) > min_height_m)
+            & (t_box > t_range[0]) & (t_box < t_range[1]))
+
+
+def _bridge_range(t_range: tuple[float, float], depth_window, fit, box_i: tuple[int, int, int, int], stride: int,
+                  intr: CameraIntrinsics, handle: HandleSpec | None, config: DetectConfig
+                  ) -> tuple[tuple[float, float], bool]:
+    """The axis range [m] to collect the grip from, widened where the rays through the fitted
+    cylinder see it go on beyond the cluster: holes in blobs (chrome) can cut a grip into pieces
+    that the clusterer keeps apart. Looks up to the grip's length (else 0.1 m) beyond, over the
+    box at its stride; returns (range, widened)."""
+    x0, y0, x1, y1 = box_i
+    if x1 - x0 < 3 * stride or y1 - y0 < 3 * stride:
+        return t_range, False
+    z = depth_window(x0, y0, x1, y1)[::stride, ::stride]
+    lo, hi = t_range[0] + 0.015, t_range[1] - 0.015
+    if not lo < hi:
+        return t_range, False
+    length = float(handle.length) if handle is not None and handle.length is not None else 0.1
+    low, high = ray_grip_ends(z, x0, y0, intr, fit.point, fit.axis, fit.radius, fit.rms_m, lo, hi,
+                              reach_m=max(length - (hi - lo), 0.0) + 0.025, stride=stride)
+    new_lo = min(t_range[0], low.t - 0.005) if low is not None else t_range[0]
+    new_hi = max(t_range[1], high.t + 0.005) if high is not None else t_range[1]
+    return (new_lo, new_hi), (new_lo, new_hi) != t_range
+
+
 def refine_grip(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: str, handle: HandleSpec | None,
             ctx: FrameContext, box_i: tuple[int, int, int, int], stride: int, intr: CameraIntrinsics,
             config: DetectConfig, box_points: np.ndarray, box_uv: np.ndarray,
-            dense=None) -> tuple[np.ndarray, np.ndarray, float] | str:
+            dense=None, depth_window=None) -> tuple[np.ndarray, np.ndarray, float] | str:
     """Shape fit -> grasp point p_C (3,), grip axis x_C (3,), 1-sigma [m]; or a failure reason.
 
     points / uv (N, 3) / (N, 2): the handle's cluster; box_points / box_uv: every candidate point
     in the box, from which the grip's ends are re-collected around the fitted axis (a grazing end
     cap is sampled sparsely and may fall out of the cluster); ``dense(x0, y0, x1, y1, stride)``
-    re-reads a region's depth (points, uv) finer than the box's stride.
+    re-reads a region's depth (points, uv) finer than the box's stride; ``depth_window(x0, y0, x1,
+    y1)`` returns that region's depth (h, w) [m, 0 = none] at full resolution: with it (and
+    ``config.ray_ends``) each end not cut by the box is placed by the rays through the fitted
+    cylinder (grip_ends.py), which holes in blobs do not move.
     """
     n = plane.normal
     h = plane.signed_distance(points)
@@ -134,11 +213,21 @@ def refine_grip(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: s
     # extents use every grip point not outside the fitted surface: the side and the end caps
     # (cap points lie inside the radius, so they are outliers of the radial fit but not of the ends)
     t_cluster = (P - fit.point) @ fit.axis
-    q = box_points - fit.point
-    t_box = q @ fit.axis
-    rho = np.linalg.norm(q - np.outer(t_box, fit.axis), axis=1)
-    on_grip = ((rho < fit.radius + 3.0 * fit.rms_m) & (plane.signed_distance(box_points) > top - 1.8 * r0)
-               & (t_box > t_cluster.min() - 0.015) & (t_box < t_cluster.max() + 0.015))
+    t_range = (float(t_cluster.min()) - 0.015, float(t_cluster.max()) + 0.015)
+    if depth_window is not None and config.ray_ends:
+        t_range, bridged = _bridge_range(t_range, depth_window, fit, box_i, stride, intr, handle, config)
+        if bridged:  # holes split the grip: refit on all of it
+            on = _on_grip(box_points, fit, plane, top - 1.8 * r0, t_range)
+            if on.sum() >= config.min_cluster_points:
+                P_all = box_points[on]
+                if len(P_all) > config.max_fit_points:
+                    P_all = P_all[np.random.default_rng(config.seed).integers(0, len(P_all), config.max_fit_points)]
+                fit = fit_cylinder(P_all, fit.axis, fit.point, fit.radius, fix_radius=radius_known,
+                                   iterations=config.fit_iterations, huber_k=config.huber_k)
+                P = box_points[on]
+                t_cluster = (P - fit.point) @ fit.axis
+                t_range = (float(t_cluster.min()) - 0.015, float(t_cluster.max()) + 0.015)
+    on_grip = _on_grip(box_points, fit, plane, top - 1.8 * r0, t_range)
     P_in, uv_in = box_points[on_grip], box_uv[on_grip]
     if dense is not None and stride > 1 and len(uv_in) >= config.min_cluster_points:
         # the box was subsampled for speed; the ends want every pixel: re-read the grip's region
@@ -150,11 +239,7 @@ def refine_grip(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: s
         if grip_stride < stride:
             box_points, box_uv = dense(gx0, gy0, gx1, gy1, grip_stride)
             stride = grip_stride
-            q = box_points - fit.point
-            t_box = q @ fit.axis
-            rho = np.linalg.norm(q - np.outer(t_box, fit.axis), axis=1)
-            on_grip = ((rho < fit.radius + 3.0 * fit.rms_m) & (plane.signed_distance(box_points) > top - 1.8 * r0)
-                       & (t_box > t_cluster.min() - 0.015) & (t_box < t_cluster.max() + 0.015))
+            on_grip = _on_grip(box_points, fit, plane, top - 1.8 * r0, t_range)
             P_in, uv_in = box_points[on_grip], box_uv[on_grip]
     if len(P_in) < config.min_cluster_points or not np.all(np.isfinite(fit.point)) or not np.isfinite(fit.radius):
         return f"no handle points: the cylinder fit found only {len(P_in)} points on the grip"
@@ -181,6 +266,8 @@ def refine_grip(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: s
         p_end = fit.point + t_end * a
         caps.append(cap_length_m(fit.radius, float(-(p_end / np.linalg.norm(p_end)) @ outward)))
     ext = grip_extent(t, trunc_lo, trunc_hi, noise_m=fit.rms_m, cap_low_m=caps[0], cap_high_m=caps[1])
+    if depth_window is not None and config.ray_ends and ext.low < ext.high:
+        ext = _ray_extent(ext, depth_window, fit.point, a, fit.radius, fit.rms_m, box_i, intr, config)
     length = float(handle.length) if handle is not None and handle.length is not None else None
     if length is not None and ext.truncated_low and ext.truncated_high:
         # both ends cut off by the image: the grip's centre g lies where both seen ends fit inside
