@@ -137,6 +137,7 @@ def _sleepy(marks_and_task: tuple[str, int]) -> int:
     running task by raising in its thread, which Python sees between bytecodes, never inside one sleep."""
     marks, task = marks_and_task
     if task:
+        (Path(marks) / f"started{task}").write_text(str(os.getpid()))
         for _ in range(200):
             time.sleep(0.1)
         (Path(marks) / f"done{task}").write_text("")
@@ -154,15 +155,21 @@ def test_stopping_early_cancels_the_tasks_in_flight(local_ray, tmp_path):
     try:
         results = imap_on_ray(_sleepy, [(str(tmp_path), i) for i in range(6)], _no_setup)
         assert next(results) == 0
-        deadline = time.monotonic() + 10
-        while not _ray_worker_pids() and time.monotonic() < deadline:  # the slow ones have started
+        deadline = time.monotonic() + 20
+        while not list(tmp_path.glob("started*")) and time.monotonic() < deadline:  # the slow ones have begun
             time.sleep(0.05)
-        assert _ray_worker_pids()
+        time.sleep(0.5)
         results.close()
+
+        def busy() -> set[int]:  # this test's workers still in a chunk (other Rays' workers are not ours)
+            mine = {int(p.read_text()) for p in tmp_path.glob("started*")}
+            return mine & set(_ray_worker_pids())
+
+        assert list(tmp_path.glob("started*"))
         deadline = time.monotonic() + 10
-        while _ray_worker_pids() and time.monotonic() < deadline:
+        while busy() and time.monotonic() < deadline:
             time.sleep(0.1)
-        assert not _ray_worker_pids()  # interrupted within seconds, not after their 20 s
+        assert not busy()  # interrupted within seconds, not after their 20 s
         assert not list(tmp_path.glob("done*"))
     finally:
         cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
