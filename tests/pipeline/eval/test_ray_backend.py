@@ -132,9 +132,15 @@ def test_the_generic_helper_retries_a_task_whose_worker_was_killed(local_ray, tm
     assert sorted(results) == [(i, i * i) for i in range(5)]
 
 
-def _sleepy(marks_and_task: tuple[str, int]) -> int:
-    """Task 0 answers at once; the others work 20 s and then leave a mark. In short steps: Ray cancels a
-    running task by raising in its thread, which Python sees between bytecodes, never inside one sleep."""
+_CANCEL_SCRIPT = r"""
+import json, os, sys, tempfile, time
+from pathlib import Path
+import ray
+from pipeline.eval.ray_backend import imap_on_ray
+
+def sleepy(marks_and_task):
+    # task 0 answers at once; the others work 20 s in short steps (Ray cancels a running task by raising
+    # in its thread, which Python sees between bytecodes, never inside one long sleep), then leave a mark
     marks, task = marks_and_task
     if task:
         (Path(marks) / f"started{task}").write_text(str(os.getpid()))
@@ -143,36 +149,51 @@ def _sleepy(marks_and_task: tuple[str, int]) -> int:
         (Path(marks) / f"done{task}").write_text("")
     return task
 
+def no_setup():
+    pass
 
-def test_stopping_early_cancels_the_tasks_in_flight(local_ray, tmp_path):
+def busy(pids):
+    out = set()
+    for pid in pids:
+        try:
+            if Path(f"/proc/{pid}/cmdline").read_bytes().startswith(b"ray::_run_chunk"):
+                out.add(pid)
+        except OSError:
+            pass
+    return out
+
+ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, object_store_memory=128 * 2**20)
+marks = Path(tempfile.mkdtemp())
+results = imap_on_ray(sleepy, [(str(marks), i) for i in range(6)], no_setup)
+first = next(results)
+deadline = time.monotonic() + 30
+while not list(marks.glob("started*")) and time.monotonic() < deadline:
+    time.sleep(0.05)
+time.sleep(0.5)
+results.close()
+t0 = time.monotonic()
+pids = {int(p.read_text()) for p in marks.glob("started*")}
+while busy(pids) and time.monotonic() - t0 < 15:
+    time.sleep(0.1)
+print(json.dumps({"first": first, "started": len(pids), "busy_after_s": round(time.monotonic() - t0, 2),
+                  "still_busy": len(busy(pids)), "done": len(list(marks.glob("done*")))}))
+ray.shutdown()
+"""
+
+
+def test_stopping_early_cancels_the_tasks_in_flight():
     """A consumer that stops after the first result (a cancelled batch job) leaves no Ray worker busy
-    with tasks nobody will read: they are cancelled, not run to their end."""
-    from ray import cloudpickle
+    with tasks nobody will read: they are cancelled within seconds, not run to their 20 s end. In a
+    fresh process with a Ray of its own, so nothing an earlier test left behind can hide or fake it."""
+    import subprocess
 
-    from pipeline.eval.ray_backend import imap_on_ray
-
-    cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    try:
-        results = imap_on_ray(_sleepy, [(str(tmp_path), i) for i in range(6)], _no_setup)
-        assert next(results) == 0
-        deadline = time.monotonic() + 20
-        while not list(tmp_path.glob("started*")) and time.monotonic() < deadline:  # the slow ones have begun
-            time.sleep(0.05)
-        time.sleep(0.5)
-        results.close()
-
-        def busy() -> set[int]:  # this test's workers still in a chunk (other Rays' workers are not ours)
-            mine = {int(p.read_text()) for p in tmp_path.glob("started*")}
-            return mine & set(_ray_worker_pids())
-
-        assert list(tmp_path.glob("started*"))
-        deadline = time.monotonic() + 10
-        while busy() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert not busy()  # interrupted within seconds, not after their 20 s
-        assert not list(tmp_path.glob("done*"))
-    finally:
-        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    out = subprocess.run([sys.executable, "-c", _CANCEL_SCRIPT], capture_output=True, text=True, timeout=180,
+                         cwd=Path(__file__).resolve().parents[3])
+    assert out.returncode == 0, out.stderr[-2000:]
+    report = json.loads(out.stdout.strip().splitlines()[-1])
+    assert report["first"] == 0 and report["started"] >= 1
+    assert report["still_busy"] == 0 and report["busy_after_s"] < 10, report
+    assert report["done"] == 0, report
 
 
 def test_local_means_a_ray_of_our_own_whatever_ray_address_says(monkeypatch):
