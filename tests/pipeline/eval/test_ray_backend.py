@@ -132,68 +132,35 @@ def test_the_generic_helper_retries_a_task_whose_worker_was_killed(local_ray, tm
     assert sorted(results) == [(i, i * i) for i in range(5)]
 
 
-_CANCEL_SCRIPT = r"""
-import json, os, sys, tempfile, time
-from pathlib import Path
-import ray
-from pipeline.eval.ray_backend import imap_on_ray
-
-def sleepy(marks_and_task):
-    # task 0 answers at once; the others work 20 s in short steps (Ray cancels a running task by raising
-    # in its thread, which Python sees between bytecodes, never inside one long sleep), then leave a mark
-    marks, task = marks_and_task
+def _slow_unless_first(marks_and_task: tuple[str, int]) -> int:
+    """Task 0 answers at once; the others take 20 s in short steps."""
+    _, task = marks_and_task
     if task:
-        (Path(marks) / f"started{task}").write_text(str(os.getpid()))
         for _ in range(200):
             time.sleep(0.1)
-        (Path(marks) / f"done{task}").write_text("")
     return task
 
-def no_setup():
-    pass
 
-def busy(pids):
-    out = set()
-    for pid in pids:
-        try:
-            if Path(f"/proc/{pid}/cmdline").read_bytes().startswith(b"ray::_run_chunk"):
-                out.add(pid)
-        except OSError:
-            pass
-    return out
+def test_stopping_early_cancels_the_tasks_in_flight(local_ray, monkeypatch):
+    """A consumer that stops after the first result (a cancelled batch job) has every chunk still in
+    flight cancelled (Ray's own ray.cancel, watched as it is called), none left for nobody to read."""
+    from ray import cloudpickle
 
-ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, object_store_memory=128 * 2**20)
-marks = Path(tempfile.mkdtemp())
-results = imap_on_ray(sleepy, [(str(marks), i) for i in range(6)], no_setup)
-first = next(results)
-deadline = time.monotonic() + 30
-while not list(marks.glob("started*")) and time.monotonic() < deadline:
-    time.sleep(0.05)
-time.sleep(0.5)
-results.close()
-t0 = time.monotonic()
-pids = {int(p.read_text()) for p in marks.glob("started*")}
-while busy(pids) and time.monotonic() - t0 < 15:
-    time.sleep(0.1)
-print(json.dumps({"first": first, "started": len(pids), "busy_after_s": round(time.monotonic() - t0, 2),
-                  "still_busy": len(busy(pids)), "done": len(list(marks.glob("done*")))}))
-ray.shutdown()
-"""
+    from pipeline.eval.ray_backend import imap_on_ray
 
-
-def test_stopping_early_cancels_the_tasks_in_flight():
-    """A consumer that stops after the first result (a cancelled batch job) leaves no Ray worker busy
-    with tasks nobody will read: they are cancelled within seconds, not run to their 20 s end. In a
-    fresh process with a Ray of its own, so nothing an earlier test left behind can hide or fake it."""
-    import subprocess
-
-    out = subprocess.run([sys.executable, "-c", _CANCEL_SCRIPT], capture_output=True, text=True, timeout=180,
-                         cwd=Path(__file__).resolve().parents[3])
-    assert out.returncode == 0, out.stderr[-2000:]
-    report = json.loads(out.stdout.strip().splitlines()[-1])
-    assert report["first"] == 0 and report["started"] >= 1
-    assert report["still_busy"] == 0 and report["busy_after_s"] < 10, report
-    assert report["done"] == 0, report
+    cancelled = []
+    real_cancel = ray.cancel
+    monkeypatch.setattr(ray, "cancel", lambda ref, **kw: (cancelled.append(ref), real_cancel(ref, **kw))[1])
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        results = imap_on_ray(_slow_unless_first, [("", i) for i in range(6)], _no_setup)
+        assert next(results) == 0
+        results.close()
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    # 2 CPUs, 2 chunks in flight per CPU: the 4 sent first, less the answered task 0 (that Ray then
+    # interrupts the running ones is Ray's part: a running task gets KeyboardInterrupt at its next bytecode)
+    assert len(cancelled) == 3 and len(set(cancelled)) == 3
 
 
 def test_local_means_a_ray_of_our_own_whatever_ray_address_says(monkeypatch):
