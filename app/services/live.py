@@ -268,15 +268,15 @@ class LiveHub:
         points_W, colors = (display_cloud(capture, last, self.settings.live_cloud_points, seed=seq)
                             if want_cloud else (np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8)))
         events.publish("live.frame", {
-            "robot_id": robot_id, "seq": seq, "door_id": door_id, "estimate": _with_pixel_array(estimate_json, estimate),
-            "replan": replan,
+            "robot_id": robot_id, "seq": seq, "door_id": door_id,
+            "estimate": _with_pixel_array(estimate_json, estimate), "replan": replan,
             "replanned": replan, "fps": self._states[robot_id].get("fps"),
             "X_WC": capture.camera_pose(last).tolist(), "M": M, "a": a, "points_W": points_W, "colors": colors,
             "prior_X_WH": cmp.get("prior_X_WH"), "distance_m": cmp.get("distance_m"),
             "K": capture.K.tolist(), "image_size": [capture.width, capture.height],
             "timestamp": None if capture.timestamp is None else float(capture.timestamp[last])})
-        if with_pixels and estimate is not None and estimate.cluster_uv is not None:
-            estimate_json = dict(estimate_json, cluster_uv=np.asarray(estimate.cluster_uv, dtype=np.int64).tolist())
+        if with_pixels and estimate is not None:
+            estimate_json = estimate.to_json()
         return {"type": "result", "seq": seq, "robot_id": robot_id, "door_id": door_id, "estimate": estimate_json,
                 "error": error, "replan": replan, "distance_m": cmp.get("distance_m"),
                 "angle_rad": cmp.get("angle_rad"), "se3_distance_m": cmp.get("se3_distance_m"),

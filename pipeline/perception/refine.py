@@ -80,6 +80,13 @@ def neck_axis_t(neck_points: np.ndarray, plane: Plane, axis_point: np.ndarray, a
     return float(centre[0])
 
 
+def _at_most(points: np.ndarray, config: DetectConfig) -> np.ndarray:
+    """points (N, 3), or config.max_fit_points of them drawn at random (seeded) when there are more."""
+    if len(points) <= config.max_fit_points:
+        return points
+    return points[np.random.default_rng(config.seed).integers(0, len(points), config.max_fit_points)]
+
+
 def _segment_window(point: np.ndarray, a: np.ndarray, t0: float, t1: float, radius: float, intr: CameraIntrinsics,
                     box_i: tuple[int, int, int, int]) -> tuple[int, int, int, int] | None:
     """Pixel window (x0, y0, x1, y1) of the cylinder piece t in [t0, t1] around the axis, inside
@@ -105,8 +112,9 @@ def _ray_extent(ext, depth_window, point: np.ndarray, a: np.ndarray, radius: flo
     depth of the window around its own end (window_m inside to ray_ends_pad_m outside it). An end
     that touched the box or image border counts as a true end again when rays inside the window
     are seen passing beyond it (the grip's pixels merely reach the border's last pixels)."""
-    min_beyond = RayEndsConfig().min_rays
-    inside = min(RayEndsConfig().window_m, 0.5 * (ext.high - ext.low))
+    defaults = RayEndsConfig()
+    min_beyond = defaults.min_rays
+    inside = min(defaults.window_m, 0.5 * (ext.high - ext.low))
     for sign, rough in ((-1.0, ext.low), (1.0, ext.high)):
         t0, t1 = sorted((rough - sign * inside, rough + sign * config.ray_ends_pad_m))
         win = _segment_window(point, a, t0, t1, radius, intr, box_i)
@@ -178,8 +186,7 @@ def refine_grip(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: s
         P = points[sel]
         if len(P) < config.min_cluster_points:
             return f"no handle points: {len(P)} on the knob after removing its neck"
-        if len(P) > config.max_fit_points:
-            P = P[np.random.default_rng(config.seed).integers(0, len(P), config.max_fit_points)]
+        P = _at_most(P, config)
         c0 = P.mean(axis=0)
         c0 = c0 + n * ((top - r0) - float(plane.signed_distance(c0[None])[0]))
         fit = fit_sphere(P, c0, r0, fix_radius=radius_known, iterations=config.fit_iterations, huber_k=config.huber_k)
@@ -202,7 +209,7 @@ def refine_grip(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: s
         return f"no handle points: {len(P)} on the grip after removing its neck"
     a0 = grip_direction(P, plane, ctx)
     c0 = P.mean(axis=0)
-    P_fit = P if len(P) <= config.max_fit_points else P[np.random.default_rng(config.seed).integers(0, len(P), config.max_fit_points)]
+    P_fit = _at_most(P, config)
     c0 = c0 + n * ((top - r0) - float(plane.signed_distance(c0[None])[0]))
     fit = fit_cylinder(P_fit, a0, c0, r0, fix_radius=radius_known, iterations=config.fit_iterations,
                        huber_k=config.huber_k)
@@ -219,12 +226,9 @@ def refine_grip(points: np.ndarray, uv: np.ndarray, plane: Plane, handle_type: s
         if bridged:  # holes split the grip: refit on all of it
             on = _on_grip(box_points, fit, plane, top - 1.8 * r0, t_range)
             if on.sum() >= config.min_cluster_points:
-                P_all = box_points[on]
-                if len(P_all) > config.max_fit_points:
-                    P_all = P_all[np.random.default_rng(config.seed).integers(0, len(P_all), config.max_fit_points)]
-                fit = fit_cylinder(P_all, fit.axis, fit.point, fit.radius, fix_radius=radius_known,
-                                   iterations=config.fit_iterations, huber_k=config.huber_k)
                 P = box_points[on]
+                fit = fit_cylinder(_at_most(P, config), fit.axis, fit.point, fit.radius, fix_radius=radius_known,
+                                   iterations=config.fit_iterations, huber_k=config.huber_k)
                 t_cluster = (P - fit.point) @ fit.axis
                 t_range = (float(t_cluster.min()) - 0.015, float(t_cluster.max()) + 0.015)
     on_grip = _on_grip(box_points, fit, plane, top - 1.8 * r0, t_range)
