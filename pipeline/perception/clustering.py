@@ -88,7 +88,11 @@ _HALF_OFFSETS = np.array([(0, 0, 0)] + [(i, j, k) for i in (-1, 0, 1) for j in (
 def radius_pairs(points: np.ndarray, r: float) -> np.ndarray:
     """All pairs (M, 2) int64 [i, j], i < j, of points (N, 3) at most ``r`` apart (as scipy's
     ``cKDTree.query_pairs``), with numpy alone: points hashed to cells of side r, each cell paired
-    with itself and its 13 forward neighbours, candidate pairs enumerated per cell pair."""
+    with itself and its 13 forward neighbours, candidate pairs enumerated per cell pair.
+
+    All 14 neighbour offsets are enumerated in one batch (offset-major, so the pairs come in the
+    order of one pass per offset), and distances are taken on the cell-sorted coordinates, one
+    contiguous column each: gathering (N, 3) rows by index was 40 % of the time."""
     n = len(points)
     if n < 2:
         return np.zeros((0, 2), dtype=np.int64)
@@ -98,28 +102,25 @@ def radius_pairs(points: np.ndarray, r: float) -> np.ndarray:
     key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
     order = np.argsort(key, kind="stable")
     ukeys, starts, counts = np.unique(key[order], return_index=True, return_counts=True)
-    out = []
-    for di, dj, dk in _HALF_OFFSETS:
-        nb = ukeys + (di * dims[1] + dj) * dims[2] + dk
-        pos = np.minimum(np.searchsorted(ukeys, nb), len(ukeys) - 1)
-        a_cells = np.flatnonzero(ukeys[pos] == nb)
-        if not len(a_cells):
-            continue
-        b_cells = pos[a_cells]
-        na, nb_ = counts[a_cells], counts[b_cells]
-        total = na * nb_
-        which = np.repeat(np.arange(len(a_cells)), total)
-        within = np.arange(int(total.sum())) - np.repeat(np.cumsum(total) - total, total)
-        ia = starts[a_cells][which] + within // nb_[which]
-        ib = starts[b_cells][which] + within % nb_[which]
-        if di == dj == dk == 0:
-            keep = ia < ib
-            ia, ib = ia[keep], ib[keep]
-        i, j = order[ia], order[ib]
-        d = points[i] - points[j]
-        close = np.einsum("ij,ij->i", d, d) <= r * r
-        out.append(np.stack([np.minimum(i[close], j[close]), np.maximum(i[close], j[close])], axis=1))
-    return np.concatenate(out) if out else np.zeros((0, 2), dtype=np.int64)
+    shifts = _HALF_OFFSETS @ np.array([dims[1] * dims[2], dims[2], 1])
+    neighbour = ukeys[None, :] + shifts[:, None]  # (14, U): offset 0 (the cell itself) first
+    pos = np.minimum(np.searchsorted(ukeys, neighbour), len(ukeys) - 1)
+    offset_of, a_cells = np.nonzero(ukeys[pos] == neighbour)
+    b_cells = pos[offset_of, a_cells]
+    nb_ = counts[b_cells]
+    total = counts[a_cells] * nb_
+    which = np.repeat(np.arange(len(a_cells)), total)
+    within = np.arange(int(total.sum())) - np.repeat(np.cumsum(total) - total, total)
+    ia = starts[a_cells][which] + within // nb_[which]
+    ib = starts[b_cells][which] + within % nb_[which]
+    keep = (offset_of[which] != 0) | (ia < ib)  # within a cell, each pair once
+    sorted_xyz = points[order].T.copy()
+    d2 = np.zeros(len(ia))
+    for coord in sorted_xyz:
+        d2 += (coord[ia] - coord[ib]) ** 2
+    close = keep & (d2 <= r * r)
+    i, j = order[ia[close]], order[ib[close]]
+    return np.stack([np.minimum(i, j), np.maximum(i, j)], axis=1)
 
 
 def connected_components(n: int, edges: np.ndarray) -> np.ndarray:

@@ -21,19 +21,19 @@ from time import perf_counter
 import numpy as np
 
 from pipeline.geometry.camera import CameraIntrinsics
-from pipeline.geometry.plane import Plane
 from pipeline.geometry.se3 import invert
 from pipeline.io.capture import Capture
 from pipeline.io.door_spec import DoorSpec
 
 from .clustering import CLUSTERERS, ClusterConfig, cluster_points
-from .detectors.base import Detection, HandleDetector, widen_box
+from .detectors.base import HandleDetector, widen_box
 from .detectors.prior import PriorHandleDetector
 from .estimate import CLUSTER_UV_MAX, HandleEstimate
 from .flush import estimate_flush
 from .frames import FrameSelectConfig, select_frames
 from .fuse import FrameEstimate, fuse_estimates
-from .context import FrameContext, box_int, box_iou, deproject_region
+from .box_stage import choose_detection, start_detection
+from .context import FrameContext, box_int, deproject_region
 from .door_plane import leaf_region_mask, plane_around_box, plane_on_door, widen_to_leaf
 from .handle import guess_handle_type, robust_sigma
 from .ransac import PlaneFit, RansacConfig
@@ -184,37 +184,6 @@ class _FrameResult:
 # stages
 
 
-def _choose_detection(dets: list[Detection], prior_box: np.ndarray | None, plane: Plane | None,
-                      depth: np.ndarray, scale: float, intr: CameraIntrinsics) -> Detection | None:
-    """Best handle box: agrees with the projected prior (when there is one) and lies on the door
-    plane (most of its depth within [-3 cm, +20 cm] of it, when the plane is known)."""
-    best, best_score = None, -1.0
-    for det in dets:
-        if det.class_name != "handle":
-            continue
-        box = np.asarray(det.box_xyxy, dtype=float)
-        score = float(det.score)
-        if prior_box is not None:
-            cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
-            centre_in = prior_box[0] <= cx <= prior_box[2] and prior_box[1] <= cy <= prior_box[3]
-            iou = box_iou(box, prior_box)
-            if not centre_in and iou < 0.1:
-                continue
-            score *= 0.5 + iou + (0.5 if centre_in else 0.0)
-        if plane is not None:
-            x0, y0, x1, y1 = box_int(box, intr.width, intr.height)
-            stride = max(1, int(math.sqrt(max((x1 - x0) * (y1 - y0), 1) / 2000)))
-            pts, _ = deproject_region(depth, scale, intr, x0, y0, x1, y1, stride)
-            if len(pts) == 0:
-                continue
-            h = plane.signed_distance(pts)
-            if np.mean((h > -0.03) & (h < 0.20)) < 0.5:
-                continue
-        if score > best_score:
-            best, best_score = det, score
-    return best
-
-
 def _choose_cluster(points: np.ndarray, uv: np.ndarray, labels: np.ndarray, largest: int,
                     box_i: tuple[int, int, int, int], stride: int, p_prior_C: np.ndarray | None,
                     config: DetectConfig, loose_box: bool) -> np.ndarray:
@@ -302,6 +271,10 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
         if ctx.handle is None:
             return f"no handle: door {door.name!r} has no handle on the face seen ({ctx.face})"
         ctx.X_CH_prior = invert(X_WC) @ door.X_WD @ ctx.handle.X_DH
+        ctx.prior_box = PriorHandleDetector(door, ctx.face, intr, X_WC, config.prior_uncertainty_m).project_box()
+    # The network needs no plane: with a map it runs (its own threads, no GIL) while the plane is fitted.
+    pending = None if use_prior_box else start_detection(detector, capture.color[i], background=door is not None)
+    if door is not None:
         result = plane_on_door(ctx, depth, scale, intr, door, config, rng)
         if isinstance(result, str):
             return result
@@ -310,16 +283,14 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
 
     # ---- box
     t0 = perf_counter()
-    if door is not None:
-        ctx.prior_box = PriorHandleDetector(door, ctx.face, intr, X_WC, config.prior_uncertainty_m).project_box()
     if use_prior_box:
         if ctx.prior_box is None:
             return "no handle: the mapped handle projects outside the image"
         box = ctx.prior_box
         ctx.detector_name = "prior"
     else:
-        dets = list(detector.detect(capture.color[i]))
-        det = _choose_detection(dets, ctx.prior_box, plane_fit.plane if plane_fit else None, depth, scale, intr)
+        dets = pending.result()
+        det = choose_detection(dets, ctx.prior_box, plane_fit.plane if plane_fit else None, depth, scale, intr)
         name = getattr(detector, "name", type(detector).__name__)
         if det is not None:
             box = np.asarray(det.box_xyxy, dtype=float)

@@ -119,8 +119,11 @@ def widen_to_leaf(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIn
     weights = 1.0 / sigma ** 2
     region = np.zeros(z.shape, bool)
     n = plane.normal
+    # one contiguous plane per coordinate: gathering a region's (N, 3) rows three times cost more
+    # than the fits themselves
+    xs, ys, zs = (np.ascontiguousarray(points[..., k]) for k in range(3))
     for _ in range(3):
-        h = points @ n + plane.offset
+        h = xs * n[0] + ys * n[1] + zs * n[2] + plane.offset
         inband = (valid & (np.abs(h) < band)).astype(np.uint8)
         n_labels, labels = cv2.connectedComponents(inband, connectivity=4)
         if n_labels < 2:
@@ -130,12 +133,13 @@ def widen_to_leaf(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIn
         if counts.max() == 0:
             return fit, 0
         region = labels == int(np.argmax(counts))
-        P, w = points[region], weights[region]
-        if len(P) < 10:
+        w = weights[region]
+        if len(w) < 10:
             return fit, 0
-        c = (w[:, None] * P).sum(axis=0) / w.sum()
-        q = P - c
-        _, vecs = np.linalg.eigh((w[:, None] * q).T @ q)
+        q = np.stack([xs[region], ys[region], zs[region]])  # (3, N)
+        c = q @ w / w.sum()
+        q -= c[:, None]
+        _, vecs = np.linalg.eigh((q * w) @ q.T)
         n = vecs[:, 0] if vecs[:, 0] @ fit.plane.normal >= 0 else -vecs[:, 0]
         plane = Plane(n, float(-n @ c))
     n_region = int(region.sum())

@@ -93,24 +93,24 @@ class RayEnd:
     n_beyond: int
 
 
+# the 8-neighbourhood without the pixel itself
+_NEIGHBOURS_3X3 = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]], dtype=np.uint8)
+
+
 def depth_discontinuity(z_m: np.ndarray, jump_m: float) -> np.ndarray:
-    """(h, w) bool: a valid pixel with a valid 8-neighbour more than ``jump_m`` nearer or farther."""
+    """(h, w) bool: a valid pixel with a valid 8-neighbour more than ``jump_m`` nearer or farther.
+
+    The neighbours' max and min are OpenCV's dilation and erosion by the 8-neighbourhood (exact,
+    in the depth's own dtype; outside the image counts as no depth)."""
+    import cv2
+
     if z_m.ndim != 2:
         raise ValueError(f"z_m: expected a 2-D depth image, got shape {z_m.shape}")
     valid = z_m > 0
     hi = np.where(valid, z_m, -np.inf)
     lo = np.where(valid, z_m, np.inf)
-    pad_hi = np.pad(hi, 1, constant_values=-np.inf)
-    pad_lo = np.pad(lo, 1, constant_values=np.inf)
-    h, w = z_m.shape
-    nb_max = np.full(z_m.shape, -np.inf)
-    nb_min = np.full(z_m.shape, np.inf)
-    for dy in (0, 1, 2):
-        for dx in (0, 1, 2):
-            if dy == 1 and dx == 1:
-                continue
-            nb_max = np.maximum(nb_max, pad_hi[dy:dy + h, dx:dx + w])
-            nb_min = np.minimum(nb_min, pad_lo[dy:dy + h, dx:dx + w])
+    nb_max = cv2.dilate(hi, _NEIGHBOURS_3X3, borderType=cv2.BORDER_CONSTANT, borderValue=-np.inf)
+    nb_min = cv2.erode(lo, _NEIGHBOURS_3X3, borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
     return valid & ((nb_max - z_m > jump_m) | (z_m - nb_min > jump_m))
 
 

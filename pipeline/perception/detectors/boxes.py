@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["Letterbox", "letterbox", "box_iou", "nms", "batched_nms", "select_detections", "PAD_VALUE"]
+__all__ = ["Letterbox", "letterbox", "downscale", "box_iou", "nms", "batched_nms", "select_detections", "PAD_VALUE"]
 
 # Grey padding, the value YOLO implementations use, so exported third-party models see what they
 # were trained on.
@@ -19,10 +19,11 @@ PAD_VALUE = 114
 
 @dataclass(frozen=True)
 class Letterbox:
-    """How an image was fitted into a square network input: ``input = original * scale + pad``.
+    """How an image was fitted into a network input: ``input = original * scale + pad``.
 
     scale: input pixels per original pixel; pad_x, pad_y: left / top padding [input px];
-    size: the square input side [px]; original_hw: (height, width) of the original image [px].
+    size: the input's longer side [px] (its only side when square); original_hw: (height, width) of
+    the original image [px].
     """
 
     scale: float
@@ -49,22 +50,46 @@ class Letterbox:
         return boxes
 
 
-def letterbox(image: np.ndarray, size: int, pad_value: int = PAD_VALUE) -> tuple[np.ndarray, Letterbox]:
-    """Resize ``image`` (H, W, 3) uint8 keeping its aspect ratio and pad it to (size, size, 3).
+def downscale(image: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Resize ``image`` (H, W, C) uint8 to (height, width, C) with area-like anti-aliasing.
 
-    The image is centred; returns the padded image and the mapping back to original pixels.
+    ``cv2.INTER_AREA`` at a non-integer factor (1280 -> 416) costs 4-7 ms; halving by exact 2x2 means
+    while the image is at least twice the target, then bilinear over the remaining factor (< 2),
+    costs < 1 ms and differs from it by < 1 grey level on average (photos). Pixel centres map as in
+    a direct ``cv2.resize``. Enlarging is bilinear.
+    """
+    src_h, src_w = image.shape[:2]
+    while src_w >= 2 * width and src_h >= 2 * height:
+        image = cv2.resize(image, (src_w // 2, src_h // 2), interpolation=cv2.INTER_AREA)
+        src_h, src_w = image.shape[:2]
+    if (src_w, src_h) == (width, height):
+        return image
+    return cv2.resize(image, (width, height), interpolation=cv2.INTER_LINEAR)
+
+
+def letterbox(image: np.ndarray, size: int, pad_value: int = PAD_VALUE,
+              stride: int | None = None) -> tuple[np.ndarray, Letterbox]:
+    """Resize ``image`` (H, W, 3) uint8 so its longer side is ``size``, keeping its aspect ratio,
+    and pad it, centred, to the network's input.
+
+    stride None: a (size, size, 3) square. stride s [px]: the shorter side is padded only up to the
+    next multiple of s (rectangular inference, as YOLO's validation does): a 16:9 frame at 416
+    becomes 416 x 256 instead of 416 x 416, 38 % less network work, for a fully convolutional
+    network whose strides divide s. Returns the padded image and the mapping back to original pixels.
     """
     if image.ndim != 3 or image.shape[2] != 3:
         raise ValueError(f"image: expected (H, W, 3), got shape {image.shape}")
     if size <= 0:
         raise ValueError(f"size: must be positive, got {size}")
+    if stride is not None and (stride <= 0 or size % stride):
+        raise ValueError(f"stride: must be a positive divisor of size {size}, got {stride}")
     height, width = image.shape[:2]
     scale = size / max(height, width)
     new_w, new_h = max(1, round(width * scale)), max(1, round(height * scale))
-    interp = cv2.INTER_AREA if scale < 1.0 else cv2.INTER_LINEAR
-    resized = cv2.resize(image, (new_w, new_h), interpolation=interp)
-    pad_x, pad_y = (size - new_w) // 2, (size - new_h) // 2
-    out = np.full((size, size, 3), pad_value, dtype=np.uint8)
+    resized = downscale(image, new_w, new_h)
+    out_w, out_h = (size, size) if stride is None else (-(-new_w // stride) * stride, -(-new_h // stride) * stride)
+    pad_x, pad_y = (out_w - new_w) // 2, (out_h - new_h) // 2
+    out = np.full((out_h, out_w, 3), pad_value, dtype=np.uint8)
     out[pad_y:pad_y + new_h, pad_x:pad_x + new_w] = resized
     # The effective scale per axis differs by rounding; use the exact one along the longer side.
     return out, Letterbox(scale=scale, pad_x=float(pad_x), pad_y=float(pad_y), size=size,

@@ -43,35 +43,25 @@ def extract_crops(image: np.ndarray, windows: np.ndarray, crop_size: int) -> np.
 
     A window more than twice the crop is read from the image pyramid level (``cv2.pyrDown``,
     Gaussian-filtered) where it is 1-2 crops wide, then warped bilinearly: area-quality
-    anti-aliasing at a tenth of ``INTER_AREA``'s cost. Only the window's neighbourhood is
-    pyramided (aligned to the level's pixel grid, with a margin wider than the filters reach), so
-    a crop costs what its window's area costs and equals the one from a whole-image pyramid.
+    anti-aliasing at a tenth of ``INTER_AREA``'s cost. The pyramid is built once per image, up to
+    the deepest level a window needs (< 2 ms for 1280 x 720), and shared by all its windows: the
+    refiner's 30 candidates overlap, and pyramiding each one's neighbourhood cost 9 ms.
     """
     if image.ndim != 3 or image.shape[2] != 3:
         raise ValueError(f"image: expected (H, W, 3), got shape {image.shape}")
     windows = np.asarray(windows, dtype=np.float64).reshape(-1, 3)
     levels = np.floor(np.log2(np.maximum(windows[:, 2] / crop_size, 1.0))).astype(np.int64)
-    height, width = image.shape[:2]
+    pyramid = [image]
+    for _ in range(int(levels.max(initial=0))):
+        pyramid.append(cv2.pyrDown(pyramid[-1]))
     crops = np.empty((len(windows), crop_size, crop_size, 3), dtype=np.uint8)
     for k, ((x0, y0, side), level) in enumerate(zip(windows, levels)):  # one warp per crop
-        step = 2 ** int(level)
-        margin = 4 * step  # the 5-tap filters of L levels reach < 2 * 2^L source pixels
-        rx0 = int(min(max(0, np.floor((x0 - margin) / step) * step), width))
-        ry0 = int(min(max(0, np.floor((y0 - margin) / step) * step), height))
-        rx1 = int(min(width, max(rx0, np.ceil((x0 + side + margin) / step) * step)))
-        ry1 = int(min(height, max(ry0, np.ceil((y0 + side + margin) / step) * step)))
-        if rx1 <= rx0 or ry1 <= ry0:  # the window lies wholly outside the image
-            crops[k] = PAD_VALUE
-            continue
-        source = image[ry0:ry1, rx0:rx1]
-        for _ in range(int(level)):
-            source = cv2.pyrDown(source)
-        f = 1.0 / step  # level pixels per original pixel
+        f = 1.0 / 2 ** int(level)  # level pixels per original pixel
         a = crop_size / (side * f)
         # pyrDown centres level pixel i on source pixel 2i, so level L's continuous coordinate is
-        # u = f (x - rx0) + (1 - f) / 2; crop = a (u - (1 - f) / 2) - a f (x0 - rx0), centres at +0.5.
+        # u = f x + (1 - f) / 2; crop = a (u - (1 - f) / 2) - a f x0, pixel centres at +0.5.
         shift = 0.5 * a * f - 0.5
-        matrix = np.array([[a, 0.0, shift - a * f * (x0 - rx0)], [0.0, a, shift - a * f * (y0 - ry0)]])
-        crops[k] = cv2.warpAffine(source, matrix, (crop_size, crop_size), flags=cv2.INTER_LINEAR,
+        matrix = np.array([[a, 0.0, shift - a * f * x0], [0.0, a, shift - a * f * y0]])
+        crops[k] = cv2.warpAffine(pyramid[int(level)], matrix, (crop_size, crop_size), flags=cv2.INTER_LINEAR,
                                   borderMode=cv2.BORDER_CONSTANT, borderValue=(PAD_VALUE,) * 3)
     return crops

@@ -24,7 +24,7 @@ from .crops import candidate_windows, denormalise_boxes, extract_crops, normalis
 
 __all__ = ["RefinerRuntime", "OnnxRefiner", "RuntimeHandleDetector", "select_boxes", "load_runtime_detector",
            "load_default_detector",
-           "file_sha256", "SHA_KEY", "CONFIG_KEY", "DETECTOR_SHA_KEY", "WEIGHTS_DIR"]
+           "file_sha256", "input_is_dynamic", "run_letterboxed", "RECT_STRIDE", "SHA_KEY", "CONFIG_KEY", "DETECTOR_SHA_KEY", "WEIGHTS_DIR"]
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 SHA_KEY = "doorkit_weights_sha256"  # ONNX metadata: SHA-256 of the .pt it was exported from
@@ -160,10 +160,22 @@ def check_color(color: np.ndarray) -> None:
         raise ValueError(f"color: expected dtype uint8, got {color.dtype}")
 
 
+# HandleNet's coarsest stride [px]: a rectangular input's sides must be multiples of it
+RECT_STRIDE = 32
+
+
+def input_is_dynamic(session) -> bool:
+    """Whether an ONNX session takes any input height and width (a sidecar exported with dynamic
+    axes) rather than only the square it was exported at."""
+    return not all(isinstance(d, int) for d in session.get_inputs()[0].shape[2:])
+
+
 def run_letterboxed(session, color: np.ndarray, input_size: int):
-    """HandleNet's ONNX session on the letterboxed image: (boxes (N, 4) input px, scores (N, C), letterbox)."""
+    """HandleNet's ONNX session on the letterboxed image: (boxes (N, 4) input px, scores (N, C), letterbox).
+    A session with dynamic axes gets the rectangular letterbox (longer side ``input_size``, the
+    shorter padded to a multiple of RECT_STRIDE); one exported at a fixed square gets the square."""
     check_color(color)
-    image, box = letterbox(color, input_size)
+    image, box = letterbox(color, input_size, stride=RECT_STRIDE if input_is_dynamic(session) else None)
     batch = np.ascontiguousarray(image.transpose(2, 0, 1)[None], dtype=np.float32) / np.float32(255.0)
     out = session.run(None, {"images": batch})[0][0]  # (N, 5 + C) cx cy w h obj cls
     cxcy, wh = out[:, :2], out[:, 2:4]
@@ -241,7 +253,7 @@ def load_runtime_detector(weights_path: str | Path | None = None, refiner_path: 
             return None  # trained on another HandleNet: the torch path would not use it either
         refiner = OnnxRefiner(r_session, RefinerConfig.from_dict(json.loads(r_meta[CONFIG_KEY])),
                               source=str(refiner_pt.with_suffix(".onnx")))
-    if int(session.get_inputs()[0].shape[-1]) != int(config["input_size"]):
+    if not input_is_dynamic(session) and int(session.get_inputs()[0].shape[-1]) != int(config["input_size"]):
         return None
     return RuntimeHandleDetector(session, tuple(config["class_names"]), int(config["input_size"]), refiner,
                                  score_threshold=score_threshold, source=str(weights.with_suffix(".onnx")))

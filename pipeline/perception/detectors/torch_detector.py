@@ -22,7 +22,8 @@ import torch
 from .base import Detection, detections_from_arrays
 from .boxes import letterbox
 from .model import DetectorConfig, HandleNet, YoloLayoutExport
-from .runtime import CONFIG_KEY, SHA_KEY, check_color, file_sha256, ort_session, run_letterboxed, select_boxes
+from .runtime import (CONFIG_KEY, RECT_STRIDE, SHA_KEY, check_color, file_sha256, input_is_dynamic, ort_session,
+                      run_letterboxed, select_boxes)
 
 __all__ = ["TorchHandleDetector", "load_default_detector", "DEFAULT_WEIGHTS", "load_handlenet",
            "write_onnx_sidecar"]
@@ -54,8 +55,10 @@ def _export_onnx_bytes(net: HandleNet, layout: str) -> bytes:
     size = net.config.input_size
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
+        # Dynamic height and width: the runtime feeds the rectangular letterbox (416 x 256 for 16:9).
         torch.onnx.export(YoloLayoutExport(net, layout), torch.zeros(1, 3, size, size), buffer,
-                          input_names=["images"], output_names=["output0"], opset_version=17, dynamo=False)
+                          input_names=["images"], output_names=["output0"], opset_version=17, dynamo=False,
+                          dynamic_axes={"images": {2: "height", 3: "width"}, "output0": {1: "anchors"}})
     return buffer.getvalue()
 
 
@@ -162,7 +165,8 @@ class TorchHandleDetector:
         if sidecar.exists():
             session = ort_session(sidecar, self.num_threads, spinning)
             tag = session.get_modelmeta().custom_metadata_map.get(SHA_KEY)
-            if tag == self._weights_sha256 and session.get_inputs()[0].shape[-1] == self.input_size:
+            if tag == self._weights_sha256 and (input_is_dynamic(session)
+                                                or session.get_inputs()[0].shape[-1] == self.input_size):
                 self.onnx_source = str(sidecar)
                 return session
         self.onnx_source = "exported at load"
@@ -185,7 +189,7 @@ class TorchHandleDetector:
         if self._session is not None:
             return run_letterboxed(self._session, color, self.input_size)
         check_color(color)
-        image, box = letterbox(color, self.input_size)
+        image, box = letterbox(color, self.input_size, stride=RECT_STRIDE)  # as the dynamic sidecar runs
         batch = np.ascontiguousarray(image.transpose(2, 0, 1)[None], dtype=np.float32) / np.float32(255.0)
         previous = torch.get_num_threads()
         torch.set_num_threads(self.num_threads)

@@ -214,3 +214,14 @@ def test_candidates_that_cannot_reach_the_threshold_are_not_refined():
     assert (scores[fused >= 0.3] >= 0.09).all()
     full = refiner.refine(image, boxes, scores, score_threshold=0.0)
     np.testing.assert_allclose(pruned[1], full[1][full[1] >= 0.3])
+
+
+def test_a_crop_does_not_depend_on_the_other_windows_of_its_batch():
+    # one pyramid is shared by all windows of an image: a window's crop must not change with them
+    rng = np.random.default_rng(7)
+    image = rng.integers(0, 255, (720, 1280, 3), dtype=np.uint8)
+    boxes = np.array([[600.0, 300.0, 640.0, 320.0], [10.0, 10.0, 400.0, 300.0], [1200.0, 650.0, 1290.0, 730.0]])
+    windows = candidate_windows(boxes, 2.0, 16.0)  # pyramid levels 0, 3 and 1; the last leaves the image
+    together = extract_crops(image, windows, 64)
+    for k in range(len(windows)):
+        np.testing.assert_array_equal(extract_crops(image, windows[k:k + 1], 64)[0], together[k])

@@ -93,3 +93,4 @@ def test_shipped_sidecars_match_the_shipped_weights_and_load_without_torch():
             "d = f(); print(type(d).__name__, d.refiner is not None, 'torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["RuntimeHandleDetector", "True", "False"]
+

@@ -91,13 +91,15 @@ def test_input_size_override_runs_the_network_at_that_side(tmp_path):
     from pipeline.perception.detectors.torch_detector import write_onnx_sidecar
 
     weights = write_random_handlenet(tmp_path / "w.pt", seed=3, input_size=64)
-    write_onnx_sidecar(weights)  # a 64-px sidecar must not be used for a 96-px detector
+    write_onnx_sidecar(weights)  # dynamic height and width: the 64-px network's sidecar serves any side
     image = np.random.default_rng(1).integers(0, 255, (72, 128, 3), dtype=np.uint8)
     onnx = TorchHandleDetector(weights, num_threads=1, input_size=96)
-    assert onnx.input_size == 96 and onnx.onnx_source == "exported at load"
+    assert onnx.input_size == 96 and onnx.onnx_source == str(weights.with_suffix(".onnx"))
     eager = TorchHandleDetector(weights, backend="torch", num_threads=1, input_size=96)
-    dense_boxes, dense_scores, _ = onnx._dense(image)
-    assert len(dense_scores) == (12 * 12 + 6 * 6 + 3 * 3)  # cells at strides 8, 16, 32 of 96 px
+    dense_boxes, dense_scores, box = onnx._dense(image)
+    # the rectangular letterbox: 128 x 72 -> 96 x 54, padded to 96 x 64 (a multiple of stride 32)
+    assert (box.scale, box.pad_x, box.pad_y) == (0.75, 0.0, 5.0)
+    assert len(dense_scores) == (12 * 8 + 6 * 4 + 3 * 2)  # cells at strides 8, 16, 32 of 96 x 64 px
     np.testing.assert_allclose(dense_scores, eager._dense(image)[1], atol=1e-4)
     assert TorchHandleDetector(weights, num_threads=1).onnx_source == str(weights.with_suffix(".onnx"))
     with pytest.raises(ValueError, match="input_size"):
