@@ -35,6 +35,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="depth/colour sensor model: d435i-iid (Intel's RMS, i.i.d.) or d435i-realistic "
                              "(correlated noise, ripple, scale and registration error, flying pixels, shadows, "
                              "chrome/gloss holes, exposure, motion blur; docs/simulator.md)")
+    parser.add_argument("--no-map", action="store_true",
+                        help="detect without the a-priori door: the learned detector alone boxes the handle, the "
+                             "plane is fitted around its box (found = the grasp point inside the true handle's box)")
+    parser.add_argument("--distance", type=float, nargs=2, metavar=("LO", "HI"), default=None,
+                        help="camera distance range [m] (default: the simulator's 0.4-1.2)")
+    parser.add_argument("--handle-types", nargs="+", default=None,
+                        help="handle types to draw from (default: lever knob pull_bar push_bar; flush too)")
     parser.add_argument("--width", type=int, default=1280, help="image width [px]")
     parser.add_argument("--height", type=int, default=720, help="image height [px]")
     parser.add_argument("--chunksize", type=int, default=8, help="doors per worker task")
@@ -56,10 +63,15 @@ def _git_commit() -> str | None:
 
 def run(args: argparse.Namespace) -> int:
     variants = parse_variants(args.methods, args.clusterers)
+    scene = {}
+    if args.distance is not None:
+        scene["camera_distance_m"] = tuple(args.distance)
+    if args.handle_types:
+        scene["handle_types"] = tuple(args.handle_types)
     sim = SimConfig(image_width=args.width, image_height=args.height, render_color="flat", raycast_threads=1,
-                    sensor=args.sensor)
+                    sensor=args.sensor, **scene)
     config = EvalConfig(n_doors=args.n, seed=args.seed, variants=variants, detector=args.detector,
-                        n_frames=args.frames, workers=args.workers, sim=sim)
+                        n_frames=args.frames, workers=args.workers, sim=sim, no_map=args.no_map)
     bar = None
     if not args.no_progress:
         from tqdm import tqdm
@@ -76,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     settings = {"n": args.n, "seed": args.seed, "variants": [v.name for v in variants], "detector": args.detector,
                 "frames": args.frames, "image": f"{args.width}x{args.height}", "sensor": args.sensor}
+    if args.no_map or scene:  # absent from sweeps made before these options: those still resume
+        settings.update(no_map=args.no_map, **{k: list(v) for k, v in scene.items()})
     partial = args.out / "doors.partial.jsonl"
     settings_file = args.out / "sweep.json"
     done = {}
@@ -116,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
         bar.close()
     meta = {"n": args.n, "n_done": len(results), "resumed_doors": len(done), "seed": args.seed,
             "workers": args.workers, "backend": args.backend, "detector": args.detector, "frames": args.frames,
-            "image": f"{args.width}x{args.height}", "sensor": args.sensor, "variants": [v.name for v in variants],
+            "image": f"{args.width}x{args.height}", "sensor": args.sensor, "no_map": args.no_map,
+            **{k: list(v) for k, v in scene.items()}, "variants": [v.name for v in variants],
             "wall_s": round(wall, 1),
             "doors_per_s": round((len(results) - len(done)) / wall, 2) if wall > 0 else None, "commit": commit}
     report = write_report(results, args.out, meta)

@@ -11,7 +11,7 @@ from pipeline.eval.sweep import DoorResult
 
 __all__ = ["error_stats", "summarise", "write_report", "markdown_report", "plot_histogram", "DISTANCE_BINS_M"]
 
-DISTANCE_BINS_M = (0.4, 0.6, 0.8, 1.0, 1.2)
+DISTANCE_BINS_M = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2, 1.6)  # a bin only shows when a door falls in it
 
 
 def error_stats(errors_mm: np.ndarray, n_total: int) -> dict:
@@ -64,6 +64,17 @@ def summarise(results: list[DoorResult], meta: dict | None = None) -> dict:
                                                   if _distance_label(r.camera_distance_m) == d],
                                                  sum(_distance_label(r.camera_distance_m) == d for r in results))
                                   for d in dists}
+        # found, and the grasp point inside the true handle's image box (None for sweeps from before it was kept)
+        if all("in_box" in r.outcomes[name] for r in results):
+            in_box = [bool(r.outcomes[name]["in_box"]) for r in results]
+            entry["in_box_rate"] = float(np.mean(in_box))
+            entry["in_box_by_handle_type"] = {t: float(np.mean([b for b, r in zip(in_box, results) if r.handle_type == t]))
+                                              for t in types}
+            entry["in_box_by_distance_m"] = {d: float(np.mean([b for b, r in zip(in_box, results)
+                                                               if _distance_label(r.camera_distance_m) == d]))
+                                             for d in dists}
+        else:
+            entry["in_box_rate"] = entry["in_box_by_handle_type"] = entry["in_box_by_distance_m"] = None
         entry["timing_ms"] = _timing_stats(results, name)
         reasons: dict[str, int] = {}
         for r in results:
@@ -112,16 +123,19 @@ def markdown_report(report: dict) -> str:
     meta = report.get("meta", {})
     if meta:
         lines += ["`" + " ".join(f"{k}={v}" for k, v in meta.items() if not isinstance(v, (dict, list))) + "`", ""]
-    lines += ["| variant | found | mean [mm] | median [mm] | p95 [mm] | max [mm] | ≤3 mm | normal p95 [°] | total ms (median) |",
-              "|---|---|---|---|---|---|---|---|---|"]
+    lines += ["| variant | found | grasp point in the handle's box | mean [mm] | median [mm] | p95 [mm] | max [mm] | ≤3 mm "
+              "| normal p95 [°] | total ms (median) |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for name, v in report["variants"].items():
         t = v["timing_ms"].get("total", {}).get("median")
         ne = v["normal_error_deg"]["p95"] if v["normal_error_deg"] else None
-        lines.append(f"| {name} | {100 * v['found_rate']:.2f} % | {_fmt(v['mean_mm'])} | {_fmt(v['median_mm'])} | "
+        box = v.get("in_box_rate")
+        lines.append(f"| {name} | {100 * v['found_rate']:.2f} % | {_fmt(None if box is None else 100 * box)} % | "
+                     f"{_fmt(v['mean_mm'])} | {_fmt(v['median_mm'])} | "
                      f"{_fmt(v['p95_mm'])} | {_fmt(v['max_mm'])} | "
                      f"{_fmt(None if v['within_3mm'] is None else 100 * v['within_3mm'], 1)} % | {_fmt(ne)} | {_fmt(t, 1)} |")
     p = report["prior"]
-    lines.append(f"| a-priori map only | 100 % | {_fmt(p['mean_mm'])} | {_fmt(p['median_mm'])} | {_fmt(p['p95_mm'])} | "
+    lines.append(f"| a-priori map only | 100 % | — | {_fmt(p['mean_mm'])} | {_fmt(p['median_mm'])} | {_fmt(p['p95_mm'])} | "
                  f"{_fmt(p['max_mm'])} | — | — | — |")
     for key, title in (("by_handle_type", "handle type"), ("by_distance_m", "camera distance [m]")):
         groups = list(next(iter(report["variants"].values()))[key])
@@ -131,6 +145,14 @@ def markdown_report(report: dict) -> str:
             cells = [f"{_fmt(v[key][g]['mean_mm'])} / {_fmt(v[key][g]['p95_mm'])} ({100 * v[key][g]['found_rate']:.1f} %, n={v[key][g]['n']})"
                      for g in groups]
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    first = next(iter(report["variants"].values()))
+    if first.get("in_box_by_handle_type"):
+        for key, title in (("in_box_by_handle_type", "handle type"), ("in_box_by_distance_m", "camera distance [m]")):
+            groups = list(first[key])
+            lines += ["", f"## Grasp point inside the true handle's image box, by {title}", "",
+                      "| variant | " + " | ".join(groups) + " |", "|---|" + "---|" * len(groups)]
+            for name, v in report["variants"].items():
+                lines.append(f"| {name} | " + " | ".join(f"{100 * v[key][g]:.1f} %" for g in groups) + " |")
     stages = ["select", "plane", "box", "points", "cluster", "refine", "fuse", "total"]
     lines += ["", "## Stage timings, median / p95 [ms]", "", "| variant | " + " | ".join(stages) + " |",
               "|---|" + "---|" * len(stages)]

@@ -16,7 +16,7 @@ from pipeline.sim.config import SimConfig
 from pipeline.sim.sample import SimSample, door_seed, simulate
 
 __all__ = ["Variant", "EvalConfig", "DoorResult", "evaluate_sample", "evaluate_door", "run_sweep", "load_detector",
-           "parse_variants", "door_result_from_json"]
+           "parse_variants", "door_result_from_json", "grasp_point_in_box"]
 
 DETECTORS = ("prior", "learned")
 
@@ -53,7 +53,9 @@ def parse_variants(methods: list[str], clusterers: list[str]) -> tuple[Variant, 
 class EvalConfig:
     """Sweep settings. n_doors; seed (base seed); variants; detector "prior" (projection of the
     a-priori handle) or "learned" (DET's torch detector, needs full colour); n_frames per capture;
-    workers (processes); sim: the simulator config (image size, ranges, noise)."""
+    workers (processes); sim: the simulator config (image size, ranges, noise); no_map: detect
+    without the a-priori door (``detect_handle(capture, None, ...)``, the learned detector alone),
+    as on a robot that has no map of the door yet."""
 
     n_doors: int = 100
     seed: int = 0
@@ -62,8 +64,11 @@ class EvalConfig:
     n_frames: int = 1
     workers: int = 1
     sim: SimConfig = field(default_factory=lambda: SimConfig(render_color="flat", raycast_threads=1))
+    no_map: bool = False
 
     def __post_init__(self) -> None:
+        if self.no_map and self.detector != "learned":
+            raise ValueError("no_map: needs the learned detector (without a map there is no prior box)")
         if self.n_doors < 1:
             raise ValueError(f"n_doors: must be >= 1, got {self.n_doors}")
         if self.detector not in DETECTORS:
@@ -81,7 +86,9 @@ class DoorResult:
     """One door: its truth summary, the prior's error and, per variant name, the outcome.
 
     outcomes[name] = {"found", "reason", "error_mm", "normal_error_deg", "sigma_mm", "n_points",
-    "timing_ms"}; error_mm = ||p_WH_est - p_WH_truth|| [mm] (None when not found).
+    "in_box", "timing_ms"}; error_mm = ||p_WH_est - p_WH_truth|| [mm] (None when not found);
+    in_box: the estimate's grasp point projects inside the true handle's image box in the frame
+    it came from (issue 16's "found" on real frames; None when not found).
     """
 
     index: int
@@ -113,28 +120,48 @@ def load_detector(kind: str):
         raise ValueError(f"detector: the learned detector could not be loaded ({exc})") from None
 
 
-def evaluate_sample(sample: SimSample, variants: tuple[Variant, ...], detector=None, seed: int = 0) -> dict:
-    """Run every variant on one sample; returns {variant name: outcome dict} (see DoorResult)."""
+def grasp_point_in_box(sample: SimSample, p_WH: np.ndarray, frame_index: int | None) -> bool:
+    """Whether p_WH (3,) [m] projects inside the true handle's image box of frame ``frame_index``."""
+    i = int(frame_index or 0)
+    box = sample.truth.box_xyxy[i]
+    if not np.all(np.isfinite(box)):
+        return False
+    X_WC = sample.capture.camera_pose(i)
+    p_C = X_WC[:3, :3].T @ (np.asarray(p_WH, dtype=float) - X_WC[:3, 3])
+    if p_C[2] <= 0:
+        return False
+    intr = sample.capture.intrinsics
+    u, v = intr.fx * p_C[0] / p_C[2] + intr.cx, intr.fy * p_C[1] / p_C[2] + intr.cy
+    # box_xyxy holds pixel indices [x0, x1) with centres at integers: its area spans x0 - 0.5 .. x1 - 0.5
+    return bool(box[0] - 0.5 <= u <= box[2] - 0.5 and box[1] - 0.5 <= v <= box[3] - 0.5)
+
+
+def evaluate_sample(sample: SimSample, variants: tuple[Variant, ...], detector=None, seed: int = 0,
+                    no_map: bool = False) -> dict:
+    """Run every variant on one sample (with its a-priori door, or ``no_map``: without); returns
+    {variant name: outcome dict} (see DoorResult)."""
     from pipeline.perception.detect import DetectConfig, detect_handle
 
     truth = sample.truth
+    door = None if no_map else sample.prior
     outcomes = {}
     for v in variants:
         config = DetectConfig(method=v.method, clusterer=v.clusterer, seed=seed)
         t0 = time.perf_counter()
         try:
-            est = detect_handle(sample.capture, sample.prior, detector, config)
+            est = detect_handle(sample.capture, door, detector, config)
         except Exception as exc:  # noqa: BLE001 - an estimator crash is a result to report, not a reason to stop
             outcomes[v.name] = {"found": False, "reason": f"exception: {type(exc).__name__}: {exc}", "error_mm": None,
-                                "normal_error_deg": None, "sigma_mm": None, "n_points": 0,
+                                "normal_error_deg": None, "sigma_mm": None, "n_points": 0, "in_box": None,
                                 "timing_ms": {"wall": (time.perf_counter() - t0) * 1e3}, "exception": True}
             continue
         wall_ms = (time.perf_counter() - t0) * 1e3
         out = {"found": bool(est.found), "reason": est.reason, "error_mm": None, "normal_error_deg": None,
-               "sigma_mm": None, "n_points": int(est.n_points), "box_source": est.detector,
+               "sigma_mm": None, "n_points": int(est.n_points), "box_source": est.detector, "in_box": None,
                "timing_ms": {**{k: float(x) for k, x in est.timing_ms.items()}, "wall": wall_ms}}
         if est.found:
             out["error_mm"] = float(np.linalg.norm(np.asarray(est.p_WH) - truth.p_WH) * 1e3)
+            out["in_box"] = grasp_point_in_box(sample, est.p_WH, est.frame_index)
             if est.n_W is not None:
                 c = float(np.clip(np.dot(est.n_W, truth.n_W) / np.linalg.norm(est.n_W), -1.0, 1.0))
                 out["normal_error_deg"] = float(np.degrees(np.arccos(c)))
@@ -173,7 +200,7 @@ def evaluate_door(index: int, config: EvalConfig, detector=None) -> DoorResult:
     t0 = time.perf_counter()
     sample = simulate(seed, config.sim, n_frames=config.n_frames)
     render_ms = (time.perf_counter() - t0) * 1e3
-    outcomes = evaluate_sample(sample, config.variants, detector, seed=seed % (2**31))
+    outcomes = evaluate_sample(sample, config.variants, detector, seed=seed % (2**31), no_map=config.no_map)
     t = sample.truth
     return DoorResult(index=index, seed=seed, handle_type=t.handle_type, face=t.face,
                       camera_distance_m=float(t.camera_distance_m[0]), prior_error_mm=prior_error_mm(sample),

@@ -26,7 +26,8 @@ from pipeline.io.capture import Capture
 from pipeline.io.door_spec import DoorSpec
 
 from .clustering import CLUSTERERS, ClusterConfig, cluster_points
-from .detectors.base import HandleDetector, widen_box
+from .detectors.base import Detection, HandleDetector, widen_box
+from .detectors.multiscale import handles_at_scales
 from .detectors.prior import PriorHandleDetector
 from .estimate import CLUSTER_UV_MAX, HandleEstimate
 from .flush import estimate_flush
@@ -36,6 +37,7 @@ from .box_stage import choose_detection, start_detection
 from .context import FrameContext, box_int, deproject_region
 from .door_plane import leaf_region_mask, plane_around_box, plane_on_door, widen_to_leaf
 from .handle import guess_handle_type, robust_sigma
+from .proposals import ProposalConfig, depth_proposals, score_proposals
 from .ransac import PlaneFit, RansacConfig
 from .refine import grip_direction, refine_grip, sign_x_axis
 
@@ -86,6 +88,12 @@ class DetectConfig:
     ray_ends: place each grip end by the rays through the fitted cylinder (grip_ends.py: a ray
         stopped on the grip or passed it; holes answer nothing) instead of by counting points,
         reading the depth within ray_ends_pad_m [m] of the grip's pixels (inside the box).
+    multiscale: without a map, when the learned detector's first pass boxes no handle, run it at
+        more input sizes and on native-resolution tiles of the door boxes it found
+        (detectors/multiscale.py; close-up and far handles).
+    rgbd_proposals: without a map, when still no pass boxes a handle, propose the regions that
+        stand off or lie behind the door plane in depth and let the refiner score them
+        (proposals.py).
     frames: frame selection thresholds.
     seed: RANSAC / clusterer seed.
     """
@@ -127,6 +135,8 @@ class DetectConfig:
     leaf_max_turn_rad: float = 0.2
     ray_ends: bool = True
     ray_ends_pad_m: float = 0.03
+    multiscale: bool = True
+    rgbd_proposals: bool = True
     frames: FrameSelectConfig = field(default_factory=FrameSelectConfig)
     seed: int = 0
 
@@ -251,6 +261,27 @@ def _flush_or(failure: str, ctx: FrameContext, depth: np.ndarray, scale: float, 
     return replace(result, note=f"{result.note} ({failure})")
 
 
+def _more_handle_boxes(detector: HandleDetector, dets: list[Detection], color: np.ndarray, depth: np.ndarray,
+                       scale: float, intr: CameraIntrinsics, config: DetectConfig, ctx: FrameContext) -> list[Detection]:
+    """Without a map, when the first pass boxed no handle: the other scales, then depth proposals."""
+    names = getattr(detector, "class_names", ())
+    if any(d.class_name == "handle" for d in dets) or "handle" not in names or not hasattr(detector, "predict"):
+        return dets
+    if config.multiscale:
+        more = handles_at_scales(detector, color, dets)
+        if more:
+            ctx.note = f"no handle box at {detector.input_size} px; boxed at another scale or on a native tile"
+            return dets + more
+    if config.rgbd_proposals:
+        boxes, strength = depth_proposals(depth, scale, intr, dets, ProposalConfig(seed=config.seed))
+        more = score_proposals(detector, color, boxes, strength)
+        if more:
+            ctx.note = (f"no handle box from the network at any scale; boxed by a depth proposal "
+                        f"(score {more[0].score:.2f} with the refiner's predicted IoU)")
+            return dets + more
+    return dets
+
+
 def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: HandleDetector | None,
                   config: DetectConfig, intr: CameraIntrinsics, timing: dict[str, float]) -> _FrameResult | str:
     X_WC = capture.camera_pose(i)
@@ -273,7 +304,7 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
         ctx.X_CH_prior = invert(X_WC) @ door.X_WD @ ctx.handle.X_DH
         ctx.prior_box = PriorHandleDetector(door, ctx.face, intr, X_WC, config.prior_uncertainty_m).project_box()
     # The network needs no plane: with a map it runs (its own threads, no GIL) while the plane is fitted.
-    pending = None if use_prior_box else start_detection(detector, capture.color[i], background=door is not None)
+    pending = None if use_prior_box or door is None else start_detection(detector, capture.color[i], background=True)
     if door is not None:
         result = plane_on_door(ctx, depth, scale, intr, door, config, rng)
         if isinstance(result, str):
@@ -289,7 +320,9 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
         box = ctx.prior_box
         ctx.detector_name = "prior"
     else:
-        dets = pending.result()
+        dets = (pending or start_detection(detector, capture.color[i], background=False)).result()
+        if door is None:
+            dets = _more_handle_boxes(detector, dets, capture.color[i], depth, scale, intr, config, ctx)
         det = choose_detection(dets, ctx.prior_box, plane_fit.plane if plane_fit else None, depth, scale, intr)
         name = getattr(detector, "name", type(detector).__name__)
         if det is not None:

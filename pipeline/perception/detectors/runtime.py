@@ -206,9 +206,15 @@ class RuntimeHandleDetector:
         self.max_detections = int(max_detections)
         self.onnx_source = source
 
-    def predict(self, color: np.ndarray, score_threshold: float | None = None):
-        """color (H, W, 3) uint8 RGB -> (boxes (K, 4) original px, scores (K,), class_ids (K,))."""
-        boxes, scores, box = run_letterboxed(self._session, color, self.input_size)
+    def predict(self, color: np.ndarray, score_threshold: float | None = None, input_size: int | None = None):
+        """color (H, W, 3) uint8 RGB -> (boxes (K, 4) original px, scores (K,), class_ids (K,)).
+        ``input_size``: the letterbox's longer side [px, a multiple of 32] (default: the network's)."""
+        size = self.input_size if input_size is None else int(input_size)
+        if size != self.input_size and not input_is_dynamic(self._session):
+            raise ValueError(f"input_size: this detector's ONNX session runs only at {self.input_size} px")
+        if size <= 0 or size % RECT_STRIDE:
+            raise ValueError(f"input_size: must be a positive multiple of {RECT_STRIDE}, got {size}")
+        boxes, scores, box = run_letterboxed(self._session, color, size)
         threshold = self.score_threshold if score_threshold is None else score_threshold
         return select_boxes(color, boxes, scores, box, threshold, self.class_names, self.iou_threshold,
                             self.max_detections, self.refiner)

@@ -184,12 +184,16 @@ class TorchHandleDetector:
         self._net = net.to(self.device)
         return path
 
-    def _dense(self, color: np.ndarray):
-        """Letterboxed forward pass: (boxes (N, 4) input px, scores (N, C), letterbox)."""
+    def _dense(self, color: np.ndarray, input_size: int | None = None):
+        """Letterboxed forward pass (longer side ``input_size``, default the network's):
+        (boxes (N, 4) input px, scores (N, C), letterbox)."""
+        size = self.input_size if input_size is None else int(input_size)
         if self._session is not None:
-            return run_letterboxed(self._session, color, self.input_size)
+            if size != self.input_size and not input_is_dynamic(self._session):
+                raise ValueError(f"input_size: this detector's ONNX session runs only at {self.input_size} px")
+            return run_letterboxed(self._session, color, size)
         check_color(color)
-        image, box = letterbox(color, self.input_size, stride=RECT_STRIDE)  # as the dynamic sidecar runs
+        image, box = letterbox(color, size, stride=RECT_STRIDE)  # as the dynamic sidecar runs
         batch = np.ascontiguousarray(image.transpose(2, 0, 1)[None], dtype=np.float32) / np.float32(255.0)
         previous = torch.get_num_threads()
         torch.set_num_threads(self.num_threads)
@@ -202,10 +206,11 @@ class TorchHandleDetector:
             torch.set_num_threads(previous)
         return boxes, scores, box
 
-    def predict(self, color: np.ndarray, score_threshold: float | None = None
+    def predict(self, color: np.ndarray, score_threshold: float | None = None, input_size: int | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """color (H, W, 3) uint8 RGB -> (boxes (K, 4) original px, scores (K,), class_ids (K,))."""
-        boxes, scores, box = self._dense(color)
+        """color (H, W, 3) uint8 RGB -> (boxes (K, 4) original px, scores (K,), class_ids (K,)).
+        ``input_size``: the letterbox's longer side [px, a multiple of 32] (default: the network's)."""
+        boxes, scores, box = self._dense(color, input_size)
         threshold = self.score_threshold if score_threshold is None else score_threshold
         return self._select(color, boxes, scores, box, threshold)
 

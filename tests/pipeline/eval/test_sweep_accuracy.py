@@ -39,8 +39,9 @@ def test_bench_command_json(capsys):
 
 
 def test_bench_command_times_the_learned_network_in_the_box_stage(capsys):
-    """--detector learned: the shipped network boxes the handle (its time in the box stage, against the
-    33 ms target), found on a simulated 1280×720 door; no baseline ratio beside a network's time."""
+    """--detector learned: the shipped network boxes the handle (against the 33 ms target; with a map it
+    runs during the plane stage and the box stage waits for it), found on a simulated 1280×720 door;
+    no baseline ratio beside a network's time."""
     assert main(["bench", "--n", "2", "--detector", "learned", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["detector"] == "learned" and report["target_median_ms"] == 33.0
@@ -48,8 +49,8 @@ def test_bench_command_times_the_learned_network_in_the_box_stage(capsys):
     assert report["found"]["refined"] == 1.0
     assert main(["bench", "--n", "2", "--no-baseline", "--json"]) == 0
     prior = json.loads(capsys.readouterr().out)
-    # the network's few ms are in the box stage, which the map's projection does in well under one
-    assert report["stages_ms"]["refined"]["box"]["median"] > prior["stages_ms"]["refined"]["box"]["median"] + 1.0
+    # the network's ms are on top of the geometry, which the map's projection boxes in well under one
+    assert report["stages_ms"]["refined"]["total"]["median"] > prior["stages_ms"]["refined"]["total"]["median"] + 1.0
 
 
 def test_demo_command_writes_overlay(tmp_path, capsys):
@@ -69,3 +70,29 @@ def test_eval_resume_runs_only_missing_doors_and_matches_a_fresh_run(tmp_path):
     assert a["meta"]["resumed_doors"] == 2 and a["n_doors"] == 3
     assert a["variants"]["refined-dbscan"]["mean_mm"] == b["variants"]["refined-dbscan"]["mean_mm"]
     assert main(["eval", "--n", "3", "--out", str(tmp_path / "a"), "--resume", "--report-only", *common]) == 0
+
+
+def test_the_true_grasp_point_lies_in_the_true_box_and_a_far_one_does_not():
+    from pipeline.eval.sweep import grasp_point_in_box
+    from pipeline.sim.sample import door_seed, simulate
+
+    sample = simulate(door_seed(3, 0), SimConfig(image_width=640, image_height=360, render_color="flat"))
+    assert grasp_point_in_box(sample, sample.truth.p_WH, 0)
+    assert not grasp_point_in_box(sample, sample.truth.p_WH + np.array([0.0, 0.0, 0.3]), 0)  # 30 cm above
+
+
+def test_no_map_eval_detects_without_the_door_and_reports_the_in_box_rate(tmp_path):
+    import pytest
+
+    with pytest.raises(ValueError, match="no_map"):
+        EvalConfig(no_map=True, detector="prior")
+    assert main(["eval", "--n", "3", "--seed", "5", "--workers", "1", "--out", str(tmp_path), "--no-progress",
+                 "--methods", "refined", "--no-map", "--distance", "0.5", "0.9", "--handle-types", "lever", "knob"]) == 0
+    report = json.loads((tmp_path / "report.json").read_text())
+    v = report["variants"]["refined-dbscan"]
+    assert report["meta"]["no_map"] is True and report["meta"]["camera_distance_m"] == [0.5, 0.9]
+    assert v["in_box_rate"] >= 2 / 3 and v["in_box_rate"] <= v["found_rate"]
+    assert set(v["in_box_by_handle_type"]) <= {"lever", "knob"}
+    doors = [json.loads(line) for line in (tmp_path / "doors.jsonl").read_text().splitlines()]
+    assert all(0.5 <= d["camera_distance_m"] <= 0.9 + 0.1 for d in doors)
+    assert all(d["outcomes"]["refined-dbscan"]["box_source"] == "torch" for d in doors)  # no prior box to fall back on
