@@ -29,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--detector", choices=("prior", "learned"), default="prior",
                         help="prior: the map's handle boxes it (geometry only, target 20 ms); learned: the shipped "
                              "network boxes it on its own 2 threads during the plane stage, the box stage waits for it (target 33 ms)")
+    parser.add_argument("--no-map", action="store_true",
+                        help="with --detector learned: detect without the door (the network runs before the plane, "
+                             "which is fitted around its box)")
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -46,6 +49,8 @@ def run(args: argparse.Namespace) -> int:
     if args.n < 1:
         raise ValueError(f"--n: must be >= 1, got {args.n}")
     detector = load_detector(args.detector)
+    if args.no_map and detector is None:
+        raise ValueError("--no-map: needs --detector learned (without a map nothing else boxes the handle)")
     target_ms = NETWORK_TARGET_MS if detector is not None else GEOMETRY_TARGET_MS
     if detector is not None:
         args.no_baseline = True  # the baseline boxes by the map: beside a network's time, the ratio would say nothing
@@ -61,8 +66,9 @@ def run(args: argparse.Namespace) -> int:
         detect_handle(samples[0].capture, samples[0].prior, detector, DetectConfig(seed=0))
     with threadpool_limits(1):  # single-threaded geometry, like one eval worker (the network has its own threads)
         for i, sample in enumerate(samples):
+            door = None if args.no_map else sample.prior
             for method in ("refined", "paper"):
-                est = detect_handle(sample.capture, sample.prior, detector, DetectConfig(method=method, seed=i))
+                est = detect_handle(sample.capture, door, detector, DetectConfig(method=method, seed=i))
                 for s in stages_ours:
                     timings[method][s].append(est.timing_ms.get(s, 0.0))
                 if est.found:
@@ -76,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
                     found["baseline"] += 1
                     errors["baseline"].append(float(np.linalg.norm(res.p_WH - sample.truth.p_WH) * 1e3))
     report = {"n_frames": args.n, "image": f"{args.width}x{args.height}", "threads": 1, "detector": args.detector,
+              "no_map": bool(args.no_map),
               "target_median_ms": target_ms, "stages_ms": {}, "error_mm": {}, "found": {}}
     for k in timings:
         if k == "baseline" and args.no_baseline:

@@ -96,3 +96,10 @@ def test_no_map_eval_detects_without_the_door_and_reports_the_in_box_rate(tmp_pa
     doors = [json.loads(line) for line in (tmp_path / "doors.jsonl").read_text().splitlines()]
     assert all(0.5 <= d["camera_distance_m"] <= 0.9 + 0.1 for d in doors)
     assert all(d["outcomes"]["refined-dbscan"]["box_source"] == "torch" for d in doors)  # no prior box to fall back on
+
+
+def test_bench_without_a_map_times_the_learned_detector_alone(capsys):
+    assert main(["bench", "--n", "1", "--detector", "learned", "--no-map", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["no_map"] is True and report["found"]["refined"] == 1.0
+    assert main(["bench", "--n", "1", "--no-map"]) == 2  # the map's box is the only other box source
