@@ -27,15 +27,15 @@ DOOR_CLASSES = ("door", "cabinet door", "refrigerator door")
 
 @dataclass(frozen=True)
 class MultiScaleConfig:
-    """input_sizes_px: the letterbox's longer side of each extra pass [px, multiples of 32];
-    tile_px: side of the native-resolution tiles cut from the door boxes [px] (0: no tiles);
-    tile_overlap_px: their overlap [px] (a handle cut by one tile's edge lies whole in the next);
-    max_tiles: at most this many tiles per frame (largest door boxes first); door_score: a door box
-    scoring at least this is tiled; nms_iou: one handle's boxes from several passes are merged at
-    this IoU; seed: unused (the passes are deterministic), kept for the config convention."""
+    """input_sizes_px: the letterbox's longer side of each extra pass [px, multiples of 32; run
+    only by a detector whose network takes any size]; tile_overlap_px: overlap of the
+    native-resolution tiles cut from the door boxes, each the network's own input side [px] (a
+    handle cut by one tile's edge lies whole in the next); max_tiles: at most this many tiles per
+    frame (largest door boxes first; 0: no tiles); door_score: a door box scoring at least this is
+    tiled; nms_iou: one handle's boxes from several passes are merged at this IoU; seed: unused
+    (the passes are deterministic), kept for the config convention."""
 
     input_sizes_px: tuple[int, ...] = (320, 256, 640)
-    tile_px: int = 416
     tile_overlap_px: int = 96
     max_tiles: int = 8
     door_score: float = 0.3
@@ -45,10 +45,8 @@ class MultiScaleConfig:
     def __post_init__(self) -> None:
         if any(s <= 0 or s % 32 for s in self.input_sizes_px):
             raise ValueError(f"input_sizes_px: positive multiples of 32 required, got {self.input_sizes_px}")
-        if self.tile_px and (self.tile_px % 32 or not 0 <= self.tile_overlap_px < self.tile_px):
-            raise ValueError("tile_px: a multiple of 32 with 0 <= tile_overlap_px < tile_px required")
-        if self.max_tiles < 0 or not 0.0 < self.nms_iou <= 1.0:
-            raise ValueError("max_tiles >= 0 and nms_iou in (0, 1] required")
+        if self.tile_overlap_px < 0 or self.max_tiles < 0 or not 0.0 < self.nms_iou <= 1.0:
+            raise ValueError("tile_overlap_px >= 0, max_tiles >= 0 and nms_iou in (0, 1] required")
 
 
 def _starts(lo: int, hi: int, tile: int, step: int) -> list[int]:
@@ -59,10 +57,11 @@ def _starts(lo: int, hi: int, tile: int, step: int) -> list[int]:
     return starts + [hi - tile]
 
 
-def door_tiles(door_boxes: np.ndarray, width: int, height: int, config: MultiScaleConfig) -> np.ndarray:
-    """Native-resolution tiles (T, 4) [x0, y0, x1, y1] px covering the door boxes (K, 4) px, largest
+def door_tiles(door_boxes: np.ndarray, width: int, height: int, tile: int, config: MultiScaleConfig) -> np.ndarray:
+    """Tiles (T, 4) [x0, y0, x1, y1] px of side ``tile`` covering the door boxes (K, 4) px, largest
     box first, at most ``config.max_tiles``; tiles lie inside the image where it is large enough."""
-    tile = config.tile_px
+    if config.tile_overlap_px >= tile:
+        raise ValueError(f"tile_overlap_px: must be < the tile side {tile}, got {config.tile_overlap_px}")
     step = tile - config.tile_overlap_px
     boxes = np.asarray(door_boxes, dtype=float).reshape(-1, 4)
     areas = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
@@ -81,21 +80,23 @@ def door_tiles(door_boxes: np.ndarray, width: int, height: int, config: MultiSca
 
 def handles_at_scales(detector, color: np.ndarray, first: list[Detection],
                       config: MultiScaleConfig = MultiScaleConfig()) -> list[Detection]:
-    """Handle boxes of ``detector`` (a learned detector whose ``predict`` takes ``input_size``) on
-    ``color`` (H, W, 3) uint8 at ``config.input_sizes_px`` and on native tiles of the door boxes in
+    """Handle boxes of ``detector`` (a learned detector: ``class_names``, ``input_size`` and
+    ``predict(color, input_size=...)``) on ``color`` (H, W, 3) uint8 at ``config.input_sizes_px``
+    (when its network takes any size: ``any_input_size``) and on native tiles of the door boxes in
     ``first`` (the first pass's detections), merged by NMS, best first."""
     handle = detector.class_names.index("handle")
     boxes, scores = [], []
-    for size in config.input_sizes_px:
+    for size in config.input_sizes_px if getattr(detector, "any_input_size", False) else ():
         b, s, ids = detector.predict(color, input_size=size)
         boxes.append(b[ids == handle])
         scores.append(s[ids == handle])
-    if config.tile_px and config.max_tiles:
+    if config.max_tiles:
         doors = np.array([d.box_xyxy for d in first if d.class_name in DOOR_CLASSES and d.score >= config.door_score])
         height, width = color.shape[:2]
-        for x0, y0, x1, y1 in door_tiles(doors, width, height, config):
-            # the tile at the network's own size: one image px per network px
-            b, s, ids = detector.predict(np.ascontiguousarray(color[y0:y1, x0:x1]), input_size=config.tile_px)
+        tile = int(detector.input_size)
+        for x0, y0, x1, y1 in door_tiles(doors, width, height, tile, config):
+            # a tile of the network's own input side: one image px per network px
+            b, s, ids = detector.predict(np.ascontiguousarray(color[y0:y1, x0:x1]))
             keep = ids == handle
             boxes.append(b[keep] + np.array([x0, y0, x0, y0], dtype=float))
             scores.append(s[keep])

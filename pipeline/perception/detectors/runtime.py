@@ -206,6 +206,11 @@ class RuntimeHandleDetector:
         self.max_detections = int(max_detections)
         self.onnx_source = source
 
+    @property
+    def any_input_size(self) -> bool:
+        """Whether ``predict`` takes another ``input_size`` (a sidecar with dynamic axes)."""
+        return input_is_dynamic(self._session)
+
     def predict(self, color: np.ndarray, score_threshold: float | None = None, input_size: int | None = None):
         """color (H, W, 3) uint8 RGB -> (boxes (K, 4) original px, scores (K,), class_ids (K,)).
         ``input_size``: the letterbox's longer side [px, a multiple of 32] (default: the network's)."""

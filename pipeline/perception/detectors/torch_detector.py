@@ -206,6 +206,11 @@ class TorchHandleDetector:
             torch.set_num_threads(previous)
         return boxes, scores, box
 
+    @property
+    def any_input_size(self) -> bool:
+        """Whether ``predict`` takes another ``input_size`` (eager torch, or a sidecar with dynamic axes)."""
+        return self._session is None or input_is_dynamic(self._session)
+
     def predict(self, color: np.ndarray, score_threshold: float | None = None, input_size: int | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """color (H, W, 3) uint8 RGB -> (boxes (K, 4) original px, scores (K,), class_ids (K,)).

@@ -12,7 +12,7 @@ from pipeline.perception.detectors.multiscale import MultiScaleConfig, door_tile
 @pytest.mark.parametrize("box", [(100.0, 50.0, 900.0, 700.0), (1000.0, 600.0, 1300.0, 760.0), (500.0, 300.0, 560.0, 340.0)])
 def test_tiles_cover_the_door_box_inside_the_image(box):
     config = MultiScaleConfig(max_tiles=20)
-    tiles = door_tiles(np.array([box]), 1280, 720, config)
+    tiles = door_tiles(np.array([box]), 1280, 720, 416, config)
     assert len(tiles) >= 1
     assert (tiles[:, 0] >= 0).all() and (tiles[:, 1] >= 0).all() and (tiles[:, 2] <= 1280).all() and (tiles[:, 3] <= 720).all()
     assert ((tiles[:, 2] - tiles[:, 0]) == 416).all() and ((tiles[:, 3] - tiles[:, 1]) == 416).all()
@@ -21,7 +21,9 @@ def test_tiles_cover_the_door_box_inside_the_image(box):
         covered[y0:y1, x0:x1] = True
     bx0, by0, bx1, by1 = int(box[0]), int(box[1]), min(1280, int(box[2])), min(720, int(box[3]))
     assert covered[by0:by1, bx0:bx1].all()
-    assert len(door_tiles(np.array([box]), 1280, 720, MultiScaleConfig(max_tiles=2))) <= 2
+    assert len(door_tiles(np.array([box]), 1280, 720, 416, MultiScaleConfig(max_tiles=2))) <= 2
+    with pytest.raises(ValueError, match="tile_overlap_px"):
+        door_tiles(np.array([box]), 1280, 720, 64, MultiScaleConfig())
 
 
 class _ScaleDetector:
@@ -30,6 +32,7 @@ class _ScaleDetector:
 
     class_names = ("door", "handle")
     input_size = 416
+    any_input_size = True
 
     def __init__(self):
         self.calls = []
@@ -53,7 +56,16 @@ def test_one_handle_from_several_passes_is_one_box_in_frame_pixels():
     assert len(out) == 1 and out[0].class_name == "handle" and out[0].score == 0.6
     np.testing.assert_allclose(out[0].box_xyxy, [600, 300, 660, 330])
     sizes = [size for shape, size in detector.calls]
-    assert sizes[:3] == [320, 256, 640] and all(s == 416 for s in sizes[3:]) and len(sizes) > 3  # then the tiles
+    assert sizes[:3] == [320, 256, 640] and len(sizes) > 3  # then the tiles, at the network's own size
+    assert all(size is None and shape[:2] == (416, 416) for shape, size in detector.calls[3:])
+
+
+def test_a_network_of_one_fixed_size_gets_only_the_tiles():
+    detector = _ScaleDetector()
+    detector.any_input_size = False
+    first = [Detection(np.array([500.0, 100.0, 800.0, 700.0]), 0.8, "door")]
+    assert handles_at_scales(detector, np.zeros((720, 1280, 3), np.uint8), first) == []
+    assert detector.calls and all(size is None for _, size in detector.calls)
 
 
 def test_a_tile_box_is_offset_into_the_frame():
@@ -64,7 +76,7 @@ def test_a_tile_box_is_offset_into_the_frame():
             return np.zeros((0, 4)), np.zeros(0), np.zeros(0, int)
 
     first = [Detection(np.array([700.0, 200.0, 800.0, 500.0]), 0.9, "door")]
-    tiles = door_tiles(np.array([first[0].box_xyxy]), 1280, 720, MultiScaleConfig())
+    tiles = door_tiles(np.array([first[0].box_xyxy]), 1280, 720, 416, MultiScaleConfig())
     out = handles_at_scales(TileOnly(), np.zeros((720, 1280, 3), np.uint8), first)
     x0, y0 = tiles[0][:2]
     np.testing.assert_allclose(out[0].box_xyxy, [x0 + 10, y0 + 20, x0 + 40, y0 + 35])
