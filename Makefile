@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 DOORKIT_DATA ?= ../shared/data/doordetect
 export DOORKIT_DATA
 
-.PHONY: run test bench eval trials fuzz docker-test system-deps test-system-deps deps clean
+.PHONY: run test bench eval eval-realistic eval-nomap trials fuzz docker-test system-deps test-system-deps deps clean
 
 # System libraries: open3d needs libusb-1.0, libgomp and the GL/EGL loaders; installed with apt when absent.
 system-deps:
@@ -35,6 +35,7 @@ test: deps test-system-deps
 
 bench: deps
 	$(VENV)/bin/doorkit bench --json
+	$(VENV)/bin/doorkit bench --detector learned --json
 	$(VENV)/bin/doorkit bench-plan --n 200 --json
 	$(PY) -m app.bench_load
 	$(PY) -m app.viz.bench --json
@@ -42,6 +43,14 @@ bench: deps
 
 eval: deps
 	$(VENV)/bin/doorkit eval --n 10000 --seed 0 --workers 2 --out results/eval
+
+# the same doors under the RealSense-faithful sensor model, and without a map (docs/evaluation.md)
+eval-realistic: deps
+	$(VENV)/bin/doorkit eval --n 10000 --seed 0 --workers 2 --sensor d435i-realistic --out results/eval_realistic
+
+eval-nomap: deps
+	$(VENV)/bin/doorkit eval --n 1000 --seed 20000 --workers 2 --no-map --methods refined --sensor d435i-realistic \
+		--distance 0.3 1.5 --handle-types lever knob pull_bar push_bar flush --out results/eval_nomap
 
 # door opening in physics: 200 doors x (perception, prior), paired (docs/trials.md); not part of `make test`
 trials: deps

@@ -55,7 +55,8 @@ class EvalConfig:
     a-priori handle) or "learned" (DET's torch detector, needs full colour); n_frames per capture;
     workers (processes); sim: the simulator config (image size, ranges, noise); no_map: detect
     without the a-priori door (``detect_handle(capture, None, ...)``, the learned detector alone),
-    as on a robot that has no map of the door yet."""
+    as on a robot that has no map of the door yet; detect_overrides: (field, value) pairs set on
+    every variant's DetectConfig (ablations, e.g. ``(("multiscale", False),)``)."""
 
     n_doors: int = 100
     seed: int = 0
@@ -65,6 +66,7 @@ class EvalConfig:
     workers: int = 1
     sim: SimConfig = field(default_factory=lambda: SimConfig(render_color="flat", raycast_threads=1))
     no_map: bool = False
+    detect_overrides: tuple[tuple[str, object], ...] = ()
 
     def __post_init__(self) -> None:
         if self.no_map and self.detector != "learned":
@@ -137,16 +139,16 @@ def grasp_point_in_box(sample: SimSample, p_WH: np.ndarray, frame_index: int | N
 
 
 def evaluate_sample(sample: SimSample, variants: tuple[Variant, ...], detector=None, seed: int = 0,
-                    no_map: bool = False) -> dict:
-    """Run every variant on one sample (with its a-priori door, or ``no_map``: without); returns
-    {variant name: outcome dict} (see DoorResult)."""
+                    no_map: bool = False, overrides: tuple[tuple[str, object], ...] = ()) -> dict:
+    """Run every variant on one sample (with its a-priori door, or ``no_map``: without; with the
+    DetectConfig ``overrides``); returns {variant name: outcome dict} (see DoorResult)."""
     from pipeline.perception.detect import DetectConfig, detect_handle
 
     truth = sample.truth
     door = None if no_map else sample.prior
     outcomes = {}
     for v in variants:
-        config = DetectConfig(method=v.method, clusterer=v.clusterer, seed=seed)
+        config = DetectConfig(method=v.method, clusterer=v.clusterer, seed=seed, **dict(overrides))
         t0 = time.perf_counter()
         try:
             est = detect_handle(sample.capture, door, detector, config)
@@ -200,7 +202,8 @@ def evaluate_door(index: int, config: EvalConfig, detector=None) -> DoorResult:
     t0 = time.perf_counter()
     sample = simulate(seed, config.sim, n_frames=config.n_frames)
     render_ms = (time.perf_counter() - t0) * 1e3
-    outcomes = evaluate_sample(sample, config.variants, detector, seed=seed % (2**31), no_map=config.no_map)
+    outcomes = evaluate_sample(sample, config.variants, detector, seed=seed % (2**31), no_map=config.no_map,
+                               overrides=config.detect_overrides)
     t = sample.truth
     return DoorResult(index=index, seed=seed, handle_type=t.handle_type, face=t.face,
                       camera_distance_m=float(t.camera_distance_m[0]), prior_error_mm=prior_error_mm(sample),
