@@ -81,6 +81,18 @@ def _plane_region(dets: list[Detection], intr: CameraIntrinsics) -> tuple[int, i
     return box_int(np.asarray(best.box_xyxy, dtype=float), intr.width, intr.height)
 
 
+def _compactness(mask: np.ndarray, cv2) -> float:
+    """How fully the region ``mask`` (h, w) bool, its holes filled, covers its smallest rotated
+    rectangle, in (0, 1]: a bar or a recessed pull seen with some roll is still a full rectangle."""
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    filled = np.zeros(mask.shape, np.uint8)
+    cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
+    inside = float(np.count_nonzero(filled | mask))
+    (_, _), (rw, rh), _ = cv2.minAreaRect(np.concatenate(contours).reshape(-1, 2))
+    # the rectangle through the outline pixels' centres misses half a pixel on every side
+    return min(1.0, inside / max((rw + 1.0) * (rh + 1.0), 1.0))
+
+
 def depth_proposals(depth: np.ndarray, depth_scale: float, intr: CameraIntrinsics, dets: list[Detection],
                     config: ProposalConfig = ProposalConfig()) -> tuple[np.ndarray, np.ndarray]:
     """Candidate handle boxes (K, 4) px from ``depth`` (H, W) raw units, and each one's geometric
@@ -126,12 +138,14 @@ def depth_proposals(depth: np.ndarray, depth_scale: float, intr: CameraIntrinsic
             short_m = min(bw * s / intr.fx, bh * s / intr.fy) * zm
             if not length[0] <= long_m <= length[1] or short_m > width_max:
                 continue
-            # geometric evidence: how compactly the region fills its box (a pull's outline is a
-            # bar or a rectangle; noise and shadows are ragged), times how far off the plane it
-            # lies in noise units
+            # geometric evidence: how compactly the region's outline fills its rotated rectangle (a
+            # pull's outline is a bar or a rectangle, noise and shadows are ragged; a recess around
+            # a swing plate lying in it is a ring, so its holes count as inside), times how far off
+            # the plane it lies in noise units
+            compact = _compactness(region[by:by + bh, bx:bx + bw], cv2)
             sig = float(np.median(np.abs(h[region]))) / (config.depth_rms_at_1m_m * zm * zm)
             lo, hi = config.significance
-            evidence = (area / float(bw * bh)) * float(np.clip((sig - lo) / (hi - lo), 0.0, 1.0))
+            evidence = compact * float(np.clip((sig - lo) / (hi - lo), 0.0, 1.0))
             boxes.append([bx * s, by * s, min(intr.width, (bx + bw) * s), min(intr.height, (by + bh) * s)])
             sizes.append(area)
             strength.append(evidence)

@@ -62,3 +62,14 @@ def test_the_score_fuses_geometry_and_the_refiners_iou_and_geometry_alone_keeps_
     np.testing.assert_allclose(out[0].box_xyxy, boxes[0] + 1.0)  # the refined box where the network agrees
     np.testing.assert_allclose(out[1].box_xyxy, boxes[1])  # the depth outline where geometry alone wins
     assert score_proposals(type("NoRefiner", (), {"refiner": None})(), np.zeros((9, 9, 3), np.uint8), boxes, strength) == []
+
+
+def test_a_recess_around_a_swing_plate_is_as_strong_as_an_open_one():
+    # a recessed pull whose flat plate lies 1 mm below the face: only the ring around it is deep
+    open_, plate = _leaf(seed=2), _leaf(seed=2)
+    for depth in (open_, plate):
+        depth[300:420, 600:640] += 12  # 79 x 26 mm at 0.6 m
+    plate[312:408, 608:632] -= 11
+    strengths = [depth_proposals(d, 1e-3, INTR, [])[1] for d in (open_, plate)]
+    assert len(strengths[0]) == len(strengths[1]) == 1
+    assert strengths[1][0] == pytest.approx(strengths[0][0], abs=0.1) and strengths[1][0] > 0.8
