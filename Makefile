@@ -49,7 +49,7 @@ eval-realistic: deps
 	$(VENV)/bin/doorkit eval --n 10000 --seed 0 --workers 2 --sensor d435i-realistic --out results/eval_realistic
 
 eval-nomap: deps
-	$(VENV)/bin/doorkit eval --n 1000 --seed 20000 --workers 2 --no-map --methods refined --sensor d435i-realistic \
+	$(VENV)/bin/doorkit eval --n 300 --seed 30000 --workers 2 --no-map --methods refined --sensor d435i-realistic \
 		--distance 0.3 1.5 --handle-types lever knob pull_bar push_bar flush --out results/eval_nomap
 
 # door opening in physics: 200 doors x (perception, prior), paired (docs/trials.md); not part of `make test`

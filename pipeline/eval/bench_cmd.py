@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-baseline", action="store_true", help="time ours only")
     parser.add_argument("--detector", choices=("prior", "learned"), default="prior",
                         help="prior: the map's handle boxes it (geometry only, target 20 ms); learned: the shipped "
-                             "network boxes it on its own 2 threads during the plane stage, the box stage waits for it (target 33 ms)")
+                             "network boxes it on its own 2 threads, its time in the box stage (target 33 ms)")
     parser.add_argument("--no-map", action="store_true",
                         help="with --detector learned: detect without the door (the network runs before the plane, "
                              "which is fitted around its box)")
@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     cols = [k for k in ("refined", "paper", "baseline") if k in report["stages_ms"]]
     print(f"{args.n} frames {report['image']}, median / p95 ms per stage (geometry on 1 thread), handle boxed by "
-          f"{'the learned network (2 threads; it runs during plane, box waits for it)' if detector is not None else 'the map'}; "
+          f"{'the learned network (2 threads, in box)' if detector is not None else 'the map'}; "
           f"target {target_ms:g} ms median")
     print(f"{'stage':8s}" + "".join(f"{c:>22s}" for c in cols) + ("   ratio base/refined" if "baseline" in cols else ""))
     for s in ("select", "plane", "box", "points", "cluster", "refine", "fuse", "total"):

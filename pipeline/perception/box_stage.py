@@ -1,17 +1,13 @@
-"""The ``box`` stage's network call and choice: the learned detector's boxes, and the one handle box
-that agrees with the map's prior and lies on the door plane.
+"""The ``box`` stage's choice among a learned detector's boxes: the one handle box that agrees with the
+map's prior and lies on the door plane.
 
-With a map, ``detect_handle`` starts the network before the plane stage and collects its boxes
-after it (``start_detection(..., background=True)``): the network runs on onnxruntime's threads,
-which hold no GIL, so on two cores the plane's fit costs almost nothing on top of it. The boxes
-are the same either way; only ``timing_ms["box"]`` then counts the wait beyond the plane stage.
+(Running the network on its own thread while the plane stage ran was tried: on two cores the two
+only slowed each other, 38.2 against 36.8 ms median per frame, so the stages run in turn.)
 """
 
 from __future__ import annotations
 
 import math
-import threading
-from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
@@ -19,41 +15,9 @@ from pipeline.geometry.camera import CameraIntrinsics
 from pipeline.geometry.plane import Plane
 
 from .context import box_int, box_iou, deproject_region
-from .detectors.base import Detection, HandleDetector
+from .detectors.base import Detection
 
-__all__ = ["choose_detection", "start_detection"]
-
-# threads that run a detector while the caller fits the plane; several callers (the service's
-# live frames, batch threads) may detect at once, so more than one
-_POOL: ThreadPoolExecutor | None = None
-_POOL_LOCK = threading.Lock()
-_POOL_THREADS = 4
-
-
-def _pool() -> ThreadPoolExecutor:
-    global _POOL
-    with _POOL_LOCK:
-        if _POOL is None:
-            _POOL = ThreadPoolExecutor(_POOL_THREADS, thread_name_prefix="doorkit-detect")
-        return _POOL
-
-
-def _boxes(detector: HandleDetector, color: np.ndarray) -> list[Detection]:
-    return list(detector.detect(color))
-
-
-def start_detection(detector: HandleDetector, color: np.ndarray, background: bool) -> Future:
-    """The detector's boxes on ``color`` (H, W, 3) uint8, as a Future: run on a pool thread when
-    ``background``, else here (a Future already done)."""
-    if background:
-        return _pool().submit(_boxes, detector, color)
-    done: Future = Future()
-    try:
-        done.set_result(_boxes(detector, color))
-    except Exception as exc:  # re-raised by .result(), as from a pool thread
-        done.set_exception(exc)
-    return done
-
+__all__ = ["choose_detection"]
 
 def choose_detection(dets: list[Detection], prior_box: np.ndarray | None, plane: Plane | None,
                      depth: np.ndarray, scale: float, intr: CameraIntrinsics) -> Detection | None:

@@ -33,7 +33,7 @@ from .estimate import CLUSTER_UV_MAX, HandleEstimate
 from .flush import estimate_flush
 from .frames import FrameSelectConfig, select_frames
 from .fuse import FrameEstimate, fuse_estimates
-from .box_stage import choose_detection, start_detection
+from .box_stage import choose_detection
 from .context import FrameContext, box_int, deproject_region
 from .door_plane import leaf_region_mask, plane_around_box, plane_on_door, widen_to_leaf
 from .handle import guess_handle_type, robust_sigma
@@ -303,8 +303,6 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
             return f"no handle: door {door.name!r} has no handle on the face seen ({ctx.face})"
         ctx.X_CH_prior = invert(X_WC) @ door.X_WD @ ctx.handle.X_DH
         ctx.prior_box = PriorHandleDetector(door, ctx.face, intr, X_WC, config.prior_uncertainty_m).project_box()
-    # The network needs no plane: with a map it runs (its own threads, no GIL) while the plane is fitted.
-    pending = None if use_prior_box or door is None else start_detection(detector, capture.color[i], background=True)
     if door is not None:
         result = plane_on_door(ctx, depth, scale, intr, door, config, rng)
         if isinstance(result, str):
@@ -320,7 +318,7 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
         box = ctx.prior_box
         ctx.detector_name = "prior"
     else:
-        dets = (pending or start_detection(detector, capture.color[i], background=False)).result()
+        dets = list(detector.detect(capture.color[i]))
         if door is None:
             dets = _more_handle_boxes(detector, dets, capture.color[i], depth, scale, intr, config, ctx)
         det = choose_detection(dets, ctx.prior_box, plane_fit.plane if plane_fit else None, depth, scale, intr)

@@ -39,9 +39,8 @@ def test_bench_command_json(capsys):
 
 
 def test_bench_command_times_the_learned_network_in_the_box_stage(capsys):
-    """--detector learned: the shipped network boxes the handle (against the 33 ms target; with a map it
-    runs during the plane stage and the box stage waits for it), found on a simulated 1280×720 door;
-    no baseline ratio beside a network's time."""
+    """--detector learned: the shipped network boxes the handle (its time in the box stage, against the
+    33 ms target), found on a simulated 1280×720 door; no baseline ratio beside a network's time."""
     assert main(["bench", "--n", "2", "--detector", "learned", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["detector"] == "learned" and report["target_median_ms"] == 33.0
@@ -49,8 +48,8 @@ def test_bench_command_times_the_learned_network_in_the_box_stage(capsys):
     assert report["found"]["refined"] == 1.0
     assert main(["bench", "--n", "2", "--no-baseline", "--json"]) == 0
     prior = json.loads(capsys.readouterr().out)
-    # the network's ms are on top of the geometry, which the map's projection boxes in well under one
-    assert report["stages_ms"]["refined"]["total"]["median"] > prior["stages_ms"]["refined"]["total"]["median"] + 1.0
+    # the network's few ms are in the box stage, which the map's projection does in well under one
+    assert report["stages_ms"]["refined"]["box"]["median"] > prior["stages_ms"]["refined"]["box"]["median"] + 1.0
 
 
 def test_demo_command_writes_overlay(tmp_path, capsys):

@@ -1,13 +1,12 @@
 """The box stage (box_stage.py): the chosen handle box agrees with the prior and lies on the door
-plane, best score first; the network run in the background gives the boxes it gives in the
-foreground, and its errors reach the caller."""
+plane, best score first, as a scan of the boxes in list order would choose."""
 
 import numpy as np
 import pytest
 
 from pipeline.geometry.camera import CameraIntrinsics
 from pipeline.geometry.plane import Plane
-from pipeline.perception.box_stage import choose_detection, start_detection
+from pipeline.perception.box_stage import choose_detection
 from pipeline.perception.detectors.base import Detection
 
 INTR = CameraIntrinsics(fx=600.0, fy=600.0, cx=320.0, cy=240.0, width=640, height=480)
@@ -75,24 +74,3 @@ def test_choice_equals_a_scan_in_list_order(seed):
     prior[2:] = prior[:2] + rng.uniform(100, 250, 2)
     for box in (prior, None):
         assert choose_detection(dets, box, DOOR, depth, 1e-3, INTR) is _reference(dets, box, DOOR, depth)
-
-
-class _Fixed:
-    name = "fixed"
-
-    def __init__(self, fail=False):
-        self.fail = fail
-
-    def detect(self, color):
-        if self.fail:
-            raise ValueError("color: broken")
-        return [Detection(np.array([1.0, 2.0, 3.0, 4.0]), float(color.mean()) / 255, "handle")]
-
-
-def test_background_detection_gives_the_same_boxes_and_raises_the_same_errors():
-    color = np.full((8, 8, 3), 51, np.uint8)
-    fg, bg = start_detection(_Fixed(), color, False).result(), start_detection(_Fixed(), color, True).result()
-    assert [d.score for d in fg] == [d.score for d in bg] == [0.2]
-    for background in (False, True):
-        with pytest.raises(ValueError, match="broken"):
-            start_detection(_Fixed(fail=True), color, background).result()
