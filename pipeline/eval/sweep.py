@@ -12,6 +12,8 @@ from typing import Callable
 import numpy as np
 
 from pipeline.eval.pool import imap_tasks
+from pipeline.geometry.camera import project_points
+from pipeline.geometry.se3 import invert, transform_points
 from pipeline.sim.config import SimConfig
 from pipeline.sim.sample import SimSample, door_seed, simulate
 
@@ -128,12 +130,11 @@ def grasp_point_in_box(sample: SimSample, p_WH: np.ndarray, frame_index: int | N
     box = sample.truth.box_xyxy[i]
     if not np.all(np.isfinite(box)):
         return False
-    X_WC = sample.capture.camera_pose(i)
-    p_C = X_WC[:3, :3].T @ (np.asarray(p_WH, dtype=float) - X_WC[:3, 3])
-    if p_C[2] <= 0:
+    p_C = transform_points(invert(sample.capture.camera_pose(i)), np.asarray(p_WH, dtype=float)[None])
+    uv, in_front = project_points(p_C, sample.capture.intrinsics)
+    if not in_front[0]:
         return False
-    intr = sample.capture.intrinsics
-    u, v = intr.fx * p_C[0] / p_C[2] + intr.cx, intr.fy * p_C[1] / p_C[2] + intr.cy
+    u, v = uv[0]
     # box_xyxy holds pixel indices [x0, x1) with centres at integers: its area spans x0 - 0.5 .. x1 - 0.5
     return bool(box[0] - 0.5 <= u <= box[2] - 0.5 and box[1] - 0.5 <= v <= box[3] - 0.5)
 

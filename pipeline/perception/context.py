@@ -11,7 +11,7 @@ from pipeline.geometry.camera import CameraIntrinsics
 from pipeline.geometry.plane import Plane
 from pipeline.io.door_spec import HandleSpec
 
-__all__ = ["FrameContext", "deproject_region", "oriented_to_camera", "box_int", "box_iou", "project_dir"]
+__all__ = ["FrameContext", "deproject_region", "strided_points", "oriented_to_camera", "box_int", "box_iou", "project_dir"]
 
 
 def deproject_region(depth: np.ndarray, depth_scale: float, intr: CameraIntrinsics, x0: int, y0: int,
@@ -27,6 +27,17 @@ def deproject_region(depth: np.ndarray, depth_scale: float, intr: CameraIntrinsi
     pts[:, 1] = (v - intr.cy) * (z / intr.fy)
     pts[:, 2] = z
     return pts, np.stack([u, v], axis=1)
+
+
+def strided_points(depth: np.ndarray, depth_scale: float, intr: CameraIntrinsics, stride: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The whole depth image at ``stride`` as a grid: points_C (h, w, 3) [m] (0 where no depth) and
+    z (h, w) [m], pixel (r, c) of the grid being image pixel (stride c, stride r)."""
+    z = depth[::stride, ::stride].astype(np.float64) * depth_scale
+    gh, gw = z.shape
+    v, u = np.mgrid[0:gh, 0:gw] * stride
+    rays = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones(z.shape)], axis=-1)
+    return rays * z[..., None], z
 
 
 def oriented_to_camera(plane: Plane) -> Plane:

@@ -302,8 +302,6 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
         if ctx.handle is None:
             return f"no handle: door {door.name!r} has no handle on the face seen ({ctx.face})"
         ctx.X_CH_prior = invert(X_WC) @ door.X_WD @ ctx.handle.X_DH
-        ctx.prior_box = PriorHandleDetector(door, ctx.face, intr, X_WC, config.prior_uncertainty_m).project_box()
-    if door is not None:
         result = plane_on_door(ctx, depth, scale, intr, door, config, rng)
         if isinstance(result, str):
             return result
@@ -312,6 +310,8 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
 
     # ---- box
     t0 = perf_counter()
+    if door is not None:
+        ctx.prior_box = PriorHandleDetector(door, ctx.face, intr, X_WC, config.prior_uncertainty_m).project_box()
     if use_prior_box:
         if ctx.prior_box is None:
             return "no handle: the mapped handle projects outside the image"

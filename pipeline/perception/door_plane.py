@@ -14,7 +14,7 @@ from pipeline.geometry.plane import Plane
 from pipeline.geometry.se3 import invert
 from pipeline.io.door_spec import DoorSpec
 
-from .context import FrameContext, box_int, deproject_region, oriented_to_camera
+from .context import FrameContext, box_int, deproject_region, oriented_to_camera, strided_points
 from .ransac import PlaneFit, fit_plane_ransac
 
 if TYPE_CHECKING:
@@ -99,11 +99,8 @@ def widen_to_leaf(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIn
     import cv2
 
     s = max(1, int(config.leaf_stride_px))
-    z = depth[::s, ::s].astype(np.float64) * scale
+    points, z = strided_points(depth, scale, intr, s)
     gh, gw = z.shape
-    v, u = np.mgrid[0:gh, 0:gw] * s
-    rays = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones(z.shape)], axis=-1)
-    points = rays * z[..., None]
     valid = z > 0
     if on_leaf is not None:
         valid &= on_leaf(points.reshape(-1, 3)).reshape(z.shape)

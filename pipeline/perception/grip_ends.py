@@ -210,6 +210,7 @@ def ray_grip_ends(z_m: np.ndarray, u0: int, v0: int, intr: CameraIntrinsics, poi
     mid = 0.5 * (t_low_rough + t_high_rough)
     window = min(config.window_m, 0.5 * (t_high_rough - t_low_rough))
     reach = window if reach_m is None else max(float(reach_m), window)
+    a = np.asarray(axis_C, float) / np.linalg.norm(axis_C)
     ends: list[RayEnd | None] = []
     # the low end mirrored (s = -s_low), then the high end; only rays on that end's half of the grip
     for s, rough, half, sign in ((-s_low, -t_low_rough, -mid, -1.0), (s_high, t_high_rough, mid, 1.0)):
@@ -222,7 +223,6 @@ def ray_grip_ends(z_m: np.ndarray, u0: int, v0: int, intr: CameraIntrinsics, poi
         if last_on is None:
             ends.append(None)
             continue
-        a = np.asarray(axis_C, float) / np.linalg.norm(axis_C)
         p_end = np.asarray(point_C, float) + a * (sign * last_on)
         cos_out = float(-(p_end @ (sign * a))) / np.linalg.norm(p_end)  # > 0: the end cap faces the camera
         if cos_out > 0:

@@ -35,6 +35,7 @@ __all__ = [
     "guess_handle_type",
     "in_plane_axes",
     "robust_sigma",
+    "perp_basis",
 ]
 
 
@@ -50,7 +51,8 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
-def _perp_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def perp_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors (3,), (3,) completing the unit axis ``a`` (3,) to a right-handed frame."""
     helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = _cross(a, helper)
     e1 /= np.linalg.norm(e1)
@@ -101,7 +103,7 @@ def fit_cylinder(points: np.ndarray, axis0: np.ndarray, point0: np.ndarray, radi
     sigma = noise_floor_m
     JtJ = np.eye(5)
     for it in range(iterations):
-        e1, e2 = _perp_basis(a)
+        e1, e2 = perp_basis(a)
         q = P - c
         s = q @ a
         d = q - np.outer(s, a)

@@ -20,7 +20,7 @@ import numpy as np
 
 from pipeline.geometry.camera import CameraIntrinsics
 
-from .context import box_int, deproject_region, oriented_to_camera
+from .context import box_int, deproject_region, oriented_to_camera, strided_points
 from .detectors.base import Detection
 from .detectors.multiscale import DOOR_CLASSES
 from .ransac import RansacConfig, fit_plane_ransac
@@ -98,8 +98,9 @@ def depth_proposals(depth: np.ndarray, depth_scale: float, intr: CameraIntrinsic
     """Candidate handle boxes (K, 4) px from ``depth`` (H, W) raw units, and each one's geometric
     strength (K,) in [0, 1]: connected regions standing off or lying behind the dominant plane
     (fitted in the best door box of ``dets``, else the whole frame) with a handle's length and
-    width, largest first. Strength = how compactly the region fills its box x how far off the
-    plane it lies in depth-noise units."""
+    width, largest first. Strength = how fully the region (its holes filled: a recess around a
+    swing plate is a ring) covers its smallest rotated rectangle x how far off the plane it lies in
+    depth-noise units."""
     s = config.stride_px
     x0, y0, x1, y1 = _plane_region(dets, intr)
     pts, _ = deproject_region(depth, depth_scale, intr, x0, y0, x1, y1, s * 2)
@@ -108,13 +109,11 @@ def depth_proposals(depth: np.ndarray, depth_scale: float, intr: CameraIntrinsic
         pts = pts[rng.integers(0, len(pts), config.plane_max_points)]
     fit = fit_plane_ransac(pts, RansacConfig(distance_threshold_m=config.ransac_threshold_m, seed=config.seed))
     if fit is None:
-        return np.zeros((0, 4)), np.zeros(0, bool)
+        return np.zeros((0, 4)), np.zeros(0)
     plane = oriented_to_camera(fit.plane)
-    z = depth[::s, ::s].astype(np.float64) * depth_scale
-    gh, gw = z.shape
-    v, u = np.mgrid[0:gh, 0:gw] * s
-    x, y = (u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z
-    h = x * plane.normal[0] + y * plane.normal[1] + z * plane.normal[2] + plane.offset
+    points, z = strided_points(depth, depth_scale, intr, s)
+    n = plane.normal
+    h = points[..., 0] * n[0] + points[..., 1] * n[1] + points[..., 2] * n[2] + plane.offset
     valid = z > 0
     masks = (valid & (h > config.protrude_m[0]) & (h < config.protrude_m[1]),
              valid & (h < -config.recess_m[0]) & (h > -config.recess_m[1]))
@@ -129,11 +128,13 @@ def depth_proposals(depth: np.ndarray, depth_scale: float, intr: CameraIntrinsic
             area = int(stats[k, cv2.CC_STAT_AREA])
             if area < config.min_pixels:
                 continue
-            region = labels == k
-            zm = float(np.median(z[region]))
-            # the region's extent in metres, from its pixel box at its median depth
+            # the region within its pixel box (the whole grid per region would cost grid x regions)
             bx, by, bw, bh = (int(stats[k, c]) for c in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP,
                                                           cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+            window = np.s_[by:by + bh, bx:bx + bw]
+            region = labels[window] == k
+            zm = float(np.median(z[window][region]))
+            # the region's extent in metres, from its pixel box at its median depth
             long_m = max(bw * s / intr.fx, bh * s / intr.fy) * zm
             short_m = min(bw * s / intr.fx, bh * s / intr.fy) * zm
             if not length[0] <= long_m <= length[1] or short_m > width_max:
@@ -142,8 +143,8 @@ def depth_proposals(depth: np.ndarray, depth_scale: float, intr: CameraIntrinsic
             # pull's outline is a bar or a rectangle, noise and shadows are ragged; a recess around
             # a swing plate lying in it is a ring, so its holes count as inside), times how far off
             # the plane it lies in noise units
-            compact = _compactness(region[by:by + bh, bx:bx + bw], cv2)
-            sig = float(np.median(np.abs(h[region]))) / (config.depth_rms_at_1m_m * zm * zm)
+            compact = _compactness(region, cv2)
+            sig = float(np.median(np.abs(h[window][region]))) / (config.depth_rms_at_1m_m * zm * zm)
             lo, hi = config.significance
             evidence = compact * float(np.clip((sig - lo) / (hi - lo), 0.0, 1.0))
             boxes.append([bx * s, by * s, min(intr.width, (bx + bw) * s), min(intr.height, (by + bh) * s)])

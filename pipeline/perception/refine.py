@@ -9,13 +9,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pipeline.geometry.camera import CameraIntrinsics
+from pipeline.geometry.camera import CameraIntrinsics, project_points
 from pipeline.geometry.plane import Plane
 from pipeline.io.door_spec import HandleSpec
 
 from .context import FrameContext, project_dir
 from .grip_ends import RayEndsConfig, ray_grip_ends
-from .handle import cap_length_m, fit_cylinder, fit_sphere, grip_extent, in_plane_axes, robust_sigma
+from .handle import cap_length_m, fit_cylinder, fit_sphere, grip_extent, in_plane_axes, perp_basis, robust_sigma
 
 if TYPE_CHECKING:
     from .detect import DetectConfig
@@ -91,16 +91,13 @@ def _segment_window(point: np.ndarray, a: np.ndarray, t0: float, t1: float, radi
                     box_i: tuple[int, int, int, int]) -> tuple[int, int, int, int] | None:
     """Pixel window (x0, y0, x1, y1) of the cylinder piece t in [t0, t1] around the axis, inside
     the box; None when it is empty or not in front of the camera."""
-    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(a, helper)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(a, e1)
+    e1, e2 = perp_basis(a)
     corners = (point + np.outer([t0, t1], a)[:, None, :]
                + radius * np.array([e1 + e2, e1 - e2, -e1 + e2, -e1 - e2])[None, :, :]).reshape(-1, 3)
     if np.any(corners[:, 2] <= 0.05):
         return None
-    u = intr.fx * corners[:, 0] / corners[:, 2] + intr.cx
-    v = intr.fy * corners[:, 1] / corners[:, 2] + intr.cy
+    uv, _ = project_points(corners, intr)
+    u, v = uv[:, 0], uv[:, 1]
     x0, y0 = max(int(math.floor(u.min())) - 2, box_i[0]), max(int(math.floor(v.min())) - 2, box_i[1])
     x1, y1 = min(int(math.ceil(u.max())) + 3, box_i[2]), min(int(math.ceil(v.max())) + 3, box_i[3])
     return (x0, y0, x1, y1) if x1 - x0 >= 3 and y1 - y0 >= 3 else None

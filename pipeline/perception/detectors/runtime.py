@@ -172,10 +172,17 @@ def input_is_dynamic(session) -> bool:
 
 def run_letterboxed(session, color: np.ndarray, input_size: int):
     """HandleNet's ONNX session on the letterboxed image: (boxes (N, 4) input px, scores (N, C), letterbox).
-    A session with dynamic axes gets the rectangular letterbox (longer side ``input_size``, the
-    shorter padded to a multiple of RECT_STRIDE); one exported at a fixed square gets the square."""
+    A session with dynamic axes gets the rectangular letterbox (longer side ``input_size``, a
+    positive multiple of RECT_STRIDE; the shorter padded to a multiple of it); one exported at a
+    fixed square gets the square, and runs only at its side (ValueError otherwise)."""
     check_color(color)
-    image, box = letterbox(color, input_size, stride=RECT_STRIDE if input_is_dynamic(session) else None)
+    dynamic = input_is_dynamic(session)
+    if not dynamic and input_size != session.get_inputs()[0].shape[-1]:
+        raise ValueError(f"input_size: this ONNX session runs only at {session.get_inputs()[0].shape[-1]} px, "
+                         f"not {input_size}")
+    if dynamic and (input_size <= 0 or input_size % RECT_STRIDE):
+        raise ValueError(f"input_size: must be a positive multiple of {RECT_STRIDE}, got {input_size}")
+    image, box = letterbox(color, input_size, stride=RECT_STRIDE if dynamic else None)
     batch = np.ascontiguousarray(image.transpose(2, 0, 1)[None], dtype=np.float32) / np.float32(255.0)
     out = session.run(None, {"images": batch})[0][0]  # (N, 5 + C) cx cy w h obj cls
     cxcy, wh = out[:, :2], out[:, 2:4]
@@ -215,10 +222,6 @@ class RuntimeHandleDetector:
         """color (H, W, 3) uint8 RGB -> (boxes (K, 4) original px, scores (K,), class_ids (K,)).
         ``input_size``: the letterbox's longer side [px, a multiple of 32] (default: the network's)."""
         size = self.input_size if input_size is None else int(input_size)
-        if size != self.input_size and not input_is_dynamic(self._session):
-            raise ValueError(f"input_size: this detector's ONNX session runs only at {self.input_size} px")
-        if size <= 0 or size % RECT_STRIDE:
-            raise ValueError(f"input_size: must be a positive multiple of {RECT_STRIDE}, got {size}")
         boxes, scores, box = run_letterboxed(self._session, color, size)
         threshold = self.score_threshold if score_threshold is None else score_threshold
         return select_boxes(color, boxes, scores, box, threshold, self.class_names, self.iou_threshold,

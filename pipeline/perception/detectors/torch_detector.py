@@ -189,8 +189,6 @@ class TorchHandleDetector:
         (boxes (N, 4) input px, scores (N, C), letterbox)."""
         size = self.input_size if input_size is None else int(input_size)
         if self._session is not None:
-            if size != self.input_size and not input_is_dynamic(self._session):
-                raise ValueError(f"input_size: this detector's ONNX session runs only at {self.input_size} px")
             return run_letterboxed(self._session, color, size)
         check_color(color)
         image, box = letterbox(color, size, stride=RECT_STRIDE)  # as the dynamic sidecar runs
