@@ -8,13 +8,23 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+import math
+
+from pydantic import BaseModel, ConfigDict, Field, create_model
+
+from pipeline.io.door_spec import MAX_WORLD_EXTENT_M
+from pipeline.planning import plan_bounds
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Row4 = Annotated[list[Finite], Field(min_length=4, max_length=4)]
 Matrix4 = Annotated[list[Row4], Field(min_length=4, max_length=4, description="4x4 homogeneous transform, rows")]
 Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
-Joints7 = Annotated[list[Finite], Field(min_length=7, max_length=7, description="arm joints a [rad]")]
+JointAngle = Annotated[float, Field(ge=-2 * math.pi, le=2 * math.pi, allow_inf_nan=False)]
+Joints7 = Annotated[list[JointAngle], Field(min_length=7, max_length=7, description="arm joints a [rad], each in "
+                                            "[-2π, 2π] (the robot's joint limits are checked where it is used)")]
+# x, y [m] within the world's extent; theta [rad] (|theta| <= 2π, checked by the planner)
+WorldCoordinate = Annotated[float, Field(ge=-MAX_WORLD_EXTENT_M, le=MAX_WORLD_EXTENT_M, allow_inf_nan=False)]
+PlanarPose = Annotated[list[WorldCoordinate], Field(min_length=3, max_length=3)]
 Point2 = Annotated[list[Finite], Field(min_length=2, max_length=2)]
 Name = Annotated[str, Field(min_length=1, max_length=200)]
 Scalar = str | int | float | bool
@@ -259,13 +269,48 @@ class DetectionApply(Strict):
 
 
 # ---------------------------------------------------------------- plans
+def _plan_setting_fields() -> dict:
+    """The settable PlanConfig fields as pydantic fields, their ranges from pipeline.planning.plan_bounds
+    (the planner checks the same again): unset ones keep the planner's defaults."""
+    fields: dict[str, Any] = {}
+    for name in plan_bounds.USER_SETTINGS:
+        if name in plan_bounds.SCALAR_BOUNDS:
+            low, high, unit, kind = plan_bounds.SCALAR_BOUNDS[name]
+            extra = {"allow_inf_nan": False} if kind == "float" else {}
+            note = "; null: the robot's" if name in plan_bounds.OPTIONAL else ""
+            if name == "accel_fraction":
+                note = f"; 0: no acceleration pass, else at least {plan_bounds.ACCEL_FRACTION_MIN:g}"
+            kind_type = Annotated[float if kind == "float" else int, Field(ge=low, le=high, strict=True, **extra)]
+            typ = kind_type | None if name in plan_bounds.OPTIONAL else kind_type
+            fields[name] = (typ, Field(None, description=f"{plan_bounds.range_text(low, high, unit)}{note}"))
+        elif name in plan_bounds.TUPLE_BOUNDS:
+            low, high, unit, least, most = plan_bounds.TUPLE_BOUNDS[name]
+            item = Annotated[float, Field(ge=low, le=high, strict=True, allow_inf_nan=False)]
+            if name == "base_offsets_m":
+                item = Annotated[list[item], Field(min_length=2, max_length=2)]
+            what = "(back, lateral) pairs" if name == "base_offsets_m" else "values"
+            fields[name] = (Annotated[list[item], Field(min_length=least, max_length=most)],
+                            Field(None, description=f"{least} to {most} {what}, each in {plan_bounds.range_text(low, high, unit)}"))
+        else:
+            typ = Annotated[bool, Field(strict=True)]
+            fields[name] = (typ | None if name in plan_bounds.OPTIONAL_FLAGS else typ, Field(None))
+    return fields
+
+
+PlanSettings = create_model(
+    "PlanSettings", __config__=ConfigDict(extra="forbid"),
+    __doc__="PlanConfig fields to override (pipeline/planning/door_plan.py), each within its range; the "
+            "service's plan time limit applies to every plan.", **_plan_setting_fields())
+
+
 class PlanCreate(Strict):
     face: Literal["+y", "-y"] | None = None
     robot_id: DbId | None = None
-    base_start_xytheta: Vec3 | None = Field(None, description="base start (x [m], y [m], theta [rad]) in W; "
-                                            "default: the robot's last known M")
+    base_start_xytheta: PlanarPose | None = Field(
+        None, description=f"base start (x [m], y [m], theta [rad]) in W, |x|, |y| <= {MAX_WORLD_EXTENT_M:g} m, "
+        "|theta| <= 2π, within 50 m of the door's hinge; default: the robot's last known M")
     q_start: Joints7 | None = None
-    config: dict[str, Scalar] = Field(default_factory=dict, description="PlanConfig fields to override")
+    config: PlanSettings = Field(default_factory=PlanSettings, description="PlanConfig fields to override")
 
 
 class PlanSummary(BaseModel):

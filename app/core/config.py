@@ -47,11 +47,16 @@ class Settings(BaseSettings):
     live_detect_threads: int = Field(2, ge=1, le=32, description="threads of a worker that detect live frames: "
                                      "every robot's newest frame waits for one in arrival order (more threads than "
                                      "cores only share them, and the GIL, more finely)")
-    plan_processes: int = Field(1, ge=0, le=16, description="planner processes of a worker (niced plan_nice): "
-                                "plans share no GIL with the live path; 0: on plan_threads threads of the worker")
+    plan_processes: int = Field(2, ge=0, le=16, description="planner processes of a worker (niced plan_nice): "
+                                "plans share no GIL with the live path, and a plan stuck until its time limit "
+                                "holds up only its own; 0: on plan_threads threads of the worker")
     plan_threads: int = Field(2, ge=1, le=16, description="with plan_processes 0: plans a worker builds at once")
     plan_nice: int = Field(10, ge=0, le=19, description="how far below the live path plans run (nice steps): "
                            "operators building plans never starve robots' frames")
+    plan_time_limit_s: float = Field(20.0, gt=0, le=600, description="wall-clock limit of one plan [s] (requests "
+                                     "and live replans): the planner stops there and the plan is stored refused "
+                                     "with the reason; a planner process that does not stop 2 s later is killed "
+                                     "and replaced")
     ws_deflate: bool = Field(False, description="offer permessage-deflate on websockets: off, since inflating a "
                              "robot's megabyte frames runs in the event loop every socket shares (a robot on a thin "
                              "link sends np.savez_compressed frames instead, inflated in a worker thread)")

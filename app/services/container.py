@@ -36,7 +36,8 @@ class Services:
 
             self.bus = PgEventBus(engine, self.registry.id, on_control=self.jobs.on_control).start()
             self.jobs.bus = self.bus
-        self.plans = PlanPool(settings.plan_processes, settings.plan_threads, settings.plan_nice)
+        self.plans = PlanPool(settings.plan_processes, settings.plan_threads, settings.plan_nice,
+                              time_limit_s=settings.plan_time_limit_s)
         self.live = LiveHub(settings, session_factory, self)
         self.trials = TrialRunner(self)
         self.jobs.register(TRIAL_JOB_KIND, self.trials, on_abort=self.trials.aborted)

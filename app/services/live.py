@@ -346,7 +346,8 @@ class LiveHub:
                 result, seconds, start, planned_door = plan_svc.replan_mid_trajectory(
                     previous, t_now, X_WH_planned, X_WH_new, door, face,
                     plan_svc.robot_model(robot_row.urdf), self.services.occupancy_for(s, door_row.map_id),
-                    plan_svc.make_plan_config((previous.request or {}).get("config") or {}),
+                    plan_svc.make_plan_config((previous.request or {}).get("config") or {},
+                                              time_limit_s=self.settings.plan_time_limit_s),
                     self.settings.replan_xi_m, self.settings.replan_w_m_per_rad)
                 if result is None:  # within xi of what the running plan was built for: it stays
                     return {"mode": "kept", "plan_id": previous.id}

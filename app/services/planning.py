@@ -13,22 +13,23 @@ from app.services.pipeline_bridge import require
 from pipeline.io.door_spec import DoorSpec
 
 
-def make_plan_config(overrides: dict):
+def make_plan_config(overrides: dict, time_limit_s: float | None = None):
+    """PlanConfig with a request's ``config`` overrides (lists for the tuple settings) and the service's plan
+    time limit [s]; ValueError naming ``config.<field>`` and its allowed range."""
     PlanConfig = require("pipeline.planning.door_plan", "PlanConfig")
-    base = PlanConfig()
-    names = {f.name for f in dataclasses.fields(base)}
+    settable = require("pipeline.planning.plan_bounds", "USER_SETTINGS")
+    values = {}
     for name, value in overrides.items():
-        if name not in names or dataclasses.is_dataclass(getattr(base, name)):
+        if name not in settable:
             raise ValueError(f"config.{name}: not a settable PlanConfig field")
-        current = getattr(base, name)
-        if isinstance(current, (int, float)) and not isinstance(current, bool):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-                raise ValueError(f"config.{name}: expected a finite number")
-            if abs(value) > 1e6:
-                raise ValueError(f"config.{name}: {value} is beyond any sensible setting (|value| <= 1e6)")
+        if isinstance(value, (list, tuple)):  # JSON lists: the config's tuples (base_offsets_m: of pairs)
+            value = tuple(tuple(v) if isinstance(v, (list, tuple)) else v for v in value)
+        values[name] = value
     try:
-        return dataclasses.replace(base, **overrides)
-    except (TypeError, ValueError) as exc:
+        return PlanConfig(**values, time_limit_s=time_limit_s)
+    except ValueError as exc:  # the setting's range check names it
+        raise ValueError(f"config.{exc}") from None
+    except TypeError as exc:
         raise ValueError(f"config: {exc}") from None
 
 

@@ -201,8 +201,10 @@ def project_to_so3(M: np.ndarray) -> np.ndarray:
     return U @ D @ Vt
 
 
-def validate_transform(X: np.ndarray, name: str, tol: float = 1e-4) -> np.ndarray:
-    """Return X as float (4, 4) or raise ValueError naming ``name``."""
+def validate_transform(X: np.ndarray, name: str, tol: float = 1e-4,
+                       max_translation_m: float | None = None) -> np.ndarray:
+    """Return X as float (4, 4) or raise ValueError naming ``name`` (also for a translation longer than
+    ``max_translation_m`` [m], where given)."""
     try:
         X = np.asarray(X, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -216,4 +218,7 @@ def validate_transform(X: np.ndarray, name: str, tol: float = 1e-4) -> np.ndarra
     R = X[:3, :3]
     if not np.allclose(R.T @ R, np.eye(3), atol=tol) or np.linalg.det(R) < 0:
         raise ValueError(f"{name}: rotation block is not orthonormal with det +1")
+    if max_translation_m is not None and np.abs(X[:3, 3]).max() > max_translation_m:
+        raise ValueError(f"{name}: translation [{', '.join(f'{v:.4g}' for v in X[:3, 3])}] m is beyond the plausible "
+                         f"extent (|x|, |y|, |z| <= {max_translation_m:g} m)")
     return X

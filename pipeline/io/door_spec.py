@@ -35,6 +35,7 @@ __all__ = [
     "load_door_spec",
     "save_door_spec",
     "door_spec_to_dict",
+    "MAX_WORLD_EXTENT_M",
 ]
 
 HANDLE_TYPES = ("lever", "knob", "pull_bar", "push_bar", "flush")
@@ -42,6 +43,14 @@ HANDLE_TYPES = ("lever", "knob", "pull_bar", "push_bar", "flush")
 PROTRUDING_TYPES = ("lever", "knob", "pull_bar", "push_bar")
 FACES = ("+y", "-y")
 SWINGS = ("cw", "ccw")
+
+# The largest |x|, |y|, |z| [m] of any pose in the map frame W (doors, robots' base poses, plan starts):
+# a site of 2 km × 2 km around its origin. A fixed bound rather than a map's own: a door may be given
+# before its map, a map replaced by a larger scan, and a pose beyond this is a unit or sign mistake.
+MAX_WORLD_EXTENT_M = 1000.0
+
+# A door's hinge stands within this of vertical [deg] (the planner's leaf turns about W's z).
+_MAX_HINGE_TILT_DEG = 10.0
 
 # Plausible bounds [m]: real interior/exterior doors and handles; outside them a spec is a typo.
 _DOOR_BOUNDS = {"width": (0.3, 3.0), "height": (1.0, 4.0), "thickness": (0.01, 0.2)}
@@ -172,7 +181,10 @@ def parse_door_spec(data: Any) -> DoorSpec:
         raise ValueError(f"swing: must be one of {SWINGS}, got {swing!r}")
     if "X_WD" not in data:
         raise ValueError("X_WD: missing")
-    X_WD = validate_transform(data["X_WD"], "X_WD")
+    X_WD = validate_transform(data["X_WD"], "X_WD", max_translation_m=MAX_WORLD_EXTENT_M)
+    if X_WD[2, 2] < np.cos(np.deg2rad(_MAX_HINGE_TILT_DEG)):
+        raise ValueError(f"X_WD: the hinge axis (D's +z) is {np.rad2deg(np.arccos(np.clip(X_WD[2, 2], -1, 1))):.0f}° "
+                         f"from vertical; a door stands (at most {_MAX_HINGE_TILT_DEG:g}°)")
     raw_handles = data.get("handles", [])
     if not isinstance(raw_handles, list):
         raise ValueError("handles: expected a list")

@@ -33,6 +33,7 @@ from pipeline.geometry.se3 import interpolate_pose, invert, make_transform, rota
 from pipeline.io.door_spec import DoorSpec, HandleSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.planning.base_path import FootprintChecker, plan_base_path
+from pipeline.planning.plan_bounds import MAX_APPROACH_M, check_base_start, check_plan_settings
 from pipeline.planning.timing import AccelerationLimits, limit_acceleration
 from pipeline.planning.wall_repulsion import WallRepulsion
 from pipeline.planning.world import CollisionChecker, PlanningWorld, WorldConfig
@@ -48,6 +49,7 @@ __all__ = [
     "handle_pose_D",
     "passable_angle_rad",
     "PHASES",
+    "MAX_APPROACH_M",
 ]
 
 PHASES = ("approach", "pre_grasp", "grasp", "turn", "unlatch", "swing", "release", "retreat")
@@ -92,7 +94,12 @@ class PlanConfig:
     door that moved a little keeps the grasp, stance and swing that worked);
     warm_start: seed each waypoint's IK with the previous solution (False: from the ready
     posture every time, the naive baseline);
-    world: obstacle settings; seed: OMPL's random seed.
+    world: obstacle settings; seed: OMPL's random seed;
+    time_limit_s: wall-clock budget of one plan [s] (None: none): past it the planner stops and
+    refuses the plan with the reason (a replan from :mod:`pipeline.planning.replan` has its own).
+
+    Every numeric setting has a range (pipeline.planning.plan_bounds; ValueError naming the field,
+    its range and units, otherwise).
     """
 
     opening_angle_rad: float = float(np.deg2rad(90.0))
@@ -136,6 +143,10 @@ class PlanConfig:
     swing_whole_body: bool | None = None
     world: WorldConfig = field(default_factory=WorldConfig)
     seed: int = 0
+    time_limit_s: float | None = None
+
+    def __post_init__(self):
+        check_plan_settings(self)
 
 
 @dataclass(frozen=True)
@@ -294,6 +305,10 @@ class _Refusal(Exception):
         self.reason, self.part, self.fraction = reason, part, fraction
 
 
+class _OutOfTime(Exception):
+    """Past ``PlanConfig.time_limit_s``: ends the whole search (no _Refusal, which only ends one candidate)."""
+
+
 def _wrap(a: float) -> float:
     return float((a + np.pi) % (2.0 * np.pi) - np.pi)
 
@@ -304,8 +319,10 @@ def _planar(X: np.ndarray) -> np.ndarray:
 
 class _Planner:
     def __init__(self, door: DoorSpec, handle: HandleSpec, robot: RobotModel, world: PlanningWorld,
-                 config: PlanConfig):
+                 config: PlanConfig, t0: float | None = None):
         self.door, self.handle, self.robot, self.world, self.config = door, handle, robot, world, config
+        limit = config.time_limit_s
+        self.deadline = np.inf if limit is None else (time.perf_counter() if t0 is None else t0) + limit
         self.collide = CollisionChecker(robot, world, margin_m=config.collision_margin_m)
         self.ik_arm = IKConfig(max_iters=60, damping=config.ik_damping, tol_pos_m=config.ik_tol_pos_m * 0.2,
                                tol_rot_rad=config.ik_tol_rot_rad * 0.2, move_base=False)
@@ -323,6 +340,14 @@ class _Planner:
                                           config.base_clearance_m, front_extra_m=tuck_reach)
         self.ready_offset_M = X_ME[:2, 3].copy()
         self.ready_yaw_M = float(np.arctan2(X_ME[1, 2], X_ME[0, 2]))  # heading of the approach axis
+
+    def check_time(self) -> None:
+        """_OutOfTime once the plan's wall-clock budget is spent (asked between IK solves and collision checks)."""
+        if time.perf_counter() > self.deadline:
+            raise _OutOfTime()
+
+    def time_left_s(self) -> float:
+        return float(self.deadline - time.perf_counter())
 
     # -- IK ---------------------------------------------------------------------------------
     def reach(self, X_WE: np.ndarray, base: np.ndarray, q: np.ndarray, allow_base: bool,
@@ -360,6 +385,7 @@ class _Planner:
         n = int(max(1, np.ceil(max(dq, dth, dd) / c.collision_step_rad),
                     np.ceil(db / (step_m or c.collision_step_m))))
         for s in np.linspace(0.0, 1.0, n + 1)[1:]:
+            self.check_time()
             base = np.array([a.base[0] + s * (b.base[0] - a.base[0]), a.base[1] + s * (b.base[1] - a.base[1]),
                              a.base[2] + s * _wrap(b.base[2] - a.base[2])])
             hit = self.collide.first_collision(base, a.q + s * (b.q - a.q), a.door + s * (b.door - a.door))
@@ -384,6 +410,7 @@ class _Planner:
     def _follow(self, prev: _Sample, poses, phase, allow_base, base_nominals, body_first, out: list,
                 followed: list[int]) -> None:
         for k, (X_WE, door_angle, turn) in enumerate(poses):
+            self.check_time()
             base_start = prev.base if base_nominals is None else base_nominals[k]
             steps = self._steps(prev, X_WE, door_angle, turn, base_start, phase, allow_base, body_first, 0)
             if steps is None:
@@ -406,6 +433,7 @@ class _Planner:
         more than ``max_joint_jump_rad`` on the way, the step halved (up to ``max_step_halvings``
         times; a coarse step across a near-singular stretch jumps, a real change of IK branch
         jumps however fine the steps). None: unreachable; []: the arm flips."""
+        self.check_time()
         q_seed = prev.q if self.config.warm_start else self.seed_q
         if body_first:  # whole-body IK at once, keeping the base near its nominal pose
             res = solve_ik(self.robot, X_WE, base_start, q_seed, self.ik_body, q_posture=prev.q,
@@ -443,8 +471,11 @@ class _Planner:
         """The tucked robot's base path from ``last`` to ``goal_xytheta`` (3,): its samples after
         ``last``, each segment collision-checked, and how it was found; _Refusal when there is none."""
         c = self.config
-        path, how = plan_base_path(self.footprint, last.base, goal_xytheta, time_limit_s=c.approach_time_limit_s,
+        self.check_time()
+        budget_s = min(c.approach_time_limit_s, max(0.01, self.time_left_s()))  # OMPL's search within the plan's
+        path, how = plan_base_path(self.footprint, last.base, goal_xytheta, time_limit_s=budget_s,
                                    step_m=0.25, step_rad=0.3, seed=c.seed)
+        self.check_time()
         if path is None:
             raise _Refusal(how, part="base_link vs walls" if "wall" in how or "room" in how else None)
         out, prev = [], last
@@ -558,6 +589,7 @@ def plan_door_opening(door: DoorSpec, face: str | None, robot: RobotModel, occup
     t0 = time.perf_counter()
     timing: dict[str, float] = {}
     base_start, q0 = robot.check_inputs(base_start_xytheta, robot.tuck_q if q_start is None else q_start)
+    check_base_start(door.X_WD, base_start)
     if not robot.within_limits(q0):
         raise ValueError("q_start: outside the arm's joint limits")
     face_used, htype = face, None
@@ -569,18 +601,28 @@ def plan_door_opening(door: DoorSpec, face: str | None, robot: RobotModel, occup
                            f"nothing standing off the leaf to close on (a recess or flush swing handle needs a hook "
                            f"or a suction tool); not planned")
         world = PlanningWorld(door, occupancy, base_start[:2], config.world)
-        planner = _Planner(door, handle, robot, world, config)
+        planner = _Planner(door, handle, robot, world, config, t0)
         timing["world"] = (time.perf_counter() - t0) * 1e3
         result = _plan(planner, base_start, q0, timing, t0)
     except _Refusal as r:
         timing["total"] = (time.perf_counter() - t0) * 1e3
         return PlanResult(ok=False, reason=r.reason, colliding_part=r.part, timing_ms=timing, face=face_used,
                           handle_type=htype, cartesian_fraction=r.fraction or 0.0)
+    except _OutOfTime:
+        timing["total"] = (time.perf_counter() - t0) * 1e3
+        return PlanResult(ok=False, reason=time_limit_reason(config.time_limit_s), timing_ms=timing,
+                          face=face_used, handle_type=htype)
     timing["total"] = (time.perf_counter() - t0) * 1e3
     return PlanResult(ok=True, reason=result["reason"], waypoints=result["waypoints"], timing_ms=timing,
                       face=face_used, handle_type=htype, opening_angle_rad=result["angle"], aim_angle_rad=result["aim"],
                       cartesian_fraction=1.0, strategy=result["strategy"], grasp_pivots=result["pivots"],
                       candidate=result["candidate"])
+
+
+def time_limit_reason(limit_s: float) -> str:
+    """The refusal of a plan stopped at its time limit (the service's planner process says the same)."""
+    return (f"time limit: planning stopped after {limit_s:g} s without a plan (finer steps, more halvings "
+            f"or options than this door needs take longer; see the plan settings' ranges)")
 
 
 def _target_angle(door: DoorSpec, robot: RobotModel, config: PlanConfig) -> float:

@@ -83,8 +83,7 @@ def test_a_planner_process_does_not_outlive_its_worker_killed(tmp_path):
     script = ("import sys, time\n"
               "from app.services.plan_pool import PlanPool\n"
               "pool = PlanPool(processes=1, threads=1, nice=5)\n"
-              "import os\n"
-              "print(pool._process_pool().submit(os.getpid).result(timeout=60), flush=True)\n"
+              "print(pool.wait_ready(60)[0], flush=True)\n"
               "time.sleep(120)\n")
     worker = subprocess.Popen([sys.executable, "-c", script], cwd=Path(__file__).resolve().parents[2],
                               stdout=subprocess.PIPE, text=True)

@@ -26,7 +26,7 @@ def build_and_store(services, session, door_row, *, face, robot_row, base_start,
     """Run the planner (or take ``result`` = (PlanResult, seconds) already planned) and add + commit the
     PlanRow (status ok | refused); publishes plan.created."""
     try:
-        config = plan_svc.make_plan_config(config_overrides)
+        config = plan_svc.make_plan_config(config_overrides, time_limit_s=services.settings.plan_time_limit_s)
         urdf = robot_row.urdf if robot_row is not None else "default"
         plan_svc.robot_model(urdf)  # a bad URDF is a 422 here, before anything is planned
     except ValueError as exc:
@@ -37,7 +37,8 @@ def build_and_store(services, session, door_row, *, face, robot_row, base_start,
         result, seconds = result
     else:
         try:
-            # in the worker's niced planner process: a plan waits for the live path, never the other way round
+            # in one of the worker's niced planner processes: a plan waits for the live path, never the other
+            # way round, and past its time limit it is stored refused with the reason
             result, seconds = services.plans.run_plan(door, face, urdf, occupancy, base_start, q_start, config)
         except ValueError as exc:
             raise invalid(str(exc)) from None
@@ -59,7 +60,8 @@ def build_and_store(services, session, door_row, *, face, robot_row, base_start,
                   responses={422: {"model": ErrorPublic}, 501: {"model": ErrorPublic}})
 def create_plan(door_id: PathId, body: PlanCreate, request: Request, session: SessionDep, response: Response):
     """Plan grasp, turn and swing for the door. A plan the planner refuses is stored too (status refused,
-    with its reason and colliding part)."""
+    with its reason and colliding part), as is one stopped at the service's plan time limit (reason
+    "time limit: ...")."""
     door_row = get_door_or_404(session, door_id)
     robot_row = get_robot_or_404(session, body.robot_id) if body.robot_id is not None else None
     base_start = body.base_start_xytheta
@@ -72,7 +74,7 @@ def create_plan(door_id: PathId, body: PlanCreate, request: Request, session: Se
     if body.face is not None and spec_of(door_row.spec).handle_on(body.face) is None:
         raise ApiError(422, f"face: door {door_id} has no handle on face {body.face}", "face")
     row = build_and_store(request.app.state.services, session, door_row, face=body.face, robot_row=robot_row, base_start=base_start,
-                          q_start=q_start, config_overrides=body.config)
+                          q_start=q_start, config_overrides=body.config.model_dump(exclude_unset=True))
     response.headers["Location"] = f"/api/plans/{row.id}"
     return plan_public(row)
 

@@ -13,6 +13,7 @@ from app.schemas import ErrorPublic, RobotCreate, RobotPublic, RobotUpdate
 from app.services import events
 from app.services.records import robot_public
 from pipeline.geometry.se3 import validate_transform
+from pipeline.io.door_spec import MAX_WORLD_EXTENT_M
 
 router = APIRouter(prefix="/robots", tags=["robots"], responses={404: {"model": ErrorPublic}})
 
@@ -31,18 +32,22 @@ def _validate_refs(session, map_id, target_door_id) -> None:
         raise ApiError(422, f"target_door_id: door {target_door_id} not found", "target_door_id")
 
 
-def _pose(value, field: str):
+# the camera sits on the robot: its optical frame within this of the frame it is fixed to [m]
+MAX_CAMERA_OFFSET_M = 5.0
+
+
+def _pose(value, field: str, max_translation_m: float = MAX_WORLD_EXTENT_M):
     if value is None:
         return None
     try:
-        return validate_transform(np.asarray(value, dtype=float), field).tolist()
+        return validate_transform(np.asarray(value, dtype=float), field, max_translation_m=max_translation_m).tolist()
     except ValueError as exc:
         raise invalid(str(exc)) from None
 
 
 def _mount(mount) -> dict:
     data = mount.model_dump()
-    data["X_PC"] = _pose(data["X_PC"], "camera_mount.X_PC")
+    data["X_PC"] = _pose(data["X_PC"], "camera_mount.X_PC", MAX_CAMERA_OFFSET_M)
     return data
 
 
