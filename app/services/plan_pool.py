@@ -158,6 +158,10 @@ class PlanPool:
         with self._lock:
             return sorted(p.process.pid for p in self._planners if p.process.pid is not None)
 
+    def free_planners(self) -> int:
+        """Planner processes not building a plan now (started or starting)."""
+        return self._idle.qsize()
+
     def wait_ready(self, timeout_s: float = START_TIMEOUT_S) -> list[int]:
         """The planner processes' ids once every free one has imported the planner."""
         taken = [self._take() for _ in range(self.processes)]

@@ -105,3 +105,61 @@ def test_a_planner_process_does_not_outlive_its_worker_killed(tmp_path):
     finally:
         if worker.poll() is None:
             worker.kill()
+
+
+# legal settings (each within its range) at their finest, every strategy failing late: ≈ 100 s unbounded
+SLOW = {"swing_step_rad": 0.0087, "turn_step_rad": 0.0087, "collision_step_rad": 0.01, "collision_step_m": 0.005,
+        "cartesian_step_m": 0.002, "max_joint_jump_rad": 0.05, "max_step_halvings": 5, "opening_angle_rad": 3.14,
+        "stop_when_passable": False}
+
+
+def test_a_plan_stuck_past_its_limit_is_killed_and_one_beside_it_is_answered(office):
+    """A planner that never looks at the clock (the config carries no limit of its own): the pool kills its
+    process at the pool's limit plus the grace, refuses the plan with the reason and starts a fresh process;
+    a normal plan sent while it is stuck is built in the other process and answered first."""
+    import threading
+
+    door, occupancy, config = office
+    pool = PlanPool(processes=2, threads=1, nice=5, time_limit_s=6.0, kill_grace_s=1.0)
+    try:
+        before = set(pool.wait_ready())
+        done: list[str] = []
+        answers: dict[str, tuple] = {}
+
+        def plan(name, cfg):
+            answers[name] = pool.run_plan(door, "-y", "default", occupancy, BASE, None, cfg)
+            done.append(name)
+
+        stuck = threading.Thread(target=plan, args=("stuck", plan_svc.make_plan_config(SLOW)))
+        stuck.start()
+        deadline = time.monotonic() + 30
+        while pool.free_planners() > 1 and time.monotonic() < deadline:  # the stuck plan has its process
+            time.sleep(0.02)
+        plan("normal", config)
+        assert done == ["normal"], "the normal plan waited for the stuck one"
+        assert answers["normal"][0].ok
+        stuck.join(timeout=120)
+        assert done == ["normal", "stuck"]
+        result, seconds = answers["stuck"]
+        assert not result.ok and result.reason.startswith("time limit: planning stopped after 6 s")
+        assert "planner process was stopped" in result.reason and seconds >= 6.0
+        deadline = time.monotonic() + 60  # its process replaced: two planners again, one of them new
+        while not (len(pool.planner_pids()) == 2 and set(pool.planner_pids()) != before) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        after = set(pool.planner_pids())
+        assert len(after) == 2 and len(after & before) == 1
+        assert pool.run_plan(door, "-y", "default", occupancy, BASE, None, config)[0].ok  # the pool still plans
+    finally:
+        pool.close()
+
+
+def test_a_plan_with_a_limit_of_its_own_is_stopped_by_the_planner_itself(office, processes):
+    """PlanConfig.time_limit_s (as the service sets it): the planner stops there, well before the pool's
+    kill, and its process stays (same pid)."""
+    door, occupancy, _ = office
+    pids = processes.planner_pids()
+    result, _ = processes.run_plan(door, "-y", "default", occupancy, BASE, None,
+                                   plan_svc.make_plan_config(SLOW, time_limit_s=1.0))
+    assert not result.ok and result.reason.startswith("time limit: planning stopped after 1 s")
+    assert "process was stopped" not in result.reason
+    assert processes.planner_pids() == pids
