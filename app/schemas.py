@@ -18,7 +18,6 @@ from pipeline.planning import plan_bounds
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Row4 = Annotated[list[Finite], Field(min_length=4, max_length=4)]
 Matrix4 = Annotated[list[Row4], Field(min_length=4, max_length=4, description="4x4 homogeneous transform, rows")]
-Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 JointAngle = Annotated[float, Field(ge=-2 * math.pi, le=2 * math.pi, allow_inf_nan=False)]
 Joints7 = Annotated[list[JointAngle], Field(min_length=7, max_length=7, description="arm joints a [rad], each in "
                                             "[-2π, 2π] (the robot's joint limits are checked where it is used)")]

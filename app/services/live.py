@@ -111,7 +111,9 @@ class LiveHub:
         self._reference: dict[tuple[int, int, int], np.ndarray] = {}  # (robot, door, version) -> X_WH planned for
         self._last_write: dict[int, float] = {}
         self._replanning: set[int] = set()
-        self._replan_pool = low_priority_pool(1, settings.plan_nice, "doorkit-replan")  # planning: below frames
+        # planning below the frames; robots' replans side by side (each waits for a planner process), so one
+        # running to the plan time limit holds up no other robot's
+        self._replan_pool = low_priority_pool(max(2, settings.plan_processes), settings.plan_nice, "doorkit-replan")
         # Frames of all robots share a few threads of their own (not the 40 of the request pool): a robot has
         # at most one frame here at a time (its socket waits for the result), so the queue is bounded by the
         # robots, served in arrival order, and requests (plans, edits) keep the request pool.
@@ -343,12 +345,13 @@ class LiveHub:
                 previous, t_now = active
                 X_WH_planned = plan_svc.planned_X_WH(previous, door_row.spec, face)
                 door = parse_door_spec(applied_spec(spec, face, X_WH_planned, "handle"))  # its handle where planned
+                plan_svc.robot_model(robot_row.urdf)  # a bad URDF fails here, before the planner process
                 result, seconds, start, planned_door = plan_svc.replan_mid_trajectory(
                     previous, t_now, X_WH_planned, X_WH_new, door, face,
-                    plan_svc.robot_model(robot_row.urdf), self.services.occupancy_for(s, door_row.map_id),
+                    robot_row.urdf, self.services.occupancy_for(s, door_row.map_id),
                     plan_svc.make_plan_config((previous.request or {}).get("config") or {},
                                               time_limit_s=self.settings.plan_time_limit_s),
-                    self.settings.replan_xi_m, self.settings.replan_w_m_per_rad)
+                    self.settings.replan_xi_m, self.settings.replan_w_m_per_rad, plans=self.services.plans)
                 if result is None:  # within xi of what the running plan was built for: it stays
                     return {"mode": "kept", "plan_id": previous.id}
                 extra.update(mode="mid-trajectory", replanned_from=previous.id, t_now=round(t_now, 4),

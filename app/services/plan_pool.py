@@ -59,17 +59,24 @@ def plan_in_this_process(door, face, urdf: str, occupancy, base_start, q_start, 
     return plan_svc.run_plan(door, face, plan_svc.robot_model(urdf), occupancy, base_start, q_start, config)
 
 
+def replan_in_this_process(plan_json, t_now, X_WH_planned, X_WH_new, door, face, urdf: str, occupancy, config,
+                           xi_m, w_m_per_rad):
+    """``planning.run_replan`` with the robot model built here from its URDF name."""
+    return plan_svc.run_replan(plan_json, t_now, X_WH_planned, X_WH_new, door, face, plan_svc.robot_model(urdf),
+                               occupancy, config, xi_m, w_m_per_rad)
+
+
 def _planner_main(conn, nice: int, service_pid: int) -> None:
     """A planner process: ready, then one plan per message until its pipe closes."""
     _init_planner_process(nice, service_pid)
     conn.send(("ready", os.getpid()))
     while True:
         try:
-            args = conn.recv()
+            task, args = conn.recv()
         except (EOFError, OSError):
             return
         try:
-            answer = ("ok", plan_in_this_process(*args))
+            answer = ("ok", task(*args))
         except Exception as exc:  # the caller raises it (a ValueError names the bad input)
             answer = ("error", exc)
         try:
@@ -168,6 +175,8 @@ class PlanPool:
         try:
             for planner in taken:
                 planner.wait_ready(timeout_s)
+        except _PlannerDied as exc:
+            raise RuntimeError(f"a planner process {exc}") from None
         finally:
             for planner in taken:
                 self._idle.put(planner)
@@ -175,23 +184,32 @@ class PlanPool:
 
     def run_plan(self, door, face, urdf: str, occupancy, base_start, q_start, config) -> tuple[object, float]:
         """(PlanResult, planner wall seconds), as ``planning.run_plan``; ValueError from the planner as is."""
-        args = (door, face, urdf, occupancy, base_start, q_start, config)
+        return self._run(plan_in_this_process, (door, face, urdf, occupancy, base_start, q_start, config), config,
+                         face)
+
+    def run_replan(self, plan_json: dict, t_now: float, X_WH_planned, X_WH_new, door, face: str, urdf: str,
+                   occupancy, config, xi_m: float, w_m_per_rad: float) -> tuple[object, float]:
+        """(PlanResult | None, wall seconds), as ``planning.run_replan``, on a stored plan's ``to_json()``."""
+        return self._run(replan_in_this_process, (plan_json, t_now, X_WH_planned, X_WH_new, door, face, urdf,
+                                                  occupancy, config, xi_m, w_m_per_rad), config, face)
+
+    def _run(self, task, args: tuple, config, face) -> tuple[object, float]:
         if not self.processes:
-            return self._threads.submit(plan_in_this_process, *args).result()
+            return self._threads.submit(task, *args).result()
         limit = getattr(config, "time_limit_s", None) or self.time_limit_s
         for attempt in (1, 2):
             planner = self._take()
             try:
-                return self._run_on(planner, args, limit, face)
+                return self._run_on(planner, (task, args), limit, face)
             except _PlannerDied as exc:  # killed, out of memory: a fresh process, and this plan once more
                 self._replace(planner)
                 log.warning("a planner process died (%s)%s", exc, "; planning again in another" if attempt == 1 else "")
         raise RuntimeError("the planner process died twice on this plan")
 
-    def _run_on(self, planner: _PlannerProcess, args, limit: float | None, face) -> tuple[object, float]:
+    def _run_on(self, planner: _PlannerProcess, message: tuple, limit: float | None, face) -> tuple[object, float]:
         planner.wait_ready(START_TIMEOUT_S)
         try:
-            planner.conn.send(args)
+            planner.conn.send(message)
         except (BrokenPipeError, ConnectionError, EOFError) as exc:
             raise _PlannerDied(f"its pipe is closed ({exc})") from None
         except Exception:  # the inputs did not pickle: nothing was sent, the planner is still free

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from datetime import datetime, timezone
 
@@ -99,17 +98,29 @@ def planned_X_WH(plan_row, door_spec: dict, face: str) -> np.ndarray:
     return np.asarray(door_spec["X_WD"], dtype=float) @ np.asarray(handle["X_DH"], dtype=float)
 
 
-def replan_mid_trajectory(plan_row, t_now: float, X_WH_planned, X_WH_new, door: DoorSpec, face: str, robot,
-                          occupancy, config, xi_m: float, w_m_per_rad: float):
-    """PLAN's ``replan_if_needed`` on a stored plan: (PlanResult | None, seconds, start waypoint, door planned for).
+def run_replan(plan_json: dict, t_now: float, X_WH_planned, X_WH_new, door: DoorSpec, face: str, robot, occupancy,
+               config, xi_m: float, w_m_per_rad: float) -> tuple[object, float]:
+    """PLAN's ``replan_if_needed`` on a stored plan's ``to_json()``: (PlanResult | None, wall seconds)."""
+    replan = require("pipeline.planning.replan", "replan_if_needed")
+    t0 = time.perf_counter()
+    result = replan(plan_from_json(plan_json), t_now, X_WH_planned, X_WH_new, xi_m, door=door, robot=robot,
+                    occupancy=occupancy, face=face, config=config, w_m_per_rad=w_m_per_rad)
+    return result, time.perf_counter() - t0
+
+
+def replan_mid_trajectory(plan_row, t_now: float, X_WH_planned, X_WH_new, door: DoorSpec, face: str, urdf: str,
+                          occupancy, config, xi_m: float, w_m_per_rad: float, plans=None):
+    """PLAN's ``replan_if_needed`` on a stored plan: (PlanResult | None, seconds, start waypoint, door planned for),
+    built in ``plans`` (the worker's PlanPool: a planner process, within the plan time limit) or, without, here.
 
     None while the new estimate is within xi of what the plan was built for (the plan stays)."""
-    replan = require("pipeline.planning.replan", "replan_if_needed")
     state_at = require("pipeline.planning.replan", "state_at")
     corrected_door = require("pipeline.planning.replan", "corrected_door")
+    args = (plan_row.result, t_now, np.asarray(X_WH_planned, dtype=float), np.asarray(X_WH_new, dtype=float), door,
+            face)
+    if plans is not None:
+        result, seconds = plans.run_replan(*args, urdf, occupancy, config, xi_m, w_m_per_rad)
+    else:
+        result, seconds = run_replan(*args, robot_model(urdf), occupancy, config, xi_m, w_m_per_rad)
     plan = plan_from_json(plan_row.result)
-    t0 = time.perf_counter()
-    result = replan(plan, t_now, X_WH_planned, X_WH_new, xi_m, door=door, robot=robot, occupancy=occupancy, face=face,
-                    config=config, w_m_per_rad=w_m_per_rad)
-    return (result, time.perf_counter() - t0, state_at(plan, t_now),
-            corrected_door(door, X_WH_planned, X_WH_new))
+    return result, seconds, state_at(plan, t_now), corrected_door(door, X_WH_planned, X_WH_new)

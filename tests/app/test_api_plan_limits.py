@@ -139,3 +139,18 @@ def test_a_plan_past_the_time_limit_is_refused_and_one_beside_it_is_built(make_c
     assert answers["slow"].status_code == 201 and refused["status"] == "refused"
     assert refused["reason"].startswith("time limit: planning stopped after 2 s"), refused["reason"]
     assert refused["n_waypoints"] == 0 and client.get(f"/api/plans/{refused['id']}").json()["status"] == "refused"
+
+
+def test_the_api_docs_list_every_plan_setting_with_its_range():
+    from pipeline.planning import plan_bounds
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "api.md").read_text()
+    for name in plan_bounds.USER_SETTINGS:
+        if name in plan_bounds.SCALAR_BOUNDS:
+            low, high, unit, _ = plan_bounds.SCALAR_BOUNDS[name]
+            assert f"| `{name}` | {plan_bounds.range_text(low, high, unit)}" in text, name
+        elif name in plan_bounds.TUPLE_BOUNDS:
+            low, high, unit, least, most = plan_bounds.TUPLE_BOUNDS[name]
+            assert f"| `{name}` | {least}–{most} " in text and plan_bounds.range_text(low, high, unit) in text, name
+        else:
+            assert f"`{name}`" in text, name

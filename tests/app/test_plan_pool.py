@@ -163,3 +163,26 @@ def test_a_plan_with_a_limit_of_its_own_is_stopped_by_the_planner_itself(office,
     assert not result.ok and result.reason.startswith("time limit: planning stopped after 1 s")
     assert "process was stopped" not in result.reason
     assert processes.planner_pids() == pids
+
+
+def test_a_live_replan_in_a_planner_process_is_the_one_built_here(office, processes):
+    """The mid-trajectory replan (``run_replan`` on a stored plan's JSON) goes to a planner process too, so a
+    replan running to its limit holds up no other robot's; it is the replan built in this process."""
+    import numpy as np
+
+    from pipeline.geometry.se3 import make_transform
+
+    door, occupancy, config = office
+    plan, _ = processes.run_plan(door, "-y", "default", occupancy, BASE, None, config)
+    assert plan.ok
+    X_WH_planned = door.X_WD @ door.handle_on("-y").X_DH
+    X_WH_new = make_transform(None, [0.04, 0.0, 0.01]) @ X_WH_planned  # 4 cm along the wall: past xi
+    args = (plan.to_json(), 0.5, X_WH_planned, X_WH_new, door, "-y")
+    here, _ = plan_svc.run_replan(*args, plan_svc.robot_model("default"), occupancy, config, 0.02, 0.1)
+    there, seconds = processes.run_replan(*args, "default", occupancy, config, 0.02, 0.1)
+    assert there.ok and seconds > 0
+    assert _plan_json(there) == _plan_json(here)
+    assert not np.allclose(there.waypoints[-1].M, plan.waypoints[-1].M)  # planned for the moved handle
+    kept, _ = processes.run_replan(plan.to_json(), 0.5, X_WH_planned, X_WH_planned, door, "-y", "default",
+                                   occupancy, config, 0.02, 0.1)
+    assert kept is None  # within xi: the plan stays
