@@ -148,8 +148,13 @@ class PlanPool:
             if planner in self._planners:
                 self._planners.remove(planner)
         planner.kill()
-        if not self._closed:
-            self._idle.put(self._start())
+        while not self._closed:
+            try:
+                self._idle.put(self._start())
+                return
+            except OSError as exc:  # out of processes or memory for now: the pool must not shrink for good
+                log.error("cannot start a planner process (%s); trying again in 5 s", exc)
+                time.sleep(5.0)
 
     def _take(self) -> _PlannerProcess:
         while True:

@@ -96,7 +96,7 @@ class PlanConfig:
     posture every time, the naive baseline);
     world: obstacle settings; seed: OMPL's random seed;
     time_limit_s: wall-clock budget of one plan [s] (None: none): past it the planner stops and
-    refuses the plan with the reason (a replan from :mod:`pipeline.planning.replan` has its own).
+    refuses the whole plan with the reason (a replan's config carries it on).
 
     Every numeric setting has a range (pipeline.planning.plan_bounds; ValueError naming the field,
     its range and units, otherwise).
