@@ -107,9 +107,9 @@ def test_a_robot_pose_kilometres_away_is_a_422_naming_it(client):
 
 
 def test_a_plan_past_the_time_limit_is_refused_and_one_beside_it_is_built(make_client):
-    """The real planner processes, a 2 s limit: the slow plan is stored refused with the reason, and a
+    """The real planner processes, a 3 s limit: the slow plan is stored refused with the reason, and a
     normal plan sent while it runs is answered first (its own planner process), status ok."""
-    client = make_client(plan_processes=2, plan_time_limit_s=2.0)
+    client = make_client(plan_processes=2, plan_time_limit_s=3.0)  # a normal plan: ≈ 0.5 s
     door = _office_door(client)
     url = f"/api/doors/{door['id']}/plans"
     client.app.state.services.plans.wait_ready()
@@ -137,7 +137,7 @@ def test_a_plan_past_the_time_limit_is_refused_and_one_beside_it_is_built(make_c
     normal, refused = answers["normal"].json(), answers["slow"].json()
     assert answers["normal"].status_code == 201 and normal["status"] == "ok", normal["reason"]
     assert answers["slow"].status_code == 201 and refused["status"] == "refused"
-    assert refused["reason"].startswith("time limit: planning stopped after 2 s"), refused["reason"]
+    assert refused["reason"].startswith("time limit: planning stopped after 3 s"), refused["reason"]
     assert refused["n_waypoints"] == 0 and client.get(f"/api/plans/{refused['id']}").json()["status"] == "refused"
 
 
