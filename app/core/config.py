@@ -26,6 +26,24 @@ class Settings(BaseSettings):
     cors_origins: Annotated[list[str], NoDecode] = Field(
         default_factory=list, description="origins allowed by CORS (comma-separated in the environment)")
     max_upload_mb: float = Field(64.0, gt=0, description="largest accepted request body [MB = 2**20 bytes]")
+    # -- upload limits (docs/api.md "Limits"): checked before anything is inflated, decoded or written --
+    capture_max_frames: int = Field(300, ge=1, le=100_000, description="frames of one capture (npz, PNG, bag)")
+    capture_max_pixels: int = Field(3840 * 2160, ge=1, description="width x height of one capture frame "
+                                    "[pixels], from the array or image header before decoding (4K UHD)")
+    capture_max_decompressed_mb: float = Field(256.0, gt=0, description="a capture .npz's arrays together once "
+                                               "inflated, each member by its declared size before inflating and by "
+                                               "the bytes it inflates to while reading [MB]; also the decoded "
+                                               "images a recording import holds for pairing")
+    capture_max_arrays: int = Field(64, ge=1, description="members (arrays) of a capture .npz")
+    map_max_yaml_kb: float = Field(64.0, gt=0, description="a map_server YAML [kB = 1024 bytes]")
+    map_max_yaml_depth: int = Field(8, ge=2, le=64, description="nesting of collections in a map YAML (aliases "
+                                    "are refused outright)")
+    map_max_image_pixels: int = Field(4096 * 4096, ge=1, description="width x height of a map image [pixels], "
+                                      "from its header before decoding")
+    recording_max_disk_mb: float = Field(100.0, gt=0, description="temporary disk a ROS bag / MCAP upload may "
+                                         "take once unpacked: a zipped rosbag2 folder's members by declared size "
+                                         "before extracting and by actual size while extracting [MB]")
+    recording_max_zip_members: int = Field(10_000, ge=1, description="entries of a zipped rosbag2 folder")
     base_url: str = Field("http://127.0.0.1:8000", description="this service's own URL (viser write-back, demo robot)")
     viser_enabled: bool = Field(True, description="start the viser 3D view (app.viz) with the service")
     viser_host: str = "127.0.0.1"

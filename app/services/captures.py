@@ -19,7 +19,8 @@ import numpy as np
 from app.core.errors import StoredDataUnreadable
 from pipeline.geometry.camera import deproject_depth
 from pipeline.geometry.se3 import transform_points
-from pipeline.io.capture import Capture, capture_from_arrays, capture_to_bytes, load_capture
+from pipeline.io.archive import ArchiveLimits, extract_zip, quote
+from pipeline.io.capture import Capture, CaptureLimits, capture_from_arrays, capture_to_bytes, load_capture
 from pipeline.recording.reader import (TRANSFORM_SCHEMAS, TransformBuffer, is_mcap, iter_decoded, mcap_profile,
                                        recording_topics, stamp_ns)
 
@@ -27,12 +28,18 @@ __all__ = ["load_capture_bytes", "capture_from_pngs", "parse_intrinsics", "displ
            "CaptureCache", "bag_topics", "capture_from_bag"]
 
 
-def load_capture_bytes(data: bytes) -> Capture:
-    """pipeline.io.capture.load_capture, with every way a corrupt upload can fail turned into ValueError."""
+DEFAULT_CAPTURE_LIMITS = CaptureLimits()
+DEFAULT_RECORDING_LIMITS = ArchiveLimits(max_members=10_000, max_member_bytes=100 * 2**20,
+                                         max_total_bytes=100 * 2**20)
+
+
+def load_capture_bytes(data: bytes, limits: CaptureLimits = DEFAULT_CAPTURE_LIMITS) -> Capture:
+    """pipeline.io.capture.load_capture bounded by ``limits`` (sizes checked before anything is inflated), with
+    every way a corrupt upload can fail turned into ValueError."""
     try:
-        return load_capture(data)
+        return load_capture(data, limits)
     except (zipfile.BadZipFile, zlib.error, KeyError, IndexError, TypeError, OverflowError, MemoryError) as exc:
-        raise ValueError(f"capture: not a readable .npz file ({type(exc).__name__}: {exc})") from None
+        raise ValueError(f"capture: not a readable .npz file ({type(exc).__name__}: {quote(str(exc))})") from None
 
 
 # ---------------------------------------------------------------- PNG + intrinsics
@@ -64,21 +71,39 @@ def parse_intrinsics(data) -> dict:
     return out
 
 
-def _decode(data: bytes, field: str, flags: int) -> np.ndarray:
+def image_size(data: bytes, field: str) -> tuple[int, int]:
+    """(width, height) from an encoded image's header, nothing decoded (PIL reads headers lazily)."""
+    from PIL import Image
+
+    try:
+        with Image.open(io.BytesIO(data)) as img:
+            return img.size
+    except Image.DecompressionBombError:  # PIL's own guard: far past any limit of ours
+        raise ValueError(f"{field}: more than {2 * Image.MAX_IMAGE_PIXELS} pixels") from None
+    except Exception:  # PIL raises many kinds on a header it cannot read
+        raise ValueError(f"{field}: not a decodable image") from None
+
+
+def _decode(data: bytes, field: str, flags: int, limits: CaptureLimits = DEFAULT_CAPTURE_LIMITS) -> np.ndarray:
+    """cv2.imdecode after the header's dimensions are checked against ``limits.max_pixels``."""
     if not data:
         raise ValueError(f"{field}: empty file")
+    width, height = image_size(data, field)
+    limits.check_image(field, 1, height, width)
     img = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
     if img is None:
         raise ValueError(f"{field}: not a decodable image")
     return img
 
 
-def capture_from_pngs(color_bytes: bytes, depth_bytes: bytes, intrinsics: dict) -> Capture:
-    """One frame from an 8-bit colour PNG/JPEG and a 16-bit depth PNG registered to it."""
-    bgr = _decode(color_bytes, "color", cv2.IMREAD_COLOR)
+def capture_from_pngs(color_bytes: bytes, depth_bytes: bytes, intrinsics: dict,
+                      limits: CaptureLimits = DEFAULT_CAPTURE_LIMITS) -> Capture:
+    """One frame from an 8-bit colour PNG/JPEG and a 16-bit depth PNG registered to it; both images'
+    dimensions checked against ``limits`` from their headers before either is decoded."""
+    bgr = _decode(color_bytes, "color", cv2.IMREAD_COLOR, limits)
     if bgr.dtype != np.uint8:
         raise ValueError(f"color: expected 8-bit channels, got {bgr.dtype}")
-    depth = _decode(depth_bytes, "depth", cv2.IMREAD_UNCHANGED)
+    depth = _decode(depth_bytes, "depth", cv2.IMREAD_UNCHANGED, limits)
     if depth.ndim != 2 or depth.dtype != np.uint16:
         raise ValueError(f"depth: expected a single-channel 16-bit PNG, got {depth.dtype} with shape {depth.shape}")
     H, W = depth.shape
@@ -90,9 +115,9 @@ def capture_from_pngs(color_bytes: bytes, depth_bytes: bytes, intrinsics: dict) 
     if "X_WC" in intrinsics:
         arrays["X_WC"] = intrinsics["X_WC"]
     try:
-        return capture_from_arrays(arrays)
+        return capture_from_arrays(arrays, limits)
     except (TypeError, ValueError) as exc:
-        raise ValueError(str(exc) if ":" in str(exc) else f"intrinsics: {exc}") from None
+        raise ValueError(str(exc) if ":" in str(exc) else f"intrinsics: {quote(str(exc))}") from None
 
 
 # ---------------------------------------------------------------- ROS bags and Foxglove MCAP recordings
@@ -107,13 +132,13 @@ _WORLD_FRAME, _BASE_FRAME = "map", "base_footprint"
 class _RosbagSource:
     """rosbag1 .bag, rosbag2 .db3/.mcap file, or a zipped rosbag2 folder, read by rosbags."""
 
-    def __init__(self, data: bytes):
+    def __init__(self, data: bytes, limits: ArchiveLimits = DEFAULT_RECORDING_LIMITS):
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
 
         self._tmp = tempfile.TemporaryDirectory(prefix="doorkit-bag-")
         try:
-            path = self._materialise(data, Path(self._tmp.name))
+            path = self._materialise(data, Path(self._tmp.name), limits)
             self.reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
             self.reader.open()
         except ValueError:
@@ -121,17 +146,14 @@ class _RosbagSource:
             raise
         except Exception as exc:  # rosbags raises its own error types for corrupt files
             self._tmp.cleanup()
-            raise ValueError(f"file: cannot read the recording ({exc})") from None
+            raise ValueError(f"file: cannot read the recording ({quote(str(exc))})") from None
 
     @staticmethod
-    def _materialise(data: bytes, root: Path) -> Path:
+    def _materialise(data: bytes, root: Path, limits: ArchiveLimits) -> Path:
+        """The recording as files under ``root``, never more than ``limits.max_total_bytes`` of them: a zipped
+        folder's members by declared size before extracting and by actual size while extracting."""
         if data[:4] == b"PK\x03\x04":
-            with zipfile.ZipFile(io.BytesIO(data)) as zf:
-                for member in zf.infolist():
-                    target = (root / "bag" / member.filename).resolve()
-                    if not str(target).startswith(str(root.resolve())):
-                        raise ValueError("file: zip member escapes the archive")
-                zf.extractall(root / "bag")
+            extract_zip(data, root / "bag", limits, "file")
             metas = list((root / "bag").rglob("metadata.yaml"))
             if not metas:
                 raise ValueError("file: the zip holds no rosbag2 folder (no metadata.yaml)")
@@ -144,6 +166,9 @@ class _RosbagSource:
             suffix = ".db3"
         else:
             raise ValueError("file: not a rosbag1 (.bag), rosbag2 (.db3/.mcap or zipped folder) or MCAP file")
+        if len(data) > limits.max_total_bytes:
+            raise ValueError(f"file: {len(data)} bytes, more than the limit of {limits.max_total_bytes} bytes a "
+                             f"recording may take on disk")
         path = root / f"recording{suffix}"
         path.write_bytes(data)
         return path
@@ -186,17 +211,18 @@ class _FoxgloveSource:
 
 
 @contextmanager
-def _open_recording(data: bytes):
+def _open_recording(data: bytes, limits: ArchiveLimits = DEFAULT_RECORDING_LIMITS):
     """The source for an upload: MCAP files without the ros2 profile are Foxglove recordings."""
-    source = _FoxgloveSource(data) if is_mcap(data) and mcap_profile(data) != "ros2" else _RosbagSource(data)
+    source = (_FoxgloveSource(data) if is_mcap(data) and mcap_profile(data) != "ros2"
+              else _RosbagSource(data, limits))
     try:
         yield source
     finally:
         source.close()
 
 
-def bag_topics(data: bytes, filename: str) -> dict:
-    with _open_recording(data) as source:
+def bag_topics(data: bytes, filename: str, limits: ArchiveLimits = DEFAULT_RECORDING_LIMITS) -> dict:
+    with _open_recording(data, limits) as source:
         topics = source.topics()
     images = [t["topic"] for t in topics if t["msgtype"] in _IMAGE_TYPES]
     depth_guess = next((t for t in images if "depth" in t.lower()), None)
@@ -230,18 +256,19 @@ def _frame_id(msg) -> str:
     return str(getattr(header, "frame_id", "") if header is not None else getattr(msg, "frame_id", ""))
 
 
-def _image_array(msg, msgtype: str, field: str) -> np.ndarray:
+def _image_array(msg, msgtype: str, field: str, limits: CaptureLimits) -> np.ndarray:
     if msgtype.endswith("CompressedImage"):
-        return _decode(bytes(msg.data), field, cv2.IMREAD_UNCHANGED)
+        return _decode(bytes(msg.data), field, cv2.IMREAD_UNCHANGED, limits)
     enc = msg.encoding.lower()
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    limits.check_image(field, 1, h, w)
     raw = np.frombuffer(bytes(msg.data), dtype=np.uint8) if isinstance(msg.data, bytes) else np.asarray(msg.data,
                                                                                                         dtype=np.uint8)
     dtypes = {"rgb8": (np.uint8, 3), "bgr8": (np.uint8, 3), "rgba8": (np.uint8, 4), "bgra8": (np.uint8, 4),
               "mono8": (np.uint8, 1), "8uc3": (np.uint8, 3), "16uc1": (np.uint16, 1), "mono16": (np.uint16, 1),
               "32fc1": (np.float32, 1)}
     if enc not in dtypes:
-        raise ValueError(f"{field}: unsupported image encoding {msg.encoding!r}")
+        raise ValueError(f"{field}: unsupported image encoding {quote(msg.encoding, 60)}")
     dtype, channels = dtypes[enc]
     itemsize = np.dtype(dtype).itemsize
     if raw.size < h * step or step < w * channels * itemsize:
@@ -259,8 +286,8 @@ def _image_array(msg, msgtype: str, field: str) -> np.ndarray:
     return arr
 
 
-def _color_rgb(msg, msgtype: str) -> np.ndarray:
-    arr = _image_array(msg, msgtype, "color_topic")
+def _color_rgb(msg, msgtype: str, limits: CaptureLimits) -> np.ndarray:
+    arr = _image_array(msg, msgtype, "color_topic", limits)
     if msgtype.endswith("CompressedImage"):  # cv2 decodes to BGR
         arr = cv2.cvtColor(arr, cv2.COLOR_BGR2RGB) if arr.ndim == 3 else np.repeat(arr[..., None], 3, axis=2)
     if arr.dtype != np.uint8 or arr.ndim != 3:
@@ -268,8 +295,8 @@ def _color_rgb(msg, msgtype: str) -> np.ndarray:
     return arr
 
 
-def _depth_units(msg, msgtype: str, depth_scale: float) -> np.ndarray:
-    arr = _image_array(msg, msgtype, "depth_topic")
+def _depth_units(msg, msgtype: str, depth_scale: float, limits: CaptureLimits) -> np.ndarray:
+    arr = _image_array(msg, msgtype, "depth_topic", limits)
     if arr.dtype == np.float32:  # 32FC1 is metres (REP-118); NaN = no data
         metres = np.nan_to_num(arr, nan=0.0, posinf=0.0, neginf=0.0)
         return np.clip(np.round(metres / depth_scale), 0, 65535).astype(np.uint16)
@@ -286,9 +313,9 @@ def _stated_depth_scale(source, depth_topic: str) -> float | None:
     try:
         scale = float(value)
     except ValueError:
-        raise ValueError(f"depth_topic: channel metadata depth_scale {value!r} is not a number") from None
+        raise ValueError(f"depth_topic: channel metadata depth_scale {quote(value, 60)} is not a number") from None
     if not (np.isfinite(scale) and scale > 0):
-        raise ValueError(f"depth_topic: channel metadata depth_scale {value!r} is not positive")
+        raise ValueError(f"depth_topic: channel metadata depth_scale {quote(value, 60)} is not positive")
     return scale
 
 
@@ -308,21 +335,28 @@ def _joint_table(messages: list[tuple[int, dict]]) -> tuple[np.ndarray, list[str
 
 def capture_from_bag(data: bytes, filename: str, *, color_topic: str, depth_topic: str, info_topic: str,
                      max_frames: int = 30, stride: int = 1, max_skew_s: float = 0.05,
-                     depth_scale: float = 0.001) -> Capture:
+                     depth_scale: float = 0.001, limits: ArchiveLimits = DEFAULT_RECORDING_LIMITS,
+                     capture_limits: CaptureLimits = DEFAULT_CAPTURE_LIMITS) -> Capture:
     """Pair colour and depth messages by stamp (|dt| <= max_skew_s), K from the first CameraInfo or
     CameraCalibration. A Foxglove recording also gives each frame's camera pose X_WC (its transform tree from
     map to the colour image's frame), base pose M (map to base_footprint) and arm joints a (/joint_states),
-    where it has them for every frame, and its depth channel's stated depth_scale."""
+    where it has them for every frame, and its depth channel's stated depth_scale. ``limits`` bound what the
+    recording may unpack to disk; ``capture_limits`` each image's pixels (from its header, before decoding) and
+    the bytes of decoded images held for pairing (at most max_decompressed_bytes)."""
     if max_frames < 1 or stride < 1:
         raise ValueError("max_frames: and stride must be >= 1")
-    with _open_recording(data) as source:
+    if max_frames > capture_limits.max_frames:
+        raise ValueError(f"max_frames: {max_frames} is more than the limit of {capture_limits.max_frames}")
+    held_bytes = 0  # decoded images kept for pairing: reading stops (in time order) where they reach the limit
+
+    with _open_recording(data, limits) as source:
         by_topic = {t["topic"]: t for t in source.topics()}
         for field, topic, types in (("color_topic", color_topic, _IMAGE_TYPES), ("depth_topic", depth_topic, _IMAGE_TYPES),
                                     ("info_topic", info_topic, _INFO_TYPES)):
             if topic not in by_topic:
-                raise ValueError(f"{field}: topic {topic!r} is not in the recording (have {sorted(by_topic)})")
+                raise ValueError(f"{field}: topic {quote(topic, 120)} is not in the recording (have {quote(sorted(by_topic))})")
             if by_topic[topic]["msgtype"] not in types:
-                raise ValueError(f"{field}: topic {topic!r} carries {by_topic[topic]['msgtype']}, expected one of {types}")
+                raise ValueError(f"{field}: topic {quote(topic, 120)} carries {by_topic[topic]['msgtype']}, expected one of {types}")
         depth_scale = _stated_depth_scale(source, depth_topic) or depth_scale
         extra = []
         if isinstance(source, _FoxgloveSource):
@@ -340,17 +374,25 @@ def capture_from_bag(data: bytes, filename: str, *, color_topic: str, depth_topi
                 K = np.asarray(k, dtype=float).reshape(3, 3)
             elif topic == color_topic:
                 if n_color % stride == 0 and len(colors) < max_frames * 4:
-                    colors.append((_stamp_ns(msg, t_ns), _color_rgb(msg, msgtype)))
+                    rgb = _color_rgb(msg, msgtype, capture_limits)
+                    held_bytes += rgb.nbytes
+                    if held_bytes > capture_limits.max_decompressed_bytes:
+                        break
+                    colors.append((_stamp_ns(msg, t_ns), rgb))
                     color_frame = color_frame or _frame_id(msg)
                 n_color += 1
             elif topic == depth_topic and len(depths) < max_frames * stride * 8:
-                depths.append((_stamp_ns(msg, t_ns), _depth_units(msg, msgtype, depth_scale)))
+                units = _depth_units(msg, msgtype, depth_scale, capture_limits)
+                held_bytes += units.nbytes
+                if held_bytes > capture_limits.max_decompressed_bytes:
+                    break
+                depths.append((_stamp_ns(msg, t_ns), units))
             elif msgtype in _JOINT_TYPES:
                 joints.append((_stamp_ns(msg, t_ns), msg))
             elif msgtype in TRANSFORM_SCHEMAS:
                 transforms.add_message(topic, msgtype, t_ns, msg)
     if K is None:
-        raise ValueError(f"info_topic: no CameraInfo message on {info_topic!r}")
+        raise ValueError(f"info_topic: no CameraInfo message on {quote(info_topic, 120)}")
     if not colors or not depths:
         raise ValueError("color_topic: no colour/depth messages to pair")
     depth_t = np.array([t for t, _ in depths], dtype=np.int64)
@@ -378,7 +420,7 @@ def capture_from_bag(data: bytes, filename: str, *, color_topic: str, depth_topi
         nearest = np.abs(joint_t[None, :] - np.asarray(stamps)[:, None]).argmin(axis=1)
         if np.all(np.abs(joint_t[nearest] - np.asarray(stamps)) <= skew_ns):
             arrays["a"] = positions[nearest]
-    return capture_from_arrays(arrays)
+    return capture_from_arrays(arrays, capture_limits)
 
 
 # ---------------------------------------------------------------- derived views
@@ -417,8 +459,11 @@ def color_png(capture: Capture, i: int) -> bytes:
 
 def depth_png(capture: Capture, i: int, min_m: float | None, max_m: float | None, raw: bool) -> bytes:
     """Depth as a turbo colour map (near blue, far red; no data black) over [min_m, max_m] (default: the
-    1st-99th percentile), or the raw 16-bit PNG."""
+    1st-99th percentile), or the raw 16-bit PNG. LookupError for a frame without depth (nothing to colour)."""
     depth = capture.depth[i]
+    if not raw and not depth.any():
+        raise LookupError(f"frame_index: frame {i} has no depth data (every pixel 0); raw=true gives its 16-bit "
+                          f"image")
     if raw:
         return cv2.imencode(".png", depth)[1].tobytes()
     metres = depth.astype(np.float32) * capture.depth_scale

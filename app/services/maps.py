@@ -26,41 +26,33 @@ def image_format_of(data: bytes) -> str:
     raise ValueError("image: not a PGM (P5/P2) or PNG file")
 
 
-def _image_name_in_yaml(yaml_text: str) -> str:
-    m = re.search(r"^\s*image\s*:\s*['\"]?([^'\"\n#]+?)['\"]?\s*(#.*)?$", yaml_text, re.MULTILINE)
-    if not m:
-        raise ValueError("yaml.image: missing (the map YAML must name its image file)")
-    name = _SAFE_NAME.sub("_", Path(m.group(1).strip()).name)
-    if not name or name in (".", ".."):
-        raise ValueError("yaml.image: not a usable file name")
-    return name
-
-
-def load_uploaded_map(yaml_bytes: bytes, image_bytes: bytes):
-    """Parse a map_server YAML + its image with pipeline.io.ros_map.load_ros_map -> OccupancyMap."""
-    load_ros_map = require("pipeline.io.ros_map", "load_ros_map")
+def load_uploaded_map(yaml_bytes: bytes, image_bytes: bytes, limits=None):
+    """Parse a map_server YAML + its image, both as sent, with pipeline.io.ros_map.ros_map_from_bytes ->
+    (OccupancyMap, image format). Nothing touches the server's files: the YAML's ``image`` must be a plain file
+    name (the uploaded image), and ``limits`` (a MapLimits; default its defaults) bound the YAML and the image's
+    dimensions before decoding."""
+    ros_map_from_bytes = require("pipeline.io.ros_map", "ros_map_from_bytes")
+    if limits is not None and len(yaml_bytes) > limits.max_yaml_bytes:
+        raise ValueError(f"yaml: larger than the limit of {limits.max_yaml_bytes} bytes")
     try:
         yaml_text = yaml_bytes.decode("utf-8")
     except UnicodeDecodeError:
         raise ValueError("yaml: not UTF-8 text") from None
     fmt = image_format_of(image_bytes)
-    image_name = _image_name_in_yaml(yaml_text)
-    with tempfile.TemporaryDirectory(prefix="doorkit-map-") as tmp:
-        (Path(tmp) / image_name).write_bytes(image_bytes)
-        yaml_path = Path(tmp) / "map.yaml"
-        yaml_path.write_text(yaml_text)
-        try:
-            occupancy_map = load_ros_map(yaml_path)
-        except (KeyError, TypeError, OSError) as exc:
-            raise ValueError(f"yaml: not a valid map_server map ({exc})") from None
+    try:
+        occupancy_map = ros_map_from_bytes(yaml_text, image_bytes, limits)
+    except (KeyError, TypeError, OSError) as exc:
+        raise ValueError(f"yaml: not a valid map_server map ({type(exc).__name__})") from None
     return occupancy_map, fmt
 
 
 def map_from_blob(image_bytes: bytes, image_format: str, meta: dict):
-    """Rebuild the OccupancyMap of a stored map from its image blob and DB metadata."""
+    """Rebuild the OccupancyMap of a stored map from its image blob and DB metadata (checked at upload: no
+    limits, so lowering one later keeps the maps already stored readable)."""
     yaml_text = yaml_for(meta, f"map.{image_format}")
-    occupancy_map, _ = load_uploaded_map(yaml_text.encode(), image_bytes)
-    return occupancy_map
+    ros_map_from_bytes = require("pipeline.io.ros_map", "ros_map_from_bytes")
+    MapLimits = require("pipeline.io.ros_map", "MapLimits")
+    return ros_map_from_bytes(yaml_text, image_bytes, MapLimits(max_image_pixels=2**40))
 
 
 def yaml_for(meta: dict, image_name: str) -> str:

@@ -15,6 +15,9 @@ A single frame may drop the leading l axis.
 from __future__ import annotations
 
 import io
+import math
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,8 +25,43 @@ import numpy as np
 
 from pipeline.geometry.camera import CameraIntrinsics
 from pipeline.geometry.se3 import validate_transform
+from pipeline.io.archive import ArchiveLimits, checked_members, open_member, quote
 
-__all__ = ["Capture", "load_capture", "save_capture", "capture_from_arrays", "capture_to_bytes"]
+__all__ = ["Capture", "CaptureLimits", "DEPTH_SCALE_RANGE_M", "load_capture", "read_npz_bounded", "save_capture",
+           "capture_from_arrays", "capture_to_bytes"]
+
+# Metres per depth unit a real depth sensor can be set to: the RealSense SDK's depth-units option spans
+# 1e-6..0.01 (D435i default 0.001), TUM RGB-D's 1/5000 and the L515's 0.00025 lie inside; 0.1 leaves room for
+# coarse long-range sensors. Outside this a value is a unit mistake (a scale of 1 = "metres" stored as uint16).
+DEPTH_SCALE_RANGE_M = (1e-6, 0.1)
+
+
+@dataclass(frozen=True)
+class CaptureLimits:
+    """Bounds on one uploaded capture, checked before anything is allocated.
+
+    max_frames: frames l; max_pixels: H * W of one frame [pixels]; max_decompressed_bytes: all arrays of the
+    .npz together once inflated [bytes] (also the bound on one member); max_members: arrays in the .npz.
+    """
+
+    max_frames: int = 300
+    max_pixels: int = 3840 * 2160
+    max_decompressed_bytes: int = 256 * 2**20
+    max_members: int = 64
+
+    def __post_init__(self) -> None:
+        for name in ("max_frames", "max_pixels", "max_decompressed_bytes", "max_members"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+
+    def check_image(self, field_name: str, n_frames: int, height: int, width: int) -> None:
+        """ValueError naming ``field_name`` when a frame count or a frame's pixel count is over the limits."""
+        if n_frames > self.max_frames:
+            raise ValueError(f"{field_name}: {n_frames} frames, more than the limit of {self.max_frames}")
+        if height * width > self.max_pixels:
+            raise ValueError(f"{field_name}: {width}x{height} pixels per frame, more than the limit of "
+                             f"{self.max_pixels} pixels")
 
 
 @dataclass(frozen=True)
@@ -114,8 +152,9 @@ def depth_at_color_resolution(depth: np.ndarray, H: int, W: int, aspect_tol: flo
     return depth[:, rows[:, None], cols[None, :]]
 
 
-def capture_from_arrays(arrays: dict) -> Capture:
-    """Validate raw arrays (a dict or an ``np.load`` result) into a :class:`Capture`.
+def capture_from_arrays(arrays: dict, limits: CaptureLimits | None = None) -> Capture:
+    """Validate raw arrays (a dict or an ``np.load`` result) into a :class:`Capture`; with ``limits``, also the
+    frame and pixel counts (before depth is resampled to colour's resolution).
 
     Raises ValueError naming the offending field.
     """
@@ -140,6 +179,9 @@ def capture_from_arrays(arrays: dict) -> Capture:
     l, H, W = color.shape[:3]
     if l == 0 or H == 0 or W == 0:
         raise ValueError(f"color: empty capture, shape {color.shape}")
+    if limits is not None:
+        limits.check_image("color", l, H, W)
+        limits.check_image("depth", *depth.shape)
     if depth.shape[0] != l:
         raise ValueError(f"depth: has {depth.shape[0]} frames but color has {l}")
     if depth.shape[1:] != (H, W):
@@ -150,8 +192,12 @@ def capture_from_arrays(arrays: dict) -> Capture:
     if "depth_scale" in keys:
         ds = np.asarray(arrays["depth_scale"], dtype=float)
         if ds.size != 1 or not np.isfinite(ds).all() or float(ds.reshape(-1)[0]) <= 0:
-            raise ValueError(f"depth_scale: expected a positive finite scalar, got {ds!r}")
+            raise ValueError(f"depth_scale: expected a positive finite scalar, got {quote(ds)}")
         depth_scale = float(ds.reshape(-1)[0])
+        lo, hi = DEPTH_SCALE_RANGE_M
+        if not lo <= depth_scale <= hi:
+            raise ValueError(f"depth_scale: {depth_scale:g} m per depth unit is no depth sensor's (expected "
+                             f"{lo:g}..{hi:g}; a RealSense D435i uses 0.001)")
     K = np.asarray(arrays["K"], dtype=float)
     CameraIntrinsics.from_K(K, W, H)  # raises on bad K
 
@@ -191,8 +237,87 @@ def capture_from_arrays(arrays: dict) -> Capture:
     return Capture(color, depth, depth_scale, K, X_WC, M, a, timestamp)
 
 
-def load_capture(source: str | Path | bytes) -> Capture:
-    """Load and validate a capture ``.npz`` from a path or raw bytes."""
+_FRAME_AXIS_NDIM = {"X_WC": 3, "M": 3, "a": 2, "timestamp": 1}  # ndim of the per-frame fields with the l axis
+_NPY_DTYPE_KINDS = "biuf"  # bool, integers, floats: what a capture holds (never objects: nothing is unpickled)
+
+
+def _check_member_shape(name: str, shape: tuple[int, ...], limits: CaptureLimits) -> None:
+    """Frame count and pixel count of color / depth from the .npy header, before their data is read."""
+    if name == "color" and len(shape) in (3, 4):
+        lead = shape if len(shape) == 4 else (1, *shape)
+        limits.check_image("color", lead[0], lead[1], lead[2])
+    elif name == "depth" and len(shape) in (2, 3):
+        lead = shape if len(shape) == 3 else (1, *shape)
+        limits.check_image("depth", lead[0], lead[1], lead[2])
+    elif len(shape) == _FRAME_AXIS_NDIM.get(name) and shape[0] > limits.max_frames:
+        raise ValueError(f"{name}: {shape[0]} frames, more than the limit of {limits.max_frames}")
+
+
+def read_npz_bounded(source: str | Path | bytes, limits: CaptureLimits) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` with every size checked before it is spent: each member's declared size and
+    the archive's total against ``limits.max_decompressed_bytes`` (before inflating anything), each array's
+    header (dtype: numbers only, never pickled objects; shape: frames and pixels of color / depth) before its
+    data, and the bytes actually inflated counted chunk by chunk into an array allocated from the checked
+    header. ValueError names the field or the limit."""
+    archive = ArchiveLimits(max_members=limits.max_members, max_member_bytes=limits.max_decompressed_bytes,
+                            max_total_bytes=limits.max_decompressed_bytes)
+    try:
+        zf = zipfile.ZipFile(io.BytesIO(source) if isinstance(source, (bytes, bytearray)) else Path(source))
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise ValueError(f"capture: not a readable .npz file ({exc})") from None
+    arrays: dict[str, np.ndarray] = {}
+    with zf:
+        for info in checked_members(zf, archive, "capture"):
+            if info.is_dir() or not info.filename.endswith(".npy"):
+                continue  # np.savez writes only .npy members; anything else is not an array of the contract
+            name = info.filename[: -len(".npy")]
+            try:
+                arrays[name] = _read_npy_member(zf, info, name, limits)
+            except (zipfile.BadZipFile, zlib.error, EOFError, OSError, RuntimeError, NotImplementedError) as exc:
+                raise ValueError(f"{name}: array member is damaged ({type(exc).__name__}: {quote(str(exc))})") from None
+    return arrays
+
+
+def _read_npy_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, name: str, limits: CaptureLimits) -> np.ndarray:
+    reader = open_member(zf, info, limits.max_decompressed_bytes, "capture")
+    fmt = np.lib.format
+    try:
+        version = fmt.read_magic(reader)
+        if version == (1, 0):
+            shape, fortran_order, dtype = fmt.read_array_header_1_0(reader)
+        elif version in ((2, 0), (3, 0)):
+            shape, fortran_order, dtype = fmt.read_array_header_2_0(reader)
+        else:
+            raise ValueError(f"unsupported .npy version {version}")
+    except ValueError as exc:
+        raise ValueError(f"{name}: not a .npy array ({quote(str(exc))})") from None
+    if dtype.hasobject or dtype.kind not in _NPY_DTYPE_KINDS or dtype.fields is not None:
+        raise ValueError(f"{name}: dtype {quote(str(dtype), 60)} is not a number type (object arrays are never "
+                         f"unpickled)")
+    _check_member_shape(name, tuple(shape), limits)
+    count = math.prod(shape)
+    n_bytes = count * dtype.itemsize
+    left = info.file_size - reader.n_read
+    if n_bytes != left:
+        raise ValueError(f"{name}: the .npy header declares {n_bytes} bytes of data, the member holds {left}")
+    flat = np.empty(count, dtype=dtype)
+    view = memoryview(flat.view(np.uint8).reshape(-1)) if count else memoryview(b"")
+    got = 0
+    while got < n_bytes:
+        n = reader.readinto(view[got:])
+        if n == 0:
+            raise ValueError(f"{name}: array data ends after {got} of {n_bytes} bytes")
+        got += n
+    if reader.read(1):
+        raise ValueError(f"{name}: bytes after the array data")
+    return flat.reshape(shape[::-1]).transpose() if fortran_order else flat.reshape(shape)
+
+
+def load_capture(source: str | Path | bytes, limits: CaptureLimits | None = None) -> Capture:
+    """Load and validate a capture ``.npz`` from a path or raw bytes. With ``limits`` (anything a client
+    sent), :func:`read_npz_bounded` reads it; without, ``np.load`` (a trusted local file)."""
+    if limits is not None:
+        return capture_from_arrays(read_npz_bounded(source, limits), limits)
     try:
         if isinstance(source, (bytes, bytearray)):
             data = np.load(io.BytesIO(source), allow_pickle=False)

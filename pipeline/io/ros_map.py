@@ -18,10 +18,11 @@ i.e. the largest y of the (unrotated) map frame; column 0 is the smallest x. Cel
 
 from __future__ import annotations
 
+import io
 import json
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import Any
 
 import numpy as np
@@ -29,12 +30,17 @@ import yaml
 from matplotlib.path import Path as MplPath
 from PIL import Image
 
+from pipeline.io.archive import quote
+
 __all__ = [
     "MAP_MODES",
     "IMAGE_FORMATS",
+    "MapLimits",
     "OccupancyMap",
     "make_occupancy_map",
     "load_ros_map",
+    "parse_map_yaml",
+    "ros_map_from_bytes",
     "save_ros_map",
     "Wall",
     "parse_walls",
@@ -48,6 +54,47 @@ MAP_MODES = ("trinary", "scale", "raw")
 IMAGE_FORMATS = ("pgm", "png")
 UNKNOWN = -1.0
 _RAW_UNKNOWN_VALUE = 255  # map_server convention for "no information" in raw maps
+
+
+@dataclass(frozen=True)
+class MapLimits:
+    """Bounds on one map read from a client. max_yaml_bytes: the YAML text [bytes]; max_yaml_depth: nesting
+    of its collections; max_image_pixels: width * height of the image, checked from its header before a pixel
+    is decoded (a 161 kB PNG can declare 12000 x 12000)."""
+
+    max_yaml_bytes: int = 64 * 1024
+    max_yaml_depth: int = 8
+    max_image_pixels: int = 4096 * 4096
+
+    def __post_init__(self) -> None:
+        for name in ("max_yaml_bytes", "max_yaml_depth", "max_image_pixels"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+
+
+class _MapYamlLoader(yaml.SafeLoader):
+    """SafeLoader that refuses aliases (a map_server YAML never needs one; a chain of them is a billion-laughs
+    bomb) and collections nested deeper than ``max_depth``."""
+
+    max_depth = 8
+
+    def __init__(self, stream) -> None:
+        super().__init__(stream)
+        self._depth = 0
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise ValueError(f"yaml: aliases (*{quote(event.anchor, 40)[1:-1]}) are not allowed in a map YAML "
+                             f"(line {event.start_mark.line + 1})")
+        self._depth += 1
+        try:
+            if self._depth > self.max_depth:
+                raise ValueError(f"yaml: collections nested deeper than {self.max_depth} levels (the limit)")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,13 +128,13 @@ class OccupancyMap:
         resolution = _positive(self.resolution_m, "resolution_m")
         origin = np.asarray(self.origin_xyyaw, dtype=float).reshape(-1)
         if origin.shape != (3,) or not np.all(np.isfinite(origin)):
-            raise ValueError(f"origin_xyyaw: expected 3 finite numbers [x, y, yaw], got {self.origin_xyyaw!r}")
+            raise ValueError(f"origin_xyyaw: expected 3 finite numbers [x, y, yaw], got {quote(self.origin_xyyaw)}")
         occ_th = _probability(self.occupied_thresh, "occupied_thresh")
         free_th = _probability(self.free_thresh, "free_thresh")
         if free_th > occ_th:
             raise ValueError(f"free_thresh: {free_th} must not exceed occupied_thresh {occ_th}")
         if self.mode not in MAP_MODES:
-            raise ValueError(f"mode: must be one of {MAP_MODES}, got {self.mode!r}")
+            raise ValueError(f"mode: must be one of {MAP_MODES}, got {quote(self.mode)}")
         occupancy.setflags(write=False)
         origin.setflags(write=False)
         c, s = math.cos(origin[2]), math.sin(origin[2])
@@ -184,7 +231,7 @@ def make_occupancy_map(occupancy: np.ndarray, resolution_m: float, origin_xyyaw:
 
 def _positive(value: Any, name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ValueError(f"{name}: expected a positive number, got {value!r}")
+        raise ValueError(f"{name}: expected a positive number, got {quote(value)}")
     value = float(value)
     if not np.isfinite(value) or value <= 0.0:
         raise ValueError(f"{name}: expected a positive finite number, got {value}")
@@ -193,7 +240,7 @@ def _positive(value: Any, name: str) -> float:
 
 def _probability(value: Any, name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ValueError(f"{name}: expected a number in [0, 1], got {value!r}")
+        raise ValueError(f"{name}: expected a number in [0, 1], got {quote(value)}")
     value = float(value)
     if not 0.0 <= value <= 1.0:
         raise ValueError(f"{name}: expected a number in [0, 1], got {value}")
@@ -267,22 +314,33 @@ def _write_pgm(path: Path, values: np.ndarray) -> None:
     path.write_bytes(header.encode("ascii") + np.ascontiguousarray(values, dtype=np.uint8).tobytes())
 
 
-def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
-    """Image -> (values (H, W) float mean of the colour channels, alpha (H, W) uint8 or None)."""
+def _read_image(source: Path | bytes, limits: MapLimits | None = None,
+                name: str | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """Image (a path or bytes) -> (values (H, W) float mean of the colour channels, alpha (H, W) uint8 or
+    None). With ``limits``, the header's width x height is checked before any pixel is decoded."""
+    label = name or (source.name if isinstance(source, Path) else "image")
     try:
-        with Image.open(path) as img:
+        with Image.open(io.BytesIO(source) if isinstance(source, (bytes, bytearray)) else source) as img:
+            if limits is not None:  # PIL has read only the header so far
+                width, height = img.size
+                if width * height > limits.max_image_pixels:
+                    raise ValueError(f"image: {width}x{height} pixels, more than the limit of "
+                                     f"{limits.max_image_pixels} pixels")
             img.load()
             bands = img.getbands()
             if img.mode in ("I;16", "I;16B", "I;16L", "I"):
-                raise ValueError(f"image: {path.name} is a 16-bit image; map_server maps are 8-bit")
+                raise ValueError(f"image: {label} is a 16-bit image; map_server maps are 8-bit")
             if img.mode == "P":
                 img = img.convert("RGBA" if "transparency" in img.info else "RGB")
                 bands = img.getbands()
             arr = np.asarray(img)
     except FileNotFoundError:
-        raise ValueError(f"image: file not found: {path}") from None
-    except OSError as exc:
-        raise ValueError(f"image: cannot read {path} ({exc})") from None
+        raise ValueError(f"image: file not found: {source}") from None
+    except Image.DecompressionBombError as exc:  # past PIL's own guard (2 x 89 Mpx), before our limit could look
+        raise ValueError(f"image: more pixels than the limit of "
+                         f"{limits.max_image_pixels if limits else Image.MAX_IMAGE_PIXELS} ({exc})") from None
+    except (OSError, SyntaxError) as exc:  # PIL raises SyntaxError for some malformed headers
+        raise ValueError(f"image: cannot read {label} ({quote(str(exc))})") from None
     if arr.ndim == 2:
         return arr.astype(float), None
     has_alpha = "A" in bands
@@ -290,44 +348,88 @@ def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     return colour.astype(float).mean(axis=-1), (arr[..., -1] if has_alpha else None)
 
 
-def load_ros_map(yaml_path: str | Path) -> OccupancyMap:
-    """Read a map_server YAML and its image; ValueError names the bad field."""
-    yaml_path = Path(yaml_path)
+def parse_map_yaml(text: str, limits: MapLimits | None = None, source: str = "map YAML") -> dict:
+    """A map_server YAML's fields, checked: {image, resolution, origin, occupied_thresh, free_thresh, negate,
+    mode}. No aliases, bounded size and nesting; error messages quote at most a few hundred characters."""
+    limits = limits or MapLimits()
+    if len(text.encode("utf-8", "replace")) > limits.max_yaml_bytes:
+        raise ValueError(f"yaml: {source} is larger than the limit of {limits.max_yaml_bytes} bytes")
+    loader = _MapYamlLoader(text)
+    loader.max_depth = limits.max_yaml_depth
     try:
-        data = yaml.safe_load(yaml_path.read_text())
-    except FileNotFoundError:
-        raise ValueError(f"yaml_path: file not found: {yaml_path}") from None
+        data = loader.get_single_data()
     except yaml.YAMLError as exc:
-        raise ValueError(f"yaml_path: {yaml_path} is not valid YAML ({exc})") from None
+        raise ValueError(f"yaml: {source} is not valid YAML ({quote(str(exc), 300)})") from None
+    finally:
+        loader.dispose()
     if not isinstance(data, dict):
-        raise ValueError(f"yaml_path: {yaml_path} must hold a mapping of map fields")
+        raise ValueError(f"yaml: {source} must hold a mapping of map fields")
     for key in ("image", "resolution", "origin"):
         if key not in data:
-            raise ValueError(f"{key}: missing from {yaml_path.name}")
+            raise ValueError(f"yaml.{key}: missing from {source}")
     image = data["image"]
     if not isinstance(image, str) or not image.strip():
-        raise ValueError("image: expected a file name")
+        raise ValueError("yaml.image: expected a file name")
     resolution = _positive(data["resolution"], "resolution")
     origin = data["origin"]
     if (not isinstance(origin, (list, tuple)) or len(origin) != 3
             or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in origin)):
-        raise ValueError(f"origin: expected [x, y, yaw], got {origin!r}")
+        raise ValueError(f"origin: expected [x, y, yaw], got {quote(origin)}")
     occupied_thresh = _probability(data.get("occupied_thresh", 0.65), "occupied_thresh")
     free_thresh = _probability(data.get("free_thresh", 0.196), "free_thresh")
     negate = data.get("negate", 0)
-    if negate not in (0, 1, True, False):
-        raise ValueError(f"negate: expected 0 or 1, got {negate!r}")
+    if isinstance(negate, (list, dict)) or negate not in (0, 1, True, False):
+        raise ValueError(f"negate: expected 0 or 1, got {quote(negate)}")
     mode = data.get("mode", "trinary")
-    if mode not in MAP_MODES:
-        raise ValueError(f"mode: must be one of {MAP_MODES}, got {mode!r}")
-    image_path = Path(image) if Path(image).is_absolute() else yaml_path.parent / image
-    values, alpha = _read_image(image_path)
+    if not isinstance(mode, str) or mode not in MAP_MODES:
+        raise ValueError(f"mode: must be one of {MAP_MODES}, got {quote(mode)}")
     if free_thresh > occupied_thresh:
         raise ValueError(f"free_thresh: {free_thresh} must not exceed occupied_thresh {occupied_thresh}")
-    occupancy = _pixels_to_occupancy(values, alpha, mode, bool(negate), occupied_thresh, free_thresh)
-    return OccupancyMap(occupancy=occupancy, resolution_m=resolution, origin_xyyaw=np.asarray(origin, dtype=float),
-                        occupied_thresh=occupied_thresh, free_thresh=free_thresh, negate=bool(negate), mode=mode,
-                        image_path=str(image_path))
+    return {"image": image.strip(), "resolution": resolution, "origin": [float(v) for v in origin],
+            "occupied_thresh": occupied_thresh, "free_thresh": free_thresh, "negate": bool(negate), "mode": mode}
+
+
+def _map_from_fields(fields: dict, values: np.ndarray, alpha: np.ndarray | None, image_path: str) -> OccupancyMap:
+    occupancy = _pixels_to_occupancy(values, alpha, fields["mode"], fields["negate"], fields["occupied_thresh"],
+                                     fields["free_thresh"])
+    return OccupancyMap(occupancy=occupancy, resolution_m=fields["resolution"],
+                        origin_xyyaw=np.asarray(fields["origin"], dtype=float),
+                        occupied_thresh=fields["occupied_thresh"], free_thresh=fields["free_thresh"],
+                        negate=fields["negate"], mode=fields["mode"], image_path=image_path)
+
+
+def load_ros_map(yaml_path: str | Path, limits: MapLimits | None = None) -> OccupancyMap:
+    """Read a map_server YAML and its image from disk (a trusted local map: the image may be any path, as
+    map_server allows); ValueError names the bad field. ``limits`` bounds the YAML and the image."""
+    yaml_path = Path(yaml_path)
+    try:
+        text = yaml_path.read_text()
+    except FileNotFoundError:
+        raise ValueError(f"yaml_path: file not found: {yaml_path}") from None
+    fields = parse_map_yaml(text, limits or MapLimits(max_yaml_bytes=2**30, max_yaml_depth=64,
+                                                      max_image_pixels=2**40), yaml_path.name)
+    image = Path(fields["image"])
+    image_path = image if image.is_absolute() else yaml_path.parent / image
+    values, alpha = _read_image(image_path, limits)
+    return _map_from_fields(fields, values, alpha, str(image_path))
+
+
+def _plain_file_name(image: str) -> bool:
+    return (PurePosixPath(image).name == image and PureWindowsPath(image).name == image
+            and image not in (".", "..") and "\x00" not in image)
+
+
+def ros_map_from_bytes(yaml_text: str, image_bytes: bytes, limits: MapLimits | None = None) -> OccupancyMap:
+    """A map sent by a client: its YAML text and the image it names, both in memory. The YAML's ``image`` must
+    be a plain file name (the uploaded image); a directory part, ``..`` or an absolute path is refused before
+    any file is looked at, with the same message whatever the server holds there (no existence oracle)."""
+    limits = limits or MapLimits()
+    fields = parse_map_yaml(yaml_text, limits)
+    if not _plain_file_name(fields["image"]):
+        raise ValueError(f"yaml.image: must be the plain file name of the uploaded image (no directory, no "
+                         f"absolute path), got {quote(fields['image'], 120)}")
+    values, alpha = _read_image(bytes(image_bytes), limits, name=fields["image"])
+    return _map_from_fields(fields, values, alpha, fields["image"])
 
 
 def save_ros_map(occupancy_map: OccupancyMap, yaml_path: str | Path, image_format: str = "pgm") -> Path:
@@ -406,7 +508,7 @@ def parse_walls(data: Any) -> tuple[Wall, ...]:
         if not isinstance(name, str) or not name.strip():
             raise ValueError(f"{where}.name: expected a non-empty string")
         if name in names:
-            raise ValueError(f"{where}.name: duplicate wall name {name!r}")
+            raise ValueError(f"{where}.name: duplicate wall name {quote(name, 80)}")
         names.add(name)
         try:
             points = np.asarray(w.get("points"), dtype=float)
@@ -463,7 +565,7 @@ def rasterise_walls(walls: tuple[Wall, ...] | list[Wall], resolution_m: float, o
     try:
         width_m, height_m = (float(v) for v in size_m)
     except (TypeError, ValueError):
-        raise ValueError(f"size_m: expected (width, height) in metres, got {size_m!r}") from None
+        raise ValueError(f"size_m: expected (width, height) in metres, got {quote(size_m)}") from None
     _positive(width_m, "size_m[0]")
     _positive(height_m, "size_m[1]")
     n_cols = int(math.ceil(width_m / resolution_m - 1e-9))

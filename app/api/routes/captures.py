@@ -16,8 +16,10 @@ from app.schemas import BagTopicsPublic, CapturePublic, ErrorPublic
 from app.services import captures as cap_io
 from app.services import events
 from app.services.ingest import ingest_capture
+from app.services.limits import capture_limits, recording_limits
 from app.services.records import capture_public
 from app.services.storage import blob_transaction
+from pipeline.io.capture import DEPTH_SCALE_RANGE_M
 
 router = APIRouter(prefix="/captures", tags=["captures"], responses={404: {"model": ErrorPublic}})
 
@@ -72,7 +74,7 @@ def upload_npz(request: Request, session: SessionDep, blobs: BlobsDep, settings:
     _check_refs(session, robot_id, map_id)
     data = file.file.read()
     try:
-        capture = cap_io.load_capture_bytes(data)
+        capture = cap_io.load_capture_bytes(data, capture_limits(settings))
     except ValueError as exc:
         raise invalid(str(exc)) from None
     return _store(request, session, blobs, settings, capture, name=name or file.filename or "capture",
@@ -95,7 +97,7 @@ def upload_png(request: Request, session: SessionDep, blobs: BlobsDep, settings:
     except ValueError as exc:
         raise invalid(str(exc)) from None
     try:
-        capture = cap_io.capture_from_pngs(color.file.read(), depth.file.read(), intr)
+        capture = cap_io.capture_from_pngs(color.file.read(), depth.file.read(), intr, capture_limits(settings))
     except ValueError as exc:
         raise invalid(str(exc)) from None
     return _store(request, session, blobs, settings, capture, name=name or color.filename or "capture",
@@ -104,10 +106,11 @@ def upload_png(request: Request, session: SessionDep, blobs: BlobsDep, settings:
 
 @router.post("/rosbag/topics", response_model=BagTopicsPublic,
              responses={413: {"model": ErrorPublic}, 422: {"model": ErrorPublic}})
-def rosbag_topics(file: Annotated[UploadFile, File(description=".bag, .db3, .mcap or a zipped rosbag2 folder")]):
+def rosbag_topics(settings: SettingsDep,
+                  file: Annotated[UploadFile, File(description=".bag, .db3, .mcap or a zipped rosbag2 folder")]):
     """List a recording's topics (to choose colour, depth and camera_info) without storing anything."""
     try:
-        return cap_io.bag_topics(file.file.read(), file.filename or "")
+        return cap_io.bag_topics(file.file.read(), file.filename or "", recording_limits(settings))
     except ValueError as exc:
         raise invalid(str(exc)) from None
 
@@ -120,14 +123,17 @@ def upload_rosbag(request: Request, session: SessionDep, blobs: BlobsDep, settin
                   info_topic: Annotated[str, Form(min_length=1)],
                   max_frames: Annotated[int, Form(ge=1, le=300)] = 30, stride: Annotated[int, Form(ge=1, le=1000)] = 1,
                   max_skew_s: Annotated[float, Form(gt=0, le=1.0)] = 0.05,
-                  depth_scale: Annotated[float, Form(gt=0, le=1.0)] = 0.001,
+                  depth_scale: Annotated[float, Form(ge=DEPTH_SCALE_RANGE_M[0], le=DEPTH_SCALE_RANGE_M[1],
+                                                     description="[m per depth unit] of 16UC1 depth")] = 0.001,
                   name: Name = None, robot_id: OptId = None, map_id: OptId = None):
     """Import aligned colour + depth frames (paired by stamp) and K from camera_info."""
     _check_refs(session, robot_id, map_id)
     try:
         capture = cap_io.capture_from_bag(file.file.read(), file.filename or "", color_topic=color_topic,
                                           depth_topic=depth_topic, info_topic=info_topic, max_frames=max_frames,
-                                          stride=stride, max_skew_s=max_skew_s, depth_scale=depth_scale)
+                                          stride=stride, max_skew_s=max_skew_s, depth_scale=depth_scale,
+                                          limits=recording_limits(settings),
+                                          capture_limits=capture_limits(settings))
     except ValueError as exc:
         raise invalid(str(exc)) from None
     return _store(request, session, blobs, settings, capture, name=name or file.filename or "recording",
@@ -179,8 +185,12 @@ def frame_depth(capture_id: PathId, frame_index: Annotated[int, Path(ge=0)], req
     capture = _frame(request, row, frame_index)
     if min_m is not None and max_m is not None and max_m <= min_m:
         raise ApiError(422, "max_m: must be greater than min_m", "max_m")
-    return Response(cap_io.depth_png(capture, frame_index, min_m, max_m, raw), media_type="image/png",
-                    headers={"Cache-Control": "max-age=3600"})
+    try:
+        png = cap_io.depth_png(capture, frame_index, min_m, max_m, raw)
+    except LookupError as exc:  # a frame without depth: nothing to colour
+        raise ApiError(404, f"frame_index: frame {frame_index} of capture {row.id} has no depth data (every pixel "
+                            f"0); raw=true gives its 16-bit image", "frame_index") from exc
+    return Response(png, media_type="image/png", headers={"Cache-Control": "max-age=3600"})
 
 
 @router.get("/{capture_id}/cloud", response_class=Response,

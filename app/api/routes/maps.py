@@ -9,12 +9,13 @@ from fastapi import APIRouter, File, Form, Query, Request, Response, UploadFile
 from sqlalchemy import func, select
 
 from app.api.deps import (
-    BlobsDep, IfMatch, Limit, Offset, PathId, SessionDep, check_version, etag, expected_version)
+    BlobsDep, IfMatch, Limit, Offset, PathId, SessionDep, SettingsDep, check_version, etag, expected_version)
 from app.core.errors import ApiError, invalid
 from app.db.models import DoorRow, MapRow
 from app.schemas import ErrorPublic, MapPublic, MapUpdate
 from app.services import events
 from app.services import maps as map_io
+from app.services.limits import map_limits
 from app.services.records import map_public
 from app.services.storage import blob_transaction
 
@@ -41,14 +42,14 @@ def list_maps(session: SessionDep, limit: Limit = 100,
 
 
 @router.post("", response_model=MapPublic, status_code=201, responses={422: {"model": ErrorPublic}})
-def import_map(request: Request, session: SessionDep, blobs: BlobsDep,
+def import_map(request: Request, session: SessionDep, blobs: BlobsDep, settings: SettingsDep,
                yaml: Annotated[UploadFile, File(description="map_server YAML")],
                image: Annotated[UploadFile, File(description="PGM or PNG named by the YAML's image field")],
                name: Annotated[str | None, Form(max_length=200)] = None,
                walls: Annotated[UploadFile | None, File(description="walls JSON: [{name, points: [[x, y], ...]}]")] = None):
     yaml_bytes, image_bytes = yaml.file.read(), image.file.read()
     try:
-        occupancy_map, fmt = map_io.load_uploaded_map(yaml_bytes, image_bytes)
+        occupancy_map, fmt = map_io.load_uploaded_map(yaml_bytes, image_bytes, map_limits(settings))
     except ValueError as exc:
         raise invalid(str(exc)) from None
     wall_list = []
