@@ -447,9 +447,10 @@ def cloud_to_bytes(points_W: np.ndarray, colors: np.ndarray, frame_index: int) -
     return buf.getvalue()
 
 
-def cloud_from_bytes(data: bytes) -> tuple[np.ndarray, np.ndarray]:
+def cloud_from_bytes(data: bytes) -> tuple[np.ndarray, np.ndarray, int]:
+    """points_W, colors and the frame index of a stored display cloud."""
     with np.load(io.BytesIO(data), allow_pickle=False) as z:
-        return z["points_W"], z["colors"]
+        return z["points_W"], z["colors"], int(z["frame_index"]) if "frame_index" in z.files else -1
 
 
 def color_png(capture: Capture, i: int) -> bytes:

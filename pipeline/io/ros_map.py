@@ -62,7 +62,7 @@ class MapLimits:
     of its collections; max_image_pixels: width * height of the image, checked from its header before a pixel
     is decoded (a 161 kB PNG can declare 12000 x 12000)."""
 
-    max_yaml_bytes: int = 64 * 1024
+    max_yaml_bytes: int = 16 * 1024
     max_yaml_depth: int = 8
     max_image_pixels: int = 4096 * 4096
 
@@ -314,11 +314,31 @@ def _write_pgm(path: Path, values: np.ndarray) -> None:
     path.write_bytes(header.encode("ascii") + np.ascontiguousarray(values, dtype=np.uint8).tobytes())
 
 
+def header_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) declared by a PNG's IHDR or a PGM/PPM header, read from the first bytes (nothing
+    decoded, and before PIL's own decompression-bomb guard answers with its own message); None otherwise."""
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR" and len(data) >= 24:
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    if data[:1] == b"P" and data[1:2] in b"123456" and len(data) > 2:
+        tokens: list[bytes] = []
+        for line in data[2:1024].splitlines():
+            tokens += line.split(b"#", 1)[0].split()
+            if len(tokens) >= 2:
+                break
+        if len(tokens) >= 2 and tokens[0].isdigit() and tokens[1].isdigit():
+            return int(tokens[0]), int(tokens[1])
+    return None
+
+
 def _read_image(source: Path | bytes, limits: MapLimits | None = None,
                 name: str | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """Image (a path or bytes) -> (values (H, W) float mean of the colour channels, alpha (H, W) uint8 or
     None). With ``limits``, the header's width x height is checked before any pixel is decoded."""
     label = name or (source.name if isinstance(source, Path) else "image")
+    declared = header_size(source) if isinstance(source, (bytes, bytearray)) else None
+    if limits is not None and declared is not None and declared[0] * declared[1] > limits.max_image_pixels:
+        raise ValueError(f"image: {declared[0]}x{declared[1]} pixels, more than the limit of "
+                         f"{limits.max_image_pixels} pixels")
     try:
         with Image.open(io.BytesIO(source) if isinstance(source, (bytes, bytearray)) else source) as img:
             if limits is not None:  # PIL has read only the header so far
@@ -337,8 +357,8 @@ def _read_image(source: Path | bytes, limits: MapLimits | None = None,
     except FileNotFoundError:
         raise ValueError(f"image: file not found: {source}") from None
     except Image.DecompressionBombError as exc:  # past PIL's own guard (2 x 89 Mpx), before our limit could look
-        raise ValueError(f"image: more pixels than the limit of "
-                         f"{limits.max_image_pixels if limits else Image.MAX_IMAGE_PIXELS} ({exc})") from None
+        raise ValueError(f"image: more than {2 * Image.MAX_IMAGE_PIXELS} pixels, more than the limit of "
+                         f"{limits.max_image_pixels if limits else 2 * Image.MAX_IMAGE_PIXELS} pixels") from None
     except (OSError, SyntaxError) as exc:  # PIL raises SyntaxError for some malformed headers
         raise ValueError(f"image: cannot read {label} ({quote(str(exc))})") from None
     if arr.ndim == 2:

@@ -201,9 +201,10 @@ def frame_depth(capture_id: PathId, frame_index: Annotated[int, Path(ge=0)], req
 def capture_cloud(capture_id: PathId, session: SessionDep, blobs: BlobsDep,
                   max_points: Annotated[int, Query(ge=1, le=2_000_000)] = 200_000,
                   format: Annotated[Literal["npz", "bin", "json"], Query()] = "npz"):
-    """The capture's display cloud in W (last frame, downsampled when stored), cut to ``max_points``."""
+    """The capture's display cloud in W (last frame with depth, downsampled when stored), cut to ``max_points``."""
     row = get_capture_or_404(session, capture_id)
-    points_W, colors = cap_io.cloud_from_bytes(blobs.read(row.cloud_sha256, "cloud.npz"))
+    points_W, colors, frame_index = cap_io.cloud_from_bytes(blobs.read(row.cloud_sha256, "cloud.npz"))
+    frame_index = frame_index if frame_index >= 0 else row.n_frames - 1
     if len(points_W) > max_points:
         keep = np.sort(np.random.default_rng(0).choice(len(points_W), max_points, replace=False))
         points_W, colors = points_W[keep], colors[keep]
@@ -214,5 +215,5 @@ def capture_cloud(capture_id: PathId, session: SessionDep, blobs: BlobsDep,
     if format == "bin":
         body = points_W.astype("<f4").tobytes() + colors.astype(np.uint8).tobytes()
         return Response(body, media_type="application/octet-stream", headers=headers)
-    return Response(cap_io.cloud_to_bytes(points_W, colors, row.n_frames - 1), media_type="application/octet-stream",
+    return Response(cap_io.cloud_to_bytes(points_W, colors, frame_index), media_type="application/octet-stream",
                     headers=headers)
