@@ -35,7 +35,8 @@ class Settings(BaseSettings):
                                                "the bytes it inflates to while reading [MB]; also the decoded "
                                                "images a recording import holds for pairing")
     capture_max_arrays: int = Field(64, ge=1, description="members (arrays) of a capture .npz")
-    map_max_yaml_kb: float = Field(16.0, gt=0, description="a map_server YAML [kB = 1024 bytes] (one is ~200 bytes; PyYAML parses ~50 kB/s of hostile flow lists)")
+    map_max_yaml_kb: float = Field(16.0, gt=0, description="a map_server YAML [kB = 1024 bytes]: one is ~200 "
+                                   "bytes, and PyYAML parses a hostile flow list at only ~50 kB/s")
     map_max_yaml_depth: int = Field(8, ge=2, le=64, description="nesting of collections in a map YAML (aliases "
                                     "are refused outright)")
     map_max_image_pixels: int = Field(4096 * 4096, ge=1, description="width x height of a map image [pixels], "

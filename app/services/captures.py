@@ -21,6 +21,7 @@ from pipeline.geometry.camera import deproject_depth
 from pipeline.geometry.se3 import transform_points
 from pipeline.io.archive import ArchiveLimits, extract_zip, quote
 from pipeline.io.capture import Capture, CaptureLimits, capture_from_arrays, capture_to_bytes, load_capture
+from pipeline.io.ros_map import header_size
 from pipeline.recording.reader import (TRANSFORM_SCHEMAS, TransformBuffer, is_mcap, iter_decoded, mcap_profile,
                                        recording_topics, stamp_ns)
 
@@ -75,6 +76,9 @@ def image_size(data: bytes, field: str) -> tuple[int, int]:
     """(width, height) from an encoded image's header, nothing decoded (PIL reads headers lazily)."""
     from PIL import Image
 
+    declared = header_size(data)  # PNG / PGM: before PIL's own bomb guard answers without the dimensions
+    if declared is not None:
+        return declared
     try:
         with Image.open(io.BytesIO(data)) as img:
             return img.size

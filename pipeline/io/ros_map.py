@@ -36,6 +36,7 @@ __all__ = [
     "MAP_MODES",
     "IMAGE_FORMATS",
     "MapLimits",
+    "header_size",
     "OccupancyMap",
     "make_occupancy_map",
     "load_ros_map",
