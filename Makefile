@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 DOORKIT_DATA ?= ../shared/data/doordetect
 export DOORKIT_DATA
 
-.PHONY: run test bench eval eval-realistic eval-nomap trials fuzz docker-test system-deps test-system-deps deps clean
+.PHONY: run test bench eval eval-realistic eval-nomap trials fuzz attack docker-test system-deps test-system-deps deps clean
 
 # System libraries: open3d needs libusb-1.0, libgomp and the GL/EGL loaders; installed with apt when absent.
 system-deps:
@@ -58,6 +58,11 @@ trials: deps
 
 fuzz: deps test-system-deps
 	$(PY) -m pytest -q tests/app/test_api_fuzz.py --fuzz-cases 1000
+
+# issue 25's table at full size against a live `doorkit serve --demo` it starts on 127.0.0.1 (token set): per row
+# status, response bytes, seconds, peak RSS above resting, temp disk; not part of make test (docs/api.md#limits)
+attack: deps
+	$(PY) -m app.attack --json results/attack.json
 
 # Not part of make test: builds docker/ with podman (base image by debootstrap, PostgreSQL, the app),
 # runs both and smoke-tests them from the host; needs root. See docs/containers.md.

@@ -14,8 +14,9 @@ import zlib
 
 import numpy as np
 
-__all__ = ["zip_declaring", "declare_size", "zip_of_zeros", "npy_header", "npz_member_of_zeros", "png_declaring", "png_of_zeros",
-           "billion_laughs_yaml", "nested_yaml", "map_yaml"]
+__all__ = ["zip_declaring", "declare_size", "zip_of_zeros", "zip_of_zero_members", "npy_header",
+           "npz_member_of_zeros", "npz_of_zeros", "png_declaring", "png_of_zeros", "billion_laughs_yaml",
+           "nested_yaml", "map_yaml"]
 
 _CD_SIGNATURE = b"PK\x01\x02"
 _LOCAL_SIGNATURE = b"PK\x03\x04"
@@ -51,19 +52,51 @@ def declare_size(zip_bytes: bytes, name: str, size: int) -> bytes:
     return bytes(raw)
 
 
-def zip_of_zeros(name: str, n_bytes: int, chunk: int = 1 << 24, prefix: bytes = b"") -> bytes:
-    """A deflated zip member of ``prefix`` + ``n_bytes`` zeros, streamed (about 1 kB per MB; zip64 above
-    4 GiB). The archive is honest: its headers declare the true size."""
-    buf = io.BytesIO()
-    zero = bytes(min(chunk, max(n_bytes, 1)))
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=9) as zf:
-        with zf.open(name, "w", force_zip64=n_bytes > 0xFFFF0000) as f:
-            f.write(prefix)
-            left = n_bytes
-            while left > 0:
-                f.write(zero[: min(left, len(zero))])
-                left -= len(zero)
-    return buf.getvalue()
+def _deflated_zeros(prefix: bytes, n_bytes: int, block: int) -> tuple[bytes, int]:
+    """Raw deflate of ``prefix`` + ``n_bytes`` zeros and its CRC-32. The stream is flushed to a byte boundary
+    with its dictionary reset after each ``block`` of zeros, so one block is compressed once and repeated."""
+    comp = zlib.compressobj(9, zlib.DEFLATED, -15)
+    parts = [comp.compress(prefix) + comp.flush(zlib.Z_FULL_FLUSH)]
+    zeros = bytes(min(block, n_bytes))
+    crc = zlib.crc32(prefix)
+    full, rest = divmod(n_bytes, len(zeros)) if zeros else (0, 0)
+    if full:
+        one = comp.compress(zeros) + comp.flush(zlib.Z_FULL_FLUSH)  # the same bytes for every full block
+        parts.append(one * full)
+        for _ in range(full):
+            crc = zlib.crc32(zeros, crc)
+    if rest:
+        parts.append(comp.compress(zeros[:rest]) + comp.flush(zlib.Z_FULL_FLUSH))
+        crc = zlib.crc32(zeros[:rest], crc)
+    parts.append(comp.flush())
+    return b"".join(parts), crc
+
+
+def zip_of_zeros(name: str, n_bytes: int, prefix: bytes = b"", block: int = 1 << 24) -> bytes:
+    """A zip holding one deflated member ``name`` of ``prefix`` + ``n_bytes`` zeros (under 4 GiB), with honest
+    headers and CRC: about 1 kB per MB (4 GB in a few seconds, most of them the CRC)."""
+    return zip_of_zero_members([(name, n_bytes, prefix)], block)
+
+
+def zip_of_zero_members(members: list[tuple[str, int, bytes]], block: int = 1 << 24) -> bytes:
+    """A zip of deflated members (name, n_bytes of zeros, prefix), each under 4 GiB, honest headers and CRCs."""
+    local_parts, central_parts, offset = [], [], 0
+    for name, n_bytes, prefix in members:
+        total = len(prefix) + n_bytes
+        if not 0 <= total < 0xFFFFFFFF:
+            raise ValueError(f"n_bytes: a member must stay under 4 GiB (no zip64 here), got {total}")
+        data, crc = _deflated_zeros(prefix, n_bytes, block)
+        encoded = name.encode()
+        local = struct.pack("<IHHHHHIIIHH", 0x04034B50, 20, 0, zipfile.ZIP_DEFLATED, 0, 0x21, crc, len(data), total,
+                            len(encoded), 0) + encoded
+        central_parts.append(struct.pack("<IHHHHHHIIIHHHHHII", 0x02014B50, 20, 20, 0, zipfile.ZIP_DEFLATED, 0,
+                                         0x21, crc, len(data), total, len(encoded), 0, 0, 0, 0, 0o644 << 16, offset)
+                             + encoded)
+        local_parts += [local, data]
+        offset += len(local) + len(data)
+    central = b"".join(central_parts)
+    end = struct.pack("<IHHHHIIH", 0x06054B50, 0, 0, len(members), len(members), len(central), offset, 0)
+    return b"".join(local_parts) + central + end
 
 
 def npy_header(shape: tuple[int, ...], dtype: str = "|u1") -> bytes:
@@ -75,8 +108,20 @@ def npy_header(shape: tuple[int, ...], dtype: str = "|u1") -> bytes:
 
 def npz_member_of_zeros(name: str, shape: tuple[int, ...], dtype: str = "|u1") -> bytes:
     """An .npz holding one member ``name``.npy of zeros with ``shape``: honest headers, a few kB per GB."""
-    n_bytes = int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
-    return zip_of_zeros(f"{name}.npy", n_bytes, prefix=npy_header(shape, dtype))
+    return npz_of_zeros({name: (shape, dtype)})
+
+
+def npz_of_zeros(arrays: dict[str, tuple[tuple[int, ...], str]], **small: np.ndarray) -> bytes:
+    """An .npz of zero arrays ``{name: (shape, dtype)}`` (a few kB per GB) plus ``small`` arrays as given."""
+    members = []
+    for name, (shape, dtype) in arrays.items():
+        n_bytes = int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
+        members.append((f"{name}.npy", n_bytes, npy_header(shape, dtype)))
+    for name, value in small.items():
+        out = io.BytesIO()
+        np.lib.format.write_array(out, np.asarray(value), allow_pickle=False)
+        members.append((f"{name}.npy", 0, out.getvalue()))
+    return zip_of_zero_members(members)
 
 
 def _chunk(kind: bytes, data: bytes) -> bytes:
