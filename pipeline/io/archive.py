@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import BinaryIO
 
-__all__ = ["ArchiveLimits", "quote", "checked_members", "open_member", "read_member", "extract_zip"]
+__all__ = ["ArchiveLimits", "quote", "shorten", "checked_members", "open_member", "read_member", "extract_zip"]
 
 CHUNK_BYTES = 1 << 20  # what one read inflates at most [bytes]
 MAX_QUOTE_CHARS = 200
@@ -34,6 +34,12 @@ def quote(value, max_chars: int = MAX_QUOTE_CHARS) -> str:
     if len(text) <= max_chars:
         return text
     return text[:max_chars] + f"… (cut at {max_chars} characters)"
+
+
+def shorten(message: str, max_chars: int = 2 * MAX_QUOTE_CHARS + 100) -> str:
+    """An error message cut to ``max_chars`` (the last guard where a message may carry a library's echo of
+    the input, e.g. numpy's "could not convert string to float: '…'")."""
+    return message if len(message) <= max_chars else message[:max_chars] + f"… (cut at {max_chars} characters)"
 
 
 def _bounded_repr(value, budget: int, depth: int = 0) -> str:

@@ -8,7 +8,7 @@ import zipfile
 import pytest
 
 from pipeline.io.hostile import declare_size, zip_declaring, zip_of_zeros
-from pipeline.io.archive import ArchiveLimits, extract_zip, open_member, quote, read_member
+from pipeline.io.archive import ArchiveLimits, extract_zip, open_member, quote, read_member, shorten
 
 
 def test_quote_cuts_long_values_and_deep_alias_structures():
@@ -19,6 +19,7 @@ def test_quote_cuts_long_values_and_deep_alias_structures():
     text = quote(leaf)
     assert len(text) < 260 and "cut at 200 characters" in text
     assert quote([1.0, 2.0]) == "[1.0, 2.0]"
+    assert shorten("x: " + "y" * 10_000).endswith("(cut at 500 characters)") and shorten("x: short") == "x: short"
 
 
 def test_a_member_declaring_more_than_the_limit_is_refused_before_it_is_opened(tmp_path):
