@@ -159,3 +159,16 @@ def test_rosbag_disk_budget_is_the_setting(make_client):
     lying = declare_size(data, "bag/bag_0.db3", 1000)  # inflates past its claim: cut there, refused
     r = client.post("/api/captures/rosbag/topics", files={"file": ("bag.zip", lying)})
     assert r.status_code == 422 and r.json()["field"] == "file"
+
+
+def test_live_frame_declaring_4_gb_is_refused_on_the_stream(client):
+    """Robot frames go through the same bounded .npz reader: an error message, the socket stays open."""
+    robot = client.post("/api/robots", json={"name": "bomber"}).json()
+    bomb = zip_declaring({"color.npy": npy_header((1, 10, 10, 3)) + bytes(300)}, {"color.npy": 4_000_000_000})
+    with client.websocket_connect(f"/api/robots/{robot['id']}/stream") as ws:
+        ws.send_bytes(bomb)
+        error = ws.receive_json()
+        ws.send_bytes(npz_bytes(color=np.zeros((4, 4, 3), np.uint8), depth=np.zeros((4, 4), np.uint16), K=np.eye(3)))
+        after = ws.receive_json()
+    assert error["type"] == "error" and error["field"] == "capture" and "declares 3815 MB" in error["detail"]
+    assert after["type"] == "error" and after["field"] == "depth"  # still answering
