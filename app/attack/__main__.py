@@ -321,7 +321,7 @@ def run(args) -> list[Row]:
                                                  "depth": ("d.png", inputs["png_depth_15000"], "image/png")},
                            {"intrinsics": intr}))
         measure(Row("capture npz at the limits (207 MB)", f"POST /api/captures, "
-                    f"{len(inputs['npz_at_limit']) / 1e6:.2f} MB .npz, 20 x 1920x1080 frames of zeros", "upload"),
+                    f"{len(inputs['npz_at_limit']) / 1e6:.2f} MB .npz, 20 x 1920x1080 frames of zeros", "limit"),
                 post_files("/api/captures", {"file": ("limit.npz", inputs["npz_at_limit"])}))
         measure(Row("map PNG 4096x4096 (at the limit)", f"POST /api/maps, {len(inputs['png_map_4096']) / 1e3:.0f} kB "
                     "PNG, accepted", "limit"),
@@ -425,12 +425,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--skip-plans", action="store_true", help="leave out the plan rows")
     parser.add_argument("--keep", action="store_true", help="keep the server's data folder and log")
     args = parser.parse_args(argv)
+    load_before = os.getloadavg()
     rows = run(args)
+    load_after = os.getloadavg()
     print(_table(rows))
+    print(f"\nload average (1 min) {load_before[0]:.1f} before, {load_after[0]:.1f} after, on {os.cpu_count()} CPUs")
     n_5xx = sum(1 for r in rows if isinstance(r.status, int) and r.status >= 500)
     failed = [r.name for r in rows if r.ok is False]
-    summary = {"rows": [asdict(r) for r in rows], "n_5xx": n_5xx, "failed": failed, "targets": UPLOAD_TARGET}
-    print(f"\n5xx: {n_5xx}; rows missing their target: {len(failed)}" + (f" ({', '.join(failed)})" if failed else ""))
+    summary = {"rows": [asdict(r) for r in rows], "n_5xx": n_5xx, "failed": failed, "targets": UPLOAD_TARGET,
+               "loadavg_1min": [load_before[0], load_after[0]], "cpus": os.cpu_count()}
+    print(f"5xx: {n_5xx}; rows missing their target: {len(failed)}" + (f" ({', '.join(failed)})" if failed else ""))
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2))
     return 1 if failed or n_5xx else 0
