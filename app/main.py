@@ -23,6 +23,7 @@ from app.api.main import api_router, ws_router
 from app.core.config import Settings
 from app.core.errors import install_error_handlers
 from app.core.limits import BodySizeLimit
+from app.core.redact import install_token_redaction
 from app.db.migrate import upgrade_to_head
 from app.db.session import make_engine, make_session_factory, wait_for_database
 from app.services.blobs import BlobStore
@@ -95,6 +96,7 @@ def _stop(app: FastAPI) -> None:
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
+    install_token_redaction()  # a token a client put in a URL never reaches the access log
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):

@@ -69,7 +69,8 @@ RUN pip install --no-deps --no-build-isolation --no-index -e . && doorkit --help
 RUN useradd --uid 10001 --create-home --home-dir /home/doorkit doorkit \
  && mkdir -p /data && chown doorkit:doorkit /data
 USER doorkit
-ENV DOORKIT_DATA_DIR=/data DOORKIT_HOST=0.0.0.0 DOORKIT_PORT=8000
+# the container publishes the 3D view too (outside it viser would stay on loopback): both need the token
+ENV DOORKIT_DATA_DIR=/data DOORKIT_HOST=0.0.0.0 DOORKIT_PORT=8000 DOORKIT_VISER_HOST=0.0.0.0
 VOLUME ["/data"]
 EXPOSE 8000 8081
 

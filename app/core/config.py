@@ -28,11 +28,13 @@ class Settings(BaseSettings):
     max_upload_mb: float = Field(64.0, gt=0, description="largest accepted request body [MB = 2**20 bytes]")
     base_url: str = Field("http://127.0.0.1:8000", description="this service's own URL (viser write-back, demo robot)")
     viser_enabled: bool = Field(True, description="start the viser 3D view (app.viz) with the service")
-    viser_host: str = "127.0.0.1"
+    viser_host: str = Field("127.0.0.1", description="bind address of the viser 3D view: loopback unless set "
+                            "(serve --viser-host); serve refuses a public one without api_token")
     viser_port: int = Field(8081, ge=1, le=65535)
     foxglove_port: int | None = Field(None, ge=0, le=65535,
                                       description="live Foxglove WebSocket server port (0: any free one); unset = off")
-    foxglove_host: str = Field("127.0.0.1", description="bind address of the live Foxglove server (it has no auth)")
+    foxglove_host: str = Field("127.0.0.1", description="bind address of the live Foxglove server (read-only, no "
+                               "auth of its own): loopback unless set; serve refuses a public one without api_token")
     doordetect_dir: Path | None = Field(
         None, validation_alias=AliasChoices("DOORKIT_DOORDETECT_DIR", "DOORKIT_DATA", "doordetect_dir"),
         description="DoorDetect dataset folder (for training jobs)")

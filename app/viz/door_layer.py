@@ -1,18 +1,25 @@
 """Doors in the 3D view: each door's leaf, hinge, swing arc and a-priori handle frames, and the
 transform controls ("Drag doors / handles") whose release writes the new pose back through the REST API.
 
+Editing is per viewer: each browser connected to the viser port gets its own panel and its own drag
+controls (client-scoped in viser, so only that browser's socket reaches them). With a service token
+(``DOORKIT_API_TOKEN``) a viewer edits only after typing the operator's token into its panel, and its
+writes carry that token: the view never writes with a credential of the server's own, so reaching the
+viser port gives no more than reaching the HTTP port without the token (reads).
+
 Write-back goes over HTTP to the app's own API rather than through the service layer: the write then
 takes the same path as any client's — validation, auth token, optimistic locking (If-Match → 409 on a
 stale version), one transaction, and the ``door.changed`` event that redraws every view — and the viewer
 never holds a database session of its own.
 
 ``DoorLayer`` is a mixin of :class:`app.viz.scene.DoorkitScene`: it uses the scene's ``server``,
-``_lock``, ``_doors``, ``config``, ``api_base_url``, ``api_token``, ``counters``, ``_gizmo_checkbox``,
-``_write_md``, ``_remove`` and ``_set_status``.
+``_lock``, ``_doors``, ``_editors``, ``config``, ``api_base_url``, ``check_token``, ``counters``,
+``_remove`` and ``_set_status``.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -50,6 +57,19 @@ def planar_door_pose(X_WD: np.ndarray) -> np.ndarray:
     X[:3, :3] = rot_z(yaw)
     X[:2, 3] = X_WD[:2, 3]
     return X
+
+
+@dataclass
+class _Editor:
+    """One viewer's editing state: its viser client, its panel, and the token it presented."""
+
+    client: Any  # viser.ClientHandle
+    checkbox: Any
+    status: Any
+    token_field: Any | None
+    unlock: Any | None
+    authorised: bool
+    token: str | None = None
 
 
 class DoorLayer:
@@ -146,58 +166,128 @@ class DoorLayer:
         with self._lock:
             self._doors.pop(door_id, None)
             self._remove(f"/doors/{door_id}")
-            self._remove(f"/gizmos/door_{door_id}")
-            for face in ("py", "ny"):
-                self._remove(f"/gizmos/handle_{door_id}_{face}")
+            self._draw_gizmos(door_id)  # the door is gone: every viewer's controls of it go
             self._set_status()
 
-    def enable_pose_editing(self, enabled: bool) -> None:
-        """Show (or hide) the transform controls on every door and handle (the GUI checkbox)."""
+    # ------------------------------------------------------------------ editing, per viewer
+    def _add_editor(self, client) -> None:
+        """A new viewer's own "A-priori poses" panel (client-scoped GUI, which only that viewer's
+        socket can drive). With a service token (``check_token`` set) the viewer edits only after
+        presenting the operator's token in the panel; its edits then carry that token, never one of
+        the server's. Without a token the service has open writes (and ``serve`` keeps it on loopback)."""
+        gui = client.gui
+        with gui.add_folder("A-priori poses"):
+            checkbox = gui.add_checkbox("Drag doors / handles", initial_value=False,
+                                        disabled=self.check_token is not None)
+            status = gui.add_markdown(
+                "Edits need the operator's token (DOORKIT_API_TOKEN): enter it below." if self.check_token
+                else "Tick to drag; release writes through the API.")
+            token_field = unlock = None
+            if self.check_token is not None:
+                token_field = gui.add_text("Operator token", "", hint="DOORKIT_API_TOKEN; kept by this viewer only")
+                unlock = gui.add_button("Unlock editing")
+        editor = _Editor(client, checkbox, status, token_field, unlock, authorised=self.check_token is None)
         with self._lock:
-            self._gizmo_checkbox.value = bool(enabled)
-            for door_id in list(self._doors):
-                self._draw_gizmos(door_id)
+            self._editors[client.client_id] = editor
+
+        @checkbox.on_update
+        def _(_event) -> None:
+            with self._lock:
+                if checkbox.value and not editor.authorised:  # a disabled box is no guard: a socket can flip it
+                    self.counters["edits_refused"] += 1
+                    checkbox.value = False
+                    status.content = "**not unlocked** — enter the operator's token first"
+                    return
+                for door_id in list(self._doors):
+                    self._draw_client_gizmos(editor, door_id)
+
+        if unlock is not None:
+            @unlock.on_click
+            def _(_event) -> None:
+                self._present_token(editor, token_field.value.strip())
+
+    def _present_token(self, editor: "_Editor", presented: str) -> bool:
+        """Check a token a viewer typed; accepted: that viewer may edit, with that token."""
+        if editor.token_field is not None:
+            editor.token_field.value = ""  # not left on screen
+        ok = bool(presented) and self.check_token is not None and self.check_token(presented)
+        with self._lock:
+            if not ok:
+                self.counters["edits_refused"] += 1
+                editor.status.content = "**not unlocked** — that is not the operator's token"
+                return False
+            editor.token, editor.authorised = presented, True
+            editor.checkbox.disabled = False
+            for element in (editor.token_field, editor.unlock):
+                if element is not None:
+                    element.visible = False
+            editor.status.content = "Editing unlocked for this viewer: tick to drag; release writes through the API."
+        return True
+
+    def _drop_editor(self, client_id: int) -> None:
+        with self._lock:
+            self._editors.pop(client_id, None)
+
+    def editors(self) -> dict[int, dict]:
+        """Per connected viewer: whether it may edit and whether its drag controls are on (for checks)."""
+        with self._lock:
+            return {cid: {"authorised": e.authorised, "editing": bool(e.checkbox.value), "status": e.status.content}
+                    for cid, e in self._editors.items()}
 
     def _draw_gizmos(self, door_id: str) -> None:
-        entry = self._doors.get(door_id)
+        """Redraw door ``door_id``'s drag controls for every viewer that edits."""
+        for editor in list(self._editors.values()):
+            self._draw_client_gizmos(editor, door_id)
+
+    def _draw_client_gizmos(self, editor: "_Editor", door_id: str) -> None:
+        """The transform controls of one door and its handles, in one viewer's own scene (a gizmo in
+        the shared scene would answer any viewer's socket), when that viewer is unlocked and ticked."""
+        scene = editor.client.scene
         names = [f"/gizmos/door_{door_id}"] + [f"/gizmos/handle_{door_id}_{f}" for f in ("py", "ny")]
         for name in names:
-            self._remove(name)
-        if entry is None or not entry.get("editable", True) or not self._gizmo_checkbox.value:
+            handle = scene.get_handle_by_name(name)
+            if handle is not None:
+                handle.remove()
+        entry = self._doors.get(door_id)
+        if (entry is None or not entry.get("editable", True) or not editor.authorised
+                or not editor.checkbox.value):
             return
         spec = entry["spec"]
         X_WD = np.asarray(spec["X_WD"], dtype=np.float64)
         wxyz, pos = wxyz_pos(X_WD)
-        gizmo = self.server.scene.add_transform_controls(names[0], scale=0.5, wxyz=wxyz, position=pos,
-                                                         disable_rotations=False)
+        gizmo = scene.add_transform_controls(names[0], scale=0.5, wxyz=wxyz, position=pos, disable_rotations=False)
 
         def door_released(event) -> None:
             if event.phase == "end":
                 X_new = planar_door_pose(pose_from_wxyz_pos(event.target.wxyz, event.target.position))
-                self._write_door_pose(door_id, X_WD=X_new)
+                self._write_door_pose(door_id, editor, X_WD=X_new)
 
         gizmo.on_update(door_released)
         for handle in spec.get("handles", []):
             face = handle["face"]
             X_WH = X_WD @ np.asarray(handle["X_DH"], dtype=np.float64)
             hw, hp = wxyz_pos(X_WH)
-            hg = self.server.scene.add_transform_controls(f"/gizmos/handle_{door_id}_{face_key(face)}",
-                                                          scale=0.2, wxyz=hw, position=hp)
+            hg = scene.add_transform_controls(f"/gizmos/handle_{door_id}_{face_key(face)}", scale=0.2,
+                                              wxyz=hw, position=hp)
 
             def handle_released(event, face=face) -> None:
                 if event.phase == "end":
                     X_WH_new = pose_from_wxyz_pos(event.target.wxyz, event.target.position)
-                    self._write_door_pose(door_id, face=face, X_WH=X_WH_new)
+                    self._write_door_pose(door_id, editor, face=face, X_WH=X_WH_new)
 
             hg.on_update(handle_released)
 
-    def _write_door_pose(self, door_id: str, *, X_WD: np.ndarray | None = None, face: str | None = None,
-                         X_WH: np.ndarray | None = None) -> dict:
-        """Write a dragged pose through the REST API (see the module docstring for why HTTP)."""
+    def _write_door_pose(self, door_id: str, editor: "_Editor", *, X_WD: np.ndarray | None = None,
+                         face: str | None = None, X_WH: np.ndarray | None = None) -> dict:
+        """Write a pose a viewer dragged through the REST API (see the module docstring for why HTTP),
+        with that viewer's credential; refused here when the viewer is not unlocked."""
         with self._lock:
             entry = self._doors.get(door_id)
+            if not editor.authorised:
+                self.counters["edits_refused"] += 1
+                return {"ok": False, "reason": "this viewer has not presented the operator's token", "status": None}
             if entry is None:
-                return {"ok": False, "reason": f"door {door_id} unknown to the view"}
+                return {"ok": False, "reason": f"door {door_id} unknown to the view", "status": None}
             spec = dict(entry["spec"])
             version = entry["version"]
         if X_WD is not None:
@@ -206,17 +296,18 @@ class DoorLayer:
             X_DH = invert(np.asarray(spec["X_WD"], dtype=np.float64)) @ np.asarray(X_WH, dtype=np.float64)
             spec["handles"] = [dict(h, X_DH=X_DH.tolist()) if h["face"] == face else h
                                for h in spec.get("handles", [])]
-        result = self.write_door_spec(door_id, spec, version)
-        self._write_md.content = (f"door {door_id}: saved (version {result.get('version')})" if result["ok"]
-                                  else f"door {door_id}: **not saved** — {result['reason']}")
+        result = self.write_door_spec(door_id, spec, version, editor.token)
+        editor.status.content = (f"door {door_id}: saved (version {result.get('version')})" if result["ok"]
+                                 else f"door {door_id}: **not saved** — {result['reason']}")
         if not result["ok"]:  # put the gizmos back where the stored door is
             with self._lock:
-                self._draw_gizmos(door_id)
+                self._draw_client_gizmos(editor, door_id)
         return result
 
-    def write_door_spec(self, door_id: str, spec: dict, version: int | None) -> dict:
-        """PATCH the door spec (DoorUpdate) to ``{api_base_url}/api/doors/{id}`` with If-Match; returns
-        ``{"ok", "reason", "version", "status"}``. The redraw comes with the door.changed event."""
+    def write_door_spec(self, door_id: str, spec: dict, version: int | None, token: str | None) -> dict:
+        """PATCH the door spec (DoorUpdate) to ``{api_base_url}/api/doors/{id}`` with If-Match and the
+        editing viewer's ``token`` (None: no Authorization header); returns ``{"ok", "reason", "version",
+        "status"}``. The redraw comes with the door.changed event."""
         import httpx  # noqa: PLC0415
 
         if self.api_base_url is None:
@@ -224,8 +315,8 @@ class DoorLayer:
         headers = {}
         if version is not None:
             headers["If-Match"] = str(version)
-        if self.api_token:
-            headers["Authorization"] = f"Bearer {self.api_token}"
+        if token:
+            headers["Authorization"] = f"Bearer {token}"
         try:
             response = httpx.patch(f"{self.api_base_url}/api/doors/{door_id}", json={"spec": spec},
                                  headers=headers, timeout=self.config.http_timeout_s)

@@ -7,8 +7,9 @@ URDF at M with the arm at a, the latest capture's cloud (plane inliers tinted, h
 highlighted), estimated vs a-priori handle frames, and the latest plan as a path with the robot
 animated along it (timeline slider, play / pause).
 
-Dragged a-priori poses (transform controls) are written back over HTTP to the app's own REST API
-rather than through the service layer: the write then takes the same path as any client's —
+Dragged a-priori poses (transform controls, per viewer, and with a service token only for a viewer
+that presented the operator's token: ``door_layer``) are written back over HTTP to the app's own REST
+API, with that viewer's credential, rather than through the service layer: the write then takes the same path as any client's —
 validation, auth token, optimistic locking (If-Match → 409 on a stale version), one transaction,
 and the ``door.changed`` event that redraws every view — and the viewer never holds a database
 session of its own.
@@ -20,6 +21,7 @@ backlog.
 
 from __future__ import annotations
 
+import hmac
 import logging
 import queue
 import threading
@@ -105,14 +107,17 @@ class DoorkitScene(DoorLayer, CloudLayer):
     """The viser scene and its state. Thread-safe: public methods may be called from any thread."""
 
     def __init__(self, server: viser.ViserServer, *, api_base_url: str | None = None,
-                 api_token: str | None = None, urdf_path: Path | None = None,
+                 check_token: Callable[[str], bool] | None = None, urdf_path: Path | None = None,
                  config: SceneConfig = SceneConfig()) -> None:
+        """``check_token``: with a service token, whether a token a viewer presents is the operator's
+        (a viewer edits only after presenting it, and its writes carry it); None: open writes."""
         self.server = server
         self.config = config
         self.api_base_url = api_base_url.rstrip("/") if api_base_url else None
-        self.api_token = api_token
+        self.check_token = check_token
         self._lock = threading.RLock()
         self._doors: dict[str, dict] = {}  # door_id -> {"spec", "version", "map_id"}
+        self._editors: dict[int, Any] = {}  # viser client id -> its editing state (door_layer._Editor)
         self._plan: dict | None = None
         self._plan_t = 0.0
         self._playing = threading.Event()
@@ -122,7 +127,8 @@ class DoorkitScene(DoorLayer, CloudLayer):
         self._live_wakeup = threading.Event()
         self._unsubscribe: Callable[[], None] | None = None
         self.counters: dict[str, int] = {"cloud_sends": 0, "live_updates": 0, "plan_sends": 0,
-                                          "door_sends": 0, "writes_ok": 0, "writes_failed": 0, "cursor_moves": 0}
+                                          "door_sends": 0, "writes_ok": 0, "writes_failed": 0, "cursor_moves": 0,
+                                          "edits_refused": 0}
         self.last_write: dict | None = None
         self.last_cloud_precision: str | None = None
         self._map_id: Any = None
@@ -148,6 +154,7 @@ class DoorkitScene(DoorLayer, CloudLayer):
         self._player = threading.Thread(target=self._play_loop, name="viser-play", daemon=True)
         self._player.start()
         server.on_client_connect(self._client_connected)
+        server.on_client_disconnect(lambda client: self._drop_editor(client.client_id))
 
     # ------------------------------------------------------------------ GUI
     def _build_gui(self) -> None:
@@ -159,9 +166,6 @@ class DoorkitScene(DoorLayer, CloudLayer):
             self._play_button = gui.add_button("Play", disabled=True)
             self._pause_button = gui.add_button("Pause", disabled=True)
             self._phase_md = gui.add_markdown("no plan yet")
-        with gui.add_folder("A-priori poses"):
-            self._gizmo_checkbox = gui.add_checkbox("Drag doors / handles", initial_value=False)
-            self._write_md = gui.add_markdown("Tick to drag; release writes through the API.")
 
         @self._time_slider.on_update
         def _(_event) -> None:
@@ -175,12 +179,6 @@ class DoorkitScene(DoorLayer, CloudLayer):
         @self._pause_button.on_click
         def _(_event) -> None:
             self.pause()
-
-        @self._gizmo_checkbox.on_update
-        def _(_event) -> None:
-            with self._lock:
-                for door_id in list(self._doors):
-                    self._draw_gizmos(door_id)
 
     def _set_status(self) -> None:
         lines = ["**doorkit** 3D view", ""]
@@ -728,7 +726,10 @@ class DoorkitScene(DoorLayer, CloudLayer):
         """A new viewer: move its camera to the view's pose once it reports one. viser's initial
         camera alone is not enough: a browser whose first camera report crosses the server's
         initial-camera messages stays at viser's default pose (3, 3, 3), inside the office map's
-        walls — what a new user of ``serve --demo`` saw."""
+        walls — what a new user of ``serve --demo`` saw. It also gets its own editing panel
+        (``DoorLayer._add_editor``)."""
+        self._add_editor(client)
+
         def place() -> None:
             deadline = time.monotonic() + 30.0
             while not self._stop.is_set() and time.monotonic() < deadline:
@@ -779,12 +780,13 @@ def start_viser(host: str, port: int, settings: Any = None, trial_record: Any = 
     """Start the viser server on (host, port) and subscribe the scene to the app's events.
 
     ``settings`` (app.core.config.Settings) gives the app's own base URL for write-back
-    (``public_base_url`` or ``host``/``port``) and ``api_token``; all optional. ``trial_record`` (a
+    (``public_base_url`` or ``host``/``port``) and ``api_token``, which viewers must present to edit
+    (the view itself never writes with it); all optional. ``trial_record`` (a
     ``TrialRecord``): shown for playback once the API's map and doors are drawn (``serve --trial``).
     """
     server = viser.ViserServer(host=host, port=port, label="doorkit", verbose=False)
     base_url = None
-    token = None
+    check_token = None
     if settings is not None:
         base_url = getattr(settings, "public_base_url", None) or getattr(settings, "base_url", None)
         if not base_url and getattr(settings, "port", None):
@@ -793,8 +795,11 @@ def start_viser(host: str, port: int, settings: Any = None, trial_record: Any = 
             base_url = f"http://{app_host}:{settings.port}"
         token = getattr(settings, "api_token", None)
         token = token.get_secret_value() if hasattr(token, "get_secret_value") else token
+        if token:
+            def check_token(presented: str, expected: bytes = token.encode()) -> bool:
+                return hmac.compare_digest(presented.encode(), expected)
     base_url = base_url or getattr(settings, "demo_server_url", None)  # until Settings names its own URL
-    scene = DoorkitScene(server, api_base_url=base_url, api_token=token)
+    scene = DoorkitScene(server, api_base_url=base_url, check_token=check_token)
     try:
         from app.services import events  # noqa: PLC0415
 

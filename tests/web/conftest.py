@@ -3,6 +3,7 @@ for the console's pure modules, and the real app under uvicorn on a free loopbac
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import http.server
 import socket
@@ -66,20 +67,19 @@ def module_page(browser, static_url):
     page.close()
 
 
-@pytest.fixture(scope="session")
-def app_server(tmp_path_factory):
-    """The real app (SQLite in a tmp dir, viser on its own free port) under uvicorn in a thread of
-    this process, so the tests can look at the viser scene from the server side."""
+@contextlib.contextmanager
+def running_app(data: Path, **fields):
+    """The real app (SQLite in ``data``, viser on its own free port) under uvicorn in a thread of this
+    process, so a test can look at the viser scene from the server side; ``fields``: more Settings."""
     import uvicorn
 
     from app.core.config import Settings
     from app.main import create_app
 
-    data = tmp_path_factory.mktemp("doorkit-data")
     port, viser_port = free_port(), free_port()
     base = f"http://127.0.0.1:{port}"
-    fields = dict(data_dir=data, viser_enabled=True, viser_host="127.0.0.1", viser_port=viser_port, demo=False,
-                  api_token=None, demo_server_url=base)
+    fields = dict(dict(data_dir=data, viser_enabled=True, viser_host="127.0.0.1", viser_port=viser_port, demo=False,
+                       api_token=None, demo_server_url=base), **fields)
     if "base_url" in Settings.model_fields:
         fields["base_url"] = base
     settings = Settings(**fields)
@@ -100,9 +100,18 @@ def app_server(tmp_path_factory):
     else:
         server.should_exit = True
         pytest.fail("app did not answer /api/health in 60 s")
-    yield {"base": base, "viser_port": viser_port, "data": data, "app": app, "settings": settings}
-    server.should_exit = True
-    thread.join(timeout=15)
+    try:
+        yield {"base": base, "viser_port": viser_port, "data": data, "app": app, "settings": settings}
+    finally:
+        server.should_exit = True
+        thread.join(timeout=15)
+
+
+@pytest.fixture(scope="session")
+def app_server(tmp_path_factory):
+    """The real app with open writes (no token), for the console and 3D-view tests."""
+    with running_app(tmp_path_factory.mktemp("doorkit-data")) as info:
+        yield info
 
 
 def wait_for_scene(scene, predicate, timeout_s: float) -> bool:

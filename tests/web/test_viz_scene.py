@@ -7,7 +7,6 @@ import io
 import json
 import time
 from functools import partial
-from types import SimpleNamespace
 
 import httpx
 import numpy as np
@@ -18,6 +17,7 @@ from app.services import events
 from app.viz import shapes
 from app.viz.camera import door_points_W
 from conftest import REPO, wait_for_scene
+from viser_wire import ViserWireClient
 from pipeline.geometry.se3 import invert, quat_wxyz_to_rotation, rot_z, rotation_to_quat_wxyz
 
 pytestmark = pytest.mark.browser
@@ -266,42 +266,60 @@ def test_plan_timeline_animates_the_robot(scene_and_door):
     assert scene.plan_time == t_paused
 
 
-def test_dragging_a_door_writes_through_the_api(scene_and_door):
+def _door_at(base: str, door_id: int, version: int, timeout_s: float = 15.0) -> dict:
+    """The door once it reaches ``version`` (the viewer's write runs on viser's threads)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        door = httpx.get(f"{base}/api/doors/{door_id}").json()
+        if door["version"] >= version:
+            return door
+        time.sleep(0.05)
+    return door
+
+
+def test_dragging_a_door_writes_through_the_api(app_server, scene_and_door):
+    """A viewer of the viser port (its websocket, as the browser speaks it) ticks "Drag doors / handles",
+    drags its own door gizmo and lets go: the door is written through the API (open writes here)."""
     scene, door, base = scene_and_door
     current = httpx.get(f"{base}/api/doors/{door['id']}").json()
-    scene.enable_pose_editing(True)
-    gizmo_name = f"/gizmos/door_{door['id']}"
-    assert settle(scene, lambda: gizmo_name in scene.node_names())
-    gizmo = scene.server.scene.get_handle_by_name(gizmo_name)
-    X_WD = np.asarray(current["spec"]["X_WD"])
-    moved = X_WD.copy()
-    moved[:3, :3] = rot_z(0.05) @ X_WD[:3, :3]
-    moved[:2, 3] += [0.03, -0.02]
-    moved[2, 3] = 0.07  # a drag off the floor is put back on it
-    event = SimpleNamespace(phase="end", target=SimpleNamespace(wxyz=rotation_to_quat_wxyz(moved[:3, :3]),
-                                                                position=moved[:3, 3]))
-    for callback in gizmo._impl_aux.update_cb:  # what viser calls when the user lets go of the gizmo
-        callback(event)
-    after = httpx.get(f"{base}/api/doors/{door['id']}").json()
-    assert after["version"] == current["version"] + 1
-    expected = moved.copy()
-    expected[2, 3] = 0.0
-    np.testing.assert_allclose(np.asarray(after["spec"]["X_WD"]), expected, atol=1e-6)
-    assert "saved" in scene._write_md.content
+    viewer = ViserWireClient(app_server["viser_port"])
+    try:
+        viewer.set_gui("Drag doors / handles", value=True)
+        gizmo_name = f"/gizmos/door_{door['id']}"
+        gizmo = viewer.transform_controls(gizmo_name)
+        assert gizmo is not None and gizmo["owner"] != ""  # this viewer's own, not the shared scene's
+        X_WD = np.asarray(current["spec"]["X_WD"])
+        moved = X_WD.copy()
+        moved[:3, :3] = rot_z(0.05) @ X_WD[:3, :3]
+        moved[:2, 3] += [0.03, -0.02]
+        moved[2, 3] = 0.07  # a drag off the floor is put back on it
+        viewer.drag(gizmo_name, rotation_to_quat_wxyz(moved[:3, :3]), moved[:3, 3], gizmo["owner"])
+        after = _door_at(base, door["id"], current["version"] + 1)
+        assert after["version"] == current["version"] + 1
+        expected = moved.copy()
+        expected[2, 3] = 0.0
+        np.testing.assert_allclose(np.asarray(after["spec"]["X_WD"]), expected, atol=1e-6)
+        assert "saved" in scene.editors()[int(gizmo["owner"])]["status"]
 
-    # a stale version is refused (409) and the view says so
-    stale = scene.write_door_spec(str(door["id"]), after["spec"], current["version"])
-    assert stale["ok"] is False and stale["status"] == 409
-    # dragging a handle writes X_DH = X_WD^-1 X_WH
-    X_WH_new = np.asarray(after["spec"]["X_WD"]) @ np.asarray(after["spec"]["handles"][0]["X_DH"])
-    X_WH_new[2, 3] += 0.02
-    face = after["spec"]["handles"][0]["face"]
-    result = scene._write_door_pose(str(door["id"]), face=face, X_WH=X_WH_new)
-    assert result["ok"], result
-    final = httpx.get(f"{base}/api/doors/{door['id']}").json()
-    h = next(x for x in final["spec"]["handles"] if x["face"] == face)
-    np.testing.assert_allclose(np.asarray(h["X_DH"]), invert(np.asarray(final["spec"]["X_WD"])) @ X_WH_new, atol=1e-6)
-    scene.enable_pose_editing(False)
+        # a stale version is refused (409)
+        stale = scene.write_door_spec(str(door["id"]), after["spec"], current["version"], None)
+        assert stale["ok"] is False and stale["status"] == 409
+        # dragging a handle writes X_DH = X_WD^-1 X_WH
+        X_WH_new = np.asarray(after["spec"]["X_WD"]) @ np.asarray(after["spec"]["handles"][0]["X_DH"])
+        X_WH_new[2, 3] += 0.02
+        face = after["spec"]["handles"][0]["face"]
+        handle_name = f"/gizmos/handle_{door['id']}_{'py' if face == '+y' else 'ny'}"
+        assert viewer.transform_controls(handle_name) is not None
+        assert settle(scene, lambda: scene._doors[str(door["id"])]["version"] == after["version"])
+        viewer.drag(handle_name, rotation_to_quat_wxyz(X_WH_new[:3, :3]), X_WH_new[:3, 3], gizmo["owner"])
+        final = _door_at(base, door["id"], after["version"] + 1)
+        h = next(x for x in final["spec"]["handles"] if x["face"] == face)
+        np.testing.assert_allclose(np.asarray(h["X_DH"]), invert(np.asarray(final["spec"]["X_WD"])) @ X_WH_new,
+                                   atol=1e-6)
+        assert settle(scene, lambda: f"saved (version {final['version']})"
+                      in scene.editors()[int(gizmo["owner"])]["status"])
+    finally:
+        viewer.close()
 
 
 def test_events_from_another_worker_draw_with_the_cloud_fetched_from_the_api(scene_and_door):

@@ -13,7 +13,9 @@ Server -> robot: ``{"type": "result", "seq", "estimate", "replan", "distance_m",
 processed; older waiting frames are dropped: counted in the robot's state, and every result carries
 ``frame`` (its number among the frames received on this connection, from 1) and ``dropped`` (how many
 were dropped so far on it), so a robot can tell which of its frames were answered.
-Auth: with DOORKIT_API_TOKEN set, ``Authorization: Bearer <token>`` or ``?token=<token>``; else close 1008.
+Auth: with DOORKIT_API_TOKEN set, ``Authorization: Bearer <token>``; else close 1008. A token in the URL
+(``?token=``) is refused (close 1008 saying so) whether or not it is right: URLs are written to access logs
+(where ``app.core.redact`` blanks it anyway).
 """
 
 from __future__ import annotations
@@ -36,17 +38,24 @@ router = APIRouter(prefix="/robots", tags=["live"])
 live_router = APIRouter(prefix="/live", tags=["live"])
 
 
+TOKEN_IN_URL = "token: send it as the Authorization: Bearer <token> header, never in the URL (URLs are logged)"
+
+
 def _presented_token(websocket: WebSocket) -> str | None:
     auth = websocket.headers.get("authorization", "")
     if auth.lower().startswith("bearer "):
         return auth[7:].strip()
-    return websocket.query_params.get("token")
+    return None
 
 
 @router.websocket("/{robot_id}/stream")
 async def robot_stream(websocket: WebSocket, robot_id: PathId):
     app = websocket.app
     settings, services = app.state.settings, app.state.services
+    if "token" in websocket.query_params:
+        await websocket.accept()  # accepted first so the robot reads the reason (a refused handshake has none)
+        await websocket.close(code=1008, reason=TOKEN_IN_URL)
+        return
     if not token_ok(settings, _presented_token(websocket)):
         await websocket.close(code=1008, reason="a valid bearer token is needed to stream")
         return

@@ -17,8 +17,12 @@ Training targets: FCOS-style centre sampling with size ranges per stride, qualit
 
 from __future__ import annotations
 
+import json
+import pickle
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -29,10 +33,37 @@ from .base import DOORDETECT_CLASSES
 from .configs import JsonConfig
 
 __all__ = ["DetectorConfig", "HandleNet", "LossConfig", "detection_loss", "count_parameters", "pairwise_giou",
-           "JsonConfig", "save_network"]
+           "JsonConfig", "save_network", "load_torch_file", "plain_data"]
 
 
 BACKBONES = ("residual", "efficientnet_lite0")
+
+
+def load_torch_file(path: str | Path, what: str, map_location: str = "cpu") -> Any:
+    """``torch.load(weights_only=True)``: tensors and plain data (dicts, lists, numbers, strings)
+    come back; a file that pickles anything else (a class, a function: what could run code) is refused
+    with ValueError naming ``what``, and nothing in it runs."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{what}: no file at {path}")
+    try:
+        # TorchVersion: older weights files recorded torch.__version__ unconverted in their metadata.
+        with torch.serialization.safe_globals([torch.torch_version.TorchVersion]):
+            return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        unsafe = re.search(r"Unsupported global: GLOBAL (\S+)", str(exc))
+        if unsafe:  # torch's own text goes on to suggest weights_only=False: not repeated here
+            raise ValueError(f"{what}: {path} holds more than tensors and plain data ({unsafe.group(1)}), "
+                             "refused unread: loading it could run code") from None
+        raise ValueError(f"{what}: {path} is not a torch weights file (not plain tensors and data)") from None
+    except (RuntimeError, EOFError, OSError) as exc:
+        raise ValueError(f"{what}: {path} is not a torch file ({str(exc)[:200]})") from None
+
+
+def plain_data(value: Any) -> Any:
+    """``value`` as JSON-able plain data (numpy scalars to numbers, paths and the rest to strings), so a
+    checkpoint's metadata loads back with ``weights_only=True``."""
+    return json.loads(json.dumps(value, default=lambda o: o.item() if hasattr(o, "item") else str(o)))
 
 
 def save_network(path: str | Path, file_format: str, net: nn.Module, config: JsonConfig, metadata: dict) -> None:

@@ -27,7 +27,7 @@ from torch import nn
 from .boxes import box_iou
 from .configs import RefinerConfig
 from .crops import candidate_windows, denormalise_boxes, extract_crops, normalise_boxes
-from .model import pairwise_giou, save_network
+from .model import load_torch_file, pairwise_giou, save_network
 from .runtime import CONFIG_KEY, DETECTOR_SHA_KEY, SHA_KEY, RefinerRuntime, file_sha256, ort_session
 
 __all__ = ["RefinerConfig", "HandleRefinerNet", "BoxRefiner", "candidate_windows", "extract_crops",
@@ -181,9 +181,7 @@ def load_refiner(path: str | Path, backend: str = "onnxruntime", num_threads: in
     """A BoxRefiner from a ``train-refiner`` weights file; ``overrides`` replace inference settings
     of its config (e.g. ``score_weight``, ``max_candidates``)."""
     path = Path(path)
-    if not path.exists():
-        raise ValueError(f"refiner: no weights file at {path}")
-    blob = torch.load(path, map_location="cpu", weights_only=True)
+    blob = load_torch_file(path, "refiner")
     if not isinstance(blob, dict) or blob.get("format") != REFINER_FORMAT:
         raise ValueError(f"refiner: {path} is not a {REFINER_FORMAT} weights file")
     config = RefinerConfig.from_dict({**blob["config"], **overrides})

@@ -21,7 +21,7 @@ import torch
 
 from .base import Detection, detections_from_arrays
 from .boxes import letterbox
-from .model import DetectorConfig, HandleNet, YoloLayoutExport
+from .model import DetectorConfig, HandleNet, YoloLayoutExport, load_torch_file
 from .runtime import (CONFIG_KEY, RECT_STRIDE, SHA_KEY, check_color, file_sha256, input_is_dynamic, ort_session,
                       run_letterboxed, select_boxes)
 
@@ -38,11 +38,7 @@ def load_handlenet(weights_path: str | Path) -> tuple[HandleNet, dict]:
     Returns the network in eval mode and the file's metadata (training provenance, val metrics).
     """
     path = Path(weights_path)
-    if not path.exists():
-        raise ValueError(f"weights_path: no weights file at {path}")
-    # TorchVersion: older files recorded torch.__version__ unconverted in their metadata.
-    with torch.serialization.safe_globals([torch.torch_version.TorchVersion]):
-        blob = torch.load(path, map_location="cpu", weights_only=True)
+    blob = load_torch_file(path, "weights_path")
     if not isinstance(blob, dict) or blob.get("format") != WEIGHTS_FORMAT:
         raise ValueError(f"weights_path: {path} is not a {WEIGHTS_FORMAT} weights file")
     net = HandleNet(DetectorConfig.from_dict(blob["config"]))

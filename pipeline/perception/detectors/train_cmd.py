@@ -26,7 +26,7 @@ from .dataset import (augment, letterbox_sample, list_ids, load_samples, mosaic,
                       split_ids, synthetic_samples)
 from .metrics import ImageBoxes, evaluate_detections
 from .model import (BACKBONES, DetectorConfig, HandleNet, LossConfig, count_parameters, detection_loss,
-                    save_network)
+                    load_torch_file, plain_data, save_network)
 from .torch_detector import WEIGHTS_FORMAT, file_sha256, write_onnx_sidecar
 
 
@@ -200,7 +200,7 @@ def run(args: argparse.Namespace) -> int:
     if args.resume:
         if not ckpt_path.exists():
             raise ValueError(f"resume: no checkpoint at {ckpt_path}")
-        ckpt = torch.load(ckpt_path, map_location=args.device, weights_only=False)
+        ckpt = load_torch_file(ckpt_path, "checkpoint", map_location=args.device)
         net.load_state_dict(ckpt["model"])
         ema.model.load_state_dict(ckpt["ema"])
         ema.updates = ckpt["ema_updates"]
@@ -212,8 +212,8 @@ def run(args: argparse.Namespace) -> int:
         invocations = ckpt.get("invocations", [{"command": "(not recorded in this checkpoint)", "from_epoch": 1}])
         print(f"resumed from {ckpt_path} at epoch {start_epoch}", file=sys.stderr)
     if args.init:
-        blob = torch.load(args.init, map_location=args.device, weights_only=False)
-        if blob.get("format") != WEIGHTS_FORMAT:
+        blob = load_torch_file(args.init, "init", map_location=args.device)
+        if not isinstance(blob, dict) or blob.get("format") != WEIGHTS_FORMAT:
             raise ValueError(f"init: {args.init} is not a {WEIGHTS_FORMAT} weights file")
         if DetectorConfig.from_dict({**blob["config"], "input_size": config.input_size}) != config:
             raise ValueError(f"init: {args.init} has another architecture than this run's")
@@ -311,9 +311,13 @@ def run(args: argparse.Namespace) -> int:
             save_weights(out, ema.model, config, metadata)
             print(f"saved best (handle AP50 {best:.3f}) to {out}", file=sys.stderr, flush=True)
         ckpt_path.parent.mkdir(parents=True, exist_ok=True)
+        # tensors and plain data only: the checkpoint loads back with weights_only=True
         torch.save({"epoch": epoch, "model": net.state_dict(), "ema": ema.model.state_dict(),
-                    "ema_updates": ema.updates, "trained_s": trained_s, "init_from": init_from, "pretrained": pretrained, "invocations": invocations, "optimiser": optimiser.state_dict(), "best": best,
-                    "history": history, "config": config.to_dict(), "args": vars(args)}, ckpt_path)
+                    "optimiser": optimiser.state_dict(),
+                    **plain_data({"ema_updates": ema.updates, "trained_s": trained_s, "init_from": init_from,
+                                  "pretrained": pretrained, "invocations": invocations, "best": best,
+                                  "history": history, "config": config.to_dict(), "args": vars(args)})},
+                   ckpt_path)
     if out.exists():
         write_onnx_sidecar(out)  # the detector then skips the ONNX export at load
     print(json.dumps({"best_val_handle_ap50": round(best, 4), "epochs_run": len(history),

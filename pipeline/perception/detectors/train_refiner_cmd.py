@@ -26,6 +26,7 @@ from .base import DOORDETECT_CLASSES
 from .dataset import colour_jitter, list_ids, load_samples, resolve_data_dir, split_ids, synthetic_samples, \
     training_sim_config
 from .metrics import ImageBoxes, evaluate_detections
+from .model import load_torch_file, plain_data
 from .refiner import (BoxRefiner, HandleRefinerNet, RefinerConfig, candidate_windows, extract_crops,
                       match_candidates, normalise_boxes, refiner_loss, save_refiner, write_refiner_sidecar)
 from .torch_detector import DEFAULT_WEIGHTS, TorchHandleDetector, file_sha256
@@ -161,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
     if args.resume:
         if not ckpt_path.exists():
             raise ValueError(f"resume: no checkpoint at {ckpt_path}")
-        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        ckpt = load_torch_file(ckpt_path, "checkpoint")
         net.load_state_dict(ckpt["model"])
         optimiser.load_state_dict(ckpt["optimiser"])
         start_epoch, best, history = ckpt["epoch"] + 1, ckpt["best"], ckpt["history"]
@@ -237,9 +238,11 @@ def run(args: argparse.Namespace) -> int:
                 "val": metrics.to_json(), "val_handle_ap50_stage1": round(baseline, 4), "torch": str(torch.__version__)})
             print(f"saved best (handle AP50 {best:.4f}) to {out}", file=sys.stderr, flush=True)
         ckpt_path.parent.mkdir(parents=True, exist_ok=True)
-        torch.save({"epoch": epoch, "model": net.state_dict(), "optimiser": optimiser.state_dict(), "best": best,
-                    "history": history, "trained_s": trained_s, "invocations": invocations,
-                    "config": config.to_dict(), "args": {k: v for k, v in vars(args).items() if k != "func"}},
+        # tensors and plain data only: the checkpoint loads back with weights_only=True
+        torch.save({"epoch": epoch, "model": net.state_dict(), "optimiser": optimiser.state_dict(),
+                    **plain_data({"best": best, "history": history, "trained_s": trained_s,
+                                  "invocations": invocations, "config": config.to_dict(),
+                                  "args": {k: v for k, v in vars(args).items() if k != "func"}})},
                    ckpt_path)
         if trained_s >= budget_s:
             break

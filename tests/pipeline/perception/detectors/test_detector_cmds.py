@@ -43,7 +43,7 @@ def test_init_fine_tunes_at_a_new_input_size_and_keeps_provenance(tmp_path, caps
     child = tmp_path / "child.pt"
     assert main(["train-detector", *common, "--input-size", "96", "--init", str(parent), "--out", str(child),
                  "--checkpoint", str(tmp_path / "c.ckpt")]) == 0
-    blob = torch.load(child, weights_only=False)
+    blob = torch.load(child, weights_only=True)
     assert blob["config"]["input_size"] == 96
     init = blob["metadata"]["init_from"]
     assert init["path"] == str(parent) and init["input_size"] == 64 and init["epoch"] == 1
@@ -71,7 +71,7 @@ def test_pretrained_lite0_backbone_trains_records_its_source_and_loads_back(tmp_
     assert main(["train-detector", "--data", str(data), "--batch", "4", "--threads", "1", "--close-mosaic", "1",
                  "--epochs", "1", "--input-size", "64", "--backbone", "efficientnet_lite0", "--out", str(out),
                  "--checkpoint", str(tmp_path / "lite.ckpt")]) == 0
-    blob = torch.load(out, weights_only=False)
+    blob = torch.load(out, weights_only=True)
     assert blob["config"]["backbone"] == "efficientnet_lite0"
     meta = blob["metadata"]
     assert meta["frozen_blocks"] == 3
@@ -98,7 +98,7 @@ def test_bf16_training_records_its_precision(tmp_path):
     assert main(["train-detector", "--data", str(data), "--batch", "4", "--threads", "1", "--close-mosaic", "1",
                  "--epochs", "1", "--input-size", "64", "--precision", "bf16", "--out", str(out),
                  "--checkpoint", str(tmp_path / "bf16.ckpt")]) == 0
-    blob = torch.load(out, weights_only=False)
+    blob = torch.load(out, weights_only=True)
     assert blob["metadata"]["precision"] == "bf16"
     assert all(v.dtype == torch.float32 for v in blob["state_dict"].values() if v.is_floating_point())
     log = json.loads(out.with_suffix(".log.jsonl").read_text().splitlines()[0])
@@ -121,7 +121,7 @@ def test_train_refiner_then_eval_with_it(tmp_path, capsys):
     log = [json.loads(line) for line in out.with_suffix(".log.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in log] == [1, 2]
     assert all(0.0 <= r["val_handle_ap50"] <= 1.0 and r["crops"] > 0 for r in log)
-    meta = torch.load(out, weights_only=False)["metadata"]
+    meta = torch.load(out, weights_only=True)["metadata"]
     assert meta["detector_sha256"] == file_sha256(stage1) and "--crop-size 48" in meta["invocations"][0]["command"]
     detector = TorchHandleDetector(stage1, refiner=out, num_threads=1)
     assert detector.refiner is not None and detector.refiner.config.crop_size == 48
