@@ -145,9 +145,17 @@ def test_token_guards_writes_and_streams_not_reads(make_client):
         with client.websocket_connect(f"/api/robots/{ok.json()['id']}/stream") as ws:
             ws.receive_text()
     assert exc.value.code == 1008
-    with client.websocket_connect(f"/api/robots/{ok.json()['id']}/stream?token=s3cret") as ws:
+    with client.websocket_connect(f"/api/robots/{ok.json()['id']}/stream",
+                                  headers={"Authorization": "Bearer s3cret"}) as ws:
         ws.send_text(json.dumps({"type": "hello", "door_id": None}))
         assert ws.receive_json()["type"] == "hello"
+    # a token in the URL is refused, right or not (URLs end up in access logs), saying where it goes
+    for query in ("?token=s3cret", "?token=wrong&door_id=1"):
+        with pytest.raises(WebSocketDisconnect) as exc:
+            with client.websocket_connect(f"/api/robots/{ok.json()['id']}/stream{query}",
+                                          headers={"Authorization": "Bearer s3cret"}) as ws:
+                ws.receive_text()
+        assert exc.value.code == 1008 and "Authorization: Bearer" in exc.value.reason
 
 
 def test_cors_only_for_configured_origins(make_client):
