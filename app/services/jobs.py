@@ -41,9 +41,31 @@ def now() -> datetime:
     return datetime.now(timezone.utc)
 
 
-def cli_args(kind: str, params: dict, out_dir: Path) -> list[str]:
-    """``{"n": 100, "json": True}`` -> ``["eval", "--n", "100", "--json"]``; ``out`` is kept under the data dir."""
+# Options that name files: a client-chosen path would hand any file of the server to torch.load /
+# onnxruntime, or let a checkpoint overwrite one. Read only from the shipped weights or earlier jobs'
+# folders; written only in a job's folder.
+SHIPPED_WEIGHTS_DIR = REPO_ROOT / "pipeline" / "perception" / "detectors" / "weights"
+READ_PATH_PARAMS = {"init", "backbone_weights", "weights", "refiner", "onnx", "darknet_cfg", "darknet_weights"}
+WRITE_PATH_PARAMS = {"checkpoint"}
+PATH_KEYWORDS = {"refiner": {"default", "none"}}
+
+
+def _confined_path(key: str, text: str, roots: list[Path]) -> str:
+    """``text`` resolved (relative to the repository, the job's working folder) when it lies under one of
+    ``roots``; ValueError naming ``params.<key>`` otherwise."""
+    resolved = (REPO_ROOT / text).resolve()
+    if not any(resolved.is_relative_to((REPO_ROOT / root).resolve()) for root in roots):
+        where = " or ".join(str(r) for r in roots)
+        raise ValueError(f"params.{key}: a job reads and writes files only under {where}, not {text!r}")
+    return str(resolved)
+
+
+def cli_args(kind: str, params: dict, out_dir: Path, jobs_dir: Path | None = None) -> list[str]:
+    """``{"n": 100, "json": True}`` -> ``["eval", "--n", "100", "--json"]``; ``out`` is kept under the data dir;
+    file options (``init``, ``weights``, ``checkpoint``, ...) only under the shipped weights folder or
+    ``jobs_dir`` (the jobs' folders; a checkpoint only there)."""
     args = [CLI_KINDS[kind]]
+    job_roots = [jobs_dir] if jobs_dir is not None else []
     for key, value in params.items():
         if not _KEY.match(key):
             raise ValueError(f"params.{key}: option names are lower-case letters, digits, - and _")
@@ -59,7 +81,15 @@ def cli_args(kind: str, params: dict, out_dir: Path) -> list[str]:
         text = str(value)
         if text.startswith("-") and not re.fullmatch(r"-\d+(\.\d+)?", text):
             raise ValueError(f"params.{key}: a value may not start with '-'")
+        if key in READ_PATH_PARAMS and text not in PATH_KEYWORDS.get(key, ()):
+            text = _confined_path(key, text, [SHIPPED_WEIGHTS_DIR, *job_roots])
+        elif key in WRITE_PATH_PARAMS:
+            if not job_roots:
+                raise ValueError(f"params.{key}: a job writes files only in its own folder")
+            text = _confined_path(key, text, job_roots)
         args += [flag, text]
+    if kind == "train-detector" and "checkpoint" not in params:
+        args += ["--checkpoint", str(Path(out_dir).with_name("checkpoint.ckpt"))]  # not the shared checkpoints/
     return args
 
 
@@ -349,7 +379,7 @@ class JobRunner:
     def _run_cli(self, job_id: int, kind: str, params: dict):
         out_dir = self.jobs_dir / str(job_id)
         out_dir.mkdir(parents=True, exist_ok=True)
-        args = cli_args(kind, with_ray_backend(kind, params, self.ray_address), out_dir / "out")
+        args = cli_args(kind, with_ray_backend(kind, params, self.ray_address), out_dir / "out", self.jobs_dir)
         log_path = out_dir / "stderr.log"
         with open(out_dir / "stdout.log", "wb") as stdout, open(log_path, "wb") as stderr:
             proc = subprocess.Popen([sys.executable, "-m", "pipeline.cli", *args], cwd=REPO_ROOT, stdout=stdout,

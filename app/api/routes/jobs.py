@@ -34,7 +34,8 @@ def create_job(body: JobCreate, request: Request, session: SessionDep):
     params = body.params
     if body.kind in CLI_KINDS:
         try:
-            cli_args(body.kind, params, request.app.state.settings.data_dir)
+            data_dir = request.app.state.settings.data_dir
+            cli_args(body.kind, params, data_dir / "jobs" / "new" / "out", data_dir / "jobs")
         except ValueError as exc:
             raise invalid(str(exc)) from None
     elif body.kind == DETECT_BATCH_JOB_KIND:
