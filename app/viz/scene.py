@@ -9,8 +9,8 @@ animated along it (timeline slider, play / pause).
 
 Dragged a-priori poses (transform controls, per viewer, and with a service token only for a viewer
 that presented the operator's token: ``door_layer``) are written back over HTTP to the app's own REST
-API, with that viewer's credential, rather than through the service layer: the write then takes the same path as any client's —
-validation, auth token, optimistic locking (If-Match → 409 on a stale version), one transaction,
+API, with that viewer's credential, rather than through the service layer: the write then takes the
+same path as any client's — validation, auth token, optimistic locking (If-Match → 409 on a stale version), one transaction,
 and the ``door.changed`` event that redraws every view — and the viewer never holds a database
 session of its own.
 
