@@ -4,7 +4,10 @@
 ``--workers N`` runs N uvicorn worker processes on the one port, all on one PostgreSQL (SQLite is one
 process: refused). Each worker is a whole app; they share the database and the data dir, events and
 job notices cross between them over LISTEN/NOTIFY, and the 3D view, the Foxglove server and the demo
-robot run in the primary worker only (docs/scaling.md). uvicorn starts a worker again if one dies."""
+robot run in the primary worker only (docs/scaling.md). uvicorn starts a worker again if one dies.
+
+Every port binds loopback unless given an address of its own (``--host`` for HTTP, ``--viser-host``,
+``--foxglove-host``), and a non-loopback one for any of them needs ``DOORKIT_API_TOKEN`` (exit 2 without)."""
 
 from __future__ import annotations
 
