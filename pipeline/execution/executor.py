@@ -31,6 +31,8 @@ from pipeline.control.tracking import MecanumDrive, TrackConfig
 from pipeline.execution.compliance import Admittance, ComplianceConfig, WrenchFilter, contact_wrench_W
 from pipeline.execution.door_model import DoorModelConfig, OnlineDoorModel
 from pipeline.execution.localiser import Localiser
+from pipeline.execution.monitors import (ALLOWED_LEAF_CONTACT, ForceLimitMonitor, SaturationMonitor,
+                                         forbidden_contact, joint_at_limit)
 from pipeline.execution.record import RecordBuilder
 from pipeline.execution.reference import CONTACT_PHASES, PlanReference
 from pipeline.geometry.se3 import invert, make_transform, rot_z
@@ -41,10 +43,6 @@ from pipeline.robot.kinematics import IKConfig, solve_ik
 from pipeline.robot.model import RobotModel, planar_to_transform, transform_to_planar
 
 __all__ = ["ExecutorConfig", "ExecutionOutcome", "Executor", "ALLOWED_LEAF_CONTACT"]
-
-# robot bodies that may touch the leaf and the handles (the hand); anything else there is a collision
-ALLOWED_LEAF_CONTACT = ("finger_left", "finger_right", "gripper_base", "tcp")
-
 
 @dataclass(frozen=True)
 class ExecutorConfig:
@@ -230,9 +228,8 @@ class Executor:
         self.replans = 0
         self._planned_before = 0.0
         self._tick_count = 0
-        self._force_window: list[float] = []
-        self._force_window_n = max(1, int(round(config.force_limit_hold_s / self.dt)))
-        self._saturated = np.zeros(robot.n_arm)
+        self.force_monitor = ForceLimitMonitor(config.hand_force_limit_n, config.force_limit_hold_s, self.dt)
+        self.torque_monitor = SaturationMonitor(robot.n_arm, config.torque_saturation_s, self.dt)
         self._last_X_ref: np.ndarray | None = None
         self.pre_correction = np.eye(4)
         self._refine = None
@@ -326,33 +323,24 @@ class Executor:
             self.peak_force, self.peak_force_phase = f, self.phase
         if f > self.phase_peaks.get(self.phase, 0.0):
             self.phase_peaks[self.phase] = f
-        # the limit is on the force's mean over the hold window, so a force chattering above it
-        # every other period counts as much as a steady one
-        self._force_window.append(f)
-        if len(self._force_window) > self._force_window_n:
-            self._force_window.pop(0)
-        mean = sum(self._force_window) / len(self._force_window)
-        if len(self._force_window) == self._force_window_n and mean > c.hand_force_limit_n:
+        # the limit is on the force's mean over the hold window (monitors.ForceLimitMonitor)
+        mean = self.force_monitor.update(f)
+        if mean is not None:
             raise _Stop(f"hand force over the limit ({mean:.0f} N mean over {c.force_limit_hold_s * 1e3:.0f} ms "
                         f"> {c.hand_force_limit_n:.0f} N)", self.phase)
-        for contact in w.contacts():
-            if contact.env != "walls" and contact.robot_part in ALLOWED_LEAF_CONTACT:
-                continue
+        contact = forbidden_contact(w.contacts())
+        if contact is not None:
             if contact.env == "walls":
                 self.wall_contact.add(contact.robot_part)
                 raise _Stop(f"robot touched the wall ({contact.robot_part})", self.phase)
-            else:
-                self.leaf_contact.add(contact.robot_part)
-                raise _Stop(f"collision with the door ({contact.robot_part} on the {contact.env})", self.phase)
-        q_true = w.arm_q()
-        at_limit = (q_true <= self.robot.q_lower + 1e-3) | (q_true >= self.robot.q_upper - 1e-3)
-        if np.any(at_limit):
-            raise _Stop(f"joint limit ({self.robot.arm_joint_names[int(np.argmax(at_limit))]})", self.phase)
-        sat = w.arm_torque_saturation() >= 0.999
-        self._saturated = np.where(sat, self._saturated + self.dt, 0.0)
-        if np.any(self._saturated >= c.torque_saturation_s):
-            j = self.robot.arm_joint_names[int(np.argmax(self._saturated))]
-            raise _Stop(f"torque limit ({j})", self.phase)
+            self.leaf_contact.add(contact.robot_part)
+            raise _Stop(f"collision with the door ({contact.robot_part} on the {contact.env})", self.phase)
+        j = joint_at_limit(w.arm_q(), self.robot.q_lower, self.robot.q_upper)
+        if j is not None:
+            raise _Stop(f"joint limit ({self.robot.arm_joint_names[j]})", self.phase)
+        j = self.torque_monitor.update(w.arm_torque_saturation())
+        if j is not None:
+            raise _Stop(f"torque limit ({self.robot.arm_joint_names[j]})", self.phase)
         if w.time_s > self.time_limit_s:
             raise _Stop("time limit", self.phase)
         if self.holding and w.gripper_width_m() < c.min_grip_fraction * 2.0 * (self.handle.radius or 0.01):
