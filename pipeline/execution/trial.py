@@ -44,8 +44,8 @@ from pipeline.robot.kinematics import IKConfig, solve_ik
 from pipeline.robot.model import RobotModel, load_default_robot, planar_to_transform
 from pipeline.sim.scene import scene_for_door
 
-__all__ = ["MODES", "TRIAL_COMBINATIONS", "TrialConfig", "TrialCase", "TrialResult", "make_trial_case", "run_trial", "success_angle_rad",
-           "trial_seed"]
+__all__ = ["MODES", "TRIAL_COMBINATIONS", "TrialConfig", "TrialCase", "TrialResult", "OpeningVerdict", "judge_opening",
+           "make_trial_case", "run_trial", "success_angle_rad", "trial_seed"]
 
 MODES = ("perception", "prior", "oracle")
 AFTER_OPEN_PHASES = ("release", "retreat")
@@ -172,6 +172,41 @@ def make_trial_case(index: int, seed: int) -> TrialCase:
 def success_angle_rad(door: DoorSpec, robot: RobotModel, config: TrialConfig) -> float:
     passable = passable_angle_rad(door, robot.base.footprint_m[1] + 2.0 * config.success_clearance_m)
     return float(min(config.success_max_rad, passable if passable is not None else config.success_max_rad))
+
+
+@dataclass(frozen=True)
+class OpeningVerdict:
+    """success: the leaf reached the success angle and nothing stopped the opening; cause: why
+    not ("" on success); after_open: a stop while letting go or retreating, reported beside the
+    outcome; time_to_open_s: when the leaf first reached the angle [s] (None: never)."""
+
+    success: bool
+    cause: str
+    after_open: str
+    time_to_open_s: float | None
+
+
+def judge_opening(leaf_angle_rad: np.ndarray, t_s: np.ndarray, success_angle: float, stop_cause: str,
+                  stopped_phase: str) -> OpeningVerdict:
+    """The trial's verdict from the experimenter's leaf angles (n,) [rad] at times (n,) [s], the
+    success angle [rad] and the executor's stop (cause, phase; "" when it ran to the end): a
+    success when some angle is >= the success angle and no stop came before the hand let go."""
+    leaf = np.asarray(leaf_angle_rad, dtype=float)
+    t = np.asarray(t_s, dtype=float)
+    if leaf.shape != t.shape:
+        raise ValueError(f"leaf_angle_rad, t_s: expected the same shape, got {leaf.shape} and {t.shape}")
+    reached = np.flatnonzero(leaf >= success_angle)
+    time_to_open = float(t[reached[0]]) if reached.size else None
+    # the opening is judged up to the moment the hand lets go; a stop while letting go or
+    # retreating (a closer swinging a push door back onto the arm, a wall brushed on the way
+    # back) is reported beside it, not hidden in it
+    after_open = stop_cause if stopped_phase in AFTER_OPEN_PHASES else ""
+    stopped_opening = bool(stop_cause) and not after_open
+    success = time_to_open is not None and not stopped_opening
+    cause = "" if success or after_open else stop_cause
+    if not success and not cause:  # the opening ran its course (or was over) short of the angle
+        cause = f"the leaf reached only {np.rad2deg(leaf.max() if leaf.size else 0.0):.0f}°"
+    return OpeningVerdict(bool(success), cause, after_open, time_to_open)
 
 
 def _plan_configs(config: TrialConfig) -> list[PlanConfig]:
@@ -498,18 +533,9 @@ def _door_json(door: DoorSpec) -> dict:
 def _result(base_info: dict, outcome: ExecutionOutcome, record: TrialRecord, target: float,
             perception: _Perception | None, wall_s: float, cpu_s: float) -> TrialResult:
     leaf = record.arrays["leaf_angle_rad"]
-    t = record.arrays["t_s"]
-    reached = np.flatnonzero(leaf >= target)
-    time_to_open = float(t[reached[0]]) if reached.size else None
-    # the opening is judged up to the moment the hand lets go; a stop while letting go or
-    # retreating (a closer swinging a push door back onto the arm, a wall brushed on the way
-    # back) is reported beside it, not hidden in it
-    after_open = outcome.cause if outcome.stopped_phase in AFTER_OPEN_PHASES else ""
-    stopped_opening = bool(outcome.cause) and not after_open
-    success = time_to_open is not None and not stopped_opening
-    cause = "" if success or after_open else outcome.cause
-    if not success and not cause:  # the opening ran its course (or was over) short of the angle
-        cause = f"the leaf reached only {np.rad2deg(leaf.max() if leaf.size else 0.0):.0f}°"
+    verdict = judge_opening(leaf, record.arrays["t_s"], target, outcome.cause, outcome.stopped_phase)
+    success, cause, after_open = verdict.success, verdict.cause, verdict.after_open
+    time_to_open = verdict.time_to_open_s
     before = outcome.planned_duration_s - outcome.plan.duration_s
     planned_open = [w.t for w in outcome.plan.waypoints if w.door_angle_rad >= target - 1e-9]
     plan_time_to_open = before + planned_open[0] if planned_open else None
