@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from leaf_passage import passage_angle_rad  # this folder
 from pipeline.control.mecanum import mecanum_config_from_base
 from pipeline.eval.sweep import load_detector
 from pipeline.execution.compliance import Admittance, ComplianceConfig, contact_wrench_W
@@ -15,7 +16,7 @@ from pipeline.execution.errors import ErrorConfig
 from pipeline.execution.executor import ExecutorConfig
 from pipeline.execution.localiser import Localiser, LocaliserConfig
 from pipeline.execution.reference import PlanReference
-from pipeline.execution.trial import TrialConfig, make_trial_case, run_trial, trial_seed
+from pipeline.execution.trial import AFTER_OPEN_PHASES, TrialConfig, make_trial_case, run_trial, trial_seed
 from pipeline.geometry.se3 import make_transform, rot_z
 from pipeline.physics.dynamics import nominal_door_dynamics
 from pipeline.planning.door_plan import plan_door_opening
@@ -171,11 +172,25 @@ def test_localiser_following_slowly_bounds_the_odometry_drift_at_a_limited_rate(
 
 @pytest.mark.parametrize("index", [0, 1, 2, 6])  # lever, knob, pull bar, push bar
 def test_a_trial_in_perception_mode_opens_each_handle_type(index, robot, detector):
-    result, record = run_trial(index, trial_seed(0, index), TrialConfig(mode="perception", record=True),
-                               detector=detector, robot=robot)
+    # every control period recorded (telemetry_every=1), for the force check below
+    config = TrialConfig(mode="perception", record=True, executor=ExecutorConfig(telemetry_every=1))
+    result, record = run_trial(index, trial_seed(0, index), config, detector=detector, robot=robot)
     assert result.success, f"{result.label}: {result.cause}"
+    # the success angle against the rotated leaf's, computed independently of the trial's
+    door = make_trial_case(index, trial_seed(0, index)).door
+    independent = passage_angle_rad(door, robot.base.footprint_m[1] + 2 * TrialConfig().success_clearance_m)
+    assert result.success_angle_deg == pytest.approx(np.rad2deg(min(independent, np.deg2rad(80.0))), abs=1e-6)
     assert result.max_leaf_angle_deg >= result.success_angle_deg
-    assert result.peak_force_n < ExecutorConfig().hand_force_limit_n
+    # what the success promises of the force, from the record: until the hand let go, no 50 ms
+    # mean of the filtered hand force over the limit, and the reported peak is the recorded one
+    # (that the monitor stops a force over it: test_executor_stops.py, test_monitors.py)
+    limit = ExecutorConfig().hand_force_limit_n
+    f = np.linalg.norm(record.arrays["force_W"], axis=1)
+    opening = ~np.isin(np.asarray(record.phase), AFTER_OPEN_PHASES)
+    last = int(np.flatnonzero(opening)[-1])
+    means = np.convolve(f[:last + 1], np.ones(5) / 5.0, mode="valid")
+    assert means.max() <= limit, means.max()
+    assert result.peak_force_n == pytest.approx(f[opening].max(), rel=1e-12)
     assert result.replans >= 1 and result.estimate_found
     assert record.arrays["leaf_angle_rad"].max() >= np.deg2rad(result.success_angle_deg)
     assert record.arrays["t_s"].shape[0] == len(record.phase) > 100
@@ -229,7 +244,10 @@ def test_compliance_takes_a_hinge_three_centimetres_off_the_stiff_execution_does
     soft, stiff = runs[True], runs[False]
     assert soft.success, soft.cause
     assert soft.peak_force_n < 45.0
-    assert (not stiff.success) or stiff.peak_force_n > 1.5 * soft.peak_force_n, (soft.peak_force_n, stiff.peak_force_n)
+    # stiff, the servos' stiffness alone takes up the 3 cm: the door still opens (no force stop),
+    # with well over 1.5 times the compliant peak (measured: 55 against 29 N)
+    assert stiff.success, stiff.cause
+    assert stiff.peak_force_n > 1.5 * soft.peak_force_n, (soft.peak_force_n, stiff.peak_force_n)
 
 
 @pytest.mark.parametrize("index, symptom", [(157, "latch did not release"),  # push: the leaf does not give
