@@ -10,8 +10,9 @@ xArm's servo-interface rate (100 Hz), as a real robot would run it:
 - guarded motion: above a hand force the plan's clock slows, then stops; beyond the limit the
   robot stops;
 - monitors stop the robot and say why: hand force over the limit (its mean over 50 ms), wall
-  contact, an arm link on
-  the leaf, joint or torque limits, the handle slipping out of the grip, a stall, the time limit;
+  contact, a robot part other than the hand on the leaf or a handle, joint or torque limits (the
+  rules of these in :mod:`pipeline.execution.monitors`), the handle slipping out of the grip, a
+  stall, the time limit;
   one retry where it makes sense: a regrasp after a slip before the leaf opened, one more turn
   of the handle when the latch did not let go.
 
