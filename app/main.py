@@ -75,9 +75,10 @@ def _start(app: FastAPI, settings: Settings) -> None:
         except RuntimeError as exc:  # foxglove-sdk's bind failure: the API still serves, without the live view
             log.warning("Foxglove live server not started on port %s: %s", settings.foxglove_port, exc)
     if settings.demo:
-        from app.services.demo import DemoRobot, seed_demo
+        from app.services.demo import DemoRobot, seed_demo, start_demo_captures
 
         ids = seed_demo(session_factory, blobs, settings.demo_map_dir, seed=settings.demo_seed)
+        services.demo_captures = start_demo_captures(session_factory, blobs, ids, settings.display_cloud_points)
         if ids["robot_id"] is not None:
             # The demo door takes the simulated scene's dims only when this start seeded it (never over edits).
             services.demo_robot = DemoRobot(settings.base_url, ids["robot_id"], ids["door_id"], settings.demo_rate_hz,

@@ -46,6 +46,7 @@ class Services:
         self.viser_scene = None
         self.foxglove = None
         self.demo_robot = None
+        self.demo_captures = None  # the thread rendering the demo's captures (app.services.demo)
         self._maps: OrderedDict[tuple[int, int], object] = OrderedDict()
         self._maps_lock = threading.Lock()
 

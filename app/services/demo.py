@@ -7,6 +7,7 @@ import json
 import logging
 import re
 import threading
+from dataclasses import dataclass
 import time
 from pathlib import Path
 
@@ -20,6 +21,15 @@ from app.services.doors import canonical_spec
 from app.services.storage import blob_transaction
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class DemoDoor:
+    """A seeded door as the demo's captures need it (read before the seeding session closes)."""
+
+    id: int
+    name: str
+    spec: dict
 
 
 # The demo base's footprint (pipeline/robot/urdf/xarm7_mecanum.yaml: 0.60 x 0.50 m) and a clearance margin.
@@ -124,7 +134,34 @@ def seed_demo(session_factory, blobs, map_dir: Path, seed: int = 0) -> dict:
             s.add(robot)
             s.commit()
         log.info("demo: imported %s with %d doors, robot %s", yaml_path.name, len(doors), robot.id)
-        return {"seeded": True, "robot_id": robot.id, "door_id": target.id if target else None}
+        ids = {"seeded": True, "robot_id": robot.id, "door_id": target.id if target else None}
+        door_rows = [DemoDoor(d.id, d.name, d.spec) for d in doors]
+        map_id = map_row.id
+        ids.update(map_id=map_id, demo_doors=door_rows)
+    return ids
+
+
+def start_demo_captures(session_factory, blobs, ids: dict, display_points: int) -> threading.Thread | None:
+    """Render and store the demo's captures (``app.services.demo_captures``) on a thread, when this start
+    seeded the database: the server answers meanwhile (≈ 2 s of rendering here), and each stored capture
+    is announced (``capture.created`` without a cloud), so an open console lists it at once."""
+    if not ids.get("seeded"):
+        return None
+
+    def work():
+        try:
+            from app.services import events
+            from app.services.demo_captures import seed_demo_captures
+
+            for capture_id, map_id in seed_demo_captures(session_factory, blobs, ids["demo_doors"], ids["map_id"],
+                                                         ids["door_id"], display_points):
+                events.publish("capture.created", {"capture_id": capture_id, "map_id": map_id, "robot_id": None})
+        except Exception as exc:  # noqa: BLE001 — the demo serves without them; say why
+            log.warning("demo: no simulated captures (%s)", exc)
+
+    thread = threading.Thread(target=work, name="doorkit-demo-captures", daemon=True)
+    thread.start()
+    return thread
 
 
 def _base_facing(spec: dict, distance_m: float = 1.2) -> list:

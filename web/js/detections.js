@@ -6,6 +6,7 @@
 
 import { api } from "./api.js";
 import { escapeHtml } from "./editor.js";
+import { badge, detectionOutcome, refusedOutcome, showOutcomeMsg } from "./outcome.js";
 import { compareEstimate, invert4, translation } from "./geometry.js";
 import { doorById, fmt, on, recordingLink, refreshDoors, setMsg, state } from "./state.js";
 
@@ -59,7 +60,8 @@ async function loadDetections() {
     li.dataset.detectionId = d.id;
     li.classList.toggle("selected", detection && detection.id === d.id);
     const mm = d.distance_m == null ? "" : `${(1000 * d.distance_m).toFixed(1)} mm`;
-    li.innerHTML = `<span>#${d.id} ${d.found ? "found" : "not found"}</span><span class="muted">capture ${d.capture_id ?? "—"} · ${mm}${d.applied_at ? " · applied" : ""}</span>`;
+    li.innerHTML = `<span>#${d.id} ${d.found ? "found" : "not found"} </span><span class="muted">capture ${d.capture_id ?? "—"} · ${mm}${d.applied_at ? " · applied" : ""}</span>`;
+    li.firstChild.appendChild(badge(detectionOutcome(d)));
     li.appendChild(recordingLink("detections", d.id));
     li.addEventListener("click", () => showDetection(d.id));
     ul.appendChild(li);
@@ -89,6 +91,7 @@ async function loadNoMapDetections() {
       : `<span class="reason">${escapeHtml(d.reason)}</span>`;
     const applied = d.applied_at ? ` · applied to door ${d.applied_door_id ?? "(deleted)"}` : "";
     li.innerHTML = `<span class="found">#${d.id} ${d.found ? "found" : "not found"}</span><span class="muted">${what}${applied}</span>`;
+    li.firstChild.after(badge(detectionOutcome(d)));
     li.appendChild(recordingLink("detections", d.id));
     li.addEventListener("click", () => showDetection(d.id));
     ul.appendChild(li);
@@ -99,28 +102,30 @@ async function loadNoMapDetections() {
 /** Detect on the selected capture with no door: no prior to box the handle, so the learned detector does. */
 async function runDetectWithoutMap() {
   const el = $("detect-form").elements;
-  if (!el.capture_id.value) { setMsg($("detect-msg"), "Pick a capture.", "bad"); return; }
+  if (!el.capture_id.value) { showOutcomeMsg($("detect-msg"), refusedOutcome("No detection", 0, "pick a capture")); return; }
   const body = {};
   if (el.method.value) body.method = el.method.value;
   if (el.detector.value) body.detector = el.detector.value;
   setMsg($("detect-msg"), "detecting without a map…");
   const r = await api.detectWithoutMap(Number(el.capture_id.value), body);
-  if (!r.ok) { setMsg($("detect-msg"), `Detection failed (${r.status}): ${r.reason}`, "bad"); return; }
-  setMsg($("detect-msg"), `Detection #${r.body.id} without a map: ${r.body.found ? "handle found" : `not found — ${r.body.reason}`}`, r.body.found ? "ok" : "bad");
+  if (!r.ok) { showOutcomeMsg($("detect-msg"), refusedOutcome("Detection refused", r.status, r.reason)); return; }
+  const o = detectionOutcome(r.body);
+  o.text = `Detection #${r.body.id} without a map: ${r.body.found ? "handle found" : `not found — ${r.body.reason}`}`;
+  showOutcomeMsg($("detect-msg"), o);
   await loadNoMapDetections();
   await showDetection(r.body.id);
 }
 
 async function runDetect() {
   const el = $("detect-form").elements;
-  if (!el.door_id.value || !el.capture_id.value) { setMsg($("detect-msg"), "Pick a door and a capture.", "bad"); return; }
+  if (!el.door_id.value || !el.capture_id.value) { showOutcomeMsg($("detect-msg"), refusedOutcome("No detection", 0, "pick a door and a capture")); return; }
   const body = { capture_id: Number(el.capture_id.value) };
   if (el.method.value) body.method = el.method.value;
   if (el.detector.value) body.detector = el.detector.value;
   setMsg($("detect-msg"), "detecting…");
   const r = await api.detect(Number(el.door_id.value), body);
-  if (!r.ok) { setMsg($("detect-msg"), `Detection failed (${r.status}): ${r.reason}`, "bad"); return; }
-  setMsg($("detect-msg"), `Detection #${r.body.id}: ${r.body.found ? "handle found" : `not found — ${r.body.reason}`}`, r.body.found ? "ok" : "bad");
+  if (!r.ok) { showOutcomeMsg($("detect-msg"), refusedOutcome("Detection refused", r.status, r.reason)); return; }
+  showOutcomeMsg($("detect-msg"), detectionOutcome(r.body));
   await loadDetections();
   await showDetection(r.body.id);
 }

@@ -96,6 +96,7 @@ function onMapClick(p_W) {
       setField("yaw_deg", Math.round(yaw * 100) / 100);
       setField("width", round3(pose.width));
       for (const face of ["+y", "-y"]) markTouched(face);
+      showErrors();
       refreshPreview();
     }
     view.draw();
@@ -166,6 +167,7 @@ function applyTypeDefaults(face) {
 
 function onFormInput(e) {
   const name = e.target.name || "";
+  showErrors(); // the user typed or picked: from now on say what is wrong
   const m = name.match(/^(py|ny)_/);
   if (m) markTouched(m[1] === "py" ? "+y" : "-y");
   if (name === "width" || name === "thickness") for (const face of ["+y", "-y"]) markTouched(face);
@@ -179,11 +181,16 @@ export function currentSpec() {
   return { spec, errors: validateDoorSpec(spec) };
 }
 
+// Errors are shown once the user has typed in the form, placed a door or pressed Save (never on the
+// empty form a new door opens with): form.dataset.showErrors.
+function showErrors(on = true) { form.dataset.showErrors = on ? "1" : "0"; }
+
 function refreshPreview() {
   const { spec, errors } = currentSpec();
+  const shown = form.dataset.showErrors === "1" ? errors : [];
   const list = $("door-errors");
-  list.replaceChildren(...errors.map((e) => Object.assign(document.createElement("li"), { textContent: e })));
-  $("door-save").disabled = errors.length > 0;
+  list.replaceChildren(...shown.map((e) => Object.assign(document.createElement("li"), { textContent: e })));
+  $("door-save").disabled = shown.length > 0;
   for (const face of ["+y", "-y"]) {
     const h = spec.handles.find((x) => x.face === face);
     const k = FACE_KEYS[face];
@@ -209,6 +216,7 @@ function newDoor(resetPlacing = true) {
     },
   });
   setMsg($("door-msg"), "Click “Place door”, then the hinge and the latch point on the map.");
+  showErrors(false);
   if (resetPlacing) { placing = null; $("place-door").classList.remove("active"); }
   state.selectedDoorId = null;
   renderDoorList();
@@ -225,6 +233,7 @@ export function selectDoor(id) {
   $("door-delete").disabled = false;
   writeValues(valuesFromSpec(door.spec));
   setMsg($("door-msg"), "");
+  showErrors(false);
   renderDoorList();
   refreshPreview();
   emit("door-selected", door);
@@ -232,7 +241,7 @@ export function selectDoor(id) {
 
 async function saveDoor() {
   const { spec, errors } = currentSpec();
-  if (errors.length) return;
+  if (errors.length) { showErrors(); refreshPreview(); return; }
   if (!editing && !state.mapId) { setMsg($("door-msg"), "Select a map first.", "bad"); return; }
   const r = editing ? await api.updateDoor(editing.id, spec, editing.version) : await api.createDoor(state.mapId, spec);
   if (r.ok) {

@@ -5,6 +5,7 @@ import { api } from "./api.js";
 import { escapeHtml } from "./editor.js";
 import { drawDoor, MapCanvas } from "./map_canvas.js";
 import { doorById, fmt, on, recordingLink, setMsg, state } from "./state.js";
+import { badge, planOutcome, refusedOutcome, showOutcome } from "./outcome.js";
 import { initTrials, showTrialsFor } from "./trials.js";
 
 const PHASE_COLORS = { approach: "#1a9850", grasp: "#2166ac", turn: "#762a83", unlatch: "#762a83", swing: "#d95f02", open: "#d95f02", retreat: "#666" };
@@ -45,7 +46,11 @@ async function loadRobots() {
   const r = await api.robots();
   const sel = $("plan-form").elements.robot_id;
   if (!r.ok) return;
-  for (const robot of r.body) sel.appendChild(new Option(`${robot.name} (#${robot.id})`, robot.id));
+  for (const robot of r.body) sel.appendChild(new Option(`${robot.name} (#${robot.id})${robot.M ? "" : " — no base pose yet"}`, robot.id));
+  // the first robot whose base pose is known (the demo's robot): a plan starts where it stands, unless a
+  // start is typed below
+  const known = r.body.find((robot) => robot.M);
+  if (known && !sel.value) sel.value = String(known.id);
 }
 
 function renderDoors() {
@@ -78,7 +83,8 @@ async function loadPlans() {
   for (const p of r.body.slice().reverse()) {
     const li = document.createElement("li");
     li.dataset.planId = p.id;
-    li.innerHTML = `<span>plan #${p.id} ${p.status}</span><span class="muted">${p.n_waypoints} wp · ${fmt(p.duration_s, 1)} s · ${p.trigger}</span>`;
+    li.innerHTML = `<span>plan #${p.id} </span><span class="muted">${p.n_waypoints} wp · ${fmt(p.duration_s, 1)} s · ${escapeHtml(p.trigger)}</span>`;
+    li.firstChild.appendChild(badge(planOutcome(p)));
     li.appendChild(recordingLink("plans", p.id));
     li.addEventListener("click", async () => {
       const full = await api.plan(p.id);
@@ -90,7 +96,7 @@ async function loadPlans() {
 
 async function buildPlan() {
   const res = $("plan-result");
-  if (doorId == null) { res.className = "result refused"; res.textContent = "Pick a door first."; return; }
+  if (doorId == null) { showOutcome(res, refusedOutcome("No plan", 0, "pick a door first")); return; }
   const el = $("plan-form").elements;
   const body = {};
   if (el.face.value) body.face = el.face.value;
@@ -104,8 +110,8 @@ async function buildPlan() {
   $("build-plan").disabled = false;
   if (!r.ok) {
     plan = null;
-    res.className = "result refused";
-    res.innerHTML = `<b>No plan (${r.status})</b>: ${escapeHtml(r.reason)}`;
+    showOutcome(res, refusedOutcome("No plan", r.status, r.reason));
+    showTrialsFor(null);
     view.draw();
     return;
   }
@@ -137,16 +143,19 @@ function renderResult() {
   const res = $("plan-result");
   const slider = $("plan-t");
   showTrialsFor(plan);
-  if (!plan) { res.className = "result"; res.textContent = ""; slider.disabled = true; return; }
+  if (!plan) { res.className = "result"; res.textContent = ""; delete res.dataset.outcome; slider.disabled = true; return; }
   const wps = waypoints();
   const ok = plan.status === "ok";
   const timing = plan.result && plan.result.timing_ms ? Object.entries(plan.result.timing_ms).map(([k, v]) => `${k} ${fmt(v, 0)} ms`).join(", ") : "";
-  res.className = `result ${ok ? "ok" : "refused"}`;
-  res.innerHTML = ok
-    ? `<b>Plan #${plan.id} ok</b>: ${wps.length} waypoints, ${fmt(plan.duration_s, 1)} s${plan.face ? `, face ${escapeHtml(plan.face)}` : ""}`
-      + `<br>${escapeHtml(plan.reason || "")}<br><span class="muted">planner: ${escapeHtml(timing)}</span>`
-    : `<b>Plan #${plan.id} refused</b>: <span class="reason">${escapeHtml(plan.reason)}</span>`
-      + (plan.colliding_part ? `<br>colliding part: <b class="colliding">${escapeHtml(plan.colliding_part)}</b>` : "");
+  const o = planOutcome(plan);
+  if (ok) {
+    o.text = `Plan #${plan.id}: ${wps.length} waypoints, ${fmt(plan.duration_s, 1)} s${plan.face ? `, face ${plan.face}` : ""}`;
+    showOutcome(res, o, `<br>${escapeHtml(plan.reason || "")}<br><span class="muted">planner: ${escapeHtml(timing)}</span>`);
+  } else {
+    o.text = `Plan #${plan.id} refused by the planner:`;
+    showOutcome(res, o, ` <span class="reason">${escapeHtml(plan.reason)}</span>`
+      + (plan.colliding_part ? `<br>colliding part: <b class="colliding">${escapeHtml(plan.colliding_part)}</b>` : ""));
+  }
   if (wps.length) fitTo(wps.map((w) => w.base_xytheta));
   slider.disabled = wps.length < 2;
   slider.max = wps.length ? wps[wps.length - 1].t : 1;

@@ -4,8 +4,8 @@
 // Replay in 3D (POST /api/trials/{id}/replay) and an MCAP link.
 
 import { api } from "./api.js";
-import { escapeHtml } from "./editor.js";
-import { fmt, recordingLink } from "./state.js";
+import { badge, refusedOutcome, showOutcome, trialOutcome } from "./outcome.js";
+import { recordingLink } from "./state.js";
 
 const $ = (id) => document.getElementById(id);
 let planId = null;
@@ -16,7 +16,7 @@ export function initTrials() {
   $("trial-cancel").addEventListener("click", async () => {
     if (polling == null) return;
     const r = await api.cancelTrial(polling);
-    if (!r.ok) showError(`Not cancelled (${r.status}): ${r.reason}`);
+    if (!r.ok) showError("Not cancelled", r);
   });
 }
 
@@ -38,16 +38,14 @@ async function runTrial() {
   const r = await api.runTrial(planId, body);
   if (!r.ok) {
     $("run-trial").disabled = false;
-    showError(`No trial (${r.status}): ${r.reason}`);
+    showError("No trial", r);
     return;
   }
   follow(r.body);
 }
 
-function showError(text) {
-  const res = $("trial-result");
-  res.className = "result refused";
-  res.innerHTML = `<b>${escapeHtml(text)}</b>`;
+function showError(what, r) {
+  showOutcome($("trial-result"), refusedOutcome(what, r.status, r.reason));
 }
 
 async function follow(trial) {
@@ -68,30 +66,14 @@ async function follow(trial) {
   loadTrials();
 }
 
-/** One line for a trial: its outcome, or where it is. */
-export function outcomeText(t) {
-  const how = `${t.mode}, seed ${t.seed}`;
-  if (t.status === "queued") return `trial #${t.id} queued (${how})`;
-  if (t.status === "running") return `trial #${t.id} running in simulation: ${Math.round(100 * t.progress)} % (${how}) — watch the 3D view`;
-  if (t.status === "cancelled") return `trial #${t.id} cancelled`;
-  if (t.status === "error") return `trial #${t.id} could not run: ${t.message}`;
-  const r = t.result || {};
-  // a stop while letting go or retreating is reported beside the opening (TrialResult.after_open)
-  const lettingGo = r.after_open ? ` · letting go: ${r.after_open}` : "";
-  if (t.success) return `Opened in ${fmt(t.time_to_open_s, 1)} s · peak hand force ${fmt(t.peak_force_n, 0)} N${lettingGo} (${how})`;
-  if (r.after_open && r.after_open === t.cause) // the swing ended short, then the retreat stopped: say both
-    return `Not opened: the leaf reached ${fmt(r.max_leaf_angle_deg, 1)}° of ${fmt(r.success_angle_deg, 1)}° · peak hand force ${fmt(t.peak_force_n, 0)} N${lettingGo} (${how})`;
-  const where = r.stopped_phase ? ` (stopped in ${r.stopped_phase})` : "";
-  return `Not opened: ${t.cause}${where} · peak hand force ${fmt(t.peak_force_n, 0)} N (${how})`;
-}
+/** One line for a trial: its outcome, or where it is (js/outcome.js trialOutcome). */
+export function outcomeText(t) { return trialOutcome(t).text; }
 
 function renderTrial(t) {
   const res = $("trial-result");
-  const done = t.status === "finished";
-  res.className = `result${done ? (t.success ? " ok" : " refused") : t.status === "error" ? " refused" : ""}`;
+  showOutcome(res, trialOutcome(t));
   res.dataset.trialId = t.id;
   res.dataset.status = t.status;
-  res.innerHTML = `<span class="outcome">${escapeHtml(outcomeText(t))}</span>`;
 }
 
 async function loadTrials() {
@@ -103,7 +85,10 @@ async function loadTrials() {
   for (const t of r.body.slice().reverse()) {
     const li = document.createElement("li");
     li.dataset.trialId = t.id;
-    li.innerHTML = `<span>${escapeHtml(outcomeText(t))}</span>`;
+    const o = trialOutcome(t);
+    const text = Object.assign(document.createElement("span"), { textContent: o.text });
+    li.dataset.outcome = o.kind;
+    li.replaceChildren(badge(o), text);
     if (t.has_record) {
       const replay = document.createElement("button");
       replay.type = "button";
@@ -113,7 +98,7 @@ async function loadTrials() {
       replay.addEventListener("click", async (e) => {
         e.stopPropagation();
         const rr = await api.replayTrial(t.id);
-        if (!rr.ok) showError(`Not replayed (${rr.status}): ${rr.reason}`);
+        if (!rr.ok) showError("Not replayed", rr);
       });
       li.appendChild(replay);
       li.appendChild(recordingLink("trials", t.id));
