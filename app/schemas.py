@@ -148,6 +148,11 @@ class RobotUpdate(Strict):
     version: int | None = Field(None, ge=0, le=2**31 - 1, description="expected current version (or send If-Match)")
 
 
+class KeepFrame(Strict):
+    """POST /api/robots/{id}/captures: the robot's latest live frame kept as a capture."""
+    name: Name | None = Field(None, description="the capture's name (default: the robot's name and the time)")
+
+
 class RobotPublic(BaseModel):
     id: int
     name: str

@@ -30,7 +30,7 @@ Kinds and payloads (ids plus the pipeline objects viewers need; arrays are numpy
   trial.replay       {"trial_id"}: a viewer asked every 3D view to play the stored trial back
   live.frame         {"robot_id", "seq", "door_id", "estimate", "replan": bool, "X_WC", "M", "a",
                       "points_W": (N,3) float32, "colors": (N,3) uint8, "K": 3x3 list, "image_size": [w, h],
-                      "timestamp"}
+                      "color": (H,W,3) uint8 the frame (the 3D view's camera frustum) | None, "timestamp"}
 """
 
 from __future__ import annotations

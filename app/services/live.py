@@ -118,6 +118,7 @@ class LiveHub:
         self.frame_pool = ThreadPoolExecutor(max_workers=settings.live_detect_threads,
                                              thread_name_prefix="doorkit-live")
         self._detect_config = None
+        self._latest: dict[int, dict] = {}  # robot -> its latest processed frame (LiveHub.latest_view)
 
     # ---------------------------------------------------------------- queries
     def state_of(self, robot_id: int) -> dict | None:
@@ -135,6 +136,37 @@ class LiveHub:
             return self._jpeg_path(robot_id).read_bytes()
         except FileNotFoundError:
             return jpeg
+
+    def latest_view(self, robot_id: int) -> dict | None:
+        """The robot's latest processed frame as the console's live view draws it: seq, time, K, X_WC,
+        image size, the estimate with its cluster pixels, the prior grasp frame and the distance to it.
+        None when it has streamed no frame to this worker since it started."""
+        with self._lock:
+            latest = self._latest.get(robot_id)
+            state = dict(self._states.get(robot_id, {}))
+        if latest is None:
+            return None
+        capture, i, estimate = latest["capture"], latest["frame_index"], latest["estimate"]
+        return {"robot_id": robot_id, "seq": latest["seq"], "at": latest["at"], "door_id": latest["door_id"],
+                "K": capture.K.tolist(), "X_WC": capture.camera_pose(i).tolist(),
+                "image_size": [capture.width, capture.height],
+                "estimate": None if estimate is None else estimate.to_json(),
+                "prior_X_WH": latest["prior_X_WH"], "distance_m": latest["distance_m"], "error": latest["error"],
+                "replan": latest["replan"], "replans": state.get("replans", 0), "fps": state.get("fps"),
+                "connected": bool(state.get("connected"))}
+
+    def latest_capture(self, robot_id: int) -> Capture | None:
+        """The robot's latest processed frame as a one-frame capture (colour, depth, K, X_WC, M, a, time)."""
+        with self._lock:
+            latest = self._latest.get(robot_id)
+        if latest is None:
+            return None
+        c, i = latest["capture"], latest["frame_index"]
+        one = slice(i, i + 1)
+        return Capture(c.color[one], c.depth[one], c.depth_scale, c.K,
+                       X_WC=None if c.X_WC is None else c.X_WC[one], M=None if c.M is None else c.M[one],
+                       a=None if c.a is None else c.a[one],
+                       timestamp=None if c.timestamp is None else c.timestamp[one])
 
     def snapshot(self) -> list[dict]:
         """Every robot's state: live for those streaming here, its row's for the others."""
@@ -257,14 +289,19 @@ class LiveHub:
                          last_angle_rad=cmp.get("angle_rad"), process_ms=round(elapsed_ms, 2), seq=seq)
             if replan:
                 state["last_replan_at"] = state["last_seen"]
+        with self._lock:  # references only: the live view and "keep as capture" read it (latest_view, latest_capture)
+            self._latest[robot_id] = {"seq": seq, "capture": capture, "frame_index": last, "estimate": estimate,
+                                      "door_id": door_id, "prior_X_WH": cmp.get("prior_X_WH"),
+                                      "distance_m": cmp.get("distance_m"), "error": error, "replan": replan,
+                                      "at": self._states[robot_id]["last_seen"]}
         self._store_jpeg(robot_id, capture.color[last])
         self._publish_state(robot_id, force_write=replan)
         # Only the primary worker draws clouds (its 3D view, its Foxglove server); another worker's events
         # reach viewers as {shape, dtype} anyway, so it spends nothing on a cloud nobody gets. Nor does the
         # primary when nothing in it draws (no 3D view, no Foxglove, no recorder: ≈ 3 ms a 640×360 frame).
         registry = getattr(self.services, "registry", None)
-        want_cloud = (self.settings.live_cloud_points and (registry is None or registry.primary)
-                      and events.wants_arrays())
+        want_arrays = (registry is None or registry.primary) and events.wants_arrays()
+        want_cloud = bool(self.settings.live_cloud_points) and want_arrays
         points_W, colors = (display_cloud(capture, last, self.settings.live_cloud_points, seed=seq)
                             if want_cloud else (np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8)))
         events.publish("live.frame", {
@@ -274,6 +311,8 @@ class LiveHub:
             "X_WC": capture.camera_pose(last).tolist(), "M": M, "a": a, "points_W": points_W, "colors": colors,
             "prior_X_WH": cmp.get("prior_X_WH"), "distance_m": cmp.get("distance_m"),
             "K": capture.K.tolist(), "image_size": [capture.width, capture.height],
+            # the colour frame for this process's 3D view (its camera frustum); {shape, dtype} beyond it
+            "color": capture.color[last] if want_arrays else None,
             "timestamp": None if capture.timestamp is None else float(capture.timestamp[last])})
         if with_pixels and estimate is not None:
             estimate_json = estimate.to_json()

@@ -36,6 +36,7 @@ from app.viz import shapes
 from app.viz.camera import CameraPose, WallMap, door_points_W, frame_points
 from app.viz.cloud_layer import CloudLayer
 from app.viz.door_layer import DoorLayer, wxyz_pos
+from app.viz.live_camera import show_live_camera
 from app.viz.trial_playback import TrialView
 from pipeline.geometry.se3 import rotation_to_quat_wxyz, rot_z
 
@@ -572,6 +573,7 @@ class DoorkitScene(DoorLayer, CloudLayer):
             self.update_live_cloud(_points(payload["points_W"]), _points(payload.get("colors")))
         if payload.get("estimate"):
             self.show_estimate(payload["estimate"], payload.get("prior_X_WH"), retint=False)
+        show_live_camera(self.server.scene, payload)  # the frame on the camera's frustum, detection drawn
         M = payload.get("M")
         if M is not None and not (self._playing.is_set() or self.trial_view.playing
                                   or time.monotonic() < self._trial_live_until):

@@ -6,11 +6,12 @@ import numpy as np
 from fastapi import APIRouter, Request, Response
 from sqlalchemy import select
 
-from app.api.deps import IfMatch, Limit, Offset, PathId, SessionDep, check_version, etag, expected_version
+from app.api.deps import (BlobsDep, IfMatch, Limit, Offset, PathId, SessionDep, SettingsDep, check_version, etag,
+                          expected_version)
 from app.core.errors import ApiError, invalid
 from app.db.models import DoorRow, MapRow, RobotRow
-from app.schemas import ErrorPublic, RobotCreate, RobotPublic, RobotUpdate
-from app.services import events
+from app.schemas import CapturePublic, ErrorPublic, KeepFrame, RobotCreate, RobotPublic, RobotUpdate
+from app.services import events, live_capture
 from app.services.records import robot_public
 from pipeline.geometry.se3 import validate_transform
 
@@ -122,3 +123,37 @@ def latest_frame(robot_id: PathId, request: Request, session: SessionDep):
     if jpeg is None:
         raise ApiError(404, f"robot_id: robot {robot_id} has streamed no frame since the server started", "robot_id")
     return Response(jpeg, media_type="image/jpeg", headers={"Cache-Control": "no-store"})
+
+
+@router.get("/{robot_id}/latest", responses={200: {"description": "the latest processed live frame: seq, at, K, "
+                                                                   "X_WC, image_size, estimate (with cluster_uv), "
+                                                                   "prior_X_WH, distance_m, replans, fps"},
+                                              404: {"model": ErrorPublic}})
+def latest_view(robot_id: PathId, request: Request, session: SessionDep):
+    """What the console's live view draws over ``frame.jpg`` and beside ``depth.png`` (the same frame)."""
+    get_robot_or_404(session, robot_id)
+    view = request.app.state.services.live.latest_view(robot_id)
+    if view is None:
+        raise ApiError(404, f"robot_id: robot {robot_id} has streamed no frame to this server since it started",
+                       "robot_id")
+    return view
+
+
+@router.get("/{robot_id}/depth.png", response_class=Response,
+            responses={200: {"content": {"image/png": {}}, "description": "the latest live depth, colour-mapped"},
+                       404: {"model": ErrorPublic}})
+def latest_depth(robot_id: PathId, request: Request, session: SessionDep):
+    get_robot_or_404(session, robot_id)
+    png = live_capture.latest_depth_png(request.app.state.services.live, robot_id)
+    return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
+
+
+@router.post("/{robot_id}/captures", response_model=CapturePublic, status_code=201,
+             responses={404: {"model": ErrorPublic}})
+def keep_latest_frame(robot_id: PathId, request: Request, session: SessionDep, blobs: BlobsDep,
+                      settings: SettingsDep, body: KeepFrame | None = None):
+    """Keep the robot's latest live frame as a capture (one frame, source ``live``)."""
+    robot = get_robot_or_404(session, robot_id)
+    return live_capture.keep_latest_frame(request.app.state.services.live, session, blobs,
+                                          request.app.state.session_factory, robot, body.name if body else None,
+                                          settings.display_cloud_points)
