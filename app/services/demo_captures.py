@@ -75,12 +75,12 @@ def render_unmapped_capture():
 def seed_demo_captures(session_factory, blobs, doors: list, map_id: int, skip_door_id: int | None,
                        display_points: int) -> list[tuple[int, int | None]]:
     """Render and store the demo's captures (an empty database's first start only): (id, map_id) each."""
-    items = []
+    capture, handle_type = render_unmapped_capture()
+    items = [(capture, f"demo door on no map ({handle_type})", None)]
+    # the mapped ones last: the console selects the newest capture, and Detect needs its door on the map
     for k, (row, face, handle_type) in enumerate(pick_demo_doors(doors, skip_door_id)):
         items.append((render_door_capture(row.spec, face, seed=100 + k),
                       f"demo {row.name} {handle_type} ({face} face)", map_id))
-    capture, handle_type = render_unmapped_capture()
-    items.append((capture, f"demo door on no map ({handle_type})", None))
     ids = []
     with session_factory() as s, blob_transaction(blobs, session_factory) as writes:
         rows: list[CaptureRow] = []

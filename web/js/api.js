@@ -46,6 +46,27 @@ export async function request(method, path, { json, form, ifMatch, raw } = {}) {
   return { ok: response.ok, status: response.status, body: parsed, reason: response.ok ? "" : reasonOf(response.status, parsed, text) };
 }
 
+/** POST a FormData with upload progress (fetch has none for request bodies): onProgress(loaded, total)
+ * as the bytes go out. Resolves like request(). */
+export function upload(path, form, onProgress) {
+  return new Promise((resolve) => {
+    const xhr = new XMLHttpRequest();
+    xhr.open("POST", path);
+    const token = getToken();
+    if (token) xhr.setRequestHeader("Authorization", `Bearer ${token}`);
+    xhr.upload.addEventListener("progress", (e) => { if (onProgress) onProgress(e.loaded, e.lengthComputable ? e.total : null); });
+    xhr.addEventListener("load", () => {
+      let parsed = null;
+      try { parsed = xhr.responseText ? JSON.parse(xhr.responseText) : null; } catch { parsed = null; }
+      const ok = xhr.status >= 200 && xhr.status < 300;
+      resolve({ ok, status: xhr.status, body: parsed, reason: ok ? "" : reasonOf(xhr.status, parsed, xhr.responseText) });
+    });
+    // a refusal before the body is read (413 over the size limit) may close the connection mid-upload
+    xhr.addEventListener("error", () => resolve({ ok: false, status: 0, body: null, reason: "the upload was cut off (connection closed by the server)" }));
+    xhr.send(form);
+  });
+}
+
 export const api = {
   health: () => request("GET", "/api/health"),
   maps: () => request("GET", "/api/maps"),
@@ -77,4 +98,6 @@ export const api = {
   applyDetection: (id, target, version, doorId) => request("POST", `/api/detections/${id}/apply`,
     { json: doorId == null ? { target } : { target, door_id: doorId }, ifMatch: version }),
   robots: () => request("GET", "/api/robots"),
+  robotLatest: (id) => request("GET", `/api/robots/${id}/latest`),
+  keepLiveFrame: (id) => request("POST", `/api/robots/${id}/captures`, { json: {} }),
 };

@@ -7,6 +7,7 @@
 import { api } from "./api.js";
 import { escapeHtml } from "./editor.js";
 import { badge, detectionOutcome, refusedOutcome, showOutcomeMsg } from "./outcome.js";
+import { initUpload } from "./upload.js";
 import { compareEstimate, invert4, translation } from "./geometry.js";
 import { doorById, fmt, on, recordingLink, refreshDoors, setMsg, state } from "./state.js";
 
@@ -17,21 +18,62 @@ let detection = null;
 export function initDetections() {
   on("doors", () => renderDoorSelect());
   $("detect-form").addEventListener("submit", (e) => { e.preventDefault(); runDetect(); });
-  $("detect-form").elements.door_id.addEventListener("change", () => loadDetections());
-  $("detect-form").elements.capture_id.addEventListener("change", () => { showCaptureLink(); loadNoMapDetections(); });
+  $("detect-form").elements.door_id.addEventListener("change", () => { doorPicked = true; loadDetections(); });
+  $("detect-form").elements.capture_id.addEventListener("change", () => { pickNearestDoor(); showCaptureLink(); loadNoMapDetections(); });
+  initUpload(selectCapture);
   $("detect-no-map").addEventListener("click", () => runDetectWithoutMap());
   $("apply-detection").addEventListener("click", () => applyDetection());
 }
+
+let captures = []; // CapturePublic, newest first
+let doorPicked = false; // the user chose the Door: a capture's nearest door no longer replaces it
 
 export async function refreshCaptures() {
   const r = await api.captures();
   const sel = $("detect-form").elements.capture_id;
   const keep = sel.value;
   sel.replaceChildren();
-  if (r.ok) for (const c of r.body.slice().reverse()) sel.appendChild(new Option(`#${c.id} ${c.name} (${c.n_frames} fr, ${c.width}×${c.height})`, c.id));
-  if (keep) sel.value = keep;
+  captures = r.ok ? r.body.slice().reverse() : [];
+  for (const c of captures) sel.appendChild(new Option(`#${c.id} ${c.name} (${c.n_frames} fr, ${c.width}×${c.height})`, c.id));
+  if (keep && captures.some((c) => String(c.id) === keep)) sel.value = keep;
+  else pickNearestDoor();
   showCaptureLink();
   await loadNoMapDetections();
+}
+
+/** Select this capture (a new upload, a kept live frame), and the door it looks at. */
+export async function selectCapture(id) {
+  await refreshCaptures();
+  const sel = $("detect-form").elements.capture_id;
+  sel.value = String(id);
+  pickNearestDoor();
+  showCaptureLink();
+  await loadNoMapDetections();
+}
+
+/** The Door select follows the capture: the map door whose handle is nearest its camera (≤ 3 m), as the
+ * live path picks a robot's door, until the user picks a door. */
+function pickNearestDoor() {
+  if (doorPicked) return;
+  const id = Number($("detect-form").elements.capture_id.value);
+  const cap = captures.find((c) => c.id === id);
+  if (!cap || !cap.X_WC) return;
+  const X = cap.X_WC[cap.X_WC.length - 1];
+  const p_WC = [X[0][3], X[1][3], X[2][3]];
+  let best = null, bestD = 3.0;
+  for (const d of state.doors) {
+    for (const h of d.spec.handles || []) {
+      const p = translation(matmul4(d.spec.X_WD, h.X_DH));
+      const dist = Math.hypot(p[0] - p_WC[0], p[1] - p_WC[1], p[2] - p_WC[2]);
+      if (dist < bestD) { best = d; bestD = dist; }
+    }
+  }
+  const sel = $("detect-form").elements.door_id;
+  if (best && sel.value !== String(best.id)) { sel.value = String(best.id); loadDetections(); }
+}
+
+function matmul4(A, B) {
+  return A.map((row) => [0, 1, 2, 3].map((j) => row.reduce((acc, v, k) => acc + v * B[k][j], 0)));
 }
 
 /** The selected capture's MCAP download, beside the capture select. */
@@ -45,6 +87,7 @@ function renderDoorSelect() {
   const keep = sel.value;
   sel.replaceChildren(...state.doors.map((d) => new Option(`#${d.id} ${d.name}`, d.id)));
   if (keep && state.doors.some((d) => String(d.id) === keep)) sel.value = keep;
+  else pickNearestDoor();
   loadDetections();
 }
 

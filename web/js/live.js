@@ -1,14 +1,14 @@
-// Live tab: robot status, frame rate, last estimate, replans, from the WebSocket /api/live.
-// Reconnects with back-off; frame rate is measured here from arriving live frames when the server
-// does not send one.
+// Live tab: robot status, frame rate, last estimate, replans, from the WebSocket /api/live, and the
+// watched robot's pictures and plots (live_view.js). Reconnects with back-off; frame rate is measured
+// here from arriving live frames when the server does not send one. A click on a robot's row watches it.
 
-import { api } from "./api.js";
 import { escapeHtml } from "./editor.js";
-import { fmt } from "./state.js";
+import { drawPlots, frameArrived, HISTORY_S, liveCounters, tabShown, watch, watchedRobot } from "./live_view.js";
+import { keepLiveFrame } from "./upload.js";
+import { fmt, on, robotById } from "./state.js";
 
 const $ = (id) => document.getElementById(id);
 const robots = new Map(); // robot_id -> {state, frameTimes: [], replans, lastEstimate}
-const names = new Map(); // robot_id -> name (from /api/robots)
 let socket = null;
 let retryMs = 500;
 let onEvent = null;
@@ -17,7 +17,33 @@ export function initLive(eventCallback) {
   onEvent = eventCallback;
   connect();
   setInterval(render, 500);
-  api.robots().then((r) => { if (r.ok) for (const robot of r.body) names.set(robot.id, robot.name); });
+  $("live-robots").querySelector("tbody").addEventListener("click", (e) => {
+    const tr = e.target.closest("tr[data-robot-id]");
+    if (tr) watchRobot(Number(tr.dataset.robotId));
+  });
+  $("live-keep").addEventListener("click", () => { if (watchedRobot() != null) keepLiveFrame(watchedRobot(), $("live-keep-msg")); });
+  on("robots", (list) => { if (watchedRobot() == null && list.length) watchRobot(firstRobot(list)); });
+  on("tab", (name) => { if (name === "live") { tabShown(); plotWatched(); } });
+  window.doorkitLive = { robots, counters: liveCounters, watchRobot };
+}
+
+function robotName(id) { return robotById(id)?.name || robots.get(id)?.state?.name || ""; }
+
+/** The robot to watch first: one streaming now, else one with a known pose (the demo's), else the first. */
+function firstRobot(list) {
+  const streaming = list.find((r) => robots.get(r.id)?.state?.connected);
+  return (streaming || list.find((r) => r.M) || list[0]).id;
+}
+
+export function watchRobot(id) {
+  watch(id, `#${id} ${robotName(id)}`);
+  render();
+  plotWatched();
+}
+
+function plotWatched() {
+  const id = watchedRobot();
+  if (id != null && robots.has(id) && $("tab-live").classList.contains("active")) drawPlots(robots.get(id).history);
 }
 
 function connect() {
@@ -42,7 +68,7 @@ function connect() {
 }
 
 function entry(id) {
-  if (!robots.has(id)) robots.set(id, { state: {}, frameTimes: [], replans: 0, lastEstimate: null, frames: 0 });
+  if (!robots.has(id)) robots.set(id, { state: {}, frameTimes: [], replans: 0, lastEstimate: null, frames: 0, history: [], lastP: null });
   return robots.get(id);
 }
 
@@ -77,7 +103,25 @@ export function handle(msg) {
     if (p.estimate) r.lastEstimate = p.estimate;
     if (p.replan) { r.replans += 1; r.lastReplan = new Date().toLocaleTimeString(); }
     r.state.connected = true;
+    record(r, p, now);
+    if (watchedRobot() == null) watchRobot(p.robot_id);
+    if (p.robot_id === watchedRobot()) { frameArrived(p.robot_id); plotWatched(); }
   }
+}
+
+/** One sample of the robot's time plots: the estimate's offset to the prior and its move since the last
+ * estimate [mm], σ [mm], the frame rate [Hz], the replans so far. */
+function record(r, p, now) {
+  const est = p.estimate || null;
+  const found = est && est.found && Array.isArray(est.p_WH);
+  const move = found && r.lastP ? 1000 * Math.hypot(...est.p_WH.map((v, k) => v - r.lastP[k])) : null;
+  if (found) r.lastP = est.p_WH;
+  r.history.push({
+    t: now, moveMm: move, priorMm: found && p.distance_m != null ? 1000 * p.distance_m : null,
+    sigmaMm: found && est.sigma_p_m != null ? 1000 * est.sigma_p_m : null,
+    fps: p.fps ?? measuredFps(r), replans: Math.max(r.state.replans ?? 0, r.replans), replan: Boolean(p.replan),
+  });
+  while (r.history.length && now - r.history[0].t > HISTORY_S * 1000) r.history.shift();
 }
 
 function measuredFps(r) {
@@ -94,7 +138,7 @@ function render() {
     const fps = s.fps ?? measuredFps(r);
     const est = r.lastEstimate;
     const estText = est ? (est.found ? `p_WH ${est.p_WH.map((v) => fmt(v, 3)).join(", ")} m, σ ${fmt((est.sigma_p_m ?? 0) * 1000, 1)} mm` : `not found: ${escapeHtml(est.reason || "")}`) : "—";
-    rows.push(`<tr data-robot-id="${id}"><td>#${id} ${escapeHtml(names.get(Number(id)) || s.name || "")}</td><td>${s.connected === false ? "offline" : "streaming"}</td>
+    rows.push(`<tr data-robot-id="${id}"${Number(id) === watchedRobot() ? ' class="selected"' : ""}><td>#${id} ${escapeHtml(robotName(Number(id)) || s.name || "")}</td><td>${s.connected === false ? "offline" : "streaming"}</td>
       <td class="num fps">${fps == null ? "—" : fps.toFixed(1)} Hz</td><td class="num">${s.frames ?? r.frames}</td>
       <td class="num replans">${Math.max(s.replans ?? 0, r.replans)}${r.lastReplan ? ` <span class="muted">(last ${r.lastReplan})</span>` : ""}</td><td>${estText}</td></tr>`);
   }

@@ -5,7 +5,7 @@ import { initDetections, refreshCaptures } from "./detections.js";
 import { currentSpec, editorView, initEditor } from "./editor.js";
 import { initLive } from "./live.js";
 import { initPlan, setViserUrl, showViser } from "./plan.js";
-import { on, refreshDoors, refreshMaps, selectMap, state } from "./state.js";
+import { emit, on, refreshDoors, refreshMaps, refreshRobots, robotById, selectMap, state } from "./state.js";
 
 const $ = (id) => document.getElementById(id);
 
@@ -15,12 +15,14 @@ function showTab(name) {
   if (name === "detect") refreshCaptures();
   if (name === "plan") showViser();
   location.hash = name;
+  emit("tab", name);
 }
 
 async function loadHealth() {
   const r = await api.health();
   if (!r.ok) { $("health").textContent = `API: ${r.reason}`; return; }
   state.health = r.body;
+  emit("health", r.body);
   const h = r.body;
   $("health").textContent = `API ${h.status} · ${h.database}${h.auth_required ? " · writes need a token" : ""}`;
   const v = h.viser || {};
@@ -30,6 +32,11 @@ async function loadHealth() {
   $("foxglove-note").textContent = f.enabled
     ? `Foxglove: open a Foxglove WebSocket connection to ws://${location.hostname}:${f.port} for the same view.`
     : "Foxglove live view off (doorkit serve --foxglove-port P); every capture, detection and plan downloads as MCAP.";
+}
+
+let robotsTimer = null;
+function refreshRobotsSoon() { // a robot this console has not listed yet: once, not per event
+  if (robotsTimer == null) robotsTimer = setTimeout(() => { robotsTimer = null; refreshRobots(); }, 300);
 }
 
 async function main() {
@@ -50,9 +57,11 @@ async function main() {
     if (kind === "door.changed" && (p.map_id == null || p.map_id === state.mapId)) refreshDoors();
     if (kind === "map.changed" && p.action !== "updated") refreshMaps();
     if (kind === "capture.created") refreshCaptures();
+    if (kind === "robot.state" && p.robot_id != null && !p.trial_id && !robotById(p.robot_id)) refreshRobotsSoon();
   });
   await loadHealth();
   await refreshMaps();
+  await refreshRobots();
   const tab = location.hash.replace("#", "");
   if (["map", "plan", "detect", "live"].includes(tab)) showTab(tab);
   // for scripted checks (tests/web): the live state and the map view's transforms

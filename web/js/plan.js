@@ -23,7 +23,8 @@ export function initPlan() {
   on("door-selected", (door) => { doorId = door.id; renderDoors(); });
   $("plan-form").addEventListener("submit", (e) => { e.preventDefault(); buildPlan(); });
   $("plan-t").addEventListener("input", () => { view.draw(); sendCursor(); });
-  loadRobots();
+  on("robots", renderRobots);
+  $("plan-form").elements.robot_id.addEventListener("change", () => { robotChosen = true; });
   initTrials();
 }
 
@@ -42,15 +43,18 @@ export function showViser() {
   if (viserUrl && frame.src !== viserUrl) frame.src = viserUrl;
 }
 
-async function loadRobots() {
-  const r = await api.robots();
+let robotChosen = false; // the user picked in the Robot list: never override that
+
+function renderRobots(robots) {
   const sel = $("plan-form").elements.robot_id;
-  if (!r.ok) return;
-  for (const robot of r.body) sel.appendChild(new Option(`${robot.name} (#${robot.id})${robot.M ? "" : " — no base pose yet"}`, robot.id));
+  const keep = sel.value;
+  sel.replaceChildren(new Option("none (use start below)", ""),
+    ...robots.map((robot) => new Option(`${robot.name} (#${robot.id})${robot.M ? "" : " — no base pose yet"}`, robot.id)));
+  if (robotChosen || keep) { sel.value = robots.some((r) => String(r.id) === keep) ? keep : ""; return; }
   // the first robot whose base pose is known (the demo's robot): a plan starts where it stands, unless a
   // start is typed below
-  const known = r.body.find((robot) => robot.M);
-  if (known && !sel.value) sel.value = String(known.id);
+  const known = robots.find((robot) => robot.M);
+  if (known) sel.value = String(known.id);
 }
 
 function renderDoors() {
@@ -172,7 +176,12 @@ function fitTo(points) {
   const v0 = Math.min(...uv.map((q) => q[1])), v1 = Math.max(...uv.map((q) => q[1]));
   const margin = 2.0 / view.map.resolution_m; // 2 m around
   const w = u1 - u0 + 2 * margin, h = v1 - v0 + 2 * margin;
-  view.scale = Math.min(view.canvas.width / w, view.canvas.height / h);
+  const scale = Math.min(view.canvas.width / w, view.canvas.height / h);
+  view.fit();
+  // a plan across much of the map is shown on the whole map (zooming in would cut the map's sides off);
+  // a short one is zoomed onto
+  if (view.scale >= 0.6 * scale) { view._userMoved = false; return; }
+  view.scale = scale;
   view.tx = view.canvas.width / 2 - view.scale * (u0 + u1) / 2;
   view.ty = view.canvas.height / 2 - view.scale * (v0 + v1) / 2;
   view._userMoved = true;

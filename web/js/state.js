@@ -11,6 +11,7 @@ export const state = {
   map: null,
   doors: [],
   selectedDoorId: null,
+  robots: [], // RobotPublic, from /api/robots (refreshRobots)
 };
 
 export function on(event, fn) {
@@ -31,6 +32,16 @@ export async function refreshDoors() {
   state.doors = r.ok ? r.body : [];
   emit("doors", state.doors);
   return r;
+}
+
+export async function refreshRobots() {
+  const r = await api.robots();
+  if (r.ok) { state.robots = r.body; emit("robots", state.robots); }
+  return r;
+}
+
+export function robotById(id) {
+  return state.robots.find((r) => r.id === Number(id)) || null;
 }
 
 export async function refreshMaps(selectId) {
