@@ -19,7 +19,7 @@ export function initDetections() {
   on("doors", () => renderDoorSelect());
   $("detect-form").addEventListener("submit", (e) => { e.preventDefault(); runDetect(); });
   $("detect-form").elements.door_id.addEventListener("change", () => { doorPicked = true; loadDetections(); });
-  $("detect-form").elements.capture_id.addEventListener("change", () => { pickNearestDoor(); showCaptureLink(); loadNoMapDetections(); });
+  $("detect-form").elements.capture_id.addEventListener("change", (e) => { wantedCapture = e.target.value; pickNearestDoor(); showCaptureLink(); loadNoMapDetections(); });
   initUpload(selectCapture);
   $("detect-no-map").addEventListener("click", () => runDetectWithoutMap());
   $("apply-detection").addEventListener("click", () => applyDetection());
@@ -27,11 +27,12 @@ export function initDetections() {
 
 let captures = []; // CapturePublic, newest first
 let doorPicked = false; // the user chose the Door: a capture's nearest door no longer replaces it
+let wantedCapture = null; // the capture to keep selected across refreshes (picked, or just stored)
 
 export async function refreshCaptures() {
   const r = await api.captures();
   const sel = $("detect-form").elements.capture_id;
-  const keep = sel.value;
+  const keep = wantedCapture ?? sel.value;
   sel.replaceChildren();
   captures = r.ok ? r.body.slice().reverse() : [];
   for (const c of captures) sel.appendChild(new Option(`#${c.id} ${c.name} (${c.n_frames} fr, ${c.width}×${c.height})`, c.id));
@@ -43,6 +44,7 @@ export async function refreshCaptures() {
 
 /** Select this capture (a new upload, a kept live frame), and the door it looks at. */
 export async function selectCapture(id) {
+  wantedCapture = String(id);
   await refreshCaptures();
   const sel = $("detect-form").elements.capture_id;
   sel.value = String(id);

@@ -4,7 +4,7 @@ import { api, getToken, setToken } from "./api.js";
 import { initDetections, refreshCaptures } from "./detections.js";
 import { currentSpec, editorView, initEditor } from "./editor.js";
 import { initLive } from "./live.js";
-import { initPlan, setViserUrl, showViser } from "./plan.js";
+import { initPlan, planView, setViserUrl, showViser } from "./plan.js";
 import { emit, on, refreshDoors, refreshMaps, refreshRobots, robotById, selectMap, state } from "./state.js";
 
 const $ = (id) => document.getElementById(id);
@@ -65,7 +65,7 @@ async function main() {
   const tab = location.hash.replace("#", "");
   if (["map", "plan", "detect", "live"].includes(tab)) showTab(tab);
   // for scripted checks (tests/web): the live state and the map view's transforms
-  window.doorkitConsole = { state, editorView, currentSpec };
+  window.doorkitConsole = { state, editorView, currentSpec, planView };
   document.body.dataset.ready = "1";
 }
 

@@ -255,5 +255,6 @@ function drawBase(ctx, v, [x, y, th]) {
 }
 
 export function selectedPlan() { return plan; }
+export function planView() { return view; }
 export function selectPlanDoor(id) { doorId = id; renderDoors(); }
 export { doorById };

@@ -66,8 +66,9 @@ function uploadRow(name, bytes) {
     },
     done(o) {
       li.dataset.outcome = o.kind;
-      showOutcomeMsg(li.querySelector(".status"), o);
-      li.querySelector(".status").classList.add("status");
+      const status = li.querySelector(".status");
+      showOutcomeMsg(status, o);
+      status.classList.add("status");
     },
   };
 }
