@@ -1,15 +1,16 @@
-"""Take the README's console screenshots (not a test): the real app on a free port with the sample
-office map and its doors, a plan built through the console, the 3D view beside it.
+"""Take the console's screenshots (not a test): the real app as `doorkit serve --demo` runs it (the office map,
+its doors, the simulated robot streaming, the demo's simulated captures), at 1500x950.
 
     .venv/bin/python tests/web/screenshot.py [--out docs/img]
 
-Writes console.png (plan preview: 2D map + viser 3D view) and console-editor.png (map editor).
+Writes console-editor.png (Map & doors), console.png (Plan: 2D map + viser 3D view, a plan built from
+the demo robot's pose), console-detect.png (Detections: Detect on the preselected demo capture) and
+console-live.png (Live: the robot's frame with the detection, depth, plots).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 import threading
@@ -21,8 +22,6 @@ import httpx
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from conftest import CHROMIUM, CHROMIUM_ARGS, REPO, free_port  # noqa: E402
 
-OFFICE = REPO / "maps" / "office"
-
 
 def start_app(data_dir: Path):
     import uvicorn
@@ -33,16 +32,17 @@ def start_app(data_dir: Path):
     port, viser_port = free_port(), free_port()
     base = f"http://127.0.0.1:{port}"
     settings = Settings(data_dir=data_dir, viser_enabled=True, viser_host="127.0.0.1", viser_port=viser_port,
-                        demo=False, api_token=None, base_url=base)
+                        demo=True, demo_rate_hz=1.0, api_token=None, base_url=base)
     app = create_app(settings)
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
     threading.Thread(target=server.run, daemon=True).start()
-    for _ in range(300):
+    for _ in range(600):
         try:
-            if httpx.get(f"{base}/api/health", timeout=1).status_code == 200:
+            if len(httpx.get(f"{base}/api/captures", timeout=1).json()) >= 5:
                 return server, base, app
-        except httpx.HTTPError:
-            time.sleep(0.2)
+        except (httpx.HTTPError, ValueError):
+            pass
+        time.sleep(0.2)
     raise RuntimeError("app did not start")
 
 
@@ -56,16 +56,10 @@ def main() -> int:
 
     with tempfile.TemporaryDirectory() as tmp:
         server, base, app = start_app(Path(tmp))
-        files = {"yaml": open(OFFICE / "office.yaml", "rb"), "image": open(OFFICE / "office.pgm", "rb"),
-                 "walls": open(OFFICE / "walls.json", "rb")}
-        map_id = httpx.post(f"{base}/api/maps", files=files).json()["id"]
-        ids = {}
-        for path in sorted((OFFICE / "doors").glob("*.json")):
-            spec = json.loads(path.read_text())
-            ids[spec["name"]] = httpx.post(f"{base}/api/doors", json={"map_id": map_id, "spec": spec}).json()["id"]
+        ids = {d["name"]: d["id"] for d in httpx.get(f"{base}/api/doors").json()}
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-            page = browser.new_page(viewport={"width": 1600, "height": 900})
+            page = browser.new_page(viewport={"width": 1500, "height": 950})
             page.goto(f"{base}/")
             page.wait_for_selector("body[data-ready='1']")
             page.click(f"#door-list li[data-door-id='{ids['office-n1']}']")
@@ -73,10 +67,8 @@ def main() -> int:
             page.screenshot(path=str(out / "console-editor.png"))
             page.click("#tabs button[data-tab=plan]")
             page.click(f"#plan-door-list li[data-door-id='{ids['office-n1']}']")
-            for name, value in (("x", 1.9), ("y", 7.3), ("theta_deg", -90)):
-                page.fill(f"#plan-form [name={name}]", str(value))
-            page.click("#build-plan")
-            page.wait_for_selector("#plan-result.ok, #plan-result.refused", timeout=120_000)
+            page.click("#build-plan")  # from the demo robot's pose (preselected)
+            page.wait_for_selector("#plan-result[data-outcome]", timeout=120_000)
             frame = page.frame_locator("#viser-frame")
             frame.locator("canvas").first.wait_for(timeout=60_000)
             page.wait_for_timeout(3000)
@@ -88,10 +80,23 @@ def main() -> int:
             page.dispatch_event("#plan-t", "input")
             page.wait_for_timeout(2500)
             page.screenshot(path=str(out / "console.png"))
+            page.click("#tabs button[data-tab=detect]")
+            page.wait_for_timeout(1000)
+            page.click("#detect-form button[type=submit]")
+            page.wait_for_selector("#detect-msg[data-outcome]", timeout=120_000)
+            page.wait_for_selector("#rgb-canvas[data-has-box]", timeout=60_000)
+            page.wait_for_timeout(1000)
+            page.screenshot(path=str(out / "console-detect.png"))
+            page.click("#tabs button[data-tab=live]")
+            page.wait_for_function("() => Number(document.getElementById('plot-fps').dataset.points || 0) >= 8",
+                                   timeout=120_000)
+            page.wait_for_selector("#live-rgb[data-found='1']", timeout=60_000)
+            page.wait_for_timeout(1500)
+            page.screenshot(path=str(out / "console-live.png"))
             browser.close()
         server.should_exit = True
         time.sleep(1)
-    print(f"wrote {out / 'console.png'} and {out / 'console-editor.png'}")
+    print(f"wrote {', '.join(str(out / n) for n in ('console-editor.png', 'console.png', 'console-detect.png', 'console-live.png'))}")
     return 0
 
 

@@ -116,10 +116,11 @@ def test_execute_in_simulation_streams_shows_the_outcome_and_replays(app_server,
     assert seen_in_scene["robot"] > 0 and seen_in_scene["leaf"] > 0, seen_in_scene
     assert scene.trial_view.counters["live_samples"] > 0
     # the outcome, in the Plan panel as the API has it
-    letting_go = f" · letting go: {trial['result']['after_open']}" if trial["result"]["after_open"] else ""
-    expect(page.locator("#trial-result.ok .outcome")).to_have_text(
-        f"Opened in {trial['time_to_open_s']:.1f} s · peak hand force {trial['peak_force_n']:.0f} N{letting_go} "
-        f"(prior, seed {SEED})")
+    after = trial["result"]["after_open"]  # opened, then stopped letting go: said so, in amber, not green
+    opened = f"Opened in {trial['time_to_open_s']:.1f} s"
+    expect(page.locator(f"#trial-result.outcome-{'stopped' if after else 'passed'} .outcome")).to_have_text(
+        (f"{opened}, then stopped while letting go: {after}" if after else opened)
+        + f" · peak hand force {trial['peak_force_n']:.0f} N (prior, seed {SEED})")
     # after the last sample the scene stands where the trial ended
     last = samples[-1]
     p_last = np.asarray(last["M"])[:2, 3]
@@ -204,6 +205,11 @@ def test_the_outcome_line_says_what_happened(module_page):
     assert line({"status": "running"}) == "trial #4 running in simulation: 50 % (perception, seed 2) — watch the 3D view"
     assert line({"status": "finished", "success": True, "time_to_open_s": 13.24, "peak_force_n": 23.4,
                  "result": result}) == "Opened in 13.2 s · peak hand force 23 N (perception, seed 2)"
+    # opened, but letting go stopped: not a clean pass, and the line says so first
+    assert line({"status": "finished", "success": True, "time_to_open_s": 17.44, "peak_force_n": 90.2,
+                 "result": dict(result, after_open="hand force over the limit (90 N)")}) == (
+        "Opened in 17.4 s, then stopped while letting go: hand force over the limit (90 N) · peak hand force 90 N "
+        "(perception, seed 2)")
     assert line({"status": "finished", "success": False, "cause": "stalled: the leaf does not follow",
                  "peak_force_n": 61.0, "result": result}) == (
         "Not opened: stalled: the leaf does not follow (stopped in swing) · peak hand force 61 N (perception, seed 2)")
