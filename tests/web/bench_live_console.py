@@ -55,9 +55,11 @@ def main(argv=None) -> int:
     parser.add_argument("--seconds", type=float, default=30.0, help="measured time in the page")
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=360)
+    parser.add_argument("--tab", default="live", choices=["live", "map"],
+                        help="the tab shown while measuring (map: the same events handled, no pictures drawn)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    if not 1 <= args.robots <= 32 or not 0 < args.seconds <= 300:
+    if not 0 <= args.robots <= 32 or not 0 < args.seconds <= 300:
         parser.error("--robots 1..32, --seconds up to 300")
     from playwright.sync_api import sync_playwright
 
@@ -92,11 +94,12 @@ def main(argv=None) -> int:
                 page = browser.new_page(viewport={"width": 1500, "height": 950})
                 errors: list[str] = []
                 page.on("pageerror", lambda exc: errors.append(str(exc)))
-                page.goto(f"{url}/#live")
+                page.goto(f"{url}/#{args.tab}")
                 page.wait_for_selector("body[data-ready='1']")
-                first = prepared["robots"][0]["robot_id"]
-                page.wait_for_selector(f"#live-robots tr[data-robot-id='{first}']", timeout=60_000)
-                page.evaluate("(id) => window.doorkitLive.watchRobot(id)", first)
+                if prepared["robots"]:
+                    first = prepared["robots"][0]["robot_id"]
+                    page.wait_for_selector(f"#live-robots tr[data-robot-id='{first}']", state="attached", timeout=60_000)
+                    page.evaluate("(id) => window.doorkitLive.watchRobot(id)", first)
                 page.wait_for_timeout(3000)  # the first pictures in, then measure
                 page.evaluate(PERF_PROBE)
                 page.wait_for_timeout(int(1000 * args.seconds))
@@ -114,14 +117,18 @@ def main(argv=None) -> int:
     frames = np.asarray(perf["frames"][1:], dtype=float)
     long = np.asarray(perf["long"], dtype=float)
     report = {
-        "robots": args.robots, "rate_hz": args.rate, "measured_s": round(elapsed, 1),
+        "robots": args.robots, "rate_hz": args.rate, "tab": args.tab, "measured_s": round(elapsed, 1),
         "robot_frames_sent": int(sum(o.get("sent", 0) for o in outs)),
         "answered_fraction": round(sum(o.get("answered", 0) for o in outs) / max(1, sum(o.get("sent", 0) for o in outs)), 3),
         "page_live_frames_per_s": round((perf["end"]["frames"] - perf["start"]["frames"]) / elapsed, 2),
         "watched_pictures_drawn_per_s": round((perf["end"]["drawn"] - perf["start"]["drawn"]) / elapsed, 2),
         "plot_redraws_per_s": round((perf["end"]["plotDraws"] - perf["start"]["plotDraws"]) / elapsed, 2),
+        "main_thread_ms_per_s": {k: round((perf["end"][k] - perf["start"][k]) / elapsed, 2)
+                                 for k in ("parseMs", "drawMs", "plotMs")},
+        "picture_draw_max_ms": round(perf["end"]["drawMaxMs"], 1),
         "long_tasks": int(len(long)), "long_task_total_ms": round(float(long.sum()), 1),
         "long_task_max_ms": round(float(long.max()), 1) if len(long) else 0.0,
+        "load_average_1min": round(os.getloadavg()[0], 1),
         "frame_interval_ms": {"p50": round(_pct(frames, 50), 1), "p95": round(_pct(frames, 95), 1),
                               "p99": round(_pct(frames, 99), 1), "max": round(float(frames.max()), 1)},
         "page_errors": errors,

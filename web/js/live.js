@@ -61,9 +61,11 @@ function connect() {
     retryMs = Math.min(10000, retryMs * 2);
   });
   socket.addEventListener("message", (e) => {
+    const t0 = performance.now();
     let msg;
     try { msg = JSON.parse(e.data); } catch { return; }
     handle(msg);
+    liveCounters.parseMs += performance.now() - t0;
   });
 }
 

@@ -16,7 +16,9 @@ export const HISTORY_S = 60;
 let watching = null; // robot id
 let busy = false;
 let again = false;
-export const liveCounters = { fetched: 0, drawn: 0, skippedHidden: 0, lastSeq: null, plotDraws: 0 };
+// what the page did, for scripted checks and tests/web/bench_live_console.py; *Ms: main-thread time spent
+export const liveCounters = { fetched: 0, drawn: 0, skippedHidden: 0, lastSeq: null, plotDraws: 0, drawMs: 0,
+  drawMaxMs: 0, plotMs: 0, parseMs: 0 };
 
 export function watchedRobot() { return watching; }
 
@@ -62,8 +64,12 @@ async function refresh() {
       bitmap(`/api/robots/${id}/depth.png?seq=${view.seq}`)]);
     liveCounters.fetched += 1;
     if (id !== watching) return; // another robot was picked meanwhile
+    const t0 = performance.now();
     drawFrame($("live-rgb"), rgb, view);
     drawPicture($("live-depth"), depth);
+    const ms = performance.now() - t0;
+    liveCounters.drawMs += ms;
+    liveCounters.drawMaxMs = Math.max(liveCounters.drawMaxMs, ms);
     const est = view.estimate || {};
     $("live-frame-note").textContent = `frame ${view.seq} at ${new Date(view.at).toLocaleTimeString()} · `
       + (est.found ? `${est.handle_type ?? "handle"} found, ${(est.cluster_uv || []).length} handle points`
@@ -94,7 +100,9 @@ function drawFrame(canvas, img, view) {
   const uv = Array.isArray(est.cluster_uv) ? est.cluster_uv : [];
   ctx.fillStyle = "rgba(255,0,220,0.85)";
   const r = Math.max(2, Math.round(w / 400));
-  for (const [u, v] of uv) ctx.fillRect(u - r / 2, v - r / 2, r, r);
+  ctx.beginPath(); // one path, one fill: thousands of fillRect calls cost the main thread more
+  for (const [u, v] of uv) ctx.rect(u - r / 2, v - r / 2, r, r);
+  ctx.fill();
   if (est.box_xyxy) {
     const [x0, y0, x1, y1] = est.box_xyxy;
     ctx.strokeStyle = "#ffd400";
@@ -131,6 +139,7 @@ function drawFrame(canvas, img, view) {
  * priorMm, sigmaMm, fps, replans, replan. */
 export function drawPlots(history) {
   const now = performance.now();
+  const tStart = now;
   const t0 = now - HISTORY_S * 1000;
   const pick = (key) => history.filter((h) => h.t >= t0 && h[key] != null).map((h) => [h.t, h[key]]);
   plot($("plot-move"), t0, now, [{ points: pick("priorMm"), color: "#d62728" }, { points: pick("moveMm"), color: "#888" }], "mm");
@@ -139,6 +148,7 @@ export function drawPlots(history) {
   plot($("plot-replans"), t0, now, [{ points: pick("replans"), color: "#762a83", step: true }], "",
     history.filter((h) => h.t >= t0 && h.replan).map((h) => h.t));
   liveCounters.plotDraws += 1;
+  liveCounters.plotMs += performance.now() - tStart;
 }
 
 function plot(canvas, t0, t1, series, unit, ticks = []) {
