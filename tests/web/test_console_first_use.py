@@ -363,3 +363,39 @@ def test_outcomes_in_plain_colours(module_page):
       m.detectionOutcome({ id: 3, found: true }).kind, m.detectionOutcome({ id: 4, found: false, reason: 'no plane' }).kind,
       m.refusedOutcome('No plan', 422, 'x').kind]; }""")
     assert kinds == ["passed", "refused", "passed", "failed", "refused"]
+
+
+def test_the_3d_view_shows_the_live_frame_on_the_camera_frustum(app_server):
+    """A live.frame in the primary worker carries its colour frame; the 3D view puts it on a frustum at the
+    camera's pose, with the detection drawn in as the Live tab draws it (app/viz/live_camera.py)."""
+    from app.viz.live_camera import LIVE_CAMERA_NODE, detection_picture
+    from conftest import wait_for_scene
+    from pipeline.geometry.se3 import rotation_to_quat_wxyz
+
+    scene = app_server["app"].state.services.viser_scene
+    W, H = 640, 360
+    K = np.array([[455.0, 0, 319.5], [0, 455.0, 179.5], [0, 0, 1]])
+    X_WC = np.array([[0.0, 0, 1, 1.0], [-1, 0, 0, 2.0], [0, -1, 0, 1.2], [0, 0, 0, 1]])  # looking along +x_W
+    color = np.full((H, W, 3), 90, np.uint8)
+    p_WH = [2.0, 2.0, 1.2]  # 1 m straight ahead: the image centre
+    prior = np.eye(4)
+    prior[:3, 3] = [2.0, 1.9, 1.2]  # 10 cm to the camera's right... of W's -y: image right
+    uv = np.array([[100 + i, 50] for i in range(40)], dtype=float)
+    estimate = {"found": True, "p_WH": p_WH, "box_xyxy": [80, 30, 200, 90], "cluster_uv": uv}
+    picture = detection_picture(color, estimate, X_WC, K, prior)
+    s = picture.shape[1] / W
+    assert picture.shape == (round(H * s), 320, 3)
+    assert tuple(picture[round(50 * s), round(120 * s)]) == (255, 0, 220)  # a handle point, magenta
+    assert tuple(picture[round(30 * s), round(140 * s)]) == (255, 212, 0)  # the box's top edge, yellow
+    assert tuple(picture[round(179.5 * s), round(319.5 * s)]) == (255, 32, 32)  # the estimate, red, at the centre
+    u_prior = 319.5 + 455.0 * 0.1 / 1.0
+    assert tuple(picture[round(179.5 * s), round(u_prior * s)]) == (42, 123, 255)  # the prior, blue, to its right
+    scene.on_event("live.frame", {"robot_id": 99, "seq": 1, "color": color, "X_WC": X_WC.tolist(), "K": K.tolist(),
+                                  "estimate": dict(estimate, cluster_uv=uv), "prior_X_WH": prior.tolist(),
+                                  "points_W": np.zeros((0, 3), np.float32), "colors": np.zeros((0, 3), np.uint8)})
+    assert wait_for_scene(scene, lambda: LIVE_CAMERA_NODE in scene.node_names(), 10.0)
+    node = scene.server.scene.get_handle_by_name(LIVE_CAMERA_NODE)
+    np.testing.assert_allclose(node.position, X_WC[:3, 3])
+    np.testing.assert_allclose(np.abs(node.wxyz), np.abs(rotation_to_quat_wxyz(X_WC[:3, :3])), atol=1e-9)
+    assert node.image is not None and node.image.shape[1] == 320
+    assert abs(node.fov - 2 * np.arctan2(H / 2, K[1, 1])) < 1e-9 and abs(node.aspect - W / H) < 1e-9

@@ -3,7 +3,7 @@
 // here from arriving live frames when the server does not send one. A click on a robot's row watches it.
 
 import { escapeHtml } from "./editor.js";
-import { drawPlots, frameArrived, HISTORY_S, liveCounters, tabShown, watch, watchedRobot } from "./live_view.js";
+import { drawPlots, frameArrived, HISTORY_S, liveCounters, retitle, tabShown, watch, watchedRobot } from "./live_view.js";
 import { keepLiveFrame } from "./upload.js";
 import { fmt, on, robotById } from "./state.js";
 
@@ -22,7 +22,10 @@ export function initLive(eventCallback) {
     if (tr) watchRobot(Number(tr.dataset.robotId));
   });
   $("live-keep").addEventListener("click", () => { if (watchedRobot() != null) keepLiveFrame(watchedRobot(), $("live-keep-msg")); });
-  on("robots", (list) => { if (watchedRobot() == null && list.length) watchRobot(firstRobot(list)); });
+  on("robots", (list) => {
+    if (watchedRobot() == null && list.length) watchRobot(firstRobot(list));
+    else if (watchedRobot() != null) retitle(`#${watchedRobot()} ${robotName(watchedRobot())}`);
+  });
   on("tab", (name) => { if (name === "live") { tabShown(); plotWatched(); } });
   window.doorkitLive = { robots, counters: liveCounters, watchRobot };
 }

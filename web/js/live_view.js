@@ -22,6 +22,9 @@ export const liveCounters = { fetched: 0, drawn: 0, skippedHidden: 0, lastSeq: n
 
 export function watchedRobot() { return watching; }
 
+/** The watched robot's label changed (its name came with /api/robots). */
+export function retitle(label) { if (watching != null) $("live-title").textContent = `Robot ${label}`; }
+
 /** Watch this robot (null: none); its latest frame is fetched at once. */
 export function watch(robotId, label) {
   watching = robotId;
