@@ -172,7 +172,7 @@ class RobotPublic(BaseModel):
 class CapturePublic(BaseModel):
     id: int
     name: str
-    source: str = Field(description="npz | png | rosbag | live")
+    source: str = Field(description="npz | png | rosbag | live (a kept live frame) | sim (the demo's captures)")
     robot_id: int | None
     map_id: int | None
     sha256: str
