@@ -7,8 +7,8 @@ import json
 import logging
 import re
 import threading
-from dataclasses import dataclass
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
@@ -143,7 +143,7 @@ def seed_demo(session_factory, blobs, map_dir: Path, seed: int = 0) -> dict:
 
 def start_demo_captures(session_factory, blobs, ids: dict, display_points: int) -> threading.Thread | None:
     """Render and store the demo's captures (``app.services.demo_captures``) on a thread, when this start
-    seeded the database: the server answers meanwhile (≈ 2 s of rendering here), and each stored capture
+    seeded the database: the server answers meanwhile (a few seconds of rendering on a busy 2-core machine), and each stored capture
     is announced (``capture.created`` without a cloud), so an open console lists it at once."""
     if not ids.get("seeded"):
         return None
