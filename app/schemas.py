@@ -157,6 +157,11 @@ class RobotUpdate(Strict):
     version: int | None = Field(None, ge=0, le=2**31 - 1, description="expected current version (or send If-Match)")
 
 
+class KeepFrame(Strict):
+    """POST /api/robots/{id}/captures: the robot's latest live frame kept as a capture."""
+    name: Name | None = Field(None, description="the capture's name (default: the robot's name and the time)")
+
+
 class RobotPublic(BaseModel):
     id: int
     name: str
@@ -176,7 +181,7 @@ class RobotPublic(BaseModel):
 class CapturePublic(BaseModel):
     id: int
     name: str
-    source: str = Field(description="npz | png | rosbag | live")
+    source: str = Field(description="npz | png | rosbag | live (a kept live frame) | sim (the demo's captures)")
     robot_id: int | None
     map_id: int | None
     sha256: str

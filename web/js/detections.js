@@ -6,6 +6,8 @@
 
 import { api } from "./api.js";
 import { escapeHtml } from "./editor.js";
+import { badge, detectionOutcome, refusedOutcome, showOutcomeMsg } from "./outcome.js";
+import { initUpload } from "./upload.js";
 import { compareEstimate, invert4, translation } from "./geometry.js";
 import { doorById, fmt, on, recordingLink, refreshDoors, setMsg, state } from "./state.js";
 
@@ -16,21 +18,64 @@ let detection = null;
 export function initDetections() {
   on("doors", () => renderDoorSelect());
   $("detect-form").addEventListener("submit", (e) => { e.preventDefault(); runDetect(); });
-  $("detect-form").elements.door_id.addEventListener("change", () => loadDetections());
-  $("detect-form").elements.capture_id.addEventListener("change", () => { showCaptureLink(); loadNoMapDetections(); });
+  $("detect-form").elements.door_id.addEventListener("change", () => { doorPicked = true; loadDetections(); });
+  $("detect-form").elements.capture_id.addEventListener("change", (e) => { wantedCapture = e.target.value; pickNearestDoor(); showCaptureLink(); loadNoMapDetections(); });
+  initUpload(selectCapture);
   $("detect-no-map").addEventListener("click", () => runDetectWithoutMap());
   $("apply-detection").addEventListener("click", () => applyDetection());
 }
 
+let captures = []; // CapturePublic, newest first
+let doorPicked = false; // the user chose the Door: a capture's nearest door no longer replaces it
+let wantedCapture = null; // the capture to keep selected across refreshes (picked, or just stored)
+
 export async function refreshCaptures() {
   const r = await api.captures();
   const sel = $("detect-form").elements.capture_id;
-  const keep = sel.value;
+  const keep = wantedCapture ?? sel.value;
   sel.replaceChildren();
-  if (r.ok) for (const c of r.body.slice().reverse()) sel.appendChild(new Option(`#${c.id} ${c.name} (${c.n_frames} fr, ${c.width}×${c.height})`, c.id));
-  if (keep) sel.value = keep;
+  captures = r.ok ? r.body.slice().reverse() : [];
+  for (const c of captures) sel.appendChild(new Option(`#${c.id} ${c.name} (${c.n_frames} fr, ${c.width}×${c.height})`, c.id));
+  if (keep && captures.some((c) => String(c.id) === keep)) sel.value = keep;
+  else pickNearestDoor();
   showCaptureLink();
   await loadNoMapDetections();
+}
+
+/** Select this capture (a new upload, a kept live frame), and the door it looks at. */
+export async function selectCapture(id) {
+  wantedCapture = String(id);
+  await refreshCaptures();
+  const sel = $("detect-form").elements.capture_id;
+  sel.value = String(id);
+  pickNearestDoor();
+  showCaptureLink();
+  await loadNoMapDetections();
+}
+
+/** The Door select follows the capture: the map door whose handle is nearest its camera (≤ 3 m), as the
+ * live path picks a robot's door, until the user picks a door. */
+function pickNearestDoor() {
+  if (doorPicked) return;
+  const id = Number($("detect-form").elements.capture_id.value);
+  const cap = captures.find((c) => c.id === id);
+  if (!cap || !cap.X_WC) return;
+  const X = cap.X_WC[cap.X_WC.length - 1];
+  const p_WC = [X[0][3], X[1][3], X[2][3]];
+  let best = null, bestD = 3.0;
+  for (const d of state.doors) {
+    for (const h of d.spec.handles || []) {
+      const p = translation(matmul4(d.spec.X_WD, h.X_DH));
+      const dist = Math.hypot(p[0] - p_WC[0], p[1] - p_WC[1], p[2] - p_WC[2]);
+      if (dist < bestD) { best = d; bestD = dist; }
+    }
+  }
+  const sel = $("detect-form").elements.door_id;
+  if (best && sel.value !== String(best.id)) { sel.value = String(best.id); loadDetections(); }
+}
+
+function matmul4(A, B) {
+  return A.map((row) => [0, 1, 2, 3].map((j) => row.reduce((acc, v, k) => acc + v * B[k][j], 0)));
 }
 
 /** The selected capture's MCAP download, beside the capture select. */
@@ -44,6 +89,7 @@ function renderDoorSelect() {
   const keep = sel.value;
   sel.replaceChildren(...state.doors.map((d) => new Option(`#${d.id} ${d.name}`, d.id)));
   if (keep && state.doors.some((d) => String(d.id) === keep)) sel.value = keep;
+  else pickNearestDoor();
   loadDetections();
 }
 
@@ -59,7 +105,8 @@ async function loadDetections() {
     li.dataset.detectionId = d.id;
     li.classList.toggle("selected", detection && detection.id === d.id);
     const mm = d.distance_m == null ? "" : `${(1000 * d.distance_m).toFixed(1)} mm`;
-    li.innerHTML = `<span>#${d.id} ${d.found ? "found" : "not found"}</span><span class="muted">capture ${d.capture_id ?? "—"} · ${mm}${d.applied_at ? " · applied" : ""}</span>`;
+    li.innerHTML = `<span>#${d.id} ${d.found ? "found" : "not found"} </span><span class="muted">capture ${d.capture_id ?? "—"} · ${mm}${d.applied_at ? " · applied" : ""}</span>`;
+    li.firstChild.appendChild(badge(detectionOutcome(d)));
     li.appendChild(recordingLink("detections", d.id));
     li.addEventListener("click", () => showDetection(d.id));
     ul.appendChild(li);
@@ -89,6 +136,7 @@ async function loadNoMapDetections() {
       : `<span class="reason">${escapeHtml(d.reason)}</span>`;
     const applied = d.applied_at ? ` · applied to door ${d.applied_door_id ?? "(deleted)"}` : "";
     li.innerHTML = `<span class="found">#${d.id} ${d.found ? "found" : "not found"}</span><span class="muted">${what}${applied}</span>`;
+    li.firstChild.after(badge(detectionOutcome(d)));
     li.appendChild(recordingLink("detections", d.id));
     li.addEventListener("click", () => showDetection(d.id));
     ul.appendChild(li);
@@ -99,28 +147,30 @@ async function loadNoMapDetections() {
 /** Detect on the selected capture with no door: no prior to box the handle, so the learned detector does. */
 async function runDetectWithoutMap() {
   const el = $("detect-form").elements;
-  if (!el.capture_id.value) { setMsg($("detect-msg"), "Pick a capture.", "bad"); return; }
+  if (!el.capture_id.value) { showOutcomeMsg($("detect-msg"), refusedOutcome("No detection", 0, "pick a capture")); return; }
   const body = {};
   if (el.method.value) body.method = el.method.value;
   if (el.detector.value) body.detector = el.detector.value;
   setMsg($("detect-msg"), "detecting without a map…");
   const r = await api.detectWithoutMap(Number(el.capture_id.value), body);
-  if (!r.ok) { setMsg($("detect-msg"), `Detection failed (${r.status}): ${r.reason}`, "bad"); return; }
-  setMsg($("detect-msg"), `Detection #${r.body.id} without a map: ${r.body.found ? "handle found" : `not found — ${r.body.reason}`}`, r.body.found ? "ok" : "bad");
+  if (!r.ok) { showOutcomeMsg($("detect-msg"), refusedOutcome("Detection refused", r.status, r.reason)); return; }
+  const o = detectionOutcome(r.body);
+  o.text = `Detection #${r.body.id} without a map: ${r.body.found ? "handle found" : `not found — ${r.body.reason}`}`;
+  showOutcomeMsg($("detect-msg"), o);
   await loadNoMapDetections();
   await showDetection(r.body.id);
 }
 
 async function runDetect() {
   const el = $("detect-form").elements;
-  if (!el.door_id.value || !el.capture_id.value) { setMsg($("detect-msg"), "Pick a door and a capture.", "bad"); return; }
+  if (!el.door_id.value || !el.capture_id.value) { showOutcomeMsg($("detect-msg"), refusedOutcome("No detection", 0, "pick a door and a capture")); return; }
   const body = { capture_id: Number(el.capture_id.value) };
   if (el.method.value) body.method = el.method.value;
   if (el.detector.value) body.detector = el.detector.value;
   setMsg($("detect-msg"), "detecting…");
   const r = await api.detect(Number(el.door_id.value), body);
-  if (!r.ok) { setMsg($("detect-msg"), `Detection failed (${r.status}): ${r.reason}`, "bad"); return; }
-  setMsg($("detect-msg"), `Detection #${r.body.id}: ${r.body.found ? "handle found" : `not found — ${r.body.reason}`}`, r.body.found ? "ok" : "bad");
+  if (!r.ok) { showOutcomeMsg($("detect-msg"), refusedOutcome("Detection refused", r.status, r.reason)); return; }
+  showOutcomeMsg($("detect-msg"), detectionOutcome(r.body));
   await loadDetections();
   await showDetection(r.body.id);
 }
