@@ -122,7 +122,8 @@ class DoorkitScene(DoorLayer, CloudLayer):
         self._live_wakeup = threading.Event()
         self._unsubscribe: Callable[[], None] | None = None
         self.counters: dict[str, int] = {"cloud_sends": 0, "live_updates": 0, "plan_sends": 0,
-                                          "door_sends": 0, "writes_ok": 0, "writes_failed": 0, "cursor_moves": 0}
+                                          "door_sends": 0, "writes_ok": 0, "writes_failed": 0, "cursor_moves": 0,
+                                          "play_ticks": 0}
         self.last_write: dict | None = None
         self.last_cloud_precision: str | None = None
         self._map_id: Any = None
@@ -378,14 +379,18 @@ class DoorkitScene(DoorLayer, CloudLayer):
         return self._plan_t
 
     def play(self) -> None:
-        if self._plan is not None and self._plan["waypoints"]:
-            if self._plan_t >= shapes.plan_duration(self._plan["waypoints"]) - 1e-6:
-                self._plan_t = 0.0
-            self.trial_view.pause()
-            self._playing.set()
+        with self._lock:
+            if self._plan is not None and self._plan["waypoints"]:
+                if self._plan_t >= shapes.plan_duration(self._plan["waypoints"]) - 1e-6:
+                    self._plan_t = 0.0
+                self.trial_view.pause()
+                self._playing.set()
 
     def pause(self) -> None:
-        self._playing.clear()
+        """Stop playing; once this returns the play loop moves the clock no further (it checks the flag
+        under the same lock it advances the clock under)."""
+        with self._lock:
+            self._playing.clear()
 
     def follow_cursor(self, plan_id: Any, t: float) -> bool:
         """Another viewer (the console's scrubber) moved plan ``plan_id`` to time t [s]: stop playing
@@ -415,9 +420,12 @@ class DoorkitScene(DoorLayer, CloudLayer):
             time.sleep(period)
             now = time.monotonic()
             dt, last = now - last, now
+            self.counters["play_ticks"] += 1
             if not self._playing.is_set():
                 continue
             with self._lock:
+                if not self._playing.is_set():  # paused while this tick waited for the lock
+                    continue
                 plan = self._plan
                 if plan is None or not plan["waypoints"]:
                     self._playing.clear()

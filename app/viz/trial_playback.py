@@ -94,7 +94,7 @@ class TrialView:
         # the slider follows set_time: its (rounded) values, echoed at once or later by a browser
         # (perhaps after the next set_time), are not a user's move
         self._slider_echoes: deque[float] = deque(maxlen=8)
-        self.counters = {"loads": 0, "live_samples": 0}
+        self.counters = {"loads": 0, "live_samples": 0, "play_ticks": 0}
         gui = scene.server.gui
         with gui.add_folder("Trial"):
             self.slider = gui.add_slider("trial t [s]", min=0.0, max=1.0, step=0.01, initial_value=0.0,
@@ -210,15 +210,18 @@ class TrialView:
                                                   thickness=0.02)
 
     def play(self) -> None:
-        if self.record is None:
-            return
-        if self._t >= float(self.record.arrays["t_s"][-1]) - 1e-6:
-            self._t = 0.0
-        self.scene.pause()
-        self._playing.set()
+        with self.scene._lock:  # noqa: SLF001 — one lock for both clocks: play/pause of either is ordered
+            if self.record is None:
+                return
+            if self._t >= float(self.record.arrays["t_s"][-1]) - 1e-6:
+                self._t = 0.0
+            self.scene.pause()
+            self._playing.set()
 
     def pause(self) -> None:
-        self._playing.clear()
+        """Stop playing; once this returns the play loop moves the clock no further."""
+        with self.scene._lock:  # noqa: SLF001
+            self._playing.clear()
 
     def _play_loop(self) -> None:
         last = time.monotonic()
@@ -226,14 +229,18 @@ class TrialView:
             time.sleep(self._period)
             now = time.monotonic()
             dt, last = now - last, now
+            self.counters["play_ticks"] += 1
             if not self._playing.is_set() or self.record is None:
                 continue
-            t = self._t + dt
-            end = float(self.record.arrays["t_s"][-1])
-            if t >= end:
-                t = end
-                self._playing.clear()
-            self.set_time(t)
+            with self.scene._lock:  # noqa: SLF001 — checked again under the lock pause() takes
+                if not self._playing.is_set() or self.record is None:
+                    continue
+                t = self._t + dt
+                end = float(self.record.arrays["t_s"][-1])
+                if t >= end:
+                    t = end
+                    self._playing.clear()
+                self.set_time(t)
 
     # ------------------------------------------------------------------ live
     def show_live(self, sample: dict) -> None:

@@ -89,8 +89,10 @@ class EvalConfig:
 class DoorResult:
     """One door: its truth summary, the prior's error and, per variant name, the outcome.
 
-    outcomes[name] = {"found", "reason", "error_mm", "normal_error_deg", "sigma_mm", "n_points",
-    "in_box", "timing_ms"}; error_mm = ||p_WH_est - p_WH_truth|| [mm] (None when not found);
+    outcomes[name] = {"found", "reason", "error_mm", "error_W_mm", "error_H_mm", "normal_error_deg",
+    "sigma_mm", "n_points", "in_box", "timing_ms"}; error_mm = ||p_WH_est - p_WH_truth|| [mm] (None
+    when not found); error_W_mm / error_H_mm: that error as a vector (3,) [mm] in W and in the true
+    handle's frame H (a bias shows in their mean over doors, which the norm hides);
     in_box: the estimate's grasp point projects inside the true handle's image box in the frame
     it came from (issue 16's "found" on real frames; None when not found).
     """
@@ -155,15 +157,19 @@ def evaluate_sample(sample: SimSample, variants: tuple[Variant, ...], detector=N
             est = detect_handle(sample.capture, door, detector, config)
         except Exception as exc:  # noqa: BLE001 - an estimator crash is a result to report, not a reason to stop
             outcomes[v.name] = {"found": False, "reason": f"exception: {type(exc).__name__}: {exc}", "error_mm": None,
-                                "normal_error_deg": None, "sigma_mm": None, "n_points": 0, "in_box": None,
+                                "error_W_mm": None, "error_H_mm": None, "normal_error_deg": None, "sigma_mm": None, "n_points": 0, "in_box": None,
                                 "timing_ms": {"wall": (time.perf_counter() - t0) * 1e3}, "exception": True}
             continue
         wall_ms = (time.perf_counter() - t0) * 1e3
-        out = {"found": bool(est.found), "reason": est.reason, "error_mm": None, "normal_error_deg": None,
+        out = {"found": bool(est.found), "reason": est.reason, "error_mm": None, "error_W_mm": None,
+               "error_H_mm": None, "normal_error_deg": None,
                "sigma_mm": None, "n_points": int(est.n_points), "box_source": est.detector, "in_box": None,
                "timing_ms": {**{k: float(x) for k, x in est.timing_ms.items()}, "wall": wall_ms}}
         if est.found:
-            out["error_mm"] = float(np.linalg.norm(np.asarray(est.p_WH) - truth.p_WH) * 1e3)
+            e_W = (np.asarray(est.p_WH, dtype=float) - truth.p_WH) * 1e3
+            out["error_mm"] = float(np.linalg.norm(e_W))
+            out["error_W_mm"] = e_W.tolist()
+            out["error_H_mm"] = (truth.X_WH[:3, :3].T @ e_W).tolist()
             out["in_box"] = grasp_point_in_box(sample, est.p_WH, est.frame_index)
             if est.n_W is not None:
                 c = float(np.clip(np.dot(est.n_W, truth.n_W) / np.linalg.norm(est.n_W), -1.0, 1.0))

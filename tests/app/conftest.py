@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import atexit
 import os
+
 import pytest
 from fastapi.testclient import TestClient
 
@@ -12,12 +13,6 @@ from app.main import create_app
 from app.services import events
 from pg_cluster import PgCluster
 
-
-
-def pytest_addoption(parser):
-    # Registered when this folder is on the command line (make fuzz); else DOORKIT_FUZZ_CASES or 100.
-    parser.addoption("--fuzz-cases", type=int, default=None,
-                     help="schemathesis cases per backend (make test: 100, make fuzz: 1000)")
 
 
 @pytest.fixture(scope="session")
@@ -88,8 +83,6 @@ def client(make_client) -> TestClient:
 @pytest.fixture(scope="session")
 def sim_sample():
     """One simulated door (640x360, 2 frames): capture + a-priori spec + truth. Rendered once per session."""
-    pytest.importorskip("pipeline.sim", reason="pipeline.sim (SIM) is not in this build")
-    pytest.importorskip("pipeline.perception.detect", reason="pipeline.perception.detect (PERC) is not in this build")
     from pipeline.sim import SimConfig, simulate
 
     return simulate(3, SimConfig(image_width=640, image_height=360), n_frames=2)

@@ -12,9 +12,6 @@ from app.schemas import CaptureDetectionCreate
 from app.services.detect_batch import BatchCounts, check_batch_params
 from app.services.detection import resolve_request
 
-pytest.importorskip("pipeline.sim", reason="pipeline.sim (SIM) is not in this build")
-pytest.importorskip("pipeline.perception.detect", reason="pipeline.perception.detect (PERC) is not in this build")
-
 # what may differ between two detections of the same capture with the same options
 VOLATILE = ("id", "created_at")
 
@@ -242,7 +239,7 @@ def test_a_job_run_again_after_its_worker_died_resumes_and_counts_each_capture_o
 def test_ray_local_stores_the_same_numbers_as_the_service_threads(tmp_path, door_sample):
     """DOORKIT_RAY_ADDRESS=local: the service starts a Ray (2 CPUs) at its first batch and each capture is a
     Ray task; the stored detections equal those of two threads in the service (one SQLite service each)."""
-    ray = pytest.importorskip("ray")
+    import ray
     from fastapi.testclient import TestClient
 
     from app.core.config import Settings

@@ -1,23 +1,29 @@
 """schemathesis against the OpenAPI schema: generated requests (valid and invalid) never get a 5xx.
 
-``--fuzz-cases N`` (or DOORKIT_FUZZ_CASES) is the budget per backend, spread over every operation and
-both generation modes (schema-valid and schema-violating): 100 inside ``make test``, 1,000 in ``make fuzz``.
-(schemathesis' own pytest loader does not run under this pytest, so the cases are driven with hypothesis here.)
+The budget is per operation and generation mode (schema-valid and schema-violating): ``--fuzz-cases N``
+or DOORKIT_FUZZ_CASES, 3 inside ``make test`` (the default), 1,000 in ``make fuzz``. Each run draws a
+fresh seed, printed in the "fuzz seeds" section at the end of the run and in any failure;
+``--fuzz-seed S`` or DOORKIT_FUZZ_SEED=S replays a run (the same seed, budget and code generate the
+same cases). (schemathesis' own pytest loader does not run under this pytest, so the cases
+are driven with hypothesis here.)
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
+import secrets
+import time
 
 import schemathesis
 from fastapi.testclient import TestClient
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, given, seed, settings
 
 from api_helpers import OFFICE, npz_bytes, office_map_files, synthetic_capture_arrays
 from app.core.config import Settings
 from app.main import create_app
+
+DEFAULT_CASES = 3  # per operation and mode: ~230 runs x 3 per backend keeps `make test`'s share near a minute
 
 
 def _seed(client: TestClient) -> None:
@@ -30,30 +36,59 @@ def _seed(client: TestClient) -> None:
     client.post(f"/api/doors/{door['id']}/detect", json={"capture_id": cap["id"]})
 
 
-def test_no_server_errors(database_url, tmp_path, request):
-    budget = request.config.getoption("--fuzz-cases", default=None) or int(os.environ.get("DOORKIT_FUZZ_CASES", "100"))
+def _option(request, name: str, env: str) -> int | None:
+    value = request.config.getoption(name, default=None)
+    if value is None and os.environ.get(env):
+        value = int(os.environ[env])
+    return value
+
+
+def test_no_server_errors(database_url, backend, tmp_path, request):
+    cases = _option(request, "--fuzz-cases", "DOORKIT_FUZZ_CASES") or DEFAULT_CASES
+    pinned = _option(request, "--fuzz-seed", "DOORKIT_FUZZ_SEED")
+    base_seed = pinned if pinned is not None else secrets.randbits(32)
+    request.node.user_properties.append(("fuzz_seed", base_seed))
+    replay = f"replay: DOORKIT_FUZZ_SEED={base_seed} pytest tests/app/test_api_fuzz.py -k {backend} --fuzz-cases {cases}"
+    print(f"fuzz seed {base_seed}, {cases} cases per operation and mode ({replay})")
     app = create_app(Settings(data_dir=tmp_path / "data", database_url=database_url, viser_enabled=False,
                               web_dir=tmp_path / "no-web", max_upload_mb=2))
     failures: list[str] = []
-    counted = {"cases": 0}
+    counted: dict[str, int] = {}
+    seconds: dict[str, float] = {}
     with TestClient(app) as client:  # lifespan: migrations, services
         _seed(client)
         schema = schemathesis.openapi.from_asgi("/api/openapi.json", app)
         operations = [result.ok() for result in schema.get_all_operations()]
         runs = [(op, mode) for op in operations for mode in schemathesis.GenerationMode]
-        per_run = max(1, math.ceil(budget / len(runs)))
-        for operation, mode in runs:
+        for k, (operation, mode) in enumerate(runs):
+            key = f"{operation.method.upper()} {operation.path} {mode.value}"
+            counted[key] = 0
+            started = time.perf_counter()
+
             @given(case=operation.as_strategy(generation_mode=mode))
-            @settings(max_examples=per_run, deadline=None, derandomize=True, database=None,
+            @settings(max_examples=cases, deadline=None, derandomize=False, database=None,
                       suppress_health_check=list(HealthCheck))
+            @seed(base_seed + k)  # each run its own stream, all of them fixed by the one printed seed
             def run(case):
-                counted["cases"] += 1
-                response = case.call()
+                counted[key] += 1
+                try:
+                    response = case.call()
+                except Exception as exc:  # noqa: BLE001 - an exception out of the app is a 500 to report
+                    failures.append(f"{case.method} {case.formatted_path} {mode.value} raised {type(exc).__name__}: {exc}")
+                    return
                 if response.status_code >= 500:
                     failures.append(f"{case.method} {case.formatted_path} {mode.value} -> {response.status_code}: "
                                     f"{response.text[:300]}")
 
             run()
-    print(f"fuzz: {counted['cases']} cases over {len(operations)} operations")
-    assert counted["cases"] >= min(budget, len(runs))
-    assert not failures, "\n".join(failures[:20])
+            seconds[key] = time.perf_counter() - started
+    total = sum(counted.values())
+    slowest = sorted(seconds, key=seconds.get, reverse=True)[:5]
+    print(f"fuzz: {total} cases over {len(operations)} operations in {sum(seconds.values()):.0f} s; slowest: "
+          + ", ".join(f"{k} {seconds[k]:.1f} s" for k in slowest))
+    # every operation and mode ran its budget, less only where hypothesis ran out of distinct cases
+    # (an operation without parameters has few); none ran none
+    starved = [key for key, n in counted.items() if n == 0]
+    assert not starved, f"no cases generated for {starved} ({replay})"
+    assert total >= 0.5 * cases * len(runs), (total, cases, len(runs))
+    assert not failures, f"{len(failures)} server errors ({replay}):\n" + "\n".join(failures[:20])

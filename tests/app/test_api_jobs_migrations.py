@@ -41,9 +41,8 @@ def test_verify_blobs_job_finds_corruption(client):
     assert client.post("/api/jobs", json={"kind": "nope"}).status_code == 422
 
 
-def test_cli_job_runs_a_doorkit_command(client, backend):
-    if backend != "sqlite":
-        pytest.skip("the subprocess is backend-independent; one run is enough")
+@pytest.mark.parametrize("backend", ["sqlite"], indirect=True)  # the subprocess is backend-independent; one run is enough
+def test_cli_job_runs_a_doorkit_command(client):
     r = client.post("/api/jobs", json={"kind": "bench-plan", "params": {"n": 2, "baseline_n": 1, "json": True}})
     assert r.status_code == 202, r.text
     job = _wait(client, r.json()["id"], timeout_s=120)

@@ -61,7 +61,10 @@ def test_sim_robot_cli_streams_into_a_running_server(tmp_path):
         assert after["version"] == 2  # --adopt-door is one explicit, versioned write
         np.testing.assert_allclose(after["spec"]["X_WD"], door["spec"]["X_WD"], atol=1e-12)  # placed on the door
         state = httpx.get(f"{url}/api/robots/{robot['id']}").json()["state"]
-        assert state["frames"] == 3 and state["last_estimate"]["found"] in (True, False)
+        # the robot's state carries the estimate of the last frame, the one the client got back last
+        last = summary["last"]["estimate"]
+        assert state["frames"] == 3 and state["last_estimate"]["found"] is last["found"]
+        assert state["last_estimate"]["p_WH"] == last["p_WH"] and state["last_estimate"]["reason"] == last["reason"]
         assert state["M"] is not None  # the simulated robot reports its base pose
     finally:
         _stop(proc)

@@ -159,9 +159,8 @@ def test_bad_trial_requests_are_4xx_with_a_reason(client, office_plan):
     assert client.get("/api/trials").json() == []
 
 
-def test_a_cancelled_trial_stops_and_says_so(client, office_plan, backend):
-    if backend != "sqlite":
-        pytest.skip("the job runner is backend-independent; one run is enough")
+@pytest.mark.parametrize("backend", ["sqlite"], indirect=True)  # the job runner is backend-independent; one run is enough
+def test_a_cancelled_trial_stops_and_says_so(client, office_plan):
     _, plan = office_plan
     trial = client.post(f"/api/plans/{plan['id']}/trials", json={"mode": "oracle", "realtime": True}).json()
     deadline = time.monotonic() + 60

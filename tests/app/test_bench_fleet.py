@@ -12,7 +12,6 @@ from app import bench_fleet
 
 
 def test_a_short_fleet_run_accounts_for_every_frame_and_edit(capsys):
-    pytest.importorskip("psycopg")
     assert bench_fleet.main(["--robots", "2", "--operators", "1", "--workers", "2", "--duration", "6",
                              "--width", "320", "--height", "180", "--json"]) == 0
     (report,) = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

@@ -15,9 +15,7 @@ from app.services.demo import demo_base_poses, footprint_is_free, seed_demo
 from app.services.planning import planar_from_M
 from pipeline.io.door_spec import parse_door_spec
 from pipeline.io.ros_map import load_ros_map
-
-pytest.importorskip("pipeline.sim", reason="pipeline.sim (SIM) is not in this build")
-door_plan = pytest.importorskip("pipeline.planning.door_plan", reason="the planner (PLAN) is not in this build")
+from pipeline.planning import door_plan
 
 MAP_DIR = "maps/office"
 SEED = 0  # Settings.demo_seed's default

@@ -166,8 +166,7 @@ def test_live_robot_frames_and_the_plan_scrubber_reach_the_client(live, sim_samp
     start = X_WH[:3, 3] + 1.0 * X_WH[:3, 2]
     plan = client.post(f"/api/doors/{door['id']}/plans", json={
         "face": face, "base_start_xytheta": [start[0], start[1], float(np.arctan2(-X_WH[1, 2], -X_WH[0, 2]))]}).json()
-    if plan["status"] != "ok":
-        pytest.skip(f"no trajectory to scrub: {plan['reason']}")
+    assert plan["status"] == "ok", f"the planner refused the door from 1 m in front of it: {plan['reason']}"
     waypoint = plan["result"]["waypoints"][len(plan["result"]["waypoints"]) // 2]
     assert client.post(f"/api/plans/{plan['id']}/cursor", json={"t_s": waypoint["t"]}).status_code == 202
     _, joints = fox.next_on("/joint_states", where=lambda m: np.allclose(m["position"], waypoint["a"], atol=1e-9))

@@ -12,9 +12,7 @@ from app.db.models import DoorRow, PlanRow
 from app.services.planning import plan_from_json, plan_in_progress
 from pipeline.geometry.se3 import make_transform, rot_z
 from pipeline.io.door_spec import door_spec_to_dict
-
-pytest.importorskip("pipeline.planning.replan", reason="the planner (PLAN) is not in this build")
-from pipeline.planning.replan import state_at  # noqa: E402
+from pipeline.planning.replan import state_at
 
 
 def _start_in_front(door: dict, face: str, distance_m: float = 1.5) -> np.ndarray:

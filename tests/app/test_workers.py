@@ -268,8 +268,10 @@ def test_a_worker_killed_mid_job_loses_nothing(two_workers):
     assert worker_id is not None, "the job never started"
     with session_factory() as s:
         pid = s.scalars(select(ServiceWorkerRow.pid).where(ServiceWorkerRow.id == worker_id)).one()
-    time.sleep(1.0)  # mid-job: the eval is rendering doors
-    assert len(_eval_runs(pid)) == 1  # the job's `doorkit eval`, a child of that worker
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not _eval_runs(pid):  # mid-job: the worker's `doorkit eval` runs
+        time.sleep(0.05)
+    assert len(_eval_runs(pid)) == 1, "the job's `doorkit eval` never ran as a child of that worker"
     os.kill(pid, signal.SIGKILL)
     deadline, most_at_once = time.monotonic() + 240, 0
     while time.monotonic() < deadline:
@@ -323,7 +325,6 @@ def test_an_eval_job_runs_on_local_ray_with_the_pools_numbers(tmp_path, monkeypa
     """DOORKIT_RAY_ADDRESS=local: the service's eval job runs on a Ray started in the job's process and
     gives the same per-variant numbers as the same job on the process pool (one SQLite service), even
     where the environment names a cluster in $RAY_ADDRESS (nothing listens there)."""
-    pytest.importorskip("ray")
     monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:9")
     from fastapi.testclient import TestClient
 

@@ -166,9 +166,12 @@ def test_execute_in_simulation_streams_shows_the_outcome_and_replays(app_server,
     assert "phase **" in view.markdown.content and "hand force" in view.markdown.content
     view.set_time(0.0)
     view.play()
-    time.sleep(0.8)
+    assert wait_for_scene(scene, lambda: view.time_s > 0.3, 15.0), "play did not move the trial clock"
     view.pause()
-    assert 0.3 < view.time_s < 5.0
+    t_paused, ticks = view.time_s, view.counters["play_ticks"]
+    assert not view.playing and t_paused < float(record.arrays["t_s"][-1])
+    assert wait_for_scene(scene, lambda: view.counters["play_ticks"] >= ticks + 5, 15.0)
+    assert view.time_s == t_paused  # paused: later ticks of the play loop leave the clock alone
     # a new trial streaming takes the view back: the record's door goes, the stored one returns
     view.show_live(dict(last, trial_id=trial["id"]))
     assert stored_door.visible is True and f"/doors/{TRIAL_DOOR_ID}" not in scene.node_names()

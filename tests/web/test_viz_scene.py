@@ -205,16 +205,13 @@ def test_plan_timeline_animates_the_robot(scene_and_door):
     assert response.status_code == 201, response.text
     plan = response.json()
     assert settle(scene, lambda: scene._plan is not None and scene._plan["id"] == str(plan["id"]))
-    if plan["status"] != "ok":
-        assert plan["reason"] in scene._phase_md.content
-        pytest.skip(f"the planner refused this door ({plan['reason']}); the refusal is shown")
+    assert plan["status"] == "ok", f"the planner refused the office door from 1.2 m in front: {plan['reason']}"
     waypoints = plan["result"]["waypoints"]
     assert "/plan/base_path" in scene.node_names() and "/plan/ee_path" in scene.node_names()
     path = scene.server.scene.get_handle_by_name("/plan/base_path").points
     assert path.shape == (len(waypoints) - 1, 2, 3)
     assert scene._time_slider.max == pytest.approx(waypoints[-1]["t"])
-    if scene._urdf is None:
-        pytest.skip("no robot URDF: the robot is not drawn")
+    assert scene._urdf is not None, f"the robot URDF did not load: {scene._robot_note}"
     robot = scene.server.scene.get_handle_by_name("/robot")
     np.testing.assert_allclose(robot.position[:2], waypoints[0]["base_xytheta"][:2], atol=1e-6)
     # scrub: the robot sits where the plan has it at t
@@ -255,14 +252,15 @@ def test_plan_timeline_animates_the_robot(scene_and_door):
     np.testing.assert_allclose(robot.position[:2], shapes.interpolate_plan(waypoints, scene.plan_time)[0][:2],
                                atol=1e-6)
     assert scene._time_slider.value == pytest.approx(round(t_q, 2))
-    # play runs the clock forward; pause stops it
+    # play runs the clock forward; pause stops it: once pause() returns, later ticks of the play loop
+    # leave the clock where it is
     scene.set_time(0.0)
     scene.play()
-    time.sleep(0.6)
+    assert settle(scene, lambda: scene.plan_time > 0.1), "play did not move the clock"
     scene.pause()
-    t_paused = scene.plan_time
-    assert t_paused > 0.1
-    time.sleep(0.3)
+    t_paused, ticks = scene.plan_time, scene.counters["play_ticks"]
+    assert not scene.playing and t_paused < waypoints[-1]["t"]
+    assert settle(scene, lambda: scene.counters["play_ticks"] >= ticks + 5)
     assert scene.plan_time == t_paused
 
 

@@ -13,13 +13,12 @@ import time
 from pathlib import Path
 
 import pytest
+import ray
 
 from pipeline.cli import main
 from pipeline.eval.pool import imap_tasks
 from pipeline.eval.sweep import EvalConfig, Variant, run_sweep
 from pipeline.sim.config import SimConfig
-
-ray = pytest.importorskip("ray")
 
 SIM = SimConfig(image_width=320, image_height=180, render_color="flat", raycast_threads=1)
 CONFIG = EvalConfig(n_doors=8, seed=11, variants=(Variant("refined"), Variant("paper", "kmeans")), detector="prior",

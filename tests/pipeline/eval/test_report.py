@@ -42,6 +42,46 @@ def test_summarise_breakdowns_and_reasons(tmp_path):
     assert len((tmp_path / "doors.jsonl").read_text().splitlines()) == 3
 
 
+def test_summarise_rates_and_statistics_known_answers():
+    """Ten hand-made doors: the in-box rate counts a found estimate outside the box and a miss as
+    misses, ≤ 3 mm includes 3.0 exactly, p95 interpolates linearly between order statistics."""
+    errors = [0.5, 1.0, 1.5, 2.0, 3.0, 3.5, 8.0, 20.0, None, None]  # 8 found
+    in_box = [True, True, True, True, True, False, True, False, None, None]
+    types = ["lever"] * 5 + ["knob"] * 5
+    results = []
+    for i, (e, b, t) in enumerate(zip(errors, in_box, types)):
+        r = _result(i, e, t, 0.45 if i < 6 else 1.05)
+        r.outcomes["refined-dbscan"]["in_box"] = b
+        results.append(r)
+    v = summarise(results)["variants"]["refined-dbscan"]
+    found = [0.5, 1.0, 1.5, 2.0, 3.0, 3.5, 8.0, 20.0]
+    assert v["n"] == 10 and v["n_found"] == 8 and v["found_rate"] == 0.8
+    assert v["mean_mm"] == pytest.approx(sum(found) / 8) == pytest.approx(4.9375)
+    assert v["median_mm"] == pytest.approx(2.5)  # between 2.0 and 3.0
+    # p95 of 8 values: rank 0.95 * 7 = 6.65 -> 8.0 + 0.65 * (20.0 - 8.0)
+    assert v["p95_mm"] == pytest.approx(15.8) and v["max_mm"] == 20.0
+    assert v["within_3mm"] == pytest.approx(5 / 8)  # of the found: 0.5, 1, 1.5, 2 and 3.0 itself
+    assert v["in_box_rate"] == pytest.approx(6 / 10)  # of all doors: not found is not in the box
+    assert v["in_box_by_handle_type"] == pytest.approx({"lever": 5 / 5, "knob": 1 / 5})
+    assert v["in_box_by_distance_m"] == pytest.approx({"0.4-0.6": 5 / 6, "1.0-1.2": 1 / 4})
+    assert v["by_handle_type"]["knob"]["found_rate"] == pytest.approx(3 / 5)
+    assert v["by_handle_type"]["knob"]["within_3mm"] == 0.0
+    assert v["by_handle_type"]["lever"]["p95_mm"] == pytest.approx(2.0 + 0.8 * 1.0)  # rank 3.8 of 5
+    assert [w["error_mm"] for w in v["worst"][:3]] == [20.0, 8.0, 3.5]
+    # sweeps recorded before in_box was kept: no rate rather than a wrong one
+    for r in results:
+        del r.outcomes["refined-dbscan"]["in_box"]
+    assert summarise(results)["variants"]["refined-dbscan"]["in_box_rate"] is None
+
+
+def test_error_stats_of_a_single_door_and_of_none_found():
+    one = error_stats([2.5], 1)
+    assert one["mean_mm"] == one["median_mm"] == one["p95_mm"] == one["max_mm"] == 2.5 and one["within_3mm"] == 1.0
+    none = error_stats([None, None], 2)
+    assert none["found_rate"] == 0.0 and none["within_3mm"] is None and none["p95_mm"] is None
+    assert error_stats([], 0)["found_rate"] == 0.0
+
+
 def test_parse_variants_rejects_unknown_names():
     assert [v.name for v in parse_variants(["refined", "paper"], ["dbscan", "em"])] == \
         ["refined-dbscan", "refined-em", "paper-dbscan", "paper-em"]

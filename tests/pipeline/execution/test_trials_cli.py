@@ -82,7 +82,6 @@ def test_two_workers_give_the_same_trials_as_one(one_worker, tmp_path):
 
 
 def test_ray_backend_gives_the_same_trials_as_the_pool(one_worker, tmp_path):
-    pytest.importorskip("ray")
     assert _trials(tmp_path, "--modes", "prior", "--workers", "2", "--backend", "ray") == 0  # a local Ray
     pool = {(d["index"], d["variant"]): _without_timings(d) for d in _lines(one_worker) if d["variant"] == "prior"}
     on_ray = {(d["index"], d["variant"]): _without_timings(d) for d in _lines(tmp_path)}

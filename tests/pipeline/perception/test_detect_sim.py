@@ -6,10 +6,9 @@ import json
 import numpy as np
 import pytest
 
-sim = pytest.importorskip("pipeline.sim")
-
-from pipeline.cli import main  # noqa: E402
-from pipeline.perception.detect import DetectConfig, detect_handle  # noqa: E402
+import pipeline.sim as sim
+from pipeline.cli import main
+from pipeline.perception.detect import DetectConfig, detect_handle
 
 CONFIG = sim.SimConfig(render_color="flat")  # colour is unused by the prior-box pipeline
 
@@ -27,7 +26,9 @@ def test_seeded_sweep_stays_under_error_bound():
         if paper.found:
             paper_errors.append(np.linalg.norm(paper.p_WH - sample.truth.p_WH))
     errors = np.array(errors) * 1e3
-    assert errors.mean() < 1.5 and errors.max() < 5.0, errors.round(2)
+    # measured on these 10 doors: mean 0.32, median 0.29, max 0.89 mm; a 1 mm bias in any direction
+    # puts the mean at >= 1.0 mm
+    assert errors.mean() < 0.6 and np.median(errors) < 0.5 and errors.max() < 1.5, errors.round(2)
     assert errors.mean() < np.mean(paper_errors) * 1e3
 
 

@@ -13,7 +13,6 @@ from pipeline.cli import main
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
-    pytest.importorskip("pipeline.sim")
     from pipeline.io.capture import save_capture
     from pipeline.io.door_spec import save_door_spec
     from pipeline.perception.detect import DetectConfig, detect_handle

@@ -19,7 +19,6 @@ ROBOT = default_robot_description()
 
 @pytest.fixture(scope="module")
 def sample():
-    pytest.importorskip("pipeline.sim")
     from pipeline.sim import SimConfig, simulate
 
     return simulate(5, SimConfig(image_width=320, image_height=180), n_frames=3)

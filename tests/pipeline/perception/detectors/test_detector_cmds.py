@@ -7,6 +7,17 @@ from test_detector_dataset import write_doordetect
 from pipeline.cli import main
 
 
+def _kept_the_best_epoch(log: list[dict], weights) -> None:
+    """The weights file holds the epoch with the best validation handle AP50 of the log (the first of
+    equals), and that epoch's validation metrics."""
+    import torch
+
+    meta = torch.load(weights, weights_only=False)["metadata"]
+    best = max(log, key=lambda r: r["val_handle_ap50"])
+    handle = next(c for c in meta["val"]["classes"] if c["name"] == "handle")
+    assert meta["epoch"] == best["epoch"] and handle["ap50"] == best["val_handle_ap50"], (meta["epoch"], log)
+
+
 def test_train_resume_and_eval(tmp_path, capsys):
     data = tmp_path / "data"
     write_doordetect(data, n=12, seed=1)
@@ -19,7 +30,7 @@ def test_train_resume_and_eval(tmp_path, capsys):
     assert main(["train-detector", *common, "--epochs", "2", "--resume"]) == 0
     log = [json.loads(line) for line in out.with_suffix(".log.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in log] == [1, 2]
-    assert all(0.0 <= r["val_handle_ap50"] <= 1.0 for r in log)
+    _kept_the_best_epoch(log, out)
     capsys.readouterr()
     assert main(["eval-detector", "--data", str(data), "--weights", str(out), "--split", "all", "--json",
                  "--threads", "1", "--timing-repeats", "2"]) == 0
@@ -120,7 +131,8 @@ def test_train_refiner_then_eval_with_it(tmp_path, capsys):
     assert main([*common, "--epochs", "2", "--resume"]) == 0
     log = [json.loads(line) for line in out.with_suffix(".log.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in log] == [1, 2]
-    assert all(0.0 <= r["val_handle_ap50"] <= 1.0 and r["crops"] > 0 for r in log)
+    assert all(r["crops"] > 0 for r in log)
+    _kept_the_best_epoch(log, out)
     meta = torch.load(out, weights_only=False)["metadata"]
     assert meta["detector_sha256"] == file_sha256(stage1) and "--crop-size 48" in meta["invocations"][0]["command"]
     detector = TorchHandleDetector(stage1, refiner=out, num_threads=1)

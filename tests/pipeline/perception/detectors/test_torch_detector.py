@@ -1,4 +1,8 @@
-"""The shipped TorchHandleDetector: loads by default, backends agree, boxes lie in the image."""
+"""The shipped TorchHandleDetector: loads by default, backends agree, boxes lie in the image, and its
+handle AP50 on the DoorDetect validation split stays near the measured figure (docs/detector.md)."""
+
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,6 +12,19 @@ from pipeline.perception.detectors.dataset import list_ids, load_samples, resolv
 from pipeline.perception.detectors.torch_detector import DEFAULT_WEIGHTS, TorchHandleDetector, load_default_detector
 
 DATA = resolve_data_dir(None)
+
+
+@pytest.fixture(scope="module")
+def doordetect() -> Path:
+    """The DoorDetect photos. CI has them (../shared/data/doordetect, DOORKIT_DATA set by .ci/run): under
+    CI=true or DOORKIT_REQUIRE_DATA=1 (.ci/run) a missing folder fails the test; elsewhere it is skipped
+    with the reason (and .ci/run's skip check would still catch it)."""
+    if not (DATA / "images").is_dir():
+        message = f"DoorDetect data not found at {DATA} (set DOORKIT_DATA to the folder with images/ and labels/)"
+        if any(os.environ.get(k, "").lower() in ("1", "true", "yes") for k in ("CI", "DOORKIT_REQUIRE_DATA")):
+            pytest.fail(message + "; CI must have it", pytrace=False)
+        pytest.skip(message)
+    return DATA
 
 
 @pytest.fixture(scope="module")
@@ -49,10 +66,9 @@ def test_rejects_bad_images_and_settings(detector):
         TorchHandleDetector("/nonexistent/weights.pt")
 
 
-@pytest.mark.skipif(not (DATA / "images").is_dir(), reason=f"DoorDetect data not found at {DATA} (set DOORKIT_DATA)")
-def test_boxes_on_validation_images_lie_in_the_image(detector):
-    _, val_ids = split_ids(list_ids(DATA), 0.15, seed=0)
-    samples = load_samples(DATA, val_ids[:8])
+def test_boxes_on_validation_images_lie_in_the_image(detector, doordetect):
+    _, val_ids = split_ids(list_ids(doordetect), 0.15, seed=0)
+    samples = load_samples(doordetect, val_ids[:8])
     n_boxes = 0
     for sample in samples:
         h, w = sample.image.shape[:2]
@@ -116,12 +132,11 @@ def test_default_detector_uses_the_shipped_refiner_made_for_its_weights(detector
     assert TorchHandleDetector(refiner=None).refiner is None
 
 
-@pytest.mark.skipif(not (DATA / "images").is_dir(), reason=f"DoorDetect data not found at {DATA} (set DOORKIT_DATA)")
-def test_shipped_refiner_raises_handle_ap_on_the_validation_split(detector):
+def test_shipped_refiner_raises_handle_ap_on_the_validation_split(detector, doordetect):
     from pipeline.perception.detectors.metrics import ImageBoxes, evaluate_detections
 
-    _, val_ids = split_ids(list_ids(DATA), 0.15, seed=0)
-    samples = load_samples(DATA, val_ids)
+    _, val_ids = split_ids(list_ids(doordetect), 0.15, seed=0)
+    samples = load_samples(doordetect, val_ids)
     refiner = detector.refiner
     runs = {"stage1": [], "two_stage": []}
     try:
@@ -135,9 +150,12 @@ def test_shipped_refiner_raises_handle_ap_on_the_validation_split(detector):
         detector.refiner = refiner
     truths = [ImageBoxes(s.boxes, s.class_ids) for s in samples]
     ap = {k: evaluate_detections(v, truths, detector.class_names).by_name("handle") for k, v in runs.items()}
-    # Recorded: 0.378 -> 0.4+ AP50 (docs/detector.md); the tighter boxes show most at AP50:95.
-    assert ap["two_stage"].ap50 > ap["stage1"].ap50 + 0.03
-    assert ap["two_stage"].ap50_95 > ap["stage1"].ap50_95 + 0.02
+    # Measured (22 Dec 2026, the shipped pair, 148 validation images): handle AP50 0.351 -> 0.448, AP50:95
+    # 0.094 -> 0.141 (docs/detector.md); the evaluation is deterministic, so the floors sit just below
+    assert ap["two_stage"].ap50 >= 0.43 and ap["two_stage"].ap50_95 >= 0.13, ap
+    assert ap["stage1"].ap50 >= 0.33, ap
+    assert ap["two_stage"].ap50 > ap["stage1"].ap50 + 0.08
+    assert ap["two_stage"].ap50_95 > ap["stage1"].ap50_95 + 0.03
 
 
 def _reorder(selected):
