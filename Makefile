@@ -30,6 +30,7 @@ deps: system-deps $(STAMP)
 run: deps
 	$(VENV)/bin/doorkit serve --demo
 
+# the run ends with the skip list (tests/conftest.py); .ci/run checks it against .ci/expected_skips.txt
 test: deps test-system-deps
 	$(PY) -m pytest -q
 
@@ -56,8 +57,11 @@ eval-nomap: deps
 trials: deps
 	$(VENV)/bin/doorkit trials --n 200 --seed 0 --modes perception,prior --workers 2 --json --out results/trials
 
+# schemathesis, FUZZ_CASES per API operation and generation mode on both backends (make test runs 5):
+# 1000 is ~225,000 cases, 1-2 h on 2 cores; a fresh seed each run, printed (replay: FUZZ_SEED=S)
+FUZZ_CASES ?= 1000
 fuzz: deps test-system-deps
-	$(PY) -m pytest -q tests/app/test_api_fuzz.py --fuzz-cases 1000
+	$(PY) -m pytest -q tests/app/test_api_fuzz.py --fuzz-cases $(FUZZ_CASES) $(if $(FUZZ_SEED),--fuzz-seed $(FUZZ_SEED))
 
 # Not part of make test: builds docker/ with podman (base image by debootstrap, PostgreSQL, the app),
 # runs both and smoke-tests them from the host; needs root. See docs/containers.md.

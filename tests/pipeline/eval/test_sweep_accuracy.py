@@ -180,6 +180,29 @@ def test_grasp_point_in_box_known_answers_at_the_pixel_edges():
     assert not grasp_point_in_box(unseen, _at_pixel(20.0, 30.0), 0)
 
 
+def test_no_map_in_box_rate_on_40_seeded_doors():
+    """Without a map (the learned detector alone), realistic sensor, 0.3-1.5 m, all five handle types as
+    `make eval-nomap`: the grasp point lands in the true handle's box on >= 90 % of 40 doors (docs: 96.3 %
+    of 300; 92.5-100 % over five 40-door blocks of seeds 500+), at most one miss that is not a flush pull
+    (flush pulls are the known weak case), and the doors in the box are located to a few mm."""
+    sim = SimConfig(sensor="d435i-realistic", raycast_threads=1, camera_distance_m=(0.3, 1.5),
+                    handle_types=("lever", "knob", "pull_bar", "push_bar", "flush"))
+    results = run_sweep(EvalConfig(n_doors=40, seed=30000, variants=(Variant("refined"),), detector="learned",
+                                   no_map=True, sim=sim, workers=2))
+    outcomes = [r.outcomes["refined-dbscan"] for r in results]
+    in_box = np.array([bool(o["in_box"]) for o in outcomes])
+    misses = [(r.seed, r.handle_type, round(r.camera_distance_m, 2), o["reason"][:60]) for r, o in zip(results, outcomes)
+              if not o["in_box"]]
+    errors = np.array([o["error_mm"] for o in outcomes if o["in_box"]])
+    print(f"no map: in the box {in_box.sum()} / {len(in_box)}, median error in the box {np.median(errors):.2f} mm, "
+          f"misses {misses}")
+    assert all(o["box_source"] == "torch" for o in outcomes if o["found"])
+    assert in_box.mean() >= 0.9, misses
+    assert sum(t != "flush" for _, t, _, _ in misses) <= 1, misses
+    assert np.median(errors) < 3.0, np.median(errors)
+    assert report_error_stats([o["error_mm"] for o in outcomes], len(outcomes))["found_rate"] >= in_box.mean()
+
+
 def test_no_map_eval_detects_without_the_door_and_reports_the_in_box_rate(tmp_path):
     import pytest
 
