@@ -57,7 +57,7 @@ eval-nomap: deps
 trials: deps
 	$(VENV)/bin/doorkit trials --n 200 --seed 0 --modes perception,prior --workers 2 --json --out results/trials
 
-# schemathesis, FUZZ_CASES per API operation and generation mode on both backends (make test runs 5):
+# schemathesis, FUZZ_CASES per API operation and generation mode on both backends (make test runs 10):
 # 1000 is ~225,000 cases, 1-2 h on 2 cores; a fresh seed each run, printed (replay: FUZZ_SEED=S)
 FUZZ_CASES ?= 1000
 fuzz: deps test-system-deps

@@ -49,6 +49,6 @@ def pytest_addoption(parser):
     # test_api_fuzz.py's budget and seed (also DOORKIT_FUZZ_CASES / DOORKIT_FUZZ_SEED); here, at the root,
     # so the options parse whichever test paths are on the command line
     parser.addoption("--fuzz-cases", type=int, default=None,
-                     help="schemathesis cases per API operation and generation mode (make test: 5, make fuzz: 1000)")
+                     help="schemathesis cases per API operation and generation mode (make test: 10, make fuzz: 1000)")
     parser.addoption("--fuzz-seed", type=int, default=None,
                      help="the fuzz run's seed (default: a fresh one each run, printed; pin it to reproduce)")

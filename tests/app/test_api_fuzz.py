@@ -1,7 +1,7 @@
 """schemathesis against the OpenAPI schema: generated requests (valid and invalid) never get a 5xx.
 
 The budget is per operation and generation mode (schema-valid and schema-violating): ``--fuzz-cases N``
-or DOORKIT_FUZZ_CASES, 5 inside ``make test`` (the default), 1,000 in ``make fuzz``. Each run draws a
+or DOORKIT_FUZZ_CASES, 10 inside ``make test`` (the default), 1,000 in ``make fuzz``. Each run draws a
 fresh seed, printed in the "fuzz seeds" section at the end of the run and in any failure;
 ``--fuzz-seed S`` or DOORKIT_FUZZ_SEED=S replays a run (the same seed, budget and code generate the
 same cases). (schemathesis' own pytest loader does not run under this pytest, so the cases
@@ -23,7 +23,7 @@ from api_helpers import OFFICE, npz_bytes, office_map_files, synthetic_capture_a
 from app.core.config import Settings
 from app.main import create_app
 
-DEFAULT_CASES = 5  # per operation and mode: 56 operations x 2 modes x 5 = 560 cases per backend, ~30 s each
+DEFAULT_CASES = 10  # per operation and mode: 56 operations x 2 modes x 10 = 1,120 cases per backend, ~20 s each
 
 
 def _seed(client: TestClient) -> None:

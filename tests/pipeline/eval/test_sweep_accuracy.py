@@ -5,6 +5,7 @@ commands end to end."""
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -79,18 +80,37 @@ def test_bench_command_json(capsys):
     assert report["detector"] == "prior" and report["target_median_ms"] == 20.0
 
 
-def test_bench_command_times_the_learned_network_in_the_box_stage(capsys):
+def test_bench_command_times_the_learned_network_in_the_box_stage(capsys, monkeypatch):
     """--detector learned: the shipped network boxes the handle (its time in the box stage, against the
     33 ms target), found on a simulated 1280×720 door; no baseline ratio beside a network's time."""
+    from pipeline.eval import sweep
+
+    load = sweep.load_detector
+    calls = {"n": 0}
+
+    def load_slowed(kind):
+        # the shipped network, each call made 80 ms longer: whatever the machine's load, that time must
+        # show in the box stage (and only there: it is the only stage that runs the network)
+        detector = load(kind)
+        detect = detector.detect
+
+        def slowed(image, *args, **kwargs):
+            calls["n"] += 1
+            time.sleep(0.08)
+            return detect(image, *args, **kwargs)
+
+        detector.detect = slowed
+        return detector
+
+    monkeypatch.setattr(sweep, "load_detector", load_slowed)
     assert main(["bench", "--n", "2", "--detector", "learned", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["detector"] == "learned" and report["target_median_ms"] == 33.0
     assert set(report["stages_ms"]) == {"refined", "paper"} and "ratio_baseline_over_ours" not in report
-    assert report["found"]["refined"] == 1.0
-    assert main(["bench", "--n", "2", "--no-baseline", "--json"]) == 0
-    prior = json.loads(capsys.readouterr().out)
-    # the network's few ms are in the box stage, which the map's projection does in well under one
-    assert report["stages_ms"]["refined"]["box"]["median"] > prior["stages_ms"]["refined"]["box"]["median"] + 1.0
+    assert report["found"] == {"refined": 1.0, "paper": 1.0}
+    assert calls["n"] >= 5  # the warm-up, then each door once per method
+    for method in ("refined", "paper"):
+        assert report["stages_ms"][method]["box"]["median"] >= 80.0, report["stages_ms"][method]
 
 
 def test_demo_command_writes_overlay(tmp_path, capsys):
