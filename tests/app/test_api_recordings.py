@@ -111,7 +111,7 @@ def test_plan_recording_runs_from_the_plans_creation(client, office_door):
 def test_refused_plan_recording_says_why(client, office_door):
     r = client.post(f"/api/doors/{office_door['id']}/plans",
                     json={"face": "-y", "base_start_xytheta": [1.975, 4.5, 1.5708],
-                          "config": {"max_joint_jump_rad": 1e-6}})
+                          "config": {"max_joint_jump_rad": 0.01}})
     plan = r.json()
     assert plan["status"] == "refused"
     data = _download(client, f"/api/plans/{plan['id']}/recording.mcap")

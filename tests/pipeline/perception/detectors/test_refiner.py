@@ -147,7 +147,7 @@ def test_onnx_and_torch_backends_agree_and_the_file_round_trips(tmp_path):
     torch.save({"format": "other"}, tmp_path / "bad.pt")
     with pytest.raises(ValueError, match="not a doorkit-handle-refiner-v1"):
         load_refiner(tmp_path / "bad.pt")
-    with pytest.raises(ValueError, match="no weights file"):
+    with pytest.raises(ValueError, match=r"refiner: no file at .*missing\.pt"):
         load_refiner(tmp_path / "missing.pt")
 
 
