@@ -375,14 +375,16 @@ def parse_map_yaml(text: str, limits: MapLimits | None = None, source: str = "ma
     limits = limits or MapLimits()
     if len(text.encode("utf-8", "replace")) > limits.max_yaml_bytes:
         raise ValueError(f"yaml: {source} is larger than the limit of {limits.max_yaml_bytes} bytes")
-    loader = _MapYamlLoader(text)
-    loader.max_depth = limits.max_yaml_depth
+    loader = None
     try:
+        loader = _MapYamlLoader(text)  # its reader already refuses non-printable characters here
+        loader.max_depth = limits.max_yaml_depth
         data = loader.get_single_data()
     except yaml.YAMLError as exc:
         raise ValueError(f"yaml: {source} is not valid YAML ({quote(str(exc), 300)})") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
     if not isinstance(data, dict):
         raise ValueError(f"yaml: {source} must hold a mapping of map fields")
     for key in ("image", "resolution", "origin"):

@@ -35,6 +35,13 @@ def test_billion_laughs_is_refused_at_the_first_alias_with_a_short_message():
     assert len(str(err.value)) < 300
 
 
+def test_a_control_character_is_a_value_error_naming_the_yaml():
+    """PyYAML's reader refuses non-printable characters while the loader is built, before parsing (found
+    by the API fuzzer: POST /api/maps with \x14 in the YAML raised ReaderError out of the route)."""
+    with pytest.raises(ValueError, match=r"^yaml: map YAML is not valid YAML \('unacceptable character #x0014"):
+        parse_map_yaml("ima\x14ge: room.png\nresolution: 0.05\norigin: [0, 0, 0]\n")
+
+
 def test_deep_nesting_is_refused_not_a_recursion_error():
     with pytest.raises(ValueError, match="yaml: collections nested deeper than 8 levels"):
         parse_map_yaml(nested_yaml(1000))
