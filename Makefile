@@ -67,6 +67,8 @@ fuzz: deps test-system-deps
 # status, response bytes, seconds, peak RSS above resting, temp disk; not part of make test (docs/api.md#limits)
 attack: deps
 	$(PY) -m app.attack --json results/attack.json
+	# an in-range plan at every setting's finest beside a normal one, in the service's planner processes
+	$(PY) scripts/bench_plan_pool.py --processes 2 --limit 20
 
 # Not part of make test: builds docker/ with podman (base image by debootstrap, PostgreSQL, the app),
 # runs both and smoke-tests them from the host; needs root. See docs/containers.md.
