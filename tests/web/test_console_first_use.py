@@ -143,9 +143,14 @@ def test_demo_works_on_the_first_click(demo, browser, out_dir):
     unmapped = next(c for c in captures if c["map_id"] is None)
     page.select_option("#detect-form [name=capture_id]", str(unmapped["id"]))
     page.click("#detect-no-map")
-    expect(page.locator("#detect-msg")).to_contain_text("without a map", timeout=60_000)
-    last = httpx.get(f"{base}/api/detections", params={"capture_id": unmapped["id"], "has_door": "false"}).json()[-1]
-    assert last["found"], last
+    # the message above already says "without a map" (the mapped capture's): wait for this capture's detection
+    deadline = time.monotonic() + 60
+    while not (stored := httpx.get(f"{base}/api/detections",
+                                   params={"capture_id": unmapped["id"], "has_door": "false"}).json()):
+        assert time.monotonic() < deadline, "no detection of the capture on no map within 60 s"
+        time.sleep(0.3)
+    assert stored[-1]["found"], stored[-1]
+    expect(page.locator("#detect-msg[data-outcome=passed]")).to_contain_text("without a map: handle found")
     assert errors == []
     page.close()
 

@@ -8,7 +8,8 @@ import { api } from "./api.js";
 import { escapeHtml } from "./editor.js";
 import { badge, detectionOutcome, refusedOutcome, showOutcomeMsg } from "./outcome.js";
 import { initUpload } from "./upload.js";
-import { compareEstimate, invert4, translation } from "./geometry.js";
+import { compareEstimate, invert4, projector, translation } from "./geometry.js";
+import { drawGraspMarks } from "./overlay.js";
 import { doorById, fmt, on, recordingLink, refreshDoors, setMsg, state } from "./state.js";
 
 const STAGES = ["select", "plane", "box", "points", "cluster", "refine", "fuse"];
@@ -270,18 +271,8 @@ async function drawImages() {
         + (frameMismatch ? " (cloud of the last frame, estimate of another)" : "")
       : "no handle points to show";
   if (project) { // grasp points: estimate (red) and prior (blue), projected into the frame
-    const marks = [[est.p_WH, "#ff2020"], [detection.prior_X_WH ? translation(detection.prior_X_WH) : null, "#2a7bff"]];
-    const s = Math.max(8, img.width / 45);
-    ctx.lineWidth = Math.max(2, img.width / 320);
-    for (const [p, color] of marks) {
-      const q = p && project(p);
-      if (!q) continue;
-      ctx.strokeStyle = color;
-      ctx.beginPath();
-      ctx.moveTo(q[0] - s, q[1]); ctx.lineTo(q[0] + s, q[1]);
-      ctx.moveTo(q[0], q[1] - s); ctx.lineTo(q[0], q[1] + s);
-      ctx.stroke();
-    }
+    const prior = detection.prior_X_WH ? translation(detection.prior_X_WH) : null;
+    drawGraspMarks(ctx, [[est.p_WH, "#ff2020"], [prior, "#2a7bff"]], project, img.width);
   }
   rgb.dataset.clusterPixels = String(cluster.length);
   rgb.dataset.clusterSource = source;
@@ -302,10 +293,7 @@ async function clusterPixels(est, frame) {
     : [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]];
   const X_CW = invert4(X_WC);
   const K = cap?.ok ? cap.body.K : null;
-  const project = K ? (p) => {
-    const q = [0, 1, 2].map((k) => X_CW[k][0] * p[0] + X_CW[k][1] * p[1] + X_CW[k][2] * p[2] + X_CW[k][3]);
-    return q[2] > 1e-6 ? [K[0][0] * q[0] / q[2] + K[0][2], K[1][1] * q[1] / q[2] + K[1][2]] : null;
-  } : null;
+  const project = K ? projector(X_WC, K) : null;
   const given = est.cluster_uv ?? detection.cluster_uv ?? detection.debug?.cluster_uv;
   if (Array.isArray(given)) return { uv: given, source: given.length ? "cluster" : "none", project };
   if (!est.found || !est.plane_W || !est.box_xyxy || !cap?.ok) return { uv: [], source: "none", project };

@@ -43,6 +43,16 @@ export function invert4(X) {
   return out;
 }
 
+/** A pinhole projection of points in W into the image of a camera at X_WC with intrinsics K (3x3):
+ * p_W -> [u, v] in pixels, or null for a point on or behind the camera plane. */
+export function projector(X_WC, K) {
+  const X_CW = invert4(X_WC);
+  return (p) => {
+    const q = [0, 1, 2].map((k) => X_CW[k][0] * p[0] + X_CW[k][1] * p[1] + X_CW[k][2] * p[2] + X_CW[k][3]);
+    return q[2] > 1e-6 ? [K[0][0] * q[0] / q[2] + K[0][2], K[1][1] * q[1] / q[2] + K[1][2]] : null;
+  };
+}
+
 export function cross(a, b) {
   return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
 }

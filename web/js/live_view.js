@@ -8,7 +8,8 @@
 // Every robot's samples are kept (a ring of HISTORY_S seconds); the plots draw the watched one's.
 
 import { api } from "./api.js";
-import { invert4 } from "./geometry.js";
+import { projector } from "./geometry.js";
+import { drawGraspMarks } from "./overlay.js";
 
 const $ = (id) => document.getElementById(id);
 export const HISTORY_S = 60;
@@ -112,23 +113,9 @@ function drawFrame(canvas, img, view) {
     ctx.lineWidth = Math.max(2, w / 400);
     ctx.strokeRect(x0, y0, x1 - x0, y1 - y0);
   }
-  const X_CW = view.X_WC ? invert4(view.X_WC) : null;
-  const K = view.K;
-  const project = (p) => {
-    const q = [0, 1, 2].map((k) => X_CW[k][0] * p[0] + X_CW[k][1] * p[1] + X_CW[k][2] * p[2] + X_CW[k][3]);
-    return q[2] > 1e-6 ? [K[0][0] * q[0] / q[2] + K[0][2], K[1][1] * q[1] / q[2] + K[1][2]] : null;
-  };
   const prior = view.prior_X_WH ? [view.prior_X_WH[0][3], view.prior_X_WH[1][3], view.prior_X_WH[2][3]] : null;
-  const s = Math.max(8, w / 45);
-  ctx.lineWidth = Math.max(2, w / 320);
-  for (const [p, color] of [[est.found ? est.p_WH : null, "#ff2020"], [prior, "#2a7bff"]]) {
-    const q = p && X_CW && K ? project(p) : null;
-    if (!q) continue;
-    ctx.strokeStyle = color;
-    ctx.beginPath();
-    ctx.moveTo(q[0] - s, q[1]); ctx.lineTo(q[0] + s, q[1]);
-    ctx.moveTo(q[0], q[1] - s); ctx.lineTo(q[0], q[1] + s);
-    ctx.stroke();
+  if (view.X_WC && view.K) {
+    drawGraspMarks(ctx, [[est.found ? est.p_WH : null, "#ff2020"], [prior, "#2a7bff"]], projector(view.X_WC, view.K), w);
   }
   canvas.dataset.seq = String(view.seq);
   canvas.dataset.clusterPixels = String(uv.length);
