@@ -14,6 +14,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from sqlalchemy.orm.exc import StaleDataError
 
 from app.services.pipeline_bridge import Unavailable
+from pipeline.io.archive import shorten
 
 log = logging.getLogger(__name__)
 
@@ -46,7 +47,9 @@ def field_of(message: str) -> str | None:
 
 
 def invalid(message: str, prefix: str | None = None, status_code: int = 422) -> ApiError:
-    """A pipeline ValueError as a 4xx naming the field (optionally under ``prefix``, e.g. ``spec``)."""
+    """A pipeline ValueError as a 4xx naming the field (optionally under ``prefix``, e.g. ``spec``), cut to a
+    few hundred characters (a library's message may echo the input)."""
+    message = shorten(message)
     field = field_of(message)
     if prefix:
         field = f"{prefix}.{field}" if field else prefix
@@ -75,7 +78,7 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(ValueError)
     async def _value(request: Request, exc: ValueError):
-        message = str(exc) or "invalid value"
+        message = shorten(str(exc) or "invalid value")
         return _json(422, message, field_of(message))
 
     @app.exception_handler(StaleDataError)

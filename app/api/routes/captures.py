@@ -19,7 +19,6 @@ from app.services.ingest import ingest_capture
 from app.services.limits import capture_limits, recording_limits
 from app.services.records import capture_public
 from app.services.storage import blob_transaction
-from pipeline.io.archive import shorten
 from pipeline.io.capture import DEPTH_SCALE_RANGE_M
 
 router = APIRouter(prefix="/captures", tags=["captures"], responses={404: {"model": ErrorPublic}})
@@ -77,7 +76,7 @@ def upload_npz(request: Request, session: SessionDep, blobs: BlobsDep, settings:
     try:
         capture = cap_io.load_capture_bytes(data, capture_limits(settings))
     except ValueError as exc:
-        raise invalid(shorten(str(exc))) from None
+        raise invalid(str(exc)) from None
     return _store(request, session, blobs, settings, capture, name=name or file.filename or "capture",
                   source="npz", raw_npz=data, robot_id=robot_id, map_id=map_id)
 
@@ -96,11 +95,11 @@ def upload_png(request: Request, session: SessionDep, blobs: BlobsDep, settings:
     except json.JSONDecodeError as exc:
         raise ApiError(422, f"intrinsics: not valid JSON ({exc})", "intrinsics") from None
     except ValueError as exc:
-        raise invalid(shorten(str(exc))) from None
+        raise invalid(str(exc)) from None
     try:
         capture = cap_io.capture_from_pngs(color.file.read(), depth.file.read(), intr, capture_limits(settings))
     except ValueError as exc:
-        raise invalid(shorten(str(exc))) from None
+        raise invalid(str(exc)) from None
     return _store(request, session, blobs, settings, capture, name=name or color.filename or "capture",
                   source="png", robot_id=robot_id, map_id=map_id)
 
@@ -113,7 +112,7 @@ def rosbag_topics(settings: SettingsDep,
     try:
         return cap_io.bag_topics(file.file.read(), file.filename or "", recording_limits(settings))
     except ValueError as exc:
-        raise invalid(shorten(str(exc))) from None
+        raise invalid(str(exc)) from None
 
 
 @router.post("/rosbag", response_model=CapturePublic, status_code=201,
@@ -136,7 +135,7 @@ def upload_rosbag(request: Request, session: SessionDep, blobs: BlobsDep, settin
                                           limits=recording_limits(settings),
                                           capture_limits=capture_limits(settings))
     except ValueError as exc:
-        raise invalid(shorten(str(exc))) from None
+        raise invalid(str(exc)) from None
     return _store(request, session, blobs, settings, capture, name=name or file.filename or "recording",
                   source="rosbag", robot_id=robot_id, map_id=map_id)
 

@@ -18,7 +18,6 @@ from app.services import maps as map_io
 from app.services.limits import map_limits
 from app.services.records import map_public
 from app.services.storage import blob_transaction
-from pipeline.io.archive import shorten
 
 router = APIRouter(prefix="/maps", tags=["maps"], responses={404: {"model": ErrorPublic}})
 
@@ -52,14 +51,14 @@ def import_map(request: Request, session: SessionDep, blobs: BlobsDep, settings:
     try:
         occupancy_map, fmt = map_io.load_uploaded_map(yaml_bytes, image_bytes, map_limits(settings))
     except ValueError as exc:
-        raise invalid(shorten(str(exc))) from None
+        raise invalid(str(exc)) from None
     wall_list = []
     if walls is not None:
         try:
             wall_list = map_io.parse_walls(json.loads(walls.file.read()))
         except (ValueError, UnicodeDecodeError) as exc:
             message = str(exc) if str(exc).startswith("walls") else f"walls: not valid JSON ({exc})"
-            raise invalid(shorten(message)) from None
+            raise invalid(message) from None
     stem = (name or (yaml.filename or "map").rsplit(".", 1)[0]).strip() or "map"
     H, W = occupancy_map.occupancy.shape
     with blob_transaction(blobs, request.app.state.session_factory) as writes:
@@ -125,7 +124,7 @@ def map_image(map_id: PathId, session: SessionDep, blobs: BlobsDep,
         else:
             png = map_io.classified_png(map_io.map_from_blob(data, row.image_format, _meta(row)))
     except ValueError as exc:
-        raise invalid(shorten(str(exc))) from None
+        raise invalid(str(exc)) from None
     return Response(png, media_type="image/png", headers={"Cache-Control": "max-age=60"})
 
 
