@@ -49,7 +49,8 @@ def round_trip(sample, detector_name: str) -> dict:
 
     from app.services.captures import capture_from_bag
     from app.services.pipeline_bridge import load_detector
-    from pipeline.perception.detect import DetectConfig, detect_handle
+    from pipeline.perception.config import DetectConfig
+    from pipeline.perception.detect import detect_handle
     from pipeline.recording.writer import write_recording
 
     detector = load_detector(detector_name)

@@ -22,7 +22,7 @@ from pipeline.perception.estimate import HandleEstimate
 
 def make_config(method: str | None, overrides: dict):
     """DetectConfig with the given field overrides; ValueError names an unknown or mistyped field."""
-    DetectConfig = require("pipeline.perception.detect", "DetectConfig")
+    DetectConfig = require("pipeline.perception.config", "DetectConfig")
     base = DetectConfig()
     fields = {f.name: f for f in dataclasses.fields(base)}
     values = {}

@@ -44,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
     from threadpoolctl import threadpool_limits
 
     from pipeline.eval.sweep import load_detector
-    from pipeline.perception.detect import DetectConfig, detect_handle
+    from pipeline.perception.config import DetectConfig
+    from pipeline.perception.detect import detect_handle
 
     if args.n < 1:
         raise ValueError(f"--n: must be >= 1, got {args.n}")

@@ -75,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
     import cv2
 
     from pipeline.eval.sweep import load_detector
-    from pipeline.perception.detect import DetectConfig, detect_handle
+    from pipeline.perception.config import DetectConfig
+    from pipeline.perception.detect import detect_handle
 
     sim = SimConfig(image_width=args.width, image_height=args.height)
     sample = simulate(args.seed, sim, n_frames=args.frames)

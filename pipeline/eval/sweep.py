@@ -37,8 +37,8 @@ class Variant:
 
 def parse_variants(methods: list[str], clusterers: list[str]) -> tuple[Variant, ...]:
     """Every method with every clusterer, in the given order (ValueError on unknown names)."""
-    from pipeline.perception.clustering import CLUSTERERS
-    from pipeline.perception.detect import METHODS
+    from pipeline.perception.cluster.clustering import CLUSTERERS
+    from pipeline.perception.config import METHODS
 
     for m in methods:
         if m not in METHODS:
@@ -145,7 +145,8 @@ def evaluate_sample(sample: SimSample, variants: tuple[Variant, ...], detector=N
                     no_map: bool = False, overrides: tuple[tuple[str, object], ...] = ()) -> dict:
     """Run every variant on one sample (with its a-priori door, or ``no_map``: without; with the
     DetectConfig ``overrides``); returns {variant name: outcome dict} (see DoorResult)."""
-    from pipeline.perception.detect import DetectConfig, detect_handle
+    from pipeline.perception.config import DetectConfig
+    from pipeline.perception.detect import detect_handle
 
     truth = sample.truth
     door = None if no_map else sample.prior

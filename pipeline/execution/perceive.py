@@ -19,9 +19,10 @@ import numpy as np
 from pipeline.geometry.se3 import invert, make_transform
 from pipeline.io.capture import Capture, capture_from_arrays
 from pipeline.io.door_spec import DoorSpec
-from pipeline.perception.detect import DetectConfig, detect_handle
+from pipeline.perception.config import DetectConfig
+from pipeline.perception.detect import detect_handle
 from pipeline.perception.estimate import HandleEstimate
-from pipeline.perception.leaf_edge import LeafEdgeConfig
+from pipeline.perception.plane.leaf_edge import LeafEdgeConfig
 from pipeline.planning.world import CollisionChecker
 from pipeline.robot.kinematics import IKConfig, solve_ik
 from pipeline.robot.model import RobotModel

@@ -34,7 +34,7 @@ from pipeline.physics.dynamics import DoorDynamics, DynamicsRanges, nominal_door
 from pipeline.physics.world import PhysicsConfig, build_world
 from pipeline.planning.door_plan import PlanConfig, PlanResult, has_yawed_grasps, passable_angle_rad, plan_door_opening
 from pipeline.planning.look_approach import is_approach_only, plan_look_approach
-from pipeline.perception.leaf_edge import capture_points_W, latch_edge_distance
+from pipeline.perception.plane.leaf_edge import capture_points_W, latch_edge_distance
 from pipeline.planning.replan import corrected_door, door_on_estimate, replan_for_door, upright_handle_pose
 from pipeline.planning.scenarios import COMBINATIONS, make_case
 from pipeline.planning.world import CollisionChecker, PlanningWorld

@@ -21,7 +21,8 @@ from pipeline.geometry.camera import deproject_pixels
 from pipeline.geometry.se3 import transform_points
 from pipeline.io.capture import Capture, load_capture
 from pipeline.io.door_spec import DoorSpec
-from pipeline.perception.detect import DetectConfig, detect_handle
+from pipeline.perception.config import DetectConfig
+from pipeline.perception.detect import detect_handle
 from pipeline.perception.estimate import HandleEstimate
 
 __all__ = ["CaptureDetection", "CaptureTask", "CaptureTaskResult", "detect_in_capture", "cluster_points_W",

@@ -11,7 +11,7 @@ from pipeline.geometry.camera import CameraIntrinsics
 from pipeline.geometry.plane import Plane
 from pipeline.io.door_spec import HandleSpec
 
-__all__ = ["FrameContext", "deproject_region", "strided_points", "oriented_to_camera", "box_int", "box_iou", "project_dir"]
+__all__ = ["FrameContext", "DepthReader", "deproject_region", "strided_points", "oriented_to_camera", "box_int", "box_iou", "project_dir"]
 
 
 def deproject_region(depth: np.ndarray, depth_scale: float, intr: CameraIntrinsics, x0: int, y0: int,
@@ -63,6 +63,25 @@ def project_dir(v: np.ndarray, n: np.ndarray) -> np.ndarray | None:
     w = v - (v @ n) * n
     norm = np.linalg.norm(w)
     return None if norm < 1e-6 else w / norm
+
+
+@dataclass(frozen=True)
+class DepthReader:
+    """One frame's depth image (raw units, times depth_scale = metres) read back by region: what the
+    grip refinement re-reads finer than the box's stride (``region``) and what the ray grip-end test
+    reads in metres (``window``)."""
+
+    depth: np.ndarray
+    depth_scale: float
+    intr: CameraIntrinsics
+
+    def region(self, x0: int, y0: int, x1: int, y1: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
+        """``deproject_region`` of this frame: points_C (N, 3) [m], uv (N, 2) px."""
+        return deproject_region(self.depth, self.depth_scale, self.intr, x0, y0, x1, y1, stride)
+
+    def window(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+        """depth[y0:y1, x0:x1] in metres (float64; 0 where no depth)."""
+        return self.depth[y0:y1, x0:x1].astype(np.float64) * self.depth_scale
 
 
 @dataclass

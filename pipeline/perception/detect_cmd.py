@@ -15,8 +15,9 @@ import sys
 from pipeline.io.capture import load_capture
 from pipeline.io.door_spec import load_door_spec
 
-from .clustering import CLUSTERERS
-from .detect import METHODS, DetectConfig, detect_handle
+from .cluster.clustering import CLUSTERERS
+from .config import METHODS, DetectConfig
+from .detect import detect_handle
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -29,8 +29,10 @@ def measure(n: int = 20, seed: int = 0) -> dict:
     from pipeline.sim import SimConfig, simulate
 
     from . import detect as D
-    from .clustering import ClusterConfig, cluster_points, voxelize
-    from .ransac import RansacConfig, fit_plane_ransac
+    from .cluster.clustering import ClusterConfig, cluster_points, voxelize
+    from .config import DetectConfig
+    from .plane import door_plane
+    from .plane.ransac import RansacConfig, fit_plane_ransac
 
     samples = [simulate(seed + i, SimConfig(render_color="flat")) for i in range(n)]
     ransac = {"numpy": [], "open3d": []}
@@ -39,7 +41,7 @@ def measure(n: int = 20, seed: int = 0) -> dict:
 
     # capture the inputs of the plane and cluster stages as detect_handle builds them
     inputs: dict[str, list] = {"plane": [], "cluster": []}
-    real_ransac, real_cluster = D.fit_plane_ransac, D.cluster_points
+    real_ransac, real_cluster = door_plane.fit_plane_ransac, D.cluster_points
 
     def spy_ransac(points, config):
         inputs["plane"].append(points)
@@ -49,12 +51,12 @@ def measure(n: int = 20, seed: int = 0) -> dict:
         inputs["cluster"].append(points)
         return real_cluster(points, config)
 
-    D.fit_plane_ransac, D.cluster_points = spy_ransac, spy_cluster
+    door_plane.fit_plane_ransac, D.cluster_points = spy_ransac, spy_cluster
     try:
         for s in samples:
             D.detect_handle(s.capture, s.prior)
     finally:
-        D.fit_plane_ransac, D.cluster_points = real_ransac, real_cluster
+        door_plane.fit_plane_ransac, D.cluster_points = real_ransac, real_cluster
 
     for pts in inputs["plane"]:
         for backend in ransac:
@@ -69,7 +71,7 @@ def measure(n: int = 20, seed: int = 0) -> dict:
     errors = {"refined": [], "paper": []}
     for s in samples:
         for method in stages:
-            est = D.detect_handle(s.capture, s.prior, config=D.DetectConfig(method=method))
+            est = D.detect_handle(s.capture, s.prior, config=DetectConfig(method=method))
             for k in D.STAGES:
                 stages[method][k].append(est.timing_ms.get(k, 0.0))
             if est.found:

@@ -6,7 +6,7 @@ import pytest
 
 from pipeline.geometry.camera import CameraIntrinsics
 from pipeline.geometry.plane import Plane
-from pipeline.perception.box_stage import choose_detection
+from pipeline.perception.boxes.box_stage import choose_detection
 from pipeline.perception.detectors.base import Detection
 
 INTR = CameraIntrinsics(fx=600.0, fy=600.0, cx=320.0, cy=240.0, width=640, height=480)

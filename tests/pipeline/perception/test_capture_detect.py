@@ -9,7 +9,7 @@ import pytest
 from pipeline.io.capture import capture_to_bytes
 from pipeline.perception.capture_detect import (CaptureTask, capture_task_on_worker, detect_in_capture,
                                                 run_capture_task)
-from pipeline.perception.detect import DetectConfig
+from pipeline.perception.config import DetectConfig
 from pipeline.sim import SimConfig, simulate
 
 

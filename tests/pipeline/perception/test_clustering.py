@@ -4,7 +4,7 @@ back end, the default, gives the KD-tree's radius pairs, components and labels).
 import numpy as np
 import pytest
 
-from pipeline.perception.clustering import (CLUSTERERS, ClusterConfig, cluster_points, connected_components,
+from pipeline.perception.cluster.clustering import (CLUSTERERS, ClusterConfig, cluster_points, connected_components,
                                            dbscan_grid, dbscan_kdtree, radius_pairs)
 
 

@@ -9,7 +9,8 @@ import pytest
 from perception_scenes import make_scene, perturbed
 from pipeline.geometry.se3 import rotation_angle
 from pipeline.io.capture import capture_from_arrays
-from pipeline.perception.detect import STAGES, DetectConfig, detect_handle
+from pipeline.perception.config import DetectConfig
+from pipeline.perception.detect import STAGES, detect_handle
 from pipeline.perception.detectors.base import Detection
 
 

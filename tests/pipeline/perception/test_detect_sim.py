@@ -8,7 +8,8 @@ import pytest
 
 import pipeline.sim as sim
 from pipeline.cli import main
-from pipeline.perception.detect import DetectConfig, detect_handle
+from pipeline.perception.config import DetectConfig
+from pipeline.perception.detect import detect_handle
 
 CONFIG = sim.SimConfig(render_color="flat")  # colour is unused by the prior-box pipeline
 

@@ -5,7 +5,9 @@ models."""
 import numpy as np
 import pytest
 
-from pipeline.perception.detect import DetectConfig, detect_handle
+from pipeline.perception.config import DetectConfig
+
+from pipeline.perception.detect import detect_handle
 from pipeline.perception.detectors.base import Detection
 from pipeline.sim import SimConfig, simulate
 

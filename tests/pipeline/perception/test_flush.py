@@ -122,7 +122,7 @@ def test_without_a_map_a_box_with_nothing_standing_off_the_plane_is_a_flush_hand
 
 
 def test_bad_flush_settings_are_refused():
-    from pipeline.perception.detect import DetectConfig
+    from pipeline.perception.config import DetectConfig
 
     for bad in (dict(flush_min_depth_m=0.0), dict(flush_min_depth_m=0.05, flush_max_depth_m=0.01),
                 dict(flush_smooth_px=0)):

@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 
 from pipeline.io.capture import capture_from_arrays
-from pipeline.perception.frames import FrameSelectConfig, laplacian_variance, select_frames
+from pipeline.perception.frames.frames import FrameSelectConfig, laplacian_variance, select_frames
 
 
 def _textured(seed: int, h: int = 120, w: int = 160) -> np.ndarray:

@@ -9,8 +9,9 @@ from perception_scenes import camera_looking_at, intrinsics_K, make_door, render
 from pipeline.geometry.camera import CameraIntrinsics
 from pipeline.geometry.se3 import make_transform, rot_x
 from pipeline.io.capture import capture_from_arrays
-from pipeline.perception.detect import DetectConfig, detect_handle
-from pipeline.perception.grip_ends import RayEndsConfig, depth_discontinuity, ray_grip_ends, step_threshold
+from pipeline.perception.config import DetectConfig
+from pipeline.perception.detect import detect_handle
+from pipeline.perception.refine.grip_ends import RayEndsConfig, depth_discontinuity, ray_grip_ends, step_threshold
 
 W, H = 640, 360
 

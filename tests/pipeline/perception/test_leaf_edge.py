@@ -7,8 +7,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pipeline.perception.detect import DetectConfig, detect_handle
-from pipeline.perception.leaf_edge import LeafEdgeConfig, capture_points_W, latch_edge_distance
+from pipeline.perception.config import DetectConfig
+
+from pipeline.perception.detect import detect_handle
+from pipeline.perception.plane.leaf_edge import LeafEdgeConfig, capture_points_W, latch_edge_distance
 from pipeline.sim import SimConfig, simulate
 from pipeline.sim.sample import door_seed
 

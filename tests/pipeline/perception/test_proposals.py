@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.geometry.camera import CameraIntrinsics
-from pipeline.perception.proposals import ProposalConfig, depth_proposals, score_proposals
+from pipeline.perception.boxes.proposals import ProposalConfig, depth_proposals, score_proposals
 
 INTR = CameraIntrinsics(fx=910.0, fy=910.0, cx=639.5, cy=359.5, width=1280, height=720)
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pipeline.geometry.plane import Plane
-from pipeline.perception.ransac import RansacConfig, fit_plane_ransac, fit_plane_weighted
+from pipeline.perception.plane.ransac import RansacConfig, fit_plane_ransac, fit_plane_weighted
 
 
 def _plane_with_outliers(seed: int, n: int = 4000, outlier_fraction: float = 0.5, noise_m: float = 0.002):

@@ -15,7 +15,8 @@ from pipeline.cli import main
 def files(tmp_path_factory):
     from pipeline.io.capture import save_capture
     from pipeline.io.door_spec import save_door_spec
-    from pipeline.perception.detect import DetectConfig, detect_handle
+    from pipeline.perception.config import DetectConfig
+    from pipeline.perception.detect import detect_handle
     from pipeline.sim import SimConfig, simulate
 
     sample = simulate(11, SimConfig(image_width=320, image_height=180), n_frames=2)

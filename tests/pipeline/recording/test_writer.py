@@ -36,7 +36,8 @@ def robot_capture(sample):
 
 @pytest.fixture(scope="module")
 def estimate(sample):
-    from pipeline.perception.detect import DetectConfig, detect_handle
+    from pipeline.perception.config import DetectConfig
+    from pipeline.perception.detect import detect_handle
 
     est = detect_handle(sample.capture, sample.prior, None, DetectConfig())
     assert est.found, est.reason

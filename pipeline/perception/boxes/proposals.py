@@ -20,10 +20,10 @@ import numpy as np
 
 from pipeline.geometry.camera import CameraIntrinsics
 
-from .context import box_int, deproject_region, oriented_to_camera, strided_points
-from .detectors.base import Detection
-from .detectors.multiscale import DOOR_CLASSES
-from .ransac import RansacConfig, fit_plane_ransac
+from ..context import box_int, deproject_region, oriented_to_camera, strided_points
+from ..detectors.base import Detection
+from ..detectors.multiscale import DOOR_CLASSES
+from ..plane.ransac import RansacConfig, fit_plane_ransac
 
 __all__ = ["ProposalConfig", "depth_proposals", "score_proposals"]
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -14,11 +13,9 @@ from pipeline.geometry.plane import Plane
 from pipeline.geometry.se3 import invert
 from pipeline.io.door_spec import DoorSpec
 
-from .context import FrameContext, box_int, deproject_region, oriented_to_camera, strided_points
+from ..config import DetectConfig
+from ..context import FrameContext, box_int, deproject_region, oriented_to_camera, strided_points
 from .ransac import PlaneFit, fit_plane_ransac
-
-if TYPE_CHECKING:
-    from .detect import DetectConfig
 
 __all__ = ["plane_on_door", "plane_around_box", "widen_to_leaf", "ring_box", "leaf_region_mask"]
 
@@ -39,6 +36,14 @@ def leaf_region_mask(points_C: np.ndarray, ctx: FrameContext, door: DoorSpec, co
         keep &= np.hypot(pts_D[:, 0] - p_DH[0], pts_D[:, 2] - p_DH[2]) < radius_m
     return keep
 
+
+
+def leaf_mask_of(ctx: FrameContext, door: DoorSpec, config: DetectConfig):
+    """``on_leaf`` for ``widen_to_leaf``: points_C (N, 3) -> (N,) bool, on the a-priori leaf of ``door``
+    (``leaf_region_mask`` without the handle radius)."""
+    def on_leaf(points_C: np.ndarray) -> np.ndarray:
+        return leaf_region_mask(points_C, ctx, door, config)
+    return on_leaf
 
 def plane_on_door(ctx: FrameContext, depth: np.ndarray, scale: float, intr: CameraIntrinsics, door: DoorSpec,
                    config: DetectConfig, rng: np.random.Generator) -> PlaneFit | str:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -13,12 +12,10 @@ from pipeline.geometry.camera import CameraIntrinsics, project_points
 from pipeline.geometry.plane import Plane
 from pipeline.io.door_spec import HandleSpec
 
-from .context import FrameContext, project_dir
+from ..config import DetectConfig
+from ..context import FrameContext, project_dir
 from .grip_ends import RayEndsConfig, ray_grip_ends
 from .handle import cap_length_m, fit_cylinder, fit_sphere, grip_extent, in_plane_axes, perp_basis, robust_sigma
-
-if TYPE_CHECKING:
-    from .detect import DetectConfig
 
 __all__ = ["DEFAULT_RADIUS", "grip_direction", "sign_x_axis", "neck_axis_t", "refine_grip"]
 

@@ -14,8 +14,8 @@ import numpy as np
 from pipeline.geometry.camera import CameraIntrinsics
 from pipeline.geometry.plane import Plane
 
-from .context import box_int, box_iou, deproject_region
-from .detectors.base import Detection
+from ..context import box_int, box_iou, deproject_region
+from ..detectors.base import Detection
 
 __all__ = ["choose_detection"]
 

@@ -26,17 +26,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from pipeline.geometry.camera import CameraIntrinsics
 from pipeline.geometry.plane import Plane
 
-from .context import project_dir
-
-if TYPE_CHECKING:
-    from .detect import DetectConfig
+from ..config import DetectConfig
+from ..context import project_dir
 
 __all__ = ["FlushEstimate", "estimate_flush"]
 
@@ -83,7 +80,7 @@ def _orient_x(axis: np.ndarray | None, plane: Plane, up_C: np.ndarray, x_prior_C
 
 def estimate_flush(depth: np.ndarray, depth_scale: float, intr: CameraIntrinsics, box_i: tuple[int, int, int, int],
                    plane: Plane, plane_rms_m: float, up_C: np.ndarray, p_prior_C: np.ndarray | None,
-                   x_prior_C: np.ndarray | None, config: "DetectConfig") -> FlushEstimate:
+                   x_prior_C: np.ndarray | None, config: DetectConfig) -> FlushEstimate:
     """The flush handle's grasp frame in C from the depth (H, W) in ``depth_scale`` units inside
     ``box_i`` (x0, y0, x1, y1) [px] and the door plane (camera on its positive side)."""
     import cv2

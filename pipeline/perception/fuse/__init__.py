@@ -1,0 +1,1 @@
+"""Fusing the per-frame estimates in W."""

@@ -1,0 +1,1 @@
+"""The grasp point from the handle's cluster: shape fits, grip ends, flush recesses."""
