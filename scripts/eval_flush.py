@@ -12,7 +12,7 @@ import json
 import numpy as np
 
 from pipeline.perception.detect import detect_handle
-from pipeline.perception.detectors.runtime import load_default_detector
+from pipeline.perception.detectors.shipped import load_default_detector
 from pipeline.sim import SimConfig, simulate
 
 

@@ -78,7 +78,7 @@ def _detector(name: str):
     if name == "prior":
         return None  # detect_handle's own prior-projection detector
     if name == "torch":
-        return require("pipeline.perception.detectors.runtime", "load_default_detector")()
+        return require("pipeline.perception.detectors.shipped", "load_default_detector")()
     raise ValueError(f"detector: unknown detector {name!r}; expected prior or torch")
 
 

@@ -117,7 +117,7 @@ def load_detector(kind: str):
     if kind == "prior":
         return None
     try:
-        from pipeline.perception.detectors.runtime import load_default_detector
+        from pipeline.perception.detectors.shipped import load_default_detector
     except ImportError as exc:
         raise ValueError(f"detector: 'learned' needs pipeline.perception.detectors.runtime ({exc})") from None
     try:

@@ -121,7 +121,7 @@ def _worker_detector(name: str):
             if name == "prior":
                 _DETECTORS[name] = None  # detect_handle's own projection of the mapped handle
             elif name == "torch":
-                from pipeline.perception.detectors.runtime import load_default_detector
+                from pipeline.perception.detectors.shipped import load_default_detector
 
                 _DETECTORS[name] = load_default_detector()
             else:

@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def load_learned_detector():
     """DET's default detector, imported lazily; ValueError (a clear CLI error) when missing."""
     try:
-        from pipeline.perception.detectors.runtime import load_default_detector
+        from pipeline.perception.detectors.shipped import load_default_detector
     except ImportError as exc:
         raise ValueError(f"detector: the learned detector is not available in this build ({exc})") from None
     try:

@@ -5,8 +5,9 @@ ONNX at load) cost 4-6 s of it. The shipped weights carry ONNX sidecars
 (``weights/handlenet.onnx``, ``weights/handle_refiner.onnx``) tagged with the SHA-256 of the
 ``.pt`` file they were exported from and with the network's JSON config; this module runs them
 with onnxruntime and numpy/OpenCV alone. ``load_runtime_detector`` returns None when a sidecar
-is missing or stale, and the caller falls back to ``TorchHandleDetector``, which runs the same
-selection code (``select_boxes``) and the same refiner logic (:class:`RefinerRuntime`).
+is missing or stale, and ``shipped.load_default_detector`` falls back to ``TorchHandleDetector``,
+which runs the same selection code (``select_boxes``) and the same refiner logic
+(:class:`RefinerRuntime`).
 """
 
 from __future__ import annotations
@@ -23,7 +24,6 @@ from .configs import RefinerConfig
 from .crops import candidate_windows, denormalise_boxes, extract_crops, normalise_boxes
 
 __all__ = ["RefinerRuntime", "OnnxRefiner", "RuntimeHandleDetector", "select_boxes", "load_runtime_detector",
-           "load_default_detector",
            "file_sha256", "input_is_dynamic", "run_letterboxed", "RECT_STRIDE", "SHA_KEY", "CONFIG_KEY", "DETECTOR_SHA_KEY", "WEIGHTS_DIR"]
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -271,14 +271,3 @@ def load_runtime_detector(weights_path: str | Path | None = None, refiner_path: 
         return None
     return RuntimeHandleDetector(session, tuple(config["class_names"]), int(config["input_size"]), refiner,
                                  score_threshold=score_threshold, source=str(weights.with_suffix(".onnx")))
-
-
-def load_default_detector(score_threshold: float = 0.3):
-    """The shipped detector: from its ONNX sidecars without torch when they match the weights,
-    else ``TorchHandleDetector`` (which imports torch). Same boxes either way."""
-    fast = load_runtime_detector(score_threshold=score_threshold)
-    if fast is not None:
-        return fast
-    from .torch_detector import load_default_detector as load_torch
-
-    return load_torch(score_threshold)

@@ -85,7 +85,7 @@ def test_a_tile_box_is_offset_into_the_frame():
 def test_a_close_up_handle_missed_at_416_px_is_found_without_a_map():
     from pipeline.perception.config import DetectConfig
     from pipeline.perception.detect import detect_handle
-    from pipeline.perception.detectors.runtime import load_default_detector
+    from pipeline.perception.detectors.shipped import load_default_detector
     from pipeline.sim.config import SimConfig
     from pipeline.sim.sample import door_seed, simulate
 

@@ -89,7 +89,7 @@ def test_shipped_sidecars_match_the_shipped_weights_and_load_without_torch():
     assert json.loads(net_meta[CONFIG_KEY])["input_size"] == 416
     for name in ("handlenet.onnx", "handle_refiner.onnx"):
         assert (WEIGHTS_DIR / name).stat().st_size < 20e6
-    code = ("import sys; from pipeline.perception.detectors.runtime import load_default_detector as f; "
+    code = ("import sys; from pipeline.perception.detectors.shipped import load_default_detector as f; "
             "d = f(); print(type(d).__name__, d.refiner is not None, 'torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["RuntimeHandleDetector", "True", "False"]
