@@ -25,13 +25,12 @@ from pipeline.geometry.se3 import invert
 from pipeline.io.capture import Capture
 from pipeline.io.door_spec import DoorSpec
 
-from .boxes.box_stage import choose_detection
-from .boxes.proposals import ProposalConfig, depth_proposals, score_proposals
+from .boxes.box_stage import choose_detection, more_handle_boxes
+from .cluster.choose import choose_cluster
 from .cluster.clustering import cluster_points
 from .config import DetectConfig
 from .context import DepthReader, FrameContext, box_int, deproject_region
-from .detectors.base import Detection, HandleDetector, widen_box
-from .detectors.multiscale import handles_at_scales
+from .detectors.base import HandleDetector, widen_box
 from .detectors.prior import PriorHandleDetector
 from .estimate import CLUSTER_UV_MAX, HandleEstimate
 from .frames.frames import select_frames
@@ -70,41 +69,6 @@ class _FrameResult:
 # stages
 
 
-def _choose_cluster(points: np.ndarray, uv: np.ndarray, labels: np.ndarray, largest: int,
-                    box_i: tuple[int, int, int, int], stride: int, p_prior_C: np.ndarray | None,
-                    config: DetectConfig, loose_box: bool) -> np.ndarray:
-    """The handle's cluster (N,) bool.
-
-    ``paper``: the largest cluster, as published. ``refined``: the largest after discounting
-    clusters that run across a loose (prior) box (touch two opposite sides: a door frame, jamb or
-    wall edge, which the generous prior box often holds beside a handle near the latch edge; a
-    detector's tight box is touched by the handle itself, so not there) and, with a map,
-    clusters far from the mapped grasp point (Gaussian weight, sigma = prior_uncertainty_m).
-    """
-    if config.method == "paper" or largest < 0:
-        return labels == largest
-    x0, y0, x1, y1 = box_i
-    edge = 2 * stride + 2
-    ids, sizes = np.unique(labels[labels >= 0], return_counts=True)
-    best, best_score = largest, -1.0
-    for cid, size in zip(ids, sizes):
-        if size < config.min_cluster_points:
-            continue
-        m = labels == cid
-        u, v = uv[m, 0], uv[m, 1]
-        touch = [int(np.sum(u <= x0 + edge)) >= 3, int(np.sum(u >= x1 - 1 - edge)) >= 3,
-                 int(np.sum(v <= y0 + edge)) >= 3, int(np.sum(v >= y1 - 1 - edge)) >= 3]
-        score = float(size)
-        if loose_box and ((touch[0] and touch[1]) or (touch[2] and touch[3])):
-            score *= 0.02
-        if p_prior_C is not None:
-            d = float(np.linalg.norm(points[m].mean(axis=0) - p_prior_C))
-            score *= math.exp(-0.5 * (d / max(config.prior_uncertainty_m, 1e-3)) ** 2)
-        if score > best_score:
-            best, best_score = int(cid), score
-    return labels == best
-
-
 def _flush_frame(ctx: FrameContext, depth: np.ndarray, scale: float, intr: CameraIntrinsics,
                  box_i: tuple[int, int, int, int], box_w: np.ndarray, plane_fit: PlaneFit, config: DetectConfig,
                  timing: dict[str, float]) -> _FrameResult:
@@ -135,27 +99,6 @@ def _flush_or(failure: str, ctx: FrameContext, depth: np.ndarray, scale: float, 
     if result.estimate.n_points == 0:
         return failure
     return replace(result, note=f"{result.note} ({failure})")
-
-
-def _more_handle_boxes(detector: HandleDetector, dets: list[Detection], color: np.ndarray, depth: np.ndarray,
-                       scale: float, intr: CameraIntrinsics, config: DetectConfig, ctx: FrameContext) -> list[Detection]:
-    """Without a map, when the first pass boxed no handle: the other scales, then depth proposals."""
-    names = getattr(detector, "class_names", ())
-    if any(d.class_name == "handle" for d in dets) or "handle" not in names or not hasattr(detector, "predict"):
-        return dets
-    if config.multiscale:
-        more = handles_at_scales(detector, color, dets)
-        if more:
-            ctx.note = f"no handle box at {detector.input_size} px; boxed at another scale or on a native tile"
-            return dets + more
-    if config.rgbd_proposals:
-        boxes, strength = depth_proposals(depth, scale, intr, dets, ProposalConfig(seed=config.seed))
-        more = score_proposals(detector, color, boxes, strength)
-        if more:
-            ctx.note = (f"no handle box from the network at any scale; boxed by a depth proposal "
-                        f"(score {more[0].score:.2f} with the refiner's predicted IoU)")
-            return dets + more
-    return dets
 
 
 def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: HandleDetector | None,
@@ -196,7 +139,7 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
     else:
         dets = list(detector.detect(capture.color[i]))
         if door is None:
-            dets = _more_handle_boxes(detector, dets, capture.color[i], depth, scale, intr, config, ctx)
+            dets = more_handle_boxes(detector, dets, capture.color[i], depth, scale, intr, config, ctx)
         det = choose_detection(dets, ctx.prior_box, plane_fit.plane if plane_fit else None, depth, scale, intr)
         name = getattr(detector, "name", type(detector).__name__)
         if det is not None:
@@ -253,7 +196,7 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
     t0 = perf_counter()
     clusters = cluster_points(pts, config.clustering)
     p_prior_C = ctx.X_CH_prior[:3, 3] if ctx.X_CH_prior is not None else None
-    mask = _choose_cluster(pts, uv, clusters.labels, clusters.largest, box_i, stride, p_prior_C, config,
+    mask = choose_cluster(pts, uv, clusters.labels, clusters.largest, box_i, stride, p_prior_C, config,
                            loose_box=ctx.detector_name == "prior" or config.learned_box_margin_frac > 0)
     timing["cluster"] += (perf_counter() - t0) * 1e3
     if mask.sum() < config.min_cluster_points:
