@@ -11,7 +11,7 @@ points with robust (Huber-weighted) Gauss-Newton:
   from the neck to the tip; bars, the midpoint of the bar.
 * knob: a sphere; the grasp point is its centre.
 
-All functions here work in the camera frame C on one frame's points; ``fuse.py`` merges frames.
+All functions here work in the camera frame C on one frame's points; ``fuse/fuse.py`` merges frames.
 Nothing here uses simulator-only information: just points, the fitted door plane and, when a
 door spec is given, its nominal dims and prior grip direction.
 """
