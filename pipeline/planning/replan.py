@@ -60,7 +60,7 @@ def door_on_estimate(door: DoorSpec, face: str, X_WH_seen: np.ndarray, plane_W: 
                      latch_distance_m: float | None = None, max_correction_m: float = 0.05) -> tuple[DoorSpec, str]:
     """The door as seen: its handle at ``X_WH_seen`` (4, 4) and, where measured, the leaf's face on
     ``plane_W`` (4,) [a, b, c, d] and its latch edge ``latch_distance_m`` [m] along the leaf from
-    the grasp point's foot on the face (:func:`pipeline.perception.leaf_edge.latch_edge_distance`).
+    the grasp point's foot on the face (:func:`pipeline.perception.plane.leaf_edge.latch_edge_distance`).
 
     The map's handle offset on the leaf (X_DH) is corrected by what was measured, so that the
     hinge and the jambs land where the leaf is, not where the map put the handle on it; a

@@ -1,4 +1,4 @@
-"""The leaf's latch edge measured in depth (perception.leaf_edge): on synthetic clouds with a
+"""The leaf's latch edge measured in depth (perception.plane.leaf_edge): on synthetic clouds with a
 recessed and a proud frame, and on rendered doors under both sensor models against the truth
 (the map's handle offset is off by up to 3 cm there)."""
 
