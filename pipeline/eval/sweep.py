@@ -37,8 +37,8 @@ class Variant:
 
 def parse_variants(methods: list[str], clusterers: list[str]) -> tuple[Variant, ...]:
     """Every method with every clusterer, in the given order (ValueError on unknown names)."""
-    from pipeline.perception.clustering import CLUSTERERS
-    from pipeline.perception.detect import METHODS
+    from pipeline.perception.cluster.clustering import CLUSTERERS
+    from pipeline.perception.config import METHODS
 
     for m in methods:
         if m not in METHODS:
@@ -117,7 +117,7 @@ def load_detector(kind: str):
     if kind == "prior":
         return None
     try:
-        from pipeline.perception.detectors.runtime import load_default_detector
+        from pipeline.perception.detectors.shipped import load_default_detector
     except ImportError as exc:
         raise ValueError(f"detector: 'learned' needs pipeline.perception.detectors.runtime ({exc})") from None
     try:
@@ -145,7 +145,8 @@ def evaluate_sample(sample: SimSample, variants: tuple[Variant, ...], detector=N
                     no_map: bool = False, overrides: tuple[tuple[str, object], ...] = ()) -> dict:
     """Run every variant on one sample (with its a-priori door, or ``no_map``: without; with the
     DetectConfig ``overrides``); returns {variant name: outcome dict} (see DoorResult)."""
-    from pipeline.perception.detect import DetectConfig, detect_handle
+    from pipeline.perception.config import DetectConfig
+    from pipeline.perception.detect import detect_handle
 
     truth = sample.truth
     door = None if no_map else sample.prior

@@ -21,7 +21,8 @@ from pipeline.geometry.camera import deproject_pixels
 from pipeline.geometry.se3 import transform_points
 from pipeline.io.capture import Capture, load_capture
 from pipeline.io.door_spec import DoorSpec
-from pipeline.perception.detect import DetectConfig, detect_handle
+from pipeline.perception.config import DetectConfig
+from pipeline.perception.detect import detect_handle
 from pipeline.perception.estimate import HandleEstimate
 
 __all__ = ["CaptureDetection", "CaptureTask", "CaptureTaskResult", "detect_in_capture", "cluster_points_W",
@@ -120,7 +121,7 @@ def _worker_detector(name: str):
             if name == "prior":
                 _DETECTORS[name] = None  # detect_handle's own projection of the mapped handle
             elif name == "torch":
-                from pipeline.perception.detectors.runtime import load_default_detector
+                from pipeline.perception.detectors.shipped import load_default_detector
 
                 _DETECTORS[name] = load_default_detector()
             else:

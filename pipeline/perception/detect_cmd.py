@@ -15,8 +15,9 @@ import sys
 from pipeline.io.capture import load_capture
 from pipeline.io.door_spec import load_door_spec
 
-from .clustering import CLUSTERERS
-from .detect import METHODS, DetectConfig, detect_handle
+from .cluster.clustering import CLUSTERERS
+from .config import METHODS, DetectConfig
+from .detect import detect_handle
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -38,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def load_learned_detector():
     """DET's default detector, imported lazily; ValueError (a clear CLI error) when missing."""
     try:
-        from pipeline.perception.detectors.runtime import load_default_detector
+        from pipeline.perception.detectors.shipped import load_default_detector
     except ImportError as exc:
         raise ValueError(f"detector: the learned detector is not available in this build ({exc})") from None
     try:
