@@ -398,8 +398,13 @@ def test_the_3d_view_shows_the_live_frame_on_the_camera_frustum(app_server):
     scene.on_event("live.frame", {"robot_id": 99, "seq": 1, "color": color, "X_WC": X_WC.tolist(), "K": K.tolist(),
                                   "estimate": dict(estimate, cluster_uv=uv), "prior_X_WH": prior.tolist(),
                                   "points_W": np.zeros((0, 3), np.float32), "colors": np.zeros((0, 3), np.uint8)})
-    assert wait_for_scene(scene, lambda: LIVE_CAMERA_NODE in scene.node_names(), 10.0)
-    node = scene.server.scene.get_handle_by_name(LIVE_CAMERA_NODE)
+    def frustum_with_image():
+        # viser registers the handle before it sets the handle's image: wait for both
+        handle = scene.server.scene.get_handle_by_name(LIVE_CAMERA_NODE)
+        return handle if handle is not None and getattr(handle, "image", None) is not None else None
+
+    assert wait_for_scene(scene, lambda: frustum_with_image() is not None, 10.0)
+    node = frustum_with_image()
     np.testing.assert_allclose(node.position, X_WC[:3, 3])
     np.testing.assert_allclose(np.abs(node.wxyz), np.abs(rotation_to_quat_wxyz(X_WC[:3, :3])), atol=1e-9)
     assert node.image is not None and node.image.shape[1] == 320
