@@ -395,16 +395,25 @@ def test_the_3d_view_shows_the_live_frame_on_the_camera_frustum(app_server):
     assert tuple(picture[round(179.5 * s), round(319.5 * s)]) == (255, 32, 32)  # the estimate, red, at the centre
     u_prior = 319.5 + 455.0 * 0.1 / 1.0
     assert tuple(picture[round(179.5 * s), round(u_prior * s)]) == (42, 123, 255)  # the prior, blue, to its right
-    scene.on_event("live.frame", {"robot_id": 99, "seq": 1, "color": color, "X_WC": X_WC.tolist(), "K": K.tolist(),
-                                  "estimate": dict(estimate, cluster_uv=uv), "prior_X_WH": prior.tolist(),
-                                  "points_W": np.zeros((0, 3), np.float32), "colors": np.zeros((0, 3), np.uint8)})
-    def frustum_with_image():
-        # viser registers the handle before it sets the handle's image: wait for both
-        handle = scene.server.scene.get_handle_by_name(LIVE_CAMERA_NODE)
-        return handle if handle is not None and getattr(handle, "image", None) is not None else None
+    event = {"robot_id": 99, "seq": 1, "color": color, "X_WC": X_WC.tolist(), "K": K.tolist(),
+             "estimate": dict(estimate, cluster_uv=uv), "prior_X_WH": prior.tolist(),
+             "points_W": np.zeros((0, 3), np.float32), "colors": np.zeros((0, 3), np.uint8)}
 
-    assert wait_for_scene(scene, lambda: frustum_with_image() is not None, 10.0)
-    node = frustum_with_image()
+    def our_frustum():
+        # viser registers the handle before it sets the handle's image; and the node shows the newest frame of
+        # any robot (another test's robot may still stream into this shared server): wait for ours, image set
+        handle = scene.server.scene.get_handle_by_name(LIVE_CAMERA_NODE)
+        ours = (handle is not None and getattr(handle, "image", None) is not None
+                and np.allclose(handle.position, X_WC[:3, 3]))
+        return handle if ours else None
+
+    deadline = time.monotonic() + 30
+    node = None
+    while node is None:  # sent again if another robot's frame replaced ours before it was read
+        assert time.monotonic() < deadline, "the live frustum never showed this frame"
+        scene.on_event("live.frame", event)
+        wait_for_scene(scene, lambda: our_frustum() is not None, 2.0)
+        node = our_frustum()
     np.testing.assert_allclose(node.position, X_WC[:3, 3])
     np.testing.assert_allclose(np.abs(node.wxyz), np.abs(rotation_to_quat_wxyz(X_WC[:3, :3])), atol=1e-9)
     assert node.image is not None and node.image.shape[1] == 320
