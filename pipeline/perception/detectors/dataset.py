@@ -19,7 +19,7 @@ from .base import DOORDETECT_CLASSES
 from .boxes import PAD_VALUE
 
 __all__ = ["DEFAULT_DATA_DIR", "resolve_data_dir", "list_ids", "read_labels", "split_ids", "Sample",
-           "load_samples", "augment", "mosaic", "colour_jitter", "letterbox_sample", "synthetic_samples",
+           "load_samples", "augment", "mosaic", "colour_jitter", "photometric", "split_ids_with_test", "letterbox_sample", "synthetic_samples",
            "training_sim_config", "IMAGE_SUFFIXES"]
 
 _REPO_ROOT = Path(__file__).resolve().parents[3]
@@ -86,6 +86,22 @@ def split_ids(ids: list[str], val_fraction: float = 0.15, seed: int = 0) -> tupl
     val = sorted(ordered[i] for i in perm[:n_val])
     train = sorted(ordered[i] for i in perm[n_val:])
     return train, val
+
+
+def split_ids_with_test(ids: list[str], val_fraction: float = 0.15, test_fraction: float = 0.10,
+                        seed: int = 0) -> tuple[list[str], list[str], list[str]]:
+    """(train, val, test): validation exactly as ``split_ids`` (so numbers stay comparable with
+    weights trained on the two-way split), then round(test_fraction * n) of the remaining ids,
+    taken with a second permutation (``default_rng([seed, 1])``), held back as a test split that
+    neither training nor model selection sees. Each list sorted."""
+    if not 0.0 <= test_fraction < 1.0 - val_fraction:
+        raise ValueError(f"test_fraction: must be in [0, {1.0 - val_fraction:g}), got {test_fraction}")
+    rest, val = split_ids(ids, val_fraction, seed)
+    perm = np.random.default_rng([seed, 1]).permutation(len(rest))
+    n_test = int(round(test_fraction * len(ids)))
+    test = sorted(rest[i] for i in perm[:n_test])
+    train = sorted(rest[i] for i in perm[n_test:])
+    return train, val, test
 
 
 @dataclass(frozen=True)
@@ -190,24 +206,70 @@ def _flip(image: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return np.ascontiguousarray(image[:, ::-1]), flipped
 
 
-def augment(sample: Sample, size: int, rng: np.random.Generator,
-            scale_range: tuple[float, float] = (0.6, 1.5)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Random scale (relative to the letterbox fit), random placement/crop, flip, colour jitter."""
+def photometric(image: np.ndarray, rng: np.random.Generator, blur_p: float = 0.2,
+                exposure_p: float = 0.3) -> np.ndarray:
+    """Camera effects beside the HSV jitter: with ``blur_p`` a Gaussian (sigma 0.5-1.5 px) or a
+    motion blur (3-7 px, any direction), as a moving robot's frames have; with ``exposure_p`` an
+    exposure gain (x0.5-1.6) with a gamma (0.7-1.4), saturating like an auto-exposure miss.
+    Lookup tables and one filter: no per-pixel Python."""
+    if rng.random() < blur_p:
+        if rng.random() < 0.5:
+            image = cv2.GaussianBlur(image, (0, 0), float(rng.uniform(0.5, 1.5)))
+        else:
+            length = int(rng.integers(3, 8))
+            kernel = np.zeros((length, length), np.float32)
+            kernel[length // 2, :] = 1.0 / length
+            rotation = cv2.getRotationMatrix2D(((length - 1) / 2, (length - 1) / 2), float(rng.uniform(0, 180)), 1.0)
+            kernel = cv2.warpAffine(kernel, rotation, (length, length))
+            image = cv2.filter2D(image, -1, kernel / max(float(kernel.sum()), 1e-6))
+    if rng.random() < exposure_p:
+        gain, gamma = rng.uniform(0.5, 1.6), rng.uniform(0.7, 1.4)
+        lut = np.clip(255.0 * (np.arange(256) / 255.0) ** gamma * gain, 0, 255).astype(np.uint8)
+        image = cv2.LUT(image, lut)
+    return image
+
+
+def _crop_offset(sample: Sample, size: int, scale: float, rng: np.random.Generator,
+                 object_p: float, object_class: int | None) -> tuple[float, float]:
+    """Top-left of the scaled image in a size x size crop: uniform, or (with ``object_p``, when the
+    image has an object of ``object_class``) placed so a random such object lies inside the crop
+    at a random spot, so the small handles are not cropped away from most steps."""
     h, w = sample.image.shape[:2]
-    scale = size / max(h, w) * rng.uniform(*scale_range)
     new_w, new_h = w * scale, h * scale
-    ox = rng.uniform(min(0.0, size - new_w), max(0.0, size - new_w))
-    oy = rng.uniform(min(0.0, size - new_h), max(0.0, size - new_h))
-    image, boxes, ids = _place(sample, size, scale, (ox, oy))
+    lo = np.array([min(0.0, size - new_w), min(0.0, size - new_h)])
+    hi = np.array([max(0.0, size - new_w), max(0.0, size - new_h)])
+    chosen = np.flatnonzero(sample.class_ids == object_class) if object_class is not None else np.zeros(0, int)
+    if len(chosen) and rng.random() < object_p:
+        box = sample.boxes[rng.choice(chosen)] * scale
+        target = rng.uniform(0.15, 0.85, 2) * size  # where the object's centre lands in the crop
+        offset = target - (box[:2] + box[2:]) / 2
+        return tuple(np.clip(offset, lo, hi))
+    return tuple(rng.uniform(lo, hi))
+
+
+def augment(sample: Sample, size: int, rng: np.random.Generator,
+            scale_range: tuple[float, float] = (0.6, 1.5), fit_side: int | None = None,
+            object_p: float = 0.0, object_class: int | None = None,
+            blur_p: float = 0.0, exposure_p: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Random scale, random placement/crop, flip, colour jitter (and camera effects).
+
+    The scale is relative to the letterbox fit of ``fit_side`` (default ``size``): with a
+    ``fit_side`` larger than ``size`` the sample is a ``size`` crop of the image at the scale the
+    network sees at inference, so a small crop trains a large input's object sizes."""
+    h, w = sample.image.shape[:2]
+    scale = (fit_side or size) / max(h, w) * rng.uniform(*scale_range)
+    image, boxes, ids = _place(sample, size, scale, _crop_offset(sample, size, scale, rng, object_p, object_class))
     if rng.random() < 0.5:
         image, boxes = _flip(image, boxes)
-    return colour_jitter(image, rng), boxes, ids
+    return photometric(colour_jitter(image, rng), rng, blur_p, exposure_p), boxes, ids
 
 
 def mosaic(samples: list[Sample], size: int, rng: np.random.Generator,
-           scale_range: tuple[float, float] = (0.6, 1.2)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+           scale_range: tuple[float, float] = (0.6, 1.2), fit_side: int | None = None,
+           blur_p: float = 0.0, exposure_p: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Four samples in the quadrants around a random centre of a 2S x 2S canvas, then the S x S
-    window around that centre (objects keep their letterbox scale on average); flip, colour jitter."""
+    window around that centre (objects keep their letterbox scale, of ``fit_side``, on average);
+    flip, colour jitter, camera effects."""
     if len(samples) != 4:
         raise ValueError(f"samples: mosaic needs 4, got {len(samples)}")
     big = 2 * size
@@ -217,7 +279,7 @@ def mosaic(samples: list[Sample], size: int, rng: np.random.Generator,
     all_boxes, all_ids = [], []
     for quadrant, (sample, region) in enumerate(zip(samples, regions)):
         h, w = sample.image.shape[:2]
-        scale = size / max(h, w) * rng.uniform(*scale_range)
+        scale = (fit_side or size) / max(h, w) * rng.uniform(*scale_range)
         nw, nh = w * scale, h * scale
         # Each image touches the centre with one corner.
         ox = xc - nw if quadrant in (0, 2) else xc
@@ -229,16 +291,17 @@ def mosaic(samples: list[Sample], size: int, rng: np.random.Generator,
     image, boxes, ids = _place(window, size, 1.0, (size / 2 - xc, size / 2 - yc))
     if rng.random() < 0.5:
         image, boxes = _flip(image, boxes)
-    return colour_jitter(image, rng), boxes, ids
+    return photometric(colour_jitter(image, rng), rng, blur_p, exposure_p), boxes, ids
 
 
-def training_sim_config(image_width: int = 640):
+def training_sim_config(image_width: int = 640, handle_types: tuple[str, ...] | None = None):
     """Simulator settings for detector training renders: half-size colour frames, cluttered
     backgrounds, textures, cameras from 0.4 to 3 m (whole doors as well as close-ups); depth
     noise is off since only the colour image is used."""
     from pipeline.sim import SimConfig
 
-    return SimConfig(image_width=image_width, image_height=round(image_width * 9 / 16), background="clutter",
+    extra = {} if handle_types is None else {"handle_types": tuple(handle_types)}
+    return SimConfig(**extra, image_width=image_width, image_height=round(image_width * 9 / 16), background="clutter",
                      textures=True, render_color="full", camera_distance_m=(0.4, 3.0), depth_noise=False,
                      dropout=False, metal_dropout=False, edge_holes=False, occlusion_shadow=False,
                      raycast_threads=1)

@@ -15,16 +15,20 @@ import cv2
 import numpy as np
 
 from .base import DOORDETECT_CLASSES
-from .dataset import list_ids, load_samples, resolve_data_dir, split_ids, synthetic_samples
+from .dataset import list_ids, load_samples, resolve_data_dir, split_ids_with_test, synthetic_samples
 from .metrics import ImageBoxes, evaluate_detections
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", default=None, help="DoorDetect-layout folder (images/, labels/); default $DOORKIT_DATA "
                                                       "or ../shared/data/doordetect")
-    parser.add_argument("--split", choices=("val", "train", "all"), default=None,
-                        help="which part of DIR to score (default: val when DIR is the training data, else all)")
+    parser.add_argument("--split", choices=("val", "test", "train", "all"), default=None,
+                        help="which part of DIR to score (default: val when DIR is the training data, else all); "
+                             "test: the images train-detector --test-fraction held back")
     parser.add_argument("--val-fraction", type=float, default=0.15, help="split used in training")
+    parser.add_argument("--test-fraction", type=float, default=0.10,
+                        help="test share held back in training (train-detector --test-fraction); with --split train "
+                             "the train ids of that three-way split")
     parser.add_argument("--split-seed", type=int, default=0, help="split seed used in training")
     parser.add_argument("--sim", type=int, default=0, metavar="N", help="score on N simulator frames instead")
     parser.add_argument("--sim-seed", type=int, default=5_000_000, help="first simulator seed (training used 1,000,000+)")
@@ -105,12 +109,14 @@ def run(args: argparse.Namespace) -> int:
             split = "val" if (trained_on and Path(trained_on).resolve() in same) or \
                 Path(data_dir).resolve() == resolve_data_dir(None).resolve() else "all"
         if split != "all":
-            train_ids, val_ids = split_ids(ids, args.val_fraction, args.split_seed)
-            ids = val_ids if split == "val" else train_ids
+            train_ids, val_ids, test_ids = split_ids_with_test(ids, args.val_fraction, args.test_fraction,
+                                                               args.split_seed)
+            ids = {"val": val_ids, "test": test_ids, "train": train_ids}[split]
         if args.limit:
             ids = ids[:args.limit]
         samples = load_samples(data_dir, ids)
         source = {"data": str(data_dir), "split": split, "val_fraction": args.val_fraction,
+                  "test_fraction": args.test_fraction,
                   "split_seed": args.split_seed}
     if not samples:
         raise ValueError("data: no images to score")

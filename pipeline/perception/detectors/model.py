@@ -32,11 +32,22 @@ from .backbones import EfficientNetLite0
 from .base import DOORDETECT_CLASSES
 from .configs import JsonConfig
 
-__all__ = ["DetectorConfig", "HandleNet", "LossConfig", "detection_loss", "count_parameters", "pairwise_giou",
+__all__ = ["BACKBONES", "NECKS", "backbone_name", "DetectorConfig", "HandleNet", "LossConfig", "detection_loss", "count_parameters", "pairwise_giou",
            "JsonConfig", "save_network", "load_torch_file", "plain_data"]
 
 
 BACKBONES = ("residual", "efficientnet_lite0")
+NECKS = ("fpn", "pan")
+
+
+def backbone_name(name: str) -> str:
+    """A backbone name as stored in configs: ``efficientnet-lite0`` (the PyPI spelling) and
+    ``efficientnet_lite0`` are one backbone. Raises ValueError naming an unknown one."""
+    canonical = str(name).strip().lower().replace("-", "_")
+    if canonical not in BACKBONES:
+        raise ValueError(f"backbone: no backbone named {name!r}; expected one of "
+                         f"{', '.join(b.replace('_', '-') for b in BACKBONES)}")
+    return canonical
 
 
 def load_torch_file(path: str | Path, what: str, map_location: str = "cpu") -> Any:
@@ -79,8 +90,11 @@ def save_network(path: str | Path, file_format: str, net: nn.Module, config: Jso
 class DetectorConfig(JsonConfig):
     """Architecture of ``HandleNet``.
 
-    input_size: square network input side [px], a multiple of 32; widths: channels of the five
-    backbone stages; depths: residual blocks in stages 2..5; neck_channels: FPN channels;
+    input_size: inference input side [px], a multiple of 32 (the letterbox's longer side; training
+    may use smaller crops at the same scale); widths: channels of the five backbone stages; depths:
+    residual blocks in stages 2..5; neck_channels: FPN/PAN channels; neck: "fpn" (top-down only) or
+    "pan" (top-down then bottom-up, as in PANet / YOLOX, so the stride-8 detail reaches the coarser
+    heads);
     class_names: output classes in order; strides: output strides [px] (fixed at 8, 16, 32);
     backbone: "residual" (the plain CNN below, sized by widths/depths) or "efficientnet_lite0"
     (backbones.EfficientNetLite0, which can start from ImageNet weights; widths/depths unused).
@@ -93,10 +107,13 @@ class DetectorConfig(JsonConfig):
     class_names: tuple[str, ...] = DOORDETECT_CLASSES
     strides: tuple[int, int, int] = (8, 16, 32)
     backbone: str = "residual"
+    neck: str = "fpn"
 
     def __post_init__(self) -> None:
         if self.backbone not in BACKBONES:
             raise ValueError(f"backbone: expected one of {BACKBONES}, got {self.backbone!r}")
+        if self.neck not in NECKS:
+            raise ValueError(f"neck: expected one of {NECKS}, got {self.neck!r}")
         if self.input_size <= 0 or self.input_size % 32:
             raise ValueError(f"input_size: must be a positive multiple of 32, got {self.input_size}")
         if len(self.widths) != 5 or len(self.depths) != 4:
@@ -204,6 +221,11 @@ class HandleNet(nn.Module):
         self.lateral5 = _conv_bn(c5, n, 1)
         self.smooth3 = _dw_separable(n)
         self.smooth4 = _dw_separable(n)
+        if config.neck == "pan":
+            self.down3 = _conv_bn(n, n, 3, 2, groups=n)
+            self.down4 = _conv_bn(n, n, 3, 2, groups=n)
+            self.bottom_up4 = _dw_separable(n)
+            self.bottom_up5 = _dw_separable(n)
         self.heads = nn.ModuleList(_Head(n, config.num_classes) for _ in config.strides)
 
     def features(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -220,6 +242,9 @@ class HandleNet(nn.Module):
         p5 = self.lateral5(c5)
         p4 = self.smooth4(self.lateral4(c4) + F.interpolate(p5, scale_factor=2.0, mode="nearest"))
         p3 = self.smooth3(self.lateral3(c3) + F.interpolate(p4, scale_factor=2.0, mode="nearest"))
+        if self.config.neck == "pan":
+            p4 = self.bottom_up4(p4 + self.down3(p3))
+            p5 = self.bottom_up5(p5 + self.down4(p4))
         return [head(p) for head, p in zip(self.heads, (p3, p4, p5))]
 
     def flatten(self, outputs: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -318,10 +343,11 @@ def pairwise_giou(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch
 
 
 def assign_targets(gt_boxes: torch.Tensor, centres: torch.Tensor, strides: torch.Tensor,
-                   config: LossConfig, input_size: int) -> tuple[torch.Tensor, torch.Tensor]:
+                   config: LossConfig, grid: int | tuple[tuple[int, int], ...]) -> tuple[torch.Tensor, torch.Tensor]:
     """Assign each cell to at most one ground-truth box.
 
-    gt_boxes (G, 4) input px; centres (N, 2); strides (N,). Returns (positive (N,) bool,
+    gt_boxes (G, 4) input px; centres (N, 2); strides (N,); grid: the (rows, cols) of the map at
+    strides 8, 16, 32, or a square input's side [px]. Returns (positive (N,) bool,
     gt_index (N,) long, meaningful where positive). The cell containing a box's centre at each
     stride whose size range fits is always positive, so even a 5-px handle gets a target.
     """
@@ -341,16 +367,17 @@ def assign_targets(gt_boxes: torch.Tensor, centres: torch.Tensor, strides: torch
     inside = ((centres[:, None, :] > gt_boxes[None, :, :2]) & (centres[:, None, :] < gt_boxes[None, :, 2:])).all(dim=-1)
     candidate = scale_ok & near_centre & inside
     # Force the centre cell of every box at every fitting stride.
+    shapes = tuple((grid // s, grid // s) for s in (8, 16, 32)) if isinstance(grid, int) else tuple(grid)
     offset = 0
     for level, stride in enumerate((8, 16, 32)):
-        side = input_size // stride
-        col = (centre_gt[:, 0] / stride).floor().long().clamp(0, side - 1)
-        row = (centre_gt[:, 1] / stride).floor().long().clamp(0, side - 1)
-        idx = offset + row * side + col
+        rows, cols = shapes[level]
+        col = (centre_gt[:, 0] / stride).floor().long().clamp(0, cols - 1)
+        row = (centre_gt[:, 1] / stride).floor().long().clamp(0, rows - 1)
+        idx = offset + row * cols + col
         fits = (longest >= ranges[level, 0]) & (longest <= ranges[level, 1])
         g = torch.nonzero(fits).flatten()
         candidate[idx[g], g] = True
-        offset += side * side
+        offset += rows * cols
     area = (wh[:, 0] * wh[:, 1])[None, :].expand(n, -1)
     area = torch.where(candidate, area, torch.full_like(area, float("inf")))
     best_area, gt_index = area.min(dim=1)
@@ -366,13 +393,14 @@ def detection_loss(net: HandleNet, outputs: list[torch.Tensor], targets: list[to
     the handles' few cells barely move the loss.
     """
     box_raw, logits, centres, strides = net.flatten(outputs)
+    grid = tuple((int(o.shape[-2]), int(o.shape[-1])) for o in outputs)
     pred_boxes = net.decode_boxes(box_raw, centres, strides)
     cls_target = torch.zeros_like(logits)
     cls_weight = torch.ones_like(logits)
     pos_pred, pos_gt, pos_weight, pos_where = [], [], [], []
     n_pos, n_objects = 0, 0
     for b, target in enumerate(targets):
-        positive, gt_index = assign_targets(target[:, 1:5], centres, strides, config, net.config.input_size)
+        positive, gt_index = assign_targets(target[:, 1:5], centres, strides, config, grid)
         if positive.any():
             idx = torch.nonzero(positive).flatten()
             gt = target[gt_index[idx]]
