@@ -106,3 +106,57 @@ def test_bn_folding_keeps_the_lite0_detector_predictions():
 def test_an_unknown_backbone_is_refused():
     with pytest.raises(ValueError, match="backbone"):
         DetectorConfig(backbone="vgg16")
+
+
+# ImageNet-1k classes a photo of a kitchen or cabinet front should evoke (index: name, from the
+# ILSVRC-2012 class list).
+HOUSEHOLD_CLASSES = {453: "bookcase", 492: "chest", 493: "chiffonier", 495: "china cabinet", 534: "dishwasher",
+                     553: "file cabinet", 648: "medicine chest", 651: "microwave", 760: "refrigerator",
+                     799: "sliding door", 827: "stove", 859: "toaster", 886: "vending machine", 894: "wardrobe",
+                     897: "washer"}
+
+
+def _centre_crops(data_dir, class_id: int, n: int) -> torch.Tensor:
+    """The first ``n`` DoorDetect photos (sorted ids) holding a box of ``class_id``: centre square, 224 px."""
+    import cv2
+
+    from pipeline.perception.detectors.dataset import image_path, list_ids, read_labels
+
+    crops = []
+    for image_id in list_ids(data_dir):
+        labels = read_labels(data_dir / "labels" / f"{image_id}.txt")
+        if not (labels[:, 0] == class_id).any():
+            continue
+        rgb = cv2.cvtColor(cv2.imread(str(image_path(data_dir, image_id))), cv2.COLOR_BGR2RGB)
+        h, w = rgb.shape[:2]
+        side = min(h, w)
+        square = rgb[(h - side) // 2:(h - side) // 2 + side, (w - side) // 2:(w - side) // 2 + side]
+        crops.append(cv2.resize(square, (224, 224), interpolation=cv2.INTER_AREA))
+        if len(crops) == n:
+            break
+    return torch.from_numpy(np.stack(crops)).permute(0, 3, 1, 2).float() / 255.0
+
+
+def test_the_imagenet_weights_name_household_classes_on_real_refrigerator_photos(doordetect):
+    """Really pretrained: on DoorDetect photos with a refrigerator door the checkpoint's own classifier
+    puts a household class (refrigerator, stove, cabinet, ...) in its top 5 for most photos and gives
+    those 15 of 1000 classes a large share of its belief; the same network from random weights
+    does neither (measured 2026-12-22: 11 of 12 photos, mean mass 0.43; random weights 0 of 12, 0.015)."""
+    images = _centre_crops(doordetect, class_id=3, n=12)
+    source = torch.load(efficientnet_lite0_weights_path(), map_location="cpu", weights_only=True)
+    household = torch.tensor(sorted(HOUSEHOLD_CLASSES))
+
+    def top5_hits_and_mass(net):
+        with torch.no_grad():
+            p = _imagenet_probabilities(net.eval(), source, images)
+        hits = torch.isin(p.topk(5, dim=1).indices, household).any(dim=1)
+        return float(hits.float().mean()), float(p[:, household].sum(dim=1).mean())
+
+    pretrained = EfficientNetLite0()
+    load_efficientnet_lite0_imagenet(pretrained)
+    hit_rate, mass = top5_hits_and_mass(pretrained)
+    torch.manual_seed(0)
+    random_hit_rate, random_mass = top5_hits_and_mass(EfficientNetLite0())
+    assert hit_rate >= 0.75, f"household class in the top 5 of only {hit_rate:.0%} of the photos"
+    assert mass >= 0.2 and mass > 5 * random_mass
+    assert random_hit_rate < hit_rate

@@ -15,19 +15,6 @@ DATA = resolve_data_dir(None)
 
 
 @pytest.fixture(scope="module")
-def doordetect() -> Path:
-    """The DoorDetect photos. CI has them (../shared/data/doordetect, DOORKIT_DATA set by .ci/run): under
-    CI=true or DOORKIT_REQUIRE_DATA=1 (.ci/run) a missing folder fails the test; elsewhere it is skipped
-    with the reason (and .ci/run's skip check would still catch it)."""
-    if not (DATA / "images").is_dir():
-        message = f"DoorDetect data not found at {DATA} (set DOORKIT_DATA to the folder with images/ and labels/)"
-        if any(os.environ.get(k, "").lower() in ("1", "true", "yes") for k in ("CI", "DOORKIT_REQUIRE_DATA")):
-            pytest.fail(message + "; CI must have it", pytrace=False)
-        pytest.skip(message)
-    return DATA
-
-
-@pytest.fixture(scope="module")
 def detector():
     return load_default_detector()
 
