@@ -59,6 +59,18 @@ class Settings(BaseSettings):
         description="DoorDetect dataset folder (for training jobs)")
     web_dir: Path = Field(REPO_ROOT / "web", description="static browser console served at /")
     default_detector: str = Field("prior", description="handle detector when a request names none: prior | torch")
+    detector_network: str | None = Field(None, description="which shipped network 'torch' runs: lite0 (EfficientNet-"
+                                         "Lite0 from ImageNet) | residual (the earlier one); unset = the "
+                                         "pipeline's default (DOORKIT_DETECTOR_NETWORK is read by the CLI too)")
+
+    @field_validator("detector_network")
+    @classmethod
+    def _known_network(cls, value: str | None) -> str | None:
+        from pipeline.perception.detectors.runtime import SHIPPED_NETWORKS
+
+        if value is not None and value.strip().lower() not in SHIPPED_NETWORKS:
+            raise ValueError(f"detector_network: expected one of {', '.join(sorted(SHIPPED_NETWORKS))}, got {value!r}")
+        return None if value is None else value.strip().lower()
     replan_xi_m: float = Field(0.02, ge=0, description="replanning threshold xi on se3_distance [m]")
     replan_w_m_per_rad: float = Field(0.1, ge=0, description="rotation weight of se3_distance [m/rad]")
     live_replan: bool = Field(True, description="build a new plan when a live estimate trips the replanning rule")

@@ -78,7 +78,10 @@ def _detector(name: str):
     if name == "prior":
         return None  # detect_handle's own prior-projection detector
     if name == "torch":
-        return require("pipeline.perception.detectors.shipped", "load_default_detector")()
+        from app.core.config import get_settings
+
+        network = get_settings().detector_network
+        return require("pipeline.perception.detectors.shipped", "load_default_detector")(network=network)
     raise ValueError(f"detector: unknown detector {name!r}; expected prior or torch")
 
 

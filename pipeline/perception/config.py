@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from .boxes.region import RegionConfig
 from .cluster.clustering import CLUSTERERS, ClusterConfig
 from .frames.frames import FrameSelectConfig
 from .plane.ransac import RansacConfig
@@ -66,6 +67,8 @@ class DetectConfig:
     rgbd_proposals: without a map, when still no pass boxes a handle, propose the regions that
         stand off or lie behind the door plane in depth and let the refiner score them
         (boxes/proposals.py).
+    learned_region: with a map, run the learned detector only on a window around the projected
+        prior box (boxes/region.py: ``region`` sizes it), not on the whole frame.
     frames: frame selection thresholds.
     seed: RANSAC / clusterer seed.
     """
@@ -109,6 +112,8 @@ class DetectConfig:
     ray_ends_pad_m: float = 0.03
     multiscale: bool = True
     rgbd_proposals: bool = True
+    learned_region: bool = True
+    region: RegionConfig = field(default_factory=RegionConfig)
     frames: FrameSelectConfig = field(default_factory=FrameSelectConfig)
     seed: int = 0
 

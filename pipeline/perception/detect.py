@@ -26,6 +26,7 @@ from pipeline.io.capture import Capture
 from pipeline.io.door_spec import DoorSpec
 
 from .boxes.box_stage import choose_detection, more_handle_boxes
+from .boxes.region import detect_in_region
 from .cluster.choose import choose_cluster
 from .cluster.clustering import cluster_points
 from .config import DetectConfig
@@ -137,7 +138,11 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
         box = ctx.prior_box
         ctx.detector_name = "prior"
     else:
-        dets = list(detector.detect(capture.color[i]))
+        dets = None
+        if ctx.prior_box is not None and config.learned_region:
+            dets = detect_in_region(detector, capture.color[i], ctx.prior_box, config.region)
+        if dets is None:
+            dets = list(detector.detect(capture.color[i]))
         if door is None:
             dets = more_handle_boxes(detector, dets, capture.color[i], depth, scale, intr, config, ctx)
         det = choose_detection(dets, ctx.prior_box, plane_fit.plane if plane_fit else None, depth, scale, intr)

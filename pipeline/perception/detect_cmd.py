@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--clusterer", choices=CLUSTERERS, default="dbscan")
     parser.add_argument("--detector", choices=("auto", "prior", "learned"), default="auto",
                         help="box source: prior = projected mapped handle; learned = the shipped network")
+    parser.add_argument("--network", default=None,
+                        help="which shipped learned network: lite0 | residual (default $DOORKIT_DETECTOR_NETWORK, "
+                             "else the pipeline's default, docs/detector.md)")
     parser.add_argument("--box-margin-px", type=float, default=DetectConfig.box_margin_px,
                         help="widening of the detector box [px]")
     parser.add_argument("--seed", type=int, default=0)
@@ -36,14 +39,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "by default only their count (cluster_uv_count) is printed")
 
 
-def load_learned_detector():
-    """DET's default detector, imported lazily; ValueError (a clear CLI error) when missing."""
+def load_learned_detector(network: str | None = None):
+    """DET's default detector (or the shipped ``network``), imported lazily; ValueError (a clear CLI
+    error) when missing."""
     try:
         from pipeline.perception.detectors.shipped import load_default_detector
     except ImportError as exc:
         raise ValueError(f"detector: the learned detector is not available in this build ({exc})") from None
     try:
-        return load_default_detector()
+        return load_default_detector(network=network)
     except (OSError, FileNotFoundError, RuntimeError) as exc:
         raise ValueError(f"detector: could not load the learned detector's weights ({exc})") from None
 
@@ -53,10 +57,10 @@ def run(args: argparse.Namespace) -> int:
     door = load_door_spec(args.door) if args.door else None
     detector = None
     if args.detector == "learned" or (args.detector == "auto" and door is None):
-        detector = load_learned_detector()
+        detector = load_learned_detector(args.network)
     elif args.detector == "auto":
         try:
-            detector = load_learned_detector()
+            detector = load_learned_detector(args.network)
         except ValueError as exc:
             print(f"doorkit detect: {exc}; using the prior box", file=sys.stderr)
     elif door is None:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -24,9 +25,32 @@ from .configs import RefinerConfig
 from .crops import candidate_windows, denormalise_boxes, extract_crops, normalise_boxes
 
 __all__ = ["RefinerRuntime", "OnnxRefiner", "RuntimeHandleDetector", "select_boxes", "load_runtime_detector",
-           "file_sha256", "input_is_dynamic", "run_letterboxed", "RECT_STRIDE", "SHA_KEY", "CONFIG_KEY", "DETECTOR_SHA_KEY", "WEIGHTS_DIR"]
+           "file_sha256", "input_is_dynamic", "run_letterboxed", "RECT_STRIDE", "SHA_KEY", "CONFIG_KEY", "DETECTOR_SHA_KEY", "WEIGHTS_DIR",
+           "SHIPPED_NETWORKS", "DEFAULT_NETWORK", "shipped_network_files"]
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+
+# The shipped networks: name -> (HandleNet weights, the refiner trained on that network's boxes).
+# "lite0": EfficientNet-Lite0 from ImageNet (docs/detector.md); "residual": the earlier network
+# trained from scratch, kept selectable.
+SHIPPED_NETWORKS: dict[str, tuple[str, str]] = {
+    "lite0": ("handlenet_lite0.pt", "handle_refiner_lite0.pt"),
+    "residual": ("handlenet.pt", "handle_refiner.pt"),
+}
+DEFAULT_NETWORK = "residual"
+
+
+def shipped_network_files(network: str | None = None) -> tuple[Path, Path]:
+    """(weights, refiner) paths of a shipped network (default: ``$DOORKIT_DETECTOR_NETWORK``, else
+    ``DEFAULT_NETWORK``); ValueError names an unknown one."""
+    if network is None:
+        network = os.environ.get("DOORKIT_DETECTOR_NETWORK") or DEFAULT_NETWORK
+    name = str(network).strip().lower()
+    if name not in SHIPPED_NETWORKS:
+        raise ValueError(f"network: no shipped detector network named {network!r}; expected one of "
+                         f"{', '.join(sorted(SHIPPED_NETWORKS))}")
+    weights, refiner = SHIPPED_NETWORKS[name]
+    return WEIGHTS_DIR / weights, WEIGHTS_DIR / refiner
 SHA_KEY = "doorkit_weights_sha256"  # ONNX metadata: SHA-256 of the .pt it was exported from
 CONFIG_KEY = "doorkit_config"  # ONNX metadata: the network's JSON config
 DETECTOR_SHA_KEY = "doorkit_detector_sha256"  # refiner sidecar: the HandleNet weights it was trained on
@@ -250,8 +274,9 @@ def load_runtime_detector(weights_path: str | Path | None = None, refiner_path: 
     sidecar is missing or stale (then use ``TorchHandleDetector``). A missing or stale refiner
     sidecar, or one trained on other HandleNet weights, runs HandleNet alone only if the refiner's
     ``.pt`` is absent too (else None: the torch path would refine)."""
-    weights = Path(weights_path) if weights_path is not None else WEIGHTS_DIR / "handlenet.pt"
-    refiner_pt = Path(refiner_path) if refiner_path is not None else WEIGHTS_DIR / "handle_refiner.pt"
+    default_weights, default_refiner = shipped_network_files()
+    weights = Path(weights_path) if weights_path is not None else default_weights
+    refiner_pt = Path(refiner_path) if refiner_path is not None else default_refiner
     found = _sidecar(weights.with_suffix(".onnx"), weights, num_threads, spinning=False)
     if found is None:
         return None

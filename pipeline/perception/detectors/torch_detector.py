@@ -22,13 +22,13 @@ import torch
 from .base import Detection, detections_from_arrays
 from .boxes import letterbox
 from .model import DetectorConfig, HandleNet, YoloLayoutExport, load_torch_file
-from .runtime import (CONFIG_KEY, RECT_STRIDE, SHA_KEY, check_color, file_sha256, input_is_dynamic, ort_session,
-                      run_letterboxed, select_boxes)
+from .runtime import (CONFIG_KEY, RECT_STRIDE, SHA_KEY, SHIPPED_NETWORKS, WEIGHTS_DIR, check_color, file_sha256,
+                      input_is_dynamic, ort_session, run_letterboxed, select_boxes, shipped_network_files)
 
 __all__ = ["TorchHandleDetector", "load_default_detector", "DEFAULT_WEIGHTS", "load_handlenet",
            "write_onnx_sidecar"]
 
-DEFAULT_WEIGHTS = Path(__file__).resolve().parent / "weights" / "handlenet.pt"
+DEFAULT_WEIGHTS = shipped_network_files()[0]
 WEIGHTS_FORMAT = "doorkit-handlenet-v1"
 
 
@@ -41,8 +41,25 @@ def load_handlenet(weights_path: str | Path) -> tuple[HandleNet, dict]:
     blob = load_torch_file(path, "weights_path")
     if not isinstance(blob, dict) or blob.get("format") != WEIGHTS_FORMAT:
         raise ValueError(f"weights_path: {path} is not a {WEIGHTS_FORMAT} weights file")
-    net = HandleNet(DetectorConfig.from_dict(blob["config"]))
-    net.load_state_dict(blob["state_dict"])
+    try:
+        config = DetectorConfig.from_dict(blob["config"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"weights_path: {path} records an architecture doorkit cannot build ({str(exc)[:200]})") from None
+    net = HandleNet(config)
+    state = blob.get("state_dict")
+    if not isinstance(state, dict):
+        raise ValueError(f"weights_path: {path} holds no state_dict")
+    expected = net.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    wrong = sorted(k for k in set(expected) & set(state) if tuple(state[k].shape) != tuple(expected[k].shape))
+    if missing or unexpected or wrong:
+        first = (f"no tensor {missing[0]}" if missing else f"an unknown tensor {unexpected[0]}" if unexpected else
+                 f"{wrong[0]} of shape {tuple(state[wrong[0]].shape)}, expected {tuple(expected[wrong[0]].shape)}")
+        raise ValueError(f"weights_path: {path} does not match its recorded architecture (backbone "
+                         f"{config.backbone}, neck {config.neck}): {first} "
+                         f"({len(missing)} missing, {len(unexpected)} unknown, {len(wrong)} of another shape)")
+    net.load_state_dict(state)
     return net.eval(), dict(blob.get("metadata", {}))
 
 
@@ -146,11 +163,14 @@ class TorchHandleDetector:
             return refiner
         backend = "onnxruntime" if self.device == "cpu" else "torch"
         if isinstance(refiner, str) and refiner == "default":
-            if not DEFAULT_REFINER_WEIGHTS.exists():
-                return None
-            loaded = load_refiner(DEFAULT_REFINER_WEIGHTS, backend=backend, num_threads=self.num_threads)
-            # A refiner learnt the score scale and box errors of one stage-1 network.
-            return loaded if loaded.metadata.get("detector_sha256") == self._weights_sha256 else None
+            # A refiner learnt the score scale and box errors of one stage-1 network: the shipped
+            # refiner trained on these weights, if any.
+            for path in [DEFAULT_REFINER_WEIGHTS] + [WEIGHTS_DIR / r for _, r in SHIPPED_NETWORKS.values()]:
+                if path.exists():
+                    loaded = load_refiner(path, backend=backend, num_threads=self.num_threads)
+                    if loaded.metadata.get("detector_sha256") == self._weights_sha256:
+                        return loaded
+            return None
         if isinstance(refiner, (str, Path)):
             return load_refiner(refiner, backend=backend, num_threads=self.num_threads)
         raise ValueError(f"refiner: expected 'default', None, a path or a BoxRefiner, got {type(refiner).__name__}")
@@ -225,6 +245,6 @@ class TorchHandleDetector:
         return detections_from_arrays(boxes, scores, ids, self.class_names)
 
 
-def load_default_detector(score_threshold: float = 0.3) -> TorchHandleDetector:
-    """The shipped HandleNet weights (``weights/handlenet.pt``) on the CPU through onnxruntime."""
-    return TorchHandleDetector(DEFAULT_WEIGHTS, score_threshold=score_threshold)
+def load_default_detector(score_threshold: float = 0.3, network: str | None = None) -> TorchHandleDetector:
+    """A shipped network's HandleNet weights (``runtime.SHIPPED_NETWORKS``) on the CPU through onnxruntime."""
+    return TorchHandleDetector(shipped_network_files(network)[0], score_threshold=score_threshold)
