@@ -145,3 +145,43 @@ def test_train_refiner_then_eval_with_it(tmp_path, capsys):
     assert main(["eval-detector", "--data", str(data), "--weights", str(stage1), "--refiner", "none",
                  "--split", "all", "--json", "--threads", "1", "--timing-repeats", "2"]) == 0
     assert json.loads(capsys.readouterr().out)["refiner"] is None
+
+
+def test_lite0_with_pan_neck_trains_on_crops_at_the_inference_scale_and_holds_back_a_test_split(tmp_path):
+    """The shipped recipe's options end to end: hyphenated backbone name, PAN neck, 64-px crops of
+    images scaled for a 128-px input, handle-centred crops, blur/exposure, a held-out test split
+    that eval-detector --split test scores."""
+    import torch
+
+    from pipeline.perception.detectors.dataset import list_ids, split_ids_with_test
+
+    data = tmp_path / "data"
+    write_doordetect(data, n=12, seed=4)
+    out = tmp_path / "lite_pan.pt"
+    assert main(["train-detector", "--data", str(data), "--batch", "4", "--threads", "1", "--close-mosaic", "1",
+                 "--epochs", "1", "--input-size", "128", "--train-size", "64", "--backbone", "efficientnet-lite0",
+                 "--neck", "pan", "--neck-channels", "32", "--object-crop", "0.6", "--blur", "0.5", "--exposure", "0.5",
+                 "--test-fraction", "0.2", "--out", str(out), "--checkpoint", str(tmp_path / "lp.ckpt")]) == 0
+    blob = torch.load(out, weights_only=True)
+    assert blob["config"]["backbone"] == "efficientnet_lite0" and blob["config"]["neck"] == "pan"
+    assert blob["config"]["input_size"] == 128 and blob["metadata"]["train_size"] == 64
+    train, val, test = split_ids_with_test(list_ids(data), 0.15, 0.2, 0)
+    assert blob["metadata"]["n_test"] == len(test) == 2 and blob["metadata"]["n_train"] == len(train)
+    assert not set(test) & (set(train) | set(val))
+    assert main(["eval-detector", "--data", str(data), "--weights", str(out), "--split", "test", "--test-fraction", "0.2",
+                 "--refiner", "none", "--json", "--timing-repeats", "1"]) == 0
+
+
+def test_a_folder_without_labels_and_an_unknown_backbone_are_refused(tmp_path, capsys):
+    import pytest
+
+    data = tmp_path / "data"
+    write_doordetect(data, n=4)
+    for label in (data / "labels").iterdir():
+        label.unlink()
+    assert main(["train-detector", "--data", str(data), "--epochs", "1", "--out", str(tmp_path / "x.pt")]) != 0
+    assert "has no labels (expected labels/<id>.txt" in capsys.readouterr().err
+    assert not (tmp_path / "x.pt").exists()
+    with pytest.raises(SystemExit):
+        main(["train-detector", "--data", str(data), "--backbone", "efficientnet-b7", "--out", str(tmp_path / "x.pt")])
+    assert "no backbone named 'efficientnet-b7'" in capsys.readouterr().err

@@ -79,3 +79,23 @@ def test_garbage_is_not_a_torch_file(tmp_path):
         load_torch_file(bad, "init")
     with pytest.raises(ValueError, match="init: no file at"):
         load_torch_file(tmp_path / "missing.pt", "init")
+
+
+def test_weights_that_do_not_match_their_architecture_are_refused_naming_the_tensor(tmp_path):
+    blob = torch.load(DEFAULT_WEIGHTS, map_location="cpu", weights_only=True)
+    blob["config"]["neck"] = "pan"  # the residual weights were trained with the FPN neck
+    bad = tmp_path / "pan_claims.pt"
+    torch.save(blob, bad)
+    with pytest.raises(ValueError, match=r"does not match its recorded architecture .*neck pan.*no tensor"):
+        load_handlenet(bad)
+    blob["config"]["backbone"] = "resnet50"
+    torch.save(blob, bad)
+    with pytest.raises(ValueError, match="architecture doorkit cannot build"):
+        load_handlenet(bad)
+
+
+def test_an_unknown_shipped_network_is_refused():
+    from pipeline.perception.detectors.shipped import load_default_detector
+
+    with pytest.raises(ValueError, match="no shipped detector network named 'yolo9'"):
+        load_default_detector(network="yolo9")
