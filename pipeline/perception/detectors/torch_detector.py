@@ -25,7 +25,7 @@ from .model import DetectorConfig, HandleNet, YoloLayoutExport, load_torch_file
 from .runtime import (CONFIG_KEY, RECT_STRIDE, SHA_KEY, SHIPPED_NETWORKS, WEIGHTS_DIR, check_color, file_sha256,
                       input_is_dynamic, ort_session, run_letterboxed, select_boxes, shipped_network_files)
 
-__all__ = ["TorchHandleDetector", "load_default_detector", "DEFAULT_WEIGHTS", "load_handlenet",
+__all__ = ["TorchHandleDetector", "load_default_detector", "DEFAULT_WEIGHTS", "load_handlenet", "write_half_weights",
            "write_onnx_sidecar"]
 
 DEFAULT_WEIGHTS = shipped_network_files()[0]
@@ -88,6 +88,19 @@ def write_onnx_sidecar(weights_path: str | Path) -> Path:
         entry.key, entry.value = key, value
     out = weights_path.with_suffix(".onnx")
     onnx.save(model, str(out))
+    return out
+
+
+def write_half_weights(source: str | Path, out: str | Path) -> Path:
+    """Copy a HandleNet weights file with its floating-point tensors as float16 (loading casts them
+    back to float32); the metadata records it. Returns ``out``."""
+    source, out = Path(source), Path(out)
+    load_handlenet(source)  # refuses a file that is not HandleNet weights
+    blob = load_torch_file(source, "weights")
+    state = {k: v.half() if v.is_floating_point() else v for k, v in blob["state_dict"].items()}
+    metadata = {**blob.get("metadata", {}), "stored_as": "float16", "stored_from_sha256": file_sha256(source)}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({**blob, "state_dict": state, "metadata": metadata}, out)
     return out
 
 

@@ -99,3 +99,23 @@ def test_an_unknown_shipped_network_is_refused():
 
     with pytest.raises(ValueError, match="no shipped detector network named 'yolo9'"):
         load_default_detector(network="yolo9")
+
+
+def test_half_precision_shipping_halves_the_file_and_keeps_the_boxes(tmp_path):
+    import numpy as np
+    from handlenet_files import write_random_handlenet
+
+    from pipeline.perception.detectors.torch_detector import write_half_weights
+
+    full = write_random_handlenet(tmp_path / "full.pt", seed=2, input_size=128)
+    half = write_half_weights(full, tmp_path / "half.pt")
+    assert half.stat().st_size < 0.6 * full.stat().st_size
+    assert load_handlenet(half)[1]["stored_as"] == "float16"
+    image = np.random.default_rng(0).integers(0, 255, (96, 160, 3), dtype=np.uint8)
+    a = TorchHandleDetector(full, backend="torch", refiner=None, num_threads=1, score_threshold=0.05)
+    b = TorchHandleDetector(half, backend="torch", refiner=None, num_threads=1, score_threshold=0.05)
+    (boxes_a, scores_a, _), (boxes_b, scores_b, _) = a.predict(image), b.predict(image)
+    assert len(scores_a) > 0
+    n = min(len(scores_a), len(scores_b), 10)
+    np.testing.assert_allclose(scores_b[:n], scores_a[:n], atol=2e-2)
+    np.testing.assert_allclose(boxes_b[:n], boxes_a[:n], atol=1.5)
