@@ -35,7 +35,8 @@ from .detectors.prior import PriorHandleDetector
 from .estimate import CLUSTER_UV_MAX, HandleEstimate
 from .frames.frames import select_frames
 from .fuse.fuse import FrameEstimate, fuse_estimates
-from .plane.door_plane import leaf_mask_of, plane_around_box, plane_on_door, widen_to_leaf
+from .plane.door_plane import handle_disc_of, leaf_mask_of, plane_around_box, plane_on_door, widen_to_leaf
+from .plane.leaf_normal import leaf_plane
 from .plane.ransac import PlaneFit
 from .refine.flush import estimate_flush
 from .refine.handle import guess_handle_type, robust_sigma
@@ -84,7 +85,8 @@ def _flush_frame(ctx: FrameContext, depth: np.ndarray, scale: float, intr: Camer
     R, t = ctx.X_WC[:3, :3], ctx.X_WC[:3, 3]
     estimate = FrameEstimate(p_W=R @ fl.p_C + t, x_W=R @ fl.x_C, n_W=R @ plane.normal,
                              plane_W=plane.transformed(ctx.X_WC).coefficients, sigma_m=fl.sigma_m,
-                             frame_index=ctx.index, box_xyxy=box_w, n_points=fl.n_points)
+                             frame_index=ctx.index, box_xyxy=box_w, n_points=fl.n_points,
+                             sigma_n_rad=plane_fit.sigma_n_rad, normal_source=plane_fit.normal_source)
     timing["refine"] += (perf_counter() - t0) * 1e3
     return _FrameResult(estimate, "flush", ctx.detector_name, "; ".join(n for n in (note, ctx.note) if n),
                         _subsample_uv(fl.uv))
@@ -164,7 +166,13 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
         if isinstance(result, str):
             return result
         plane_fit = result
-    if config.leaf_plane:
+    if config.leaf_plane and config.leaf_normal:  # the normal from the leaf around the handle
+        t0 = perf_counter()
+        on_leaf = leaf_mask_of(ctx, door, config, config.leaf_margin_m) if door is not None else None
+        keep_out = handle_disc_of(ctx, door, config.leaf_keepout_m) if door is not None else None
+        plane_fit = leaf_plane(plane_fit, depth, scale, intr, box_w, config, rng, on_leaf, keep_out)
+        timing["plane"] += (perf_counter() - t0) * 1e3
+    elif config.leaf_plane:
         t0 = perf_counter()
         on_leaf = leaf_mask_of(ctx, door, config) if door is not None else None
         plane_fit, _ = widen_to_leaf(plane_fit, depth, scale, intr, box_w, config, on_leaf)
@@ -228,7 +236,8 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
     R, t = X_WC[:3, :3], X_WC[:3, 3]
     estimate = FrameEstimate(p_W=R @ p_C + t, x_W=R @ x_C, n_W=R @ plane.normal,
                              plane_W=plane.transformed(X_WC).coefficients, sigma_m=sigma, frame_index=i,
-                             box_xyxy=box_w, n_points=int(len(P)))
+                             box_xyxy=box_w, n_points=int(len(P)), sigma_n_rad=plane_fit.sigma_n_rad,
+                             normal_source=plane_fit.normal_source)
     timing["refine"] += (perf_counter() - t0) * 1e3
     return _FrameResult(estimate, handle_type, ctx.detector_name, ctx.note, _subsample_uv(uv_h))
 
@@ -296,5 +305,6 @@ def detect_handle(capture: Capture, door: DoorSpec | None = None, detector: Hand
         plane_W=fused.plane_W, box_xyxy=fused.box_xyxy, n_points=fused.n_points, sigma_p_m=fused.sigma_m,
         timing_ms=timing, handle_type=ref.handle_type,
         detector=used_detectors[0] if len(used_detectors) == 1 else "+".join(used_detectors),
-        frame_index=fused.frame_index, cluster_uv=ref.cluster_uv,
+        frame_index=fused.frame_index, sigma_n_rad=fused.sigma_n_rad, normal_source=fused.normal_source,
+        cluster_uv=ref.cluster_uv,
     )

@@ -18,6 +18,9 @@ class HandleEstimate:
     p_WH (3,) grasp point in W [m]; n_W (3,) unit door normal pointing to the camera side;
     X_WH (4, 4) grasp frame; plane_W (4,) [a, b, c, d] with n.p + d = 0 in W;
     box_xyxy (4,) pixels in the reference frame; sigma_p_m the believed 1-sigma position error [m].
+    sigma_n_rad the believed 1-sigma angle of n_W (X_WH's z) [rad]; normal_source where n_W came
+    from: "leaf" (a plane over the leaf around the handle), "local" (the plane near the handle),
+    "+"-joined when fused frames differ.
     cluster_uv (N, 2) int32 [u, v] pixels of the handle cluster found in the reference frame (``frame_index``)
     used, subsampled evenly to at most ``CLUSTER_UV_MAX`` points (None when not found / not given).
     When ``found`` is False every geometric field is None and ``reason`` says why.
@@ -37,6 +40,8 @@ class HandleEstimate:
     handle_type: str | None = None
     detector: str | None = None
     frame_index: int | None = None
+    sigma_n_rad: float | None = None
+    normal_source: str | None = None
     cluster_uv: np.ndarray | None = None
 
     @classmethod
@@ -64,6 +69,8 @@ class HandleEstimate:
             "handle_type": self.handle_type,
             "detector": self.detector,
             "frame_index": self.frame_index,
+            "sigma_n_rad": None if self.sigma_n_rad is None else float(self.sigma_n_rad),
+            "normal_source": self.normal_source,
             "cluster_uv": (None if self.cluster_uv is None or not with_pixels
                            else np.asarray(self.cluster_uv, dtype=np.int64).tolist()),
         }

@@ -25,12 +25,16 @@ class FrameEstimate:
     frame_index: int
     box_xyxy: np.ndarray
     n_points: int
+    sigma_n_rad: float | None = None
+    normal_source: str | None = None
 
 
 @dataclass(frozen=True)
 class FusedEstimate:
     """p_W (3,), X_WH (4, 4), n_W (3,), plane_W (4,), sigma_m, the frame chosen as reference,
-    its box, total points, and the indices of frames that the robust weights rejected."""
+    its box, total points, the indices of frames that the robust weights rejected, sigma_n_rad
+    (the normal's 1-sigma angle [rad], None when no frame had one) and normal_source ("+"-joined
+    when the frames' differ)."""
 
     p_W: np.ndarray
     X_WH: np.ndarray
@@ -41,6 +45,8 @@ class FusedEstimate:
     box_xyxy: np.ndarray
     n_points: int
     rejected: tuple[int, ...]
+    sigma_n_rad: float | None = None
+    normal_source: str | None = None
 
 
 def grasp_frame(p_W: np.ndarray, x_W: np.ndarray, n_W: np.ndarray) -> np.ndarray:
@@ -82,17 +88,33 @@ def fuse_estimates(frames: list[FrameEstimate], huber_k: float = 2.0, sigma_floo
     ref = int(np.argmax(w))
     n_ref = frames[ref].n_W
 
-    def mean_dir(vs: np.ndarray, ref_v: np.ndarray) -> np.ndarray:
+    def mean_dir(vs: np.ndarray, ref_v: np.ndarray, weights: np.ndarray) -> np.ndarray:
         signs = np.sign(vs @ ref_v)
         signs[signs == 0] = 1.0
-        m = (w[:, None] * vs * signs[:, None]).sum(axis=0)
+        m = (weights[:, None] * vs * signs[:, None]).sum(axis=0)
         return m / np.linalg.norm(m)
 
-    n_W = mean_dir(np.stack([f.n_W for f in frames]), n_ref)
-    x_W = mean_dir(np.stack([f.x_W for f in frames]), frames[ref].x_W)
+    known = [f.sigma_n_rad for f in frames if f.sigma_n_rad is not None and np.isfinite(f.sigma_n_rad)]
+    sigma_n = None
+    if known:
+        fill = float(np.median(known))
+        sn = np.array([max(f.sigma_n_rad if f.sigma_n_rad is not None and np.isfinite(f.sigma_n_rad) else fill, 1e-6)
+                       for f in frames])
+        w_n = (w * sig**2) / sn**2  # the position's Huber factor over the normal's own variance
+    else:
+        w_n = w
+    N = np.stack([f.n_W for f in frames])
+    n_W = mean_dir(N, n_ref, w_n)
+    x_W = mean_dir(np.stack([f.x_W for f in frames]), frames[ref].x_W, w)
+    if known:
+        angles = np.arccos(np.clip(np.abs(N @ n_W), -1.0, 1.0))
+        spread_n = float(np.sum(w_n * angles**2) / w_n.sum()) if k >= 2 else 0.0
+        sigma_n = float(np.sqrt(1.0 / np.sum(1.0 / sn**2) + spread_n / k))
+    sources = sorted({f.normal_source for f in frames if f.normal_source})
     fit_var = 1.0 / np.sum(1.0 / sig**2)
     between = float(np.sum(w[:, None] * (P - p) ** 2) / w.sum()) if k >= 2 else 0.0
     sigma = float(np.sqrt(fit_var + between / k + sigma_floor_m**2))
     return FusedEstimate(p_W=p, X_WH=grasp_frame(p, x_W, n_W), n_W=n_W, plane_W=frames[ref].plane_W,
                          sigma_m=sigma, frame_index=frames[ref].frame_index, box_xyxy=frames[ref].box_xyxy,
-                         n_points=int(sum(f.n_points for f in frames)), rejected=rejected)
+                         n_points=int(sum(f.n_points for f in frames)), rejected=rejected, sigma_n_rad=sigma_n,
+                         normal_source="+".join(sources) if sources else None)

@@ -17,17 +17,19 @@ from ..config import DetectConfig
 from ..context import FrameContext, box_int, deproject_region, oriented_to_camera, strided_points
 from .ransac import PlaneFit, fit_plane_ransac
 
-__all__ = ["plane_on_door", "plane_around_box", "widen_to_leaf", "ring_box", "leaf_region_mask"]
+__all__ = ["plane_on_door", "plane_around_box", "widen_to_leaf", "ring_box", "leaf_region_mask", "leaf_mask_of",
+           "handle_disc_of"]
 
 
 def leaf_region_mask(points_C: np.ndarray, ctx: FrameContext, door: DoorSpec, config: DetectConfig,
-                     radius_m: float | None = None) -> np.ndarray:
-    """(N,) bool: points (N, 3) in C within plane_band_m of the a-priori face, plane_inset_m inside
-    the leaf's edges and (given ``radius_m``) within that of the mapped handle on the leaf."""
+                     radius_m: float | None = None, inset_m: float | None = None) -> np.ndarray:
+    """(N,) bool: points (N, 3) in C within plane_band_m of the a-priori face, ``inset_m``
+    (default plane_inset_m) inside the leaf's edges and (given ``radius_m``) within that of the
+    mapped handle on the leaf."""
     X_DC = invert(door.X_WD) @ ctx.X_WC
     pts_D = points_C @ X_DC[:3, :3].T + X_DC[:3, 3]
     y_face = (1.0 if ctx.face == "+y" else -1.0) * door.thickness / 2.0
-    inset = config.plane_inset_m
+    inset = config.plane_inset_m if inset_m is None else inset_m
     keep = ((np.abs(pts_D[:, 1] - y_face) < config.plane_band_m)
             & (pts_D[:, 0] > inset) & (pts_D[:, 0] < door.width - inset)
             & (pts_D[:, 2] > inset) & (pts_D[:, 2] < door.height - inset))
@@ -38,12 +40,25 @@ def leaf_region_mask(points_C: np.ndarray, ctx: FrameContext, door: DoorSpec, co
 
 
 
-def leaf_mask_of(ctx: FrameContext, door: DoorSpec, config: DetectConfig):
-    """``on_leaf`` for ``widen_to_leaf``: points_C (N, 3) -> (N,) bool, on the a-priori leaf of ``door``
-    (``leaf_region_mask`` without the handle radius)."""
+def leaf_mask_of(ctx: FrameContext, door: DoorSpec, config: DetectConfig, inset_m: float | None = None):
+    """``on_leaf`` for ``widen_to_leaf`` / ``leaf_normal.leaf_plane``: points_C (N, 3) -> (N,) bool,
+    on the a-priori leaf of ``door`` (``leaf_region_mask`` without the handle radius, ``inset_m``
+    inside its edges)."""
     def on_leaf(points_C: np.ndarray) -> np.ndarray:
-        return leaf_region_mask(points_C, ctx, door, config)
+        return leaf_region_mask(points_C, ctx, door, config, inset_m=inset_m)
     return on_leaf
+
+
+def handle_disc_of(ctx: FrameContext, door: DoorSpec, radius_m: float):
+    """``keep_out`` for ``leaf_normal.leaf_plane``: points_C (N, 3) -> (N,) bool, within
+    ``radius_m`` of the mapped grasp point along the leaf (its rosette, plate, lock, shadow)."""
+    X_DC = invert(door.X_WD) @ ctx.X_WC
+    p_DH = ctx.handle.X_DH[:3, 3]
+
+    def keep_out(points_C: np.ndarray) -> np.ndarray:
+        pts_D = points_C @ X_DC[:3, :3].T + X_DC[:3, 3]
+        return np.hypot(pts_D[:, 0] - p_DH[0], pts_D[:, 2] - p_DH[2]) < radius_m
+    return keep_out
 
 def plane_on_door(ctx: FrameContext, depth: np.ndarray, scale: float, intr: CameraIntrinsics, door: DoorSpec,
                    config: DetectConfig, rng: np.random.Generator) -> PlaneFit | str:
@@ -150,4 +165,4 @@ def widen_to_leaf(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIn
     local = region[ry0:ry1, rx0:rx1]
     near = points[ry0:ry1, rx0:rx1][local]
     offset = -float(np.median(near @ n)) if len(near) >= 10 else plane.offset
-    return replace(fit, plane=oriented_to_camera(Plane(n, offset))), n_region
+    return replace(fit, plane=oriented_to_camera(Plane(n, offset)), normal_source="leaf"), n_region

@@ -12,11 +12,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 from pipeline.geometry.plane import Plane
 
-__all__ = ["RansacConfig", "PlaneFit", "fit_plane_ransac", "fit_plane_weighted"]
+__all__ = ["RansacConfig", "PlaneFit", "fit_plane_ransac", "fit_plane_weighted", "normal_sigma", "ransac_plane",
+           "JACKKNIFE_BLOCKS"]
+
+JACKKNIFE_BLOCKS = 4  # image blocks per axis for normal_sigma's jackknife
 
 
 @dataclass(frozen=True)
@@ -55,12 +60,16 @@ class RansacConfig:
 @dataclass(frozen=True)
 class PlaneFit:
     """plane (unit normal, offset); inliers (N,) bool over the input points; rms_m the RMS
-    inlier distance [m]; n_inliers the inlier count."""
+    inlier distance [m]; n_inliers the inlier count; sigma_n_rad the normal's 1-σ angle [rad]
+    (``normal_sigma``; None when not computed); normal_source where the normal came from
+    ("local": this fit near the handle, "leaf": the leaf around it, plane/leaf_normal.py)."""
 
     plane: Plane
     inliers: np.ndarray
     rms_m: float
     n_inliers: int
+    sigma_n_rad: float | None = None
+    normal_source: str = "local"
 
 
 def fit_plane_weighted(points: np.ndarray) -> Plane:
@@ -72,6 +81,51 @@ def fit_plane_weighted(points: np.ndarray) -> Plane:
     _, vecs = np.linalg.eigh(scatter)
     n = vecs[:, 0]
     return Plane(n, float(-n @ centroid))
+
+
+def normal_sigma(q: np.ndarray, w: np.ndarray, normal: np.ndarray, r: np.ndarray,
+                 blocks: np.ndarray | None = None) -> float:
+    """The 1-σ angle [rad] of the normal of a weighted total-least-squares plane.
+
+    q (N, 3) the inlier points [m], w (N,) their weights (∝ 1 / noise variance), normal (3,) the
+    fitted unit normal, r (N,) their residuals [m]; blocks (N,) int: spatial block labels for the
+    jackknife (None: the covariance alone). sqrt(Σ_k Var θ_k) over the two tilt directions.
+    """
+    W = float(w.sum())
+    n = len(q)
+    if n < 4 or W <= 0:
+        return math.pi / 2
+    c = w @ q / W
+    d = q - c
+    S = (d * w[:, None]).T @ d
+    vals, vecs = np.linalg.eigh(S)
+    s2 = float(w @ (r * r)) / max(W * (n - 3) / n, 1e-12)  # weighted residual variance, 3 dof
+    var = s2 * (1.0 / max(vals[1], 1e-18) + 1.0 / max(vals[2], 1e-18))
+    if blocks is not None:
+        labels = np.unique(blocks)
+        if len(labels) >= 4:
+            # leave-one-block-out: the moments without block b, from per-block sums
+            idx = np.searchsorted(labels, blocks)
+            M0 = np.bincount(idx, weights=w, minlength=len(labels))
+            M1 = np.stack([np.bincount(idx, weights=w * q[:, k], minlength=len(labels)) for k in range(3)], 1)
+            wq = q * w[:, None]
+            M2 = np.zeros((len(labels), 3, 3))
+            for a in range(3):
+                for b in range(a, 3):
+                    M2[:, a, b] = M2[:, b, a] = np.bincount(idx, weights=wq[:, a] * q[:, b], minlength=len(labels))
+            T0, T1, T2 = M0.sum(), M1.sum(0), M2.sum(0)
+            L0, L1, L2 = T0 - M0, T1 - M1, T2 - M2  # (B,), (B, 3), (B, 3, 3)
+            ok = L0 > 0.2 * T0
+            if ok.sum() >= 4:
+                cb = L1[ok] / L0[ok, None]
+                Sb = L2[ok] - L0[ok, None, None] * cb[:, :, None] * cb[:, None, :]
+                nb = np.linalg.eigh(Sb)[1][:, :, 0]  # (B, 3) smallest-eigenvalue vectors
+                nb *= np.sign(nb @ normal)[:, None]
+                tilt = nb - (nb @ normal)[:, None] * normal  # in-plane part: the tilt (small angles)
+                k = int(ok.sum())
+                mean = tilt.mean(0)
+                var = max(var, (k - 1) / k * float(np.sum((tilt - mean) ** 2)))
+    return float(math.sqrt(var))
 
 
 def _hypotheses(points: np.ndarray, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -101,7 +155,9 @@ def _refit(points: np.ndarray, plane: Plane, config: RansacConfig) -> PlaneFit |
     dist = np.abs(plane.signed_distance(points))
     inliers = dist < band
     rms = float(np.sqrt(np.mean(dist[inliers] ** 2))) if inliers.any() else float("inf")
-    return PlaneFit(plane=plane, inliers=inliers, rms_m=rms, n_inliers=int(inliers.sum()))
+    q = points[inliers]
+    sigma = normal_sigma(q, np.ones(len(q)), plane.normal, plane.signed_distance(q))
+    return PlaneFit(plane=plane, inliers=inliers, rms_m=rms, n_inliers=int(inliers.sum()), sigma_n_rad=sigma)
 
 
 def _ransac_numpy(points: np.ndarray, config: RansacConfig) -> Plane | None:
@@ -132,6 +188,15 @@ def _ransac_open3d(points: np.ndarray, config: RansacConfig) -> Plane | None:
     n = np.asarray(coeffs[:3], dtype=float)
     norm = np.linalg.norm(n)
     return Plane(n / norm, float(coeffs[3] / norm))
+
+
+def ransac_plane(points: np.ndarray, config: RansacConfig = RansacConfig()) -> Plane | None:
+    """The best RANSAC hypothesis for points (N, 3) [m] (numpy back end), not refitted: for a
+    robust refit of one's own (plane/leaf_normal.py)."""
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points: expected shape (N, 3), got {points.shape}")
+    return _ransac_numpy(points, config) if len(points) >= 3 else None
 
 
 def fit_plane_ransac(points: np.ndarray, config: RansacConfig = RansacConfig()) -> PlaneFit | None:

@@ -1,0 +1,259 @@
+"""The handle's z axis from the leaf: a robust plane over the widest reliable region of the door
+leaf around the handle, with its own 1-σ angle.
+
+Real depth is worst right at the handle: the rosette or escutcheon, the handle's own occlusion
+shadow and the flying pixels at its edges, a lock cylinder, multipath in the corner the handle
+makes with the leaf. A plane fitted there tilts by degrees; the leaf a few decimetres around it
+does not. So the normal comes from
+
+- with a map: the mapped leaf (``leaf_region_mask``: near the a-priori face, ``leaf_margin_m``
+  inside its edges: not the frame, the casing or the wall);
+- without one: the dominant plane (RANSAC) of a window ``leaf_window_m`` across around the
+  handle (the ring around the box alone may lie on a plate or a panel), then the connected
+  region of the image lying on it (within max(``leaf_band_min_m``, 3σ(z))) that the window holds
+  most of, grown three times with the plane refitted in between (region growing: it stops at
+  the leaf's edges, where the depth leaves the plane or jumps);
+
+minus a keep-out around the handle (the box grown by ``leaf_keepout_scale`` of its size and, with
+a map, a ``leaf_keepout_m`` disc around the mapped grasp point) and minus the pixels the sensor
+model marks unreliable: no depth, beyond ``leaf_max_range_m`` (the D435i's error grows as z²), and
+next to a depth discontinuity (the second difference of the disparity over the grid above
+``leaf_edge_disparity_px``: flying pixels, shadow borders, the leaf's edge; on a plane the
+disparity is linear in the pixel, so its second difference is noise).
+
+The fit: RANSAC (with a map) on at most ``leaf_max_points`` of these points, then iteratively
+reweighted total least squares with Huber weights on the residuals standardised by the noise
+model σ(z) ∝ z² (cut off at ``leaf_cutoff`` robust σ: panels, plates, a neighbouring leaf) times
+the inverse noise variance (capped, so that the near part of an oblique leaf does not take all
+the weight). The offset stays local (the leaf's pixels on the ring around the box): a leaf that
+is not quite flat does not move the plane under the handle.
+
+``sigma_n_rad``, the 1-σ angle of the normal, is the larger of the fit's covariance
+(σ₀² Σ 1/λₖ over the two in-plane directions, λₖ the weighted second moments of the inliers
+along them, σ₀ the weighted residual RMS: the residuals and the spatial spread) and a
+leave-one-block-out jackknife over a 4 × 4 grid of image blocks (depth noise is correlated over
+the stereo window and ripples over tens of pixels, which the i.i.d. covariance does not see).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from pipeline.geometry.camera import CameraIntrinsics
+from pipeline.geometry.plane import Plane
+
+from ..config import DetectConfig
+from ..context import oriented_to_camera, strided_points
+from .door_plane import ring_box
+from .ransac import JACKKNIFE_BLOCKS, PlaneFit, RansacConfig, normal_sigma, ransac_plane
+
+__all__ = ["reliable_depth", "robust_plane_fit", "leaf_plane", "keepout_box"]
+
+_NOMINAL_BASELINE_M = 0.05  # the D435i's; the disparity test only needs its order of magnitude
+
+
+def keepout_box(box: np.ndarray, scale: float) -> np.ndarray:
+    """The box (4,) xyxy grown by ``scale`` x the geometric mean of its sides (at least 30 px) on
+    every side (its longest side would swallow the frame around a push bar)."""
+    grow = scale * max(float(np.sqrt(max(box[2] - box[0], 1.0) * max(box[3] - box[1], 1.0))), 30.0)
+    return np.array([box[0] - grow, box[1] - grow, box[2] + grow, box[3] + grow])
+
+
+def reliable_depth(z: np.ndarray, fx: float, max_range_m: float, edge_disparity_px: float) -> np.ndarray:
+    """(h, w) bool over a strided depth grid z [m] (0 = no depth): depth present, within
+    ``max_range_m``, and no disparity second difference above ``edge_disparity_px`` [px, in the
+    full-resolution image's pixels] at the pixel or a grid neighbour (a depth discontinuity)."""
+    valid = (z > 0) & (z <= max_range_m)
+    d = np.where(valid, fx * _NOMINAL_BASELINE_M / np.where(valid, z, 1.0), np.nan)
+    # second differences over the grid; per full-resolution pixel^2 they scale as stride^2, but a
+    # step's does not: compare the raw second difference (a step of Δd gives ~Δd whatever the stride)
+    bad = ~valid
+    for axis in (0, 1):
+        dd = np.abs(np.diff(d, n=2, axis=axis))
+        hit = ~(dd <= edge_disparity_px)  # NaN (a neighbour without depth) counts as an edge
+        pad = [(0, 0), (0, 0)]
+        pad[axis] = (1, 1)
+        bad |= np.pad(hit, pad, constant_values=False)
+    grown = bad.copy()  # and their 4-neighbours: the other side of the step, the mixed pixels
+    grown[1:] |= bad[:-1]
+    grown[:-1] |= bad[1:]
+    grown[:, 1:] |= bad[:, :-1]
+    grown[:, :-1] |= bad[:, 1:]
+    return ~grown
+
+
+def robust_plane_fit(points: np.ndarray, plane: Plane, noise: np.ndarray, huber_k: float, cutoff: float,
+                     iterations: int = 4, blocks: np.ndarray | None = None) -> tuple[PlaneFit, float] | None:
+    """Iteratively reweighted total least squares from ``plane``.
+
+    points (N, 3) [m]; noise (N,) the relative depth noise of each point (σ_i ∝ noise_i), weights
+    1 / noise² times Huber(|r_i / noise_i| / (huber_k σ₀)), zero beyond ``cutoff`` σ₀ (σ₀ the
+    standardised residuals' robust scale). Returns (the fit, with ``inliers`` over points and its
+    ``sigma_n_rad``; the weighted inlier residual RMS [m]) or None with fewer than 10 inliers.
+    """
+    w0 = 1.0 / noise**2
+    n, off = plane.normal, plane.offset
+    keep = np.ones(len(points), bool)
+    for _ in range(iterations):
+        t = (points @ n + off) / noise
+        s0 = max(1.4826 * float(np.median(np.abs(t))), 1e-5)
+        a = np.abs(t) / s0
+        h = np.where(a <= huber_k, 1.0, huber_k / np.maximum(a, 1e-12))
+        keep = a <= cutoff
+        if keep.sum() < 10:
+            return None
+        w = (w0 * h)[keep]
+        q = points[keep]
+        c = w @ q / w.sum()
+        d = q - c
+        vecs = np.linalg.eigh((d * w[:, None]).T @ d)[1]
+        n_new = vecs[:, 0] if vecs[:, 0] @ n >= 0 else -vecs[:, 0]
+        n, off = n_new, float(-n_new @ c)
+    r = points @ n + off
+    t = r / noise
+    s0 = max(1.4826 * float(np.median(np.abs(t))), 1e-5)
+    keep = np.abs(t) <= cutoff * s0
+    if keep.sum() < 10:
+        return None
+    a = np.abs(t[keep]) / s0
+    w = w0[keep] * np.where(a <= huber_k, 1.0, huber_k / np.maximum(a, 1e-12))
+    sigma = normal_sigma(points[keep], w, n, r[keep], None if blocks is None else blocks[keep])
+    rms = float(np.sqrt(np.average(r[keep] ** 2, weights=w)))
+    fit = PlaneFit(plane=Plane(n, off), inliers=keep, rms_m=rms, n_inliers=int(keep.sum()), sigma_n_rad=sigma,
+                   normal_source="leaf")
+    return fit, rms
+
+
+def _block_labels(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(N,) int: a 4 x 4 grid over the points' pixel extent."""
+    B = JACKKNIFE_BLOCKS
+    bu = np.clip(((u - u.min()) * B / max(np.ptp(u), 1)).astype(int), 0, B - 1)
+    bv = np.clip(((v - v.min()) * B / max(np.ptp(v), 1)).astype(int), 0, B - 1)
+    return bv * B + bu
+
+
+def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntrinsics, box: np.ndarray,
+               config: DetectConfig, rng: np.random.Generator, on_leaf=None, keep_out=None) -> PlaneFit:
+    """The door plane with its normal from the leaf (see the module's docstring).
+
+    ``fit``: the local plane (C, camera on its positive side); ``box`` (4,) xyxy px (the handle's,
+    widened); ``on_leaf(points_C) -> (N,) bool``: with a map, the mapped leaf shrunk by its margin;
+    ``keep_out(points_C) -> (N,) bool``: with a map, the disc around the mapped handle. Returns
+    the leaf fit (``normal_source`` "leaf", its ``sigma_n_rad``; offset from the leaf's pixels on
+    the ring around the box), or ``fit`` itself (``normal_source`` "local") when the leaf region
+    is no wider than the local fit, the robust fit fails, or its normal turns more than
+    ``leaf_max_turn_rad`` from the local one.
+    """
+    import cv2
+
+    s = max(1, int(config.leaf_stride_px))
+    points, z = strided_points(depth, scale, intr, s)
+    gh, gw = z.shape
+    reliable = reliable_depth(z, intr.fx, config.leaf_max_range_m, config.leaf_edge_disparity_px)
+    flat = points.reshape(-1, 3)
+    if on_leaf is not None:  # (the masks are read only where the depth is reliable: half the cost)
+        at = np.flatnonzero(reliable)
+        reliable.reshape(-1)[at] = on_leaf(flat[at])
+    vv, uu = np.mgrid[0:gh, 0:gw] * s
+    ko = keepout_box(box, config.leaf_keepout_scale)
+    outside = ~((uu >= ko[0]) & (uu <= ko[2]) & (vv >= ko[1]) & (vv <= ko[3]))
+    if keep_out is not None:
+        at = np.flatnonzero(reliable & outside)
+        outside.reshape(-1)[at] = ~keep_out(flat[at])
+    ring = ring_box(box, config.ring_scale) / s  # where the offset is measured
+    rx0, ry0 = max(0, int(ring[0])), max(0, int(ring[1]))
+    rx1, ry1 = min(gw, int(np.ceil(ring[2])) + 1), min(gh, int(np.ceil(ring[3])) + 1)
+
+    cu, cv_ = (box[0] + box[2]) / 2.0, (box[1] + box[3]) / 2.0
+    r_c = np.array([(cu - intr.cx) / intr.fx, (cv_ - intr.cy) / intr.fy, 1.0])
+    denom = float(r_c @ fit.plane.normal)
+    z_box = -fit.plane.offset / denom if abs(denom) > 1e-6 and -fit.plane.offset / denom > 0 else float(
+        np.median(z[z > 0])) if np.any(z > 0) else 1.0
+    z_box = max(z_box, 0.1)
+    rel_noise = (np.where(z > 0, z, z_box) / z_box) ** 2  # σ(z) / σ(z_box)
+    # weights capped at 4 x the handle's: the near part of an oblique leaf must not take them all
+    noise = np.maximum(rel_noise, 0.5)
+    band = np.maximum(config.leaf_band_min_m, 3.0 * max(fit.rms_m, 1e-4) * rel_noise)
+
+    def sample(mask: np.ndarray) -> np.ndarray:
+        idx = np.flatnonzero(mask.reshape(-1))
+        if len(idx) > config.leaf_max_points:
+            idx = np.sort(rng.choice(idx, config.leaf_max_points, replace=False))
+        return idx
+
+    def fit_on(idx: np.ndarray, start: Plane, iterations: int = 4) -> PlaneFit | None:
+        blocks = _block_labels(uu.reshape(-1)[idx], vv.reshape(-1)[idx])
+        out = robust_plane_fit(flat[idx], start, noise.reshape(-1)[idx], config.leaf_huber_k, config.leaf_cutoff,
+                               iterations=iterations, blocks=blocks)
+        return None if out is None else out[0]
+
+    def dominant(idx: np.ndarray) -> Plane:
+        """RANSAC's plane of these points (the local one where RANSAC finds none near it)."""
+        threshold = max(config.ransac_threshold_m, float(np.median(band.reshape(-1)[idx])))
+        found = ransac_plane(flat[idx], RansacConfig(distance_threshold_m=threshold,
+                                                     n_hypotheses=config.ransac_hypotheses, seed=config.seed))
+        if found is None:
+            return fit.plane
+        if float(found.normal @ fit.plane.normal) < 0:
+            found = Plane(-found.normal, -found.offset)
+        return found if float(found.normal @ fit.plane.normal) >= math.cos(config.leaf_max_turn_rad) else fit.plane
+
+    leaf: PlaneFit | None = None
+    if on_leaf is not None:
+        # with a map: the mapped leaf is the region; RANSAC picks its dominant plane
+        region = reliable & outside
+        idx = sample(region)
+        if len(idx) < 50:
+            return fit
+        leaf = fit_on(idx, dominant(idx))
+        n_region = int(region.sum())
+    else:
+        # without: the dominant plane of a window about leaf_window_m across around the handle
+        # (the ring alone may lie on a plate or a panel around it), then the connected region on
+        # it that the window holds most of, grown three times with the plane refitted
+        half = 0.5 * config.leaf_window_m * intr.fx / z_box / s
+        gx, gy = cu / s, cv_ / s
+        wx0, wy0 = max(0, int(gx - half)), max(0, int(gy - half))
+        wx1, wy1 = min(gw, int(np.ceil(gx + half)) + 1), min(gh, int(np.ceil(gy + half)) + 1)
+        window = np.zeros(z.shape, bool)
+        window[wy0:wy1, wx0:wx1] = True
+        idx = sample(reliable & outside & window)
+        if len(idx) < 50:
+            return fit
+        plane = dominant(idx)
+        n_region = 0
+        for round_ in range(3):
+            h = points @ plane.normal + plane.offset
+            inband = (reliable & (np.abs(h) < band)).astype(np.uint8)
+            n_labels, labels = cv2.connectedComponents(inband, connectivity=4)
+            if n_labels < 2:
+                return fit
+            in_window = labels[wy0:wy1, wx0:wx1]
+            counts = np.bincount(in_window[in_window > 0], minlength=n_labels)
+            if counts.max() == 0:
+                return fit
+            region = (labels == int(np.argmax(counts))) & outside
+            idx = sample(region)
+            if len(idx) < 50:
+                return fit
+            leaf = fit_on(idx, plane, iterations=4 if round_ == 2 else 2)
+            if leaf is None:
+                return fit
+            plane = leaf.plane
+            n_region = int(region.sum())
+    if leaf is None:
+        return fit
+    n = leaf.plane.normal
+    if n_region * s * s <= fit.n_inliers or float(n @ fit.plane.normal) < math.cos(config.leaf_max_turn_rad):
+        return fit
+    # the offset from the leaf's pixels on the ring around the box (the keep-out included: the
+    # leaf right around the handle is where its points' heights are measured from)
+    ok = reliable[ry0:ry1, rx0:rx1].reshape(-1)
+    near = points[ry0:ry1, rx0:rx1].reshape(-1, 3)[ok]
+    near = near[np.abs(near @ n + leaf.plane.offset) < band[ry0:ry1, rx0:rx1].reshape(-1)[ok]]
+    offset = -float(np.median(near @ n)) if len(near) >= 10 else leaf.plane.offset
+    out = oriented_to_camera(Plane(n, offset))
+    return replace(leaf, plane=out, inliers=np.zeros(0, bool))
