@@ -48,9 +48,9 @@ from pipeline.geometry.plane import Plane
 from ..config import DetectConfig
 from ..context import oriented_to_camera, strided_points
 from .door_plane import ring_box
-from .ransac import JACKKNIFE_BLOCKS, PlaneFit, RansacConfig, normal_sigma, ransac_plane
+from .ransac import JACKKNIFE_BLOCKS, PlaneFit, _hypotheses, normal_sigma
 
-__all__ = ["reliable_depth", "robust_plane_fit", "leaf_plane", "keepout_box"]
+__all__ = ["reliable_depth", "white_noise_scale", "robust_plane_fit", "msac_plane", "leaf_plane", "keepout_box"]
 
 _NOMINAL_BASELINE_M = 0.05  # the D435i's; the disparity test only needs its order of magnitude
 
@@ -85,24 +85,63 @@ def reliable_depth(z: np.ndarray, fx: float, max_range_m: float, edge_disparity_
     return ~grown
 
 
+def white_noise_scale(z: np.ndarray, reliable: np.ndarray, rel_noise: np.ndarray) -> float | None:
+    """The depth's pixel-to-pixel noise [m] where ``rel_noise`` is 1, from the second differences
+    of a strided depth grid z (h, w) [m] along rows and columns over ``reliable`` pixels (robust:
+    1.4826 x median / sqrt(6)). A plane's own second difference is negligible at a grid step, and
+    tilts, ripple and steps do not move the median: unlike a plane fit's residuals it is the
+    noise that tells a step (the leaf's edge to a frame or a wall just behind it) from the leaf.
+    None with fewer than 50 triples."""
+    t = []
+    for axis in (0, 1):
+        a = [np.take(z, range(k, z.shape[axis] - 2 + k), axis=axis) for k in range(3)]
+        ok = np.ones(a[0].shape, bool)
+        for k in range(3):
+            ok &= np.take(reliable, range(k, z.shape[axis] - 2 + k), axis=axis)
+        rn = np.take(rel_noise, range(1, z.shape[axis] - 1), axis=axis)
+        t.append(((a[0] - 2 * a[1] + a[2]) / rn)[ok])
+    t = np.concatenate(t)
+    if len(t) < 50:
+        return None
+    return 1.4826 * float(np.median(np.abs(t))) / math.sqrt(6.0)
+
+
+def _weights(t: np.ndarray, s0: float, huber_k: float, cutoff: float) -> np.ndarray:
+    """Huber weights of standardised residuals t at scale s0, zero beyond ``cutoff`` s0."""
+    a = np.abs(t) / s0
+    return np.where(a <= huber_k, 1.0, np.where(a <= cutoff, huber_k / np.maximum(a, 1e-12), 0.0))
+
+
+def _trimmed_scale(t: np.ndarray, s_prev: float, cutoff: float) -> float:
+    """1.4826 x the median |t| of the residuals within ``cutoff`` x s_prev: the inliers' scale
+    (a median over all of them grows with the share of a second surface, a step off the leaf)."""
+    inside = np.abs(t)[np.abs(t) <= cutoff * s_prev]
+    if len(inside) < 10:
+        return s_prev
+    # the median of |t| truncated at c sigma is a little smaller than the untruncated one
+    return max(1.4826 * float(np.median(inside)), 1e-6)
+
+
 def robust_plane_fit(points: np.ndarray, plane: Plane, noise: np.ndarray, huber_k: float, cutoff: float,
-                     iterations: int = 4, blocks: np.ndarray | None = None) -> tuple[PlaneFit, float] | None:
+                     iterations: int = 4, blocks: np.ndarray | None = None,
+                     scale_m: float | None = None) -> tuple[PlaneFit, float] | None:
     """Iteratively reweighted total least squares from ``plane``.
 
-    points (N, 3) [m]; noise (N,) the relative depth noise of each point (σ_i ∝ noise_i), weights
-    1 / noise² times Huber(|r_i / noise_i| / (huber_k σ₀)), zero beyond ``cutoff`` σ₀ (σ₀ the
-    standardised residuals' robust scale). Returns (the fit, with ``inliers`` over points and its
-    ``sigma_n_rad``; the weighted inlier residual RMS [m]) or None with fewer than 10 inliers.
+    points (N, 3) [m]; noise (N,) the relative depth noise of each point (σ_i = σ₀ noise_i),
+    weights 1 / noise² times Huber(|r_i / noise_i| / (huber_k σ₀)), zero beyond ``cutoff`` σ₀;
+    σ₀ the scale of the standardised residuals within the cut-off (from ``scale_m`` [m], the
+    expected one, when given; else their median). Returns (the fit, with ``inliers`` over points
+    and its ``sigma_n_rad``; the weighted inlier residual RMS [m]) or None with fewer than 10
+    inliers.
     """
     w0 = 1.0 / noise**2
     n, off = plane.normal, plane.offset
-    keep = np.ones(len(points), bool)
+    t = (points @ n + off) / noise
+    s0 = scale_m if scale_m is not None else max(1.4826 * float(np.median(np.abs(t))), 1e-6)
     for _ in range(iterations):
-        t = (points @ n + off) / noise
-        s0 = max(1.4826 * float(np.median(np.abs(t))), 1e-5)
-        a = np.abs(t) / s0
-        h = np.where(a <= huber_k, 1.0, huber_k / np.maximum(a, 1e-12))
-        keep = a <= cutoff
+        s0 = _trimmed_scale(t, s0, cutoff)
+        h = _weights(t, s0, huber_k, cutoff)
+        keep = h > 0
         if keep.sum() < 10:
             return None
         w = (w0 * h)[keep]
@@ -110,21 +149,38 @@ def robust_plane_fit(points: np.ndarray, plane: Plane, noise: np.ndarray, huber_
         c = w @ q / w.sum()
         d = q - c
         vecs = np.linalg.eigh((d * w[:, None]).T @ d)[1]
-        n_new = vecs[:, 0] if vecs[:, 0] @ n >= 0 else -vecs[:, 0]
-        n, off = n_new, float(-n_new @ c)
-    r = points @ n + off
-    t = r / noise
-    s0 = max(1.4826 * float(np.median(np.abs(t))), 1e-5)
-    keep = np.abs(t) <= cutoff * s0
+        n = vecs[:, 0] if vecs[:, 0] @ n >= 0 else -vecs[:, 0]
+        off = float(-n @ c)
+        t = (points @ n + off) / noise
+    s0 = _trimmed_scale(t, s0, cutoff)
+    h = _weights(t, s0, huber_k, cutoff)
+    keep = h > 0
     if keep.sum() < 10:
         return None
-    a = np.abs(t[keep]) / s0
-    w = w0[keep] * np.where(a <= huber_k, 1.0, huber_k / np.maximum(a, 1e-12))
-    sigma = normal_sigma(points[keep], w, n, r[keep], None if blocks is None else blocks[keep])
-    rms = float(np.sqrt(np.average(r[keep] ** 2, weights=w)))
+    r = points[keep] @ n + off
+    w = w0[keep] * h[keep]
+    sigma = normal_sigma(points[keep], w, n, r, None if blocks is None else blocks[keep])
+    rms = float(np.sqrt(np.average(r**2, weights=w)))
     fit = PlaneFit(plane=Plane(n, off), inliers=keep, rms_m=rms, n_inliers=int(keep.sum()), sigma_n_rad=sigma,
                    normal_source="leaf")
     return fit, rms
+
+
+def msac_plane(points: np.ndarray, noise: np.ndarray, scale_m: float, n_hypotheses: int, seed: int,
+               max_score_points: int = 800, cutoff: float = 3.0) -> Plane | None:
+    """MSAC: of ``n_hypotheses`` 3-point planes, the one with the least truncated squared
+    standardised residual Σ min((r_i / (scale_m noise_i))², cutoff²) over a random subset: unlike an
+    inlier count it prefers the precise plane (the leaf) to one that slices through the leaf and
+    a surface a step behind it."""
+    rng = np.random.default_rng(seed)
+    normals, offsets = _hypotheses(points, n_hypotheses, rng)
+    pick = rng.integers(0, len(points), size=min(max_score_points, len(points)))
+    sample, inv = points[pick], 1.0 / (scale_m * noise[pick])
+    t = (sample @ normals.T + offsets) * inv[:, None]
+    cost = np.minimum(t * t, cutoff * cutoff).sum(axis=0)
+    cost[np.all(normals == 0, axis=1)] = np.inf
+    best = int(np.argmin(cost))
+    return None if not np.isfinite(cost[best]) else Plane(normals[best], float(offsets[best]))
 
 
 def _block_labels(u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -174,9 +230,19 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
         np.median(z[z > 0])) if np.any(z > 0) else 1.0
     z_box = max(z_box, 0.1)
     rel_noise = (np.where(z > 0, z, z_box) / z_box) ** 2  # σ(z) / σ(z_box)
-    # weights capped at 4 x the handle's: the near part of an oblique leaf must not take them all
-    noise = np.maximum(rel_noise, 0.5)
-    band = np.maximum(config.leaf_band_min_m, 3.0 * max(fit.rms_m, 1e-4) * rel_noise)
+    # weights capped at 4 x the handle's (the near part of an oblique leaf must not take them
+    # all), the residuals' standardisation at 2 x (a wall or frame a step behind the leaf's far
+    # part is not made an inlier by the noise expected there)
+    noise = np.clip(rel_noise, 0.5, 2.0)
+    # the depth noise at the handle: from the grid's second differences (the local fit's RMS
+    # holds a rosette or a plate)
+    white = white_noise_scale(z, reliable, rel_noise)
+    scale_m = max(white if white is not None else fit.rms_m, 3e-4)
+
+    def band_of(scale: float) -> np.ndarray:
+        return np.clip(3.0 * scale * noise, config.leaf_band_min_m, config.leaf_band_max_m)
+
+    band = band_of(scale_m)
 
     def sample(mask: np.ndarray) -> np.ndarray:
         idx = np.flatnonzero(mask.reshape(-1))
@@ -187,14 +253,12 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
     def fit_on(idx: np.ndarray, start: Plane, iterations: int = 4) -> PlaneFit | None:
         blocks = _block_labels(uu.reshape(-1)[idx], vv.reshape(-1)[idx])
         out = robust_plane_fit(flat[idx], start, noise.reshape(-1)[idx], config.leaf_huber_k, config.leaf_cutoff,
-                               iterations=iterations, blocks=blocks)
+                               iterations=iterations, blocks=blocks, scale_m=scale_m)
         return None if out is None else out[0]
 
     def dominant(idx: np.ndarray) -> Plane:
-        """RANSAC's plane of these points (the local one where RANSAC finds none near it)."""
-        threshold = max(config.ransac_threshold_m, float(np.median(band.reshape(-1)[idx])))
-        found = ransac_plane(flat[idx], RansacConfig(distance_threshold_m=threshold,
-                                                     n_hypotheses=config.ransac_hypotheses, seed=config.seed))
+        """MSAC's plane of these points (the local one where it finds none near it)."""
+        found = msac_plane(flat[idx], noise.reshape(-1)[idx], scale_m, 2 * config.ransac_hypotheses, config.seed)
         if found is None:
             return fit.plane
         if float(found.normal @ fit.plane.normal) < 0:
@@ -224,10 +288,26 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
         if len(idx) < 50:
             return fit
         plane = dominant(idx)
+        first = fit_on(idx, plane)  # MSAC's plane refitted on the window: the seed of the region
+        if first is None:
+            return fit
+        plane = first.plane
+
         n_region = 0
         for round_ in range(3):
             h = points @ plane.normal + plane.offset
-            inband = (reliable & (np.abs(h) < band)).astype(np.uint8)
+            inband = reliable & (np.abs(h) < band)
+            # no region across a step between grid neighbours (the leaf's edge to a frame or a
+            # wall a little behind it: both may lie within the band, never next to each other)
+            for axis in (0, 1):
+                step = np.abs(np.diff(h, axis=axis)) > 1.5 * (band[1:] if axis == 0 else band[:, 1:])
+                if axis == 0:
+                    inband[1:] &= ~step
+                    inband[:-1] &= ~step
+                else:
+                    inband[:, 1:] &= ~step
+                    inband[:, :-1] &= ~step
+            inband = inband.astype(np.uint8)
             n_labels, labels = cv2.connectedComponents(inband, connectivity=4)
             if n_labels < 2:
                 return fit
