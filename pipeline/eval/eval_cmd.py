@@ -142,5 +142,10 @@ def run(args: argparse.Namespace) -> int:
             fmt = lambda x: "-" if x is None else f"{x:.2f}"  # noqa: E731
             print(f"{name:16s} found {100 * v['found_rate']:6.2f} %  mean {fmt(v['mean_mm'])} mm  "
                   f"median {fmt(v['median_mm'])} mm  p95 {fmt(v['p95_mm'])} mm  max {fmt(v['max_mm'])} mm")
+            ne = v["normal_error_deg"]
+            if ne:
+                fmt3 = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
+                print(f"{'':16s} normal mean {fmt3(ne['mean'])} deg  p95 {fmt3(ne['p95'])} deg  "
+                      f"within 3 deg {100 * ne['within_3deg']:.1f} %  RMS error / RMS sigma_n {fmt(ne['sigma_calibration'])}")
         print(f"{len(results)} doors ({len(done)} resumed) in {wall:.0f} s, {args.workers} workers ({args.backend}) -> {args.out}")
     return 0

@@ -9,7 +9,7 @@ import numpy as np
 
 from pipeline.eval.sweep import DoorResult
 
-__all__ = ["error_stats", "summarise", "write_report", "markdown_report", "plot_histogram", "DISTANCE_BINS_M"]
+__all__ = ["error_stats", "normal_stats", "summarise", "write_report", "markdown_report", "plot_histogram", "DISTANCE_BINS_M"]
 
 DISTANCE_BINS_M = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2, 1.6)  # a bin only shows when a door falls in it
 
@@ -24,6 +24,27 @@ def error_stats(errors_mm: np.ndarray, n_total: int) -> dict:
     else:
         out.update(mean_mm=None, median_mm=None, p95_mm=None, max_mm=None, within_3mm=None)
     return out
+
+
+def normal_stats(outcomes: list[dict]) -> dict | None:
+    """The normal's error over found doors: {"n", "mean", "median", "p95", "max", "within_3deg",
+    "sigma_calibration", "sources"} [deg]; sigma_calibration = RMS error / RMS sigma_n_deg over the
+    doors that report one (1: calibrated; None without), sources counts normal_source. None when
+    no door has a normal error."""
+    e = np.array([o["normal_error_deg"] for o in outcomes if o.get("normal_error_deg") is not None], float)
+    if not len(e):
+        return None
+    pairs = np.array([[o["normal_error_deg"], o["sigma_n_deg"]] for o in outcomes
+                      if o.get("normal_error_deg") is not None and o.get("sigma_n_deg")], float)
+    sources: dict[str, int] = {}
+    for o in outcomes:
+        if o.get("normal_error_deg") is not None:
+            key = str(o.get("normal_source") or "unknown")
+            sources[key] = sources.get(key, 0) + 1
+    calib = (float(np.sqrt(np.mean(pairs[:, 0] ** 2)) / np.sqrt(np.mean(pairs[:, 1] ** 2))) if len(pairs) else None)
+    return {"n": int(len(e)), "mean": float(e.mean()), "median": float(np.median(e)), "p95": float(np.percentile(e, 95)),
+            "max": float(e.max()), "within_3deg": float(np.mean(e <= 3.0)), "sigma_calibration": calib,
+            "median_sigma_deg": float(np.median(pairs[:, 1])) if len(pairs) else None, "sources": sources}
 
 
 def _timing_stats(results: list[DoorResult], name: str) -> dict:
@@ -56,8 +77,7 @@ def summarise(results: list[DoorResult], meta: dict | None = None) -> dict:
     for name in names:
         errs = [r.outcomes[name]["error_mm"] for r in results]
         entry = error_stats(errs, n)
-        normals = [r.outcomes[name]["normal_error_deg"] for r in results if r.outcomes[name]["normal_error_deg"] is not None]
-        entry["normal_error_deg"] = {"mean": float(np.mean(normals)), "p95": float(np.percentile(normals, 95))} if normals else None
+        entry["normal_error_deg"] = normal_stats([r.outcomes[name] for r in results])
         entry["by_handle_type"] = {t: error_stats([r.outcomes[name]["error_mm"] for r in results if r.handle_type == t],
                                                   sum(r.handle_type == t for r in results)) for t in types}
         entry["by_distance_m"] = {d: error_stats([r.outcomes[name]["error_mm"] for r in results
@@ -124,19 +144,34 @@ def markdown_report(report: dict) -> str:
     if meta:
         lines += ["`" + " ".join(f"{k}={v}" for k, v in meta.items() if not isinstance(v, (dict, list))) + "`", ""]
     lines += ["| variant | found | grasp point in the handle's box | mean [mm] | median [mm] | p95 [mm] | max [mm] | ≤3 mm "
-              "| normal p95 [°] | total ms (median) |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "| normal mean / p95 [°] | normal ≤3° | total ms (median) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, v in report["variants"].items():
         t = v["timing_ms"].get("total", {}).get("median")
-        ne = v["normal_error_deg"]["p95"] if v["normal_error_deg"] else None
+        ne = v["normal_error_deg"] or {}
         box = v.get("in_box_rate")
+        within = ne.get("within_3deg")
         lines.append(f"| {name} | {100 * v['found_rate']:.2f} % | {_fmt(None if box is None else 100 * box)} % | "
                      f"{_fmt(v['mean_mm'])} | {_fmt(v['median_mm'])} | "
                      f"{_fmt(v['p95_mm'])} | {_fmt(v['max_mm'])} | "
-                     f"{_fmt(None if v['within_3mm'] is None else 100 * v['within_3mm'], 1)} % | {_fmt(ne)} | {_fmt(t, 1)} |")
+                     f"{_fmt(None if v['within_3mm'] is None else 100 * v['within_3mm'], 1)} % | "
+                     f"{_fmt(ne.get('mean'), 3)} / {_fmt(ne.get('p95'), 3)} | "
+                     f"{_fmt(None if within is None else 100 * within, 1)} % | {_fmt(t, 1)} |")
     p = report["prior"]
     lines.append(f"| a-priori map only | 100 % | — | {_fmt(p['mean_mm'])} | {_fmt(p['median_mm'])} | {_fmt(p['p95_mm'])} | "
-                 f"{_fmt(p['max_mm'])} | — | — | — |")
+                 f"{_fmt(p['max_mm'])} | — | — | — | — |")
+    lines += ["", "## The normal (the handle frame's z axis against the true door normal)", "",
+              "| variant | doors | mean [°] | median [°] | p95 [°] | max [°] | ≤ 3° | median σ_n [°] | RMS error / RMS σ_n | source |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, v in report["variants"].items():
+        ne = v["normal_error_deg"]
+        if not ne:
+            lines.append(f"| {name} | 0 | — | — | — | — | — | — | — | — |")
+            continue
+        src = ", ".join(f"{k} {c}" for k, c in sorted(ne.get("sources", {}).items()))
+        lines.append(f"| {name} | {ne['n']} | {_fmt(ne['mean'], 3)} | {_fmt(ne['median'], 3)} | {_fmt(ne['p95'], 3)} | "
+                     f"{_fmt(ne['max'], 3)} | {100 * ne['within_3deg']:.1f} % | {_fmt(ne.get('median_sigma_deg'), 3)} | "
+                     f"{_fmt(ne.get('sigma_calibration'))} | {src} |")
     for key, title in (("by_handle_type", "handle type"), ("by_distance_m", "camera distance [m]")):
         groups = list(next(iter(report["variants"].values()))[key])
         lines += ["", f"## Mean / p95 error [mm] and found rate by {title}", "",

@@ -90,8 +90,10 @@ class DoorResult:
     """One door: its truth summary, the prior's error and, per variant name, the outcome.
 
     outcomes[name] = {"found", "reason", "error_mm", "error_W_mm", "error_H_mm", "normal_error_deg",
-    "sigma_mm", "n_points", "in_box", "timing_ms"}; error_mm = ||p_WH_est - p_WH_truth|| [mm] (None
-    when not found); error_W_mm / error_H_mm: that error as a vector (3,) [mm] in W and in the true
+    "sigma_n_deg", "normal_source", "sigma_mm", "n_points", "in_box", "timing_ms"}; error_mm =
+    ||p_WH_est - p_WH_truth|| [mm] (None when not found); normal_error_deg the angle between the
+    estimate's z axis (n_W) and the true door normal [deg], sigma_n_deg the estimate's own 1-sigma
+    for it and normal_source where it came from (None when not found); error_W_mm / error_H_mm: that error as a vector (3,) [mm] in W and in the true
     handle's frame H (a bias shows in their mean over doors, which the norm hides);
     in_box: the estimate's grasp point projects inside the true handle's image box in the frame
     it came from (issue 16's "found" on real frames; None when not found).
@@ -172,9 +174,11 @@ def evaluate_sample(sample: SimSample, variants: tuple[Variant, ...], detector=N
             out["error_W_mm"] = e_W.tolist()
             out["error_H_mm"] = (truth.X_WH[:3, :3].T @ e_W).tolist()
             out["in_box"] = grasp_point_in_box(sample, est.p_WH, est.frame_index)
-            if est.n_W is not None:
+            if est.n_W is not None:  # the handle frame's z axis against the true door normal
                 c = float(np.clip(np.dot(est.n_W, truth.n_W) / np.linalg.norm(est.n_W), -1.0, 1.0))
                 out["normal_error_deg"] = float(np.degrees(np.arccos(c)))
+            out["sigma_n_deg"] = None if est.sigma_n_rad is None else float(np.degrees(est.sigma_n_rad))
+            out["normal_source"] = est.normal_source
             if est.sigma_p_m is not None:
                 out["sigma_mm"] = float(est.sigma_p_m * 1e3)
         outcomes[v.name] = out

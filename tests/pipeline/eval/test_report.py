@@ -118,3 +118,70 @@ def test_learned_detector_sweep_reports_whose_box_was_used():
     sources = report["variants"]["refined-dbscan"]["box_source"]
     assert sum(sources.values()) == 3 and set(sources) <= {"torch", "prior"}
     assert "Box source" in markdown_report(report)
+
+
+def test_normal_stats_known_answers():
+    """The normal's error summary: mean, p95, the share within 3° (3.0 itself included), the
+    calibration RMS error / RMS sigma_n over the doors that report a sigma, the sources counted."""
+    errors = [0.5, 1.0, 2.0, 3.0, 4.0, None]
+    sigmas = [1.0, 1.0, 2.0, 3.0, None, None]
+    results = []
+    for i, (e, s) in enumerate(zip(errors, sigmas)):
+        r = _result(i, None if e is None else 1.0)
+        r.outcomes["refined-dbscan"].update(normal_error_deg=e, sigma_n_deg=s,
+                                            normal_source=None if e is None else ("leaf" if i < 4 else "local"))
+        results.append(r)
+    rep = summarise(results)
+    ne = rep["variants"]["refined-dbscan"]["normal_error_deg"]
+    assert ne["n"] == 5 and ne["mean"] == pytest.approx(2.1) and ne["median"] == 2.0 and ne["max"] == 4.0
+    assert ne["p95"] == pytest.approx(3.0 + 0.8 * 1.0)  # rank 0.95 * 4 = 3.8
+    assert ne["within_3deg"] == pytest.approx(4 / 5)
+    rms_e = (sum(x * x for x in [0.5, 1.0, 2.0, 3.0]) / 4) ** 0.5
+    rms_s = (sum(x * x for x in [1.0, 1.0, 2.0, 3.0]) / 4) ** 0.5
+    assert ne["sigma_calibration"] == pytest.approx(rms_e / rms_s)
+    assert ne["sources"] == {"leaf": 4, "local": 1}
+    md = markdown_report(rep)
+    assert "normal ≤3°" in md and "80.0 %" in md and "RMS error / RMS σ_n" in md
+    # none found: no normal summary, and the page still renders
+    for r in results:
+        r.outcomes["refined-dbscan"]["normal_error_deg"] = None
+    assert summarise(results)["variants"]["refined-dbscan"]["normal_error_deg"] is None
+    assert "| refined-dbscan | 0 |" in markdown_report(summarise(results))
+
+
+def test_a_tiny_sweep_reports_the_normal_error_with_its_sigma_and_source():
+    """Two realistic-sensor doors with the map: each outcome holds the angle between the estimated
+    z axis and the true door normal (small on simulated flat leaves), its own sigma and source, and
+    the report summarises exactly those."""
+    import numpy as np
+
+    sim = SimConfig(image_width=640, image_height=360, render_color="flat", raycast_threads=1,
+                    sensor="d435i-realistic")
+    results = run_sweep(EvalConfig(n_doors=2, seed=11, variants=(Variant("refined"),), sim=sim, workers=1))
+    outs = [r.outcomes["refined-dbscan"] for r in results]
+    for o in outs:
+        assert o["found"], o["reason"]
+        assert 0.0 <= o["normal_error_deg"] < 0.5
+        assert o["sigma_n_deg"] > 0.0 and o["normal_source"] == "leaf"
+    ne = summarise(results)["variants"]["refined-dbscan"]["normal_error_deg"]
+    e = np.array([o["normal_error_deg"] for o in outs])
+    s = np.array([o["sigma_n_deg"] for o in outs])
+    assert ne["mean"] == pytest.approx(e.mean()) and ne["within_3deg"] == 1.0
+    assert ne["sigma_calibration"] == pytest.approx(np.sqrt(np.mean(e**2)) / np.sqrt(np.mean(s**2)))
+
+
+def test_the_outcome_normal_error_is_the_angle_to_the_true_normal():
+    import numpy as np
+
+    from pipeline.eval.sweep import evaluate_sample
+    from pipeline.perception.config import DetectConfig
+    from pipeline.perception.detect import detect_handle
+    from pipeline.sim.sample import simulate
+
+    sample = simulate(4, SimConfig(image_width=640, image_height=360, render_color="flat", sensor="d435i-realistic"))
+    out = evaluate_sample(sample, (Variant("refined"),), None, seed=7)["refined-dbscan"]
+    est = detect_handle(sample.capture, sample.prior, None, DetectConfig(seed=7))
+    angle = np.degrees(np.arccos(np.clip(est.X_WH[:3, 2] @ sample.truth.n_W, -1, 1)))
+    assert out["normal_error_deg"] == pytest.approx(angle, abs=1e-9)
+    assert out["sigma_n_deg"] == pytest.approx(np.degrees(est.sigma_n_rad))
+    assert out["normal_source"] == est.normal_source == "leaf"

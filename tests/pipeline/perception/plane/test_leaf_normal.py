@@ -2,7 +2,7 @@
 handle is tilted and corrupted (a tilted escutcheon plate, a proud rosette, flying pixels at the
 handle's edges), a plane near the handle is degrees off while the leaf fit stays within 1.5°, with
 and without a map; sigma_n_rad is positive and of the size of the errors measured on simulated
-frames; fused frames weigh their normals by it."""
+frames (the fusion's use of it: tests/pipeline/perception/fuse/test_fuse.py)."""
 
 import numpy as np
 import pytest
@@ -12,7 +12,6 @@ from pipeline.io.capture import capture_from_arrays
 from pipeline.perception.config import DetectConfig
 from pipeline.perception.detect import detect_handle
 from pipeline.perception.detectors.base import Detection
-from pipeline.perception.fuse.fuse import FrameEstimate, fuse_estimates
 from pipeline.perception.plane.leaf_normal import reliable_depth, robust_plane_fit
 from pipeline.perception.plane.ransac import fit_plane_ransac, normal_sigma
 from pipeline.geometry.plane import Plane
@@ -42,7 +41,8 @@ def _angle_deg(a, b) -> float:
 def _corrupted_frame(tilt_rad: float = np.radians(10.0), seed: int = 0):
     """A lever on a leaf seen from 1.0 m, its surroundings made as bad as real depth makes them:
     an escutcheon plate 18 x 30 cm around the handle tilted by ``tilt_rad`` about the vertical
-    (its far edge stands ~1.5 cm off the leaf), a rosette 3 cm in radius 8 mm proud, flying pixels
+    (its far edge stands ~1.5 cm off the leaf), a rosette 3 cm in radius 8 mm proud, a skirt of
+    depth pulled up to 8 mm toward the camera on the latch side, flying pixels
     on 70 % of a 2-px band at every depth edge, D435i-like noise. Returns (capture, door, the
     true normal in W, the handle's pixel box, the leaf points within 12 cm of the grasp point
     (outside the handle) in C)."""
@@ -207,22 +207,3 @@ def test_sigma_n_is_of_the_size_of_the_errors_on_simulated_frames():
     ratio = np.sqrt(np.mean(np.square(errs))) / np.sqrt(np.mean(np.square(sigmas)))
     assert 0.4 < ratio < 2.5, (ratio, errs, sigmas)
     assert np.degrees(max(errs)) < 0.5
-
-
-def _frame(n_W, sigma_n, i, source="leaf"):
-    return FrameEstimate(p_W=np.zeros(3), x_W=np.array([1.0, 0, 0]), n_W=np.asarray(n_W, float) / np.linalg.norm(n_W),
-                         plane_W=np.array([0, 1.0, 0, 0]), sigma_m=0.001, frame_index=i, box_xyxy=np.zeros(4),
-                         n_points=100, sigma_n_rad=sigma_n, normal_source=source)
-
-
-def test_fusion_weighs_normals_by_their_sigma():
-    good = _frame([0.0, 1.0, 0.0], np.radians(0.2), 0)
-    bad = _frame([np.sin(np.radians(6.0)), np.cos(np.radians(6.0)), 0.0], np.radians(3.0), 1, "local")
-    fused = fuse_estimates([good, bad])
-    assert _angle_deg(fused.n_W, [0, 1, 0]) < 0.1  # 6° x (0.2/3)^2 / (1 + (0.2/3)^2) ~ 0.03°
-    assert fused.normal_source == "leaf+local"
-    assert np.radians(0.2) * 0.7 < fused.sigma_n_rad < np.radians(6.0)
-    equal = fuse_estimates([good, _frame(bad.n_W, np.radians(0.2), 1)])
-    assert _angle_deg(equal.n_W, [0, 1, 0]) == pytest.approx(3.0, abs=0.05)
-    unknown = fuse_estimates([_frame([0, 1.0, 0], None, 0)])
-    assert unknown.sigma_n_rad is None
