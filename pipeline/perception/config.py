@@ -118,7 +118,7 @@ class DetectConfig:
     leaf_margin_m: float = 0.04
     leaf_window_m: float = 0.5
     leaf_band_max_m: float = 0.012
-    leaf_keepout_scale: float = 0.5
+    leaf_keepout_scale: float = 0.25
     leaf_keepout_m: float = 0.10
     leaf_max_range_m: float = 3.0
     leaf_edge_disparity_px: float = 1.0

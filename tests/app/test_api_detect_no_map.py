@@ -32,6 +32,7 @@ def test_detect_without_door_finds_the_handle_and_stores_no_prior(recorded_event
     assert float(np.dot(est["n_W"], truth.n_W)) > 0.95  # the seen face's normal, toward the camera
     assert est["handle_type"] == truth.handle_type and est["detector"] != "prior"
     assert 0 < est["sigma_p_m"] < 0.02
+    assert est["normal_source"] in ("leaf", "local") and 0 < est["sigma_n_rad"] < 0.05
     assert {k: det[k] for k in NO_PRIOR} == dict.fromkeys(NO_PRIOR)
     assert det["capture_id"] == capture["id"] and det["applied_at"] is None and det["applied_door_id"] is None
     assert det["config"]["detector"] == "torch" and det["config"]["frame_index"] is None

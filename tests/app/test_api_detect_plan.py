@@ -28,6 +28,8 @@ def test_detect_stores_estimate_and_offset_from_prior(recorded_events, client, d
     truth = sim_sample.truth
     assert det["face"] == truth.face
     assert np.linalg.norm(np.asarray(est["p_WH"]) - truth.p_WH) < 0.01  # within 1 cm of the simulated truth
+    # the normal from the leaf around the handle, with its own 1-sigma angle
+    assert est["normal_source"] == "leaf" and 0 < est["sigma_n_rad"] < 0.02
     prior = np.asarray(door["X_WH"][truth.face])
     np.testing.assert_allclose(det["prior_X_WH"], prior)
     assert det["distance_m"] == pytest.approx(np.linalg.norm(np.asarray(est["p_WH"]) - prior[:3, 3]))

@@ -203,6 +203,8 @@ def test_console_end_to_end(app_server, console, out_dir):
     expect(page.locator("#distance-mm")).to_have_text(f"{1000 * detection['distance_m']:.1f} mm")
     expect(page.locator("#angle-deg")).to_have_text(f"{math.degrees(detection['angle_rad']):.2f}°")
     expect(page.locator("#sigma-mm")).to_have_text(f"{1000 * detection['estimate']['sigma_p_m']:.1f} mm")
+    expect(page.locator("#sigma-n-deg")).to_have_text(
+        f"{math.degrees(detection['estimate']['sigma_n_rad']):.2f}° ({detection['estimate']['normal_source']})")
     expect(page.locator("#timing-table")).to_contain_text("cluster")
     expect(page.locator("#rgb-canvas")).to_have_attribute("data-has-box", "1", timeout=20_000)
     # the detector's own cluster pixels (stored in the estimate) are drawn, not the reconstruction

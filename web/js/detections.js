@@ -206,6 +206,7 @@ function renderTable() {
       <tr><th>distance to prior</th><td class="num" id="distance-mm">${cmp ? cmp.distance_mm.toFixed(1) : "—"} mm</td></tr>
       <tr><th>angle to prior</th><td class="num" id="angle-deg">${cmp ? cmp.angle_deg.toFixed(2) : "—"}°</td></tr>
       <tr><th>σ (1-σ position)</th><td class="num" id="sigma-mm">${est.found && est.sigma_p_m != null ? (1000 * est.sigma_p_m).toFixed(1) : "—"} mm</td></tr>
+      <tr><th>σ_n (1-σ normal)</th><td class="num" id="sigma-n-deg">${est.found && est.sigma_n_rad != null ? (180 / Math.PI * est.sigma_n_rad).toFixed(2) + "°" : "—"}${est.normal_source ? ` (${escapeHtml(est.normal_source)})` : ""}</td></tr>
       <tr><th>points in cluster</th><td class="num">${est.n_points ?? "—"}</td></tr>
       <tr><th>method / detector</th><td>${escapeHtml(est.method ?? "—")} / ${escapeHtml(est.detector ?? "—")}</td></tr>
       <tr><th>handle type</th><td>${escapeHtml(est.handle_type ?? "—")}</td></tr>

@@ -334,6 +334,8 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
     ok = reliable[ry0:ry1, rx0:rx1].reshape(-1)
     near = points[ry0:ry1, rx0:rx1].reshape(-1, 3)[ok]
     near = near[np.abs(near @ n + leaf.plane.offset) < band[ry0:ry1, rx0:rx1].reshape(-1)[ok]]
-    offset = -float(np.median(near @ n)) if len(near) >= 10 else leaf.plane.offset
+    if len(near) < 10:  # the leaf fit does not pass under the handle (a wall, a neighbouring leaf)
+        return fit
+    offset = -float(np.median(near @ n))
     out = oriented_to_camera(Plane(n, offset))
     return replace(leaf, plane=out, inliers=np.zeros(0, bool))
