@@ -61,7 +61,8 @@ class DetectConfig:
         leaf_margin_m [m] inside its edges (without a map: the region grown on the dominant plane
         of a window leaf_window_m [m] across around the handle, within 3 sigma(z) clipped to
         [leaf_band_min_m, leaf_band_max_m] [m] of it and not across a step 1.5 x that between grid
-        neighbours), minus a keep-out (the box grown by leaf_keepout_scale [1] of its sides' geometric mean; with
+        neighbours; the dominant plane only among those passing within leaf_anchor_m [m] of the
+        local plane under the box's centre), minus a keep-out (the box grown by leaf_keepout_scale [1] of its sides' geometric mean; with
         a map also a leaf_keepout_m [m] disc around the mapped grasp point), minus depth beyond
         leaf_max_range_m [m] or next to a disparity step over leaf_edge_disparity_px [px]; at most
         leaf_max_points points, RANSAC then Huber-weighted (leaf_huber_k, cut at leaf_cutoff robust
@@ -118,6 +119,7 @@ class DetectConfig:
     leaf_margin_m: float = 0.04
     leaf_window_m: float = 0.5
     leaf_band_max_m: float = 0.012
+    leaf_anchor_m: float = 0.015
     leaf_keepout_scale: float = 0.25
     leaf_keepout_m: float = 0.10
     leaf_max_range_m: float = 3.0
@@ -149,10 +151,10 @@ class DetectConfig:
             raise ValueError("plane_stride_px >= 1 and max_box_pixels >= 100 required")
         if self.leaf_stride_px < 1 or self.leaf_band_min_m <= 0 or not 0.0 < self.leaf_max_turn_rad <= math.pi / 2:
             raise ValueError("leaf_stride_px >= 1 px, leaf_band_min_m > 0 m and leaf_max_turn_rad in (0, pi/2] required")
-        if (self.leaf_margin_m < 0 or self.leaf_window_m <= 0 or self.leaf_band_max_m < self.leaf_band_min_m or self.leaf_keepout_scale < 0 or self.leaf_keepout_m < 0 or self.leaf_max_range_m <= 0
+        if (self.leaf_margin_m < 0 or self.leaf_window_m <= 0 or self.leaf_anchor_m <= 0 or self.leaf_band_max_m < self.leaf_band_min_m or self.leaf_keepout_scale < 0 or self.leaf_keepout_m < 0 or self.leaf_max_range_m <= 0
                 or self.leaf_edge_disparity_px <= 0 or self.leaf_max_points < 100 or self.leaf_huber_k <= 0
                 or self.leaf_cutoff <= self.leaf_huber_k):
-            raise ValueError("leaf_window_m > 0 m, leaf_band_max_m >= leaf_band_min_m, leaf_margin_m, leaf_keepout_scale, leaf_keepout_m >= 0, leaf_max_range_m > 0 m, "
+            raise ValueError("leaf_window_m, leaf_anchor_m > 0 m, leaf_band_max_m >= leaf_band_min_m, leaf_margin_m, leaf_keepout_scale, leaf_keepout_m >= 0, leaf_max_range_m > 0 m, "
                              "leaf_edge_disparity_px > 0 px, leaf_max_points >= 100 and 0 < leaf_huber_k < leaf_cutoff "
                              "required")
         if not 0.0 < self.flush_min_depth_m < self.flush_max_depth_m or self.flush_smooth_px < 1:

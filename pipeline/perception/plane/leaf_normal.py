@@ -167,13 +167,19 @@ def robust_plane_fit(points: np.ndarray, plane: Plane, noise: np.ndarray, huber_
 
 
 def msac_plane(points: np.ndarray, noise: np.ndarray, scale_m: float, n_hypotheses: int, seed: int,
-               max_score_points: int = 800, cutoff: float = 3.0) -> Plane | None:
+               max_score_points: int = 800, cutoff: float = 3.0, anchor: np.ndarray | None = None,
+               anchor_tol_m: float = 0.015) -> Plane | None:
     """MSAC: of ``n_hypotheses`` 3-point planes, the one with the least truncated squared
     standardised residual Σ min((r_i / (scale_m noise_i))², cutoff²) over a random subset: unlike an
     inlier count it prefers the precise plane (the leaf) to one that slices through the leaf and
-    a surface a step behind it."""
+    a surface a step behind it. With ``anchor`` (3,) [m] only planes passing within
+    ``anchor_tol_m`` of it compete (the leaf passes under the handle; a wall or casing beside it,
+    however large in view, does not)."""
     rng = np.random.default_rng(seed)
     normals, offsets = _hypotheses(points, n_hypotheses, rng)
+    if anchor is not None:
+        far = np.abs(normals @ anchor + offsets) > anchor_tol_m
+        normals[far] = 0.0
     pick = rng.integers(0, len(points), size=min(max_score_points, len(points)))
     sample, inv = points[pick], 1.0 / (scale_m * noise[pick])
     t = (sample @ normals.T + offsets) * inv[:, None]
@@ -229,6 +235,7 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
     z_box = -fit.plane.offset / denom if abs(denom) > 1e-6 and -fit.plane.offset / denom > 0 else float(
         np.median(z[z > 0])) if np.any(z > 0) else 1.0
     z_box = max(z_box, 0.1)
+    foot = r_c * z_box  # the local plane under the box's centre: the leaf there, give or take a plate
     rel_noise = (np.where(z > 0, z, z_box) / z_box) ** 2  # σ(z) / σ(z_box)
     # weights capped at 4 x the handle's (the near part of an oblique leaf must not take them
     # all), the residuals' standardisation at 2 x (a wall or frame a step behind the leaf's far
@@ -258,7 +265,8 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
 
     def dominant(idx: np.ndarray) -> Plane:
         """MSAC's plane of these points (the local one where it finds none near it)."""
-        found = msac_plane(flat[idx], noise.reshape(-1)[idx], scale_m, 2 * config.ransac_hypotheses, config.seed)
+        found = msac_plane(flat[idx], noise.reshape(-1)[idx], scale_m, 2 * config.ransac_hypotheses, config.seed,
+                           anchor=foot, anchor_tol_m=config.leaf_anchor_m)
         if found is None:
             return fit.plane
         if float(found.normal @ fit.plane.normal) < 0:
