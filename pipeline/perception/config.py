@@ -61,8 +61,8 @@ class DetectConfig:
         leaf_margin_m [m] inside its edges (without a map: the region grown on the dominant plane
         of a window leaf_window_m [m] across around the handle, within 3 sigma(z) clipped to
         [leaf_band_min_m, leaf_band_max_m] [m] of it and not across a step 1.5 x that between grid
-        neighbours; the dominant plane only among those passing within leaf_anchor_m [m] of the
-        local plane under the box's centre), minus a keep-out (the box grown by leaf_keepout_scale [1] of its sides' geometric mean; with
+        neighbours; the dominant plane only among those the handle can be on: >= 5 % of the depth
+        in the keep-out box within leaf_anchor_m [m] of it, <= 40 % further behind it), minus a keep-out (the box grown by leaf_keepout_scale [1] of its sides' geometric mean; with
         a map also a leaf_keepout_m [m] disc around the mapped grasp point), minus depth beyond
         leaf_max_range_m [m] or next to a disparity step over leaf_edge_disparity_px [px]; at most
         leaf_max_points points, RANSAC then Huber-weighted (leaf_huber_k, cut at leaf_cutoff robust

@@ -10,8 +10,9 @@ does not. So the normal comes from
   inside its edges: not the frame, the casing or the wall);
 - without one: the dominant plane (RANSAC) of a window ``leaf_window_m`` across around the
   handle (the ring around the box alone may lie on a plate or a panel), then the connected
-  region of the image lying on it (within max(``leaf_band_min_m``, 3σ(z))) that the window holds
-  most of, grown three times with the plane refitted in between (region growing: it stops at
+  region of the image lying on it (within max(``leaf_band_min_m``, 3σ(z))) that holds most of the
+  window (else most of the pixels around the handle) and whose plane passes through the depth
+  around the handle, grown three times with the plane refitted in between (region growing: it stops at
   the leaf's edges, where the depth leaves the plane or jumps);
 
 minus a keep-out around the handle (the box grown by ``leaf_keepout_scale`` of its size and, with
@@ -172,14 +173,14 @@ def msac_plane(points: np.ndarray, noise: np.ndarray, scale_m: float, n_hypothes
     """MSAC: of ``n_hypotheses`` 3-point planes, the one with the least truncated squared
     standardised residual Σ min((r_i / (scale_m noise_i))², cutoff²) over a random subset: unlike an
     inlier count it prefers the precise plane (the leaf) to one that slices through the leaf and
-    a surface a step behind it. With ``anchor`` (3,) [m] only planes passing within
-    ``anchor_tol_m`` of it compete (the leaf passes under the handle; a wall or casing beside it,
-    however large in view, does not)."""
+    a surface a step behind it. With ``anchor`` (M, 3) [m], the depth points around the handle
+    (C: the camera at the origin), only planes that can be the leaf the handle is on compete
+    (``_under``: a wall or casing beside it, however large in view, has the leaf behind it)."""
     rng = np.random.default_rng(seed)
     normals, offsets = _hypotheses(points, n_hypotheses, rng)
-    if anchor is not None:
-        far = np.abs(normals @ anchor + offsets) > anchor_tol_m
-        normals[far] = 0.0
+    if anchor is not None and len(anchor):
+        h = (anchor @ normals.T + offsets) * np.where(offsets >= 0, 1.0, -1.0)  # toward the camera
+        normals[~_under(h, anchor_tol_m)] = 0.0
     pick = rng.integers(0, len(points), size=min(max_score_points, len(points)))
     sample, inv = points[pick], 1.0 / (scale_m * noise[pick])
     t = (sample @ normals.T + offsets) * inv[:, None]
@@ -187,6 +188,24 @@ def msac_plane(points: np.ndarray, noise: np.ndarray, scale_m: float, n_hypothes
     cost[np.all(normals == 0, axis=1)] = np.inf
     best = int(np.argmin(cost))
     return None if not np.isfinite(cost[best]) else Plane(normals[best], float(offsets[best]))
+
+
+def _under(h: np.ndarray, tol_m: float) -> np.ndarray:
+    """(K,) bool from heights h (M, K) [m] toward the camera of M points around the handle over K
+    planes: whether a plane can be the leaf the handle is on. The handle, its rosette or a plate
+    stand in front of the leaf, and some of the depth around it is on the leaf (at least 5 % within
+    ``tol_m``); less lies behind it (at most 40 % more than ``tol_m``: a flush handle's recess, the
+    frame or wall past a latch-side leaf's edge; not the leaf seen beside a casing or a wall the
+    plane would be on)."""
+    return ((np.abs(h) <= tol_m).mean(axis=0) >= 0.05) & ((h < -tol_m).mean(axis=0) <= 0.4)
+
+
+def _holds(plane: Plane, points: np.ndarray, tol_m: float) -> bool:
+    """``_under`` for one plane (True with no points around the handle)."""
+    if not len(points):
+        return True
+    h = (points @ plane.normal + plane.offset) * (1.0 if plane.offset >= 0 else -1.0)
+    return bool(_under(h[:, None], tol_m)[0])
 
 
 def _block_labels(u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -235,7 +254,13 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
     z_box = -fit.plane.offset / denom if abs(denom) > 1e-6 and -fit.plane.offset / denom > 0 else float(
         np.median(z[z > 0])) if np.any(z > 0) else 1.0
     z_box = max(z_box, 0.1)
-    foot = r_c * z_box  # the local plane under the box's centre: the leaf there, give or take a plate
+    # the depth in the keep-out box: the leaf shows around and behind the handle (the anchor of
+    # the leaf's plane and of its offset)
+    bx0, by0 = max(0, int(ko[0] // s)), max(0, int(ko[1] // s))
+    bx1, by1 = min(gw, int(np.ceil(ko[2] / s)) + 1), min(gh, int(np.ceil(ko[3] / s)) + 1)
+    in_box = points[by0:by1, bx0:bx1][reliable[by0:by1, bx0:bx1]]  # (with a map: on the mapped leaf)
+    if len(in_box) > 300:
+        in_box = in_box[rng.choice(len(in_box), 300, replace=False)]
     rel_noise = (np.where(z > 0, z, z_box) / z_box) ** 2  # σ(z) / σ(z_box)
     # weights capped at 4 x the handle's (the near part of an oblique leaf must not take them
     # all), the residuals' standardisation at 2 x (a wall or frame a step behind the leaf's far
@@ -266,7 +291,7 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
     def dominant(idx: np.ndarray) -> Plane:
         """MSAC's plane of these points (the local one where it finds none near it)."""
         found = msac_plane(flat[idx], noise.reshape(-1)[idx], scale_m, 2 * config.ransac_hypotheses, config.seed,
-                           anchor=foot, anchor_tol_m=config.leaf_anchor_m)
+                           anchor=in_box, anchor_tol_m=config.leaf_anchor_m)
         if found is None:
             return fit.plane
         if float(found.normal @ fit.plane.normal) < 0:
@@ -319,17 +344,29 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
             n_labels, labels = cv2.connectedComponents(inband, connectivity=4)
             if n_labels < 2:
                 return fit
-            in_window = labels[wy0:wy1, wx0:wx1]
-            counts = np.bincount(in_window[in_window > 0], minlength=n_labels)
-            if counts.max() == 0:
+            # the region with most of the window's pixels (a plate around the handle is smaller
+            # than the leaf around it), else the one with most of the pixels around the handle
+            # (a casing or a wall beside it may hold most of the window): the first whose plane
+            # passes through the depth around the handle
+            candidates = []
+            for y0_, y1_, x0_, x1_ in ((wy0, wy1, wx0, wx1), (by0, by1, bx0, bx1)):
+                inside = labels[y0_:y1_, x0_:x1_]
+                counts = np.bincount(inside[inside > 0], minlength=n_labels)
+                if counts.max() > 0 and int(np.argmax(counts)) not in candidates:
+                    candidates.append(int(np.argmax(counts)))
+            chosen = None
+            for label in candidates:
+                region = (labels == label) & outside
+                idx = sample(region)
+                if len(idx) < 50:
+                    continue
+                trial = fit_on(idx, plane, iterations=4 if round_ == 2 else 2)
+                if trial is not None and _holds(trial.plane, in_box, config.leaf_anchor_m):
+                    chosen = (trial, region)
+                    break
+            if chosen is None:
                 return fit
-            region = (labels == int(np.argmax(counts))) & outside
-            idx = sample(region)
-            if len(idx) < 50:
-                return fit
-            leaf = fit_on(idx, plane, iterations=4 if round_ == 2 else 2)
-            if leaf is None:
-                return fit
+            leaf, region = chosen
             plane = leaf.plane
             n_region = int(region.sum())
     if leaf is None:
@@ -345,5 +382,7 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
     if len(near) < 10:  # the leaf fit does not pass under the handle (a wall, a neighbouring leaf)
         return fit
     offset = -float(np.median(near @ n))
-    out = oriented_to_camera(Plane(n, offset))
-    return replace(leaf, plane=out, inliers=np.zeros(0, bool))
+    if not _holds(Plane(n, offset), in_box, config.leaf_anchor_m):
+        return fit  # nor around the handle: a casing or a wall beside it
+    # the local fit's RMS and inliers stay: the flush stage reads the noise under the handle from it
+    return replace(fit, plane=oriented_to_camera(Plane(n, offset)), sigma_n_rad=leaf.sigma_n_rad, normal_source="leaf")
