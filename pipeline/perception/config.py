@@ -124,7 +124,7 @@ class DetectConfig:
     leaf_keepout_m: float = 0.10
     leaf_max_range_m: float = 3.0
     leaf_edge_disparity_px: float = 1.0
-    leaf_max_points: int = 2000
+    leaf_max_points: int = 1500
     leaf_huber_k: float = 1.5
     leaf_cutoff: float = 3.5
     ray_ends: bool = True

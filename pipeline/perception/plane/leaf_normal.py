@@ -8,26 +8,32 @@ does not. So the normal comes from
 
 - with a map: the mapped leaf (``leaf_region_mask``: near the a-priori face, ``leaf_margin_m``
   inside its edges: not the frame, the casing or the wall);
-- without one: the dominant plane (RANSAC) of a window ``leaf_window_m`` across around the
-  handle (the ring around the box alone may lie on a plate or a panel), then the connected
-  region of the image lying on it (within max(``leaf_band_min_m``, 3σ(z))) that holds most of the
-  window (else most of the pixels around the handle) and whose plane passes through the depth
-  around the handle, grown three times with the plane refitted in between (region growing: it stops at
-  the leaf's edges, where the depth leaves the plane or jumps);
+- without one: region growing. The dominant plane (MSAC) of a window ``leaf_window_m`` across
+  around the handle (the ring around the box alone may lie on a plate or a panel), refitted; then
+  the 4-connected region of the grid lying on it (within 3σ(z) clipped to
+  [``leaf_band_min_m``, ``leaf_band_max_m``], and not across a step of 1.5 x that between grid
+  neighbours: it stops at the leaf's edges, where the depth leaves the plane or jumps, even to a
+  wall 2 cm behind it), the one with most of the window (else of the pixels around the handle)
+  whose plane the handle can be on; grown three times with the plane refitted in between;
 
-minus a keep-out around the handle (the box grown by ``leaf_keepout_scale`` of its size and, with
-a map, a ``leaf_keepout_m`` disc around the mapped grasp point) and minus the pixels the sensor
-model marks unreliable: no depth, beyond ``leaf_max_range_m`` (the D435i's error grows as z²), and
-next to a depth discontinuity (the second difference of the disparity over the grid above
-``leaf_edge_disparity_px``: flying pixels, shadow borders, the leaf's edge; on a plane the
-disparity is linear in the pixel, so its second difference is noise).
+minus a keep-out around the handle (the box grown by ``leaf_keepout_scale`` of its sides'
+geometric mean and, with a map, a ``leaf_keepout_m`` disc around the mapped grasp point) and
+minus the pixels the sensor model marks unreliable: no depth, beyond ``leaf_max_range_m`` (the
+D435i's error grows as z²), and next to a depth discontinuity (the second difference of the
+disparity over the grid above ``leaf_edge_disparity_px``: flying pixels, shadow borders, the
+leaf's edge; on a plane the disparity is linear in the pixel, so its second difference is noise).
 
-The fit: RANSAC (with a map) on at most ``leaf_max_points`` of these points, then iteratively
-reweighted total least squares with Huber weights on the residuals standardised by the noise
-model σ(z) ∝ z² (cut off at ``leaf_cutoff`` robust σ: panels, plates, a neighbouring leaf) times
-the inverse noise variance (capped, so that the near part of an oblique leaf does not take all
-the weight). The offset stays local (the leaf's pixels on the ring around the box): a leaf that
-is not quite flat does not move the plane under the handle.
+"The handle can be on it" (``_under``; for the MSAC hypotheses too): some of the depth in the
+keep-out box lies on the plane and not much of it behind (a casing or a wall beside a latch-side
+handle can fill most of the window, but the leaf around the handle lies behind it).
+
+The fit: MSAC (3-point hypotheses scored by truncated squared standardised residuals) on at most
+``leaf_max_points`` of these points, then iteratively reweighted total least squares with Huber
+weights on the residuals standardised by the noise model σ(z) = σ₀ (z / z_handle)² (clipped to
+0.5–2 x; cut off at ``leaf_cutoff`` σ₀: panels, plates, a neighbouring leaf) times the inverse
+noise variance. σ₀ starts from the grid's pixel-to-pixel noise (``white_noise_scale``) and is
+re-estimated on the inliers. The offset stays local (the leaf's pixels on the ring around the
+box): a leaf that is not quite flat does not move the plane under the handle.
 
 ``sigma_n_rad``, the 1-σ angle of the normal, is the larger of the fit's covariance
 (σ₀² Σ 1/λₖ over the two in-plane directions, λₖ the weighted second moments of the inliers
@@ -93,14 +99,8 @@ def white_noise_scale(z: np.ndarray, reliable: np.ndarray, rel_noise: np.ndarray
     tilts, ripple and steps do not move the median: unlike a plane fit's residuals it is the
     noise that tells a step (the leaf's edge to a frame or a wall just behind it) from the leaf.
     None with fewer than 50 triples."""
-    t = []
-    for axis in (0, 1):
-        a = [np.take(z, range(k, z.shape[axis] - 2 + k), axis=axis) for k in range(3)]
-        ok = np.ones(a[0].shape, bool)
-        for k in range(3):
-            ok &= np.take(reliable, range(k, z.shape[axis] - 2 + k), axis=axis)
-        rn = np.take(rel_noise, range(1, z.shape[axis] - 1), axis=axis)
-        t.append(((a[0] - 2 * a[1] + a[2]) / rn)[ok])
+    t = [((z[:, :-2] - 2 * z[:, 1:-1] + z[:, 2:]) / rel_noise[:, 1:-1])[reliable[:, :-2] & reliable[:, 1:-1] & reliable[:, 2:]],
+         ((z[:-2] - 2 * z[1:-1] + z[2:]) / rel_noise[1:-1])[reliable[:-2] & reliable[1:-1] & reliable[2:]]]
     t = np.concatenate(t)
     if len(t) < 50:
         return None
@@ -125,14 +125,14 @@ def _trimmed_scale(t: np.ndarray, s_prev: float, cutoff: float) -> float:
 
 def robust_plane_fit(points: np.ndarray, plane: Plane, noise: np.ndarray, huber_k: float, cutoff: float,
                      iterations: int = 4, blocks: np.ndarray | None = None,
-                     scale_m: float | None = None) -> tuple[PlaneFit, float] | None:
+                     scale_m: float | None = None, with_sigma: bool = True) -> tuple[PlaneFit, float] | None:
     """Iteratively reweighted total least squares from ``plane``.
 
     points (N, 3) [m]; noise (N,) the relative depth noise of each point (σ_i = σ₀ noise_i),
     weights 1 / noise² times Huber(|r_i / noise_i| / (huber_k σ₀)), zero beyond ``cutoff`` σ₀;
     σ₀ the scale of the standardised residuals within the cut-off (from ``scale_m`` [m], the
     expected one, when given; else their median). Returns (the fit, with ``inliers`` over points
-    and its ``sigma_n_rad``; the weighted inlier residual RMS [m]) or None with fewer than 10
+    and its ``sigma_n_rad`` (None unless ``with_sigma``); the weighted inlier residual RMS [m]) or None with fewer than 10
     inliers.
     """
     w0 = 1.0 / noise**2
@@ -160,7 +160,7 @@ def robust_plane_fit(points: np.ndarray, plane: Plane, noise: np.ndarray, huber_
         return None
     r = points[keep] @ n + off
     w = w0[keep] * h[keep]
-    sigma = normal_sigma(points[keep], w, n, r, None if blocks is None else blocks[keep])
+    sigma = normal_sigma(points[keep], w, n, r, None if blocks is None else blocks[keep]) if with_sigma else None
     rms = float(np.sqrt(np.average(r**2, weights=w)))
     fit = PlaneFit(plane=Plane(n, off), inliers=keep, rms_m=rms, n_inliers=int(keep.sum()), sigma_n_rad=sigma,
                    normal_source="leaf")
@@ -282,15 +282,18 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
             idx = np.sort(rng.choice(idx, config.leaf_max_points, replace=False))
         return idx
 
-    def fit_on(idx: np.ndarray, start: Plane, iterations: int = 4) -> PlaneFit | None:
-        blocks = _block_labels(uu.reshape(-1)[idx], vv.reshape(-1)[idx])
+    def fit_on(idx: np.ndarray, start: Plane, final: bool = True) -> PlaneFit | None:
+        """The robust fit on these grid points; its sigma (and 4 iterations) only for a ``final`` one."""
+        blocks = _block_labels(uu.reshape(-1)[idx], vv.reshape(-1)[idx]) if final else None
         out = robust_plane_fit(flat[idx], start, noise.reshape(-1)[idx], config.leaf_huber_k, config.leaf_cutoff,
-                               iterations=iterations, blocks=blocks, scale_m=scale_m)
+                               iterations=4 if final else 2, blocks=blocks, scale_m=scale_m, with_sigma=final)
         return None if out is None else out[0]
 
     def dominant(idx: np.ndarray) -> Plane:
         """MSAC's plane of these points (the local one where it finds none near it)."""
-        found = msac_plane(flat[idx], noise.reshape(-1)[idx], scale_m, 2 * config.ransac_hypotheses, config.seed,
+        # twice the hypotheses without a map: the window may hold a casing, a wall, a plate
+        n_hyp = config.ransac_hypotheses * (1 if on_leaf is not None else 2)
+        found = msac_plane(flat[idx], noise.reshape(-1)[idx], scale_m, n_hyp, config.seed,
                            anchor=in_box, anchor_tol_m=config.leaf_anchor_m)
         if found is None:
             return fit.plane
@@ -321,7 +324,7 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
         if len(idx) < 50:
             return fit
         plane = dominant(idx)
-        first = fit_on(idx, plane)  # MSAC's plane refitted on the window: the seed of the region
+        first = fit_on(idx, plane, final=False)  # MSAC's plane refitted on the window: the region's seed
         if first is None:
             return fit
         plane = first.plane
@@ -360,7 +363,7 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
                 idx = sample(region)
                 if len(idx) < 50:
                     continue
-                trial = fit_on(idx, plane, iterations=4 if round_ == 2 else 2)
+                trial = fit_on(idx, plane, final=round_ == 2)
                 if trial is not None and _holds(trial.plane, in_box, config.leaf_anchor_m):
                     chosen = (trial, region)
                     break
