@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 from pipeline.io.capture import load_capture
@@ -74,8 +75,10 @@ def run(args: argparse.Namespace) -> int:
         if estimate.found:
             p = ", ".join(f"{v:.4f}" for v in estimate.p_WH)
             n = ", ".join(f"{v:.3f}" for v in estimate.n_W)
+            sn = ("" if estimate.sigma_n_rad is None
+                  else f" (sigma_n {math.degrees(estimate.sigma_n_rad):.2f} deg, from the {estimate.normal_source} plane)")
             print(f"handle ({estimate.handle_type}, {estimate.method}, box from {estimate.detector}): "
-                  f"p_WH = [{p}] m, n_W = [{n}], sigma = {estimate.sigma_p_m * 1e3:.2f} mm, "
+                  f"p_WH = [{p}] m, n_W = [{n}]{sn}, sigma = {estimate.sigma_p_m * 1e3:.2f} mm, "
                   f"{estimate.n_points} points, {estimate.timing_ms['total']:.1f} ms")
             if estimate.reason != "ok":
                 print(f"note: {estimate.reason}")

@@ -48,8 +48,13 @@ def test_detect_command_prints_contract_json(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and out["found"] is True
     for key in ("found", "reason", "p_WH", "n_W", "X_WH", "plane_W", "box_xyxy", "n_points", "sigma_p_m",
-                "method", "timing_ms", "handle_type", "detector", "frame_index"):
+                "method", "timing_ms", "handle_type", "detector", "frame_index", "sigma_n_rad", "normal_source"):
         assert key in out
+    assert out["normal_source"] == "leaf" and 0 < out["sigma_n_rad"] < 0.01
+    # the human-readable line says the normal's sigma and source too
+    assert main(["detect", str(tmp_path / "door.npz"), "--door", str(tmp_path / "door.door.json"),
+                 "--detector", "prior"]) == 0
+    assert "sigma_n" in capsys.readouterr().out
     assert set(out["timing_ms"]) == {"select", "plane", "box", "points", "cluster", "refine", "fuse", "total"}
     assert np.linalg.norm(np.array(out["p_WH"]) - sample.truth.p_WH) < 0.005
     # small by default: the cluster's pixels only with --with-pixels
