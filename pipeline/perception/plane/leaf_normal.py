@@ -55,7 +55,7 @@ from pipeline.geometry.plane import Plane
 from ..config import DetectConfig
 from ..context import oriented_to_camera, strided_points
 from .door_plane import ring_box
-from .ransac import JACKKNIFE_BLOCKS, PlaneFit, _hypotheses, normal_sigma
+from .ransac import JACKKNIFE_BLOCKS, PlaneFit, normal_sigma, plane_hypotheses
 
 __all__ = ["reliable_depth", "white_noise_scale", "robust_plane_fit", "msac_plane", "leaf_plane", "keepout_box"]
 
@@ -177,7 +177,7 @@ def msac_plane(points: np.ndarray, noise: np.ndarray, scale_m: float, n_hypothes
     (C: the camera at the origin), only planes that can be the leaf the handle is on compete
     (``_under``: a wall or casing beside it, however large in view, has the leaf behind it)."""
     rng = np.random.default_rng(seed)
-    normals, offsets = _hypotheses(points, n_hypotheses, rng)
+    normals, offsets = plane_hypotheses(points, n_hypotheses, rng)
     if anchor is not None and len(anchor):
         h = (anchor @ normals.T + offsets) * np.where(offsets >= 0, 1.0, -1.0)  # toward the camera
         normals[~_under(h, anchor_tol_m)] = 0.0
@@ -222,11 +222,12 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
 
     ``fit``: the local plane (C, camera on its positive side); ``box`` (4,) xyxy px (the handle's,
     widened); ``on_leaf(points_C) -> (N,) bool``: with a map, the mapped leaf shrunk by its margin;
-    ``keep_out(points_C) -> (N,) bool``: with a map, the disc around the mapped handle. Returns
-    the leaf fit (``normal_source`` "leaf", its ``sigma_n_rad``; offset from the leaf's pixels on
-    the ring around the box), or ``fit`` itself (``normal_source`` "local") when the leaf region
-    is no wider than the local fit, the robust fit fails, or its normal turns more than
-    ``leaf_max_turn_rad`` from the local one.
+    ``keep_out(points_C) -> (N,) bool``: with a map, the disc around the mapped handle; ``rng``
+    draws the subsamples. Returns ``fit`` with the leaf's plane (offset from the leaf's pixels on
+    the ring around the box), ``normal_source`` "leaf" and the leaf fit's ``sigma_n_rad`` (its
+    rms_m and inliers stay the local fit's), or ``fit`` itself (``normal_source`` "local") when
+    the leaf region is no wider than the local fit, the robust fit fails, its normal turns more
+    than ``leaf_max_turn_rad`` from the local one, or it is no plane the handle can be on.
     """
     import cv2
 
@@ -290,7 +291,7 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
         return None if out is None else out[0]
 
     def dominant(idx: np.ndarray) -> Plane:
-        """MSAC's plane of these points (the local one where it finds none near it)."""
+        """MSAC's plane of these points among those the handle can be on (else the local one)."""
         # twice the hypotheses without a map: the window may hold a casing, a wall, a plate
         n_hyp = config.ransac_hypotheses * (1 if on_leaf is not None else 2)
         found = msac_plane(flat[idx], noise.reshape(-1)[idx], scale_m, n_hyp, config.seed,
@@ -303,7 +304,7 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
 
     leaf: PlaneFit | None = None
     if on_leaf is not None:
-        # with a map: the mapped leaf is the region; RANSAC picks its dominant plane
+        # with a map: the mapped leaf is the region; MSAC picks its dominant plane
         region = reliable & outside
         idx = sample(region)
         if len(idx) < 50:
@@ -313,7 +314,7 @@ def leaf_plane(fit: PlaneFit, depth: np.ndarray, scale: float, intr: CameraIntri
     else:
         # without: the dominant plane of a window about leaf_window_m across around the handle
         # (the ring alone may lie on a plate or a panel around it), then the connected region on
-        # it that the window holds most of, grown three times with the plane refitted
+        # it, grown three times with the plane refitted
         half = 0.5 * config.leaf_window_m * intr.fx / z_box / s
         gx, gy = cu / s, cv_ / s
         wx0, wy0 = max(0, int(gx - half)), max(0, int(gy - half))

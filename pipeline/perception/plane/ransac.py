@@ -18,7 +18,7 @@ import numpy as np
 
 from pipeline.geometry.plane import Plane
 
-__all__ = ["RansacConfig", "PlaneFit", "fit_plane_ransac", "fit_plane_weighted", "normal_sigma", "ransac_plane",
+__all__ = ["RansacConfig", "PlaneFit", "fit_plane_ransac", "fit_plane_weighted", "normal_sigma", "plane_hypotheses",
            "JACKKNIFE_BLOCKS"]
 
 JACKKNIFE_BLOCKS = 4  # image blocks per axis for normal_sigma's jackknife
@@ -99,7 +99,8 @@ def normal_sigma(q: np.ndarray, w: np.ndarray, normal: np.ndarray, r: np.ndarray
     d = q - c
     S = (d * w[:, None]).T @ d
     vals, vecs = np.linalg.eigh(S)
-    s2 = float(w @ (r * r)) / max(W * (n - 3) / n, 1e-12)  # weighted residual variance, 3 dof
+    # the unit-weight variance (r_i ~ N(0, s2 / w_i)), 3 dof; Var θ_k = s2 / λ_k
+    s2 = float(w @ (r * r)) / (n - 3)
     var = s2 * (1.0 / max(vals[1], 1e-18) + 1.0 / max(vals[2], 1e-18))
     if blocks is not None:
         labels = np.unique(blocks)
@@ -128,7 +129,7 @@ def normal_sigma(q: np.ndarray, w: np.ndarray, normal: np.ndarray, r: np.ndarray
     return float(math.sqrt(var))
 
 
-def _hypotheses(points: np.ndarray, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def plane_hypotheses(points: np.ndarray, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """n random 3-point planes: normals (n, 3) unit (degenerate ones zero) and offsets (n,)."""
     idx = rng.integers(0, len(points), size=(n, 3))
     a, b, c = points[idx[:, 0]], points[idx[:, 1]], points[idx[:, 2]]
@@ -162,7 +163,7 @@ def _refit(points: np.ndarray, plane: Plane, config: RansacConfig) -> PlaneFit |
 
 def _ransac_numpy(points: np.ndarray, config: RansacConfig) -> Plane | None:
     rng = np.random.default_rng(config.seed)
-    normals, offsets = _hypotheses(points, config.n_hypotheses, rng)
+    normals, offsets = plane_hypotheses(points, config.n_hypotheses, rng)
     if len(points) > config.max_score_points:
         sample = points[rng.integers(0, len(points), size=config.max_score_points)]
     else:
@@ -188,15 +189,6 @@ def _ransac_open3d(points: np.ndarray, config: RansacConfig) -> Plane | None:
     n = np.asarray(coeffs[:3], dtype=float)
     norm = np.linalg.norm(n)
     return Plane(n / norm, float(coeffs[3] / norm))
-
-
-def ransac_plane(points: np.ndarray, config: RansacConfig = RansacConfig()) -> Plane | None:
-    """The best RANSAC hypothesis for points (N, 3) [m] (numpy back end), not refitted: for a
-    robust refit of one's own (plane/leaf_normal.py)."""
-    points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"points: expected shape (N, 3), got {points.shape}")
-    return _ransac_numpy(points, config) if len(points) >= 3 else None
 
 
 def fit_plane_ransac(points: np.ndarray, config: RansacConfig = RansacConfig()) -> PlaneFit | None:
