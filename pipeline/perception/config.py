@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from .boxes.rank import RankConfig
 from .cluster.clustering import CLUSTERERS, ClusterConfig
 from .frames.frames import FrameSelectConfig
 from .plane.ransac import RansacConfig
@@ -60,12 +61,13 @@ class DetectConfig:
     ray_ends: place each grip end by the rays through the fitted cylinder (refine/grip_ends.py: a ray
         stopped on the grip or passed it; holes answer nothing) instead of by counting points,
         reading the depth within ray_ends_pad_m [m] of the grip's pixels (inside the box).
-    multiscale: without a map, when the learned detector's first pass boxes no handle, run it at
-        more input sizes and on native-resolution tiles of the door boxes it found
-        (detectors/multiscale.py; close-up and far handles).
-    rgbd_proposals: without a map, when still no pass boxes a handle, propose the regions that
-        stand off or lie behind the door plane in depth and let the refiner score them
-        (boxes/proposals.py).
+    multiscale: without a map, run the learned detector at more input sizes and on
+        native-resolution tiles of the door boxes it found (detectors/multiscale.py; close-up and
+        far handles) when no box of the cheap sources ranks ``rank.enough_score``.
+    rgbd_proposals: without a map, propose the regions that stand off or lie behind the door
+        plane in depth and let the refiner score them (boxes/proposals.py).
+    rank: without a map, every source's boxes are ranked together on colour and geometry
+        (boxes/rank.py); its score is the estimate's ``box_score`` and ``confidence``.
     frames: frame selection thresholds.
     seed: RANSAC / clusterer seed.
     """
@@ -109,6 +111,7 @@ class DetectConfig:
     ray_ends_pad_m: float = 0.03
     multiscale: bool = True
     rgbd_proposals: bool = True
+    rank: RankConfig = field(default_factory=RankConfig)
     frames: FrameSelectConfig = field(default_factory=FrameSelectConfig)
     seed: int = 0
 

@@ -25,7 +25,8 @@ from pipeline.geometry.se3 import invert
 from pipeline.io.capture import Capture
 from pipeline.io.door_spec import DoorSpec
 
-from .boxes.box_stage import choose_detection, more_handle_boxes
+from .boxes.box_stage import choose_detection
+from .boxes.rank import collect_and_rank, explain
 from .cluster.choose import choose_cluster
 from .cluster.clustering import cluster_points
 from .config import DetectConfig
@@ -63,6 +64,9 @@ class _FrameResult:
     detector_name: str
     note: str
     cluster_uv: np.ndarray  # (N, 2) int32 [u, v] of the chosen cluster, <= CLUSTER_UV_MAX
+    box_source: str | None = None  # "prior", "detector", "scale:640", "tile", "depth-proposal"
+    box_score: float | None = None
+    confidence: float | None = None  # without a map: the ranking's calibrated score
 
 
 # ----------------------------------------------------------------------------------------------
@@ -71,13 +75,19 @@ class _FrameResult:
 
 def _flush_frame(ctx: FrameContext, depth: np.ndarray, scale: float, intr: CameraIntrinsics,
                  box_i: tuple[int, int, int, int], box_w: np.ndarray, plane_fit: PlaneFit, config: DetectConfig,
-                 timing: dict[str, float]) -> _FrameResult:
-    """Nothing stands off the plane in the box (or the map says flush): the flush estimate."""
+                 timing: dict[str, float]) -> _FrameResult | str:
+    """Nothing stands off the plane in the box (or the map says flush): the flush estimate. Without
+    a map, a box with no recess in it has nothing to support a point: that is a failure, not the
+    box's centre (a guess is not a find)."""
     t0 = perf_counter()
     plane = plane_fit.plane
     prior = ctx.X_CH_prior
     fl = estimate_flush(depth, scale, intr, box_i, plane, plane_fit.rms_m, ctx.up_C,
                         None if prior is None else prior[:3, 3], None if prior is None else prior[:3, 0], config)
+    if ctx.handle is None and fl.n_points == 0:
+        timing["refine"] += (perf_counter() - t0) * 1e3
+        return ("no handle points: nothing stands off the plane and no recess lies behind it in the box "
+                "(its centre on the plane would be a guess, not a find)")
     note = fl.note
     if ctx.handle is not None and ctx.handle.type != "flush":
         note += f" (the map says {ctx.handle.type})"
@@ -96,7 +106,7 @@ def _flush_or(failure: str, ctx: FrameContext, depth: np.ndarray, scale: float, 
     """No grip in the box where one was expected: a recess in the box makes it a flush handle (the
     failure is kept in the note), else the failure stands."""
     result = _flush_frame(ctx, depth, scale, intr, box_i, box_w, plane_fit, config, timing)
-    if result.estimate.n_points == 0:
+    if isinstance(result, str) or result.estimate.n_points == 0:
         return failure
     return replace(result, note=f"{result.note} ({failure})")
 
@@ -134,29 +144,77 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
     if use_prior_box:
         if ctx.prior_box is None:
             return "no handle: the mapped handle projects outside the image"
-        box = ctx.prior_box
         ctx.detector_name = "prior"
+        timing["box"] += (perf_counter() - t0) * 1e3
+        return _estimate_in_box(capture, i, ctx, door, ctx.prior_box, ("prior", 1.0, None), plane_fit, config,
+                                intr, rng, timing)
+    dets = list(detector.detect(capture.color[i]))
+    name = getattr(detector, "name", type(detector).__name__)
+    if door is None:
+        return _ranked_frame(capture, i, ctx, detector, name, dets, config, intr, rng, timing, t0)
+    det = choose_detection(dets, ctx.prior_box, plane_fit.plane if plane_fit else None, depth, scale, intr)
+    if det is not None:
+        box, source = _padded(det.box_xyxy, config), ("detector", float(det.score), None)
+        ctx.detector_name = name
+    elif ctx.prior_box is not None:
+        box, source = ctx.prior_box, ("prior", 1.0, None)
+        ctx.detector_name = "prior"
+        ctx.note = f"detector {name!r} boxed no handle agreeing with the map; used the prior box"
     else:
-        dets = list(detector.detect(capture.color[i]))
-        if door is None:
-            dets = more_handle_boxes(detector, dets, capture.color[i], depth, scale, intr, config, ctx)
-        det = choose_detection(dets, ctx.prior_box, plane_fit.plane if plane_fit else None, depth, scale, intr)
-        name = getattr(detector, "name", type(detector).__name__)
-        if det is not None:
-            box = np.asarray(det.box_xyxy, dtype=float)
-            if config.learned_box_margin_frac > 0:
-                pad = config.learned_box_margin_frac * np.array([box[2] - box[0], box[3] - box[1]])
-                box = box + np.r_[-pad, pad]
-            ctx.detector_name = name
-        elif ctx.prior_box is not None:
-            box = ctx.prior_box
-            ctx.detector_name = "prior"
-            ctx.note = f"detector {name!r} boxed no handle agreeing with the map; used the prior box"
-        else:
-            return f"no handle: detector {name!r} found no handle box"
-    box_w = widen_box(box, config.box_margin_px, intr.width, intr.height)
+        return f"no handle: detector {name!r} found no handle box"
     timing["box"] += (perf_counter() - t0) * 1e3
+    return _estimate_in_box(capture, i, ctx, door, box, source, plane_fit, config, intr, rng, timing)
 
+
+def _padded(box_xyxy: np.ndarray, config: DetectConfig) -> np.ndarray:
+    """A learned detector's box widened by ``learned_box_margin_frac`` (its boxes are loosely fitted)."""
+    box = np.asarray(box_xyxy, dtype=float)
+    if config.learned_box_margin_frac > 0:
+        pad = config.learned_box_margin_frac * np.array([box[2] - box[0], box[3] - box[1]])
+        box = box + np.r_[-pad, pad]
+    return box
+
+
+def _ranked_frame(capture: Capture, i: int, ctx: FrameContext, detector: HandleDetector, name: str,
+                  dets: list, config: DetectConfig, intr: CameraIntrinsics, rng: np.random.Generator,
+                  timing: dict[str, float], t0: float) -> _FrameResult | str:
+    """Without a map: every source's boxes ranked together (boxes/rank.py); the best ``max_tries``
+    tried in turn, the first that yields a supported estimate wins and ``reason`` says why."""
+    depth, scale = capture.depth[i], capture.depth_scale
+    ranked, ran = collect_and_rank(detector, dets, capture.color[i], depth, scale, intr, config.rank,
+                                   multiscale=config.multiscale, proposals=config.rgbd_proposals)
+    timing["box"] += (perf_counter() - t0) * 1e3
+    tries = [k for k, r in enumerate(ranked) if r.score >= config.rank.min_score][:config.rank.max_tries]
+    if not tries:
+        if not ranked:
+            return f"no handle: detector {name!r} found no handle box ({', '.join(ran)})"
+        return (f"no handle: the best of {len(ranked)} boxes ({', '.join(ran)}) ranked {ranked[0].score:.3f} "
+                f"< {config.rank.min_score} (from {ranked[0].source}: {explain(ranked, 0, config.rank)})")
+    failures: list[str] = []
+    for k in tries:
+        r = ranked[k]
+        ctx_r = replace(ctx, detector_name=name)
+        result = _estimate_in_box(capture, i, ctx_r, None, _padded(r.box_xyxy, config),
+                                  (r.source, r.score, r.score), None, config, intr, rng, timing)
+        if isinstance(result, str):
+            failures.append(f"{result} (the {r.source} box ranked {r.score:.2f})")
+            continue
+        why = explain(ranked, k, config.rank)
+        if failures:
+            why += f"; {len(failures)} better-ranked box(es) gave no estimate ({'; '.join(failures)})"
+        return replace(result, note="; ".join(n for n in (why, result.note) if n))
+    return failures[0] if len(failures) == 1 else f"{failures[0]} (and {len(failures) - 1} more ranked boxes: " \
+        + "; ".join(failures[1:]) + ")"
+
+
+def _estimate_in_box(capture: Capture, i: int, ctx: FrameContext, door: DoorSpec | None, box: np.ndarray,
+                     source: tuple[str, float, float | None], plane_fit: PlaneFit | None, config: DetectConfig,
+                     intr: CameraIntrinsics, rng: np.random.Generator, timing: dict[str, float]) -> _FrameResult | str:
+    """The stages after the box: plane (without a map), points, cluster, refine (or flush).
+    ``source``: (box_source, box_score, confidence) for the estimate."""
+    depth = capture.depth[i]
+    scale = capture.depth_scale
+    box_w = widen_box(box, config.box_margin_px, intr.width, intr.height)
     if plane_fit is None:
         t0 = perf_counter()
         result = plane_around_box(depth, scale, intr, box_w, config, rng)
@@ -169,6 +227,17 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
         on_leaf = leaf_mask_of(ctx, door, config) if door is not None else None
         plane_fit, _ = widen_to_leaf(plane_fit, depth, scale, intr, box_w, config, on_leaf)
         timing["plane"] += (perf_counter() - t0) * 1e3
+    result = _points_onward(capture, i, ctx, box_w, plane_fit, config, intr, timing)
+    if isinstance(result, str):
+        return result
+    return replace(result, box_source=source[0], box_score=source[1], confidence=source[2])
+
+
+def _points_onward(capture: Capture, i: int, ctx: FrameContext, box_w: np.ndarray, plane_fit: PlaneFit,
+                   config: DetectConfig, intr: CameraIntrinsics, timing: dict[str, float]) -> _FrameResult | str:
+    X_WC = ctx.X_WC
+    depth = capture.depth[i]
+    scale = capture.depth_scale
     plane = plane_fit.plane
 
     # ---- points
@@ -190,7 +259,8 @@ def _detect_frame(capture: Capture, i: int, door: DoorSpec | None, detector: Han
                    f"{config.max_height_m * 1e3:.0f} mm in front of the door plane in the box")
         if ctx.handle is not None:  # the map says it protrudes: flush only where a recess is seen
             return _flush_or(failure, ctx, depth, scale, intr, box_i, box_w, plane_fit, config, timing)
-        return _flush_frame(ctx, depth, scale, intr, box_i, box_w, plane_fit, config, timing)
+        flush = _flush_frame(ctx, depth, scale, intr, box_i, box_w, plane_fit, config, timing)
+        return flush if not isinstance(flush, str) else f"{failure}, and {flush.removeprefix('no handle points: ')}"
 
     # ---- cluster
     t0 = perf_counter()
@@ -296,5 +366,6 @@ def detect_handle(capture: Capture, door: DoorSpec | None = None, detector: Hand
         plane_W=fused.plane_W, box_xyxy=fused.box_xyxy, n_points=fused.n_points, sigma_p_m=fused.sigma_m,
         timing_ms=timing, handle_type=ref.handle_type,
         detector=used_detectors[0] if len(used_detectors) == 1 else "+".join(used_detectors),
-        frame_index=fused.frame_index, cluster_uv=ref.cluster_uv,
+        frame_index=fused.frame_index, cluster_uv=ref.cluster_uv, box_source=ref.box_source,
+        box_score=ref.box_score, confidence=ref.confidence,
     )

@@ -20,6 +20,12 @@ class HandleEstimate:
     box_xyxy (4,) pixels in the reference frame; sigma_p_m the believed 1-sigma position error [m].
     cluster_uv (N, 2) int32 [u, v] pixels of the handle cluster found in the reference frame (``frame_index``)
     used, subsampled evenly to at most ``CLUSTER_UV_MAX`` points (None when not found / not given).
+    box_source: which source gave the box used ("prior", "detector", "scale:640", "tile",
+    "depth-proposal"); box_score: its score in the ranking in [0, 1] (without a map: the ranking's
+    probability that the box holds the handle, boxes/rank.py; with a map: the detector's score
+    weighted by its agreement with the prior, 1 for the prior box); confidence: without a map, the
+    calibrated probability in [0, 1] that the estimate is on the handle (the ranking's score,
+    fitted on simulated frames), for the caller to threshold; None with a map.
     When ``found`` is False every geometric field is None and ``reason`` says why.
     """
 
@@ -38,6 +44,9 @@ class HandleEstimate:
     detector: str | None = None
     frame_index: int | None = None
     cluster_uv: np.ndarray | None = None
+    box_source: str | None = None
+    box_score: float | None = None
+    confidence: float | None = None
 
     @classmethod
     def not_found(cls, reason: str, method: str, timing_ms: dict | None = None, **extra) -> "HandleEstimate":
@@ -66,4 +75,7 @@ class HandleEstimate:
             "frame_index": self.frame_index,
             "cluster_uv": (None if self.cluster_uv is None or not with_pixels
                            else np.asarray(self.cluster_uv, dtype=np.int64).tolist()),
+            "box_source": self.box_source,
+            "box_score": None if self.box_score is None else float(self.box_score),
+            "confidence": None if self.confidence is None else float(self.confidence),
         }

@@ -102,7 +102,7 @@ class _BoxDetector:
         return [Detection(box_xyxy=self.box, score=0.8, class_name="handle")]
 
 
-def test_without_a_map_a_box_with_nothing_standing_off_the_plane_is_a_flush_handle():
+def test_without_a_map_a_box_with_a_recess_and_nothing_standing_off_is_a_flush_handle():
     sample = simulate(3, SimConfig(**FLUSH))
     x0, y0, x1, y1 = sample.truth.box_xyxy[0]
     pad = 0.2 * np.array([x1 - x0, y1 - y0])
@@ -110,15 +110,16 @@ def test_without_a_map_a_box_with_nothing_standing_off_the_plane_is_a_flush_hand
     est = detect_handle(capture, None, _BoxDetector([x0 - pad[0], y0 - pad[1], x1 + pad[0], y1 + pad[1]]))
     assert est.found and est.handle_type == "flush" and "recess" in est.reason
     assert np.linalg.norm(est.p_WH - sample.truth.p_WH) < 0.006
-    # a box on a bare stretch of leaf: no recess, so the box's centre on the plane, sigma its size
+    # a box on a bare stretch of leaf: no recess and nothing standing off, so nothing supports a
+    # point there; without a map its centre on the plane would be a guess, which is not a find
     dx0, dy0, dx1, dy1 = sample.truth.door_box_xyxy[0]
     side = 0.5 * (x1 - x0)  # a small box on bare leaf below (or above) the recess
     cy = y1 + 2 * side if y1 + 3 * side < dy1 else y0 - 3 * side
     cx = (x0 + x1) / 2
     assert dx0 < cx - side and cx + side < dx1 and dy0 < cy < dy1
     bare = detect_handle(capture, None, _BoxDetector([cx - side, cy, cx + side, cy + 2 * side]))
-    assert bare.found and bare.handle_type == "flush" and "box's centre" in bare.reason
-    assert bare.sigma_p_m > 0.005
+    assert not bare.found and bare.reason.startswith("no handle points") and "guess" in bare.reason
+    assert bare.p_WH is None
 
 
 def test_bad_flush_settings_are_refused():
