@@ -241,19 +241,24 @@ def _score(features: np.ndarray, config: RankConfig) -> float:
 
 
 def rank_boxes(candidates: list[BoxCandidate], depth: np.ndarray, depth_scale: float, intr: CameraIntrinsics,
-               config: RankConfig = RankConfig()) -> list[RankedBox]:
+               config: RankConfig = RankConfig(), known: dict[int, RankedBox] | None = None) -> list[RankedBox]:
     """The candidates merged (boxes of several sources overlapping by ``nms_iou`` are one, the
-    higher colour score's kept; at most ``max_candidates``), scored, best first (stable)."""
+    higher colour score's kept; at most ``max_candidates``), scored, best first (stable).
+    ``known``: boxes already scored, by ``id`` of their candidate (filled in; a re-ranking with
+    more sources reads each box's depth once)."""
     if not candidates:
         return []
     boxes = np.array([c.box_xyxy for c in candidates], dtype=float).reshape(-1, 4)
     colour = np.array([c.colour_score for c in candidates], dtype=float)
     keep = nms(boxes, colour, config.nms_iou)[:config.max_candidates]
     ranked = []
+    known = {} if known is None else known
     for k in keep:
         cand = candidates[int(k)]
-        feats = box_features(cand.box_xyxy, cand.colour_score, cand.source, depth, depth_scale, intr, config)
-        ranked.append(RankedBox(cand, feats, _score(feats, config)))
+        if id(cand) not in known:
+            feats = box_features(cand.box_xyxy, cand.colour_score, cand.source, depth, depth_scale, intr, config)
+            known[id(cand)] = RankedBox(cand, feats, _score(feats, config))
+        ranked.append(known[id(cand)])
     ranked.sort(key=lambda r: -r.score)
     return ranked
 
@@ -281,15 +286,20 @@ def _proposal_candidates(detector, color: np.ndarray, depth: np.ndarray, depth_s
             if w * g >= config.proposals.min_score]
 
 
-def _costly_candidates(detector, color: np.ndarray, first: list[Detection], config: RankConfig) -> list[BoxCandidate]:
-    """The other input scales and the native tiles of the first pass's door boxes."""
-    if not hasattr(detector, "predict") or "handle" not in getattr(detector, "class_names", ()):
-        return []
+def _scale_candidates(detector, color: np.ndarray, config: RankConfig) -> list[BoxCandidate]:
+    """The other input scales (a network that takes any input size only)."""
+    handle = detector.class_names.index("handle")
+    out: list[BoxCandidate] = []
+    for size in config.multiscale.input_sizes_px if getattr(detector, "any_input_size", False) else ():
+        out += _handle_candidates(*detector.predict(color, input_size=size), handle, f"scale:{size}")
+    return out
+
+
+def _tile_candidates(detector, color: np.ndarray, first: list[Detection], config: RankConfig) -> list[BoxCandidate]:
+    """Native-resolution tiles of the first pass's door boxes (one image px per network px)."""
     handle = detector.class_names.index("handle")
     ms = config.multiscale
     out: list[BoxCandidate] = []
-    for size in ms.input_sizes_px if getattr(detector, "any_input_size", False) else ():
-        out += _handle_candidates(*detector.predict(color, input_size=size), handle, f"scale:{size}")
     if ms.max_tiles:
         doors = np.array([d.box_xyxy for d in first if d.class_name in DOOR_CLASSES and d.score >= ms.door_score])
         height, width = color.shape[:2]
@@ -299,46 +309,66 @@ def _costly_candidates(detector, color: np.ndarray, first: list[Detection], conf
     return out
 
 
+def _costly_candidates(detector, color: np.ndarray, first: list[Detection], config: RankConfig) -> list[BoxCandidate]:
+    """The other input scales and the native tiles of the first pass's door boxes."""
+    if not hasattr(detector, "predict") or "handle" not in getattr(detector, "class_names", ()):
+        return []
+    return _scale_candidates(detector, color, config) + _tile_candidates(detector, color, first, config)
+
+
 def collect_and_rank(detector, first: list[Detection], color: np.ndarray, depth: np.ndarray, depth_scale: float,
                      intr: CameraIntrinsics, config: RankConfig = RankConfig(), multiscale: bool = True,
                      proposals: bool = True) -> tuple[list[RankedBox], list[str]]:
     """Every source's handle boxes ranked together, best first, and the sources that ran. The
     first pass (``first``: the detector's detections on ``color``) and the depth proposals are
-    ranked first; the other scales and tiles join when no box reaches ``enough_score``."""
+    ranked first; the other scales join when no box reaches ``enough_score``, then the tiles
+    when still none does (each joins the ranking of all boxes so far)."""
     cands = [BoxCandidate(np.asarray(d.box_xyxy, dtype=float), float(d.score), "detector")
              for d in first if d.class_name == "handle"]
     ran = ["detector"]
     if proposals:
         cands += _proposal_candidates(detector, color, depth, depth_scale, intr, first, config)
         ran.append("depth-proposal")
-    ranked = rank_boxes(cands, depth, depth_scale, intr, config)
-    if multiscale and (not ranked or ranked[0].score < config.enough_score):
-        more = _costly_candidates(detector, color, first, config)
-        if hasattr(detector, "predict"):
-            ran += ["scales", "tiles"]
+    known: dict[int, RankedBox] = {}
+    ranked = rank_boxes(cands, depth, depth_scale, intr, config, known)
+    learned = hasattr(detector, "predict") and "handle" in getattr(detector, "class_names", ())
+    if not (multiscale and learned):
+        return ranked, ran
+    for name, more_of in (("scales", lambda: _scale_candidates(detector, color, config)),
+                          ("tiles", lambda: _tile_candidates(detector, color, first, config))):
+        if ranked and ranked[0].score >= config.enough_score:
+            break
+        more = more_of()
+        ran.append(name)
         if more:
-            ranked = rank_boxes(cands + more, depth, depth_scale, intr, config)
+            cands = cands + more
+            ranked = rank_boxes(cands, depth, depth_scale, intr, config, known)
     return ranked, ran
 
 
 _GOOD = {"proud_support": "something stands off the plane", "proud_grip": "a grip's size",
          "recess_support": "a recess behind the plane", "recess_grip": "a recess's size",
-         "ring_planar": "on a planar surface", "colour_logit": "the colour score"}
-_BAD = {"box_behind": "seen through inside the box (a mesh's holes)", "ring_behind": "the ring is seen through (a mesh or a gap)", "ring_edges": "depth steps all around (a mesh)",
-        "ring_proud": "things proud of the ring (a jamb or frame edge)", "ring_holes": "holes in the depth around it",
-        "no_plane": "no plane around it", "colour_logit": "a weak colour score",
-        "ring_planar": "not on a planar surface"}
+         "ring_proud": "proud parts around it (a neck, the jamb by the latch)", "colour_logit": "the colour score"}
+_BAD = {"box_behind": "seen through inside the box (a mesh's holes)",
+        "ring_behind": "the ring is seen through (a mesh or a gap)", "ring_edges": "depth steps all around (a mesh)",
+        "ring_holes": "holes in the depth around it", "no_plane": "no plane around it",
+        "colour_logit": "a weak colour score", "depth_proposal": "a depth proposal"}
 
 
 def _describe(r: RankedBox, config: RankConfig, good: bool) -> str:
+    """The box's strongest cues for (``good``) or against it, in words."""
     contrib = np.asarray(config.coefficients) * r.features
-    order = np.argsort(-contrib if good else contrib, kind="stable")
-    names = _GOOD if good else _BAD
-    words = [names[FEATURES[k]] for k in order[:3] if FEATURES[k] in names and (contrib[k] > 0.05 if good
-                                                                               else contrib[k] < -0.05)]
-    if good and r.features[FEATURES.index("proud_support")] == 0 and r.features[FEATURES.index("recess_support")] == 0:
-        words.append("but nothing stands off or is recessed")
-    return ", ".join(words[:3]) if words else "no strong cue"
+    supported = r.features[FEATURES.index("proud_support")] > 0 or r.features[FEATURES.index("recess_support")] > 0
+    if good:
+        order = np.argsort(-contrib, kind="stable")
+        words = [_GOOD[FEATURES[k]] for k in order if FEATURES[k] in _GOOD and contrib[k] > 0.05][:3]
+        if not supported:
+            words.append("but nothing stands off or is recessed")
+    else:
+        order = np.argsort(contrib, kind="stable")
+        words = [] if supported else ["nothing stands off or is recessed"]
+        words += [_BAD[FEATURES[k]] for k in order if FEATURES[k] in _BAD and contrib[k] < -0.05][:2]
+    return ", ".join(words) if words else "no strong cue"
 
 
 def explain(ranked: list[RankedBox], chosen: int, config: RankConfig = RankConfig()) -> str:
