@@ -202,9 +202,11 @@ def test_grasp_point_in_box_known_answers_at_the_pixel_edges():
 
 def test_no_map_in_box_rate_on_40_seeded_doors():
     """Without a map (the learned detector alone), realistic sensor, 0.3-1.5 m, all five handle types as
-    `make eval-nomap`: the grasp point lands in the true handle's box on >= 90 % of 40 doors (docs: 96.3 %
-    of 300; 92.5-100 % over five 40-door blocks of seeds 500+), at most one miss that is not a flush pull
-    (flush pulls are the known weak case), and the doors in the box are located to a few mm."""
+    `make eval-nomap`: the grasp point lands in the true handle's box on >= 85 % of 40 doors, at most one
+    miss that is not a flush pull (flush pulls are the known weak case), and the doors in the box are
+    located to a few mm. (Until the no-map ranking, issue 26, these doors gave 37 / 40, but 3 of those were
+    a flush box's centre on the plane with no supporting point, which is no longer reported as a find:
+    35 / 40 now, every one of them supported by depth.)"""
     sim = SimConfig(sensor="d435i-realistic", raycast_threads=1, camera_distance_m=(0.3, 1.5),
                     handle_types=("lever", "knob", "pull_bar", "push_bar", "flush"))
     results = run_sweep(EvalConfig(n_doors=40, seed=30000, variants=(Variant("refined"),), detector="learned",
@@ -217,7 +219,8 @@ def test_no_map_in_box_rate_on_40_seeded_doors():
     print(f"no map: in the box {in_box.sum()} / {len(in_box)}, median error in the box {np.median(errors):.2f} mm, "
           f"misses {misses}")
     assert all(o["box_source"] == "torch" for o in outcomes if o["found"])
-    assert in_box.mean() >= 0.9, misses
+    assert in_box.mean() >= 0.85, misses
+    assert all(o["n_points"] > 0 for o in outcomes if o["found"])  # a guess is not a find
     assert sum(t != "flush" for _, t, _, _ in misses) <= 1, misses
     assert np.median(errors) < 3.0, np.median(errors)
     assert report_error_stats([o["error_mm"] for o in outcomes], len(outcomes))["found_rate"] >= in_box.mean()

@@ -97,7 +97,9 @@ def test_a_close_up_handle_missed_at_416_px_is_found_without_a_map():
     one_pass = detect_handle(sample.capture, None, detector, DetectConfig(multiscale=False, rgbd_proposals=False))
     assert not one_pass.found
     est = detect_handle(sample.capture, None, detector, DetectConfig())
-    assert est.found and "another scale" in est.reason
+    # the boxes of every source are ranked together (boxes/rank.py): whichever wins is not the first pass
+    assert est.found and est.box_source in ("scale:320", "scale:256", "scale:640", "tile", "depth-proposal")
+    assert f"box from {est.box_source}" in est.reason
     from pipeline.eval.sweep import grasp_point_in_box
 
     assert grasp_point_in_box(sample, est.p_WH, est.frame_index)
