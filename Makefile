@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 DOORKIT_DATA ?= ../shared/data/doordetect
 export DOORKIT_DATA
 
-.PHONY: run test bench eval eval-realistic eval-nomap trials fuzz attack docker-test system-deps test-system-deps deps clean
+.PHONY: run test bench eval eval-realistic eval-nomap fit-box-ranking trials fuzz attack docker-test system-deps test-system-deps deps clean
 
 # System libraries: open3d needs libusb-1.0, libgomp and the GL/EGL loaders; installed with apt when absent.
 system-deps:
@@ -52,6 +52,10 @@ eval-realistic: deps
 eval-nomap: deps
 	$(VENV)/bin/doorkit eval --n 300 --seed 30000 --workers 2 --no-map --methods refined --sensor d435i-realistic \
 		--distance 0.3 1.5 --handle-types lever knob pull_bar push_bar flush --out results/eval_nomap
+
+# refit the no-map box ranking's logistic coefficients (prints them for RankConfig; docs/perception.md)
+fit-box-ranking: deps
+	$(VENV)/bin/python scripts/fit_box_ranking.py --n 60 --seed 7000 --n-check 30
 
 # door opening in physics: 200 doors x (perception, prior), paired (docs/trials.md); not part of `make test`
 trials: deps

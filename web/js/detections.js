@@ -209,6 +209,8 @@ function renderTable() {
       <tr><th>points in cluster</th><td class="num">${est.n_points ?? "—"}</td></tr>
       <tr><th>method / detector</th><td>${escapeHtml(est.method ?? "—")} / ${escapeHtml(est.detector ?? "—")}</td></tr>
       <tr><th>handle type</th><td>${escapeHtml(est.handle_type ?? "—")}</td></tr>
+      <tr><th>box source / score</th><td id="box-source">${escapeHtml(est.box_source ?? "—")} / ${est.box_score == null ? "—" : fmt(est.box_score, 2)}</td></tr>
+      <tr><th>confidence</th><td class="num" id="confidence">${est.confidence == null ? "—" : fmt(est.confidence, 2)}</td></tr>
       <tr><th>door</th><td id="detection-door">${detection.door_id == null ? "none (detected without a map: no prior)" : `#${detection.door_id}, version ${detection.door_version} at detection`}</td></tr>
     </tbody></table>`;
 }

@@ -15,10 +15,11 @@ coefficients were fitted on simulated no-map frames where the truth is known
 (``scripts/fit_box_ranking.py``, see ``RankConfig``), so the score is also the estimate's
 ``confidence``.
 
-The cheap sources (first pass, depth proposals) are ranked first; the other scales and tiles
-(4-10 more network passes) are run and ranked together with them only when no box reached
-``enough_score`` - so a confident colour box the geometry does not back no longer keeps the
-other sources from running.
+The cheap sources (first pass, depth proposals) are ranked first; the other scales (3 more
+network passes) join the ranking only when no box reached ``enough_score``, the native tiles (up
+to 8) only when none reached ``tile_score`` - so a confident colour box the geometry does not back
+no longer keeps the other sources from running, and a frame the cheap sources settle costs no
+more passes.
 """
 
 from __future__ import annotations
@@ -59,8 +60,9 @@ class RankConfig:
     recess_length_m (lo, hi) / recess_width_max_m: the same for a recess [m]; support_px: the
     full-resolution pixel count at which support saturates [px]; max_candidates: boxes ranked per
     frame after merging the sources (highest colour score first) [1]; nms_iou: boxes of several
-    sources overlapping this much are one [1]; enough_score: stop adding the costly sources (other
-    scales, tiles) once a box scores this [0-1]; min_score: boxes below this are not tried [0-1];
+    sources overlapping this much are one [1]; enough_score: the other scales run only while no box
+    scores this [0-1]; tile_score: the native tiles (up to 8 more passes) only while none scores
+    this [0-1]; min_score: boxes below this are not tried [0-1];
     max_tries: the best this many boxes are tried in turn until one yields a supported estimate;
     coefficients / intercept: the logistic model over FEATURES, fitted by
     ``.venv/bin/python scripts/fit_box_ranking.py --n 60 --seed 7000 --n-check 30`` (732 boxes of
@@ -87,6 +89,7 @@ class RankConfig:
     max_candidates: int = 12
     nms_iou: float = 0.5
     enough_score: float = 0.8
+    tile_score: float = 0.5
     min_score: float = 0.02
     max_tries: int = 3
     coefficients: tuple[float, ...] = (0.202, 2.995, 2.395, 3.06, 1.554, -0.462, 1.992, -0.228, -0.461, -1.368,
@@ -108,8 +111,8 @@ class RankConfig:
             lo, hi = getattr(self, name)
             if not 0.0 <= lo < hi:
                 raise ValueError(f"{name}: need 0 <= lo < hi [m], got {(lo, hi)}")
-        if not (0.0 <= self.min_score <= 1.0 and 0.0 <= self.enough_score):
-            raise ValueError("min_score in [0, 1] and enough_score >= 0 required")
+        if not (0.0 <= self.min_score <= 1.0 and 0.0 <= self.enough_score and 0.0 <= self.tile_score):
+            raise ValueError("min_score in [0, 1], enough_score >= 0 and tile_score >= 0 required")
 
 
 @dataclass(frozen=True)
@@ -322,7 +325,7 @@ def collect_and_rank(detector, first: list[Detection], color: np.ndarray, depth:
     """Every source's handle boxes ranked together, best first, and the sources that ran. The
     first pass (``first``: the detector's detections on ``color``) and the depth proposals are
     ranked first; the other scales join when no box reaches ``enough_score``, then the tiles
-    when still none does (each joins the ranking of all boxes so far)."""
+    when none reaches ``tile_score`` (each joins the ranking of all boxes so far)."""
     cands = [BoxCandidate(np.asarray(d.box_xyxy, dtype=float), float(d.score), "detector")
              for d in first if d.class_name == "handle"]
     ran = ["detector"]
@@ -334,9 +337,9 @@ def collect_and_rank(detector, first: list[Detection], color: np.ndarray, depth:
     learned = hasattr(detector, "predict") and "handle" in getattr(detector, "class_names", ())
     if not (multiscale and learned):
         return ranked, ran
-    for name, more_of in (("scales", lambda: _scale_candidates(detector, color, config)),
-                          ("tiles", lambda: _tile_candidates(detector, color, first, config))):
-        if ranked and ranked[0].score >= config.enough_score:
+    for name, enough, more_of in (("scales", config.enough_score, lambda: _scale_candidates(detector, color, config)),
+                                  ("tiles", config.tile_score, lambda: _tile_candidates(detector, color, first, config))):
+        if ranked and ranked[0].score >= enough:
             break
         more = more_of()
         ran.append(name)
