@@ -188,8 +188,8 @@ def _ranked_frame(capture: Capture, i: int, ctx: FrameContext, detector: HandleD
     if not tries:
         if not ranked:
             return f"no handle: detector {name!r} found no handle box ({', '.join(ran)})"
-        return (f"no handle: the best of {len(ranked)} boxes ({', '.join(ran)}) ranked {ranked[0].score:.3f} "
-                f"< {config.rank.min_score} (from {ranked[0].source}: {explain(ranked, 0, config.rank)})")
+        return (f"no handle: the best of {len(ranked)} boxes ({', '.join(ran)}) ranked {ranked[0].score:.4f}, "
+                f"below min_score {config.rank.min_score} ({explain(ranked, 0, config.rank)})")
     failures: list[str] = []
     for k in tries:
         r = ranked[k]

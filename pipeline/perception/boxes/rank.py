@@ -82,7 +82,7 @@ class RankConfig:
     behind_m: float = 0.05
     jump_m: float = 0.02
     grip_length_m: tuple[float, float] = (0.02, 0.70)
-    grip_width_m: tuple[float, float] = (0.008, 0.09)
+    grip_width_m: tuple[float, float] = (0.008, 0.12)
     recess_length_m: tuple[float, float] = (0.03, 0.45)
     recess_width_max_m: float = 0.12
     support_px: int = 600
@@ -92,9 +92,9 @@ class RankConfig:
     tile_score: float = 0.5
     min_score: float = 0.02
     max_tries: int = 3
-    coefficients: tuple[float, ...] = (0.202, 2.995, 2.395, 3.06, 1.554, -0.462, 1.992, -0.228, -0.461, -1.368,
-                                       -1.644, 0.0, -0.609)
-    intercept: float = -3.599
+    coefficients: tuple[float, ...] = (0.211, 2.536, 2.97, 3.122, 1.627, -0.387, 1.939, -0.227, -0.437, -1.362,
+                                       -1.613, 0.0, -0.602)
+    intercept: float = -3.744
     multiscale: MultiScaleConfig = field(default_factory=MultiScaleConfig)
     proposals: ProposalConfig = field(default_factory=ProposalConfig)
     seed: int = 0

@@ -152,3 +152,60 @@ def test_bad_rank_settings_are_refused():
         RankConfig(proud_m=(0.2, 0.1))
     with pytest.raises(ValueError, match="max_tries"):
         RankConfig(max_tries=0)
+
+
+class ScaledBoxes(FixedBoxes):
+    """A learned detector's interface (``predict`` at any input size, door boxes for tiles): the
+    first pass boxes ``first``, the 256-px pass ``at_256``; counts its passes."""
+
+    class_names = ("door", "handle")
+    input_size = 416
+    any_input_size = True
+
+    def __init__(self, first, at_256, door_box):
+        super().__init__(first)
+        self.at_256 = [(np.asarray(b, float), float(s)) for b, s in at_256]
+        self.door_box = np.asarray(door_box, float)
+        self.passes = []
+
+    def predict(self, color, input_size=None):
+        self.passes.append((color.shape[:2], input_size))
+        whole = color.shape[:2] == (360, 640)  # the frame, not a tile of it
+        pairs = self.boxes_scores if input_size is None and whole else self.at_256 if input_size == 256 else []
+        door = input_size is None and whole
+        boxes = np.array([b for b, _ in pairs] + ([self.door_box] if door else []), float)
+        scores = np.array([s for _, s in pairs] + ([0.9] if door else []))
+        ids = np.array([1] * len(pairs) + ([0] if door else []), int)
+        return boxes.reshape(-1, 4), scores, ids
+
+    def detect(self, color):
+        boxes, scores, ids = self.predict(color)
+        return [Detection(b, float(s), self.class_names[i]) for b, s, i in zip(boxes, scores, ids)]
+
+
+def test_a_wrong_confident_first_box_does_not_keep_another_scale_from_winning():
+    sample, capture, region, _ = _scene("lever", 0)
+    tb = sample.truth.box_xyxy[0]
+    door_box = sample.truth.door_box_xyxy[0]
+    detector = ScaledBoxes([(_mesh_box(region, tb), 0.95)], [(tb, 0.4)], door_box)
+    est = detect_handle(capture, None, detector, DetectConfig(seed=1, rgbd_proposals=False))
+    assert est.found and est.box_source == "scale:256", est.reason
+    assert grasp_point_in_box(sample, est.p_WH, est.frame_index)
+    assert "box from scale:256" in est.reason and "over a more colourful box from detector" in est.reason
+    sizes = [size for _, size in detector.passes]
+    assert 320 in sizes and 256 in sizes and 640 in sizes
+    # the handle boxed by the first pass ranks high enough: no other scale or tile runs
+    from dataclasses import replace
+
+    from pipeline.perception.boxes.rank import RankConfig
+
+    settled = ScaledBoxes([(tb, 0.6)], [], door_box)
+    config = DetectConfig(seed=1, rgbd_proposals=False, rank=RankConfig(enough_score=0.3, tile_score=0.3))
+    est = detect_handle(capture, None, settled, config)
+    assert est.found and est.box_source == "detector" and est.box_score >= 0.3
+    assert [size for _, size in settled.passes] == [None]
+    # asked for more (no box can rank 1.01): the scales, then native tiles of the door box
+    everything = ScaledBoxes([(tb, 0.6)], [], door_box)
+    detect_handle(capture, None, everything, replace(config, rank=RankConfig(enough_score=1.01, tile_score=1.01)))
+    sizes = [size for _, size in everything.passes]
+    assert sizes[:4] == [None, 320, 256, 640] and len(sizes) > 4 and all(s is None for s in sizes[4:])

@@ -118,7 +118,9 @@ def test_without_a_map_a_box_with_a_recess_and_nothing_standing_off_is_a_flush_h
     cx = (x0 + x1) / 2
     assert dx0 < cx - side and cx + side < dx1 and dy0 < cy < dy1
     bare = detect_handle(capture, None, _BoxDetector([cx - side, cy, cx + side, cy + 2 * side]))
-    assert not bare.found and bare.reason.startswith("no handle points") and "guess" in bare.reason
+    # (the no-map ranking may not even try it: nothing supports it there either)
+    assert not bare.found and bare.reason.startswith("no handle"), bare.reason
+    assert "guess" in bare.reason or "nothing stands off or is recessed" in bare.reason
     assert bare.p_WH is None
 
 
