@@ -7,8 +7,10 @@ frames in W; ``total``.
 
 With a door spec the plane is fitted on the a-priori leaf around the mapped handle, the face seen
 follows from the camera's side of the door, and the handle's type and dims come from the spec.
-Without one (``door=None``) a detector must be given: its best handle box is used, the plane is
-fitted on a ring around the box and the type is guessed from the cluster's shape. Captures
+Without one (``door=None``) a detector must be given: the boxes of all its sources (first pass,
+other scales, tiles, depth proposals) are ranked on colour and geometry (``boxes/rank.py``) and the
+best tried in turn, the plane is fitted on a ring around the box and the type is guessed from the
+cluster's shape; the estimate's ``confidence`` is the winning box's calibrated score. Captures
 without X_WC are taken as W = C.
 """
 

@@ -1,6 +1,6 @@
-"""The ``box`` stage's choice among a learned detector's boxes: the one handle box that agrees with the
-map's prior and lies on the door plane; without a map, when the first pass boxed no handle, more
-boxes from the other scales and from depth proposals.
+"""The ``box`` stage's choice among a learned detector's boxes with a map: the one handle box that
+agrees with the map's prior and lies on the door plane. (Without a map every source's boxes are
+ranked together instead: ``rank.py``.)
 
 (Running the network on its own thread while the plane stage ran was tried: on two cores the two
 only slowed each other, 38.2 against 36.8 ms median per frame, so the stages run in turn.)
@@ -15,13 +15,10 @@ import numpy as np
 from pipeline.geometry.camera import CameraIntrinsics
 from pipeline.geometry.plane import Plane
 
-from ..config import DetectConfig
-from ..context import FrameContext, box_int, box_iou, deproject_region
-from ..detectors.base import Detection, HandleDetector
-from ..detectors.multiscale import handles_at_scales
-from .proposals import ProposalConfig, depth_proposals, score_proposals
+from ..context import box_int, box_iou, deproject_region
+from ..detectors.base import Detection
 
-__all__ = ["choose_detection", "more_handle_boxes"]
+__all__ = ["choose_detection"]
 
 def choose_detection(dets: list[Detection], prior_box: np.ndarray | None, plane: Plane | None,
                      depth: np.ndarray, scale: float, intr: CameraIntrinsics) -> Detection | None:
@@ -57,24 +54,3 @@ def choose_detection(dets: list[Detection], prior_box: np.ndarray | None, plane:
         if np.mean((h > -0.03) & (h < 0.20)) >= 0.5:
             return det
     return None
-
-
-def more_handle_boxes(detector: HandleDetector, dets: list[Detection], color: np.ndarray, depth: np.ndarray,
-                       scale: float, intr: CameraIntrinsics, config: DetectConfig, ctx: FrameContext) -> list[Detection]:
-    """Without a map, when the first pass boxed no handle: the other scales, then depth proposals."""
-    names = getattr(detector, "class_names", ())
-    if any(d.class_name == "handle" for d in dets) or "handle" not in names or not hasattr(detector, "predict"):
-        return dets
-    if config.multiscale:
-        more = handles_at_scales(detector, color, dets)
-        if more:
-            ctx.note = f"no handle box at {detector.input_size} px; boxed at another scale or on a native tile"
-            return dets + more
-    if config.rgbd_proposals:
-        boxes, strength = depth_proposals(depth, scale, intr, dets, ProposalConfig(seed=config.seed))
-        more = score_proposals(detector, color, boxes, strength)
-        if more:
-            ctx.note = (f"no handle box from the network at any scale; boxed by a depth proposal "
-                        f"(score {more[0].score:.2f} with the refiner's predicted IoU)")
-            return dets + more
-    return dets

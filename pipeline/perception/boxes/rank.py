@@ -31,7 +31,7 @@ import numpy as np
 
 from pipeline.geometry.camera import CameraIntrinsics
 
-from ..context import box_int, box_iou, oriented_to_camera
+from ..context import box_int, oriented_to_camera
 from ..detectors.base import Detection
 from ..detectors.boxes import nms
 from ..detectors.multiscale import DOOR_CLASSES, MultiScaleConfig, door_tiles
