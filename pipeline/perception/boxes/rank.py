@@ -43,7 +43,8 @@ __all__ = ["FEATURES", "RankConfig", "BoxCandidate", "RankedBox", "box_features"
 
 # the ranking's features, in the order of RankConfig.coefficients
 FEATURES = ("colour_logit", "proud_support", "proud_grip", "recess_support", "recess_grip", "box_behind", "ring_proud",
-            "ring_behind", "ring_planar", "ring_holes", "ring_edges", "no_plane", "depth_proposal")
+            "ring_behind", "ring_planar", "ring_holes", "ring_edges", "no_plane", "depth_proposal",
+            "proposal_ring_proud", "spans_image")
 
 
 @dataclass(frozen=True)
@@ -58,7 +59,8 @@ class RankConfig:
     neighbouring samples larger than this is a depth edge [m]; grip_length_m / grip_width_m
     (lo, hi): a proud region's extent along / across its principal axis on the plane [m];
     recess_length_m (lo, hi) / recess_width_max_m: the same for a recess [m]; support_px: the
-    full-resolution pixel count at which support saturates [px]; max_candidates: boxes ranked per
+    full-resolution pixel count at which support saturates [px]; image_edge_px: a box within this
+    of two opposite image edges spans the image [px]; max_candidates: boxes ranked per
     frame after merging the sources (highest colour score first) [1]; nms_iou: boxes of several
     sources overlapping this much are one [1]; enough_score: the other scales run only while no box
     scores this [0-1]; tile_score: the native tiles (up to 8 more passes) only while none scores
@@ -86,15 +88,16 @@ class RankConfig:
     recess_length_m: tuple[float, float] = (0.03, 0.45)
     recess_width_max_m: float = 0.12
     support_px: int = 600
+    image_edge_px: float = 8.0
     max_candidates: int = 12
     nms_iou: float = 0.5
     enough_score: float = 0.8
     tile_score: float = 0.5
     min_score: float = 0.02
     max_tries: int = 3
-    coefficients: tuple[float, ...] = (0.211, 2.536, 2.97, 3.122, 1.627, -0.387, 1.939, -0.227, -0.437, -1.362,
-                                       -1.613, 0.0, -0.602)
-    intercept: float = -3.744
+    coefficients: tuple[float, ...] = (0.211, 2.545, 2.977, 3.126, 1.635, -0.373, 1.922, -0.225, -0.413, -1.369,
+                                       -1.608, 0.0, -0.631, 0.349, -1.209)
+    intercept: float = -3.772
     multiscale: MultiScaleConfig = field(default_factory=MultiScaleConfig)
     proposals: ProposalConfig = field(default_factory=ProposalConfig)
     seed: int = 0
@@ -166,6 +169,10 @@ def box_features(box: np.ndarray, colour_score: float, source: str, depth: np.nd
     f["colour_logit"] = float(np.clip(math.log(c / (1.0 - c)), -4.0, 4.0))
     f["depth_proposal"] = 1.0 if source == "depth-proposal" else 0.0
     box = np.asarray(box, dtype=float)
+    # cut by the image at both ends: something longer than the view (a jamb, a door's edge), no grip
+    edge = config.image_edge_px
+    f["spans_image"] = float((box[1] <= edge and box[3] >= intr.height - edge)
+                             or (box[0] <= edge and box[2] >= intr.width - edge))
     grow = config.ring_scale * max(box[2] - box[0], box[3] - box[1], 40.0)
     x0, y0, x1, y1 = box_int(box + np.array([-grow, -grow, grow, grow]), intr.width, intr.height)
     s = max(1, int(math.ceil(math.sqrt(max((x1 - x0) * (y1 - y0), 1) / config.max_window_samples))))
@@ -199,6 +206,8 @@ def box_features(box: np.ndarray, colour_score: float, source: str, depth: np.nd
     through_ring = ring_valid & (h < -np.maximum(config.behind_m, 3.0 * sigma))
     f["ring_behind"] = float(np.count_nonzero(through_ring)) / n_ring
     f["ring_proud"] = float(np.count_nonzero(ring_valid & proud)) / n_ring
+    # a depth proposal's box holds its whole region: what stands proud around it is other structure
+    f["proposal_ring_proud"] = f["ring_proud"] * f["depth_proposal"]
     # depth edges between neighbouring samples (a mesh alternates between its face and what lies behind)
     jump_x = valid[:, 1:] & valid[:, :-1] & (np.abs(z[:, 1:] - z[:, :-1]) > config.jump_m)
     jump_y = valid[1:, :] & valid[:-1, :] & (np.abs(z[1:, :] - z[:-1, :]) > config.jump_m)
@@ -355,7 +364,8 @@ _GOOD = {"proud_support": "something stands off the plane", "proud_grip": "a gri
 _BAD = {"box_behind": "seen through inside the box (a mesh's holes)",
         "ring_behind": "the ring is seen through (a mesh or a gap)", "ring_edges": "depth steps all around (a mesh)",
         "ring_holes": "holes in the depth around it", "no_plane": "no plane around it",
-        "colour_logit": "a weak colour score", "depth_proposal": "a depth proposal"}
+        "colour_logit": "a weak colour score", "depth_proposal": "a depth proposal",
+        "proposal_ring_proud": "more proud structure around it", "spans_image": "longer than the view (a jamb or edge)"}
 
 
 def _describe(r: RankedBox, config: RankConfig, good: bool) -> str:
