@@ -22,8 +22,8 @@ class HandleEstimate:
     used, subsampled evenly to at most ``CLUSTER_UV_MAX`` points (None when not found / not given).
     box_source: which source gave the box used ("prior", "detector", "scale:640", "tile",
     "depth-proposal"); box_score: its score in the ranking in [0, 1] (without a map: the ranking's
-    probability that the box holds the handle, boxes/rank.py; with a map: the detector's score
-    weighted by its agreement with the prior, 1 for the prior box); confidence: without a map, the
+    probability that the box holds the handle, boxes/rank.py; with a map: the detector's score,
+    1 for the prior box); confidence: without a map, the
     calibrated probability in [0, 1] that the estimate is on the handle (the ranking's score,
     fitted on simulated frames), for the caller to threshold; None with a map.
     When ``found`` is False every geometric field is None and ``reason`` says why.

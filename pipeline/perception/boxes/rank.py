@@ -54,25 +54,25 @@ class RankConfig:
     ring_min_points: fewer valid ring samples means no plane [1]; ransac_threshold_m: the ring
     plane's inlier band [m]; depth_rms_at_1m_m: depth noise at 1 m, grows with z^2 [m];
     proud_m (lo, hi): a grip stands this far off the plane [m]; recess_m (lo, hi): a recess lies
-    this far behind it [m] (and > 2 noise sigmas of a 3x3 mean); behind_m: a pixel farther behind
-    than this (and 3 sigma) is seen through the surface (deeper than any recess) [m]; jump_m: a step between
-    neighbouring samples larger than this is a depth edge [m]; grip_length_m / grip_width_m
-    (lo, hi): a proud region's extent along / across its principal axis on the plane [m];
-    recess_length_m (lo, hi) / recess_width_max_m: the same for a recess [m]; support_px: the
-    full-resolution pixel count at which support saturates [px]; image_edge_px: a box within this
-    of two opposite image edges spans the image [px]; max_candidates: boxes ranked per
-    frame after merging the sources (highest colour score first) [1]; nms_iou: boxes of several
-    sources overlapping this much are one [1]; enough_score: the other scales run only while no box
-    scores this [0-1]; tile_score: the native tiles (up to 8 more passes) only while none scores
-    this [0-1]; min_score: boxes below this are not tried [0-1];
-    max_tries: the best this many boxes are tried in turn until one yields a supported estimate;
-    coefficients / intercept: the logistic model over FEATURES, fitted by
+    this far behind it [m] (a 3x3 mean, and beyond one pixel's noise sigma); behind_m: a pixel
+    farther behind than this (and 3 sigma) is seen through the surface, deeper than any recess [m];
+    jump_m: a step between neighbouring samples larger than this is a depth edge [m];
+    grip_length_m / grip_width_m (lo, hi): a proud region's extent along / across its principal
+    axis on the plane [m]; recess_length_m (lo, hi) / recess_width_max_m: the same for a recess
+    [m]; support_px: the full-resolution pixel count at which support saturates [px];
+    image_edge_px: a box within this of two opposite image edges spans the image [px];
+    max_candidates: boxes ranked per frame after merging the sources (highest colour score first)
+    [1]; nms_iou: boxes of several sources overlapping this much are one [1]; enough_score: the
+    other scales run only while no box scores this [0-1]; tile_score: the native tiles (up to 8
+    more passes) only while none scores this [0-1]; min_score: boxes below this are not tried
+    [0-1]; max_tries: the best this many boxes are tried in turn until one yields a supported
+    estimate; coefficients / intercept: the logistic model over FEATURES, fitted by
     ``.venv/bin/python scripts/fit_box_ranking.py --n 60 --seed 7000 --n-check 30`` (732 boxes of
-    60 simulated no-map frames,
-    1280x720, d435i-realistic, all five handle types, 0.3-1.5 m, half with a perforated panel
-    beside the handle and confident distractor boxes on it and on the wall; L2-regularised,
-    C = 1); multiscale: the scales and tiles; proposals: the depth proposals' settings; seed:
-    RANSAC seed."""
+    60 simulated no-map frames, 1280x720, d435i-realistic, all five handle types, 0.3-1.5 m, half
+    with a perforated panel beside the handle, confident distractor boxes on it and on the wall; a
+    box is the handle's when it holds the true box's centre and overlaps it by IoU >= 0.1;
+    L2-regularised, C = 1; docs/perception.md "Without a map"); multiscale: the scales and tiles;
+    proposals: the depth proposals' settings; seed: RANSAC seed."""
 
     ring_scale: float = 1.0
     max_window_samples: int = 4000
