@@ -63,6 +63,10 @@ def test_detect_without_a_map_in_the_console(app_server, page, out_dir):
     expect(page.locator("#detection-door")).to_contain_text("without a map")
     expect(page.locator("#sigma-mm")).to_have_text(f"{1000 * est['sigma_p_m']:.1f} mm")
     expect(page.locator("#distance-mm")).to_have_text("— mm")
+    # where the box came from and how sure the no-map ranking is (the API's estimate JSON)
+    assert est["box_source"] and 0.0 < est["confidence"] <= 1.0 and est["box_score"] == est["confidence"]
+    expect(page.locator("#box-source")).to_have_text(f"{est['box_source']} / {est['box_score']:.2f}")
+    expect(page.locator("#confidence")).to_have_text(f"{est['confidence']:.2f}")
     expect(page.locator("#estimate-vs-prior")).to_contain_text(", ".join(f"{v:.4f}" for v in est["p_WH"]))
     expect(page.locator("#rgb-canvas")).to_have_attribute("data-has-box", "1", timeout=20_000)
     assert page.get_attribute("#rgb-canvas", "data-cluster-source") == "cluster"
