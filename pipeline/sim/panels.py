@@ -53,6 +53,11 @@ def add_perforated_panel(capture: Capture, frame: int, region_xyxy: tuple[int, i
     ``frame``, its face on ``plane_C`` (camera on the positive side) moved ``standoff_m`` toward the
     camera. Only that frame's colour and depth change."""
     x0, y0, x1, y1 = (int(v) for v in region_xyxy)
+    height, width = capture.depth.shape[1:]
+    if not (0 <= x0 < x1 <= width and 0 <= y0 < y1 <= height):
+        raise ValueError(f"region_xyxy: need a non-empty region inside the {width}x{height} image, got {region_xyxy}")
+    if not 0 <= frame < capture.n_frames:
+        raise ValueError(f"frame: the capture has {capture.n_frames} frame(s), got {frame}")
     K = capture.K
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
     vv, uu = np.mgrid[y0:y1, x0:x1].astype(np.float64)

@@ -145,6 +145,16 @@ def test_with_a_map_the_box_source_is_the_prior_and_there_is_no_confidence():
     assert est.to_json()["box_source"] == "prior"
 
 
+def test_bad_panels_are_refused():
+    sample, _, region, _ = _scene("lever", 0)
+    with pytest.raises(ValueError, match="hole_radius_m"):
+        PanelConfig(pitch_m=0.01, hole_radius_m=0.006)
+    with pytest.raises(ValueError, match="region_xyxy"):
+        add_perforated_panel(sample.capture, 0, (600, 0, 700, 100), _door_plane_C(sample))
+    with pytest.raises(ValueError, match="frame"):
+        add_perforated_panel(sample.capture, 3, region, _door_plane_C(sample))
+
+
 def test_bad_rank_settings_are_refused():
     with pytest.raises(ValueError, match="coefficients"):
         RankConfig(coefficients=(1.0, 2.0))
