@@ -44,7 +44,7 @@ __all__ = ["FEATURES", "RankConfig", "BoxCandidate", "RankedBox", "box_features"
 # the ranking's features, in the order of RankConfig.coefficients
 FEATURES = ("colour_logit", "proud_support", "proud_grip", "recess_support", "recess_grip", "box_behind", "ring_proud",
             "ring_behind", "ring_planar", "ring_holes", "ring_edges", "no_plane", "depth_proposal",
-            "proposal_ring_proud", "spans_image")
+            "proposal_ring_proud", "spans_image", "proud_and_recess")
 
 
 @dataclass(frozen=True)
@@ -95,9 +95,9 @@ class RankConfig:
     tile_score: float = 0.5
     min_score: float = 0.02
     max_tries: int = 3
-    coefficients: tuple[float, ...] = (0.211, 2.545, 2.977, 3.126, 1.635, -0.373, 1.922, -0.225, -0.413, -1.369,
-                                       -1.608, 0.0, -0.631, 0.349, -1.209)
-    intercept: float = -3.772
+    coefficients: tuple[float, ...] = (0.206, 2.718, 2.895, 3.347, 1.526, -0.327, 1.903, -0.19, -0.425, -1.324, -1.526,
+                                       0.0, -0.629, 0.387, -1.212, -1.414)
+    intercept: float = -3.837
     multiscale: MultiScaleConfig = field(default_factory=MultiScaleConfig)
     proposals: ProposalConfig = field(default_factory=ProposalConfig)
     seed: int = 0
@@ -244,6 +244,8 @@ def box_features(box: np.ndarray, colour_score: float, source: str, depth: np.nd
         long_m, short_m = _extent(np.stack([p @ e1, p @ e2], axis=1))
         lo, hi = config.recess_length_m
         f["recess_grip"] = float(lo <= long_m <= hi and short_m <= config.recess_width_max_m)
+    # both at once: a jamb or frame edge proud of the leaf beside the gap behind it, not one grip
+    f["proud_and_recess"] = min(f["proud_support"], f["recess_support"])
     return np.array([f[k] for k in FEATURES])
 
 
@@ -365,7 +367,8 @@ _BAD = {"box_behind": "seen through inside the box (a mesh's holes)",
         "ring_behind": "the ring is seen through (a mesh or a gap)", "ring_edges": "depth steps all around (a mesh)",
         "ring_holes": "holes in the depth around it", "no_plane": "no plane around it",
         "colour_logit": "a weak colour score", "depth_proposal": "a depth proposal",
-        "proposal_ring_proud": "more proud structure around it", "spans_image": "longer than the view (a jamb or edge)"}
+        "proposal_ring_proud": "more proud structure around it", "spans_image": "longer than the view (a jamb or edge)",
+        "proud_and_recess": "proud beside a gap (a jamb or frame edge)"}
 
 
 def _describe(r: RankedBox, config: RankConfig, good: bool) -> str:
