@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from .boxes.rank import RankConfig
 from .boxes.region import RegionConfig
 from .cluster.clustering import CLUSTERERS, ClusterConfig
 from .frames.frames import FrameSelectConfig
@@ -71,12 +72,13 @@ class DetectConfig:
     ray_ends: place each grip end by the rays through the fitted cylinder (refine/grip_ends.py: a ray
         stopped on the grip or passed it; holes answer nothing) instead of by counting points,
         reading the depth within ray_ends_pad_m [m] of the grip's pixels (inside the box).
-    multiscale: without a map, when the learned detector's first pass boxes no handle, run it at
-        more input sizes and on native-resolution tiles of the door boxes it found
-        (detectors/multiscale.py; close-up and far handles).
-    rgbd_proposals: without a map, when still no pass boxes a handle, propose the regions that
-        stand off or lie behind the door plane in depth and let the refiner score them
-        (boxes/proposals.py).
+    multiscale: without a map, run the learned detector at more input sizes and on
+        native-resolution tiles of the door boxes it found (detectors/multiscale.py; close-up and
+        far handles) when no box of the cheap sources ranks ``rank.enough_score``.
+    rgbd_proposals: without a map, propose the regions that stand off or lie behind the door
+        plane in depth and let the refiner score them (boxes/proposals.py).
+    rank: without a map, every source's boxes are ranked together on colour and geometry
+        (boxes/rank.py); its score is the estimate's ``box_score`` and ``confidence``.
     learned_region: with a map, run the learned detector only on a window around the projected
         prior box (boxes/region.py: ``region`` sizes it), not on the whole frame.
     frames: frame selection thresholds.
@@ -134,6 +136,7 @@ class DetectConfig:
     ray_ends_pad_m: float = 0.03
     multiscale: bool = True
     rgbd_proposals: bool = True
+    rank: RankConfig = field(default_factory=RankConfig)
     learned_region: bool = True
     region: RegionConfig = field(default_factory=RegionConfig)
     frames: FrameSelectConfig = field(default_factory=FrameSelectConfig)
