@@ -30,7 +30,8 @@ from pipeline.execution.perceive import PerceptionConfig, estimate_handle, look_
 from pipeline.execution.record import TrialRecord
 from pipeline.io.door_spec import DoorSpec
 from pipeline.io.ros_map import OccupancyMap
-from pipeline.physics.dynamics import DoorDynamics, DynamicsRanges, nominal_door_dynamics, sample_door_dynamics
+from pipeline.physics.dynamics import (DoorDynamics, DynamicsRanges, force_to_open_n, handle_release_force_n,
+                                      nominal_door_dynamics, sample_door_dynamics)
 from pipeline.physics.world import PhysicsConfig, build_world
 from pipeline.planning.door_plan import PlanConfig, PlanResult, has_yawed_grasps, passable_angle_rad, plan_door_opening
 from pipeline.planning.look_approach import is_approach_only, plan_look_approach
@@ -130,6 +131,12 @@ class TrialResult:
     plan_time_to_open_s: float | None = None  # when the executed plans meant the leaf to reach the success angle
     cpu_time_s: float = 0.0
     refine_error_mm: float | None = None  # the close second look's error (perception), when it saw the handle
+    # the door's mechanics: the profile, the force at the handle a person needs to swing the leaf
+    # open and to free its latch [N] (None: locked), and the lock (docs/physics.md)
+    mechanics: str = "gentle"
+    force_to_open_n: float | None = None
+    handle_release_force_n: float | None = None
+    locked: bool = False
 
     @property
     def real_time_factor(self) -> float:
@@ -142,7 +149,8 @@ class TrialResult:
 
     @classmethod
     def from_json(cls, d: dict) -> "TrialResult":
-        optional = {"plan_time_to_open_s", "cpu_time_s", "refine_error_mm"}  # absent from older lines
+        optional = {"plan_time_to_open_s", "cpu_time_s", "refine_error_mm", "mechanics", "force_to_open_n",
+                    "handle_release_force_n", "locked"}  # absent from older lines
         return cls(**{k: d[k] for k in cls.__dataclass_fields__ if k in d or k not in optional})
 
 
@@ -488,7 +496,10 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
     base_info = dict(index=index, seed=int(seed), mode=config.mode, compliance=config.compliance, label=case.label,
                      handle_type=handle.type, push=_is_push(case.door, case.face),
                      success_angle_deg=float(np.rad2deg(target)), prior_error_mm=errors.prior_error_m * 1e3,
-                     dynamics=dynamics.to_json(), errors=errors.to_json())
+                     dynamics=dynamics.to_json(), errors=errors.to_json(), mechanics=config.dynamics.profile,
+                     force_to_open_n=_finite_or_none(force_to_open_n(dynamics, handle)),
+                     handle_release_force_n=_finite_or_none(handle_release_force_n(dynamics, handle)),
+                     locked=bool(dynamics.locked))
     if not plan.ok:
         result = TrialResult(**base_info, success=False, cause=f"no plan: {plan.reason}", after_open="",
                              stopped_phase="plan",
@@ -522,6 +533,10 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
                    "plan": outcome.plan.to_json(), "first_plan": plan.to_json() if outcome.replans else None,
                    "dynamics": dynamics.to_json(), "occupancy_resolution_m": case.occupancy.resolution_m}
     return result, record
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
 
 
 def _door_json(door: DoorSpec) -> dict:

@@ -29,6 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "handle, facing the door; 1.2 or 1.0 m where the map has no room)")
     parser.add_argument("--dynamics", choices=("random", "nominal"), default="random",
                         help="random: drawn from the seed (as in doorkit trials); nominal: mid-range, no closer")
+    parser.add_argument("--mechanics", choices=("gentle", "standard"), default="gentle",
+                        help="the ranges --dynamics random draws from: gentle (default) or standard (docs/physics.md)")
     parser.add_argument("--no-compliance", action="store_true", help="stiff execution (the ablation)")
     parser.add_argument("--detector", choices=("learned", "prior"), default="learned",
                         help="perception's box: learned (the shipped network) or prior (the map's projection)")
@@ -43,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.execution.trials_plots import plot_record
     from pipeline.io.door_spec import load_door_spec
     from pipeline.io.ros_map import load_ros_map
-    from pipeline.physics.dynamics import nominal_door_dynamics
+    from pipeline.physics.dynamics import mechanics_ranges, nominal_door_dynamics
     from pipeline.planning.plan_cmd import _numbers
     from pipeline.robot.model import load_default_robot
 
@@ -55,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
     start = _numbers(args.base_pose, 3, "--base-pose") if args.base_pose else None
     case = trial_case_from_spec(door, occupancy, robot, args.face, start)
     dynamics = nominal_door_dynamics(case.door, case.door.handle_on(case.face).type) if args.dynamics == "nominal" else None
-    config = TrialConfig(mode=args.mode, compliance=not args.no_compliance, record=True)
+    config = TrialConfig(mode=args.mode, compliance=not args.no_compliance, record=True,
+                         dynamics=mechanics_ranges(args.mechanics))
     detector = load_detector(args.detector) if args.mode == "perception" else None
     result, record = run_trial(0, args.seed, config, detector=detector, robot=robot, case=case, dynamics=dynamics)
     out: Path = args.out
@@ -80,5 +83,10 @@ def run(args: argparse.Namespace) -> int:
                   f"leaf reached {result.max_leaf_angle_deg:.0f}°")
         if result.after_open:
             print(f"after the door was open: {result.after_open}")
+        if result.locked:
+            print(f"the door is locked ({args.mechanics} mechanics)")
+        elif result.force_to_open_n is not None:
+            print(f"door ({args.mechanics} mechanics): {result.force_to_open_n:.0f} N at the handle to swing it open, "
+                  f"{result.handle_release_force_n:.0f} N at the grip to free its latch")
         print(f"files in {out}: {', '.join(summary['files'])}")
     return 0 if result.success else 1

@@ -13,12 +13,14 @@ import json
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from pipeline.eval.pool import add_backend_arguments
 from pipeline.eval.ray_backend import RAY_ADDRESS_ENV
 from pipeline.execution.trials import (SAMPLE_RECORD_DIR, SweepConfig, parse_trial_variants, read_trials_jsonl,
                                        run_trials, run_variant_trial, sample_record_stem)
+from pipeline.physics.dynamics import mechanics_ranges
 
 SETTINGS_FILE = "trials_settings.json"
 
@@ -43,6 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "and prior run at each (variant 'MODE@xF' where F != 1; 0 = an exact prior)")
     parser.add_argument("--detector", choices=("learned", "prior"), default="learned",
                         help="perception's box: learned (the shipped network, default) or prior (the map's projection)")
+    parser.add_argument("--mechanics", choices=("gentle", "standard"), default="gentle",
+                        help="door mechanics drawn per door: gentle (light closers, the latch freed by handle angle; "
+                             "the default for now) or standard (EN 1154 closers, a binding latch bolt, locked doors, "
+                             "seals, rub: docs/physics.md)")
     parser.add_argument("--workers", type=int, default=2, help="processes")
     parser.add_argument("--out", type=Path, default=Path("results/trials"), help="output directory")
     parser.add_argument("--json", action="store_true", help="print report.json to stdout")
@@ -85,12 +91,16 @@ def run(args: argparse.Namespace) -> int:
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
     scales = _floats(args.prior_scale, "--prior-scale") if args.prior_scale else None
     variants = parse_trial_variants(modes, args.no_compliance, scales)
+    base = SweepConfig().trial
     config = SweepConfig(n_trials=args.n, seed=args.seed, variants=variants, detector=args.detector,
-                         workers=args.workers)
+                         workers=args.workers, trial=replace(base, dynamics=mechanics_ranges(args.mechanics)))
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     # what makes a line of trials.jsonl valid for this run; n and the variants may change
-    _check_settings(out, {"seed": args.seed, "detector": args.detector}, args.restart)
+    settings = {"seed": args.seed, "detector": args.detector}
+    if args.mechanics != "gentle":  # gentle sweeps keep the settings they were written with
+        settings["mechanics"] = args.mechanics
+    _check_settings(out, settings, args.restart)
     lines = out / "trials.jsonl"
     if args.restart and lines.exists():
         lines.unlink()
@@ -126,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     if bar is not None:
         bar.close()
-    meta = {"n": args.n, "seed": args.seed, "variants": names, "detector": args.detector, "workers": args.workers,
+    meta = {"n": args.n, "seed": args.seed, "mechanics": args.mechanics, "variants": names, "detector": args.detector, "workers": args.workers,
             "backend": args.backend, "trials": len(entries), "resumed_trials": resumed, "wall_s": round(wall, 1), "commit": commit,
             "command": " ".join(getattr(args, "command_line", []))}
     report = write_trials_report(entries, out, meta, variant_order=names, sample_record=_sample_record(config, out),

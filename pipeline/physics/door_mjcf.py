@@ -10,7 +10,9 @@ Bodies (all built from the door spec, so physics and planner agree on the geomet
   the end of their travel; a push bar on a short slide toward the leaf with a spring; a pull bar
   rigid on the leaf;
 - the latch: a joint equality holding ``door_hinge`` at 0, switched by
-  :class:`pipeline.physics.world.PhysicsWorld` (a stiff constraint, not friction);
+  :class:`pipeline.physics.world.PhysicsWorld`; with the standard profile its bolt's friction
+  binds the handle under load (:mod:`pipeline.physics.door_mechanics`), a locked latch bolt
+  leaves the handle only its play;
 - walls: the occupancy map's occupied cells near the door (the doorway band cleared, as in the
   planner) extruded to boxes; the frame's jambs (the planner's own, from the door spec) and head.
 Handle shapes follow ``pipeline.sim.scene.handle_mesh`` (the renderer's) in the grasp frame H.
@@ -113,7 +115,8 @@ def _add_handle(leaf: mujoco.MjsBody, handle: HandleSpec, dyn: DoorDynamics, con
         axis_sign = _lever_sign(handle) if handle.type == "lever" else 1.0
         pivot = [-(handle.length or 0.0) / 2.0, 0.0, 0.0] if handle.type == "lever" else [0.0, 0.0, 0.0]
         joint = body.add_joint(name=tag, type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 0.0, axis_sign], pos=pivot)
-    joint.range = [0.0, travel]
+    # a locked latch bolt: the handle moves only through its play (5 % of its travel), short of the release
+    joint.range = [0.0, 0.05 * travel if dyn.locked and dyn.lock_type == 1 else travel]
     joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE
     joint.solref_limit = list(config.stop_solref)
     # spring torque -k (q - springref) with springref < 0 gives the preload at rest

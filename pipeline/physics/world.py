@@ -17,6 +17,7 @@ import numpy as np
 
 from pipeline.io.door_spec import DoorSpec
 from pipeline.io.ros_map import OccupancyMap
+from pipeline.physics.door_mechanics import DoorMechanics
 from pipeline.physics.door_mjcf import HINGE, LATCH, DoorPhysicsConfig, add_door, add_walls, handle_joint_name
 from pipeline.physics.dynamics import DoorDynamics
 from pipeline.physics.robot_mjcf import ARM_ACTUATOR_PREFIX, RobotPhysicsConfig, robot_spec
@@ -104,11 +105,15 @@ class PhysicsWorld:
         self._stroke = config.robot.gripper_stroke_m
         self._hinge_q = m.jnt_qposadr[jid(HINGE)]
         self._hinge_v = m.jnt_dofadr[jid(HINGE)]
-        self._handle_q = {}
+        self._handle_q, handle_dofs = {}, []
         for h in door.handles:
             j = jid(handle_joint_name(h.face))
             if j >= 0:
                 self._handle_q[h.face] = m.jnt_qposadr[j]
+                handle_dofs.append(m.jnt_dofadr[j])
+        # the standard profile's per-step mechanics; a gentle door has none and runs as it always did
+        self.mechanics = (DoorMechanics(m, dynamics, self._hinge_v, handle_dofs, door.width)
+                          if dynamics.has_mechanics else None)
         opened = door.handle_on(face) if face is not None else (door.handles[0] if door.handles else None)
         if face is not None and opened is None:
             raise ValueError(f"face: door {door.name!r} has no handle on face {face!r}")
@@ -204,6 +209,7 @@ class PhysicsWorld:
         integral = self._integral_on
         ctrl, qpos, arm_act, arm_q = d.ctrl, d.qpos, self._arm_act, self._arm_q
         lo, hi = -self._torque_limit, self._torque_limit
+        mech, hinge_q, hinge_v = self.mechanics, self._hinge_q, self._hinge_v
         for k in range(1, n + 1):  # runs at the physics rate: ufuncs, not np.clip's wrapper
             goal = start + delta * (k / n)
             if integral:  # PI-D servo: the error's integral added to the P-D actuator's target,
@@ -211,6 +217,10 @@ class PhysicsWorld:
                 self._integral = np.minimum(np.maximum(self._integral + self._ki * (goal - qpos[arm_q]) * dt, lo), hi)
                 goal = goal + self._integral / self._kp
             ctrl[arm_act] = goal
+            if mech is not None:
+                bolt_in = self.latched and mech.bind_per_nm > 0.0
+                mech.apply(d, float(qpos[hinge_q]), float(d.qvel[hinge_v]), bolt_in,
+                           self._latch_torque_nm() if bolt_in else 0.0)
             mujoco.mj_step(model, d)
         self._arm_cmd = target.copy()
         self._update_latch()
@@ -237,7 +247,9 @@ class PhysicsWorld:
         dyn = self.dynamics
         beta = self.handle_position()
         if self.latched:
-            if self.handle_type == "pull_bar":
+            if dyn.locked:  # a locked bolt or a deadbolt: nothing the handle does frees the leaf
+                release = False
+            elif self.handle_type == "pull_bar":
                 arm = self._pull_bar_lever_arm_m()
                 release = self._latch_torque_nm() > dyn.catch_force_n * arm
             else:
@@ -253,7 +265,9 @@ class PhysicsWorld:
             # takes the leaf again only when it comes back shut
             bolt_back = self.handle_type != "pull_bar" and beta < dyn.latch_release
             catch_back = self.handle_type == "pull_bar" and self._opened_since_release
-            if phi < self.config.relatch_angle_rad and (bolt_back or catch_back):
+            # a bolt let go before the leaf cleared the strike (strike_hold_rad) drops back in
+            relatch = max(self.config.relatch_angle_rad, dyn.strike_hold_rad) if bolt_back else self.config.relatch_angle_rad
+            if phi < relatch and (bolt_back or catch_back):
                 self.latched = True
                 self.data.eq_active[self._latch] = 1
 
