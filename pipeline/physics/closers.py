@@ -54,6 +54,6 @@ def en1154_size(width_m: float, mass_kg: float) -> int:
 def closer_closing_moment_nm(phi_rad, moment_closed_nm: float, moment_90_nm: float):
     """The closer's closing moment [N·m] at leaf angle ``phi_rad`` [rad] (scalar or array): linear
     from its value at the closed leaf to its value at 90° (a spring wound further, acting on a
-    shrinking arm: EN 1154 closers give most near closed), held at half the 90° value beyond."""
+    shrinking arm: EN 1154 closers give most near closed), held at the 90° value beyond."""
     m = moment_closed_nm + (moment_90_nm - moment_closed_nm) * np.asarray(phi_rad) / (np.pi / 2.0)
-    return np.maximum(m, 0.5 * moment_90_nm)
+    return np.maximum(m, min(moment_closed_nm, moment_90_nm))

@@ -51,7 +51,7 @@ class DoorMechanics:
         if d.closer_size <= 0:
             return 0.0, 0.0
         m = d.closer_moment_closed_nm + (d.closer_moment_90_nm - d.closer_moment_closed_nm) * phi / _HALF_PI
-        m = max(m, 0.5 * d.closer_moment_90_nm)
+        m = max(m, min(d.closer_moment_closed_nm, d.closer_moment_90_nm))  # as closers.closer_closing_moment_nm
         m_open = m / d.closer_efficiency
         return 0.5 * (m_open + m), 0.5 * (m_open - m)
 

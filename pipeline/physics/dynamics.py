@@ -115,8 +115,8 @@ class DynamicsRanges:
     def standard(cls) -> "DynamicsRanges":
         """Doors from the standards and real hardware (docs/physics.md gives each range's source)."""
         return cls(profile="standard", leaf_density_kg_m3=(250.0, 900.0), leaf_mass_kg=(15.0, 80.0),
-                   hinge_friction_nm=(0.2, 4.0), closer_probability=0.7, lever_spring_nm=(1.0, 3.0),
-                   knob_spring_nm=(0.3, 1.0), catch_force_n=(20.0, 60.0), locked_probability=0.08,
+                   hinge_friction_nm=(0.2, 4.0), closer_probability=0.7, lever_spring_nm=(1.0, 2.0),
+                   knob_spring_nm=(0.3, 0.7), handle_spring_rise=(1.2, 1.5), catch_force_n=(20.0, 60.0), locked_probability=0.08,
                    seal_probability=0.5, rub_probability=0.2)
 
 

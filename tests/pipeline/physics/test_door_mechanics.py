@@ -90,7 +90,8 @@ def test_standard_draws_are_seeded_valid_and_sized_by_en1154():
         assert d.closer_moment_closed_nm >= row.min_closing_0_nm and d.closer_moment_90_nm >= row.min_closing_90_nm
         assert d.backcheck_from_rad > 60 * DEG and d.closer_damping_close_nms > d.latch_zone_damping_nms
     assert all(15.0 <= d.leaf_mass_kg <= 80.0 for d in draws)
-    assert all(0.3 <= d.handle_spring_preload <= 1.0 for d in draws), "knobs at 0.3-1 N·m"
+    knob_at_full_turn = [d.handle_spring_preload + d.handle_spring_stiffness * d.handle_travel for d in draws]
+    assert all(0.3 <= d.handle_spring_preload and t <= 1.05 for d, t in zip(draws, knob_at_full_turn)), "knobs at 0.3-1 N·m"
     assert any(d.locked for d in draws) and all(d.lock_type in (1, 2) for d in draws if d.locked)
     bar = _case("push_bar")
     for k in range(20):
