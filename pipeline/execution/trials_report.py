@@ -119,6 +119,14 @@ def _cause_table(texts: list[tuple[str, int]], n: int) -> list[dict]:
     return out
 
 
+def _closer_group(e: TrialEntry) -> str:
+    """The door's mechanics as a group: locked, its EN 1154 closer size, or no closer."""
+    if e.result.locked:
+        return "locked"
+    size = int(e.result.dynamics.get("closer_size", 0) or 0)
+    return f"size {size}" if size else ("gentle closer" if e.result.dynamics.get("closer_preload_nm") else "no closer")
+
+
 def _variant_summary(entries: list[TrialEntry]) -> dict:
     results = [e.result for e in entries]
     ran = [r for r in results if r.stopped_phase not in _NOT_EXECUTED]
@@ -171,6 +179,10 @@ def _variant_summary(entries: list[TrialEntry]) -> dict:
         looked = [r for r in results if r.estimate_found is not None]
         s["estimate"] = {"looked": len(looked), "found": sum(bool(r.estimate_found) for r in looked),
                          "error_mm": _stats(r.estimate_error_mm for r in looked)}
+    if any(r.mechanics == "standard" for r in results):  # gentle reports stay as they were
+        s["by_closer_size"] = _groups(entries, _closer_group)
+        s["force_to_open_n"] = _stats(r.force_to_open_n for r in results if r.force_to_open_n is not None)
+        s["locked"] = sum(bool(r.locked) for r in results)
     s["worst"] = [{"index": r.index, "seed": r.seed, "label": r.label, "cause": r.cause}
                   for r in results if not r.success][:10]
     return s
@@ -294,6 +306,11 @@ def markdown_trials_report(report: dict) -> str:
     lines += _group_table(v, "by_handle_type", "handle type")
     lines += _group_table(v, "by_direction", "direction (push or pull from the robot's side)")
     lines += _group_table(v, "by_prior_error_mm", "a-priori grasp-point error [mm]")
+    if all("by_closer_size" in s for s in v.values()):
+        lines += _group_table(v, "by_closer_size", "door mechanics (EN 1154 closer size, locked; standard profile)")
+        lines += ["", "Force at the handle to swing the leaf open (docs/physics.md), median / p95 [N]: " + ", ".join(
+            f"{name} {_stat(s['force_to_open_n'], 'median')} / {_stat(s['force_to_open_n'], 'p95')} "
+            f"({s['locked']} locked)" for name, s in v.items())]
     lines += _cause_rows(v, lambda s: s["failure_causes"], "Failure causes (trials)",
                          "Grouped by their text with numbers and parenthesised details left out.")
     lines += _cause_rows(v, lambda s: s["after_open"]["causes"], "After the door was open (trials)",

@@ -152,3 +152,23 @@ def test_phase_spans_and_record_plots(tmp_path):
     assert all(p.stat().st_size > 5000 for p in paths)
     with pytest.raises(ValueError, match="no samples"):
         plot_record(RecordBuilder().build(), tmp_path)
+
+
+def test_standard_mechanics_reports_success_by_closer_size_and_the_force_to_open():
+    from dataclasses import replace as _replace
+
+    def standard(index, success, size, locked=False, force=40.0):
+        e = _entry(index, "prior", success, cause="" if success else "still latched")
+        r = _replace(e.result, mechanics="standard", locked=locked, force_to_open_n=None if locked else force,
+                     dynamics={"closer_size": float(size)})
+        return TrialEntry(variant="prior", prior_scale=1.0, result=r)
+
+    entries = [standard(0, True, 3), standard(1, False, 3, force=60.0), standard(2, True, 0, force=5.0),
+               standard(3, False, 4, locked=True)]
+    s = summarise_trials(entries)["variants"]["prior"]
+    assert {k: (g["successes"], g["n"]) for k, g in s["by_closer_size"].items()} == {
+        "size 3": (1, 2), "no closer": (1, 1), "locked": (0, 1)}
+    assert s["locked"] == 1 and s["force_to_open_n"]["n"] == 3 and s["force_to_open_n"]["median"] == 40.0
+    assert "door mechanics" in markdown_trials_report(summarise_trials(entries))
+    gentle = summarise_trials([_entry(0, "prior", True)])["variants"]["prior"]
+    assert "by_closer_size" not in gentle, "a gentle report stays as it was"
