@@ -64,7 +64,7 @@ class RankConfig:
     max_candidates: boxes ranked per frame after merging the sources (highest colour score first)
     [1]; nms_iou: boxes of several sources overlapping this much are one [1]; enough_score: the
     other scales run only while no box scores this [0-1]; tile_score: the native tiles (up to 8
-    more passes) only while none scores this [0-1]; min_score: boxes below this are not tried
+    more passes) only while none scores this [0-1]; min_score: boxes below this are not tried (0.05: the fit's 0-0.2 band held a handle 0.8 % of the time, and at 0.02 a bare box's spurious 3-mm "recess" under the leaf normal was reported)
     [0-1]; max_tries: the best this many boxes are tried in turn until one yields a supported
     estimate; coefficients / intercept: the logistic model over FEATURES, fitted by
     ``.venv/bin/python scripts/fit_box_ranking.py --n 60 --seed 7000 --n-check 30`` (732 boxes of
@@ -93,7 +93,7 @@ class RankConfig:
     nms_iou: float = 0.5
     enough_score: float = 0.8
     tile_score: float = 0.5
-    min_score: float = 0.02
+    min_score: float = 0.05
     max_tries: int = 3
     coefficients: tuple[float, ...] = (0.206, 2.718, 2.895, 3.347, 1.526, -0.327, 1.903, -0.19, -0.425, -1.324, -1.526,
                                        0.0, -0.629, 0.387, -1.212, -1.414)

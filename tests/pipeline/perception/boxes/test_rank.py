@@ -135,7 +135,7 @@ def test_no_box_with_support_is_no_find():
         assert est.p_WH is None and est.box_source is None
     # a bare box alone: no recess, nothing standing off, so not the box's centre as a find
     alone = detect_handle(capture, None, FixedBoxes([(bare, 0.9)]), DetectConfig(seed=1))
-    assert not alone.found and "guess" in alone.reason, alone.reason
+    assert not alone.found and ("guess" in alone.reason or "below min_score" in alone.reason), alone.reason
 
 
 def test_with_a_map_the_box_source_is_the_prior_and_there_is_no_confidence():
