@@ -139,6 +139,12 @@ class MecanumDrive:
              estimated_xytheta: np.ndarray) -> DriveStep:
         """Drive toward ``reference_xytheta`` (3,) moving at ``reference_velocity_W`` (3,)
         [m/s, m/s, rad/s] from where the base believes it is, ``estimated_xytheta`` (3,)."""
+        return self.wheels(self.twist_M(reference_xytheta, reference_velocity_W, estimated_xytheta))
+
+    def twist_M(self, reference_xytheta: np.ndarray, reference_velocity_W: np.ndarray,
+                estimated_xytheta: np.ndarray) -> np.ndarray:
+        """The controller's half: feed-forward + pose PID -> the body twist (3,) in the base frame M
+        (vx, vy, ω) [m/s, m/s, rad/s], rotated into M with the believed heading."""
         c_ = self.config
         dt = c_.control_period_s
         pose = estimated_xytheta
@@ -148,8 +154,15 @@ class MecanumDrive:
         correction_theta, _, self._heading = pid_step(c_.heading_pid, self._heading, np.array([error_theta]), dt)
         v_W = reference_velocity_W[:2] + correction_xy
         c, s = np.cos(pose[2]), np.sin(pose[2])
-        twist_M = np.array([c * v_W[0] + s * v_W[1], -s * v_W[0] + c * v_W[1],
-                            reference_velocity_W[2] + correction_theta[0]])
+        return np.array([c * v_W[0] + s * v_W[1], -s * v_W[0] + c * v_W[1],
+                         reference_velocity_W[2] + correction_theta[0]])
+
+    def wheels(self, twist_M: np.ndarray) -> DriveStep:
+        """The base driver's half: a body twist (3,) in M -> wheel setpoints (IK, saturated
+        uniformly) -> per-wheel speed PID -> first-order motors -> slipping wheels -> the twist
+        the ground sees (FK)."""
+        c_ = self.config
+        dt = c_.control_period_s
         setpoint = saturate_wheel_speeds(self._ik @ twist_M, c_.base.max_wheel_speed_rad_s)
         measured = self.wheel_speed_rad_s + c_.encoder_noise_rad_s * self.rng.standard_normal(4)
         command, _, self._wheel = pid_step(c_.wheel_pid, self._wheel, setpoint - measured, dt)

@@ -16,8 +16,11 @@ xArm's servo-interface rate (100 Hz), as a real robot would run it:
   one retry where it makes sense: a regrasp after a slip before the leaf opened, one more turn
   of the handle when the latch did not let go.
 
-The executor reads only what a robot reads (encoders with their offsets, its localisation, the
-wrist sensor, the gripper width); the experimenter's truth (leaf angle, true base pose) is only
+The executor reads and commands the robot only through :class:`pipeline.execution.robot_io.RobotIO`
+(encoders, the localisation's estimate, the wrist sensor, the gripper width, the controller's
+faults in; joint targets, gripper, base twist in M out; a stop), which the MuJoCo world implements
+(:class:`pipeline.execution.mujoco_robot.MujocoRobot`) and an xArm 7 + mecanum driver would; the
+experimenter's truth (leaf angle, true base pose), when a ``truth`` probe is given, is only
 recorded. Perception (look, detect, replan) is passed in as a callable by the trial.
 """
 
@@ -31,19 +34,24 @@ from pipeline.control.mecanum import mecanum_config_from_base
 from pipeline.control.tracking import MecanumDrive, TrackConfig
 from pipeline.execution.compliance import Admittance, ComplianceConfig, WrenchFilter, contact_wrench_W
 from pipeline.execution.door_model import DoorModelConfig, OnlineDoorModel
-from pipeline.execution.localiser import Localiser
-from pipeline.execution.monitors import (ALLOWED_LEAF_CONTACT, ForceLimitMonitor, SaturationMonitor,
-                                         forbidden_contact, joint_at_limit)
+from pipeline.execution.monitors import ALLOWED_LEAF_CONTACT, ForceLimitMonitor, SaturationMonitor
 from pipeline.execution.record import RecordBuilder
 from pipeline.execution.reference import CONTACT_PHASES, PlanReference
+from pipeline.execution.robot_io import RobotCommand, RobotIO, RobotState
 from pipeline.geometry.se3 import invert, make_transform, rot_z
 from pipeline.io.door_spec import DoorSpec
-from pipeline.physics.world import PhysicsWorld
 from pipeline.planning.door_plan import PlanResult, handle_pose_D
 from pipeline.robot.kinematics import IKConfig, solve_ik
 from pipeline.robot.model import RobotModel, planar_to_transform, transform_to_planar
 
 __all__ = ["ExecutorConfig", "ExecutionOutcome", "Executor", "ALLOWED_LEAF_CONTACT"]
+
+
+def _NO_TRUTH(n_arm: int) -> dict:
+    """The record's true fields when nobody is watching (a real robot): unknown."""
+    nan = float("nan")
+    return dict(base_xytheta=np.full(3, nan), q=np.full(n_arm, nan), leaf_angle_rad=nan, handle_position=nan,
+                latched=nan)
 
 @dataclass(frozen=True)
 class ExecutorConfig:
@@ -190,19 +198,23 @@ class _Slip(Exception):
 
 
 class Executor:
-    """Runs one plan on one world. ``run(perceive=None)`` returns an :class:`ExecutionOutcome`;
-    ``record`` holds the telemetry; ``telemetry(phase, sample)``, when given, sees every recorded
-    sample as it happens (the fields of :data:`pipeline.execution.record.SERIES`)."""
+    """Runs one plan on one robot (``io``, a :class:`RobotIO`; ``robot``: its nominal kinematic
+    model). ``run(perceive=None)`` returns an :class:`ExecutionOutcome`; ``record`` holds the
+    telemetry; ``telemetry(phase, sample)``, when given, sees every recorded sample as it happens
+    (the fields of :data:`pipeline.execution.record.SERIES`); ``truth() -> dict`` (optional, the
+    experimenter's probe: base_xytheta, q, leaf_angle_rad, handle_position, latched) fills the
+    record's true fields (NaN without it) and is read for nothing else."""
 
-    def __init__(self, world: PhysicsWorld, robot: RobotModel, plan: PlanResult, planned_door: DoorSpec,
-                 localiser: Localiser, joint_offsets_rad: np.ndarray, config: ExecutorConfig = ExecutorConfig(),
-                 seed: int = 0, telemetry=None):
+    def __init__(self, io: RobotIO, robot: RobotModel, plan: PlanResult, planned_door: DoorSpec,
+                 config: ExecutorConfig = ExecutorConfig(), seed: int = 0, telemetry=None, truth=None):
         if config.control_rate_hz < 100.0:
             raise ValueError(f"control_rate_hz: the xArm servo interface runs at >= 100 Hz, got {config.control_rate_hz}")
-        self.world, self.robot, self.config = world, robot, config
+        if abs(io.period_s - config.dt_s) > 1e-12:
+            raise ValueError(f"io: the robot's control period {io.period_s} s differs from the executor's {config.dt_s} s")
+        self.io, self.robot, self.config = io, robot, config
         self.telemetry = telemetry  # telemetry(phase, sample dict) at the telemetry rate, e.g. a live view
-        self.localiser = localiser
-        self.offsets = np.asarray(joint_offsets_rad, dtype=float)
+        self.truth = truth
+        self.state: RobotState = io.read()
         self.dt = config.dt_s
         self.drive = MecanumDrive(TrackConfig(base=mecanum_config_from_base(robot.base), control_period_s=self.dt,
                                               seed=seed))
@@ -213,13 +225,11 @@ class Executor:
         self.record = RecordBuilder(robot.n_arm)
         self._set_plan(plan, planned_door)
         self.q_cmd = self.read_q()
-        self.qd_ff, self._last_step = np.zeros(robot.n_arm), np.zeros(robot.n_arm)
-        self._ff_alpha = self.dt / (config.feedforward_filter_s + self.dt)
-        self.base_est = localiser.estimate.copy()
+        self.base_est = self.state.base.xytheta.copy()
         self.base_ref = self.base_est.copy()
         self.X_WE_measured = robot.ee_pose(self.base_est, self.q_cmd)
         self.force_W, self.torque_W = np.zeros(3), np.zeros(3)
-        self.grip_target_m, self.grip_force = world.config.robot.gripper_stroke_m, config.grip_force_n
+        self.grip_target_m, self.grip_force = io.gripper_stroke_m, config.grip_force_n
         self.holding = False
         self.peak_force, self.peak_force_phase = 0.0, ""
         self.phase_peaks: dict[str, float] = {}
@@ -254,7 +264,7 @@ class Executor:
             raise ValueError(f"plan: the door has no handle on face {plan.face!r}")
         self.door_model = OnlineDoorModel(door, self.config.door_model)
         self.turn_max = float(np.max(np.abs(self.ref.handle))) if len(self.ref.handle) else 0.0
-        self.time_limit_s = self.world.time_s + self.config.time_limit_factor * self.ref.duration_s + \
+        self.time_limit_s = self.time_s + self.config.time_limit_factor * self.ref.duration_s + \
             self.config.time_limit_extra_s
 
     def replace_plan(self, plan: PlanResult, door: DoorSpec) -> None:
@@ -269,9 +279,14 @@ class Executor:
         raise _Stop(cause, phase)
 
     # -- robot interface: what the controller sends and reads ---------------------------------
+    @property
+    def time_s(self) -> float:
+        """The robot's clock at the latest reading [s]."""
+        return self.state.t_s
+
     def read_q(self) -> np.ndarray:
         """Encoder joint angles in the controller's coordinates (the real ones minus the offsets)."""
-        return self.world.arm_q() - self.offsets
+        return self.state.q_rad.copy()
 
     def measured_hand(self) -> np.ndarray:
         """X_WE as the robot computes it: localised base, encoders, nominal kinematics (as of the
@@ -282,43 +297,37 @@ class Executor:
         return self.robot.camera_pose(self.base_est, self.read_q())
 
     def _tick(self, q_cmd: np.ndarray, base_ref: np.ndarray, base_vel_ref: np.ndarray) -> None:
-        """One control period: command, step the world, read the sensors, check the monitors."""
-        c, w = self.config, self.world
+        """One control period: command, wait for the next, read the sensors, check the monitors."""
+        c, io = self.config, self.io
         v_step = self.robot.v_max * self.dt
         step = np.minimum(np.maximum(q_cmd - self.q_cmd, -v_step), v_step)  # np.clip's values, at 100 Hz
         self.q_cmd = self.q_cmd + step
-        # velocity feed-forward for the servos: a two-tap mean (zero gain at the control rate's
-        # Nyquist frequency, where per-period IK jitter would otherwise be amplified into a
-        # 50 Hz oscillation) low-passed once more
-        qd = 0.5 * (step + self._last_step) / self.dt
-        self._last_step = step
-        self.qd_ff = self.qd_ff + self._ff_alpha * (qd - self.qd_ff)
         self.base_ref = np.asarray(base_ref, dtype=float).copy()
-        drive = self.drive.step(base_ref, base_vel_ref, self.base_est)
-        th = w.base_xytheta()[2]
-        v = drive.ground_twist_M
-        v_W = np.array([np.cos(th) * v[0] - np.sin(th) * v[1], np.sin(th) * v[0] + np.cos(th) * v[1], v[2]])
-        w.command(self.q_cmd + self.offsets, v_W, self.grip_target_m, self.grip_force, qd_arm=self.qd_ff)
-        w.step(self.dt)
-        self.base_est = self.localiser.step(drive.measured_rad_s, self.dt, w.base_xytheta())
-        f_S, t_S = w.wrench_raw()
-        X_WS, self.X_WE_measured = self.robot.frame_poses(self.base_est, self.read_q(),
+        twist_M = self.drive.twist_M(base_ref, base_vel_ref, self.base_est)
+        io.write(RobotCommand(q_target_rad=self.q_cmd, gripper_width_m=self.grip_target_m,
+                              grip_force_n=self.grip_force, base_twist_M=twist_M))
+        io.wait()
+        s = self.state = io.read()
+        self.base_est = s.base.xytheta.copy()
+        X_WS, self.X_WE_measured = self.robot.frame_poses(self.base_est, s.q_rad,
                                                           (self.robot.flange_frame, self.robot.ee_frame))
-        f, t = contact_wrench_W(f_S, t_S, X_WS, self.X_WE_measured[:3, 3], w.tool_mass_kg, w.tool_com_S())
+        load = io.tool_load()
+        f, t = contact_wrench_W(s.force_S_n, s.torque_S_nm, X_WS, self.X_WE_measured[:3, 3], load.mass_kg, load.com_S_m)
         self.force_W, self.torque_W = self.wrench.update(f, t)
         self._tick_count += 1
         if self._tick_count % c.telemetry_every == 0:
-            sample = dict(t_s=w.time_s, base_xytheta=w.base_xytheta(), base_estimate_xytheta=self.base_est,
-                          q=w.arm_q(), q_command=self.q_cmd, leaf_angle_rad=w.leaf_angle(),
-                          handle_position=w.handle_position(), force_W=self.force_W, torque_W=self.torque_W,
-                          gripper_width_m=w.gripper_width_m(), plan_time_s=self.tau, latched=float(w.latched))
+            truth = self.truth() if self.truth is not None else _NO_TRUTH(self.robot.n_arm)
+            sample = dict(t_s=s.t_s, base_xytheta=truth["base_xytheta"], base_estimate_xytheta=self.base_est,
+                          q=truth["q"], q_command=self.q_cmd, leaf_angle_rad=truth["leaf_angle_rad"],
+                          handle_position=truth["handle_position"], force_W=self.force_W, torque_W=self.torque_W,
+                          gripper_width_m=s.gripper_width_m, plan_time_s=self.tau, latched=truth["latched"])
             self.record.add(self.phase, **sample)
             if self.telemetry is not None:
                 self.telemetry(self.phase, sample)
         self._monitor()
 
     def _monitor(self) -> None:
-        c, w = self.config, self.world
+        c, s = self.config, self.state
         f = float(np.linalg.norm(self.force_W))
         if f > self.peak_force:
             self.peak_force, self.peak_force_phase = f, self.phase
@@ -329,22 +338,20 @@ class Executor:
         if mean is not None:
             raise _Stop(f"hand force over the limit ({mean:.0f} N mean over {c.force_limit_hold_s * 1e3:.0f} ms "
                         f"> {c.hand_force_limit_n:.0f} N)", self.phase)
-        contact = forbidden_contact(w.contacts())
-        if contact is not None:
-            if contact.env == "walls":
-                self.wall_contact.add(contact.robot_part)
-                raise _Stop(f"robot touched the wall ({contact.robot_part})", self.phase)
-            self.leaf_contact.add(contact.robot_part)
-            raise _Stop(f"collision with the door ({contact.robot_part} on the {contact.env})", self.phase)
-        j = joint_at_limit(w.arm_q(), self.robot.q_lower, self.robot.q_upper)
-        if j is not None:
-            raise _Stop(f"joint limit ({self.robot.arm_joint_names[j]})", self.phase)
-        j = self.torque_monitor.update(w.arm_torque_saturation())
+        for fault in s.faults:  # the controller's faults: collisions first, then joint limits
+            if fault.kind == "collision":
+                if fault.env == "walls":
+                    self.wall_contact.add(fault.part)
+                    raise _Stop(f"robot touched the wall ({fault.part})", self.phase)
+                self.leaf_contact.add(fault.part)
+                raise _Stop(f"collision with the door ({fault.part} on the {fault.env or 'door'})", self.phase)
+            raise _Stop(f"joint limit ({fault.part})", self.phase)
+        j = self.torque_monitor.update(s.effort_fraction)
         if j is not None:
             raise _Stop(f"torque limit ({self.robot.arm_joint_names[j]})", self.phase)
-        if w.time_s > self.time_limit_s:
+        if s.t_s > self.time_limit_s:
             raise _Stop("time limit", self.phase)
-        if self.holding and w.gripper_width_m() < c.min_grip_fraction * 2.0 * (self.handle.radius or 0.01):
+        if self.holding and s.gripper_width_m < c.min_grip_fraction * 2.0 * (self.handle.radius or 0.01):
             raise _Slip(self.phase)
 
     # -- references ----------------------------------------------------------------------------
@@ -543,21 +550,21 @@ class Executor:
         """Close on the handle; True when the fingers stopped on something of the handle's size."""
         c = self.config
         self.grip_target_m, self.grip_force = 0.0, c.grip_force_n
-        width_prev, still = self.world.gripper_width_m(), 0
+        width_prev, still = self.state.gripper_width_m, 0
         for _ in range(int(round(c.grip_close_s / self.dt))):
             self.hold(self.dt, self.phase)
-            width = self.world.gripper_width_m()
+            width = self.state.gripper_width_m
             still = still + 1 if abs(width - width_prev) < 1e-4 else 0
             width_prev = width
             if still >= 10:
                 break
-        held = self.world.gripper_width_m() >= c.min_grip_fraction * 2.0 * (self.handle.radius or 0.01)
+        held = self.state.gripper_width_m >= c.min_grip_fraction * 2.0 * (self.handle.radius or 0.01)
         self.holding = held
         return held
 
     def open_gripper(self) -> None:
         self.holding = False
-        self.grip_target_m = self.world.config.robot.gripper_stroke_m
+        self.grip_target_m = self.io.gripper_stroke_m
         self.hold(self.config.grip_open_s, self.phase)
 
     def back_off(self, distance_m: float) -> None:
@@ -587,24 +594,21 @@ class Executor:
         except _Latched as latched:
             cause, stopped = f"the latch did not release: {latched.why}", latched.phase
         if cause:
-            self.record.event(self.world.time_s, f"stop in {stopped}: {cause}")
-            self._safe_stop()
+            self.record.event(self.time_s, f"stop in {stopped}: {cause}")
+            self._safe_stop(cause)
         return ExecutionOutcome(ok=not cause, cause=cause, stopped_phase=stopped, retries=tuple(self.retries),
                                 peak_force_n=self.peak_force, peak_force_phase=self.peak_force_phase,
                                 phase_peaks_n=dict(self.phase_peaks),
                                 wall_contact=tuple(sorted(self.wall_contact)),
                                 leaf_contact=tuple(sorted(self.leaf_contact)), replans=self.replans,
-                                sim_time_s=self.world.time_s,
+                                sim_time_s=self.time_s,
                                 planned_duration_s=self._planned_before + self.ref.duration_s, plan=self.plan)
 
-    def _safe_stop(self) -> None:
-        """Stop where the robot is, let go of the handle, wait half a second (monitors off)."""
-        w = self.world
-        self.grip_target_m, self.holding = w.config.robot.gripper_stroke_m, False
-        q_hold = self.read_q()
-        for _ in range(int(round(0.5 / self.dt))):
-            w.command(q_hold + self.offsets, np.zeros(3), self.grip_target_m, self.grip_force)
-            w.step(self.dt)
+    def _safe_stop(self, cause: str) -> None:
+        """Stop where the robot is and let go of the handle (the robot's stop; monitors off)."""
+        self.grip_target_m, self.holding = self.io.gripper_stroke_m, False
+        self.io.stop(cause)
+        self.state = self.io.read()
 
     def _end_of(self, phase: str) -> float | None:
         span = self.ref.phase_span(phase)
@@ -615,14 +619,14 @@ class Executor:
         self.follow(end_approach)
         self.hold(self.config.arrive_settle_s, "approach")
         # hand-eye coordination from here on in a frame that does not jump (see Localiser.freeze)
-        self.localiser.freeze()
+        self.io.set_localisation_mode("odometry")
         if perceive is not None:
             perceive(self)
             end_approach = self._end_of("approach") or 0.0
             self.follow(end_approach)
         if self.ref.phase_span("grasp") is None:
             raise _Stop("no plan: the plan ends before the grasp and nothing replaced it", "plan")
-        self.record.event(self.world.time_s, "arrived")
+        self.record.event(self.time_s, "arrived")
         attempts = 0
         while True:
             try:
@@ -630,8 +634,9 @@ class Executor:
                 at_aim = self._swing()
                 break
             except _Slip as slip:
+                # a regrasp only before the leaf has opened, as the door model reads the hand
                 if slip.phase == "swing" or attempts >= self.config.retries or \
-                        self.world.leaf_angle() > np.deg2rad(6.0):
+                        self.door_model.leaf_angle(self.measured_hand()[:3, 3]) > np.deg2rad(6.0):
                     raise
                 attempts += 1
                 if slip.phase == "unlatch" and self.handle.type in ("lever", "knob"):
@@ -641,7 +646,7 @@ class Executor:
                     self.extra_turn += self.config.retry_overturn_rad
                 else:
                     self.retries.append((slip.phase, "handle slipped: regrasp"))
-                self.record.event(self.world.time_s, f"regrasp after a slip in {slip.phase}")
+                self.record.event(self.time_s, f"regrasp after a slip in {slip.phase}")
                 self._regrasp()
             except _Latched as latched:
                 if attempts >= self.config.retries:
@@ -650,37 +655,37 @@ class Executor:
                 # turn it further
                 attempts += 1
                 self.retries.append((latched.phase, f"{latched.why}: regrasp, turn further"))
-                self.record.event(self.world.time_s, f"{latched.phase} retry: {latched.why}; regrasp, turn further")
+                self.record.event(self.time_s, f"{latched.phase} retry: {latched.why}; regrasp, turn further")
                 self.extra_turn += self.config.retry_overturn_rad
-                self.localiser.freeze()  # back to hand-eye work in a frame that does not jump
+                self.io.set_localisation_mode("odometry")  # back to hand-eye work in a frame that does not jump
                 self._regrasp()
         if at_aim:
-            self.record.event(self.world.time_s, f"the leaf is at the plan's aim ({np.rad2deg(self.plan.aim_angle_rad):.0f}°): "
+            self.record.event(self.time_s, f"the leaf is at the plan's aim ({np.rad2deg(self.plan.aim_angle_rad):.0f}°): "
                                                  "letting go before the swing's margin")
             self.phase = "release"
             self.open_gripper()
             self.back_off(self.config.backoff_m)
-            self.localiser.unfreeze()
+            self.io.set_localisation_mode("global")
             self.joint_move(self.robot.tuck_q, "retreat")
             self.hold(self.config.arrive_settle_s, "retreat")  # the base settles, as at a plan's end
-            self.record.event(self.world.time_s, "plan done")
+            self.record.event(self.time_s, "plan done")
             return
-        self.record.event(self.world.time_s, "swing done")
+        self.record.event(self.time_s, "swing done")
         end_release = self._end_of("release")
         if end_release is not None:
             self.tau = self.ref.phase_span("release")[0]
             self.phase = "release"
             self.open_gripper()
             self.follow(end_release)
-        self.localiser.unfreeze()
+        self.io.set_localisation_mode("global")
         self.follow(self.ref.duration_s)
-        self.record.event(self.world.time_s, "plan done")
+        self.record.event(self.time_s, "plan done")
 
     def _swing(self) -> bool:
         """Follow the swing; True when the leaf reached the plan's aim before the swing's end."""
         self.phase = "swing"
         if self.config.swing_follows_filter:
-            self.localiser.follow_filter_slowly()  # the base drives now: bound the odometry's drift
+            self.io.set_localisation_mode("following")  # the base drives now: bound the odometry's drift
         aim = self.plan.aim_angle_rad
         until = None
         if self.config.let_go_at_aim and aim is not None and aim < self.plan.opening_angle_rad - 1e-9:
@@ -715,7 +720,7 @@ class Executor:
             self.hold(self.dt)
         if not self.close_gripper():
             raise _Stop("grasp missed: the gripper closed on nothing", "grasp")
-        self.record.event(self.world.time_s, f"grasped (fingers at {self.world.gripper_width_m() * 1e3:.0f} mm)")
+        self.record.event(self.time_s, f"grasped (fingers at {self.state.gripper_width_m * 1e3:.0f} mm)")
         sample = self.ref.sample(self.tau)
         X_plan = self.robot.ee_pose(sample.base_xytheta, sample.q)
         self.door_model.start(self.measured_hand(), X_plan)
@@ -751,7 +756,7 @@ class Executor:
                        IKConfig(max_iters=80, tol_pos_m=1e-4, tol_rot_rad=1e-3, damping=0.01), q_posture=sample.q)
         if not res.success:
             self.pre_correction = np.eye(4)
-            self.record.event(self.world.time_s, "refine: the corrected pre-grasp is out of reach; kept the plan")
+            self.record.event(self.time_s, "refine: the corrected pre-grasp is out of reach; kept the plan")
             return
         self.joint_move(res.q, "pre_grasp")
         self.hold(0.2, "pre_grasp")
@@ -759,7 +764,7 @@ class Executor:
     def _turn_further(self, unlatch_start: float, why: str) -> None:
         """One retry of the unlatch with the handle turned (pressed) further."""
         self.retries.append(("unlatch", f"{why}: turn further"))
-        self.record.event(self.world.time_s, f"unlatch retry: {why}")
+        self.record.event(self.time_s, f"unlatch retry: {why}")
         self.extra_turn += self.config.retry_overturn_rad
         self.extra_depress += self.config.retry_overdepress_m
         self.tau = unlatch_start

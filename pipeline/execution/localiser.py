@@ -75,6 +75,9 @@ class Localiser:
         self._odom_at_pf = self.odom.copy()
         self._since = 0.0
         self.estimate = self.odom.copy()
+        self.covariance = np.diag(np.square(np.asarray(config.initial_std_xytheta, dtype=float)))
+        self.updated_at_s = 0.0  # time of the filter's latest update, counted in steps' dt [s]
+        self._clock_s = 0.0
         self.n_updates = 0
         self._frozen: tuple[np.ndarray, np.ndarray] | None = None  # (belief, odometry) at the freeze
         self._slow = False  # while frozen: follow the filter slowly
@@ -106,6 +109,7 @@ class Localiser:
         h = self.odom[2] + 0.5 * wz * dt_s
         self.odom = self.odom + dt_s * np.array([np.cos(h) * vx - np.sin(h) * vy, np.sin(h) * vx + np.cos(h) * vy, wz])
         self._since += dt_s
+        self._clock_s += dt_s
         # while frozen the filter's estimate is not used: it skips its updates (one update with
         # the whole odometry increment follows the unfreeze)
         if (self._frozen is None or self._slow) and self._since >= self.config.update_period_s - 1e-9:
@@ -113,6 +117,7 @@ class Localiser:
             scans = simulate_scans(self.caster, np.asarray(true_xytheta, dtype=float), self.config.lidar, self.rng)
             est = self.pf.update(self.odom, scan_points_M(scans, self.config.filter.max_beams_per_sensor))
             self._pf_pose, self._odom_at_pf = est.xytheta.copy(), self.odom.copy()
+            self.covariance, self.updated_at_s = np.asarray(est.covariance, dtype=float).copy(), self._clock_s
             self.n_updates += 1
         if self._frozen is None:
             self.estimate = self._compose(self._pf_pose, self._odom_at_pf)

@@ -26,6 +26,7 @@ import numpy as np
 from pipeline.execution.errors import ErrorConfig, TrialErrors, sample_errors
 from pipeline.execution.executor import ExecutionOutcome, Executor, ExecutorConfig
 from pipeline.execution.localiser import Localiser, LocaliserConfig
+from pipeline.execution.mujoco_robot import MujocoRobot
 from pipeline.execution.perceive import PerceptionConfig, estimate_handle, look_configuration, render_capture
 from pipeline.execution.record import TrialRecord
 from pipeline.io.door_spec import DoorSpec
@@ -296,23 +297,24 @@ class _Perception:
         self.detector, self.rng = detector, rng
         self.map_refusal = map_refusal  # why the map's door gave no plan (the robot came only to look)
         self.scene = scene_for_door(case.door, case.face, rng, config.perception.sim, wall_thickness_m=0.10)
+        self.world = None  # the simulation, set by run_trial: the camera renders from its truth
         self.estimate = None
         self.capture = None  # the last look's frames, for what else they show of the leaf
 
     def _look(self, ex: Executor, door: DoorSpec, stage: str):
         """Capture from where the camera is now, estimate against ``door``, log the entry."""
         c = self.config.perception
-        X_WC_true = ex.world.camera_pose() @ self.errors.camera_error
-        capture = render_capture(self.scene, X_WC_true, ex.believed_camera(), c, self.rng, ex.world.time_s)
+        X_WC_true = self.world.camera_pose() @ self.errors.camera_error
+        capture = render_capture(self.scene, X_WC_true, ex.believed_camera(), c, self.rng, ex.time_s)
         est = estimate_handle(capture, door, self.detector, c)
         self.capture = capture
         ex.hold(c.latency_s, "observe")
         truth = self.case.door.X_WD @ self.case.door.handle_on(self.case.face).X_DH
         # the robot works in the frame it believes it is in: the estimate's error that matters is
         # against the true handle seen from the robot (W moved by the localisation error)
-        X_belief_true = planar_to_transform(ex.base_est) @ invert(planar_to_transform(ex.world.base_xytheta()))
+        X_belief_true = planar_to_transform(ex.base_est) @ invert(planar_to_transform(self.world.base_xytheta()))
         p_true_believed = (X_belief_true @ truth)[:3, 3]
-        entry = {"t": ex.world.time_s, "stage": stage, "found": bool(est.found), "reason": est.reason,
+        entry = {"t": ex.time_s, "stage": stage, "found": bool(est.found), "reason": est.reason,
                  "X_WH": None if est.X_WH is None else np.asarray(est.X_WH).tolist(),
                  "sigma_p_m": est.sigma_p_m, "error_mm": None, "error_in_W_mm": None,
                  "camera_distance_m": float(np.linalg.norm(X_WC_true[:3, 3] - truth[:3, 3])),
@@ -333,14 +335,14 @@ class _Perception:
                                                                       damping=0.01), q_posture=sample.q)
         lo, hi = robot.q_lower + c.joint_margin_rad, robot.q_upper - c.joint_margin_rad
         if not res.success or np.any(res.q < lo) or np.any(res.q > hi):
-            ex.record.event(ex.world.time_s, "refine: no pose to look from; grasping on the first estimate")
+            ex.record.event(ex.time_s, "refine: no pose to look from; grasping on the first estimate")
             return None
         ex.joint_move(res.q, "observe")
         ex.hold(c.settle_s, "observe")
         door = ex.planned_door
         est = self._look(ex, door, "refine")
         if not est.found:
-            ex.record.event(ex.world.time_s, f"refine: handle not found ({est.reason}); grasping on the first estimate")
+            ex.record.event(ex.time_s, f"refine: handle not found ({est.reason}); grasping on the first estimate")
             return None
         X_WH_planned = door.X_WD @ door.handle_on(self.case.face).X_DH
         delta = np.asarray(est.p_WH) - X_WH_planned[:3, 3]
@@ -351,13 +353,13 @@ class _Perception:
             again = self._look(ex, door, "refine")
             gap = np.linalg.norm(np.asarray(again.p_WH) - np.asarray(est.p_WH)) if again.found else np.inf
             if gap > c.refine_agreement_m:
-                ex.record.event(ex.world.time_s, f"refine: correction of {np.linalg.norm(delta) * 1e3:.0f} mm refused "
+                ex.record.event(ex.time_s, f"refine: correction of {np.linalg.norm(delta) * 1e3:.0f} mm refused "
                                                  "(larger than the bound, not repeated by a second look); "
                                                  "grasping on the first estimate")
                 return None
             p_seen = 0.5 * (np.asarray(est.p_WH) + np.asarray(again.p_WH))
             delta, confirmed = p_seen - X_WH_planned[:3, 3], True
-            ex.record.event(ex.world.time_s, f"refine: two close looks agree within {gap * 1e3:.1f} mm, "
+            ex.record.event(ex.time_s, f"refine: two close looks agree within {gap * 1e3:.1f} mm, "
                                              f"{np.linalg.norm(delta) * 1e3:.0f} mm off the first estimate")
         if np.linalg.norm(delta) > c.xi_m:
             # far enough to matter for the clearances the plan was checked with: plan again
@@ -372,13 +374,13 @@ class _Perception:
                                           face=self.case.face, base_now=ex.base_est, q_now=ex.read_q())
             if new.ok:
                 ex.replace_plan(new, seen)
-                ex.record.event(ex.world.time_s, f"refine: the handle is {np.linalg.norm(delta) * 1e3:.1f} mm off "
+                ex.record.event(ex.time_s, f"refine: the handle is {np.linalg.norm(delta) * 1e3:.1f} mm off "
                                                  f"the plan; replanned ({new.duration_s:.1f} s)")
                 return None
         if confirmed:
-            ex.record.event(ex.world.time_s, "refine: no plan on the close looks; grasping on the first estimate")
+            ex.record.event(ex.time_s, "refine: no plan on the close looks; grasping on the first estimate")
             return None
-        ex.record.event(ex.world.time_s, f"refine: grasp moved by {np.linalg.norm(delta) * 1e3:.1f} mm")
+        ex.record.event(ex.time_s, f"refine: grasp moved by {np.linalg.norm(delta) * 1e3:.1f} mm")
         return make_transform(None, delta)
 
     def __call__(self, ex: Executor) -> None:
@@ -392,7 +394,7 @@ class _Perception:
         if look is None:
             if came_to_look:
                 ex.abort(f"no plan: {self.map_refusal}; and no look pose from the standoff", "plan")
-            ex.record.event(ex.world.time_s, "perception: no reachable, collision-free look pose; prior plan kept")
+            ex.record.event(ex.time_s, "perception: no reachable, collision-free look pose; prior plan kept")
             return
         ex.joint_move(look[0], "observe")
         ex.hold(c.settle_s, "observe")
@@ -400,7 +402,7 @@ class _Perception:
         if not est.found:
             if came_to_look:
                 ex.abort(f"no plan: {self.map_refusal}; and the handle was not seen ({est.reason})", "plan")
-            ex.record.event(ex.world.time_s, f"perception: handle not found ({est.reason}); prior plan kept")
+            ex.record.event(ex.time_s, f"perception: handle not found ({est.reason}); prior plan kept")
             return
         try:  # the door through the seen handle, plumb (see upright_handle_pose)
             X_WH_seen = upright_handle_pose(door, self.case.face, est.p_WH, est.n_W)
@@ -411,15 +413,15 @@ class _Perception:
             self._plan_on_estimate(ex, seen)
             return
         if not (needs_replan(X_WH_planned, X_WH_seen, c.xi_m) or needs_replan(door.X_WD, seen.X_WD, c.xi_m)):
-            ex.record.event(ex.world.time_s, "perception: estimate within ξ of the plan; no replan")
+            ex.record.event(ex.time_s, "perception: estimate within ξ of the plan; no replan")
             return
         new = self.search.replan_door(ex.plan, ex.tau, seen, robot=robot, occupancy=self.case.occupancy,
                                       face=self.case.face, base_now=ex.base_est, q_now=ex.read_q())
         if not new.ok:
-            ex.record.event(ex.world.time_s, f"perception: replan refused ({new.reason}); prior plan kept")
+            ex.record.event(ex.time_s, f"perception: replan refused ({new.reason}); prior plan kept")
         else:
             ex.replace_plan(new, seen)
-            ex.record.event(ex.world.time_s, f"perception: replanned ({new.duration_s:.1f} s)")
+            ex.record.event(ex.time_s, f"perception: replanned ({new.duration_s:.1f} s)")
 
     def _door_seen(self, ex: Executor, door: DoorSpec, X_WH_seen: np.ndarray, est,
                    latch_edge: bool = True) -> DoorSpec:
@@ -440,7 +442,7 @@ class _Perception:
         found = edge is not None and edge.found
         seen, note = door_on_estimate(door, self.case.face, X_WH_seen, est.plane_W,
                                       edge.distance_m if found else None, c.max_leaf_correction_m)
-        ex.record.event(ex.world.time_s, "perception: " + (note or "the handle's offset on the leaf kept")
+        ex.record.event(ex.time_s, "perception: " + (note or "the handle's offset on the leaf kept")
                         + ("" if edge is None or found else f" (latch edge not measured: {edge.reason})"))
         return seen
 
@@ -451,7 +453,7 @@ class _Perception:
         if not new.ok:
             ex.abort(f"no plan: {self.map_refusal}; after looking: {new.reason}", "plan")
         ex.replace_plan(new, seen)
-        ex.record.event(ex.world.time_s, f"perception: planned on the estimate after looking ({new.duration_s:.1f} s)")
+        ex.record.event(ex.time_s, f"perception: planned on the estimate after looking ({new.duration_s:.1f} s)")
 
 
 def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detector=None,
@@ -517,11 +519,15 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
     loc_cfg = replace(config.localiser, seed=int(seed % (2**31)), odometry_radius_error=errors.odometry_radius_error)
     localiser = Localiser(case.occupancy, mecanum_config_from_base(robot.base), errors.start_guess_xytheta, loc_cfg)
     ex_cfg = replace(config.executor, compliance=config.compliance)
-    executor = Executor(world, robot, plan, known, localiser, errors.joint_offsets_rad, ex_cfg,
-                        seed=int(seed % (2**31)), telemetry=telemetry)
+    robot_io = MujocoRobot(world, robot, localiser, errors.joint_offsets_rad, ex_cfg.dt_s,
+                           ex_cfg.feedforward_filter_s, seed=int(seed % (2**31)))
+    # the executor drives the robot through robot_io alone; the truth probe only fills the record
+    executor = Executor(robot_io, robot, plan, known, ex_cfg, seed=int(seed % (2**31)), telemetry=telemetry,
+                        truth=robot_io.truth)
     perception = None
     if config.mode == "perception":
         perception = _Perception(case, known, errors, robot, config, detector, sim_rng, search, map_refusal)
+        perception.world = world
     refine = perception.refine if perception is not None and config.perception.refine else None
     outcome = executor.run(perception, refine)
     record = executor.record.build()

@@ -332,10 +332,13 @@ class PhysicsWorld:
     def ft_sensor_pose(self) -> np.ndarray:
         return self.site_pose(self._ft_site)
 
-    def wrench_raw(self) -> tuple[np.ndarray, np.ndarray]:
+    def wrench_raw(self, noisy: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """The wrist sensor's reading in its own frame S: force (3,) [N] and torque (3,) [N·m] that
-        the flange exerts on the tool (tool weight and contact forces included), with noise."""
+        the flange exerts on the tool (tool weight and contact forces included), with noise
+        (``noisy=False``: without, drawing nothing from the noise stream)."""
         fa, ta = self._ft_adr
+        if not noisy:
+            return self.data.sensordata[fa:fa + 3].copy(), self.data.sensordata[ta:ta + 3].copy()
         f = self.data.sensordata[fa:fa + 3] + self.config.ft_force_noise_n * self.rng.standard_normal(3)
         t = self.data.sensordata[ta:ta + 3] + self.config.ft_torque_noise_nm * self.rng.standard_normal(3)
         return f.copy(), t.copy()
