@@ -35,14 +35,21 @@ from pipeline.control.tracking import MecanumDrive, TrackConfig
 from pipeline.execution.compliance import Admittance, ComplianceConfig, WrenchFilter, contact_wrench_W
 from pipeline.execution.door_model import DoorModelConfig, OnlineDoorModel
 from pipeline.execution.monitors import ALLOWED_LEAF_CONTACT, ForceLimitMonitor, SaturationMonitor
+from pipeline.execution.phases.follow import follow
+from pipeline.execution.phases.grasp import grasp, regrasp
+from pipeline.execution.phases.interrupts import Latched as _Latched
+from pipeline.execution.phases.interrupts import Slip as _Slip
+from pipeline.execution.phases.interrupts import Stall as _Stall
+from pipeline.execution.phases.interrupts import Stop as _Stop
+from pipeline.execution.phases.swing import release, swing
+from pipeline.execution.phases.unlatch import turn_and_unlatch
 from pipeline.execution.record import RecordBuilder
-from pipeline.execution.reference import CONTACT_PHASES, PlanReference
+from pipeline.execution.reference import PlanReference
 from pipeline.execution.robot_io import RobotCommand, RobotIO, RobotState
-from pipeline.geometry.se3 import invert, make_transform, rot_z
 from pipeline.io.door_spec import DoorSpec
-from pipeline.planning.door_plan import PlanResult, handle_pose_D
+from pipeline.planning.door_plan import PlanResult
 from pipeline.robot.kinematics import IKConfig, solve_ik
-from pipeline.robot.model import RobotModel, planar_to_transform, transform_to_planar
+from pipeline.robot.model import RobotModel
 
 __all__ = ["ExecutorConfig", "ExecutionOutcome", "Executor", "ALLOWED_LEAF_CONTACT"]
 
@@ -167,34 +174,6 @@ class ExecutionOutcome:
     sim_time_s: float
     planned_duration_s: float
     plan: PlanResult
-
-
-class _Stop(Exception):
-    """The robot stops: ``cause`` says why."""
-
-    def __init__(self, cause: str, phase: str = ""):
-        super().__init__(cause)
-        self.cause, self.phase = cause, phase
-
-
-class _Stall(Exception):
-    def __init__(self, phase: str, why: str):
-        super().__init__(why)
-        self.phase, self.why = phase, why
-
-
-class _Latched(Exception):
-    """The leaf does not give in the unlatch: the bolt is still in the strike."""
-
-    def __init__(self, phase: str, why: str):
-        super().__init__(why)
-        self.phase, self.why = phase, why
-
-
-class _Slip(Exception):
-    def __init__(self, phase: str):
-        super().__init__(phase)
-        self.phase = phase
 
 
 class Executor:
@@ -355,176 +334,11 @@ class Executor:
             raise _Slip(self.phase)
 
     # -- references ----------------------------------------------------------------------------
-    def _extra_turn_W(self, sample) -> np.ndarray:
-        """Left correction (4, 4) in W that turns the handle past the plan (lever, knob) or
-        presses the bar further (push bar), as far as the plan's own turn has gone."""
-        h = self.handle
-        if h.type in ("lever", "knob") and self.turn_max > 0:
-            beta = sample.handle_angle_rad
-            extra = self.extra_turn * beta / self.turn_max
-            if abs(extra) < 1e-9:
-                return np.eye(4)
-            X_DH0 = handle_pose_D(h, beta)
-            X_DH1 = handle_pose_D(h, beta + extra)
-        elif h.type == "push_bar" and sample.phase in ("unlatch", "swing"):
-            X_DH0 = np.asarray(h.X_DH, dtype=float)
-            X_DH1 = handle_pose_D(h, 0.0, self.extra_depress)
-        else:
-            return np.eye(4)
-        sign = 1.0 if self.planned_door.swing == "ccw" else -1.0
-        X_WL = self.planned_door.X_WD @ make_transform(rot_z(sign * sample.door_angle_rad))
-        return X_WL @ X_DH1 @ invert(X_DH0) @ invert(X_WL)
-
-    def _unlatch_task_frame(self, door_angle_rad: float) -> tuple[np.ndarray, np.ndarray | None]:
-        """(stiff directions (k, 3), stiff axis (3,) or None) in W while the bolt clears the strike:
-        the hand holds the leaf open against a closer, so stiff along the believed leaf's normal
-        whichever way the reference moves (D's +y swung with the leaf), and holds the handle turned
-        against its spring, so stiff about the handle's axis and, for a lever, along the arc its
-        grip point turned on (else the spring lifts the hand and the bolt drops back)."""
-        sign = 1.0 if self.planned_door.swing == "ccw" else -1.0
-        a = sign * door_angle_rad
-        normal = self.planned_door.X_WD[:3, :3] @ np.array([-np.sin(a), np.cos(a), 0.0])
-        arc = self.handle_motion_dir
-        if arc is None or self.handle.type != "lever":
-            return normal[None, :], self.handle_axis
-        arc = arc - (arc @ normal) * normal
-        n = float(np.linalg.norm(arc))
-        if n < 0.5:  # the turn did not move the hand across the leaf's normal
-            return normal[None, :], self.handle_axis
-        return np.stack([normal, arc / n]), self.handle_axis
-
-    def _contact_targets(self, sample) -> tuple[np.ndarray, np.ndarray]:
-        """(X_WE reference (4, 4), base reference (3,)) in contact."""
-        X_plan = self.robot.ee_pose(sample.base_xytheta, sample.q)
-        started = self.door_model.grasp_p_W is not None
-        # before the grasp, a close look's correction; after it, the measured grasp carries it
-        T, T_base = self.door_model.corrections(sample.door_angle_rad) if started else (self.pre_correction, np.eye(4))
-        X_ref = T @ self._extra_turn_W(sample) @ X_plan
-        depth = self.config.knob_grasp_depth_m if self.handle.type == "knob" else self.config.grasp_depth_m
-        if sample.phase == "grasp" and depth > 0:
-            start, end = self.ref.phase_span("grasp")
-            s = float(np.clip((sample.t - start) / max(end - start, 1e-9), 0.0, 1.0))
-            X_ref = X_ref @ make_transform(None, [0.0, 0.0, depth * s])
-        base_ref = transform_to_planar(T_base @ planar_to_transform(sample.base_xytheta))
-        return X_ref, base_ref
-
-    def _task_directions(self, X_ref: np.ndarray) -> None:
-        """Unit direction the hand reference moves in and axis it turns about (kept while it
-        stands still), for the admittance's stiff axes."""
-        prev = self._last_X_ref
-        self._last_X_ref = X_ref
-        if prev is None:
-            return
-        dp = X_ref[:3, 3] - prev[:3, 3]
-        if np.linalg.norm(dp) > 1e-3 * self.dt:  # moving faster than 1 mm/s
-            self.motion_dir = dp / np.linalg.norm(dp)
-        R = prev[:3, :3].T @ X_ref[:3, :3]
-        w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
-        if np.linalg.norm(w) > 0.01 * self.dt:  # turning faster than 0.01 rad/s
-            self.turn_axis = prev[:3, :3] @ (w / np.linalg.norm(w))
-
     def _solve(self, X_cmd: np.ndarray, q_posture: np.ndarray) -> np.ndarray:
         res = solve_ik(self.robot, X_cmd, self.base_est, self.q_cmd, self.ik, q_posture=q_posture)
         return res.q
 
     # -- activities ----------------------------------------------------------------------------
-    def follow(self, t_end: float, until=None) -> bool:
-        """Follow the plan from the current clock to ``t_end`` [s] of plan time, or until
-        ``until()`` (checked every period) is true: then True."""
-        c = self.config
-        blend_from = None
-        paused = pressed = 0.0
-        last_base = None
-        while self.tau < t_end - 1e-9:
-            sample = self.ref.sample(self.tau)
-            self.phase = sample.phase
-            if sample.phase in CONTACT_PHASES:
-                blend_from = None
-                X_ref, base_ref = self._contact_targets(sample)
-                self._task_directions(X_ref)
-                if c.compliance:
-                    # stiff along the motion (the hand must move the door); stiff in rotation only
-                    # while turning the handle (a knob turns by the pads' friction); soft while
-                    # letting go, when a closer may bring the leaf back against the hand
-                    along = None if sample.phase == "release" else self.motion_dir
-                    about = self.turn_axis if sample.phase == "turn" else None
-                    if sample.phase == "turn":
-                        self.handle_axis, self.handle_motion_dir = self.turn_axis, self.motion_dir
-                    elif sample.phase == "unlatch":
-                        along, about = self._unlatch_task_frame(sample.door_angle_rad)
-                    # a pinch cannot hold a torque about the grip's long axis: let the hand follow
-                    # the handle there, unless the plan means the handle to pivot in the hand
-                    # (then the hand keeps its heading and the handle turns between the pads)
-                    grip = self.X_WE_measured[:3, 0] if self.holding and not self.plan.grasp_pivots else None
-                    if self.holding and self.plan.grasp_pivots and sample.phase == "swing":
-                        # the planner's pivot axes (a pull bar about itself, a knob or lever
-                        # about the vertical) are parallel to the hinge, whichever way the hand holds
-                        about = self.planned_door.X_WD[:3, 2]
-                    self.admittance.update(self.force_W, self.torque_W, self.dt, along, about, grip)
-                    X_ref = self.admittance.apply(X_ref)
-                q_target = self._solve(X_ref, sample.q)
-                if self.holding and sample.phase == "swing":
-                    self.door_model.add(self.measured_hand()[:3, 3])
-                    if c.online_door_model and self._tick_count % 10 == 0:
-                        self.door_model.refit()
-            else:
-                if blend_from is None:
-                    blend_from = (self.tau, self.q_cmd - sample.q)
-                    self.admittance.reset()
-                fade = max(0.0, 1.0 - (self.tau - blend_from[0]) / c.blend_s)
-                q_target = sample.q + fade * blend_from[1]
-                base_ref = sample.base_xytheta
-            if last_base is None:
-                vel = sample.base_velocity_W
-            else:
-                d = base_ref - last_base
-                d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
-                vel = d / self.dt
-            vel = self._cap_base_velocity(vel)
-            last_base = base_ref
-            self._tick(q_target, base_ref, vel)
-            rate = self._rate(sample.phase)
-            # the leaf's opening as the hand's path reads it, once a period while swinging it
-            leaf_read = self.door_model.leaf_angle(self.measured_hand()[:3, 3]) \
-                if self.holding and sample.phase == "swing" else None
-            if self.holding and self.handle.type in ("lever", "knob") and (
-                    sample.phase == "unlatch" or (leaf_read is not None and leaf_read < c.latched_check_until_rad)):
-                pressed = pressed + self.dt if np.linalg.norm(self.force_W) > c.latched_force_n else 0.0
-                if pressed >= c.latched_hold_s:
-                    raise _Latched(sample.phase, f"the leaf does not give (hand force over {c.latched_force_n:.0f} N "
-                                                 f"for {c.latched_hold_s:.1f} s): still latched")
-            else:
-                pressed = 0.0
-            paused = paused + self.dt if rate <= 0.0 else 0.0
-            if paused >= c.stall_s:
-                raise _Stall(sample.phase, f"the robot could not move on for {c.stall_s:.1f} s "
-                                           f"(hand force {np.linalg.norm(self.force_W):.0f} N)")
-            if leaf_read is not None:
-                lag = sample.door_angle_rad - leaf_read
-                if lag > c.lag_limit_rad:
-                    raise _Stall(sample.phase, f"the leaf does not follow (behind the plan by {np.rad2deg(lag):.0f}°)")
-            self.tau = min(self.tau + rate * self.dt, t_end)
-            if until is not None and until():
-                return True
-        return False
-
-    def _cap_base_velocity(self, vel: np.ndarray) -> np.ndarray:
-        """Feed-forward within the base's speed limits (a re-targeted reference may jump)."""
-        b = self.robot.base
-        v = np.asarray(vel, dtype=float).copy()
-        n = float(np.linalg.norm(v[:2]))
-        if n > b.max_linear_speed_mps:
-            v[:2] *= b.max_linear_speed_mps / n
-        v[2] = float(np.clip(v[2], -b.max_angular_speed_radps, b.max_angular_speed_radps))
-        return v
-
-    def _rate(self, phase: str) -> float:
-        if phase not in CONTACT_PHASES:
-            return 1.0
-        c = self.config
-        f = float(np.linalg.norm(self.force_W))
-        return float(np.clip((c.pause_force_n - f) / (c.pause_force_n - c.slow_force_n), 0.0, 1.0))
-
     def hold(self, duration_s: float, phase: str | None = None) -> None:
         """Hold still for ``duration_s``: the arm at its current targets, the base where the last
         motion left its reference."""
@@ -545,35 +359,6 @@ class Executor:
             s = k / n
             s = 3 * s * s - 2 * s * s * s  # smooth start and stop
             self._tick(q0 + s * (q_target - q0), base_hold, np.zeros(3))
-
-    def close_gripper(self) -> bool:
-        """Close on the handle; True when the fingers stopped on something of the handle's size."""
-        c = self.config
-        self.grip_target_m, self.grip_force = 0.0, c.grip_force_n
-        width_prev, still = self.state.gripper_width_m, 0
-        for _ in range(int(round(c.grip_close_s / self.dt))):
-            self.hold(self.dt, self.phase)
-            width = self.state.gripper_width_m
-            still = still + 1 if abs(width - width_prev) < 1e-4 else 0
-            width_prev = width
-            if still >= 10:
-                break
-        held = self.state.gripper_width_m >= c.min_grip_fraction * 2.0 * (self.handle.radius or 0.01)
-        self.holding = held
-        return held
-
-    def open_gripper(self) -> None:
-        self.holding = False
-        self.grip_target_m = self.io.gripper_stroke_m
-        self.hold(self.config.grip_open_s, self.phase)
-
-    def back_off(self, distance_m: float) -> None:
-        """Move the hand straight back along its approach axis (E's −z) by ``distance_m``."""
-        X0 = self.measured_hand()
-        n = max(1, int(np.ceil(distance_m / 0.1 / self.dt)))  # at 0.1 m/s
-        for k in range(1, n + 1):
-            X = X0 @ make_transform(None, [0.0, 0.0, -distance_m * k / n])
-            self._tick(self._solve(X, self.q_cmd), self.base_ref, np.zeros(3))
 
     # -- the whole run -------------------------------------------------------------------------
     def run(self, perceive=None, refine=None) -> ExecutionOutcome:
@@ -614,24 +399,31 @@ class Executor:
         span = self.ref.phase_span(phase)
         return None if span is None else span[1]
 
+    def follow(self, t_end: float, until=None) -> bool:
+        """Follow the plan to ``t_end`` [s] of plan time, or until ``until()``; see :mod:`.phases.follow`."""
+        return follow(self, t_end, until)
+
     def _run(self, perceive) -> None:
+        """The phases in order, with the retries: approach (and the trial's look), grasp, turn and
+        unlatch, swing, release, retreat."""
         end_approach = self._end_of("approach") or 0.0
-        self.follow(end_approach)
+        follow(self, end_approach)
         self.hold(self.config.arrive_settle_s, "approach")
         # hand-eye coordination from here on in a frame that does not jump (see Localiser.freeze)
         self.io.set_localisation_mode("odometry")
         if perceive is not None:
             perceive(self)
             end_approach = self._end_of("approach") or 0.0
-            self.follow(end_approach)
+            follow(self, end_approach)
         if self.ref.phase_span("grasp") is None:
             raise _Stop("no plan: the plan ends before the grasp and nothing replaced it", "plan")
         self.record.event(self.time_s, "arrived")
         attempts = 0
         while True:
             try:
-                self._grasp_and_unlatch()
-                at_aim = self._swing()
+                grasp(self)
+                turn_and_unlatch(self)
+                at_aim = swing(self)
                 break
             except _Slip as slip:
                 # a regrasp only before the leaf has opened, as the door model reads the hand
@@ -647,7 +439,7 @@ class Executor:
                 else:
                     self.retries.append((slip.phase, "handle slipped: regrasp"))
                 self.record.event(self.time_s, f"regrasp after a slip in {slip.phase}")
-                self._regrasp()
+                regrasp(self)
             except _Latched as latched:
                 if attempts >= self.config.retries:
                     raise
@@ -658,113 +450,6 @@ class Executor:
                 self.record.event(self.time_s, f"{latched.phase} retry: {latched.why}; regrasp, turn further")
                 self.extra_turn += self.config.retry_overturn_rad
                 self.io.set_localisation_mode("odometry")  # back to hand-eye work in a frame that does not jump
-                self._regrasp()
-        if at_aim:
-            self.record.event(self.time_s, f"the leaf is at the plan's aim ({np.rad2deg(self.plan.aim_angle_rad):.0f}°): "
-                                                 "letting go before the swing's margin")
-            self.phase = "release"
-            self.open_gripper()
-            self.back_off(self.config.backoff_m)
-            self.io.set_localisation_mode("global")
-            self.joint_move(self.robot.tuck_q, "retreat")
-            self.hold(self.config.arrive_settle_s, "retreat")  # the base settles, as at a plan's end
-            self.record.event(self.time_s, "plan done")
-            return
-        self.record.event(self.time_s, "swing done")
-        end_release = self._end_of("release")
-        if end_release is not None:
-            self.tau = self.ref.phase_span("release")[0]
-            self.phase = "release"
-            self.open_gripper()
-            self.follow(end_release)
-        self.io.set_localisation_mode("global")
-        self.follow(self.ref.duration_s)
+                regrasp(self)
+        release(self, at_aim)
         self.record.event(self.time_s, "plan done")
-
-    def _swing(self) -> bool:
-        """Follow the swing; True when the leaf reached the plan's aim before the swing's end."""
-        self.phase = "swing"
-        if self.config.swing_follows_filter:
-            self.io.set_localisation_mode("following")  # the base drives now: bound the odometry's drift
-        aim = self.plan.aim_angle_rad
-        until = None
-        if self.config.let_go_at_aim and aim is not None and aim < self.plan.opening_angle_rad - 1e-9:
-            # the plan's aim reached (less a little), as the door model reads the hand
-            until = lambda: (self.door_model.leaf_angle(self.measured_hand()[:3, 3])  # noqa: E731
-                             >= aim - self.config.let_go_before_aim_rad)
-        return self.follow(self._end_of("swing") or self.tau, until=until)
-
-    def _regrasp(self) -> None:
-        self.open_gripper()
-        self.back_off(self.config.backoff_m)
-        start = self.ref.phase_span("grasp")[0]
-        self.joint_move(self.ref.sample(start).q, "pre_grasp")
-        self.tau = start
-        self.door_model = OnlineDoorModel(self.planned_door, self.config.door_model)
-        self.admittance.reset()
-
-    def _grasp_and_unlatch(self) -> None:
-        c = self.config
-        self.follow(self._end_of("pre_grasp") or self.tau)
-        if self._refine is not None and not self.retries:
-            correction = self._refine(self)
-            if correction is not None:
-                self._retarget(correction)
-        grasp_end = self._end_of("grasp") or self.tau
-        self.follow(grasp_end)
-        self.phase = "grasp"
-        X_goal = self.robot.ee_pose(self.base_est, self.q_cmd)
-        for _ in range(int(round(c.grasp_settle_s / self.dt))):
-            if np.linalg.norm(self.measured_hand()[:3, 3] - X_goal[:3, 3]) < c.grasp_settle_m:
-                break
-            self.hold(self.dt)
-        if not self.close_gripper():
-            raise _Stop("grasp missed: the gripper closed on nothing", "grasp")
-        self.record.event(self.time_s, f"grasped (fingers at {self.state.gripper_width_m * 1e3:.0f} mm)")
-        sample = self.ref.sample(self.tau)
-        X_plan = self.robot.ee_pose(sample.base_xytheta, sample.q)
-        self.door_model.start(self.measured_hand(), X_plan)
-        self.admittance.reset()
-        self._last_X_ref = None
-        unlatch = self.ref.phase_span("unlatch")
-        turn = self.ref.phase_span("turn")
-        if turn is not None:
-            self.follow(turn[1])
-        if unlatch is None:
-            return
-        for attempt in range(c.retries + 1):
-            try:
-                self.follow(unlatch[1])
-            except _Stall as stall:
-                if stall.phase != "unlatch" or attempt >= c.retries:
-                    raise
-                self._turn_further(unlatch[0], stall.why)
-                continue
-            if self.door_model.leaf_angle(self.measured_hand()[:3, 3]) >= c.unlatch_open_rad:
-                return
-            if attempt >= c.retries:
-                raise _Stop("the latch did not release (the leaf did not open)", "unlatch")
-            self._turn_further(unlatch[0], "the leaf did not open")
-
-    def _retarget(self, correction: np.ndarray) -> None:
-        """Apply a close look's correction to the rest of the plan (grasp onward, the base not
-        moved) and bring the hand to the corrected pre-grasp pose."""
-        self.pre_correction = np.asarray(correction, dtype=float)
-        sample = self.ref.sample(self.tau)
-        X_pre = self.pre_correction @ self.robot.ee_pose(sample.base_xytheta, sample.q)
-        res = solve_ik(self.robot, X_pre, self.base_est, self.q_cmd,
-                       IKConfig(max_iters=80, tol_pos_m=1e-4, tol_rot_rad=1e-3, damping=0.01), q_posture=sample.q)
-        if not res.success:
-            self.pre_correction = np.eye(4)
-            self.record.event(self.time_s, "refine: the corrected pre-grasp is out of reach; kept the plan")
-            return
-        self.joint_move(res.q, "pre_grasp")
-        self.hold(0.2, "pre_grasp")
-
-    def _turn_further(self, unlatch_start: float, why: str) -> None:
-        """One retry of the unlatch with the handle turned (pressed) further."""
-        self.retries.append(("unlatch", f"{why}: turn further"))
-        self.record.event(self.time_s, f"unlatch retry: {why}")
-        self.extra_turn += self.config.retry_overturn_rad
-        self.extra_depress += self.config.retry_overdepress_m
-        self.tau = unlatch_start
