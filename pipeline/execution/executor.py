@@ -26,14 +26,13 @@ recorded. Perception (look, detect, replan) is passed in as a callable by the tr
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from pipeline.control.mecanum import mecanum_config_from_base
 from pipeline.control.tracking import MecanumDrive, TrackConfig
-from pipeline.execution.compliance import Admittance, ComplianceConfig, WrenchFilter, contact_wrench_W
-from pipeline.execution.door_model import DoorModelConfig, OnlineDoorModel
+from pipeline.execution.compliance import Admittance, WrenchFilter, contact_wrench_W
+from pipeline.execution.door_model import OnlineDoorModel
+from pipeline.execution.executor_config import ExecutionOutcome, ExecutorConfig
 from pipeline.execution.monitors import ALLOWED_LEAF_CONTACT, ForceLimitMonitor, SaturationMonitor
 from pipeline.execution.phases.follow import follow
 from pipeline.execution.phases.grasp import grasp, regrasp
@@ -51,6 +50,7 @@ from pipeline.planning.door_plan import PlanResult
 from pipeline.robot.kinematics import IKConfig, solve_ik
 from pipeline.robot.model import RobotModel
 
+# the settings and the outcome live beside (executor_config.py); imported from here as before
 __all__ = ["ExecutorConfig", "ExecutionOutcome", "Executor", "ALLOWED_LEAF_CONTACT"]
 
 
@@ -59,122 +59,6 @@ def _NO_TRUTH(n_arm: int) -> dict:
     nan = float("nan")
     return dict(base_xytheta=np.full(3, nan), q=np.full(n_arm, nan), leaf_angle_rad=nan, handle_position=nan,
                 latched=nan)
-
-@dataclass(frozen=True)
-class ExecutorConfig:
-    """control_rate_hz [Hz]; telemetry_every: record every n-th control period; compliance: the
-    admittance in contact (False: stiff tracking, the ablation); online_door_model: re-target the
-    swing onto the hinge estimated from the hand's path; hand_force_limit_n [N]: the hand force's
-    mean over force_limit_hold_s [s] above it stops the robot; slow_force_n [N] / pause_force_n [N]: the plan's clock
-    slows above the first and stops at the second; grip_force_n [N]: the fingers' force while
-    holding (a handle the plan lets pivot turns between the pads at the same force); grip_close_s / grip_open_s: time allowed to close / open [s];
-    min_grip_fraction: fingers closed below this share of the handle's diameter mean nothing is
-    held [1]; overturn_rad [rad], overdepress_m [m]: beyond the plan's turn / depression, so the
-    handle reaches its stop; knob_overturn_rad [rad]: the same for a knob (none: the plan's knob
-    turn, 85°, already passes the deepest release, and a knob held turned through the swing keeps
-    the gripper upright, clear of the latch jamb, only at the plan's angle: 10° further tilted the
-    gripper's body onto the jamb, v8 doors 88 and 172); retry_overturn_rad [rad], retry_overdepress_m [m]: added on the retry;
-    unlatch_open_rad: the leaf must have opened this much by the end of the unlatch phase [rad];
-    latched_force_n [N], latched_hold_s [s], latched_check_until_rad [rad]: with a turned handle
-    (lever, knob) held, in the unlatch and in the swing until the hand's path reads this leaf
-    angle, the hand force above latched_force_n for latched_hold_s means the bolt is still in the
-    strike, which the retry answers by a regrasp and a further turn (a leaf that has given needs
-    less: the unlatch peaks of opened lever and knob doors measure 21-41 N; a pinched handle pushed
-    or pulled harder slides between the pads, so the hand's own path cannot tell);
-    stall_s: the clock stopped this long is a stall [s]; lag_limit_rad: the leaf behind the plan
-    by more is a stall [rad]; torque_saturation_s: a joint at its torque limit this long stops [s];
-    blend_s: joint offsets at a switch to free motion decay over this [s]; backoff_m: hand
-    retreat before a regrasp [m]; retries: how many; time_limit_factor [1], time_limit_extra_s
-    [s]: the trial's time limit is factor · plan duration + extra; ik_iters: IK steps per period;
-    ik_damping: the damped least-squares factor of those steps [m] (near an aligned-axes
-    posture of the arm — joints 1/3 and 5/7 — a small one lets an error the arm cannot remove
-    drive the joints along the singular direction by tens of degrees in a fraction of a second);
-    feedforward_filter_s: low-pass time constant of the servos' velocity feed-forward [s];
-    arrive_settle_s: the base settles this long after the approach before the hand works [s];
-    grasp_settle_s [s], grasp_settle_m [m]: before closing, wait up to this long for the hand to
-    come within this distance of its target; grasp_depth_m: the hand closes this much deeper than
-    the plan's grasp along its approach axis (the fingers reach past the TCP only 15 mm) [m];
-    knob_grasp_depth_m: the same for a knob [m] (its pinch closes on the knob's ball at the plan's
-    depth; 12 mm deeper took the gripper's body into the latch jamb on push doors, where the
-    plan had checked it 12–14 mm clear at its own depth);
-    let_go_at_aim: on a plan whose swing runs past its aim (a push door's margin), let go and
-    retreat once the leaf is within let_go_before_aim_rad [rad] of the aim (the aim keeps 5 cm
-    each side of the base, the success angle 2 cm: some 5° more);
-    swing_follows_filter: during the swing the frozen belief drifts slowly towards the particle
-    filter's (Localiser.follow_filter_slowly; False: odometry alone until the release);
-    compliance_config, door_model: their settings."""
-
-    control_rate_hz: float = 100.0
-    telemetry_every: int = 2
-    compliance: bool = True
-    online_door_model: bool = True
-    hand_force_limit_n: float = 80.0
-    force_limit_hold_s: float = 0.05
-    slow_force_n: float = 30.0
-    pause_force_n: float = 55.0
-    grip_force_n: float = 30.0
-    grip_close_s: float = 0.8
-    grip_open_s: float = 0.3
-    min_grip_fraction: float = 0.6
-    overturn_rad: float = float(np.deg2rad(10.0))
-    knob_overturn_rad: float = 0.0
-    overdepress_m: float = 0.004
-    retry_overturn_rad: float = float(np.deg2rad(10.0))
-    retry_overdepress_m: float = 0.004
-    unlatch_open_rad: float = float(np.deg2rad(1.0))
-    latched_force_n: float = 45.0
-    latched_hold_s: float = 0.3
-    latched_check_until_rad: float = float(np.deg2rad(10.0))
-    stall_s: float = 2.0
-    lag_limit_rad: float = float(np.deg2rad(15.0))
-    torque_saturation_s: float = 0.2
-    blend_s: float = 1.0
-    backoff_m: float = 0.08
-    retries: int = 1
-    swing_follows_filter: bool = True
-    let_go_at_aim: bool = True
-    let_go_before_aim_rad: float = float(np.deg2rad(2.0))
-    time_limit_factor: float = 1.6
-    time_limit_extra_s: float = 15.0
-    ik_iters: int = 1
-    ik_damping: float = 0.05
-    feedforward_filter_s: float = 0.03
-    arrive_settle_s: float = 0.6
-    grasp_settle_s: float = 0.6
-    grasp_settle_m: float = 0.002
-    grasp_depth_m: float = 0.012
-    knob_grasp_depth_m: float = 0.0
-    compliance_config: ComplianceConfig = field(default_factory=ComplianceConfig)
-    door_model: DoorModelConfig = field(default_factory=DoorModelConfig)
-
-    @property
-    def dt_s(self) -> float:
-        return 1.0 / self.control_rate_hz
-
-
-@dataclass(frozen=True)
-class ExecutionOutcome:
-    """ok: the plan ran to its end without a stop; cause: why it stopped ("" when ok);
-    stopped_phase: where; retries: [(phase, why)]; peak_force_n: the largest filtered hand force
-    [N], peak_force_phase: in which phase; phase_peaks_n: the largest per phase [N];
-    wall_contact, leaf_contact: parts that touched; replans: how many plans were executed after the
-    first; sim_time_s: simulated time [s]; planned_duration_s: what the executed plans planned,
-    each up to where it was replaced [s]; plan: the last plan executed."""
-
-    ok: bool
-    cause: str
-    stopped_phase: str
-    retries: tuple[tuple[str, str], ...]
-    peak_force_n: float
-    peak_force_phase: str
-    phase_peaks_n: dict
-    wall_contact: tuple[str, ...]
-    leaf_contact: tuple[str, ...]
-    replans: int
-    sim_time_s: float
-    planned_duration_s: float
-    plan: PlanResult
-
 
 class Executor:
     """Runs one plan on one robot (``io``, a :class:`RobotIO`; ``robot``: its nominal kinematic
