@@ -79,6 +79,7 @@ class Executor:
         self.truth = truth
         self.state: RobotState = io.read()
         self.dt = config.dt_s
+        # the base pose PID (MecanumDrive.twist_M): its wheel half is the robot's driver
         self.drive = MecanumDrive(TrackConfig(base=mecanum_config_from_base(robot.base), control_period_s=self.dt,
                                               seed=seed))
         self.admittance = Admittance(config.compliance_config)

@@ -43,7 +43,8 @@ class ExecutorConfig:
     ik_damping: the damped least-squares factor of those steps [m] (near an aligned-axes
     posture of the arm — joints 1/3 and 5/7 — a small one lets an error the arm cannot remove
     drive the joints along the singular direction by tens of degrees in a fraction of a second);
-    feedforward_filter_s: low-pass time constant of the servos' velocity feed-forward [s];
+    feedforward_filter_s: low-pass time constant of the servos' velocity feed-forward [s] (the
+    simulated servo's, handed to MujocoRobot by the trial);
     arrive_settle_s: the base settles this long after the approach before the hand works [s];
     grasp_settle_s [s], grasp_settle_m [m]: before closing, wait up to this long for the hand to
     come within this distance of its target; grasp_depth_m: the hand closes this much deeper than
