@@ -10,11 +10,16 @@ import numpy as np
 import pytest
 
 import pipeline.execution.executor as executor_module
+from pipeline.control.mecanum import mecanum_config_from_base
 from pipeline.execution.executor import Executor, ExecutorConfig
+from pipeline.execution.localiser import Localiser
 from pipeline.execution.monitors import joint_at_limit
+from pipeline.execution.mujoco_robot import MujocoRobot
 from pipeline.execution.robot_io import (LOCALISATION_MODES, BasePoseEstimate, Fault, RobotCommand, RobotIO,
                                          RobotState, ToolLoad)
 from pipeline.execution.trial import make_trial_case, trial_seed
+from pipeline.physics.dynamics import nominal_door_dynamics
+from pipeline.physics.world import build_world
 from pipeline.planning.door_plan import plan_door_opening
 from pipeline.robot.model import load_default_robot
 
@@ -186,3 +191,26 @@ def test_the_executor_module_reaches_no_simulator():
     assert "pipeline.execution.localiser" not in imported  # the localisation is the robot's
     attributes = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
     assert not attributes & {"world", "leaf_angle_rad", "contacts", "base_xytheta_true", "localiser"}, attributes
+
+
+def test_a_robot_on_another_control_period_or_an_unknown_localisation_mode_is_refused():
+    robot = load_default_robot()
+    case = make_trial_case(INDEX, trial_seed(0, INDEX))
+    plan = plan_door_opening(case.door, case.face, robot, case.occupancy, case.start_xytheta, robot.tuck_q)
+    slow = KinematicRobot(robot, case.door, case.face, case.start_xytheta, robot.tuck_q)
+    slow.period_s = 0.02
+    with pytest.raises(ValueError, match="control period"):
+        Executor(slow, robot, plan, case.door, ExecutorConfig())
+    world = build_world(robot, case.door, nominal_door_dynamics(case.door, case.door.handle_on(case.face).type),
+                        case.occupancy, case.start_xytheta[:2], face=case.face)
+    world.reset(case.start_xytheta, robot.tuck_q)
+    sim = MujocoRobot(world, robot, Localiser(case.occupancy, mecanum_config_from_base(robot.base),
+                                              case.start_xytheta), np.zeros(robot.n_arm))
+    with pytest.raises(ValueError, match="mode"):
+        sim.set_localisation_mode("gps")
+    with pytest.raises(ValueError, match="joint_offsets_rad"):
+        MujocoRobot(world, robot, sim.localiser, np.zeros(3))
+    # at rest in free space: the encoders read the joints, no fault, the hand feels only noise
+    s = sim.read()
+    np.testing.assert_allclose(s.q_rad, robot.tuck_q, atol=1e-9)
+    assert s.faults == () and s.gripper_width_m == pytest.approx(sim.gripper_stroke_m, abs=1e-3)
