@@ -280,7 +280,8 @@ class Executor:
         self.io.stop(cause)
         self.state = self.io.read()
 
-    def _end_of(self, phase: str) -> float | None:
+    def end_of(self, phase: str) -> float | None:
+        """End [s of plan time] of the plan's ``phase``, None when the plan has none."""
         span = self.ref.phase_span(phase)
         return None if span is None else span[1]
 
@@ -291,14 +292,14 @@ class Executor:
     def _run(self, perceive) -> None:
         """The phases in order, with the retries: approach (and the trial's look), grasp, turn and
         unlatch, swing, release, retreat."""
-        end_approach = self._end_of("approach") or 0.0
+        end_approach = self.end_of("approach") or 0.0
         follow(self, end_approach)
         self.hold(self.config.arrive_settle_s, "approach")
         # hand-eye coordination from here on in a frame that does not jump (see Localiser.freeze)
         self.io.set_localisation_mode("odometry")
         if perceive is not None:
             perceive(self)
-            end_approach = self._end_of("approach") or 0.0
+            end_approach = self.end_of("approach") or 0.0
             follow(self, end_approach)
         if self.ref.phase_span("grasp") is None:
             raise _Stop("no plan: the plan ends before the grasp and nothing replaced it", "plan")

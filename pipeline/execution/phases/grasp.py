@@ -18,12 +18,12 @@ def grasp(ex) -> None:
     """Pre-grasp (with a close look's correction when the trial refines), the hand into the grasp,
     settle, close; raises a stop when the fingers close on nothing."""
     c = ex.config
-    follow(ex, ex._end_of("pre_grasp") or ex.tau)
+    follow(ex, ex.end_of("pre_grasp") or ex.tau)
     if ex._refine is not None and not ex.retries:
         correction = ex._refine(ex)
         if correction is not None:
             retarget(ex, correction)
-    grasp_end = ex._end_of("grasp") or ex.tau
+    grasp_end = ex.end_of("grasp") or ex.tau
     follow(ex, grasp_end)
     ex.phase = "grasp"
     X_goal = ex.robot.ee_pose(ex.base_est, ex.q_cmd)

@@ -21,7 +21,7 @@ def swing(ex) -> bool:
         # the plan's aim reached (less a little), as the door model reads the hand
         until = lambda: (ex.door_model.leaf_angle(ex.measured_hand()[:3, 3])  # noqa: E731
                          >= aim - ex.config.let_go_before_aim_rad)
-    return follow(ex, ex._end_of("swing") or ex.tau, until=until)
+    return follow(ex, ex.end_of("swing") or ex.tau, until=until)
 
 
 def release(ex, at_aim: bool) -> None:
@@ -38,7 +38,7 @@ def release(ex, at_aim: bool) -> None:
         ex.hold(ex.config.arrive_settle_s, "retreat")  # the base settles, as at a plan's end
         return
     ex.record.event(ex.time_s, "swing done")
-    end_release = ex._end_of("release")
+    end_release = ex.end_of("release")
     if end_release is not None:
         ex.tau = ex.ref.phase_span("release")[0]
         ex.phase = "release"
