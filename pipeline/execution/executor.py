@@ -16,194 +16,70 @@ xArm's servo-interface rate (100 Hz), as a real robot would run it:
   one retry where it makes sense: a regrasp after a slip before the leaf opened, one more turn
   of the handle when the latch did not let go.
 
-The executor reads only what a robot reads (encoders with their offsets, its localisation, the
-wrist sensor, the gripper width); the experimenter's truth (leaf angle, true base pose) is only
+The executor reads and commands the robot only through :class:`pipeline.execution.robot_io.RobotIO`
+(encoders, the localisation's estimate, the wrist sensor, the gripper width, the controller's
+faults in; joint targets, gripper, base twist in M out; a stop), which the MuJoCo world implements
+(:class:`pipeline.execution.mujoco_robot.MujocoRobot`) and an xArm 7 + mecanum driver would; the
+experimenter's truth (leaf angle, true base pose), when a ``truth`` probe is given, is only
 recorded. Perception (look, detect, replan) is passed in as a callable by the trial.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from pipeline.control.mecanum import mecanum_config_from_base
 from pipeline.control.tracking import MecanumDrive, TrackConfig
-from pipeline.execution.compliance import Admittance, ComplianceConfig, WrenchFilter, contact_wrench_W
-from pipeline.execution.door_model import DoorModelConfig, OnlineDoorModel
-from pipeline.execution.localiser import Localiser
-from pipeline.execution.monitors import (ALLOWED_LEAF_CONTACT, ForceLimitMonitor, SaturationMonitor,
-                                         forbidden_contact, joint_at_limit)
+from pipeline.execution.compliance import Admittance, WrenchFilter, contact_wrench_W
+from pipeline.execution.door_model import OnlineDoorModel
+from pipeline.execution.executor_config import ExecutionOutcome, ExecutorConfig
+from pipeline.execution.monitors import ALLOWED_LEAF_CONTACT, ForceLimitMonitor, SaturationMonitor
+from pipeline.execution.phases.follow import follow
+from pipeline.execution.phases.grasp import grasp, regrasp
+from pipeline.execution.phases.interrupts import Latched as _Latched
+from pipeline.execution.phases.interrupts import Slip as _Slip
+from pipeline.execution.phases.interrupts import Stall as _Stall
+from pipeline.execution.phases.interrupts import Stop as _Stop
+from pipeline.execution.phases.swing import release, swing
+from pipeline.execution.phases.unlatch import turn_and_unlatch
 from pipeline.execution.record import RecordBuilder
-from pipeline.execution.reference import CONTACT_PHASES, PlanReference
-from pipeline.geometry.se3 import invert, make_transform, rot_z
+from pipeline.execution.reference import PlanReference
+from pipeline.execution.robot_io import RobotCommand, RobotIO, RobotState
 from pipeline.io.door_spec import DoorSpec
-from pipeline.physics.world import PhysicsWorld
-from pipeline.planning.door_plan import PlanResult, handle_pose_D
+from pipeline.planning.door_plan import PlanResult
 from pipeline.robot.kinematics import IKConfig, solve_ik
-from pipeline.robot.model import RobotModel, planar_to_transform, transform_to_planar
+from pipeline.robot.model import RobotModel
 
+# the settings and the outcome live beside (executor_config.py); imported from here as before
 __all__ = ["ExecutorConfig", "ExecutionOutcome", "Executor", "ALLOWED_LEAF_CONTACT"]
 
-@dataclass(frozen=True)
-class ExecutorConfig:
-    """control_rate_hz [Hz]; telemetry_every: record every n-th control period; compliance: the
-    admittance in contact (False: stiff tracking, the ablation); online_door_model: re-target the
-    swing onto the hinge estimated from the hand's path; hand_force_limit_n [N]: the hand force's
-    mean over force_limit_hold_s [s] above it stops the robot; slow_force_n [N] / pause_force_n [N]: the plan's clock
-    slows above the first and stops at the second; grip_force_n [N]: the fingers' force while
-    holding (a handle the plan lets pivot turns between the pads at the same force); grip_close_s / grip_open_s: time allowed to close / open [s];
-    min_grip_fraction: fingers closed below this share of the handle's diameter mean nothing is
-    held [1]; overturn_rad [rad], overdepress_m [m]: beyond the plan's turn / depression, so the
-    handle reaches its stop; knob_overturn_rad [rad]: the same for a knob (none: the plan's knob
-    turn, 85°, already passes the deepest release, and a knob held turned through the swing keeps
-    the gripper upright, clear of the latch jamb, only at the plan's angle: 10° further tilted the
-    gripper's body onto the jamb, v8 doors 88 and 172); retry_overturn_rad [rad], retry_overdepress_m [m]: added on the retry;
-    unlatch_open_rad: the leaf must have opened this much by the end of the unlatch phase [rad];
-    latched_force_n [N], latched_hold_s [s], latched_check_until_rad [rad]: with a turned handle
-    (lever, knob) held, in the unlatch and in the swing until the hand's path reads this leaf
-    angle, the hand force above latched_force_n for latched_hold_s means the bolt is still in the
-    strike, which the retry answers by a regrasp and a further turn (a leaf that has given needs
-    less: the unlatch peaks of opened lever and knob doors measure 21-41 N; a pinched handle pushed
-    or pulled harder slides between the pads, so the hand's own path cannot tell);
-    stall_s: the clock stopped this long is a stall [s]; lag_limit_rad: the leaf behind the plan
-    by more is a stall [rad]; torque_saturation_s: a joint at its torque limit this long stops [s];
-    blend_s: joint offsets at a switch to free motion decay over this [s]; backoff_m: hand
-    retreat before a regrasp [m]; retries: how many; time_limit_factor [1], time_limit_extra_s
-    [s]: the trial's time limit is factor · plan duration + extra; ik_iters: IK steps per period;
-    ik_damping: the damped least-squares factor of those steps [m] (near an aligned-axes
-    posture of the arm — joints 1/3 and 5/7 — a small one lets an error the arm cannot remove
-    drive the joints along the singular direction by tens of degrees in a fraction of a second);
-    feedforward_filter_s: low-pass time constant of the servos' velocity feed-forward [s];
-    arrive_settle_s: the base settles this long after the approach before the hand works [s];
-    grasp_settle_s [s], grasp_settle_m [m]: before closing, wait up to this long for the hand to
-    come within this distance of its target; grasp_depth_m: the hand closes this much deeper than
-    the plan's grasp along its approach axis (the fingers reach past the TCP only 15 mm) [m];
-    knob_grasp_depth_m: the same for a knob [m] (its pinch closes on the knob's ball at the plan's
-    depth; 12 mm deeper took the gripper's body into the latch jamb on push doors, where the
-    plan had checked it 12–14 mm clear at its own depth);
-    let_go_at_aim: on a plan whose swing runs past its aim (a push door's margin), let go and
-    retreat once the leaf is within let_go_before_aim_rad [rad] of the aim (the aim keeps 5 cm
-    each side of the base, the success angle 2 cm: some 5° more);
-    swing_follows_filter: during the swing the frozen belief drifts slowly towards the particle
-    filter's (Localiser.follow_filter_slowly; False: odometry alone until the release);
-    compliance_config, door_model: their settings."""
 
-    control_rate_hz: float = 100.0
-    telemetry_every: int = 2
-    compliance: bool = True
-    online_door_model: bool = True
-    hand_force_limit_n: float = 80.0
-    force_limit_hold_s: float = 0.05
-    slow_force_n: float = 30.0
-    pause_force_n: float = 55.0
-    grip_force_n: float = 30.0
-    grip_close_s: float = 0.8
-    grip_open_s: float = 0.3
-    min_grip_fraction: float = 0.6
-    overturn_rad: float = float(np.deg2rad(10.0))
-    knob_overturn_rad: float = 0.0
-    overdepress_m: float = 0.004
-    retry_overturn_rad: float = float(np.deg2rad(10.0))
-    retry_overdepress_m: float = 0.004
-    unlatch_open_rad: float = float(np.deg2rad(1.0))
-    latched_force_n: float = 45.0
-    latched_hold_s: float = 0.3
-    latched_check_until_rad: float = float(np.deg2rad(10.0))
-    stall_s: float = 2.0
-    lag_limit_rad: float = float(np.deg2rad(15.0))
-    torque_saturation_s: float = 0.2
-    blend_s: float = 1.0
-    backoff_m: float = 0.08
-    retries: int = 1
-    swing_follows_filter: bool = True
-    let_go_at_aim: bool = True
-    let_go_before_aim_rad: float = float(np.deg2rad(2.0))
-    time_limit_factor: float = 1.6
-    time_limit_extra_s: float = 15.0
-    ik_iters: int = 1
-    ik_damping: float = 0.05
-    feedforward_filter_s: float = 0.03
-    arrive_settle_s: float = 0.6
-    grasp_settle_s: float = 0.6
-    grasp_settle_m: float = 0.002
-    grasp_depth_m: float = 0.012
-    knob_grasp_depth_m: float = 0.0
-    compliance_config: ComplianceConfig = field(default_factory=ComplianceConfig)
-    door_model: DoorModelConfig = field(default_factory=DoorModelConfig)
-
-    @property
-    def dt_s(self) -> float:
-        return 1.0 / self.control_rate_hz
-
-
-@dataclass(frozen=True)
-class ExecutionOutcome:
-    """ok: the plan ran to its end without a stop; cause: why it stopped ("" when ok);
-    stopped_phase: where; retries: [(phase, why)]; peak_force_n: the largest filtered hand force
-    [N], peak_force_phase: in which phase; phase_peaks_n: the largest per phase [N];
-    wall_contact, leaf_contact: parts that touched; replans: how many plans were executed after the
-    first; sim_time_s: simulated time [s]; planned_duration_s: what the executed plans planned,
-    each up to where it was replaced [s]; plan: the last plan executed."""
-
-    ok: bool
-    cause: str
-    stopped_phase: str
-    retries: tuple[tuple[str, str], ...]
-    peak_force_n: float
-    peak_force_phase: str
-    phase_peaks_n: dict
-    wall_contact: tuple[str, ...]
-    leaf_contact: tuple[str, ...]
-    replans: int
-    sim_time_s: float
-    planned_duration_s: float
-    plan: PlanResult
-
-
-class _Stop(Exception):
-    """The robot stops: ``cause`` says why."""
-
-    def __init__(self, cause: str, phase: str = ""):
-        super().__init__(cause)
-        self.cause, self.phase = cause, phase
-
-
-class _Stall(Exception):
-    def __init__(self, phase: str, why: str):
-        super().__init__(why)
-        self.phase, self.why = phase, why
-
-
-class _Latched(Exception):
-    """The leaf does not give in the unlatch: the bolt is still in the strike."""
-
-    def __init__(self, phase: str, why: str):
-        super().__init__(why)
-        self.phase, self.why = phase, why
-
-
-class _Slip(Exception):
-    def __init__(self, phase: str):
-        super().__init__(phase)
-        self.phase = phase
-
+def _NO_TRUTH(n_arm: int) -> dict:
+    """The record's true fields when nobody is watching (a real robot): unknown."""
+    nan = float("nan")
+    return dict(base_xytheta=np.full(3, nan), q=np.full(n_arm, nan), leaf_angle_rad=nan, handle_position=nan,
+                latched=nan)
 
 class Executor:
-    """Runs one plan on one world. ``run(perceive=None)`` returns an :class:`ExecutionOutcome`;
-    ``record`` holds the telemetry; ``telemetry(phase, sample)``, when given, sees every recorded
-    sample as it happens (the fields of :data:`pipeline.execution.record.SERIES`)."""
+    """Runs one plan on one robot (``io``, a :class:`RobotIO`; ``robot``: its nominal kinematic
+    model). ``run(perceive=None)`` returns an :class:`ExecutionOutcome`; ``record`` holds the
+    telemetry; ``telemetry(phase, sample)``, when given, sees every recorded sample as it happens
+    (the fields of :data:`pipeline.execution.record.SERIES`); ``truth() -> dict`` (optional, the
+    experimenter's probe: base_xytheta, q, leaf_angle_rad, handle_position, latched) fills the
+    record's true fields (NaN without it) and is read for nothing else."""
 
-    def __init__(self, world: PhysicsWorld, robot: RobotModel, plan: PlanResult, planned_door: DoorSpec,
-                 localiser: Localiser, joint_offsets_rad: np.ndarray, config: ExecutorConfig = ExecutorConfig(),
-                 seed: int = 0, telemetry=None):
+    def __init__(self, io: RobotIO, robot: RobotModel, plan: PlanResult, planned_door: DoorSpec,
+                 config: ExecutorConfig = ExecutorConfig(), seed: int = 0, telemetry=None, truth=None):
         if config.control_rate_hz < 100.0:
             raise ValueError(f"control_rate_hz: the xArm servo interface runs at >= 100 Hz, got {config.control_rate_hz}")
-        self.world, self.robot, self.config = world, robot, config
+        if abs(io.period_s - config.dt_s) > 1e-12:
+            raise ValueError(f"io: the robot's control period {io.period_s} s differs from the executor's {config.dt_s} s")
+        self.io, self.robot, self.config = io, robot, config
         self.telemetry = telemetry  # telemetry(phase, sample dict) at the telemetry rate, e.g. a live view
-        self.localiser = localiser
-        self.offsets = np.asarray(joint_offsets_rad, dtype=float)
+        self.truth = truth
+        self.state: RobotState = io.read()
         self.dt = config.dt_s
+        # the base pose PID (MecanumDrive.twist_M): its wheel half is the robot's driver
         self.drive = MecanumDrive(TrackConfig(base=mecanum_config_from_base(robot.base), control_period_s=self.dt,
                                               seed=seed))
         self.admittance = Admittance(config.compliance_config)
@@ -213,13 +89,11 @@ class Executor:
         self.record = RecordBuilder(robot.n_arm)
         self._set_plan(plan, planned_door)
         self.q_cmd = self.read_q()
-        self.qd_ff, self._last_step = np.zeros(robot.n_arm), np.zeros(robot.n_arm)
-        self._ff_alpha = self.dt / (config.feedforward_filter_s + self.dt)
-        self.base_est = localiser.estimate.copy()
+        self.base_est = self.state.base.xytheta.copy()
         self.base_ref = self.base_est.copy()
         self.X_WE_measured = robot.ee_pose(self.base_est, self.q_cmd)
         self.force_W, self.torque_W = np.zeros(3), np.zeros(3)
-        self.grip_target_m, self.grip_force = world.config.robot.gripper_stroke_m, config.grip_force_n
+        self.grip_target_m, self.grip_force = io.gripper_stroke_m, config.grip_force_n
         self.holding = False
         self.peak_force, self.peak_force_phase = 0.0, ""
         self.phase_peaks: dict[str, float] = {}
@@ -254,7 +128,7 @@ class Executor:
             raise ValueError(f"plan: the door has no handle on face {plan.face!r}")
         self.door_model = OnlineDoorModel(door, self.config.door_model)
         self.turn_max = float(np.max(np.abs(self.ref.handle))) if len(self.ref.handle) else 0.0
-        self.time_limit_s = self.world.time_s + self.config.time_limit_factor * self.ref.duration_s + \
+        self.time_limit_s = self.time_s + self.config.time_limit_factor * self.ref.duration_s + \
             self.config.time_limit_extra_s
 
     def replace_plan(self, plan: PlanResult, door: DoorSpec) -> None:
@@ -269,9 +143,14 @@ class Executor:
         raise _Stop(cause, phase)
 
     # -- robot interface: what the controller sends and reads ---------------------------------
+    @property
+    def time_s(self) -> float:
+        """The robot's clock at the latest reading [s]."""
+        return self.state.t_s
+
     def read_q(self) -> np.ndarray:
         """Encoder joint angles in the controller's coordinates (the real ones minus the offsets)."""
-        return self.world.arm_q() - self.offsets
+        return self.state.q_rad.copy()
 
     def measured_hand(self) -> np.ndarray:
         """X_WE as the robot computes it: localised base, encoders, nominal kinematics (as of the
@@ -282,43 +161,37 @@ class Executor:
         return self.robot.camera_pose(self.base_est, self.read_q())
 
     def _tick(self, q_cmd: np.ndarray, base_ref: np.ndarray, base_vel_ref: np.ndarray) -> None:
-        """One control period: command, step the world, read the sensors, check the monitors."""
-        c, w = self.config, self.world
+        """One control period: command, wait for the next, read the sensors, check the monitors."""
+        c, io = self.config, self.io
         v_step = self.robot.v_max * self.dt
         step = np.minimum(np.maximum(q_cmd - self.q_cmd, -v_step), v_step)  # np.clip's values, at 100 Hz
         self.q_cmd = self.q_cmd + step
-        # velocity feed-forward for the servos: a two-tap mean (zero gain at the control rate's
-        # Nyquist frequency, where per-period IK jitter would otherwise be amplified into a
-        # 50 Hz oscillation) low-passed once more
-        qd = 0.5 * (step + self._last_step) / self.dt
-        self._last_step = step
-        self.qd_ff = self.qd_ff + self._ff_alpha * (qd - self.qd_ff)
         self.base_ref = np.asarray(base_ref, dtype=float).copy()
-        drive = self.drive.step(base_ref, base_vel_ref, self.base_est)
-        th = w.base_xytheta()[2]
-        v = drive.ground_twist_M
-        v_W = np.array([np.cos(th) * v[0] - np.sin(th) * v[1], np.sin(th) * v[0] + np.cos(th) * v[1], v[2]])
-        w.command(self.q_cmd + self.offsets, v_W, self.grip_target_m, self.grip_force, qd_arm=self.qd_ff)
-        w.step(self.dt)
-        self.base_est = self.localiser.step(drive.measured_rad_s, self.dt, w.base_xytheta())
-        f_S, t_S = w.wrench_raw()
-        X_WS, self.X_WE_measured = self.robot.frame_poses(self.base_est, self.read_q(),
+        twist_M = self.drive.twist_M(base_ref, base_vel_ref, self.base_est)
+        io.write(RobotCommand(q_target_rad=self.q_cmd, gripper_width_m=self.grip_target_m,
+                              grip_force_n=self.grip_force, base_twist_M=twist_M))
+        io.wait()
+        s = self.state = io.read()
+        self.base_est = s.base.xytheta.copy()
+        X_WS, self.X_WE_measured = self.robot.frame_poses(self.base_est, s.q_rad,
                                                           (self.robot.flange_frame, self.robot.ee_frame))
-        f, t = contact_wrench_W(f_S, t_S, X_WS, self.X_WE_measured[:3, 3], w.tool_mass_kg, w.tool_com_S())
+        load = io.tool_load()
+        f, t = contact_wrench_W(s.force_S_n, s.torque_S_nm, X_WS, self.X_WE_measured[:3, 3], load.mass_kg, load.com_S_m)
         self.force_W, self.torque_W = self.wrench.update(f, t)
         self._tick_count += 1
         if self._tick_count % c.telemetry_every == 0:
-            sample = dict(t_s=w.time_s, base_xytheta=w.base_xytheta(), base_estimate_xytheta=self.base_est,
-                          q=w.arm_q(), q_command=self.q_cmd, leaf_angle_rad=w.leaf_angle(),
-                          handle_position=w.handle_position(), force_W=self.force_W, torque_W=self.torque_W,
-                          gripper_width_m=w.gripper_width_m(), plan_time_s=self.tau, latched=float(w.latched))
+            truth = self.truth() if self.truth is not None else _NO_TRUTH(self.robot.n_arm)
+            sample = dict(t_s=s.t_s, base_xytheta=truth["base_xytheta"], base_estimate_xytheta=self.base_est,
+                          q=truth["q"], q_command=self.q_cmd, leaf_angle_rad=truth["leaf_angle_rad"],
+                          handle_position=truth["handle_position"], force_W=self.force_W, torque_W=self.torque_W,
+                          gripper_width_m=s.gripper_width_m, plan_time_s=self.tau, latched=truth["latched"])
             self.record.add(self.phase, **sample)
             if self.telemetry is not None:
                 self.telemetry(self.phase, sample)
         self._monitor()
 
     def _monitor(self) -> None:
-        c, w = self.config, self.world
+        c, s = self.config, self.state
         f = float(np.linalg.norm(self.force_W))
         if f > self.peak_force:
             self.peak_force, self.peak_force_phase = f, self.phase
@@ -329,195 +202,28 @@ class Executor:
         if mean is not None:
             raise _Stop(f"hand force over the limit ({mean:.0f} N mean over {c.force_limit_hold_s * 1e3:.0f} ms "
                         f"> {c.hand_force_limit_n:.0f} N)", self.phase)
-        contact = forbidden_contact(w.contacts())
-        if contact is not None:
-            if contact.env == "walls":
-                self.wall_contact.add(contact.robot_part)
-                raise _Stop(f"robot touched the wall ({contact.robot_part})", self.phase)
-            self.leaf_contact.add(contact.robot_part)
-            raise _Stop(f"collision with the door ({contact.robot_part} on the {contact.env})", self.phase)
-        j = joint_at_limit(w.arm_q(), self.robot.q_lower, self.robot.q_upper)
-        if j is not None:
-            raise _Stop(f"joint limit ({self.robot.arm_joint_names[j]})", self.phase)
-        j = self.torque_monitor.update(w.arm_torque_saturation())
+        for fault in s.faults:  # the controller's faults: collisions first, then joint limits
+            if fault.kind == "collision":
+                if fault.env == "walls":
+                    self.wall_contact.add(fault.part)
+                    raise _Stop(f"robot touched the wall ({fault.part})", self.phase)
+                self.leaf_contact.add(fault.part)
+                raise _Stop(f"collision with the door ({fault.part} on the {fault.env or 'door'})", self.phase)
+            raise _Stop(f"joint limit ({fault.part})", self.phase)
+        j = self.torque_monitor.update(s.effort_fraction)
         if j is not None:
             raise _Stop(f"torque limit ({self.robot.arm_joint_names[j]})", self.phase)
-        if w.time_s > self.time_limit_s:
+        if s.t_s > self.time_limit_s:
             raise _Stop("time limit", self.phase)
-        if self.holding and w.gripper_width_m() < c.min_grip_fraction * 2.0 * (self.handle.radius or 0.01):
+        if self.holding and s.gripper_width_m < c.min_grip_fraction * 2.0 * (self.handle.radius or 0.01):
             raise _Slip(self.phase)
 
     # -- references ----------------------------------------------------------------------------
-    def _extra_turn_W(self, sample) -> np.ndarray:
-        """Left correction (4, 4) in W that turns the handle past the plan (lever, knob) or
-        presses the bar further (push bar), as far as the plan's own turn has gone."""
-        h = self.handle
-        if h.type in ("lever", "knob") and self.turn_max > 0:
-            beta = sample.handle_angle_rad
-            extra = self.extra_turn * beta / self.turn_max
-            if abs(extra) < 1e-9:
-                return np.eye(4)
-            X_DH0 = handle_pose_D(h, beta)
-            X_DH1 = handle_pose_D(h, beta + extra)
-        elif h.type == "push_bar" and sample.phase in ("unlatch", "swing"):
-            X_DH0 = np.asarray(h.X_DH, dtype=float)
-            X_DH1 = handle_pose_D(h, 0.0, self.extra_depress)
-        else:
-            return np.eye(4)
-        sign = 1.0 if self.planned_door.swing == "ccw" else -1.0
-        X_WL = self.planned_door.X_WD @ make_transform(rot_z(sign * sample.door_angle_rad))
-        return X_WL @ X_DH1 @ invert(X_DH0) @ invert(X_WL)
-
-    def _unlatch_task_frame(self, door_angle_rad: float) -> tuple[np.ndarray, np.ndarray | None]:
-        """(stiff directions (k, 3), stiff axis (3,) or None) in W while the bolt clears the strike:
-        the hand holds the leaf open against a closer, so stiff along the believed leaf's normal
-        whichever way the reference moves (D's +y swung with the leaf), and holds the handle turned
-        against its spring, so stiff about the handle's axis and, for a lever, along the arc its
-        grip point turned on (else the spring lifts the hand and the bolt drops back)."""
-        sign = 1.0 if self.planned_door.swing == "ccw" else -1.0
-        a = sign * door_angle_rad
-        normal = self.planned_door.X_WD[:3, :3] @ np.array([-np.sin(a), np.cos(a), 0.0])
-        arc = self.handle_motion_dir
-        if arc is None or self.handle.type != "lever":
-            return normal[None, :], self.handle_axis
-        arc = arc - (arc @ normal) * normal
-        n = float(np.linalg.norm(arc))
-        if n < 0.5:  # the turn did not move the hand across the leaf's normal
-            return normal[None, :], self.handle_axis
-        return np.stack([normal, arc / n]), self.handle_axis
-
-    def _contact_targets(self, sample) -> tuple[np.ndarray, np.ndarray]:
-        """(X_WE reference (4, 4), base reference (3,)) in contact."""
-        X_plan = self.robot.ee_pose(sample.base_xytheta, sample.q)
-        started = self.door_model.grasp_p_W is not None
-        # before the grasp, a close look's correction; after it, the measured grasp carries it
-        T, T_base = self.door_model.corrections(sample.door_angle_rad) if started else (self.pre_correction, np.eye(4))
-        X_ref = T @ self._extra_turn_W(sample) @ X_plan
-        depth = self.config.knob_grasp_depth_m if self.handle.type == "knob" else self.config.grasp_depth_m
-        if sample.phase == "grasp" and depth > 0:
-            start, end = self.ref.phase_span("grasp")
-            s = float(np.clip((sample.t - start) / max(end - start, 1e-9), 0.0, 1.0))
-            X_ref = X_ref @ make_transform(None, [0.0, 0.0, depth * s])
-        base_ref = transform_to_planar(T_base @ planar_to_transform(sample.base_xytheta))
-        return X_ref, base_ref
-
-    def _task_directions(self, X_ref: np.ndarray) -> None:
-        """Unit direction the hand reference moves in and axis it turns about (kept while it
-        stands still), for the admittance's stiff axes."""
-        prev = self._last_X_ref
-        self._last_X_ref = X_ref
-        if prev is None:
-            return
-        dp = X_ref[:3, 3] - prev[:3, 3]
-        if np.linalg.norm(dp) > 1e-3 * self.dt:  # moving faster than 1 mm/s
-            self.motion_dir = dp / np.linalg.norm(dp)
-        R = prev[:3, :3].T @ X_ref[:3, :3]
-        w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
-        if np.linalg.norm(w) > 0.01 * self.dt:  # turning faster than 0.01 rad/s
-            self.turn_axis = prev[:3, :3] @ (w / np.linalg.norm(w))
-
     def _solve(self, X_cmd: np.ndarray, q_posture: np.ndarray) -> np.ndarray:
         res = solve_ik(self.robot, X_cmd, self.base_est, self.q_cmd, self.ik, q_posture=q_posture)
         return res.q
 
     # -- activities ----------------------------------------------------------------------------
-    def follow(self, t_end: float, until=None) -> bool:
-        """Follow the plan from the current clock to ``t_end`` [s] of plan time, or until
-        ``until()`` (checked every period) is true: then True."""
-        c = self.config
-        blend_from = None
-        paused = pressed = 0.0
-        last_base = None
-        while self.tau < t_end - 1e-9:
-            sample = self.ref.sample(self.tau)
-            self.phase = sample.phase
-            if sample.phase in CONTACT_PHASES:
-                blend_from = None
-                X_ref, base_ref = self._contact_targets(sample)
-                self._task_directions(X_ref)
-                if c.compliance:
-                    # stiff along the motion (the hand must move the door); stiff in rotation only
-                    # while turning the handle (a knob turns by the pads' friction); soft while
-                    # letting go, when a closer may bring the leaf back against the hand
-                    along = None if sample.phase == "release" else self.motion_dir
-                    about = self.turn_axis if sample.phase == "turn" else None
-                    if sample.phase == "turn":
-                        self.handle_axis, self.handle_motion_dir = self.turn_axis, self.motion_dir
-                    elif sample.phase == "unlatch":
-                        along, about = self._unlatch_task_frame(sample.door_angle_rad)
-                    # a pinch cannot hold a torque about the grip's long axis: let the hand follow
-                    # the handle there, unless the plan means the handle to pivot in the hand
-                    # (then the hand keeps its heading and the handle turns between the pads)
-                    grip = self.X_WE_measured[:3, 0] if self.holding and not self.plan.grasp_pivots else None
-                    if self.holding and self.plan.grasp_pivots and sample.phase == "swing":
-                        # the planner's pivot axes (a pull bar about itself, a knob or lever
-                        # about the vertical) are parallel to the hinge, whichever way the hand holds
-                        about = self.planned_door.X_WD[:3, 2]
-                    self.admittance.update(self.force_W, self.torque_W, self.dt, along, about, grip)
-                    X_ref = self.admittance.apply(X_ref)
-                q_target = self._solve(X_ref, sample.q)
-                if self.holding and sample.phase == "swing":
-                    self.door_model.add(self.measured_hand()[:3, 3])
-                    if c.online_door_model and self._tick_count % 10 == 0:
-                        self.door_model.refit()
-            else:
-                if blend_from is None:
-                    blend_from = (self.tau, self.q_cmd - sample.q)
-                    self.admittance.reset()
-                fade = max(0.0, 1.0 - (self.tau - blend_from[0]) / c.blend_s)
-                q_target = sample.q + fade * blend_from[1]
-                base_ref = sample.base_xytheta
-            if last_base is None:
-                vel = sample.base_velocity_W
-            else:
-                d = base_ref - last_base
-                d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
-                vel = d / self.dt
-            vel = self._cap_base_velocity(vel)
-            last_base = base_ref
-            self._tick(q_target, base_ref, vel)
-            rate = self._rate(sample.phase)
-            # the leaf's opening as the hand's path reads it, once a period while swinging it
-            leaf_read = self.door_model.leaf_angle(self.measured_hand()[:3, 3]) \
-                if self.holding and sample.phase == "swing" else None
-            if self.holding and self.handle.type in ("lever", "knob") and (
-                    sample.phase == "unlatch" or (leaf_read is not None and leaf_read < c.latched_check_until_rad)):
-                pressed = pressed + self.dt if np.linalg.norm(self.force_W) > c.latched_force_n else 0.0
-                if pressed >= c.latched_hold_s:
-                    raise _Latched(sample.phase, f"the leaf does not give (hand force over {c.latched_force_n:.0f} N "
-                                                 f"for {c.latched_hold_s:.1f} s): still latched")
-            else:
-                pressed = 0.0
-            paused = paused + self.dt if rate <= 0.0 else 0.0
-            if paused >= c.stall_s:
-                raise _Stall(sample.phase, f"the robot could not move on for {c.stall_s:.1f} s "
-                                           f"(hand force {np.linalg.norm(self.force_W):.0f} N)")
-            if leaf_read is not None:
-                lag = sample.door_angle_rad - leaf_read
-                if lag > c.lag_limit_rad:
-                    raise _Stall(sample.phase, f"the leaf does not follow (behind the plan by {np.rad2deg(lag):.0f}°)")
-            self.tau = min(self.tau + rate * self.dt, t_end)
-            if until is not None and until():
-                return True
-        return False
-
-    def _cap_base_velocity(self, vel: np.ndarray) -> np.ndarray:
-        """Feed-forward within the base's speed limits (a re-targeted reference may jump)."""
-        b = self.robot.base
-        v = np.asarray(vel, dtype=float).copy()
-        n = float(np.linalg.norm(v[:2]))
-        if n > b.max_linear_speed_mps:
-            v[:2] *= b.max_linear_speed_mps / n
-        v[2] = float(np.clip(v[2], -b.max_angular_speed_radps, b.max_angular_speed_radps))
-        return v
-
-    def _rate(self, phase: str) -> float:
-        if phase not in CONTACT_PHASES:
-            return 1.0
-        c = self.config
-        f = float(np.linalg.norm(self.force_W))
-        return float(np.clip((c.pause_force_n - f) / (c.pause_force_n - c.slow_force_n), 0.0, 1.0))
-
     def hold(self, duration_s: float, phase: str | None = None) -> None:
         """Hold still for ``duration_s``: the arm at its current targets, the base where the last
         motion left its reference."""
@@ -539,35 +245,6 @@ class Executor:
             s = 3 * s * s - 2 * s * s * s  # smooth start and stop
             self._tick(q0 + s * (q_target - q0), base_hold, np.zeros(3))
 
-    def close_gripper(self) -> bool:
-        """Close on the handle; True when the fingers stopped on something of the handle's size."""
-        c = self.config
-        self.grip_target_m, self.grip_force = 0.0, c.grip_force_n
-        width_prev, still = self.world.gripper_width_m(), 0
-        for _ in range(int(round(c.grip_close_s / self.dt))):
-            self.hold(self.dt, self.phase)
-            width = self.world.gripper_width_m()
-            still = still + 1 if abs(width - width_prev) < 1e-4 else 0
-            width_prev = width
-            if still >= 10:
-                break
-        held = self.world.gripper_width_m() >= c.min_grip_fraction * 2.0 * (self.handle.radius or 0.01)
-        self.holding = held
-        return held
-
-    def open_gripper(self) -> None:
-        self.holding = False
-        self.grip_target_m = self.world.config.robot.gripper_stroke_m
-        self.hold(self.config.grip_open_s, self.phase)
-
-    def back_off(self, distance_m: float) -> None:
-        """Move the hand straight back along its approach axis (E's −z) by ``distance_m``."""
-        X0 = self.measured_hand()
-        n = max(1, int(np.ceil(distance_m / 0.1 / self.dt)))  # at 0.1 m/s
-        for k in range(1, n + 1):
-            X = X0 @ make_transform(None, [0.0, 0.0, -distance_m * k / n])
-            self._tick(self._solve(X, self.q_cmd), self.base_ref, np.zeros(3))
-
     # -- the whole run -------------------------------------------------------------------------
     def run(self, perceive=None, refine=None) -> ExecutionOutcome:
         """Execute the plan; ``perceive(executor) -> None`` (optional) runs once the base has
@@ -587,51 +264,57 @@ class Executor:
         except _Latched as latched:
             cause, stopped = f"the latch did not release: {latched.why}", latched.phase
         if cause:
-            self.record.event(self.world.time_s, f"stop in {stopped}: {cause}")
-            self._safe_stop()
+            self.record.event(self.time_s, f"stop in {stopped}: {cause}")
+            self._safe_stop(cause)
         return ExecutionOutcome(ok=not cause, cause=cause, stopped_phase=stopped, retries=tuple(self.retries),
                                 peak_force_n=self.peak_force, peak_force_phase=self.peak_force_phase,
                                 phase_peaks_n=dict(self.phase_peaks),
                                 wall_contact=tuple(sorted(self.wall_contact)),
                                 leaf_contact=tuple(sorted(self.leaf_contact)), replans=self.replans,
-                                sim_time_s=self.world.time_s,
+                                sim_time_s=self.time_s,
                                 planned_duration_s=self._planned_before + self.ref.duration_s, plan=self.plan)
 
-    def _safe_stop(self) -> None:
-        """Stop where the robot is, let go of the handle, wait half a second (monitors off)."""
-        w = self.world
-        self.grip_target_m, self.holding = w.config.robot.gripper_stroke_m, False
-        q_hold = self.read_q()
-        for _ in range(int(round(0.5 / self.dt))):
-            w.command(q_hold + self.offsets, np.zeros(3), self.grip_target_m, self.grip_force)
-            w.step(self.dt)
+    def _safe_stop(self, cause: str) -> None:
+        """Stop where the robot is and let go of the handle (the robot's stop; monitors off)."""
+        self.grip_target_m, self.holding = self.io.gripper_stroke_m, False
+        self.io.stop(cause)
+        self.state = self.io.read()
 
-    def _end_of(self, phase: str) -> float | None:
+    def end_of(self, phase: str) -> float | None:
+        """End [s of plan time] of the plan's ``phase``, None when the plan has none."""
         span = self.ref.phase_span(phase)
         return None if span is None else span[1]
 
+    def follow(self, t_end: float, until=None) -> bool:
+        """Follow the plan to ``t_end`` [s] of plan time, or until ``until()``; see :mod:`.phases.follow`."""
+        return follow(self, t_end, until)
+
     def _run(self, perceive) -> None:
-        end_approach = self._end_of("approach") or 0.0
-        self.follow(end_approach)
+        """The phases in order, with the retries: approach (and the trial's look), grasp, turn and
+        unlatch, swing, release, retreat."""
+        end_approach = self.end_of("approach") or 0.0
+        follow(self, end_approach)
         self.hold(self.config.arrive_settle_s, "approach")
         # hand-eye coordination from here on in a frame that does not jump (see Localiser.freeze)
-        self.localiser.freeze()
+        self.io.set_localisation_mode("odometry")
         if perceive is not None:
             perceive(self)
-            end_approach = self._end_of("approach") or 0.0
-            self.follow(end_approach)
+            end_approach = self.end_of("approach") or 0.0
+            follow(self, end_approach)
         if self.ref.phase_span("grasp") is None:
             raise _Stop("no plan: the plan ends before the grasp and nothing replaced it", "plan")
-        self.record.event(self.world.time_s, "arrived")
+        self.record.event(self.time_s, "arrived")
         attempts = 0
         while True:
             try:
-                self._grasp_and_unlatch()
-                at_aim = self._swing()
+                grasp(self)
+                turn_and_unlatch(self)
+                at_aim = swing(self)
                 break
             except _Slip as slip:
+                # a regrasp only before the leaf has opened, as the door model reads the hand
                 if slip.phase == "swing" or attempts >= self.config.retries or \
-                        self.world.leaf_angle() > np.deg2rad(6.0):
+                        self.door_model.leaf_angle(self.measured_hand()[:3, 3]) > np.deg2rad(6.0):
                     raise
                 attempts += 1
                 if slip.phase == "unlatch" and self.handle.type in ("lever", "knob"):
@@ -641,8 +324,8 @@ class Executor:
                     self.extra_turn += self.config.retry_overturn_rad
                 else:
                     self.retries.append((slip.phase, "handle slipped: regrasp"))
-                self.record.event(self.world.time_s, f"regrasp after a slip in {slip.phase}")
-                self._regrasp()
+                self.record.event(self.time_s, f"regrasp after a slip in {slip.phase}")
+                regrasp(self)
             except _Latched as latched:
                 if attempts >= self.config.retries:
                     raise
@@ -650,116 +333,9 @@ class Executor:
                 # turn it further
                 attempts += 1
                 self.retries.append((latched.phase, f"{latched.why}: regrasp, turn further"))
-                self.record.event(self.world.time_s, f"{latched.phase} retry: {latched.why}; regrasp, turn further")
+                self.record.event(self.time_s, f"{latched.phase} retry: {latched.why}; regrasp, turn further")
                 self.extra_turn += self.config.retry_overturn_rad
-                self.localiser.freeze()  # back to hand-eye work in a frame that does not jump
-                self._regrasp()
-        if at_aim:
-            self.record.event(self.world.time_s, f"the leaf is at the plan's aim ({np.rad2deg(self.plan.aim_angle_rad):.0f}°): "
-                                                 "letting go before the swing's margin")
-            self.phase = "release"
-            self.open_gripper()
-            self.back_off(self.config.backoff_m)
-            self.localiser.unfreeze()
-            self.joint_move(self.robot.tuck_q, "retreat")
-            self.hold(self.config.arrive_settle_s, "retreat")  # the base settles, as at a plan's end
-            self.record.event(self.world.time_s, "plan done")
-            return
-        self.record.event(self.world.time_s, "swing done")
-        end_release = self._end_of("release")
-        if end_release is not None:
-            self.tau = self.ref.phase_span("release")[0]
-            self.phase = "release"
-            self.open_gripper()
-            self.follow(end_release)
-        self.localiser.unfreeze()
-        self.follow(self.ref.duration_s)
-        self.record.event(self.world.time_s, "plan done")
-
-    def _swing(self) -> bool:
-        """Follow the swing; True when the leaf reached the plan's aim before the swing's end."""
-        self.phase = "swing"
-        if self.config.swing_follows_filter:
-            self.localiser.follow_filter_slowly()  # the base drives now: bound the odometry's drift
-        aim = self.plan.aim_angle_rad
-        until = None
-        if self.config.let_go_at_aim and aim is not None and aim < self.plan.opening_angle_rad - 1e-9:
-            # the plan's aim reached (less a little), as the door model reads the hand
-            until = lambda: (self.door_model.leaf_angle(self.measured_hand()[:3, 3])  # noqa: E731
-                             >= aim - self.config.let_go_before_aim_rad)
-        return self.follow(self._end_of("swing") or self.tau, until=until)
-
-    def _regrasp(self) -> None:
-        self.open_gripper()
-        self.back_off(self.config.backoff_m)
-        start = self.ref.phase_span("grasp")[0]
-        self.joint_move(self.ref.sample(start).q, "pre_grasp")
-        self.tau = start
-        self.door_model = OnlineDoorModel(self.planned_door, self.config.door_model)
-        self.admittance.reset()
-
-    def _grasp_and_unlatch(self) -> None:
-        c = self.config
-        self.follow(self._end_of("pre_grasp") or self.tau)
-        if self._refine is not None and not self.retries:
-            correction = self._refine(self)
-            if correction is not None:
-                self._retarget(correction)
-        grasp_end = self._end_of("grasp") or self.tau
-        self.follow(grasp_end)
-        self.phase = "grasp"
-        X_goal = self.robot.ee_pose(self.base_est, self.q_cmd)
-        for _ in range(int(round(c.grasp_settle_s / self.dt))):
-            if np.linalg.norm(self.measured_hand()[:3, 3] - X_goal[:3, 3]) < c.grasp_settle_m:
-                break
-            self.hold(self.dt)
-        if not self.close_gripper():
-            raise _Stop("grasp missed: the gripper closed on nothing", "grasp")
-        self.record.event(self.world.time_s, f"grasped (fingers at {self.world.gripper_width_m() * 1e3:.0f} mm)")
-        sample = self.ref.sample(self.tau)
-        X_plan = self.robot.ee_pose(sample.base_xytheta, sample.q)
-        self.door_model.start(self.measured_hand(), X_plan)
-        self.admittance.reset()
-        self._last_X_ref = None
-        unlatch = self.ref.phase_span("unlatch")
-        turn = self.ref.phase_span("turn")
-        if turn is not None:
-            self.follow(turn[1])
-        if unlatch is None:
-            return
-        for attempt in range(c.retries + 1):
-            try:
-                self.follow(unlatch[1])
-            except _Stall as stall:
-                if stall.phase != "unlatch" or attempt >= c.retries:
-                    raise
-                self._turn_further(unlatch[0], stall.why)
-                continue
-            if self.door_model.leaf_angle(self.measured_hand()[:3, 3]) >= c.unlatch_open_rad:
-                return
-            if attempt >= c.retries:
-                raise _Stop("the latch did not release (the leaf did not open)", "unlatch")
-            self._turn_further(unlatch[0], "the leaf did not open")
-
-    def _retarget(self, correction: np.ndarray) -> None:
-        """Apply a close look's correction to the rest of the plan (grasp onward, the base not
-        moved) and bring the hand to the corrected pre-grasp pose."""
-        self.pre_correction = np.asarray(correction, dtype=float)
-        sample = self.ref.sample(self.tau)
-        X_pre = self.pre_correction @ self.robot.ee_pose(sample.base_xytheta, sample.q)
-        res = solve_ik(self.robot, X_pre, self.base_est, self.q_cmd,
-                       IKConfig(max_iters=80, tol_pos_m=1e-4, tol_rot_rad=1e-3, damping=0.01), q_posture=sample.q)
-        if not res.success:
-            self.pre_correction = np.eye(4)
-            self.record.event(self.world.time_s, "refine: the corrected pre-grasp is out of reach; kept the plan")
-            return
-        self.joint_move(res.q, "pre_grasp")
-        self.hold(0.2, "pre_grasp")
-
-    def _turn_further(self, unlatch_start: float, why: str) -> None:
-        """One retry of the unlatch with the handle turned (pressed) further."""
-        self.retries.append(("unlatch", f"{why}: turn further"))
-        self.record.event(self.world.time_s, f"unlatch retry: {why}")
-        self.extra_turn += self.config.retry_overturn_rad
-        self.extra_depress += self.config.retry_overdepress_m
-        self.tau = unlatch_start
+                self.io.set_localisation_mode("odometry")  # back to hand-eye work in a frame that does not jump
+                regrasp(self)
+        release(self, at_aim)
+        self.record.event(self.time_s, "plan done")
