@@ -32,23 +32,24 @@ def test_the_weights_are_small_float16_from_imagenet_and_the_sidecar_is_used(lit
 def test_the_sidecar_gives_the_torch_boxes(lite0, doordetect):
     image = load_samples(doordetect, list_ids(doordetect)[:1])[0].image
     eager = TorchHandleDetector(WEIGHTS, backend="torch", num_threads=1)
-    (b_onnx, s_onnx, c_onnx), (b_torch, s_torch, c_torch) = lite0.predict(image), eager.predict(image)
+    (b_onnx, s_onnx, c_onnx) = lite0.predict(image, score_threshold=0.05)
+    (b_torch, s_torch, c_torch) = eager.predict(image, score_threshold=0.05)
     assert len(s_onnx) == len(s_torch) > 0
     np.testing.assert_allclose(s_onnx, s_torch, atol=2e-3)
     np.testing.assert_allclose(b_onnx, b_torch, atol=0.5)
     np.testing.assert_array_equal(c_onnx, c_torch)
 
 
-@pytest.mark.parametrize("split, floor", [("val", "{VAL_FLOOR}"), ("test", "{TEST_FLOOR}")])
+@pytest.mark.parametrize("split, floor", [("val", 0.30), ("test", 0.24)])
 def test_handle_ap50_on_the_held_out_splits(lite0, doordetect, split, floor):
     train, val, test = split_ids_with_test(list_ids(doordetect), 0.15, 0.10, seed=0)
     samples = load_samples(doordetect, val if split == "val" else test)
     predictions = [ImageBoxes(*_reordered(lite0.predict(s.image, score_threshold=0.001))) for s in samples]
     truths = [ImageBoxes(s.boxes, s.class_ids) for s in samples]
     handle = evaluate_detections(predictions, truths, lite0.class_names).by_name("handle")
-    # Measured {EVAL_DATE} with eval-detector (docs/detector.md): {MEASURED}; deterministic, so the
-    # floors sit just below.
-    assert handle.ap50 >= float(floor), handle
+    # Measured 22 Dec 2026 with eval-detector (docs/detector.md): val 0.320, test 0.258; deterministic,
+    # so the floors sit just below.
+    assert handle.ap50 >= floor, handle
 
 
 def _reordered(predicted):
