@@ -170,7 +170,7 @@ class TorchHandleDetector:
         self._session = self._make_session() if backend == "onnxruntime" else None
 
     def _load_refiner(self, refiner):
-        from .refiner import DEFAULT_REFINER_WEIGHTS, BoxRefiner, load_refiner
+        from .refiner import BoxRefiner, load_refiner
 
         if refiner is None or isinstance(refiner, BoxRefiner):
             return refiner
@@ -178,7 +178,7 @@ class TorchHandleDetector:
         if isinstance(refiner, str) and refiner == "default":
             # A refiner learnt the score scale and box errors of one stage-1 network: the shipped
             # refiner trained on these weights, if any.
-            for path in [DEFAULT_REFINER_WEIGHTS] + [WEIGHTS_DIR / r for _, r in SHIPPED_NETWORKS.values()]:
+            for path in (WEIGHTS_DIR / r for _, r in SHIPPED_NETWORKS.values()):
                 if path.exists():
                     loaded = load_refiner(path, backend=backend, num_threads=self.num_threads)
                     if loaded.metadata.get("detector_sha256") == self._weights_sha256:
