@@ -89,17 +89,18 @@ def test_bench_command_times_the_learned_network_in_the_box_stage(capsys, monkey
     calls = {"n": 0}
 
     def load_slowed(kind):
-        # the shipped network, each call made 80 ms longer: whatever the machine's load, that time must
-        # show in the box stage (and only there: it is the only stage that runs the network)
+        # the shipped network, each pass made 80 ms longer: whatever the machine's load, that time must
+        # show in the box stage (and only there: it is the only stage that runs the network). With a map
+        # the network runs on the window around the prior (predict); detect() goes through predict too.
         detector = load(kind)
-        detect = detector.detect
+        predict = detector.predict
 
         def slowed(image, *args, **kwargs):
             calls["n"] += 1
             time.sleep(0.08)
-            return detect(image, *args, **kwargs)
+            return predict(image, *args, **kwargs)
 
-        detector.detect = slowed
+        detector.predict = slowed
         return detector
 
     monkeypatch.setattr(sweep, "load_detector", load_slowed)
