@@ -27,6 +27,7 @@ from pipeline.execution.errors import ErrorConfig, TrialErrors, sample_errors
 from pipeline.execution.executor import ExecutionOutcome, Executor, ExecutorConfig
 from pipeline.execution.localiser import Localiser, LocaliserConfig
 from pipeline.execution.mujoco_robot import MujocoRobot
+from pipeline.execution.passage import classify_outcome, footprint_beyond_doorway, is_locked_report, start_side
 from pipeline.execution.perceive import PerceptionConfig, estimate_handle, look_configuration, render_capture
 from pipeline.execution.record import TrialRecord
 from pipeline.io.door_spec import DoorSpec
@@ -50,7 +51,7 @@ __all__ = ["MODES", "TRIAL_COMBINATIONS", "TrialConfig", "TrialCase", "TrialResu
            "make_trial_case", "run_trial", "success_angle_rad", "trial_seed"]
 
 MODES = ("perception", "prior", "oracle")
-AFTER_OPEN_PHASES = ("release", "retreat")
+AFTER_OPEN_PHASES = ("hold_open", "release", "retreat", "pass")
 
 
 @dataclass(frozen=True)
@@ -63,7 +64,10 @@ class TrialConfig:
     plan_fallback_margin_m: when no plan keeps those margins, the planner is asked again with this
     one [m] (None: no second try); look_when_no_plan: in perception mode, when the map's door
     gives no plan, drive to a standoff in front of the handle, look, and plan on what was seen
-    (False: the trial ends with the map's refusal); seed: mixed into every draw (the trial's own seed comes from
+    (False: the trial ends with the map's refusal); pass_through: after opening, hold the door and
+    drive through it, success then meaning the footprint ended beyond the doorway
+    (:mod:`pipeline.execution.passage`); wall_thickness_m: the wall's depth at the doorway, for
+    that verdict [m]; seed: mixed into every draw (the trial's own seed comes from
     :func:`run_trial`)."""
 
     mode: str = "perception"
@@ -80,6 +84,8 @@ class TrialConfig:
     plan: PlanConfig = field(default_factory=lambda: PlanConfig(collision_margin_m=0.03))
     plan_fallback_margin_m: float | None = PlanConfig().collision_margin_m
     look_when_no_plan: bool = True
+    pass_through: bool = False
+    wall_thickness_m: float = 0.10
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -138,6 +144,13 @@ class TrialResult:
     force_to_open_n: float | None = None
     handle_release_force_n: float | None = None
     locked: bool = False
+    # passing through (pipeline/execution/passage.py): whether the trial asked for it, the two
+    # verdicts (None: not judged), the robot's own "locked" verdict and the outcome a user sees
+    pass_through: bool = False
+    opened: bool | None = None
+    passed: bool | None = None
+    reported_locked: bool = False
+    outcome: str = ""
 
     @property
     def real_time_factor(self) -> float:
@@ -151,7 +164,8 @@ class TrialResult:
     @classmethod
     def from_json(cls, d: dict) -> "TrialResult":
         optional = {"plan_time_to_open_s", "cpu_time_s", "refine_error_mm", "mechanics", "force_to_open_n",
-                    "handle_release_force_n", "locked"}  # absent from older lines
+                    "handle_release_force_n", "locked", "pass_through", "opened", "passed",
+                    "reported_locked", "outcome"}  # absent from older lines
         return cls(**{k: d[k] for k in cls.__dataclass_fields__ if k in d or k not in optional})
 
 
@@ -504,6 +518,8 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
                      locked=bool(dynamics.locked))
     if not plan.ok:
         result = TrialResult(**base_info, success=False, cause=f"no plan: {plan.reason}", after_open="",
+                             pass_through=config.pass_through, opened=False,
+                             passed=False if config.pass_through else None, outcome="not_opened",
                              stopped_phase="plan",
                              time_to_open_s=None, plan_duration_s=0.0, cpu_time_s=time.process_time() - t_cpu,
                              peak_force_n=0.0,
@@ -531,8 +547,9 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
     refine = perception.refine if perception is not None and config.perception.refine else None
     outcome = executor.run(perception, refine)
     record = executor.record.build()
+    passage = dict(case=case, robot=robot, config=config)
     result = _result(base_info, outcome, record, target, perception, time.perf_counter() - t_wall,
-                     time.process_time() - t_cpu)
+                     time.process_time() - t_cpu, passage)
     if not config.record:
         return result, None
     record.meta = {"result": result.to_json(), "door": _door_json(case.door), "face": case.face,
@@ -551,11 +568,28 @@ def _door_json(door: DoorSpec) -> dict:
     return door_spec_to_dict(door)
 
 
+def _passed(passage: dict, record: TrialRecord, stop_cause: str) -> bool | None:
+    """The referee's pass verdict (None: no pass asked for): no stop in any phase and the true
+    base's footprint beyond the doorway at the end."""
+    case, robot, config = passage["case"], passage["robot"], passage["config"]
+    if not config.pass_through:
+        return None
+    base = record.arrays["base_xytheta"]
+    if stop_cause or not len(base):
+        return False
+    return footprint_beyond_doorway(case.door, base[-1], robot.base.footprint_m,
+                                    start_side(case.door, case.start_xytheta), config.wall_thickness_m / 2.0)
+
+
 def _result(base_info: dict, outcome: ExecutionOutcome, record: TrialRecord, target: float,
-            perception: _Perception | None, wall_s: float, cpu_s: float) -> TrialResult:
+            perception: _Perception | None, wall_s: float, cpu_s: float, passage: dict) -> TrialResult:
     leaf = record.arrays["leaf_angle_rad"]
     verdict = judge_opening(leaf, record.arrays["t_s"], target, outcome.cause, outcome.stopped_phase)
-    success, cause, after_open = verdict.success, verdict.cause, verdict.after_open
+    opened, cause, after_open = verdict.success, verdict.cause, verdict.after_open
+    passed = _passed(passage, record, outcome.cause)
+    success = opened if passed is None else passed
+    if passed is False and not cause:  # opened, then stopped or short of the far side
+        cause = after_open or "opened, but the robot did not get through the doorway"
     time_to_open = verdict.time_to_open_s
     before = outcome.planned_duration_s - outcome.plan.duration_s
     planned_open = [w.t for w in outcome.plan.waypoints if w.door_angle_rad >= target - 1e-9]
@@ -577,4 +611,6 @@ def _result(base_info: dict, outcome: ExecutionOutcome, record: TrialRecord, tar
                        sim_time_s=float(outcome.sim_time_s), wall_time_s=float(wall_s),
                        retries=[list(r) for r in outcome.retries], replans=int(outcome.replans),
                        estimate_error_mm=est_err, estimate_found=None if perception is None else bool(est is not None and est.found),
-                       refine_error_mm=refine_err)
+                       refine_error_mm=refine_err, pass_through=passed is not None, opened=bool(opened), passed=passed,
+                       reported_locked=is_locked_report(outcome.cause),
+                       outcome=classify_outcome(bool(opened), passed, outcome.cause, after_open))
