@@ -25,7 +25,7 @@ import numpy as np
 from pipeline.control.mecanum import mecanum_config_from_base
 from pipeline.control.tracking import MecanumDrive, TrackConfig
 from pipeline.execution.localiser import Localiser
-from pipeline.execution.monitors import forbidden_contact, joint_at_limit
+from pipeline.execution.monitors import ALLOWED_LEAF_CONTACT, forbidden_contact, joint_at_limit
 from pipeline.execution.robot_io import (LOCALISATION_MODES, BasePoseEstimate, Fault, RobotCommand, RobotState,
                                          ToolLoad)
 from pipeline.physics.world import PhysicsWorld
@@ -57,6 +57,7 @@ class MujocoRobot:
         self._last_step = np.zeros(robot.n_arm)
         self._qd_ff = np.zeros(robot.n_arm)
         self._measured_wheels = np.zeros(4)
+        self._door_contact_ok: tuple[str, ...] = ()
         self._state = self._sense(noisy=False)
 
     # -- RobotIO ---------------------------------------------------------------------------------
@@ -99,6 +100,9 @@ class MujocoRobot:
         else:
             raise ValueError(f"mode: one of {LOCALISATION_MODES}, got {mode!r}")
 
+    def allow_door_contact(self, parts: tuple[str, ...]) -> None:
+        self._door_contact_ok = tuple(str(p) for p in parts)
+
     def stop(self, reason: str) -> None:
         """Hold the measured joints, zero twist, fingers open, for half a second (no monitors)."""
         w = self.world
@@ -124,7 +128,7 @@ class MujocoRobot:
         q_true = w.arm_q()
         f_S, t_S = w.wrench_raw(noisy=noisy)
         faults = []
-        contact = forbidden_contact(w.contacts())
+        contact = forbidden_contact(w.contacts(), ALLOWED_LEAF_CONTACT + self._door_contact_ok)
         if contact is not None:
             faults.append(Fault("collision", contact.robot_part, contact.env))
         j = joint_at_limit(q_true, r.q_lower, r.q_upper)

@@ -21,7 +21,7 @@ from pipeline.planning.door_plan import PlanResult
 __all__ = ["PlanReference", "ReferenceSample", "CONTACT_PHASES"]
 
 # phases in which the hand touches (or is about to touch) the handle: compliant execution
-CONTACT_PHASES = ("grasp", "turn", "unlatch", "swing", "release")
+CONTACT_PHASES = ("grasp", "turn", "unlatch", "swing", "hold_open", "release")
 
 
 @dataclass(frozen=True)

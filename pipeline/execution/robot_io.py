@@ -114,6 +114,11 @@ class RobotIO(Protocol):
     def set_localisation_mode(self, mode: LocalisationMode) -> None:
         """How the base estimate is made from now on (see :data:`LocalisationMode`)."""
 
+    def allow_door_contact(self, parts: tuple[str, ...]) -> None:
+        """From now on the robot's ``parts`` (its links' names) may touch the door without a
+        collision fault: the base's side holding a leaf open in a pass. A real driver maps it to
+        its base bumpers' setting (the arm's own collision detection stays on)."""
+
     def stop(self, reason: str) -> None:
         """Stop: hold the arm where it is, base twist zero, open the gripper; returns once the
         robot is at rest. ``reason`` is for the robot's log."""

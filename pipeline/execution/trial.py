@@ -494,7 +494,7 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
                             if config.errors.door_dynamics else nominal_door_dynamics(case.door, handle.type))
     errors = sample_errors(err_rng, case.door, case.face, case.start_xytheta, robot, replace(config.errors, seed=seed))
     known = planned_door or (case.door if config.mode == "oracle" else errors.prior)
-    plan_cfg = replace(config.plan, seed=int(seed % (2**31)))
+    plan_cfg = replace(config.plan, seed=int(seed % (2**31)), pass_through=config.pass_through or config.plan.pass_through)
     config = replace(config, plan=plan_cfg)
     search = _PlanSearch(config)
     if plan is None:
@@ -568,6 +568,13 @@ def _door_json(door: DoorSpec) -> dict:
     return door_spec_to_dict(door)
 
 
+def _no_pass_reason(plan: PlanResult) -> str:
+    """Why a plan that ran to its end left the robot short of the far side."""
+    if plan.ok and "no pass through: " in plan.reason:
+        return "opened, no pass planned: " + plan.reason.split("no pass through: ", 1)[1]
+    return "opened, but the robot did not get through the doorway"
+
+
 def _passed(passage: dict, record: TrialRecord, stop_cause: str) -> bool | None:
     """The referee's pass verdict (None: no pass asked for): no stop in any phase and the true
     base's footprint beyond the doorway at the end."""
@@ -587,9 +594,15 @@ def _result(base_info: dict, outcome: ExecutionOutcome, record: TrialRecord, tar
     verdict = judge_opening(leaf, record.arrays["t_s"], target, outcome.cause, outcome.stopped_phase)
     opened, cause, after_open = verdict.success, verdict.cause, verdict.after_open
     passed = _passed(passage, record, outcome.cause)
+    stop_t = next((t for t, text in record.events if text.startswith("stop in ")), None)
+    if passed is not None and not opened and verdict.time_to_open_s is not None and stop_t is not None \
+            and verdict.time_to_open_s < stop_t:
+        # a pass swings the leaf on past the success angle (to 90°): a stop after the leaf got
+        # there ends the pass, not the opening
+        opened, after_open = True, outcome.cause
     success = opened if passed is None else passed
     if passed is False and not cause:  # opened, then stopped or short of the far side
-        cause = after_open or "opened, but the robot did not get through the doorway"
+        cause = after_open or _no_pass_reason(outcome.plan)
     time_to_open = verdict.time_to_open_s
     before = outcome.planned_duration_s - outcome.plan.duration_s
     planned_open = [w.t for w in outcome.plan.waypoints if w.door_angle_rad >= target - 1e-9]

@@ -49,6 +49,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="door mechanics drawn per door: gentle (light closers, the latch freed by handle angle; "
                              "the default for now) or standard (EN 1154 closers, a binding latch bolt, locked doors, "
                              "seals, rub: docs/physics.md)")
+    parser.add_argument("--no-pass", dest="pass_through", action="store_false",
+                        help="open the door only (success: the leaf reached its passable angle, the paper's measure); "
+                             "by default the robot then holds the door and drives through it, success meaning its "
+                             "footprint ended beyond the doorway, with 'opened' reported beside it")
     parser.add_argument("--workers", type=int, default=2, help="processes")
     parser.add_argument("--out", type=Path, default=Path("results/trials"), help="output directory")
     parser.add_argument("--json", action="store_true", help="print report.json to stdout")
@@ -93,13 +97,16 @@ def run(args: argparse.Namespace) -> int:
     variants = parse_trial_variants(modes, args.no_compliance, scales)
     base = SweepConfig().trial
     config = SweepConfig(n_trials=args.n, seed=args.seed, variants=variants, detector=args.detector,
-                         workers=args.workers, trial=replace(base, dynamics=mechanics_ranges(args.mechanics)))
+                         workers=args.workers, trial=replace(base, dynamics=mechanics_ranges(args.mechanics),
+                                                              pass_through=args.pass_through))
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     # what makes a line of trials.jsonl valid for this run; n and the variants may change
     settings = {"seed": args.seed, "detector": args.detector}
     if args.mechanics != "gentle":  # gentle sweeps keep the settings they were written with
         settings["mechanics"] = args.mechanics
+    if args.pass_through:  # sweeps that only open keep the settings they were written with
+        settings["pass_through"] = True
     _check_settings(out, settings, args.restart)
     lines = out / "trials.jsonl"
     if args.restart and lines.exists():
@@ -136,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     if bar is not None:
         bar.close()
-    meta = {"n": args.n, "seed": args.seed, "mechanics": args.mechanics, "variants": names, "detector": args.detector, "workers": args.workers,
+    meta = {"n": args.n, "seed": args.seed, "mechanics": args.mechanics, "pass_through": args.pass_through, "variants": names, "detector": args.detector, "workers": args.workers,
             "backend": args.backend, "trials": len(entries), "resumed_trials": resumed, "wall_s": round(wall, 1), "commit": commit,
             "command": " ".join(getattr(args, "command_line", []))}
     report = write_trials_report(entries, out, meta, variant_order=names, sample_record=_sample_record(config, out),

@@ -33,6 +33,12 @@ from pipeline.geometry.se3 import interpolate_pose, invert, make_transform, rota
 from pipeline.io.door_spec import DoorSpec, HandleSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.planning.base_path import FootprintChecker, plan_base_path
+from pipeline.planning.pass_through import plan_pass
+from pipeline.planning.plan_samples import OutOfTime as _OutOfTime
+from pipeline.planning.plan_samples import Refusal as _Refusal
+from pipeline.planning.plan_samples import Sample as _Sample
+from pipeline.planning.plan_samples import line as _line
+from pipeline.planning.plan_samples import wrap as _wrap
 from pipeline.planning.plan_bounds import MAX_APPROACH_M, check_base_start, check_plan_settings
 from pipeline.planning.timing import AccelerationLimits, limit_acceleration
 from pipeline.planning.wall_repulsion import WallRepulsion
@@ -52,7 +58,7 @@ __all__ = [
     "MAX_APPROACH_M",
 ]
 
-PHASES = ("approach", "pre_grasp", "grasp", "turn", "unlatch", "swing", "release", "retreat")
+PHASES = ("approach", "pre_grasp", "grasp", "turn", "unlatch", "swing", "hold_open", "release", "retreat", "pass")
 
 
 @dataclass(frozen=True)
@@ -94,6 +100,12 @@ class PlanConfig:
     door that moved a little keeps the grasp, stance and swing that worked);
     warm_start: seed each waypoint's IK with the previous solution (False: from the ready
     posture every time, the naive baseline);
+    pass_through: after the swing, hold the leaf and drive through the doorway (hold_open, release,
+    retreat, pass: :mod:`pipeline.planning.pass_through`; push doors; the swing then goes to
+    ``opening_angle_rad``); when no pass is found the plan opens the door as without it and its
+    reason says why; pass_flank_gap_m: the base's side stands this far off the held leaf when
+    the hand lets go [m]; pass_beyond_m: the pass ends this far past the wall and the leaf's sweep [m];
+    pass_wall_depth_m: the wall's depth at the doorway [m];
     world: obstacle settings; seed: OMPL's random seed;
     time_limit_s: wall-clock budget of one plan [s] (None: none): past it the planner stops and
     refuses the whole plan with the reason (a replan's config carries it on).
@@ -141,6 +153,10 @@ class PlanConfig:
     wall_avoidance_gain: float = 1.0
     wall_influence_m: float = 0.20
     swing_whole_body: bool | None = None
+    pass_through: bool = False
+    pass_flank_gap_m: float = 0.045
+    pass_beyond_m: float = 0.15
+    pass_wall_depth_m: float = 0.10
     world: WorldConfig = field(default_factory=WorldConfig)
     seed: int = 0
     time_limit_s: float | None = None
@@ -288,30 +304,6 @@ def passable_angle_rad(door: DoorSpec, passage_width_m: float) -> float | None:
 # ---------------------------------------------------------------------------------------------
 # planner internals
 # ---------------------------------------------------------------------------------------------
-
-@dataclass
-class _Sample:
-    phase: str
-    base: np.ndarray
-    q: np.ndarray
-    door: float = 0.0
-    turn: float = 0.0
-    cartesian: bool = False  # the hand was tied to the handle here (speed cap applies)
-
-
-class _Refusal(Exception):
-    def __init__(self, reason: str, part: str | None = None, fraction: float | None = None):
-        super().__init__(reason)
-        self.reason, self.part, self.fraction = reason, part, fraction
-
-
-class _OutOfTime(Exception):
-    """Past ``PlanConfig.time_limit_s``: ends the whole search (no _Refusal, which only ends one candidate)."""
-
-
-def _wrap(a: float) -> float:
-    return float((a + np.pi) % (2.0 * np.pi) - np.pi)
-
 
 def _planar(X: np.ndarray) -> np.ndarray:
     return np.array([X[0, 3], X[1, 3], np.arctan2(X[1, 0], X[0, 0])])
@@ -496,10 +488,6 @@ class _Planner:
         return [s]
 
 
-def _line(n_steps: int) -> np.ndarray:
-    return np.linspace(0.0, 1.0, n_steps + 1)[1:]
-
-
 def _phase_stops(phases: list[str]) -> np.ndarray:
     """(N,) bool: the last waypoint of each phase, where the robot comes to rest (the gripper
     closes or opens, the handle is released); the trajectory's ends are stops too."""
@@ -625,9 +613,11 @@ def time_limit_reason(limit_s: float) -> str:
             f"or options than this door needs take longer; see the plan settings' ranges)")
 
 
-def _target_angle(door: DoorSpec, robot: RobotModel, config: PlanConfig) -> float:
+def _target_angle(door: DoorSpec, robot: RobotModel, config: PlanConfig, wide_open: bool = False) -> float:
+    """The swing's target [rad]: ``opening_angle_rad``, or less where the gap already lets the
+    base through (``stop_when_passable``) unless the door is to be opened wide (a pass)."""
     target = config.opening_angle_rad
-    if config.stop_when_passable:
+    if config.stop_when_passable and not wide_open:
         phi = passable_angle_rad(door, robot.base.footprint_m[1] + 2.0 * config.passage_clearance_m)
         if phi is not None:
             target = min(target, phi)
@@ -659,7 +649,7 @@ def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0:
     turn = {"lever": c.lever_turn_rad, "knob": c.knob_turn_rad}.get(handle.type, 0.0)
     depress = c.push_bar_depress_m if handle.type == "push_bar" else 0.0
     d_pre = robot.pre_grasp_distance_m if c.pre_grasp_distance_m is None else c.pre_grasp_distance_m
-    target = _target_angle(door, robot, c)
+    target = _target_angle(door, robot, c, c.pass_through and _is_push(door, handle))
     # (grasp offset, handle turn held through the swing [rad])
     X_HE_options = [(robot.X_HE, 0.0), (robot.X_HE @ make_transform(rot_z(np.pi)), 0.0)]
     if handle.type == "knob":
@@ -767,6 +757,11 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
         far = min(target + c.push_overswing_rad, c.opening_angle_rad)
         extra = phis[-1] + c.swing_step_rad * np.arange(1, int(np.ceil((far - target) / c.swing_step_rad)) + 1)
         enough, phis = len(phis), np.concatenate([phis, np.minimum(extra, far)])
+    elif c.pass_through and c.stop_when_passable and _is_push(door, handle):
+        # the pass wants the leaf wide open; a swing that gets only as far as the gap lets the
+        # base through still opens the door (and then does not pass)
+        passable = _target_angle(door, robot, c)
+        enough = max(1, int(np.sum(phis <= passable + 1e-9)))
     sign = 1.0 if door.swing == "ccw" else -1.0
     last = samples[-1]
     X_hand0 = robot.ee_pose(last.base, last.q)
@@ -802,6 +797,8 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     if strategy_first is not None and 0 <= strategy_first < len(strategies):
         order = [strategy_first] + [i for i in order if i != strategy_first]
     pivot_used, strategy_index = 0.0, -1
+    wide_open = c.pass_through and is_push and c.stop_when_passable
+    partial = None
     for strategy_index in order:
         kappa, pivot, body_first = strategies[strategy_index]
         poses, nominals = [], []
@@ -813,16 +810,22 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
             poses.append((X_WE, float(phi), hold))
             nominals.append(np.array([xy[0], xy[1], _wrap(yaw)]))
         try:
-            swing = p.cartesian(samples, poses, "swing", allow_base=True, base_nominals=nominals,
+            found = p.cartesian(samples, poses, "swing", allow_base=True, base_nominals=nominals,
                                 body_first=body_first, enough=enough)
-            strategy = f"swing with base heading following the leaf by kappa={kappa:g}" + (
-                ", whole-body IK" if body_first else ", arm IK (base when needed)") + (
-                f", handle pivoting in the hand ({pivot:g} of the leaf angle)" if pivot else "")
-            pivot_used = pivot
-            break
         except _Refusal as r:
             if failure is None or (r.fraction or 0) >= (failure.fraction or 0):
                 failure = r
+            continue
+        described = (found, strategy_index, pivot, f"swing with base heading following the leaf by kappa={kappa:g}" + (
+            ", whole-body IK" if body_first else ", arm IK (base when needed)") + (
+            f", handle pivoting in the hand ({pivot:g} of the leaf angle)" if pivot else ""))
+        if wide_open and found[-1].door < phis[-1] - 1e-9:
+            partial = partial or described  # short of wide open: kept, while another strategy may get there
+            continue
+        swing, strategy_index, pivot_used, strategy = described
+        break
+    if swing is None and partial is not None:
+        swing, strategy_index, pivot_used, strategy = partial
     if swing is None:
         raise failure
     samples += swing
@@ -836,11 +839,24 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     poses = [(hand_pose_W(door, handle, X_HE_end, target, hold, depress, back_off_m=c.retreat_distance_m * s),
               target, hold)
              for s in _line(m)]
-    samples += p.cartesian(samples, poses, "release", allow_base=True)
-    samples += p.joint_move(samples[-1], robot.tuck_q, "retreat", target, 0.0)
+    passing, no_pass = [], ""
+    if c.pass_through:  # 6b. hold the leaf while the base drives into the doorway, then through
+        try:
+            passing = plan_pass(p, samples, poses, target, _is_push(door, handle))
+        except _Refusal as r:
+            no_pass = r.reason
+    if passing:
+        samples += passing
+    else:
+        samples += p.cartesian(samples, poses, "release", allow_base=True)
+        samples += p.joint_move(samples[-1], robot.tuck_q, "retreat", target, 0.0)
 
     waypoints = _waypoints(samples, robot, c)
     reason = (f"opened to {np.rad2deg(target):.0f}° ({handle.type}, face {handle.face}, "
               f"{'push' if _is_push(door, handle) else 'pull'}; approach {how})")
+    if passing:
+        reason += "; then through the doorway"
+    elif no_pass:
+        reason += f"; no pass through: {no_pass}"
     return {"waypoints": waypoints, "reason": reason, "angle": target, "aim": aim, "strategy": strategy,
             "pivots": bool(pivot_used), "candidate": strategy_index}

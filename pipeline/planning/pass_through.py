@@ -1,0 +1,136 @@
+"""Through the door once it is open: the geometry of the pass and its plan phases.
+
+How the robot gets through a push door with a closer on it, as a person does with a hip: the
+swing takes the leaf to its full opening; in ``hold_open`` the hand keeps the handle where it is
+while the base drives into the doorway, facing through it, with its hinge-side flank a few
+centimetres off the held leaf; the hand lets go (``release``) and the arm tucks (``retreat``):
+the closer brings the leaf those few centimetres onto the base's side, which holds it from then
+on; in ``pass`` the base drives straight on through, the leaf sliding along its flank, until the
+whole footprint is beyond the wall and clear of the leaf's sweep, and the leaf closes behind it.
+
+A pull door opens towards the robot, which then stands on the leaf's hinge side behind it: to
+get through it must hand the leaf over round its free edge (to the base's other side or a second
+grasp), which this planner does not do yet; :func:`pass_lane_D` refuses it with that reason.
+
+Frames: D is the door (conventions.md); ``side`` is +1 when the robot starts on D's +y side.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.geometry.se3 import invert
+from pipeline.io.door_spec import DoorSpec
+from pipeline.planning.plan_samples import Refusal, Sample, line, wrap
+
+__all__ = ["PassLane", "pass_lane_D", "lane_pose_W", "plan_pass", "PASS_PHASES"]
+
+# the plan's phases after the swing when it passes (door_plan.PHASES has them in order)
+PASS_PHASES = ("hold_open", "release", "retreat", "pass")
+
+
+@dataclass(frozen=True)
+class PassLane:
+    """Where the base drives through, in D: x_centre_m [m] the lane's centre line (the base's
+    centre), heading_D_rad [rad] the base's heading in D (facing through), hold_y_m (k,) [m]
+    centre positions along D's y where the hand may still hold the handle while the hinge-side
+    flank reaches the leaf (tried in order), goal_y_m [m] where the pass ends (footprint beyond
+    the wall's far face and outside the leaf's sweep)."""
+
+    x_centre_m: float
+    heading_D_rad: float
+    hold_y_m: tuple[float, ...]
+    goal_y_m: float
+
+
+def pass_lane_D(door: DoorSpec, push: bool, side: float, footprint_m: tuple[float, float], wall_thickness_m: float,
+                flank_gap_m: float, beyond_m: float, handle_y_D_m: float) -> PassLane:
+    """The lane for a pass through ``door`` opened to 90° (module doc).
+
+    push: the leaf opens away from the robot; side: +1 / -1 (module doc); footprint_m: (length,
+    width) [m]; wall_thickness_m [m]; flank_gap_m [m]: the base's hinge-side flank stands this far
+    off the open leaf's face when the hand lets go; beyond_m [m]: margin past the wall's far face
+    and past the leaf's sweep at the end; handle_y_D_m [m]: the held handle's y in D.
+    Raises ValueError for a pull door (not planned; module doc) or a doorway the base cannot fit."""
+    if side not in (1.0, -1.0):
+        raise ValueError(f"side: +1 or -1, got {side}")
+    if not push:
+        raise ValueError("pass: a pull door opens onto the robot's side and leaves it behind the leaf; handing "
+                         "the leaf over round its edge is not planned yet")
+    length, width = (float(v) for v in footprint_m)
+    x_flank = door.thickness / 2.0 + flank_gap_m  # the open leaf's face at 90° lies at x = t/2
+    x_centre = x_flank + width / 2.0
+    jamb = door.width + 0.025  # the scenarios' doorway: the leaf + 2.5 cm each side
+    if x_centre + width / 2.0 > jamb - 0.01:
+        raise ValueError(f"pass: the base ({width:.2f} m wide) does not fit between the open leaf and the latch jamb "
+                         f"({jamb - x_flank:.2f} m)")
+    travel = -side  # through the wall along D's y
+    heading = float(np.arctan2(travel, 0.0))  # facing through: x_M along D's ±y
+    wall_face = wall_thickness_m / 2.0
+    # the hand can hold the handle while the arm's shoulder (0.15 m ahead of the centre) is
+    # about level with it, or a little before or past it
+    hold = tuple(float(handle_y_D_m - travel * (0.15 + d)) for d in (0.0, -0.1, 0.1, -0.2, 0.2))
+    hold = tuple(y for y in hold if travel * y > travel * 0.0 - 0.1)  # never hold from before the doorway
+    # the end: the rear corners past the wall, and outside the leaf's sweep (radius = its width)
+    past_wall = wall_face + length / 2.0 + beyond_m
+    sweep = float(np.sqrt(max((door.width + beyond_m) ** 2 - x_flank ** 2, 0.0))) + length / 2.0
+    goal = travel * max(past_wall, sweep)
+    return PassLane(x_centre_m=float(x_centre), heading_D_rad=heading, hold_y_m=hold, goal_y_m=float(goal))
+
+
+def lane_pose_W(door: DoorSpec, lane: PassLane, y_D: float) -> np.ndarray:
+    """Base pose (3,) [m, m, rad] in W at ``y_D`` [m] along the lane."""
+    X_WD = np.asarray(door.X_WD, dtype=float)
+    p = X_WD @ np.array([lane.x_centre_m, y_D, 0.0, 1.0])
+    yaw_WD = float(np.arctan2(X_WD[1, 0], X_WD[0, 0]))
+    yaw = (yaw_WD + lane.heading_D_rad + np.pi) % (2.0 * np.pi) - np.pi
+    return np.array([p[0], p[1], yaw])
+
+
+def plan_pass(p, samples: list[Sample], release_poses: list, angle: float, push: bool) -> list[Sample]:
+    """hold_open, release, retreat and pass after the swing (module doc): their samples, or
+    Refusal with the reason. ``p``: the door planner (door_plan._Planner: its IK, collision
+    checks and settings); ``samples``: the plan so far, ending with the swing; release_poses:
+    the hand's back-off [(X_WE, leaf angle, turn)]; angle: the leaf's angle at the swing's end
+    [rad]; push: the leaf opens away from the robot."""
+    c, robot, door = p.config, p.robot, p.door
+    last = samples[-1]
+    X_WE = robot.ee_pose(last.base, last.q)
+    X_DW = invert(np.asarray(door.X_WD, dtype=float))
+    side = 1.0 if (X_DW @ np.append(samples[0].base[:2], [0.0, 1.0]))[1] >= 0.0 else -1.0
+    try:
+        lane = pass_lane_D(door, push, side, robot.base.footprint_m, c.pass_wall_depth_m,
+                           c.pass_flank_gap_m, c.pass_beyond_m, float((X_DW @ X_WE)[1, 3]))
+    except ValueError as e:
+        raise Refusal(str(e)) from None
+    if angle < np.deg2rad(85.0):
+        raise Refusal(f"pass: the swing reached {np.rad2deg(angle):.0f}°, the pass needs the leaf at 85°-90°")
+    failure = Refusal("pass: no base pose in the doorway from which the hand holds the leaf")
+    for y_hold in lane.hold_y_m:
+        goal = lane_pose_W(door, lane, y_hold)
+        dist = float(np.linalg.norm(goal[:2] - last.base[:2])) + 0.3 * abs(wrap(goal[2] - last.base[2]))
+        n = max(2, int(np.ceil(dist / 0.04)))
+        nominals = [np.array([last.base[0] + s * (goal[0] - last.base[0]), last.base[1] + s * (goal[1] - last.base[1]),
+                              last.base[2] + s * wrap(goal[2] - last.base[2])]) for s in line(n)]
+        try:
+            out = p.cartesian(samples, [(X_WE, angle, last.turn)] * n, "hold_open", allow_base=False,
+                              base_nominals=nominals)
+            out += p.cartesian(samples + out, release_poses, "release", allow_base=False)
+            out += p.joint_move(out[-1], robot.tuck_q, "retreat", angle, 0.0)
+            end = lane_pose_W(door, lane, lane.goal_y_m)
+            prev = out[-1]
+            k = max(1, int(np.ceil(np.linalg.norm(end[:2] - prev.base[:2]) / 0.1)))
+            for s in line(k):
+                b = prev.base + s * (end - prev.base)
+                b[2] = end[2]
+                nxt = Sample("pass", b, robot.tuck_q.copy(), angle, 0.0)
+                hit = p.check_segment(out[-1], nxt, step_m=max(c.collision_step_m, 0.05))
+                if hit:
+                    raise Refusal(f"pass: collision ({hit}) driving through the doorway", part=hit)
+                out.append(nxt)
+            return out
+        except Refusal as r:
+            failure = r
+    raise failure

@@ -1,0 +1,85 @@
+"""The pass through the doorway: its lane's geometry and the planner's phases after the swing."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from pipeline.execution.passage import footprint_beyond_doorway, footprint_corners_W
+from pipeline.execution.trial import TrialConfig, make_trial_case, trial_seed
+from pipeline.geometry.se3 import invert
+from pipeline.planning.door_plan import PHASES, PlanConfig, plan_door_opening
+from pipeline.planning.pass_through import PASS_PHASES, lane_pose_W, pass_lane_D
+from pipeline.robot.model import load_default_robot
+
+FOOTPRINT = (0.6, 0.5)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_default_robot()
+
+
+def _corners_D(door, base):
+    X_DW = invert(door.X_WD)
+    c = footprint_corners_W(base, FOOTPRINT)
+    return c @ X_DW[:2, :2].T + X_DW[:2, 3]
+
+
+def test_the_lane_keeps_the_flank_off_the_leaf_and_ends_past_wall_and_sweep():
+    case = make_trial_case(8, trial_seed(1, 8))  # cw/+y: a push door from +y
+    door = case.door
+    lane = pass_lane_D(door, True, 1.0, FOOTPRINT, 0.10, 0.045, 0.15, handle_y_D_m=-0.8)
+    assert lane.x_centre_m - FOOTPRINT[1] / 2 == pytest.approx(door.thickness / 2 + 0.045)
+    assert lane.x_centre_m + FOOTPRINT[1] / 2 < door.width + 0.025  # inside the latch jamb
+    end = lane_pose_W(door, lane, lane.goal_y_m)
+    assert footprint_beyond_doorway(door, end, FOOTPRINT, 1.0, 0.05, margin_m=0.14)
+    corners = _corners_D(door, end)
+    assert np.all(np.linalg.norm(corners, axis=1) > door.width + 0.14)  # the closing leaf misses it
+    # facing through: the heading in D points along -y
+    heading_D = end[2] - np.arctan2(door.X_WD[1, 0], door.X_WD[0, 0])
+    assert np.cos(heading_D) == pytest.approx(0.0, abs=1e-9) and np.sin(heading_D) == pytest.approx(-1.0)
+
+
+def test_pull_doors_and_narrow_doorways_are_refused_with_the_reason():
+    door = make_trial_case(8, trial_seed(1, 8)).door
+    with pytest.raises(ValueError, match="pull door"):
+        pass_lane_D(door, False, 1.0, FOOTPRINT, 0.10, 0.045, 0.15, -0.8)
+    with pytest.raises(ValueError, match="does not fit"):
+        pass_lane_D(replace(door, width=0.55), True, 1.0, FOOTPRINT, 0.10, 0.045, 0.15, -0.5)
+    with pytest.raises(ValueError, match="side"):
+        pass_lane_D(door, True, 0.5, FOOTPRINT, 0.10, 0.045, 0.15, -0.8)
+
+
+def test_a_push_door_plan_holds_the_leaf_then_drives_through(robot):
+    case = make_trial_case(8, trial_seed(1, 8))
+    cfg = replace(TrialConfig().plan, pass_through=True)
+    plan = plan_door_opening(case.door, case.face, robot, case.occupancy, case.start_xytheta, robot.tuck_q, cfg)
+    assert plan.ok and "then through the doorway" in plan.reason
+    phases = [w.phase for w in plan.waypoints]
+    order = list(dict.fromkeys(phases))
+    assert order[-len(PASS_PHASES):] == list(PASS_PHASES)
+    assert [p for p in PHASES if p in order] == order  # in PHASES' order
+    held = [w for w in plan.waypoints if w.phase == "hold_open"]
+    hands = np.array([w.X_WE[:3, 3] for w in held])
+    assert np.max(np.linalg.norm(hands - hands[0], axis=1)) < 1e-3  # the hand keeps the handle still
+    bases = np.array([w.base_xytheta for w in held])
+    assert np.linalg.norm(bases[-1, :2] - bases[0, :2]) > 0.1  # while the base drives into the doorway
+    assert min(w.door_angle_rad for w in held) >= np.deg2rad(85.0)
+    last = plan.waypoints[-1]
+    assert footprint_beyond_doorway(case.door, last.base_xytheta, FOOTPRINT, 1.0, 0.05)
+    assert np.allclose(last.a, robot.tuck_q)  # driven through tucked
+
+
+def test_a_pull_door_plan_opens_and_says_why_it_does_not_pass(robot):
+    case = make_trial_case(0, trial_seed(1, 0))  # ccw/+y: a pull door
+    cfg = replace(TrialConfig().plan, pass_through=True)
+    plan = plan_door_opening(case.door, case.face, robot, case.occupancy, case.start_xytheta, robot.tuck_q, cfg)
+    assert plan.ok and "no pass through: pass: a pull door" in plan.reason
+    assert not {"hold_open", "pass"} & {w.phase for w in plan.waypoints}
+
+
+@pytest.mark.parametrize("field", ["pass_flank_gap_m", "pass_beyond_m", "pass_wall_depth_m"])
+def test_pass_settings_out_of_range_are_refused(field):
+    with pytest.raises(ValueError, match=field):
+        PlanConfig(**{field: -0.1})
