@@ -35,7 +35,8 @@ class ExecutorConfig:
     strike, which the retry answers by a regrasp and a further turn (a leaf that has given needs
     less: the unlatch peaks of opened lever and knob doors measure 21-41 N; a pinched handle pushed
     or pulled harder slides between the pads, so the hand's own path cannot tell);
-    stall_s: the clock stopped this long is a stall [s]; lag_limit_rad: the leaf behind the plan
+    stall_s: the clock stopped this long is a stall [s]; pass_blocked_m: in a pass, the base
+    this far behind its path stops the robot (the leaf does not give) [m]; lag_limit_rad: the leaf behind the plan
     by more is a stall [rad]; torque_saturation_s: a joint at its torque limit this long stops [s];
     blend_s: joint offsets at a switch to free motion decay over this [s]; backoff_m: hand
     retreat before a regrasp [m]; retries: how many; time_limit_factor [1], time_limit_extra_s
@@ -82,6 +83,7 @@ class ExecutorConfig:
     latched_check_until_rad: float = float(np.deg2rad(10.0))
     stall_s: float = 2.0
     lag_limit_rad: float = float(np.deg2rad(15.0))
+    pass_blocked_m: float = 0.15
     torque_saturation_s: float = 0.2
     blend_s: float = 1.0
     backoff_m: float = 0.08

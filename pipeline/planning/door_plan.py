@@ -33,7 +33,7 @@ from pipeline.geometry.se3 import interpolate_pose, invert, make_transform, rota
 from pipeline.io.door_spec import DoorSpec, HandleSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.planning.base_path import FootprintChecker, plan_base_path
-from pipeline.planning.pass_through import plan_pass
+from pipeline.planning.pass_through import plan_base_push, plan_pass
 from pipeline.planning.plan_samples import OutOfTime as _OutOfTime
 from pipeline.planning.plan_samples import Refusal as _Refusal
 from pipeline.planning.plan_samples import Sample as _Sample
@@ -105,7 +105,9 @@ class PlanConfig:
     ``opening_angle_rad``); when no pass is found the plan opens the door as without it and its
     reason says why; pass_flank_gap_m: the base's side stands this far off the held leaf when
     the hand lets go [m]; pass_beyond_m: the pass ends this far past the wall and the leaf's sweep [m];
-    pass_wall_depth_m: the wall's depth at the doorway [m];
+    pass_wall_depth_m: the wall's depth at the doorway [m]; pass_hold_open: on a push door open to
+    90° and hold the leaf while the base enters (False: open as far as without a pass, let go,
+    and let the base push the leaf on as it drives through);
     world: obstacle settings; seed: OMPL's random seed;
     time_limit_s: wall-clock budget of one plan [s] (None: none): past it the planner stops and
     refuses the whole plan with the reason (a replan's config carries it on).
@@ -154,6 +156,7 @@ class PlanConfig:
     wall_influence_m: float = 0.20
     swing_whole_body: bool | None = None
     pass_through: bool = False
+    pass_hold_open: bool = True
     pass_flank_gap_m: float = 0.045
     pass_beyond_m: float = 0.15
     pass_wall_depth_m: float = 0.10
@@ -649,7 +652,7 @@ def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0:
     turn = {"lever": c.lever_turn_rad, "knob": c.knob_turn_rad}.get(handle.type, 0.0)
     depress = c.push_bar_depress_m if handle.type == "push_bar" else 0.0
     d_pre = robot.pre_grasp_distance_m if c.pre_grasp_distance_m is None else c.pre_grasp_distance_m
-    target = _target_angle(door, robot, c, c.pass_through and _is_push(door, handle))
+    target = _target_angle(door, robot, c, c.pass_through and c.pass_hold_open and _is_push(door, handle))
     # (grasp offset, handle turn held through the swing [rad])
     X_HE_options = [(robot.X_HE, 0.0), (robot.X_HE @ make_transform(rot_z(np.pi)), 0.0)]
     if handle.type == "knob":
@@ -757,7 +760,7 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
         far = min(target + c.push_overswing_rad, c.opening_angle_rad)
         extra = phis[-1] + c.swing_step_rad * np.arange(1, int(np.ceil((far - target) / c.swing_step_rad)) + 1)
         enough, phis = len(phis), np.concatenate([phis, np.minimum(extra, far)])
-    elif c.pass_through and c.stop_when_passable and _is_push(door, handle):
+    elif c.pass_through and c.pass_hold_open and c.stop_when_passable and _is_push(door, handle):
         # the pass wants the leaf wide open; a swing that gets only as far as the gap lets the
         # base through still opens the door (and then does not pass)
         passable = _target_angle(door, robot, c)
@@ -797,7 +800,7 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     if strategy_first is not None and 0 <= strategy_first < len(strategies):
         order = [strategy_first] + [i for i in order if i != strategy_first]
     pivot_used, strategy_index = 0.0, -1
-    wide_open = c.pass_through and is_push and c.stop_when_passable
+    wide_open = c.pass_through and c.pass_hold_open and is_push and c.stop_when_passable
     partial = None
     for strategy_index in order:
         kappa, pivot, body_first = strategies[strategy_index]
@@ -840,11 +843,17 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
               target, hold)
              for s in _line(m)]
     passing, no_pass = [], ""
-    if c.pass_through:  # 6b. hold the leaf while the base drives into the doorway, then through
+    if c.pass_through and c.pass_hold_open:  # 6b. hold the leaf while the base drives into the doorway, then through
         try:
             passing = plan_pass(p, samples, poses, target, _is_push(door, handle))
         except _Refusal as r:
             no_pass = r.reason
+    pushed = False
+    if not passing and c.pass_through and _is_push(door, handle):  # 6c. the base pushes the leaf on
+        try:
+            passing, pushed = plan_base_push(p, samples, poses, target, True), True
+        except _Refusal as r:
+            no_pass = f"{no_pass}; {r.reason}" if no_pass else r.reason
     if passing:
         samples += passing
     else:
@@ -854,7 +863,9 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     waypoints = _waypoints(samples, robot, c)
     reason = (f"opened to {np.rad2deg(target):.0f}° ({handle.type}, face {handle.face}, "
               f"{'push' if _is_push(door, handle) else 'pull'}; approach {how})")
-    if passing:
+    if pushed:
+        reason += "; then through the doorway, the base pushing the leaf on" + (f" (no hold: {no_pass})" if no_pass else "")
+    elif passing:
         reason += "; then through the doorway"
     elif no_pass:
         reason += f"; no pass through: {no_pass}"

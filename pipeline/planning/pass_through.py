@@ -21,11 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.geometry.se3 import invert
+from pipeline.geometry.se3 import interpolate_pose, invert
 from pipeline.io.door_spec import DoorSpec
 from pipeline.planning.plan_samples import Refusal, Sample, line, wrap
 
-__all__ = ["PassLane", "pass_lane_D", "lane_pose_W", "plan_pass", "PASS_PHASES"]
+__all__ = ["PassLane", "pass_lane_D", "lane_pose_W", "plan_pass", "plan_base_push", "pushed_angle_rad", "PASS_PHASES"]
 
 # the plan's phases after the swing when it passes (door_plan.PHASES has them in order)
 PASS_PHASES = ("hold_open", "release", "retreat", "pass")
@@ -108,7 +108,14 @@ def plan_pass(p, samples: list[Sample], release_poses: list, angle: float, push:
     if angle < np.deg2rad(85.0):
         raise Refusal(f"pass: the swing reached {np.rad2deg(angle):.0f}°, the pass needs the leaf at 85°-90°")
     failure = Refusal("pass: no base pose in the doorway from which the hand holds the leaf")
-    for y_hold in lane.hold_y_m:
+    # the hand's back-off as the plain plan has it, and twice as far (a tuck from closer to the
+    # leaf may sweep the fingers through it)
+    start, end_pose = release_poses[0][0][:3, 3], release_poses[-1][0][:3, 3]
+    step = (end_pose - start) / max(len(release_poses) - 1, 1)
+    further = [(_translated(X, step * (k + 1)), a, t) for k, (X, a, t) in
+               zip(range(len(release_poses)), [release_poses[-1]] * len(release_poses))]
+    attempts = [(y, r) for y in lane.hold_y_m for r in (release_poses, release_poses + further)]
+    for y_hold, backoff in attempts:
         goal = lane_pose_W(door, lane, y_hold)
         dist = float(np.linalg.norm(goal[:2] - last.base[:2])) + 0.3 * abs(wrap(goal[2] - last.base[2]))
         n = max(2, int(np.ceil(dist / 0.04)))
@@ -117,8 +124,8 @@ def plan_pass(p, samples: list[Sample], release_poses: list, angle: float, push:
         try:
             out = p.cartesian(samples, [(X_WE, angle, last.turn)] * n, "hold_open", allow_base=False,
                               base_nominals=nominals)
-            out += p.cartesian(samples + out, release_poses, "release", allow_base=False)
-            out += p.joint_move(out[-1], robot.tuck_q, "retreat", angle, 0.0)
+            out += p.cartesian(samples + out, backoff, "release", allow_base=False)
+            out += _retreat(p, samples + out, angle)
             end = lane_pose_W(door, lane, lane.goal_y_m)
             prev = out[-1]
             k = max(1, int(np.ceil(np.linalg.norm(end[:2] - prev.base[:2]) / 0.1)))
@@ -134,3 +141,144 @@ def plan_pass(p, samples: list[Sample], release_poses: list, angle: float, push:
         except Refusal as r:
             failure = r
     raise failure
+
+
+def pushed_angle_rad(door: DoorSpec, base_xytheta: np.ndarray, footprint_m: tuple[float, float], angle_rad: float,
+                     margin_m: float) -> float:
+    """The leaf's angle [rad] once the base at ``base_xytheta`` (3,) has pushed it open from
+    ``angle_rad``: the largest angle, seen from the hinge, of a footprint corner (the rectangle
+    grown by ``margin_m`` [m]) that lies within the leaf's reach on its swing side, or
+    ``angle_rad`` when none does (the leaf is not in the way)."""
+    X_DW = invert(np.asarray(door.X_WD, dtype=float))
+    length, width = footprint_m[0] + 2.0 * margin_m, footprint_m[1] + 2.0 * margin_m
+    x, y, th = (float(v) for v in base_xytheta)
+    local = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]]) * np.array([length / 2.0, width / 2.0])
+    c, s = np.cos(th), np.sin(th)
+    corners_W = local @ np.array([[c, s], [-s, c]]) + np.array([x, y])
+    corners = corners_W @ X_DW[:2, :2].T + X_DW[:2, 3]
+    sgn = 1.0 if door.swing == "ccw" else -1.0
+    r = np.linalg.norm(corners, axis=1)
+    alpha = np.arctan2(sgn * corners[:, 1], corners[:, 0])
+    touching = (r < door.width + margin_m) & (sgn * corners[:, 1] > 0.0) & (alpha > angle_rad)
+    return float(max(angle_rad, float(alpha[touching].max()) if touching.any() else angle_rad))
+
+
+def plan_base_push(p, samples: list[Sample], release_poses: list, angle: float, push: bool) -> list[Sample]:
+    """The pass where the arm does not hold the leaf wide open: in ``hold_open`` the hand keeps
+    the handle where the swing left it while the base drives into the doorway, facing through
+    it along the latch jamb, until its front corner stands a few centimetres off the leaf; the
+    hand lets go and the arm tucks (the closer rests the leaf on the base); in ``pass`` the base
+    drives on through, its front and side pushing the leaf open as a person's shoulder does (the
+    leaf's angle at each sample is where the base has pushed it: :func:`pushed_angle_rad`), to
+    the far side clear of the sweep. Refusal with the reason when a collision or the geometry
+    rules it out. Arguments as :func:`plan_pass`."""
+    door = p.door
+    X_DW = invert(np.asarray(door.X_WD, dtype=float))
+    side = 1.0 if (X_DW @ np.append(samples[0].base[:2], [0.0, 1.0]))[1] >= 0.0 else -1.0
+    if not push:
+        raise Refusal("pass: a pull door opens onto the robot's side; the base cannot push it open")
+    failure = Refusal("pass: no lane through the doorway")
+    # lanes along the latch jamb, where the leaf needs opening least, its frame and the margin
+    # clear by these [m], tried in turn
+    for jamb_clearance in (0.09, 0.14, 0.20, 0.06):
+        try:
+            return _base_push_lane(p, samples, release_poses, angle, side, jamb_clearance)
+        except Refusal as r:
+            failure = r
+    raise failure
+
+
+def _base_push_lane(p, samples: list[Sample], release_poses: list, angle: float, side: float,
+                    jamb_clearance: float) -> list[Sample]:
+    c, robot, door = p.config, p.robot, p.door
+    last = samples[-1]
+    length, width = robot.base.footprint_m
+    jamb = door.width + 0.025
+    x_centre = jamb - jamb_clearance - width / 2.0
+    lane = PassLane(x_centre_m=float(x_centre), heading_D_rad=float(np.arctan2(-side, 0.0)), hold_y_m=(),
+                    goal_y_m=0.0)
+    x_flank = x_centre - width / 2.0
+    wall_face = c.pass_wall_depth_m / 2.0
+    sweep = float(np.sqrt(max((door.width + c.pass_beyond_m) ** 2 - x_flank ** 2, 0.0))) + length / 2.0
+    goal_y = -side * max(wall_face + length / 2.0 + c.pass_beyond_m, sweep)
+    clearance = c.collision_margin_m + door.thickness / 2.0 + 0.01  # the leaf's face, the checker's margin
+
+    def leaf_at(y: float) -> float:
+        return pushed_angle_rad(door, lane_pose_W(door, lane, y), robot.base.footprint_m, angle, clearance)
+
+    # where the base blocks the leaf: as far into the doorway as it goes without pushing it
+    ys = side * (wall_face + length / 2.0 + 0.10) - side * np.arange(0.0, 2.0, 0.02)
+    pushing = np.array([leaf_at(float(y)) > angle + 1e-9 for y in ys])
+    if pushing[0]:
+        raise Refusal("pass: the open leaf leaves the base no place in front of the doorway")
+    y_block = float(ys[int(np.argmax(pushing)) - 1 if pushing.any() else -1])
+    # onto the lane in front of the wall first, then along it: the base clears the jambs
+    entry_y = side * (wall_face + length / 2.0 + 0.05)
+    block = lane_pose_W(door, lane, y_block)
+    entry = lane_pose_W(door, lane, entry_y)
+    block_kept = block.copy()
+    block_kept[2] = last.base[2]
+    # straight to where it blocks (towards the hand: the stretched arm folds); else onto the lane
+    # in front of the wall first, then along it (clear of the latch jamb); else keeping the
+    # swing's heading (a wrist near its singularity flips when the base turns under it)
+    routes = [[block]] + ([[entry, block]] if side * (entry_y - y_block) > 0.0 else []) + [[block_kept]]
+    X_WE = robot.ee_pose(last.base, last.q)
+    failure = None
+    for stops in routes:
+        nominals, prev_pose = [], last.base
+        for pose in stops:
+            dist = float(np.linalg.norm(pose[:2] - prev_pose[:2]))
+            nominals += [prev_pose + s * (pose - prev_pose) for s in line(max(2, int(np.ceil(dist / 0.04))))]
+            prev_pose = pose
+        try:
+            # arm-only IK from each nominal base pose, the base moved off it (whole-body) only where
+            # the arm alone cannot keep the hand on the handle
+            out = p.cartesian(samples, [(X_WE, angle, last.turn)] * len(nominals), "hold_open", allow_base=True,
+                              base_nominals=nominals)
+            break
+        except Refusal as r:
+            failure = r
+    else:
+        raise failure
+    out += p.cartesian(samples + out, release_poses, "release", allow_base=False)
+    out += _retreat(p, samples + out, angle)
+    goal = lane_pose_W(door, lane, goal_y)
+    prev = out[-1]
+    k = max(1, int(np.ceil(np.linalg.norm(goal[:2] - prev.base[:2]) / 0.05)))
+    for s in line(k):
+        base = prev.base + s * (goal - prev.base)
+        base[2] = goal[2]
+        phi = pushed_angle_rad(door, base, robot.base.footprint_m, angle, clearance)
+        if phi > np.deg2rad(95.0):
+            raise Refusal(f"pass: the base would push the leaf to {np.rad2deg(phi):.0f}°, past its stop")
+        nxt = Sample("pass", base, robot.tuck_q.copy(), max(phi, out[-1].door), 0.0)
+        hit = p.check_segment(out[-1], nxt, step_m=max(c.collision_step_m, 0.05))
+        if hit:
+            raise Refusal(f"pass: collision ({hit}) pushing through the doorway at leaf {np.rad2deg(nxt.door):.0f}°",
+                          part=hit)
+        out.append(nxt)
+    return out
+
+
+def _retreat(p, samples: list[Sample], angle: float) -> list[Sample]:
+    """The arm to its tuck: a straight joint move, or where that sweeps through the leaf, the
+    hand on a straight line to the tuck's hand pose first (arm only, the base still)."""
+    robot, last = p.robot, samples[-1]
+    try:
+        return p.joint_move(last, robot.tuck_q, "retreat", angle, 0.0)
+    except Refusal as first:
+        X0 = robot.ee_pose(last.base, last.q)
+        X1 = robot.ee_pose(last.base, robot.tuck_q)
+        n = max(2, int(np.ceil(np.linalg.norm(X1[:3, 3] - X0[:3, 3]) / 0.04)))
+        try:
+            out = p.cartesian(samples, [(interpolate_pose(X0, X1, s), angle, 0.0) for s in line(n)], "retreat",
+                              allow_base=False)
+            return out + p.joint_move(out[-1], robot.tuck_q, "retreat", angle, 0.0)
+        except Refusal:
+            raise first from None
+
+
+def _translated(X: np.ndarray, d: np.ndarray) -> np.ndarray:
+    Y = np.array(X, dtype=float, copy=True)
+    Y[:3, 3] += d
+    return Y

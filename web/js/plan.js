@@ -8,7 +8,8 @@ import { doorById, fmt, on, recordingLink, setMsg, state } from "./state.js";
 import { badge, planOutcome, refusedOutcome, showOutcome } from "./outcome.js";
 import { initTrials, showTrialsFor } from "./trials.js";
 
-const PHASE_COLORS = { approach: "#1a9850", grasp: "#2166ac", turn: "#762a83", unlatch: "#762a83", swing: "#d95f02", open: "#d95f02", retreat: "#666" };
+// the base path drawn in the colour of its phase; a pass (hold_open, pass) in blue-green, through the doorway
+const PHASE_COLORS = { approach: "#1a9850", grasp: "#2166ac", turn: "#762a83", unlatch: "#762a83", swing: "#d95f02", open: "#d95f02", hold_open: "#01665e", release: "#666", retreat: "#666", pass: "#35978f" };
 
 let view;
 let plan = null; // PlanPublic

@@ -8,7 +8,7 @@ import numpy as np
 
 from pipeline.execution.phases.contact import (cap_base_velocity, contact_targets, guarded_rate, task_directions,
                                               unlatch_task_frame)
-from pipeline.execution.phases.interrupts import Latched, Stall
+from pipeline.execution.phases.interrupts import Latched, Stall, Stop
 from pipeline.execution.reference import CONTACT_PHASES
 
 __all__ = ["follow"]
@@ -69,6 +69,13 @@ def follow(ex, t_end: float, until=None) -> bool:
         vel = cap_base_velocity(ex, vel)
         last_base = base_ref
         ex._tick(q_target, base_ref, vel)
+        if sample.phase == "pass":
+            # the base drives the leaf on or rests it on its side: a leaf it cannot move (latched
+            # again, a stop) holds the base back, and the robot must not force it
+            behind = float(np.linalg.norm(base_ref[:2] - ex.base_est[:2]))
+            if behind > c.pass_blocked_m:
+                raise Stop(f"pass: the base is held back {behind * 100:.0f} cm behind its path (the leaf does not "
+                           "give)", "pass")
         rate = guarded_rate(ex, sample.phase)
         # the leaf's opening as the hand's path reads it, once a period while swinging it
         leaf_read = ex.door_model.leaf_angle(ex.measured_hand()[:3, 3]) \

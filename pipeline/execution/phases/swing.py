@@ -20,7 +20,7 @@ def swing(ex) -> bool:
         ex.io.set_localisation_mode("following")  # the base drives now: bound the odometry's drift
     aim = ex.plan.aim_angle_rad
     until = None
-    passes = ex.ref.phase_span("hold_open") is not None
+    passes = ex.ref.phase_span("pass") is not None  # the plan lets go where it has it, then passes
     if ex.config.let_go_at_aim and not passes and aim is not None and aim < ex.plan.opening_angle_rad - 1e-9:
         # the plan's aim reached (less a little), as the door model reads the hand
         until = lambda: (ex.door_model.leaf_angle(ex.measured_hand()[:3, 3])  # noqa: E731
@@ -34,13 +34,14 @@ def release(ex, at_aim: bool) -> None:
     that passes through the doorway (pipeline.planning.pass_through) holds the leaf open first
     while the base drives into the doorway, then lets go onto the base's side and drives through."""
     hold_open = ex.ref.phase_span("hold_open")
+    if ex.ref.phase_span("pass") is not None:
+        # from here on the leaf may rest on the base's side (the hand-over) or be pushed on by it
+        ex.io.allow_door_contact(PASS_CONTACT_PARTS)
+        at_aim = False
     if hold_open is not None:
         ex.record.event(ex.time_s, "swing done: holding the leaf open while the base drives into the doorway")
         ex.tau = max(ex.tau, hold_open[0])
-        # from here on the leaf may rest on the base's side: the hand-over
-        ex.io.allow_door_contact(PASS_CONTACT_PARTS)
         follow(ex, hold_open[1])
-        at_aim = False
     if at_aim:
         ex.record.event(ex.time_s, f"the leaf is at the plan's aim ({np.rad2deg(ex.plan.aim_angle_rad):.0f}°): "
                                              "letting go before the swing's margin")

@@ -83,3 +83,35 @@ def test_a_pull_door_plan_opens_and_says_why_it_does_not_pass(robot):
 def test_pass_settings_out_of_range_are_refused(field):
     with pytest.raises(ValueError, match=field):
         PlanConfig(**{field: -0.1})
+
+
+def test_the_pushed_angle_is_the_largest_corner_angle_within_the_leafs_reach():
+    door = make_trial_case(8, trial_seed(1, 8)).door  # cw: the leaf sweeps D's -y
+    X_WD = door.X_WD
+    yaw_WD = np.arctan2(X_WD[1, 0], X_WD[0, 0])
+
+    def base(x_D, y_D):  # facing through (-y_D)
+        p = X_WD @ np.array([x_D, y_D, 0.0, 1.0])
+        return np.array([p[0], p[1], yaw_WD - np.pi / 2])
+
+    from pipeline.planning.pass_through import pushed_angle_rad
+    # in front of the wall: no corner on the swing side, the leaf stays where it is
+    assert pushed_angle_rad(door, base(0.5, 0.5), FOOTPRINT, 0.3, 0.0) == pytest.approx(0.3)
+    # front corners at y = -0.2: the hinge-side one (x = 0.25) is the steepest, atan2(0.2, 0.25)
+    assert pushed_angle_rad(door, base(0.5, 0.1), FOOTPRINT, 0.3, 0.0) == pytest.approx(np.arctan2(0.2, 0.25))
+    # beyond the leaf's reach (every corner farther than its width from the hinge): nothing to push
+    far = base(0.5, -(door.width + 0.5))
+    assert pushed_angle_rad(door, far, FOOTPRINT, 0.3, 0.0) == pytest.approx(0.3)
+
+
+def test_without_the_hold_the_base_pushes_the_leaf_on_as_it_drives_through(robot):
+    case = make_trial_case(3, trial_seed(1, 3))  # ccw/-y lever: a push door from D's -y side
+    cfg = replace(TrialConfig().plan, pass_through=True, pass_hold_open=False)
+    plan = plan_door_opening(case.door, case.face, robot, case.occupancy, case.start_xytheta, robot.tuck_q, cfg)
+    assert plan.ok and "the base pushing the leaf on" in plan.reason
+    assert list(dict.fromkeys(w.phase for w in plan.waypoints))[-4:] == list(PASS_PHASES)
+    swing_end = [w for w in plan.waypoints if w.phase == "swing"][-1].door_angle_rad
+    assert swing_end < np.deg2rad(80.0)  # only as far as the gap lets the base through
+    leaf = np.array([w.door_angle_rad for w in plan.waypoints if w.phase == "pass"])
+    assert np.all(np.diff(leaf) >= -1e-12) and leaf[0] >= swing_end - 1e-9 and leaf[-1] > swing_end + 0.1
+    assert footprint_beyond_doorway(case.door, plan.waypoints[-1].base_xytheta, FOOTPRINT, -1.0, 0.05)
