@@ -110,11 +110,7 @@ def plan_pass(p, samples: list[Sample], release_poses: list, angle: float, push:
     failure = Refusal("pass: no base pose in the doorway from which the hand holds the leaf")
     # the hand's back-off as the plain plan has it, and twice as far (a tuck from closer to the
     # leaf may sweep the fingers through it)
-    start, end_pose = release_poses[0][0][:3, 3], release_poses[-1][0][:3, 3]
-    step = (end_pose - start) / max(len(release_poses) - 1, 1)
-    further = [(_translated(X, step * (k + 1)), a, t) for k, (X, a, t) in
-               zip(range(len(release_poses)), [release_poses[-1]] * len(release_poses))]
-    attempts = [(y, r) for y in lane.hold_y_m for r in (release_poses, release_poses + further)]
+    attempts = [(y, r) for y in lane.hold_y_m for r in (release_poses, _further(release_poses, 2.0))]
     for y_hold, backoff in attempts:
         goal = lane_pose_W(door, lane, y_hold)
         dist = float(np.linalg.norm(goal[:2] - last.base[:2])) + 0.3 * abs(wrap(goal[2] - last.base[2]))
@@ -203,8 +199,9 @@ def _base_push_lane(p, samples: list[Sample], release_poses: list, angle: float,
     goal_y = -side * max(wall_face + length / 2.0 + c.pass_beyond_m, sweep)
     clearance = c.collision_margin_m + door.thickness / 2.0 + 0.01  # the leaf's face, the checker's margin
 
-    def leaf_at(y: float) -> float:
-        return pushed_angle_rad(door, lane_pose_W(door, lane, y), robot.base.footprint_m, angle, clearance)
+    def leaf_at(y: float) -> float:  # the block pose as close to the leaf as the checker's margin lets it
+        return pushed_angle_rad(door, lane_pose_W(door, lane, y), robot.base.footprint_m, angle,
+                                c.collision_margin_m + door.thickness / 2.0 + 0.003)
 
     # where the base blocks the leaf: as far into the doorway as it goes without pushing it
     ys = side * (wall_face + length / 2.0 + 0.10) - side * np.arange(0.0, 2.0, 0.02)
@@ -240,7 +237,9 @@ def _base_push_lane(p, samples: list[Sample], release_poses: list, angle: float,
             failure = r
     else:
         raise failure
-    out += p.cartesian(samples + out, release_poses, "release", allow_base=False)
+    # the hand backs off twice as far as in a plain release: the leaf comes a few centimetres
+    # after it onto the base, the handle with it
+    out += p.cartesian(samples + out, _further(release_poses, 2.0), "release", allow_base=False)
     out += _retreat(p, samples + out, angle)
     goal = lane_pose_W(door, lane, goal_y)
     prev = out[-1]
@@ -278,7 +277,16 @@ def _retreat(p, samples: list[Sample], angle: float) -> list[Sample]:
             raise first from None
 
 
-def _translated(X: np.ndarray, d: np.ndarray) -> np.ndarray:
-    Y = np.array(X, dtype=float, copy=True)
-    Y[:3, 3] += d
-    return Y
+def _further(release_poses: list, factor: float) -> list:
+    """The hand's back-off [(X_WE, leaf angle, turn)] carried on along its line to ``factor``
+    times its length, in as many steps again per length."""
+    start, end = release_poses[0][0][:3, 3], release_poses[-1][0][:3, 3]
+    n = len(release_poses)
+    step = (end - start) / max(n - 1, 1)
+    X_end, angle, turn = release_poses[-1]
+    extra = []
+    for k in range(1, int(round((factor - 1.0) * n)) + 1):
+        X = np.array(X_end, dtype=float, copy=True)
+        X[:3, 3] += step * k
+        extra.append((X, angle, turn))
+    return list(release_poses) + extra
