@@ -25,7 +25,7 @@ Cartesian fraction 1 ≥ 0.99), a limit is broken or anything collides.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -33,7 +33,7 @@ from pipeline.geometry.se3 import interpolate_pose, invert, make_transform, rota
 from pipeline.io.door_spec import DoorSpec, HandleSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.planning.base_path import FootprintChecker, plan_base_path
-from pipeline.planning.pass_through import plan_base_push, plan_pass
+from pipeline.planning.pass_through import PULL_DOOR_REASON, plan_base_push, plan_pass
 from pipeline.planning.plan_samples import OutOfTime as _OutOfTime
 from pipeline.planning.plan_samples import Refusal as _Refusal
 from pipeline.planning.plan_samples import Sample as _Sample
@@ -105,9 +105,10 @@ class PlanConfig:
     ``opening_angle_rad``); when no pass is found the plan opens the door as without it and its
     reason says why; pass_flank_gap_m: the base's side stands this far off the held leaf when
     the hand lets go [m]; pass_beyond_m: the pass ends this far past the wall and the leaf's sweep [m];
-    pass_wall_depth_m: the wall's depth at the doorway [m]; pass_hold_open: on a push door open to
-    90° and hold the leaf while the base enters (False: open as far as without a pass, let go,
-    and let the base push the leaf on as it drives through);
+    pass_wall_depth_m: the wall's depth at the doorway [m]; pass_hold_open: on a push door first
+    try to open to 90° and hold the leaf while the base enters (False, the default: first open as
+    far as without a pass, block the leaf with the base, let go and push it on while driving
+    through); the other way is tried when the first gives no pass;
     world: obstacle settings; seed: OMPL's random seed;
     time_limit_s: wall-clock budget of one plan [s] (None: none): past it the planner stops and
     refuses the whole plan with the reason (a replan's config carries it on).
@@ -156,7 +157,7 @@ class PlanConfig:
     wall_influence_m: float = 0.20
     swing_whole_body: bool | None = None
     pass_through: bool = False
-    pass_hold_open: bool = True
+    pass_hold_open: bool = False
     pass_flank_gap_m: float = 0.045
     pass_beyond_m: float = 0.15
     pass_wall_depth_m: float = 0.10
@@ -595,6 +596,16 @@ def plan_door_opening(door: DoorSpec, face: str | None, robot: RobotModel, occup
         planner = _Planner(door, handle, robot, world, config, t0)
         timing["world"] = (time.perf_counter() - t0) * 1e3
         result = _plan(planner, base_start, q0, timing, t0)
+        if config.pass_through and _is_push(door, handle) and "then through the doorway" not in result["reason"]:
+            # no pass the first way (hold the leaf at 90°, or block it where the swing left it):
+            # the other way, kept only when it does pass
+            other = replace(config, pass_hold_open=not config.pass_hold_open)
+            try:
+                second = _plan(_Planner(door, handle, robot, world, other, t0), base_start, q0, {}, t0)
+                if "then through the doorway" in second["reason"]:
+                    result = second
+            except (_Refusal, _OutOfTime):  # the first plan stands
+                pass
     except _Refusal as r:
         timing["total"] = (time.perf_counter() - t0) * 1e3
         return PlanResult(ok=False, reason=r.reason, colliding_part=r.part, timing_ms=timing, face=face_used,
@@ -842,7 +853,7 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     poses = [(hand_pose_W(door, handle, X_HE_end, target, hold, depress, back_off_m=c.retreat_distance_m * s),
               target, hold)
              for s in _line(m)]
-    passing, no_pass = [], ""
+    passing, no_pass = [], PULL_DOOR_REASON if c.pass_through and not _is_push(door, handle) else ""
     if c.pass_through and c.pass_hold_open:  # 6b. hold the leaf while the base drives into the doorway, then through
         try:
             passing = plan_pass(p, samples, poses, target, _is_push(door, handle))

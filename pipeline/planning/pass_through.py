@@ -25,10 +25,13 @@ from pipeline.geometry.se3 import interpolate_pose, invert
 from pipeline.io.door_spec import DoorSpec
 from pipeline.planning.plan_samples import Refusal, Sample, line, wrap
 
-__all__ = ["PassLane", "pass_lane_D", "lane_pose_W", "plan_pass", "plan_base_push", "pushed_angle_rad", "PASS_PHASES"]
+__all__ = ["PassLane", "pass_lane_D", "lane_pose_W", "plan_pass", "plan_base_push", "pushed_angle_rad", "PASS_PHASES",
+           "PULL_DOOR_REASON"]
 
 # the plan's phases after the swing when it passes (door_plan.PHASES has them in order)
 PASS_PHASES = ("hold_open", "release", "retreat", "pass")
+PULL_DOOR_REASON = ("pass: a pull door opens onto the robot's side and leaves it behind the leaf; handing the leaf "
+                    "over round its edge is not planned yet")
 
 
 @dataclass(frozen=True)
@@ -57,8 +60,7 @@ def pass_lane_D(door: DoorSpec, push: bool, side: float, footprint_m: tuple[floa
     if side not in (1.0, -1.0):
         raise ValueError(f"side: +1 or -1, got {side}")
     if not push:
-        raise ValueError("pass: a pull door opens onto the robot's side and leaves it behind the leaf; handing "
-                         "the leaf over round its edge is not planned yet")
+        raise ValueError(PULL_DOOR_REASON)
     length, width = (float(v) for v in footprint_m)
     x_flank = door.thickness / 2.0 + flank_gap_m  # the open leaf's face at 90° lies at x = t/2
     x_centre = x_flank + width / 2.0
@@ -172,7 +174,7 @@ def plan_base_push(p, samples: list[Sample], release_poses: list, angle: float, 
     X_DW = invert(np.asarray(door.X_WD, dtype=float))
     side = 1.0 if (X_DW @ np.append(samples[0].base[:2], [0.0, 1.0]))[1] >= 0.0 else -1.0
     if not push:
-        raise Refusal("pass: a pull door opens onto the robot's side; the base cannot push it open")
+        raise Refusal(PULL_DOOR_REASON)
     failure = Refusal("pass: no lane through the doorway")
     # lanes along the latch jamb, where the leaf needs opening least, its frame and the margin
     # clear by these [m], tried in turn
