@@ -196,7 +196,9 @@ class TrialRunner:
                                    realtime=bool(params.get("realtime")), cancelled=cancelled,
                                    progress=progress)
         detector = load_detector(detector_name) if mode == "perception" else None
-        config = TrialConfig(mode=mode, record=True, errors=ErrorConfig(prior=False))
+        # the referee judges the pass when the stored plan drives through the doorway
+        passes = any(w.phase == "pass" for w in plan.waypoints) if plan.ok else False
+        config = TrialConfig(mode=mode, record=True, errors=ErrorConfig(prior=False), pass_through=passes)
         try:
             result, record = run_trial(0, seed, config, detector=detector, robot=robot, case=case, plan=plan,
                                        telemetry=telemetry)
