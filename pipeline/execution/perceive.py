@@ -3,15 +3,21 @@ capture a few RGB-D frames, estimate the handle (``detect_handle``) and replan w
 or the door as seen through it, moves more than ξ from the plan's (``needs_replan``, then
 ``replan_for_door``; pipeline.execution.trial).
 
-Frames are rendered by the project's ray-cast renderer and D435i depth model
-(``pipeline.sim.render``) from the camera's *true* pose in the physics world (its mount error
-included) with the door closed; the robot itself is not rendered. The estimate is computed with
+Frames come from the camera's *true* pose in the physics world (its mount error included), by
+one of two renderers (``TrialConfig.renderer``): ``"mujoco"`` (:func:`render_capture_mujoco`)
+rasterises the physics world itself as it is at that instant (the robot's own base, arm and
+gripper where they are, the door in its true state; pipeline.physics.render); ``"raycast"``
+(:func:`render_capture`) ray casts a scene built from the true door spec with the door closed,
+without the robot (``pipeline.sim.render``). Either way the sensor model of ``config.sim.sensor``
+is applied to the noise-free images with the per-scene draws of that scene (so both renderers see
+the same sensor on the same door). The estimate is computed with
 the camera pose the robot *believes* (localised base, encoder joints, nominal kinematics and
 mount), so every error the robot does not know about enters the estimate as it would on a robot.
 """
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -27,10 +33,11 @@ from pipeline.planning.world import CollisionChecker
 from pipeline.robot.kinematics import IKConfig, solve_ik
 from pipeline.robot.model import RobotModel
 from pipeline.sim.config import SimConfig
-from pipeline.sim.render import render_scene
+from pipeline.sim.render import apply_sensor_model, camera_rays, render_scene
 from pipeline.sim.scene import SimScene
 
-__all__ = ["PerceptionConfig", "look_configuration", "render_capture", "estimate_handle"]
+__all__ = ["PerceptionConfig", "look_configuration", "render_capture", "render_capture_mujoco", "world_camera",
+           "estimate_handle"]
 
 
 @dataclass(frozen=True)
@@ -113,6 +120,43 @@ def render_capture(scene: SimScene, X_WC_true: np.ndarray, X_WC_believed: np.nda
     X = np.repeat(np.asarray(X_WC_believed, dtype=float)[None], config.n_frames, axis=0)
     return capture_from_arrays({
         "color": np.stack([f.color for f in frames]), "depth": np.stack([f.depth for f in frames]),
+        "depth_scale": sim.depth_scale_m, "K": sim.K, "X_WC": X,
+        "timestamp": t0_s + np.arange(config.n_frames) / config.frame_rate_hz})
+
+
+# one MuJoCo renderer per physics world (its GL context goes with the world)
+_WORLD_CAMERAS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def world_camera(world, scene: SimScene, sim: SimConfig):
+    """The :class:`pipeline.physics.render.WorldCamera` of ``world`` (a PhysicsWorld) at
+    ``sim``'s image size, coloured like ``scene`` (made on first use)."""
+    from pipeline.physics.render import WorldCamera
+
+    camera = _WORLD_CAMERAS.get(world)
+    if camera is None or (camera.width, camera.height) != (sim.image_width, sim.image_height):
+        camera = WorldCamera(world.model, sim.image_width, sim.image_height)
+        camera.set_appearance(scene.materials, scene.params.face)
+        _WORLD_CAMERAS[world] = camera
+    return camera
+
+
+def render_capture_mujoco(world, scene: SimScene, X_WC_true: np.ndarray, X_WC_believed: np.ndarray,
+                          config: PerceptionConfig, rng: np.random.Generator, t0_s: float = 0.0) -> Capture:
+    """``n_frames`` frames of the physics ``world`` as it is now, rendered by MuJoCo from the true
+    camera pose and labelled with the believed one; ``scene`` (the ray-cast scene of the same
+    door) gives the colours and the sensor's per-scene draws. One rasterisation, n_frames noise
+    draws (the camera is held still), as :func:`render_capture`."""
+    sim = replace(config.sim, render_color="full")
+    view = world_camera(world, scene, sim).render(world.data, X_WC_true, sim.K)
+    dirs = camera_rays(sim.image_width, sim.image_height, sim.K)
+    clean = view.color.reshape(-1, 3).astype(np.float32)
+    X_true = np.asarray(X_WC_true, dtype=float)
+    frames = [apply_sensor_model(scene, X_true, sim, view.depth_m, view.part, dirs, clean, rng)
+              for _ in range(config.n_frames)]
+    X = np.repeat(np.asarray(X_WC_believed, dtype=float)[None], config.n_frames, axis=0)
+    return capture_from_arrays({
+        "color": np.stack([c for _, c in frames]), "depth": np.stack([d for d, _ in frames]),
         "depth_scale": sim.depth_scale_m, "K": sim.K, "X_WC": X,
         "timestamp": t0_s + np.arange(config.n_frames) / config.frame_rate_hz})
 

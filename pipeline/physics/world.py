@@ -20,6 +20,7 @@ from pipeline.io.ros_map import OccupancyMap
 from pipeline.physics.door_mechanics import DoorMechanics
 from pipeline.physics.door_mjcf import HINGE, LATCH, DoorPhysicsConfig, add_door, add_walls, handle_joint_name
 from pipeline.physics.dynamics import DoorDynamics
+from pipeline.physics.render import add_render_assets
 from pipeline.physics.robot_mjcf import ARM_ACTUATOR_PREFIX, RobotPhysicsConfig, robot_spec
 from pipeline.robot.model import RobotModel
 
@@ -71,6 +72,7 @@ def build_world(robot: RobotModel, door: DoorSpec, dynamics: DoorDynamics, occup
     spec.option.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
     add_door(spec, door, dynamics, config.door)
     n_walls = add_walls(spec, door, occupancy, np.asarray(start_xy, dtype=float), config.door)
+    add_render_assets(spec, np.asarray(door.X_WD)[:2, 3])  # visual only: the camera's textures, floor, light
     model = spec.compile()
     return PhysicsWorld(model, robot, door, dynamics, config, n_walls, face)
 

@@ -19,8 +19,8 @@ from pipeline.sim.config import HANDLE_PARTS, Part, SimConfig
 from pipeline.sim.scene import SimScene
 from pipeline.sim.sensor import depth_edges, draw_sensor_state, occlusion_shadow, realistic_color, realistic_depth
 
-__all__ = ["RenderedFrame", "render_scene", "render_frame", "raycast", "apply_depth_noise",
-           "box_from_mask"]
+__all__ = ["RenderedFrame", "render_scene", "render_frame", "raycast", "apply_depth_noise", "apply_sensor_model",
+           "camera_rays", "box_from_mask"]
 
 
 @dataclass(frozen=True)
@@ -318,16 +318,35 @@ def _clean_view(scene: SimScene, X_WC: np.ndarray, config: SimConfig) -> _CleanV
 
 def _noisy_frame(scene: SimScene, X_WC: np.ndarray, config: SimConfig, view: _CleanView,
                  rng: np.random.Generator) -> RenderedFrame:
+    depth, color = apply_sensor_model(scene, X_WC, config, view.depth_true_m, view.part, view.dirs_C,
+                                      view.clean_color, rng)
+    return RenderedFrame(color=color, depth=depth, depth_true_m=view.depth_true_m, part=view.part,
+                         normal_C=view.normal_C)
+
+
+def camera_rays(width: int, height: int, K: np.ndarray) -> np.ndarray:
+    """Ray directions (H*W, 3) float32 in C with unit z, row-major (read-only, cached)."""
+    return _rays(width, height, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))[:, 3:]
+
+
+def apply_sensor_model(scene: SimScene, X_WC: np.ndarray, config: SimConfig, depth_true_m: np.ndarray,
+                       part: np.ndarray, dirs_C: np.ndarray, clean_color: np.ndarray,
+                       rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The sensor's depth (H, W) uint16 and colour (H, W, 3) uint8 from a noise-free view, whoever
+    rendered it (this ray caster or MuJoCo's rasteriser, pipeline.physics.render): z-depth
+    ``depth_true_m`` (H, W) [m] (0 = no hit), ``part`` labels (H, W), rays ``dirs_C`` (H*W, 3) with
+    unit z, ``clean_color`` as :func:`_clean_color` gives it (float32 (H*W, 3) in [0, 255+], or
+    uint8 (H, W, 3) for "flat"). ``config.sensor`` picks the model; the per-scene rates and draws
+    come from ``scene``."""
     fx = float(config.K[0, 0])
-    depth_true, part = view.depth_true_m, view.part
     if config.sensor == "d435i-realistic":
         state = scene.sensor if scene.sensor is not None else draw_sensor_state(rng, config)
         leaf_normal_C = (invert(X_WC) @ scene.door.X_WD)[:3, :3] @ scene.seen_handle.normal_D
-        depth = realistic_depth(depth_true, part, view.dirs_C, leaf_normal_C, scene, state, config, fx, rng)
-        color = realistic_color(_add_color_noise(scene, view.clean_color, part.shape, rng), state, config, rng)
+        depth = realistic_depth(depth_true_m, part, dirs_C, leaf_normal_C, scene, state, config, fx, rng)
+        color = realistic_color(_add_color_noise(scene, clean_color, part.shape, rng), state, config, rng)
     else:
-        depth = apply_depth_noise(depth_true, part, scene, config, fx, rng)
-        color = _add_color_noise(scene, view.clean_color, part.shape, rng)
+        depth = apply_depth_noise(depth_true_m, part, scene, config, fx, rng)
+        color = _add_color_noise(scene, clean_color, part.shape, rng)
     if config.blurry_frame_prob > 0 and rng.random() < config.blurry_frame_prob:
         import cv2
 
@@ -335,7 +354,7 @@ def _noisy_frame(scene: SimScene, X_WC: np.ndarray, config: SimConfig, view: _Cl
         kernel = np.zeros((length, length), np.float32)
         kernel[length // 2, :] = 1.0 / length
         color = cv2.filter2D(color, -1, kernel)
-    return RenderedFrame(color=color, depth=depth, depth_true_m=depth_true, part=part, normal_C=view.normal_C)
+    return depth, color
 
 
 def box_from_mask(mask: np.ndarray) -> np.ndarray:
