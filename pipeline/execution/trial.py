@@ -28,12 +28,14 @@ from pipeline.execution.executor import ExecutionOutcome, Executor, ExecutorConf
 from pipeline.execution.localiser import Localiser, LocaliserConfig
 from pipeline.execution.mujoco_robot import MujocoRobot
 from pipeline.execution.passage import classify_outcome, footprint_beyond_doorway, is_locked_report, start_side
-from pipeline.execution.perceive import PerceptionConfig, estimate_handle, look_configuration, render_capture
+from pipeline.execution.perceive import (PerceptionConfig, estimate_handle, look_configuration, render_capture,
+                                         render_capture_mujoco)
 from pipeline.execution.record import TrialRecord
 from pipeline.io.door_spec import DoorSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.physics.dynamics import (DoorDynamics, DynamicsRanges, force_to_open_n, handle_release_force_n,
                                       nominal_door_dynamics, sample_door_dynamics)
+from pipeline.physics.render import RENDERERS
 from pipeline.physics.world import PhysicsConfig, build_world
 from pipeline.planning.door_plan import PlanConfig, PlanResult, has_yawed_grasps, passable_angle_rad, plan_door_opening
 from pipeline.planning.look_approach import is_approach_only, plan_look_approach
@@ -67,8 +69,10 @@ class TrialConfig:
     (False: the trial ends with the map's refusal); pass_through: after opening, hold the door and
     drive through it, success then meaning the footprint ended beyond the doorway
     (:mod:`pipeline.execution.passage`); wall_thickness_m: the wall's depth at the doorway, for
-    that verdict [m]; seed: mixed into every draw (the trial's own seed comes from
-    :func:`run_trial`)."""
+    that verdict [m]; renderer: what draws perception's frames, "mujoco" (the physics world
+    rasterised by MuJoCo: the robot in view, the door as it is) or "raycast" (the project's ray
+    caster on a scene of the true door; pipeline.execution.perceive); seed: mixed into every draw
+    (the trial's own seed comes from :func:`run_trial`)."""
 
     mode: str = "perception"
     compliance: bool = True
@@ -86,11 +90,14 @@ class TrialConfig:
     look_when_no_plan: bool = True
     pass_through: bool = False
     wall_thickness_m: float = 0.10
+    renderer: str = "raycast"
     seed: int = 0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode: must be one of {MODES}, got {self.mode!r}")
+        if self.renderer not in RENDERERS:
+            raise ValueError(f"renderer: must be one of {RENDERERS}, got {self.renderer!r}")
 
 
 @dataclass(frozen=True)
@@ -319,7 +326,11 @@ class _Perception:
         """Capture from where the camera is now, estimate against ``door``, log the entry."""
         c = self.config.perception
         X_WC_true = self.world.camera_pose() @ self.errors.camera_error
-        capture = render_capture(self.scene, X_WC_true, ex.believed_camera(), c, self.rng, ex.time_s)
+        if self.config.renderer == "mujoco":
+            capture = render_capture_mujoco(self.world, self.scene, X_WC_true, ex.believed_camera(), c, self.rng,
+                                            ex.time_s)
+        else:
+            capture = render_capture(self.scene, X_WC_true, ex.believed_camera(), c, self.rng, ex.time_s)
         est = estimate_handle(capture, door, self.detector, c)
         self.capture = capture
         ex.hold(c.latency_s, "observe")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 
@@ -34,6 +35,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-compliance", action="store_true", help="stiff execution (the ablation)")
     parser.add_argument("--detector", choices=("learned", "prior"), default="learned",
                         help="perception's box: learned (the shipped network) or prior (the map's projection)")
+    parser.add_argument("--renderer", choices=("mujoco", "raycast"), default=None,
+                        help="what draws perception's frames: mujoco (the physics world, the robot in view; needs "
+                             "MUJOCO_GL=egl) or raycast (the ray caster, no robot); default as doorkit trials")
+    parser.add_argument("--sensor", choices=("d435i-iid", "d435i-realistic"), default="d435i-realistic",
+                        help="the sensor model applied to the frames (docs/simulator.md)")
     parser.add_argument("--json", action="store_true", help="print result.json to stdout")
 
 
@@ -46,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.io.door_spec import load_door_spec
     from pipeline.io.ros_map import load_ros_map
     from pipeline.physics.dynamics import mechanics_ranges, nominal_door_dynamics
+    from pipeline.physics.render import check_renderer
     from pipeline.planning.plan_cmd import _numbers
     from pipeline.robot.model import load_default_robot
 
@@ -57,8 +64,12 @@ def run(args: argparse.Namespace) -> int:
     start = _numbers(args.base_pose, 3, "--base-pose") if args.base_pose else None
     case = trial_case_from_spec(door, occupancy, robot, args.face, start)
     dynamics = nominal_door_dynamics(case.door, case.door.handle_on(case.face).type) if args.dynamics == "nominal" else None
+    base = TrialConfig()
     config = TrialConfig(mode=args.mode, compliance=not args.no_compliance, record=True,
-                         dynamics=mechanics_ranges(args.mechanics))
+                         dynamics=mechanics_ranges(args.mechanics), renderer=args.renderer or base.renderer,
+                         perception=replace(base.perception, sim=replace(base.perception.sim, sensor=args.sensor)))
+    if config.renderer == "mujoco" and args.mode == "perception":
+        check_renderer()  # refused with its reason before the trial, never swapped for the ray caster
     detector = load_detector(args.detector) if args.mode == "perception" else None
     result, record = run_trial(0, args.seed, config, detector=detector, robot=robot, case=case, dynamics=dynamics)
     out: Path = args.out

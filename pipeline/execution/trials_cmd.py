@@ -20,9 +20,13 @@ from pipeline.eval.pool import add_backend_arguments
 from pipeline.eval.ray_backend import RAY_ADDRESS_ENV
 from pipeline.execution.trials import (SAMPLE_RECORD_DIR, SweepConfig, parse_trial_variants, read_trials_jsonl,
                                        run_trials, run_variant_trial, sample_record_stem)
+from pipeline.execution.trial import TrialConfig
 from pipeline.physics.dynamics import mechanics_ranges
+from pipeline.physics.render import RENDERERS, check_renderer
+from pipeline.sim.config import SENSORS
 
 SETTINGS_FILE = "trials_settings.json"
+DEFAULT_SENSOR = "d435i-realistic"
 
 
 def _floats(text: str, name: str) -> list[float]:
@@ -49,6 +53,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="door mechanics drawn per door: gentle (light closers, the latch freed by handle angle; "
                              "the default for now) or standard (EN 1154 closers, a binding latch bolt, locked doors, "
                              "seals, rub: docs/physics.md)")
+    parser.add_argument("--renderer", choices=RENDERERS, default=TrialConfig().renderer,
+                        help="what draws perception's frames: mujoco (the physics world rasterised offscreen by "
+                             "MuJoCo, the robot in view; needs MUJOCO_GL=egl) or raycast (the ray caster on a scene "
+                             "of the true door, no robot); never one for the other (docs/trials.md)")
+    parser.add_argument("--sensor", choices=SENSORS, default=DEFAULT_SENSOR,
+                        help="the depth/colour sensor model applied to either renderer's frames (docs/simulator.md)")
     parser.add_argument("--workers", type=int, default=2, help="processes")
     parser.add_argument("--out", type=Path, default=Path("results/trials"), help="output directory")
     parser.add_argument("--json", action="store_true", help="print report.json to stdout")
@@ -92,14 +102,23 @@ def run(args: argparse.Namespace) -> int:
     scales = _floats(args.prior_scale, "--prior-scale") if args.prior_scale else None
     variants = parse_trial_variants(modes, args.no_compliance, scales)
     base = SweepConfig().trial
+    trial = replace(base, dynamics=mechanics_ranges(args.mechanics), renderer=args.renderer,
+                    perception=replace(base.perception, sim=replace(base.perception.sim, sensor=args.sensor)))
     config = SweepConfig(n_trials=args.n, seed=args.seed, variants=variants, detector=args.detector,
-                         workers=args.workers, trial=replace(base, dynamics=mechanics_ranges(args.mechanics)))
+                         workers=args.workers, trial=trial)
+    if args.renderer == "mujoco" and any(v.mode == "perception" for v in variants):
+        check_renderer()  # before the first trial: a renderer that cannot start is refused with its reason
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     # what makes a line of trials.jsonl valid for this run; n and the variants may change
     settings = {"seed": args.seed, "detector": args.detector}
     if args.mechanics != "gentle":  # gentle sweeps keep the settings they were written with
         settings["mechanics"] = args.mechanics
+    # sweeps written before these options were ray cast with the i.i.d. sensor: their settings stay valid
+    if args.renderer != "raycast":
+        settings["renderer"] = args.renderer
+    if args.sensor != "d435i-iid":
+        settings["sensor"] = args.sensor
     _check_settings(out, settings, args.restart)
     lines = out / "trials.jsonl"
     if args.restart and lines.exists():
@@ -136,7 +155,8 @@ def run(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     if bar is not None:
         bar.close()
-    meta = {"n": args.n, "seed": args.seed, "mechanics": args.mechanics, "variants": names, "detector": args.detector, "workers": args.workers,
+    meta = {"n": args.n, "seed": args.seed, "mechanics": args.mechanics, "renderer": args.renderer,
+            "sensor": args.sensor, "variants": names, "detector": args.detector, "workers": args.workers,
             "backend": args.backend, "trials": len(entries), "resumed_trials": resumed, "wall_s": round(wall, 1), "commit": commit,
             "command": " ".join(getattr(args, "command_line", []))}
     report = write_trials_report(entries, out, meta, variant_order=names, sample_record=_sample_record(config, out),

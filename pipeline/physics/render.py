@@ -125,7 +125,7 @@ def add_render_assets(spec: mujoco.MjSpec, floor_centre_xy: np.ndarray) -> None:
                                     pos=[cx, cy, 0.0], material="floor")
     floor.contype, floor.conaffinity, floor.group = 0, 0, 1
     spec.worldbody.add_light(name="ceiling", pos=[cx, cy, 2.6], dir=[0.0, 0.0, -1.0], castshadow=False,
-                             diffuse=[0.45, 0.45, 0.45], ambient=[0.0, 0.0, 0.0], specular=[0.2, 0.2, 0.2],
+                             diffuse=[0.25, 0.25, 0.25], ambient=[0.0, 0.0, 0.0], specular=[0.2, 0.2, 0.2],
                              type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     spec.worldbody.add_camera(name=CAMERA_NAME)
 
@@ -192,7 +192,7 @@ class WorldCamera:
             if self._materials[name] >= 0:
                 m.mat_rgba[self._materials[name], :3] = np.asarray(materials.albedo[part], dtype=float)
         m.vis.headlight.ambient[:] = float(materials.ambient)
-        m.vis.headlight.diffuse[:] = 0.8 * float(materials.diffuse)
+        m.vis.headlight.diffuse[:] = 0.85 * float(materials.diffuse)  # with the ceiling light's 0.25
         if self._part_of_geom is not None and seen_face is not None:
             prefix = f"handle_{'pos' if seen_face == '+y' else 'neg'}_"
             for g in range(m.ngeom):
