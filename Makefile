@@ -7,9 +7,10 @@ STAMP := $(VENV)/.installed
 DOORKIT_DATA ?= ../shared/data/doordetect
 export DOORKIT_DATA
 
-.PHONY: run test bench eval eval-realistic eval-nomap fit-box-ranking trials fuzz attack docker-test system-deps test-system-deps deps clean
+.PHONY: run test bench bench-render eval eval-realistic eval-nomap fit-box-ranking trials fuzz attack docker-test system-deps test-system-deps deps clean
 
-# System libraries: open3d needs libusb-1.0, libgomp and the GL/EGL loaders; installed with apt when absent.
+# System libraries: open3d needs libusb-1.0, libgomp and the GL/EGL loaders; MuJoCo's offscreen frames (MUJOCO_GL=egl)
+# need libopengl0 and Mesa's EGL vendor library and llvmpipe driver (libegl-mesa0, libgl1-mesa-dri); installed with apt when absent.
 system-deps:
 	@bash scripts/system_deps.sh runtime
 
@@ -41,6 +42,12 @@ bench: deps
 	$(PY) -m app.bench_load
 	$(PY) -m app.viz.bench --json
 	$(PY) -m app.bench_recording --json
+	$(PY) scripts/bench_render.py
+
+# a 1280x720 perception capture (three frames, d435i-realistic) from MuJoCo's offscreen renderer beside the
+# ray caster's; target <= 0.5 s on the CPU (issue 29; docs/trials.md). Exit code 1 when the median misses it.
+bench-render: deps
+	$(PY) scripts/bench_render.py
 
 eval: deps
 	$(VENV)/bin/doorkit eval --n 10000 --seed 0 --workers 2 --out results/eval

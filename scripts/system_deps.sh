@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Install the Debian packages doorkit needs, only those missing. Usage: system_deps.sh runtime|test|docker
 set -euo pipefail
-runtime=(libusb-1.0-0 libgomp1 libgl1 libegl1)
+runtime=(libusb-1.0-0 libgomp1 libgl1 libegl1 libopengl0 libegl-mesa0 libgl1-mesa-dri)
 test=(chromium postgresql)
 # make docker-test: the container engine, its OCI runtime, the base-image builder, a compose-file checker.
 docker=(podman runc debootstrap docker-compose curl)

@@ -33,7 +33,7 @@ from pipeline.planning.world import CollisionChecker
 from pipeline.robot.kinematics import IKConfig, solve_ik
 from pipeline.robot.model import RobotModel
 from pipeline.sim.config import SimConfig
-from pipeline.sim.render import apply_sensor_model, camera_rays, render_scene
+from pipeline.sim.render import apply_sensor_model, camera_rays, render_scene, sensor_geometry
 from pipeline.sim.scene import SimScene
 
 __all__ = ["PerceptionConfig", "look_configuration", "render_capture", "render_capture_mujoco", "world_camera",
@@ -152,7 +152,8 @@ def render_capture_mujoco(world, scene: SimScene, X_WC_true: np.ndarray, X_WC_be
     dirs = camera_rays(sim.image_width, sim.image_height, sim.K)
     clean = view.color.reshape(-1, 3).astype(np.float32)
     X_true = np.asarray(X_WC_true, dtype=float)
-    frames = [apply_sensor_model(scene, X_true, sim, view.depth_m, view.part, dirs, clean, rng)
+    geometry = sensor_geometry(view.depth_m, sim)
+    frames = [apply_sensor_model(scene, X_true, sim, view.depth_m, view.part, dirs, clean, rng, geometry)
               for _ in range(config.n_frames)]
     X = np.repeat(np.asarray(X_WC_believed, dtype=float)[None], config.n_frames, axis=0)
     return capture_from_arrays({

@@ -47,10 +47,11 @@ class RendererUnavailable(ValueError):
 
 
 def _unavailable(reason: str) -> RendererUnavailable:
+    now = physics_package.INVALID_MUJOCO_GL or os.environ.get(physics_package.GL_VARIABLE)
     return RendererUnavailable(
         f"the MuJoCo renderer cannot start: {reason}. Headless rendering needs {physics_package.GL_VARIABLE}=egl "
-        f"(set it before Python starts; now {physics_package.GL_VARIABLE}="
-        f"{physics_package.INVALID_MUJOCO_GL or os.environ.get(physics_package.GL_VARIABLE)!r}) and the Debian "
+        f"(set it before Python starts; now {'unset' if now is None else f'{physics_package.GL_VARIABLE}={now!r}'}) "
+        f"and the Debian "
         f"packages {' '.join(EGL_PACKAGES)} (apt-get install; `make deps` does it); or ask for the ray caster "
         f"with --renderer raycast")
 
@@ -130,6 +131,19 @@ def add_render_assets(spec: mujoco.MjSpec, floor_centre_xy: np.ndarray) -> None:
     spec.worldbody.add_camera(name=CAMERA_NAME)
 
 
+def _gl_context_class():
+    """EGL's context unless MUJOCO_GL names another backend. MuJoCo binds ``mujoco.GLContext`` when
+    it is first imported, from MUJOCO_GL as it was then (unset: GLFW, which needs a display): a
+    process that imported MuJoCo before pipeline.physics could set the variable gets EGL here all
+    the same."""
+    requested = os.environ.get(physics_package.GL_VARIABLE, "").lower().strip()
+    if requested in ("", "egl"):
+        from mujoco.egl import GLContext
+
+        return GLContext
+    return mujoco.GLContext
+
+
 def check_renderer() -> None:
     """Start MuJoCo's offscreen renderer once on a tiny model; raise :class:`RendererUnavailable`
     with the reason when it cannot (a command calls this before its first trial)."""
@@ -154,12 +168,25 @@ class WorldCamera:
         extent = float(model.stat.extent)
         model.vis.map.znear, model.vis.map.zfar = _NEAR_M / extent, _FAR_M / extent
         try:
-            self._renderer = mujoco.Renderer(model, self.height, self.width)
+            self._gl = _gl_context_class()(self.width, self.height)
+            self._gl.make_current()
+            self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         except Exception as exc:  # noqa: BLE001 - any backend failure (ImportError, EGL errors) is one reason
             raise _unavailable(f"{type(exc).__name__}: {exc}".strip()) from exc
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        self._context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        self._scene = mujoco.MjvScene(model, maxgeom=10000)
+        self._option, self._perturb = mujoco.MjvOption(), mujoco.MjvPerturb()
+        self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
         self._camera = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_NAME)
         if self._camera < 0:
             self._camera = 0
+        self._view_camera = mujoco.MjvCamera()
+        self._view_camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._view_camera.fixedcamid = self._camera
+        self._rgb = np.empty((self.height, self.width, 3), np.uint8)
+        self._ids = np.empty((self.height, self.width, 3), np.uint8)
+        self._zbuf = np.empty((self.height, self.width), np.float32)
         self._part_of_geom = self._geom_parts() if labels else None
         self._materials = {name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_MATERIAL, name) for name in _MATERIALS}
 
@@ -215,26 +242,59 @@ class WorldCamera:
         data.cam_xpos[self._camera] = X_WC[:3, 3]
         data.cam_xmat[self._camera] = (X_WC[:3, :3] @ _R_C_MJ).reshape(-1)
         self.model.cam_fovy[self._camera] = float(np.rad2deg(2.0 * np.arctan(H / (2.0 * K[1, 1]))))
-        r = self._renderer
-        r.update_scene(data, camera=self._camera)
-        color = r.render().copy()
-        r.enable_depth_rendering()
-        depth = r.render().astype(np.float32, copy=True)
-        r.disable_depth_rendering()
+        m, scene, ctx = self.model, self._scene, self._context
+        self._gl.make_current()
+        mujoco.mjv_updateScene(m, data, self._option, self._perturb, self._view_camera, mujoco.mjtCatBit.mjCAT_ALL,
+                               scene)
+        mujoco.mjr_render(self._rect, scene, ctx)
+        mujoco.mjr_readPixels(self._rgb, None, self._rect, ctx)
+        # second pass: each geom in its id colour (no lighting, textures or blending: exact ids), and the
+        # depth buffer read with it (MuJoCo's own Renderer reads depth in this mode for its accuracy)
+        flags = scene.flags.copy()
+        scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+        scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+        try:
+            mujoco.mjr_render(self._rect, scene, ctx)
+            mujoco.mjr_readPixels(self._ids, self._zbuf, self._rect, ctx)
+        finally:
+            scene.flags[:] = flags
+        # GL's rows run bottom-up
+        color = np.ascontiguousarray(self._rgb[::-1])
+        segid = self._ids[::-1].astype(np.int32)
+        segid = segid[..., 0] + (segid[..., 1] << 8) + (segid[..., 2] << 16)  # 0: background, else segid + 1
+        geom_of_segid = np.full(scene.ngeom + 1, -1, dtype=np.int32)
+        for g in scene.geoms[:scene.ngeom]:
+            if g.segid >= 0 and g.objtype == int(mujoco.mjtObj.mjOBJ_GEOM):
+                geom_of_segid[g.segid + 1] = g.objid
+        geom = geom_of_segid[np.minimum(segid, scene.ngeom)]
+        # reversed-Z perspective depth to metric z (as mujoco.Renderer does, in float64)
+        extent = float(m.stat.extent)
+        near, far = np.float32(m.vis.map.znear * extent), np.float32(m.vis.map.zfar * extent)
+        c = np.float32(-0.5) * (-(far + near) / (far - near)) - np.float32(0.5)
+        d = np.float32(-0.5) * (-(np.float32(2) * far * near) / (far - near))
+        depth = (float(d) / (self._zbuf[::-1].astype(np.float64) + float(c))).astype(np.float32)
+        depth[(geom < 0) | (depth >= 0.999 * far)] = 0.0
         if self._part_of_geom is not None:
-            r.enable_segmentation_rendering()
-            seg = r.render()
-            r.disable_segmentation_rendering()
-            geom = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1).astype(np.int32)
             part = self._part_of_geom[geom + 1]
         else:
-            geom = np.where(depth < 0.999 * _FAR_M, 0, -1).astype(np.int32)
             part = np.where(geom >= 0, np.uint8(Part.CLUTTER), np.uint8(Part.NONE))
-        depth[(geom < 0) | (depth >= 0.999 * _FAR_M)] = 0.0
         return WorldView(color=color, depth_m=depth, part=part.astype(np.uint8), geom=geom)
 
     def close(self) -> None:
-        r = getattr(self, "_renderer", None)
-        if r is not None:
-            r.close()
-            self._renderer = None
+        """Free the GL context (also on garbage collection)."""
+        gl = getattr(self, "_gl", None)
+        if gl is None:
+            return
+        try:
+            gl.make_current()
+            if getattr(self, "_context", None) is not None:
+                self._context.free()
+        finally:
+            gl.free()
+            self._gl, self._context = None, None
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown: nothing left to free into
+            pass

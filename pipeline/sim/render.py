@@ -17,10 +17,11 @@ import open3d as o3d
 from pipeline.geometry.se3 import invert, transform_points
 from pipeline.sim.config import HANDLE_PARTS, Part, SimConfig
 from pipeline.sim.scene import SimScene
-from pipeline.sim.sensor import depth_edges, draw_sensor_state, occlusion_shadow, realistic_color, realistic_depth
+from pipeline.sim.sensor import (StereoGeometry, depth_edges, draw_sensor_state, occlusion_shadow, realistic_color,
+                                 realistic_depth, stereo_geometry)
 
 __all__ = ["RenderedFrame", "render_scene", "render_frame", "raycast", "apply_depth_noise", "apply_sensor_model",
-           "camera_rays", "box_from_mask"]
+           "sensor_geometry", "camera_rays", "box_from_mask"]
 
 
 @dataclass(frozen=True)
@@ -274,7 +275,11 @@ def _add_color_noise(scene: SimScene, clean: np.ndarray, shape: tuple[int, int],
     rgb = clean
     if scene.color_noise_std > 0:  # luminance noise: one draw per pixel, shared by the channels
         rgb = rgb + (rng.standard_normal(len(rgb), dtype=np.float32) * np.float32(scene.color_noise_std))[:, None]
-    return np.clip(rgb, 0, 255).astype(np.uint8).reshape(H, W, 3)
+    else:
+        rgb = rgb.copy()
+    np.minimum(rgb, np.float32(255), out=rgb)  # np.clip, in place (its wrapper copies twice)
+    np.maximum(rgb, np.float32(0), out=rgb)
+    return rgb.astype(np.uint8).reshape(H, W, 3)
 
 
 def render_frame(scene: SimScene, X_WC: np.ndarray, config: SimConfig, rng: np.random.Generator) -> RenderedFrame:
@@ -289,11 +294,12 @@ def render_scene(scene: SimScene, X_WC: np.ndarray, config: SimConfig, rng: np.r
     X_WC = np.asarray(X_WC, dtype=float)
     if X_WC.ndim == 2:
         X_WC = X_WC[None]
-    frames, view, last = [], None, None
+    frames, view, last, geometry = [], None, None, None
     for X in X_WC:
         if last is None or not np.array_equal(X, last):
             view, last = _clean_view(scene, X, config), X
-        frames.append(_noisy_frame(scene, X, config, view, rng))
+            geometry = sensor_geometry(view.depth_true_m, config)
+        frames.append(_noisy_frame(scene, X, config, view, rng, geometry))
     return frames
 
 
@@ -317,11 +323,19 @@ def _clean_view(scene: SimScene, X_WC: np.ndarray, config: SimConfig) -> _CleanV
 
 
 def _noisy_frame(scene: SimScene, X_WC: np.ndarray, config: SimConfig, view: _CleanView,
-                 rng: np.random.Generator) -> RenderedFrame:
+                 rng: np.random.Generator, geometry: StereoGeometry | None = None) -> RenderedFrame:
     depth, color = apply_sensor_model(scene, X_WC, config, view.depth_true_m, view.part, view.dirs_C,
-                                      view.clean_color, rng)
+                                      view.clean_color, rng, geometry)
     return RenderedFrame(color=color, depth=depth, depth_true_m=view.depth_true_m, part=view.part,
                          normal_C=view.normal_C)
+
+
+def sensor_geometry(depth_true_m: np.ndarray, config: SimConfig) -> StereoGeometry | None:
+    """What the sensor model derives from a view's noise-free depth alone (the same for every frame
+    from that pose): pass it to :func:`apply_sensor_model`; None for models that need nothing."""
+    if config.sensor != "d435i-realistic":
+        return None
+    return stereo_geometry(depth_true_m, config, float(config.K[0, 0]))
 
 
 def camera_rays(width: int, height: int, K: np.ndarray) -> np.ndarray:
@@ -331,18 +345,19 @@ def camera_rays(width: int, height: int, K: np.ndarray) -> np.ndarray:
 
 def apply_sensor_model(scene: SimScene, X_WC: np.ndarray, config: SimConfig, depth_true_m: np.ndarray,
                        part: np.ndarray, dirs_C: np.ndarray, clean_color: np.ndarray,
-                       rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+                       rng: np.random.Generator, geometry: StereoGeometry | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The sensor's depth (H, W) uint16 and colour (H, W, 3) uint8 from a noise-free view, whoever
     rendered it (this ray caster or MuJoCo's rasteriser, pipeline.physics.render): z-depth
     ``depth_true_m`` (H, W) [m] (0 = no hit), ``part`` labels (H, W), rays ``dirs_C`` (H*W, 3) with
     unit z, ``clean_color`` as :func:`_clean_color` gives it (float32 (H*W, 3) in [0, 255+], or
     uint8 (H, W, 3) for "flat"). ``config.sensor`` picks the model; the per-scene rates and draws
-    come from ``scene``."""
+    come from ``scene``; ``geometry``: :func:`sensor_geometry` of the view, computed once for the
+    frames of one pose (None: here)."""
     fx = float(config.K[0, 0])
     if config.sensor == "d435i-realistic":
         state = scene.sensor if scene.sensor is not None else draw_sensor_state(rng, config)
         leaf_normal_C = (invert(X_WC) @ scene.door.X_WD)[:3, :3] @ scene.seen_handle.normal_D
-        depth = realistic_depth(depth_true_m, part, dirs_C, leaf_normal_C, scene, state, config, fx, rng)
+        depth = realistic_depth(depth_true_m, part, dirs_C, leaf_normal_C, scene, state, config, fx, rng, geometry)
         color = realistic_color(_add_color_noise(scene, clean_color, part.shape, rng), state, config, rng)
     else:
         depth = apply_depth_noise(depth_true_m, part, scene, config, fx, rng)

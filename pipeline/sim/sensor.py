@@ -35,7 +35,7 @@ import numpy as np
 
 from pipeline.sim.config import HANDLE_PARTS, Part, SimConfig
 
-__all__ = ["SensorState", "draw_sensor_state", "realistic_depth", "realistic_color", "smooth_field",
+__all__ = ["SensorState", "StereoGeometry", "stereo_geometry", "draw_sensor_state", "realistic_depth", "realistic_color", "smooth_field",
            "depth_edges", "occlusion_shadow", "shift_image"]
 
 
@@ -158,23 +158,53 @@ def _flying_depths(z_true: np.ndarray, idx: np.ndarray, rng: np.random.Generator
     return np.where(np.isfinite(z_near) & (z_far > z_near), mixed, own).astype(np.float32)
 
 
+@dataclass(frozen=True)
+class StereoGeometry:
+    """What the realistic model derives from the noise-free depth alone, the same for every frame
+    from one pose: in_range (H, W) bool, depth_min_m <= z <= depth_max_m; edge (n,) flat indices
+    of the valid depth-edge pixels; shadow (H, W) bool, the occlusion band grown by
+    shadow_margin_px on valid pixels (None without the occlusion shadow)."""
+
+    in_range: np.ndarray
+    edge: np.ndarray
+    shadow: np.ndarray | None
+
+
+def stereo_geometry(depth_true_m: np.ndarray, config: SimConfig, fx: float) -> StereoGeometry:
+    """:class:`StereoGeometry` of a noise-free z-depth (H, W) [m] with colour focal length ``fx`` [px]."""
+    z_true = depth_true_m.astype(np.float32, copy=False)
+    in_range = (z_true >= config.depth_min_m) & (z_true <= config.depth_max_m)
+    edge = np.flatnonzero(depth_edges(z_true, config.edge_jump_m).reshape(-1) & (z_true.reshape(-1) > 0))
+    grown = None
+    if config.occlusion_shadow:
+        shadow = occlusion_shadow(z_true, fx, config.depth_baseline_m)
+        grown = shadow.copy()
+        for j in range(1, int(round(config.shadow_margin_px * fx / config.depth_focal_px)) + 1):
+            grown[:, :-j] |= shadow[:, j:]  # pixel u is in the band when u + j is: the far (left) side
+        grown &= z_true > 0
+    return StereoGeometry(in_range=in_range, edge=edge, shadow=grown)
+
+
 def realistic_depth(depth_true_m: np.ndarray, part: np.ndarray, dirs_C: np.ndarray, leaf_normal_C: np.ndarray,
                     scene, state: SensorState, config: SimConfig, fx: float,
-                    rng: np.random.Generator) -> np.ndarray:
+                    rng: np.random.Generator, geometry: StereoGeometry | None = None) -> np.ndarray:
     """Noisy uint16 depth (H, W) in ``config.depth_scale_m`` units (0 = no data), registered to the
     colour image with the scene's offset. ``depth_true_m`` (H, W) noise-free z [m], ``part`` labels,
     ``dirs_C`` (H*W, 3) rays with unit z, ``leaf_normal_C`` (3,) the seen face's normal in C,
-    ``scene`` the SimScene (its dropout / edge-hole rates), ``fx`` the colour focal length [px]."""
+    ``scene`` the SimScene (its dropout / edge-hole rates), ``fx`` the colour focal length [px];
+    ``geometry``: :func:`stereo_geometry` of ``depth_true_m`` when the caller draws several frames
+    from one view (computed here when None; the frame is the same either way)."""
     z_true = depth_true_m.astype(np.float32)
     shape = z_true.shape
-    flat_true = z_true.reshape(-1)
-    keep = (z_true >= config.depth_min_m) & (z_true <= config.depth_max_m)
+    if geometry is None:
+        geometry = stereo_geometry(z_true, config, fx)
+    keep = geometry.in_range.copy()
     keep_flat = keep.reshape(-1)
     colour_per_depth_px = fx / config.depth_focal_px
     z = z_true.copy()
     zf = z.reshape(-1)
     # depth edges: holes at the scene's rate, then mixed depths on a share of the rest
-    edge = np.flatnonzero(depth_edges(z_true, config.edge_jump_m).reshape(-1) & (flat_true > 0))
+    edge = geometry.edge
     if len(edge):
         r = rng.random(len(edge), dtype=np.float32)
         holed = r < scene.edge_hole_rate
@@ -219,12 +249,8 @@ def realistic_depth(depth_true_m: np.ndarray, part: np.ndarray, dirs_C: np.ndarr
             wobble = 1.0 + 0.3 * smooth_field((r.max() + 1 - r0, c.max() + 1 - c0), 24.0 * colour_per_depth_px, rng)
             limit = np.cos(state.glossy_spot_rad * np.clip(wobble[r - r0, c - c0], 0.2, 1.6))
             keep_flat[spot[cos[near] > limit]] = False
-    if config.occlusion_shadow:
-        shadow = occlusion_shadow(z_true, fx, config.depth_baseline_m)
-        grown = shadow.copy()
-        for j in range(1, int(round(config.shadow_margin_px * colour_per_depth_px)) + 1):
-            grown[:, :-j] |= shadow[:, j:]  # pixel u is in the band when u + j is: the far (left) side
-        keep &= ~(grown & (z_true > 0))
+    if geometry.shadow is not None:
+        keep &= ~geometry.shadow
     keep &= z > 0
     z = np.where(keep, z, np.float32(0.0))
     du, dv = state.registration_offset_px
