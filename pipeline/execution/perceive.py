@@ -55,7 +55,8 @@ class PerceptionConfig:
     leaf_from_depth: correct the map's handle offset on the leaf by the leaf's face plane and its
     latch edge as seen in the first look's depth (``leaf_edge``), by at most
     max_leaf_correction_m [m] (False: the door moved onto the seen handle, the map's offset kept);
-    sim: the renderer's sensor and image settings; detect: estimator settings."""
+    sim: the renderers' sensor and image settings (the RealSense-faithful "d435i-realistic"
+    sensor by default); detect: estimator settings."""
 
     look_distances_m: tuple[float, ...] = (0.55, 0.65, 0.45)
     look_heights_m: tuple[float, ...] = (0.10, 0.0, 0.20)
@@ -72,7 +73,7 @@ class PerceptionConfig:
     leaf_from_depth: bool = True
     leaf_edge: LeafEdgeConfig = field(default_factory=LeafEdgeConfig)
     max_leaf_correction_m: float = 0.05
-    sim: SimConfig = field(default_factory=SimConfig)
+    sim: SimConfig = field(default_factory=lambda: SimConfig(sensor="d435i-realistic"))
     detect: DetectConfig = field(default_factory=DetectConfig)
 
 

@@ -90,7 +90,7 @@ class TrialConfig:
     look_when_no_plan: bool = True
     pass_through: bool = False
     wall_thickness_m: float = 0.10
-    renderer: str = "raycast"
+    renderer: str = "mujoco"
     seed: int = 0
 
     def __post_init__(self) -> None:

@@ -38,8 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--renderer", choices=("mujoco", "raycast"), default=None,
                         help="what draws perception's frames: mujoco (the physics world, the robot in view; needs "
                              "MUJOCO_GL=egl) or raycast (the ray caster, no robot); default as doorkit trials")
-    parser.add_argument("--sensor", choices=("d435i-iid", "d435i-realistic"), default="d435i-realistic",
-                        help="the sensor model applied to the frames (docs/simulator.md)")
+    parser.add_argument("--sensor", choices=("d435i-iid", "d435i-realistic"), default=None,
+                        help="the sensor model applied to the frames (docs/simulator.md); default as doorkit trials "
+                             "(d435i-realistic)")
     parser.add_argument("--json", action="store_true", help="print result.json to stdout")
 
 
@@ -67,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
     base = TrialConfig()
     config = TrialConfig(mode=args.mode, compliance=not args.no_compliance, record=True,
                          dynamics=mechanics_ranges(args.mechanics), renderer=args.renderer or base.renderer,
-                         perception=replace(base.perception, sim=replace(base.perception.sim, sensor=args.sensor)))
+                         perception=replace(base.perception, sim=replace(base.perception.sim,
+                                                                         sensor=args.sensor or base.perception.sim.sensor)))
     if config.renderer == "mujoco" and args.mode == "perception":
         check_renderer()  # refused with its reason before the trial, never swapped for the ray caster
     detector = load_detector(args.detector) if args.mode == "perception" else None

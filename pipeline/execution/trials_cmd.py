@@ -26,7 +26,7 @@ from pipeline.physics.render import RENDERERS, check_renderer
 from pipeline.sim.config import SENSORS
 
 SETTINGS_FILE = "trials_settings.json"
-DEFAULT_SENSOR = "d435i-realistic"
+DEFAULT_SENSOR = TrialConfig().perception.sim.sensor
 
 
 def _floats(text: str, name: str) -> list[float]:
