@@ -125,20 +125,26 @@ def render_capture(scene: SimScene, X_WC_true: np.ndarray, X_WC_believed: np.nda
         "timestamp": t0_s + np.arange(config.n_frames) / config.frame_rate_hz})
 
 
-# one MuJoCo renderer per physics world (its GL context goes with the world)
-_WORLD_CAMERAS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+# the MuJoCo renderer of the world the process renders now: a worker runs one trial at a time, and
+# a new world's renderer frees the last one's GL context at once (not whenever the world is collected)
+_LIVE_CAMERA: dict = {"world": None, "camera": None}
 
 
 def world_camera(world, scene: SimScene, sim: SimConfig):
     """The :class:`pipeline.physics.render.WorldCamera` of ``world`` (a PhysicsWorld) at
-    ``sim``'s image size, coloured like ``scene`` (made on first use)."""
+    ``sim``'s image size, coloured like ``scene`` (made on first use; the previous world's closed)."""
     from pipeline.physics.render import WorldCamera
 
-    camera = _WORLD_CAMERAS.get(world)
-    if camera is None or (camera.width, camera.height) != (sim.image_width, sim.image_height):
+    live = _LIVE_CAMERA
+    owner = live["world"]() if live["world"] is not None else None
+    camera = live["camera"]
+    if owner is not world or camera is None or (camera.width, camera.height) != (sim.image_width, sim.image_height):
+        if camera is not None:
+            camera.close()
+            live["camera"] = None
         camera = WorldCamera(world.model, sim.image_width, sim.image_height)
         camera.set_appearance(scene.materials, scene.params.face)
-        _WORLD_CAMERAS[world] = camera
+        live["world"], live["camera"] = weakref.ref(world), camera
     return camera
 
 

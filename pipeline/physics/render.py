@@ -167,6 +167,9 @@ class WorldCamera:
         model.vis.global_.offheight = max(int(model.vis.global_.offheight), self.height)
         extent = float(model.stat.extent)
         model.vis.map.znear, model.vis.map.zfar = _NEAR_M / extent, _FAR_M / extent
+        # no multisampling: one sample per pixel, as the ray caster (and the id pass, which MuJoCo
+        # never multisamples); on llvmpipe it halves the colour pass
+        model.vis.quality.offsamples = 0
         try:
             self._gl = _gl_context_class()(self.width, self.height)
             self._gl.make_current()
