@@ -116,3 +116,14 @@ def test_trial_refuses_bad_input_with_exit_code_2(tmp_path, capsys):
     assert "not found" in capsys.readouterr().err
     assert main(["trials", "--modes", "prior,blind", "--out", str(tmp_path)]) == 2
     assert main(["trials", "--modes", "prior", "--prior-scale", "1,x", "--out", str(tmp_path)]) == 2
+
+
+def test_a_sweep_never_mixes_renderers_or_sensors(tmp_path, capsys):
+    # a sweep written before --renderer and --sensor existed: ray-cast frames, the i.i.d. sensor
+    (tmp_path / "trials_settings.json").write_text(json.dumps({"seed": 0, "detector": "learned"}))
+    assert _trials(tmp_path, "--modes", "perception", "--workers", "1") == 2  # the defaults: mujoco, realistic
+    err = capsys.readouterr().err
+    assert "'renderer': 'mujoco'" in err and "--restart" in err
+    assert _trials(tmp_path, "--modes", "perception", "--renderer", "raycast", "--workers", "1") == 2
+    assert "'sensor': 'd435i-realistic'" in capsys.readouterr().err
+    assert not (tmp_path / "trials.jsonl").exists()
