@@ -345,7 +345,8 @@ def camera_rays(width: int, height: int, K: np.ndarray) -> np.ndarray:
 
 def apply_sensor_model(scene: SimScene, X_WC: np.ndarray, config: SimConfig, depth_true_m: np.ndarray,
                        part: np.ndarray, dirs_C: np.ndarray, clean_color: np.ndarray,
-                       rng: np.random.Generator, geometry: StereoGeometry | None = None) -> tuple[np.ndarray, np.ndarray]:
+                       rng: np.random.Generator,
+                       geometry: StereoGeometry | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The sensor's depth (H, W) uint16 and colour (H, W, 3) uint8 from a noise-free view, whoever
     rendered it (this ray caster or MuJoCo's rasteriser, pipeline.physics.render): z-depth
     ``depth_true_m`` (H, W) [m] (0 = no hit), ``part`` labels (H, W), rays ``dirs_C`` (H*W, 3) with

@@ -35,7 +35,8 @@ import numpy as np
 
 from pipeline.sim.config import HANDLE_PARTS, Part, SimConfig
 
-__all__ = ["SensorState", "StereoGeometry", "stereo_geometry", "draw_sensor_state", "realistic_depth", "realistic_color", "smooth_field",
+__all__ = ["SensorState", "StereoGeometry", "stereo_geometry", "draw_sensor_state", "realistic_depth", "realistic_color",
+           "smooth_field",
            "depth_edges", "occlusion_shadow", "shift_image"]
 
 
