@@ -7,7 +7,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -136,15 +135,17 @@ def _python(code: str, **env: str) -> subprocess.CompletedProcess:
                           timeout=120)
 
 
-@pytest.mark.parametrize("gl", ["bogus", "disable"])
-def test_a_renderer_that_cannot_start_says_which_variable_and_packages(gl):
-    """A value MuJoCo does not know, or rendering turned off: the physics still imports and runs
-    (the ray caster's trials need it), the MuJoCo renderer refuses naming MUJOCO_GL and the packages."""
+@pytest.mark.parametrize("gl, env", [("bogus", {}), ("disable", {}),
+                                     ("egl", {"PYOPENGL_PLATFORM": "glx"})])  # EGL unloadable: no GL
+def test_a_renderer_that_cannot_start_says_which_variable_and_packages(gl, env):
+    """A value MuJoCo does not know, rendering turned off, or an EGL that cannot load: the physics
+    still imports (the ray caster's trials need it), the MuJoCo renderer refuses naming MUJOCO_GL
+    and the packages."""
     out = _python("import pipeline.physics.world\n"
                   "from pipeline.physics.render import check_renderer, RendererUnavailable\n"
                   "print('physics imported')\n"
                   "try:\n    check_renderer()\nexcept RendererUnavailable as e:\n    print('REFUSED', e)\n",
-                  MUJOCO_GL=gl)
+                  MUJOCO_GL=gl, **env)
     assert out.returncode == 0, out.stderr
     assert "physics imported" in out.stdout and "REFUSED" in out.stdout
     message = out.stdout.split("REFUSED", 1)[1]
@@ -171,9 +172,8 @@ def test_the_default_backend_renders_here():
     assert out.stdout.strip() == "egl"
 
 
-def test_renderer_is_a_trial_setting():
+def test_an_unknown_renderer_is_refused_with_the_choices():
     from pipeline.execution.trial import TrialConfig
 
-    assert replace(TrialConfig(), renderer="mujoco").renderer == "mujoco"
-    with pytest.raises(ValueError, match="renderer"):
+    with pytest.raises(ValueError, match="renderer: must be one of .'mujoco', 'raycast'."):
         TrialConfig(renderer="opengl")
