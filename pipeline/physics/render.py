@@ -48,8 +48,11 @@ class RendererUnavailable(ValueError):
 
 def _unavailable(reason: str) -> RendererUnavailable:
     now = physics_package.INVALID_MUJOCO_GL or os.environ.get(physics_package.GL_VARIABLE)
+    platform = os.environ.get("PYOPENGL_PLATFORM", "")
+    if platform.lower() not in ("", "egl"):  # EGL's loader refuses another PyOpenGL platform
+        reason += f" (PYOPENGL_PLATFORM={platform!r}: unset it or set it to egl)"
     return RendererUnavailable(
-        f"the MuJoCo renderer cannot start: {reason}. Headless rendering needs {physics_package.GL_VARIABLE}=egl "
+        f"the MuJoCo renderer cannot start: {reason.rstrip('. ')}. Headless rendering needs {physics_package.GL_VARIABLE}=egl "
         f"(set it before Python starts; now {'unset' if now is None else f'{physics_package.GL_VARIABLE}={now!r}'}) "
         f"and the Debian "
         f"packages {' '.join(EGL_PACKAGES)} (apt-get install; `make deps` does it); or ask for the ray caster "

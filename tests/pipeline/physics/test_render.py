@@ -151,6 +151,7 @@ def test_a_renderer_that_cannot_start_says_which_variable_and_packages(gl, env):
     message = out.stdout.split("REFUSED", 1)[1]
     assert "MUJOCO_GL" in message and repr(gl) in message and "--renderer raycast" in message
     assert all(pkg in message for pkg in EGL_PACKAGES)
+    assert all(f"{k}={v!r}" in message for k, v in env.items())  # and the variable that broke it
 
 
 def test_trials_refuse_a_renderer_that_cannot_start_before_any_trial(tmp_path):
