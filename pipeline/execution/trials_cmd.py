@@ -20,9 +20,13 @@ from pipeline.eval.pool import add_backend_arguments
 from pipeline.eval.ray_backend import RAY_ADDRESS_ENV
 from pipeline.execution.trials import (SAMPLE_RECORD_DIR, SweepConfig, parse_trial_variants, read_trials_jsonl,
                                        run_trials, run_variant_trial, sample_record_stem)
+from pipeline.execution.trial import TrialConfig
 from pipeline.physics.dynamics import mechanics_ranges
+from pipeline.physics.render import RENDERERS, check_renderer
+from pipeline.sim.config import SENSORS
 
 SETTINGS_FILE = "trials_settings.json"
+DEFAULT_SENSOR = TrialConfig().perception.sim.sensor
 
 
 def _floats(text: str, name: str) -> list[float]:
@@ -53,6 +57,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="open the door only (success: the leaf reached its passable angle, the paper's measure); "
                              "by default the robot then holds the door and drives through it, success meaning its "
                              "footprint ended beyond the doorway, with 'opened' reported beside it")
+    parser.add_argument("--renderer", choices=RENDERERS, default=TrialConfig().renderer,
+                        help="what draws perception's frames: mujoco (the physics world rasterised offscreen by "
+                             "MuJoCo, the robot in view; needs MUJOCO_GL=egl) or raycast (the ray caster on a scene "
+                             "of the true door, no robot); never one for the other (docs/trials.md)")
+    parser.add_argument("--sensor", choices=SENSORS, default=DEFAULT_SENSOR,
+                        help="the depth/colour sensor model applied to either renderer's frames (docs/simulator.md)")
     parser.add_argument("--workers", type=int, default=2, help="processes")
     parser.add_argument("--out", type=Path, default=Path("results/trials"), help="output directory")
     parser.add_argument("--json", action="store_true", help="print report.json to stdout")
@@ -96,9 +106,12 @@ def run(args: argparse.Namespace) -> int:
     scales = _floats(args.prior_scale, "--prior-scale") if args.prior_scale else None
     variants = parse_trial_variants(modes, args.no_compliance, scales)
     base = SweepConfig().trial
+    trial = replace(base, dynamics=mechanics_ranges(args.mechanics), renderer=args.renderer, pass_through=args.pass_through,
+                    perception=replace(base.perception, sim=replace(base.perception.sim, sensor=args.sensor)))
     config = SweepConfig(n_trials=args.n, seed=args.seed, variants=variants, detector=args.detector,
-                         workers=args.workers, trial=replace(base, dynamics=mechanics_ranges(args.mechanics),
-                                                              pass_through=args.pass_through))
+                         workers=args.workers, trial=trial)
+    if args.renderer == "mujoco" and any(v.mode == "perception" for v in variants):
+        check_renderer()  # before the first trial: a renderer that cannot start is refused with its reason
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     # what makes a line of trials.jsonl valid for this run; n and the variants may change
@@ -107,6 +120,11 @@ def run(args: argparse.Namespace) -> int:
         settings["mechanics"] = args.mechanics
     if args.pass_through:  # sweeps that only open keep the settings they were written with
         settings["pass_through"] = True
+    # sweeps written before these options were ray cast with the i.i.d. sensor: their settings stay valid
+    if args.renderer != "raycast":
+        settings["renderer"] = args.renderer
+    if args.sensor != "d435i-iid":
+        settings["sensor"] = args.sensor
     _check_settings(out, settings, args.restart)
     lines = out / "trials.jsonl"
     if args.restart and lines.exists():
@@ -143,7 +161,9 @@ def run(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     if bar is not None:
         bar.close()
-    meta = {"n": args.n, "seed": args.seed, "mechanics": args.mechanics, "pass_through": args.pass_through, "variants": names, "detector": args.detector, "workers": args.workers,
+    meta = {"n": args.n, "seed": args.seed, "mechanics": args.mechanics, "pass_through": args.pass_through,
+            "renderer": args.renderer, "sensor": args.sensor, "variants": names, "detector": args.detector,
+            "workers": args.workers,
             "backend": args.backend, "trials": len(entries), "resumed_trials": resumed, "wall_s": round(wall, 1), "commit": commit,
             "command": " ".join(getattr(args, "command_line", []))}
     report = write_trials_report(entries, out, meta, variant_order=names, sample_record=_sample_record(config, out),
