@@ -106,7 +106,8 @@ def run(args: argparse.Namespace) -> int:
     scales = _floats(args.prior_scale, "--prior-scale") if args.prior_scale else None
     variants = parse_trial_variants(modes, args.no_compliance, scales)
     base = SweepConfig().trial
-    trial = replace(base, dynamics=mechanics_ranges(args.mechanics), renderer=args.renderer, pass_through=args.pass_through,
+    trial = replace(base, dynamics=mechanics_ranges(args.mechanics), renderer=args.renderer,
+                    pass_through=args.pass_through,
                     perception=replace(base.perception, sim=replace(base.perception.sim, sensor=args.sensor)))
     config = SweepConfig(n_trials=args.n, seed=args.seed, variants=variants, detector=args.detector,
                          workers=args.workers, trial=trial)
