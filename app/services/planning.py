@@ -24,7 +24,6 @@ def make_plan_config(overrides: dict, time_limit_s: float | None = None):
         if isinstance(value, (list, tuple)):  # JSON lists: the config's tuples (base_offsets_m: of pairs)
             value = tuple(tuple(v) if isinstance(v, (list, tuple)) else v for v in value)
         values[name] = value
-    values.setdefault("pass_through", True)  # the service plans the way through, as `doorkit trials` does
     try:
         return PlanConfig(**values, time_limit_s=time_limit_s)
     except ValueError as exc:  # the setting's range check names it
