@@ -41,7 +41,7 @@ from pipeline.execution.phases.interrupts import Slip as _Slip
 from pipeline.execution.phases.interrupts import Stall as _Stall
 from pipeline.execution.phases.interrupts import Stop as _Stop
 from pipeline.execution.phases.swing import release, swing
-from pipeline.execution.phases.unlatch import turn_and_unlatch
+from pipeline.execution.phases.unlatch import leaf_has_given, locked_cause, turn_and_unlatch
 from pipeline.execution.record import RecordBuilder
 from pipeline.execution.reference import PlanReference
 from pipeline.execution.robot_io import RobotCommand, RobotIO, RobotState
@@ -328,7 +328,11 @@ class Executor:
                 regrasp(self)
             except _Latched as latched:
                 if attempts >= self.config.retries:
-                    raise
+                    if leaf_has_given(self):
+                        raise
+                    # tried and retried, the leaf has not given: the robot's verdict, not force
+                    self.record.event(self.time_s, f"{latched.phase}: {latched.why}; reporting the door locked")
+                    raise _Stop(locked_cause(self), latched.phase) from latched
                 # pushed against the bolt, the handle has slid in the pinch: grasp it afresh and
                 # turn it further
                 attempts += 1

@@ -8,7 +8,7 @@ import numpy as np
 
 from pipeline.execution.phases.contact import (cap_base_velocity, contact_targets, guarded_rate, task_directions,
                                               unlatch_task_frame)
-from pipeline.execution.phases.interrupts import Latched, Stall
+from pipeline.execution.phases.interrupts import Latched, Slip, Stall
 from pipeline.execution.reference import CONTACT_PHASES
 
 __all__ = ["follow"]
@@ -21,6 +21,7 @@ def follow(ex, t_end: float, until=None) -> bool:
     blend_from = None
     paused = pressed = 0.0
     last_base = None
+    checking_latch = False  # whether the last period was in the still-latched check's span
     while ex.tau < t_end - 1e-9:
         sample = ex.ref.sample(ex.tau)
         ex.phase = sample.phase
@@ -68,17 +69,28 @@ def follow(ex, t_end: float, until=None) -> bool:
             vel = d / ex.dt
         vel = cap_base_velocity(ex, vel)
         last_base = base_ref
-        ex._tick(q_target, base_ref, vel)
+        try:
+            ex._tick(q_target, base_ref, vel)
+        except Slip as slip:
+            # pulled or pushed off the handle before the leaf gave (as last read): the bolt held
+            if not checking_latch:
+                raise
+            raise Latched(sample.phase, "the handle slid out of the grip and the leaf did not give") from slip
         rate = guarded_rate(ex, sample.phase)
         # the leaf's opening as the hand's path reads it, once a period while swinging it
         leaf_read = ex.door_model.leaf_angle(ex.measured_hand()[:3, 3]) \
             if ex.holding and sample.phase == "swing" else None
-        if ex.holding and ex.handle.type in ("lever", "knob") and (
-                sample.phase == "unlatch" or (leaf_read is not None and leaf_read < c.latched_check_until_rad)):
-            pressed = pressed + ex.dt if np.linalg.norm(ex.force_W) > c.latched_force_n else 0.0
+        checking_latch = ex.holding and (
+            sample.phase == "unlatch" or (leaf_read is not None and leaf_read < c.latched_check_until_rad))
+        if checking_latch:
+            f = float(np.linalg.norm(ex.force_W))
+            pressed = pressed + ex.dt if f > c.latched_force_n else 0.0
             if pressed >= c.latched_hold_s:
                 raise Latched(sample.phase, f"the leaf does not give (hand force over {c.latched_force_n:.0f} N "
                                              f"for {c.latched_hold_s:.1f} s): still latched")
+            if f > c.latched_cap_force_n:  # the try stays bounded: no more force on a leaf that has not given
+                raise Latched(sample.phase, f"the leaf does not give (hand force {f:.0f} N > "
+                                             f"{c.latched_cap_force_n:.0f} N): still latched")
         else:
             pressed = 0.0
         paused = paused + ex.dt if rate <= 0.0 else 0.0

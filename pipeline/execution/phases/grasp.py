@@ -74,6 +74,9 @@ def back_off(ex, distance_m: float) -> None:
 
 
 def regrasp(ex) -> None:
+    # stop pressing first: the arm's targets where the encoders say it is, so a hand that was
+    # pushing or pulling against a leaf that did not give lets go of that force before the fingers open
+    ex.q_cmd = ex.read_q()
     open_gripper(ex)
     back_off(ex, ex.config.backoff_m)
     start = ex.ref.phase_span("grasp")[0]

@@ -1,36 +1,93 @@
 """Turn the handle and unlatch: the bolt pulled or pushed clear of the strike, judged by the
-leaf's opening as the door model reads the hand; one more turn when it did not give."""
+leaf's opening as the door model reads the hand; one more turn when it did not give. A handle
+that does not turn, or a leaf that does not give, is answered by the executor's regrasp retry
+(``Latched``), and after that bounded try by the robot's verdict :func:`locked_cause`: the door
+is locked, reported, never forced."""
 
 from __future__ import annotations
 
-from pipeline.execution.phases.follow import follow
-from pipeline.execution.phases.interrupts import Stall, Stop
+from dataclasses import dataclass, field
 
-__all__ = ["turn_and_unlatch", "turn_further"]
+import numpy as np
+
+from pipeline.execution.passage import LOCKED_CAUSE_PREFIX
+from pipeline.execution.phases.follow import follow
+from pipeline.execution.phases.interrupts import Latched, Stall
+
+__all__ = ["HandleTries", "handle_tries", "turn_and_unlatch", "turn_further", "leaf_has_given", "locked_cause"]
+
+# the handles that turn (a bar is pressed or pulled)
+_TURNING = ("lever", "knob")
+
+
+@dataclass
+class HandleTries:
+    """What the robot did to the handle, as its own sensors read it, for its "locked" verdict:
+    turned_rad: per grasp, how far the hand turned in the turn phase [rad] (encoders and the
+    nominal kinematics); unlatches: how many times the leaf was pulled or pushed against the
+    strike."""
+
+    turned_rad: list[float] = field(default_factory=list)
+    unlatches: int = 0
+
+
+def handle_tries(ex) -> HandleTries:
+    """The executor's record of its tries (made on first use: it lives on the executor)."""
+    tries = getattr(ex, "handle_tries", None)
+    if tries is None:
+        tries = ex.handle_tries = HandleTries()
+    return tries
+
+
+def _hand_turn_rad(X0: np.ndarray, X1: np.ndarray) -> float:
+    """The angle [rad] the hand's orientation turned through from X0 to X1 (4, 4)."""
+    R = X0[:3, :3].T @ X1[:3, :3]
+    return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+
+
+def leaf_has_given(ex) -> bool:
+    """Whether the leaf has opened past ``locked_leaf_rad`` as the door model reads the hand
+    (below it, a bolt still in the strike or a lock is what the robot must believe)."""
+    return ex.door_model.leaf_angle(ex.measured_hand()[:3, 3]) > ex.config.locked_leaf_rad
 
 
 def turn_and_unlatch(ex) -> None:
     """Turn the handle (when the plan does), then pull or push the bolt clear of the strike; one
-    retry with the handle turned further when the leaf did not give."""
+    retry with the handle turned further when the leaf did not give. A turn that stalls, a hand
+    that slips off a turned handle, or a leaf that still has not given after that retry raises
+    ``Latched`` (the executor regrasps once, then reports the door locked)."""
     c = ex.config
+    tries = handle_tries(ex)
     unlatch = ex.ref.phase_span("unlatch")
     turn = ex.ref.phase_span("turn")
     if turn is not None:
-        follow(ex, turn[1])
+        X0 = ex.measured_hand().copy()
+        try:
+            follow(ex, turn[1])
+        except Stall as stall:
+            if stall.phase != "turn" or not ex.holding:
+                raise
+            raise Latched("turn", f"the handle does not turn ({stall.why})") from stall
+        tries.turned_rad.append(_hand_turn_rad(X0, ex.measured_hand()))
     if unlatch is None:
         return
     for attempt in range(c.retries + 1):
+        tries.unlatches += 1
         try:
             follow(ex, unlatch[1])
         except Stall as stall:
-            if stall.phase != "unlatch" or attempt >= c.retries:
+            if stall.phase != "unlatch":
                 raise
+            if attempt >= c.retries:
+                if leaf_has_given(ex):
+                    raise
+                raise Latched("unlatch", f"the leaf does not give ({stall.why})") from stall
             turn_further(ex, unlatch[0], stall.why)
             continue
         if ex.door_model.leaf_angle(ex.measured_hand()[:3, 3]) >= c.unlatch_open_rad:
             return
         if attempt >= c.retries:
-            raise Stop("the latch did not release (the leaf did not open)", "unlatch")
+            raise Latched("unlatch", "the leaf did not open")
         turn_further(ex, unlatch[0], "the leaf did not open")
 
 
@@ -41,3 +98,24 @@ def turn_further(ex, unlatch_start: float, why: str) -> None:
     ex.extra_turn += ex.config.retry_overturn_rad
     ex.extra_depress += ex.config.retry_overdepress_m
     ex.tau = unlatch_start
+
+
+def _times(n: int) -> str:
+    return {1: "once", 2: "twice"}.get(n, f"{n} times")
+
+
+def locked_cause(ex) -> str:
+    """The robot's verdict after its bounded try, saying what it tried and the largest hand force
+    of those tries, e.g. "locked: the handle turned twice and the leaf did not give (peak 48 N)";
+    starts with :data:`pipeline.execution.passage.LOCKED_CAUSE_PREFIX`. How far the hand turned
+    is said, not judged: a lever or knob held by a pinch slides between the pads when it is
+    blocked, so the hand turns nearly as far on a locked latch bolt as on a deadbolt."""
+    tries = handle_tries(ex)
+    peak = max([0.0] + [ex.phase_peaks.get(p, 0.0) for p in ("turn", "unlatch", "swing")])
+    if ex.handle.type in _TURNING:
+        turned = f"; the hand turned {np.rad2deg(max(tries.turned_rad)):.0f}°" if tries.turned_rad else ""
+        what = f"the handle turned {_times(max(len(tries.turned_rad), 1))}"
+    else:
+        verb = "pressed" if ex.handle.type == "push_bar" else "tried"
+        what, turned = f"the bar was {verb} {_times(max(tries.unlatches, 1))}", ""
+    return f"{LOCKED_CAUSE_PREFIX}: {what} and the leaf did not give (peak {peak:.0f} N{turned})"
