@@ -30,19 +30,22 @@ class ExecutorConfig:
     gripper's body onto the jamb, v8 doors 88 and 172); retry_overturn_rad [rad], retry_overdepress_m [m]: added on the retry;
     unlatch_open_rad: the leaf must have opened this much by the end of the unlatch phase [rad];
     latched_force_n [N], latched_hold_s [s], latched_check_until_rad [rad]: with the handle
-    held (a lever or knob turned, a bar pressed or pulled), in the unlatch and in the swing until the hand's path reads this leaf
-    angle, the hand force above latched_force_n for latched_hold_s means the bolt is still in the
+    held (a lever or knob turned, a bar pressed or pulled), in the unlatch and in the swing until
+    the hand's path reads this leaf angle, the hand force above latched_force_n for latched_hold_s means the bolt is still in the
     strike, which the retry answers by a regrasp and a further turn (a leaf that has given needs
     less: the unlatch peaks of opened lever and knob doors measure 21-41 N; a pinched handle pushed
     or pulled harder slides between the pads, so the hand's own path cannot tell; a bar pressed
     on a locked door moves the hand in the same way; a hand slipping off there says the same);
-    latched_cap_force_n [N]: there, a hand force
-    above it is at once the same verdict, so the tries on a locked door stay bounded (the guarded
-    clock already stops at pause_force_n: more force there gains no progress, only overshoot);
+    latched_cap_force_n [N]: there, a hand force above it is at once the same verdict, so the
+    tries on a locked door stay bounded (the guarded clock stops at pause_force_n already: more
+    force gains no progress, only overshoot; the cap sits above it as a hinge 3 cm off its belief
+    loads a stiffly held hand to 56 N for a moment without any latch, test_executor.py's stiff
+    ablation; a bar pressed on a locked door reads as a leaf that opened a few degrees and is
+    caught in the swing);
     locked_leaf_rad [rad]: a turn that stalls, a stall or a leaf not given at the end of the
-    unlatch, with the leaf read below this angle (the still-latched check's span), is the bolt still in the
-    strike (the regrasp retry), and after the retries the robot's verdict "locked" (it stops and
-    says so rather than force the door);
+    unlatch, with the leaf read below this angle (the still-latched check's span), is the bolt
+    still in the strike (the regrasp retry), and after the retries the robot's verdict "locked"
+    (it stops and says so rather than force the door);
     stall_s: the clock stopped this long is a stall [s]; lag_limit_rad: the leaf behind the plan
     by more is a stall [rad]; torque_saturation_s: a joint at its torque limit this long stops [s];
     blend_s: joint offsets at a switch to free motion decay over this [s]; backoff_m: hand
@@ -88,7 +91,7 @@ class ExecutorConfig:
     latched_force_n: float = 45.0
     latched_hold_s: float = 0.3
     latched_check_until_rad: float = float(np.deg2rad(10.0))
-    latched_cap_force_n: float = 55.0
+    latched_cap_force_n: float = 62.0
     locked_leaf_rad: float = float(np.deg2rad(10.0))
     stall_s: float = 2.0
     lag_limit_rad: float = float(np.deg2rad(15.0))

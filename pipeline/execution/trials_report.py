@@ -1,5 +1,6 @@
 """The report of a ``doorkit trials`` sweep: per variant the success rate with a Wilson 95 %
-interval, breakdowns (handle type, push/pull, prior error), failure causes grouped by their text,
+interval, passed through beside opened and the verdicts of :mod:`pipeline.execution.trials_verdicts`
+(outcomes, locked doors, targets, closer sizes, mechanical effects, hand force), breakdowns (handle type, push/pull, prior error), failure causes grouped by their text,
 what happened after the door was open, time to open against the plan, hand force, real-time
 factor and CPU, the perception estimate's error, and paired comparisons (McNemar's exact test)
 on the doors both variants ran. JSON, Markdown and PNG (:mod:`pipeline.execution.trials_plots`).
@@ -9,72 +10,21 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.execution.trials import TrialEntry
+from pipeline.execution.trials_stats import Z_95, cause_group, cause_table, mcnemar_exact_p, wilson_interval
+from pipeline.execution.trials_verdicts import verdict_markdown, verdict_summary
 
 __all__ = ["wilson_interval", "mcnemar_exact_p", "cause_group", "summarise_trials", "markdown_trials_report",
            "write_trials_report", "PRIOR_ERROR_BINS_MM", "Z_95"]
 
-Z_95 = 1.959963984540054  # two-sided 95 % normal quantile
 # bins of the prior's grasp-point error [mm]: at scale 1 the map is off by up to ~65 mm (docs/evaluation.md)
 PRIOR_ERROR_BINS_MM = (0.0, 10.0, 20.0, 30.0, 40.0, 60.0, 90.0, 150.0, math.inf)
 # stops that are not a run of the executor (no physics ran)
 _NOT_EXECUTED = ("plan", "exception")
-
-
-def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
-    """Wilson score interval (lo, hi) of a binomial proportion; (0, 1) when n = 0."""
-    if n < 0 or not 0 <= successes <= n:
-        raise ValueError(f"wilson_interval: need 0 <= successes <= n, got {successes} of {n}")
-    if n == 0:
-        return 0.0, 1.0
-    p = successes / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    # at p = 0 or 1 the bound is exactly 0 or 1 (the formula leaves a rounding error)
-    lo = 0.0 if successes == 0 else max(0.0, centre - half)
-    hi = 1.0 if successes == n else min(1.0, centre + half)
-    return lo, hi
-
-
-def mcnemar_exact_p(only_a: int, only_b: int) -> float:
-    """Two-sided exact McNemar p-value from the discordant pair counts (a binomial test of
-    ``only_a`` against Bin(only_a + only_b, 1/2)); 1 when there are none."""
-    if only_a < 0 or only_b < 0:
-        raise ValueError(f"mcnemar_exact_p: counts must be >= 0, got {only_a}, {only_b}")
-    n = only_a + only_b
-    if n == 0:
-        return 1.0
-    k = min(only_a, only_b)
-    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
-    return float(min(1.0, 2.0 * tail))
-
-
-_PARENTHESES = re.compile(r"\s*\([^()]*\)")
-_NUMBER = re.compile(r"(?<![A-Za-z_\d.])[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?(?:/\d+)?\s*(?:°|%|mm|cm|m/s|m|N·m|N|s|rad|deg)?(?![A-Za-z])")
-_DANGLING = re.compile(r"\s+(?:for|by|at|to|of|from|in|than|over)$")
-
-
-def cause_group(cause: str) -> str:
-    """The cause without its numbers and the details in parentheses, so that stops of one kind
-    count together: "hand force over the limit (93 N > 80 N)" -> "hand force over the limit",
-    "robot touched the wall (link3)" -> "robot touched the wall"; an exception by its type."""
-    text = str(cause).strip()
-    if text.startswith("exception:"):
-        parts = [p.strip() for p in text.split(":")]
-        return "exception: " + (parts[1] if len(parts) > 1 and parts[1] else "unknown")
-    previous = None
-    while previous != text:  # nested parentheses, innermost first
-        previous, text = text, _PARENTHESES.sub("", text)
-    text = _NUMBER.sub("", text)
-    text = re.sub(r"\s+", " ", text).strip(" :,;.-")
-    text = _DANGLING.sub("", text)
-    return text
 
 
 def _stats(values) -> dict | None:
@@ -106,19 +56,6 @@ def _prior_bin(error_mm: float | None) -> str | None:
     return None
 
 
-def _cause_table(texts: list[tuple[str, int]], n: int) -> list[dict]:
-    """[(cause text, door index)] -> rows {cause, count, share, example, example_index}, most first."""
-    rows: dict[str, dict] = {}
-    for text, index in texts:
-        group = cause_group(text)
-        row = rows.setdefault(group, {"cause": group, "count": 0, "example": text, "example_index": index})
-        row["count"] += 1
-    out = sorted(rows.values(), key=lambda r: (-r["count"], r["cause"]))
-    for r in out:
-        r["share"] = r["count"] / n if n else 0.0
-    return out
-
-
 def _closer_group(e: TrialEntry) -> str:
     """The door's mechanics as a group: locked, its EN 1154 closer size, or no closer."""
     if e.result.locked:
@@ -148,12 +85,12 @@ def _variant_summary(entries: list[TrialEntry]) -> dict:
     s["by_prior_error_mm"] = bins
     s["prior_error_mm"] = _stats(r.prior_error_mm for r in results)
     failures = [(r.cause, r.index) for r in results if not r.success]
-    s["failure_causes"] = _cause_table(failures, len(results))
+    s["failure_causes"] = cause_table(failures, len(results))
     s["stopped_phase"] = {p: sum(r.stopped_phase == p for r in results if not r.success)
                           for p in sorted({r.stopped_phase for r in results if not r.success})}
     after = [(r.after_open, r.index) for r in results if r.after_open]
     s["after_open"] = {"count": len(after), "among_successes": sum(bool(r.after_open) for r in wins),
-                       "causes": _cause_table(after, len(results))}
+                       "causes": cause_table(after, len(results))}
     s["time_to_open_s"] = _stats(r.time_to_open_s for r in wins)
     # against the plan's own time to the success angle where the line has it (older lines: the
     # whole plan, release and retreat included, which flatters the ratio)
@@ -179,10 +116,12 @@ def _variant_summary(entries: list[TrialEntry]) -> dict:
         looked = [r for r in results if r.estimate_found is not None]
         s["estimate"] = {"looked": len(looked), "found": sum(bool(r.estimate_found) for r in looked),
                          "error_mm": _stats(r.estimate_error_mm for r in looked)}
-    if any(r.mechanics == "standard" for r in results):  # gentle reports stay as they were
+    standard = any(r.mechanics == "standard" for r in results)
+    if standard:  # gentle reports keep their tables
         s["by_closer_size"] = _groups(entries, _closer_group)
         s["force_to_open_n"] = _stats(r.force_to_open_n for r in results if r.force_to_open_n is not None)
-        s["locked"] = sum(bool(r.locked) for r in results)
+    # passed beside opened, the outcomes, the locked doors, the targets, per closer size and effect
+    s.update(verdict_summary(results, standard))
     s["worst"] = [{"index": r.index, "seed": r.seed, "label": r.label, "cause": r.cause}
                   for r in results if not r.success][:10]
     return s
@@ -287,9 +226,11 @@ def markdown_trials_report(report: dict) -> str:
     meta = report.get("meta", {})
     if meta:
         lines += ["`" + " ".join(f"{k}={val}" for k, val in meta.items() if not isinstance(val, (dict, list))) + "`", ""]
-    lines += ["Success: the leaf reaches its success angle (80°, or less where the gap already lets the base "
-              "through) within the time limit, with no robot–wall contact, no arm link on the door, no joint "
-              "or torque limit stop and the hand force under its limit until the hand lets go.", "",
+    lines += ["Success: passed through where the trial asked for it (the robot's whole footprint beyond the "
+              "doorway, no stop in any phase), else opened: the leaf reaches its success angle (80°, or less "
+              "where the gap already lets the base through) within the time limit, with no robot–wall contact, "
+              "no arm link on the door, no joint or torque limit stop and the hand force under its limit until "
+              "the hand lets go.", "",
               "| variant | success | Wilson 95 % | time to open median / p95 [s] | ÷ plan median / p95 | "
               "≤ plan + 30 % | peak force median / p95 [N] | real-time factor, wall / CPU (median) | CPU [s] |",
               "|---|---|---|---|---|---|---|---|---|"]
@@ -303,6 +244,7 @@ def markdown_trials_report(report: dict) -> str:
             f"{_stat(s['peak_force_n'], 'median')} / {_stat(s['peak_force_n'], 'p95')} | "
             f"{_stat(s['real_time_factor'], 'median')} / {_stat(s['real_time_factor_cpu'], 'median')} | "
             f"{s['cpu_s_total']:.0f} |")
+    lines += verdict_markdown(v)
     lines += _group_table(v, "by_handle_type", "handle type")
     lines += _group_table(v, "by_direction", "direction (push or pull from the robot's side)")
     lines += _group_table(v, "by_prior_error_mm", "a-priori grasp-point error [mm]")
@@ -310,7 +252,7 @@ def markdown_trials_report(report: dict) -> str:
         lines += _group_table(v, "by_closer_size", "door mechanics (EN 1154 closer size, locked; standard profile)")
         lines += ["", "Force at the handle to swing the leaf open (docs/physics.md), median / p95 [N]: " + ", ".join(
             f"{name} {_stat(s['force_to_open_n'], 'median')} / {_stat(s['force_to_open_n'], 'p95')} "
-            f"({s['locked']} locked)" for name, s in v.items())]
+            f"({s['locked']['locked_doors']} locked)" for name, s in v.items())]
     lines += _cause_rows(v, lambda s: s["failure_causes"], "Failure causes (trials)",
                          "Grouped by their text with numbers and parenthesised details left out.")
     lines += _cause_rows(v, lambda s: s["after_open"]["causes"], "After the door was open (trials)",

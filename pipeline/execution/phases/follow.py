@@ -88,7 +88,7 @@ def follow(ex, t_end: float, until=None) -> bool:
             if pressed >= c.latched_hold_s:
                 raise Latched(sample.phase, f"the leaf does not give (hand force over {c.latched_force_n:.0f} N "
                                              f"for {c.latched_hold_s:.1f} s): still latched")
-            if f > c.latched_cap_force_n:  # the try stays bounded: no more force on a leaf that has not given
+            if f > c.latched_cap_force_n:  # the try stays bounded
                 raise Latched(sample.phase, f"the leaf does not give (hand force {f:.0f} N > "
                                              f"{c.latched_cap_force_n:.0f} N): still latched")
         else:

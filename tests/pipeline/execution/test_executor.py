@@ -250,8 +250,8 @@ def test_compliance_takes_a_hinge_three_centimetres_off_the_stiff_execution_does
     assert stiff.peak_force_n > 1.5 * soft.peak_force_n, (soft.peak_force_n, stiff.peak_force_n)
 
 
-@pytest.mark.parametrize("index, symptom", [(157, "latch did not release"),  # push: the leaf does not give
-                                            (0, "slipped")])  # pull: the lever slides out of the pinch
+@pytest.mark.parametrize("index, symptom", [(157, "still latched"),  # push: the leaf does not give
+                                            (0, "slid out of the grip")])  # pull: the lever slides out of the pinch
 def test_a_bolt_the_first_turn_does_not_clear_is_regrasped_and_turned_further(index, symptom, robot):
     # a lever door whose bolt clears the strike only at 97 % of a 50° travel: the plan's turn and
     # the executor's overturn leave the lever short of it (the pinch lags under the spring), and
@@ -266,6 +266,9 @@ def test_a_bolt_the_first_turn_does_not_clear_is_regrasped_and_turned_further(in
         runs[retries], _ = run_trial(index, trial_seed(0, index), config, robot=robot, case=case,
                                      dynamics=stiff_latch)
     retried, once = runs[1], runs[0]
-    assert not once.success and symptom in once.cause, once.cause
+    # with no retry left the robot cannot tell this bolt from a lock: it says "locked", not forcing
+    assert not once.success and once.reported_locked and once.cause.startswith("locked: the handle turned once"), \
+        once.cause
     assert retried.success, retried.cause
     assert len(retried.retries) == 1 and "turn further" in retried.retries[0][1], retried.retries
+    assert symptom in retried.retries[0][1], retried.retries

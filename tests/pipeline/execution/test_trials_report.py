@@ -168,7 +168,7 @@ def test_standard_mechanics_reports_success_by_closer_size_and_the_force_to_open
     s = summarise_trials(entries)["variants"]["prior"]
     assert {k: (g["successes"], g["n"]) for k, g in s["by_closer_size"].items()} == {
         "size 3": (1, 2), "no closer": (1, 1), "locked": (0, 1)}
-    assert s["locked"] == 1 and s["force_to_open_n"]["n"] == 3 and s["force_to_open_n"]["median"] == 40.0
+    assert s["locked"]["locked_doors"] == 1 and s["force_to_open_n"]["n"] == 3 and s["force_to_open_n"]["median"] == 40.0
     assert "door mechanics" in markdown_trials_report(summarise_trials(entries))
     gentle = summarise_trials([_entry(0, "prior", True)])["variants"]["prior"]
     assert "by_closer_size" not in gentle, "a gentle report stays as it was"
