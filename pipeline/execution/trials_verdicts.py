@@ -166,7 +166,7 @@ def verdict_markdown(variants: dict) -> list[str]:
              "Passed: the whole footprint ended beyond the doorway with no stop in any phase (unknown where "
              "no pass was asked for, or on lines older than the verdict). Opened: the leaf reached its "
              "passable angle with no stop before letting go (the paper's measure). Successes/n, rate, Wilson 95 %.",
-             "", "| variant | passed | opened | " + " | ".join(OUTCOMES) + " |", "|---|---|---|" + "---|" * len(OUTCOMES)]
+             "", "| variant | passed | opened | " + " | ".join(f"outcome {o}" for o in OUTCOMES) + " |", "|---|---|---|" + "---|" * len(OUTCOMES)]
     for name, s in variants.items():
         lines.append(f"| {name} | {_cell(s['passed'])} | {_cell(s['opened'])} | "
                      + " | ".join(str(s["outcomes"][o]) for o in OUTCOMES) + " |")

@@ -172,3 +172,95 @@ def test_standard_mechanics_reports_success_by_closer_size_and_the_force_to_open
     assert "door mechanics" in markdown_trials_report(summarise_trials(entries))
     gentle = summarise_trials([_entry(0, "prior", True)])["variants"]["prior"]
     assert "by_closer_size" not in gentle, "a gentle report stays as it was"
+
+
+def _verdict(index: int, *, opened: bool, passed: bool | None, outcome: str, cause: str = "", after_open: str = "",
+             locked: bool = False, reported_locked: bool = False, size: int = 0, seal: float = 0.0, rub: float = 0.0,
+             peak: float = 40.0, variant: str = "perception") -> TrialEntry:
+    """A standard-mechanics line with the pass verdict beside the opening (as trial.py writes them)."""
+    from dataclasses import replace as _replace
+
+    success = opened if passed is None else passed
+    e = _entry(index, variant, success, cause=cause, after_open=after_open, peak_force_n=peak)
+    r = _replace(e.result, mechanics="standard", locked=locked, pass_through=passed is not None, opened=opened,
+                 passed=passed, reported_locked=reported_locked, outcome=outcome,
+                 dynamics={"closer_size": float(size), "seal_moment_nm": seal, "rub_moment_nm": rub})
+    return TrialEntry(variant=variant, prior_scale=1.0, result=r)
+
+
+LOCKED_CAUSE = "locked: the handle turned twice and the leaf did not give (peak 52 N)"
+
+
+def _verdict_entries() -> list[TrialEntry]:
+    return [
+        _verdict(0, opened=True, passed=True, outcome="passed", size=3, seal=2.0),
+        _verdict(1, opened=True, passed=True, outcome="passed", size=3),
+        _verdict(2, opened=True, passed=False, outcome="opened_stopped", size=4, after_open="robot touched the wall (link2)",
+                 cause="robot touched the wall (link2)", peak=85.0),  # over the limit, no force stop: counted
+        _verdict(3, opened=False, passed=False, outcome="not_opened", size=5, rub=3.0,
+                 cause="hand force over the limit (91 N mean over 50 ms > 80 N)", peak=120.0),  # recorded: not counted
+        _verdict(4, opened=False, passed=False, outcome="locked", size=2, cause=LOCKED_CAUSE,
+                 reported_locked=True),  # a "locked" report on a door that is not locked: latch bound
+        _verdict(5, opened=False, passed=False, outcome="not_opened", size=2,
+                 cause="the latch did not release: the leaf did not open"),  # latch bound too
+        _verdict(6, opened=False, passed=False, outcome="locked", locked=True, reported_locked=True, cause=LOCKED_CAUSE),
+        _verdict(7, opened=True, passed=False, outcome="opened_stopped", locked=True, cause="stalled: the leaf does not follow"),
+    ]
+
+
+def test_report_puts_passed_beside_opened_with_the_outcomes_and_the_locked_doors():
+    s = summarise_trials(_verdict_entries())["variants"]["perception"]
+    assert (s["passed"]["successes"], s["passed"]["n"]) == (2, 8) and s["successes"] == 2, "success = passed"
+    assert (s["opened"]["successes"], s["opened"]["n"]) == (4, 8)
+    assert s["opened"]["wilson95"] == pytest.approx(list(wilson_interval(4, 8)))
+    assert s["outcomes"] == {"passed": 2, "opened": 0, "opened_stopped": 2, "not_opened": 2, "locked": 2}
+    lk = s["locked"]
+    assert (lk["locked_doors"], lk["reported_locked"], lk["reported_rate"]) == (2, 1, 0.5)
+    assert lk["reported_on_unlocked"] == 1
+    assert lk["counted_opened_or_passed"] == 1 and lk["counted_doors"] == [7], "a locked door counted opened"
+    t = s["targets"]
+    assert t["doors_not_locked"] == 6 and (t["passed"]["successes"], t["passed"]["n"]) == (2, 6)
+    assert (t["opened"]["successes"], t["opened"]["n"]) == (3, 6)
+    assert t["met"] == {"passed": False, "opened": False, "locked_reported": False, "locked_counted": False,
+                        "median_peak_force": True, "over_force_limit": False}
+    assert s["force"]["over_limit_unstopped"] == 1 and s["force"]["over_limit_unstopped_doors"] == [2]
+    assert s["force"]["median_peak_n"] == 40.0
+
+
+def test_report_counts_success_per_closer_size_and_causes_per_mechanical_effect():
+    s = summarise_trials(_verdict_entries())["variants"]["perception"]
+    sizes = s["by_en1154_size"]
+    assert sorted(sizes) == [str(k) for k in range(7)]
+    assert {k: (g["success"]["successes"], g["success"]["n"]) for k, g in sizes.items() if g["success"]["n"]} == {
+        "2": (0, 2), "3": (2, 2), "4": (0, 1), "5": (0, 1)}, "locked doors (sizes 0 here) are left out"
+    assert sizes["4"]["opened"]["successes"] == 1 and sizes["6"]["success"]["success_rate"] is None
+    rows = {r["effect"]: r for r in s["by_effect"]}
+    assert list(rows) == ["closer size 0", "closer size 2", "closer size 3", "closer size 4", "closer size 5",
+                          "locked", "latch bound", "seal", "rub"]
+    assert rows["latch bound"]["n"] == 2 and {c["cause"] for c in rows["latch bound"]["top_causes"]} == {
+        "locked: the handle turned twice and the leaf did not give", "the latch did not release: the leaf did not open"}
+    assert rows["locked"]["n"] == 2 and rows["locked"]["opened"]["successes"] == 1
+    assert rows["seal"]["n"] == 1 and rows["seal"]["passed"]["successes"] == 1
+    assert rows["rub"]["top_causes"][0]["cause"] == "hand force over the limit"
+    md = markdown_trials_report(summarise_trials(_verdict_entries()))
+    for heading in ("## Passed through, opened, outcomes", "## Targets, on the doors that are not locked",
+                    "## Locked doors", "## Success by EN 1154 closer size", "## Failure causes by mechanical effect"):
+        assert heading in md
+    assert "| perception | latch bound | 2 | 0/2" in md
+
+
+def test_lines_written_before_the_pass_verdict_still_report(tmp_path):
+    old = _entry(0, "prior", True, after_open="robot touched the wall (link2)").to_json()
+    for k in ("pass_through", "opened", "passed", "reported_locked", "outcome", "mechanics", "locked",
+              "force_to_open_n", "handle_release_force_n"):
+        old.pop(k)
+    failed = _entry(1, "prior", False, cause="the latch did not release: still latched").to_json()
+    for k in ("opened", "passed", "outcome", "reported_locked", "pass_through"):
+        failed.pop(k)
+    entries = [TrialEntry.from_json(old), TrialEntry.from_json(failed)]
+    s = summarise_trials(entries)["variants"]["prior"]
+    assert (s["opened"]["successes"], s["opened"]["n"]) == (1, 2), "opened = success"
+    assert s["passed"] is None, "passed unknown"
+    assert s["outcomes"]["opened_stopped"] == 1 and s["outcomes"]["not_opened"] == 1
+    assert s["locked"]["locked_doors"] == 0 and "by_en1154_size" not in s
+    assert "| prior | unknown | 1/2" in markdown_trials_report(summarise_trials(entries))
