@@ -135,11 +135,11 @@ def trial_recording(services, session, row: TrialRow) -> tuple[Path, RecordingSu
             for t_s, text in record.events:
                 rec.note("info", str(text), t0_ns + int(round(float(t_s) * 1e9)), "doorkit.trial")
             end = int(t_ns[-1]) if len(t_ns) else t0_ns
-            if result.get("success"):
-                rec.note("info", f"opened in {result['time_to_open_s']:.2f} s, peak hand force "
-                                 f"{result['peak_force_n']:.1f} N", end)
-            else:
-                rec.note("error", f"not opened: {result.get('cause', row.cause)}", end)
+            from pipeline.execution.outcome_text import outcome_of_result, outcome_sentence  # noqa: PLC0415
+
+            said = outcome_sentence({"cause": row.cause, **result})
+            level = {"passed": "info", "opened": "info", "opened_stopped": "warning"}.get(outcome_of_result(result), "error")
+            rec.note(level, said, end)
         return path, rec.close()
     except BaseException:
         path.unlink(missing_ok=True)

@@ -189,6 +189,7 @@ class TrialRunner:
             robot_id, plan_id, duration = trial.robot_id, trial.plan_id, float(plan_row.duration_s)
         self._update(trial_id, status="running", started_at=_now())
         from pipeline.execution.errors import ErrorConfig  # noqa: PLC0415
+        from pipeline.execution.outcome_text import outcome_sentence  # noqa: PLC0415
         from pipeline.execution.trial import TrialConfig, run_trial  # noqa: PLC0415
 
         telemetry = TrialTelemetry(lambda m: services.live.apply_state(robot_id, m, trial_id=trial_id),
@@ -209,8 +210,7 @@ class TrialRunner:
                             finished_at=_now(), message=f"{telemetry.sent} telemetry samples streamed")
         events.publish("trial.finished", {"trial_id": trial_id, "plan_id": plan_id, "door_id": door_id,
                                           "status": "finished", "result": outcome, "error": ""})
-        summary = (f"opened in {result.time_to_open_s:.1f} s, peak hand force {result.peak_force_n:.0f} N"
-                   if result.success else f"not opened: {result.cause}")
+        summary = outcome_sentence(outcome)  # passed through, opened, opened then stopped, not opened, locked
         return "succeeded", f"trial {trial_id}: {summary}", {"trial_id": trial_id, "success": bool(result.success),
                                                              "cause": result.cause}
 

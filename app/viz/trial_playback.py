@@ -68,15 +68,16 @@ def _state_text(t: float, phase: str, force_W: np.ndarray, leaf_rad: float, hand
 
 
 def outcome_text(result: dict) -> str:
-    """One line: opened in how long with what peak force, or why not."""
+    """One line: passed through, opened, opened then stopped (why), not opened (why) or locked, in
+    the words of :func:`pipeline.execution.outcome_text.outcome_sentence`, its verdict in bold."""
     if not result:
         return ""
-    mode = result.get("mode", "")
-    if result.get("success"):
-        return (f"**opened** ({mode}) in {result.get('time_to_open_s', 0.0):.1f} s, peak hand force "
-                f"{result.get('peak_force_n', 0.0):.0f} N")
-    return f"**failed** ({mode}): {result.get('cause', '')}" + (
-        f" (in {result['stopped_phase']})" if result.get("stopped_phase") else "")
+    from pipeline.execution.outcome_text import outcome_of_result, outcome_sentence  # noqa: PLC0415
+
+    word = {"passed": "passed through", "opened": "opened", "opened_stopped": "opened, then stopped",
+            "not_opened": "failed", "locked": "locked"}[outcome_of_result(result)]
+    where = f" (in {result['stopped_phase']})" if result.get("stopped_phase") and word == "failed" else ""
+    return f"**{word}** ({result.get('mode', '')}): {outcome_sentence(result)}{where}"
 
 
 class TrialView:

@@ -334,6 +334,9 @@ OUTCOME_CASES = {
                 "result": {"after_open": "hand force over the limit (90 N)"}},
     "failed": {"status": "finished", "success": False, "cause": "stalled: the leaf does not follow", "peak_force_n": 61.0,
                "result": {"after_open": "", "stopped_phase": "swing"}},
+    "locked": {"status": "finished", "success": False, "peak_force_n": 52.0,
+               "cause": "locked: the handle turned twice and the leaf did not give (peak 52 N)",
+               "result": {"outcome": "locked", "after_open": "", "locked": True, "retries": [["unlatch", "x"]]}},
     "refused": {"status": "error", "message": "the plan was deleted"},
     "pending": {"status": "running", "progress": 0.5},
 }
@@ -360,7 +363,10 @@ def test_outcomes_in_plain_colours(module_page):
             assert got["text"] == ("Opened in 17.4 s, then stopped while letting go: hand force over the limit (90 N)"
                                    " · peak hand force 61 N (prior, seed 1)")
             assert " ok" not in f" {got['cls']}"
-    assert len({bg for bg, _ in colours.values()}) == 5 and len({b for _, b in colours.values()}) == 5, colours
+        if kind == "locked":  # the robot's own verdict, in its own colour and words
+            assert got["label"] == "Locked"
+            assert got["text"].startswith("Locked: the robot tried the handle twice and reported the door locked")
+    assert len({bg for bg, _ in colours.values()}) == 6 and len({b for _, b in colours.values()}) == 6, colours
     # plans and detections take the same kinds (and so the same colours)
     kinds = module_page.evaluate("""async () => { const m = await import('/js/outcome.js'); return [
       m.planOutcome({ id: 1, status: 'ok', n_waypoints: 9, duration_s: 3 }).kind,

@@ -222,3 +222,56 @@ def test_the_outcome_line_says_what_happened(module_page):
     assert line({"status": "finished", "success": False, "cause": cause, "peak_force_n": 36.3, "result": short}) == (
         f"Not opened: the leaf reached 41.5° of 44.4° · peak hand force 36 N · letting go: {cause} (perception, seed 2)")
     assert line({"status": "error", "message": "the plan was deleted"}) == "trial #4 could not run: the plan was deleted"
+
+
+def test_the_outcome_line_follows_the_trials_outcome(module_page):
+    """With an outcome in the result (TrialResult.outcome), the line and its colour follow it: passed through
+    green, opened but stopped amber (and why: never green), not opened red, locked its own (web/js/outcome.js)."""
+    def got(trial: dict) -> dict:
+        base = {"id": 4, "mode": "perception", "seed": 2, "progress": 1.0, "message": "", "cause": "",
+                "time_to_open_s": None, "peak_force_n": 40.0, "success": None, "status": "finished"}
+        return module_page.evaluate("async (t) => (await import('/js/outcome.js')).trialOutcome(t)", {**base, **trial})
+
+    r = {"after_open": "", "stopped_phase": "", "retries": []}
+    passed = got({"success": True, "time_to_open_s": 12.44, "result": dict(r, outcome="passed", passed=True)})
+    assert (passed["kind"], passed["label"]) == ("passed", "Passed through")
+    assert passed["text"] == "Passed through the door · opened in 12.4 s · peak hand force 40 N (perception, seed 2)"
+    # opened, no pass asked: the opening's success, green
+    assert got({"success": True, "time_to_open_s": 12.44, "result": dict(r, outcome="opened")})["kind"] == "passed"
+    # opened, then letting go stopped, the trial still a success (no pass asked): amber, with why
+    after = "hand force over the limit (90 N mean over 50 ms > 80 N)"
+    stopped = got({"success": True, "time_to_open_s": 17.44, "peak_force_n": 90.2,
+                   "result": dict(r, outcome="opened_stopped", after_open=after, stopped_phase="release")})
+    assert (stopped["kind"], stopped["label"]) == ("stopped", "Opened, then stopped")
+    assert stopped["text"] == f"Opened in 17.4 s, but stopped: {after} · peak hand force 90 N (perception, seed 2)"
+    # opened, then the pass stopped (success is now the pass): amber, never "not opened"
+    passing = got({"success": False, "time_to_open_s": 15.0, "cause": "robot touched the wall (base)",
+                   "result": dict(r, outcome="opened_stopped", after_open="robot touched the wall (base)")})
+    assert passing["kind"] == "stopped" and "but stopped: robot touched the wall (base)" in passing["text"]
+    locked = got({"success": False, "cause": "locked: the handle turned twice and the leaf did not give (peak 52 N)",
+                  "result": dict(r, outcome="locked", locked=True, retries=[["unlatch", "still latched"]])})
+    assert (locked["kind"], locked["label"]) == ("locked", "Locked")
+    assert locked["text"] == ("Locked: the robot tried the handle twice and reported the door locked · "
+                              "peak hand force 40 N (perception, seed 2)")
+    wrong = got({"success": False, "cause": "locked: the bar was pressed twice and the leaf did not give (peak 50 N)",
+                 "result": dict(r, outcome="locked", locked=False, retries=[["swing", "x"]])})
+    assert wrong["kind"] == "locked" and "reported the door locked — the door was not locked" in wrong["text"]
+    failed = got({"success": False, "cause": "stalled: the leaf does not follow",
+                  "result": dict(r, outcome="not_opened", stopped_phase="swing")})
+    assert (failed["kind"], failed["text"]) == ("failed", "Not opened: stalled: the leaf does not follow "
+                                                          "(stopped in swing) · peak hand force 40 N (perception, seed 2)")
+
+
+def test_the_3d_views_panel_line_never_says_a_stop_after_the_opening_as_opened():
+    """app/viz/trial_playback.outcome_text, the Trial panel's line, in the words of outcome_sentence."""
+    from app.viz.trial_playback import outcome_text
+
+    old = {"mode": "perception", "time_to_open_s": 17.44, "peak_force_n": 90.2, "after_open": "", "cause": "",
+           "retries": [], "stopped_phase": ""}  # a result stored before outcomes existed
+    line = outcome_text(dict(old, success=True, after_open="hand force over the limit (90 N)"))
+    assert line.startswith("**opened, then stopped** (perception): opened in 17.4 s, then stopped: hand force")
+    assert outcome_text(dict(old, success=False, cause="stalled", stopped_phase="swing")) == (
+        "**failed** (perception): not opened: stalled (in swing)")
+    assert outcome_text(dict(old, outcome="locked", success=False, locked=True, retries=[["unlatch", "x"]])).startswith(
+        "**locked** (perception): locked: the robot tried the handle twice")
+    assert outcome_text({}) == ""
