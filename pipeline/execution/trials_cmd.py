@@ -149,8 +149,13 @@ def run(args: argparse.Namespace) -> int:
             t, force = s["time_to_open_s"], s["peak_force_n"]
             time_text = "-" if not t else f"{t['median']:.1f} s"
             force_text = "-" if not force else f"{force['median']:.0f} N"
+            opened, locked = s["opened"], s["locked"]
+            verdicts = f"  opened {opened['successes']}/{opened['n']}"
+            if locked["locked_doors"] or locked["reported_on_unlocked"]:
+                verdicts += (f"  locked reported {locked['reported_locked']}/{locked['locked_doors']} "
+                             f"(+{locked['reported_on_unlocked']} on unlocked doors)")
             print(f"{name:24s} success {s['successes']:4d}/{s['n']:<4d} {100 * s['success_rate']:6.1f} % "
                   f"(Wilson 95 % {100 * lo:.1f}-{100 * hi:.1f})  time to open {time_text}  "
-                  f"peak force {force_text} (median)")
+                  f"peak force {force_text} (median){verdicts}")
         print(f"{len(entries)} trials ({resumed} resumed) in {wall:.0f} s, {args.workers} workers ({args.backend}) -> {out}")
     return 0
