@@ -11,7 +11,7 @@ from pipeline.execution.phases.interrupts import Stop
 from pipeline.geometry.se3 import make_transform
 from pipeline.robot.kinematics import IKConfig, solve_ik
 
-__all__ = ["grasp", "close_gripper", "open_gripper", "back_off", "yield_to_the_leaf", "regrasp", "retarget"]
+__all__ = ["grasp", "close_gripper", "open_gripper", "back_off", "stop_pressing", "regrasp", "retarget"]
 
 
 def grasp(ex) -> None:
@@ -73,26 +73,15 @@ def back_off(ex, distance_m: float) -> None:
         ex._tick(ex._solve(X, ex.q_cmd), ex.base_ref, np.zeros(3))
 
 
-def yield_to_the_leaf(ex, max_m: float = 0.02, speed_mps: float = 0.05, until_n: float = 10.0) -> None:
-    """Stop pressing before the fingers open: the arm's targets where the encoders say it is, then
-    the hand moved along the force the leaf exerts on it (it yields) until that force is under
-    ``until_n`` [N], by at most ``max_m`` [m] at ``speed_mps`` [m/s]: a hand that pushed or pulled
-    against a leaf that did not give lets go of that force (else the fingers opening on a pressed
-    bar add to it)."""
-    ex.q_cmd, ex.holding = ex.read_q(), False  # letting go: a slip now is no news
-    X = ex.measured_hand().copy()
-    step = speed_mps * ex.dt
-    for _ in range(int(np.ceil(max_m / step))):
-        f = np.asarray(ex.force_W, dtype=float)
-        n = float(np.linalg.norm(f))
-        if n < until_n:
-            return
-        X = make_transform(None, step * f / n) @ X
-        ex._tick(ex._solve(X, ex.q_cmd), ex.base_ref, np.zeros(3))
+def stop_pressing(ex) -> None:
+    """Before the fingers open: the arm's targets where the encoders say it is, so a hand that
+    pushed or pulled against a leaf that did not give lets go of that force (holding off: a slip
+    now is no news)."""
+    ex.q_cmd, ex.holding = ex.read_q(), False
 
 
 def regrasp(ex) -> None:
-    yield_to_the_leaf(ex)
+    stop_pressing(ex)
     open_gripper(ex)
     back_off(ex, ex.config.backoff_m)
     start = ex.ref.phase_span("grasp")[0]

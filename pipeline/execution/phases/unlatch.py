@@ -53,9 +53,10 @@ def leaf_has_given(ex) -> bool:
 
 def turn_and_unlatch(ex) -> None:
     """Turn the handle (when the plan does), then pull or push the bolt clear of the strike; one
-    retry with the handle turned further when the leaf did not give. A turn that stalls, a hand
-    that slips off a turned handle, or a leaf that still has not given after that retry raises
-    ``Latched`` (the executor regrasps once, then reports the door locked)."""
+    retry with the handle turned further when the leaf did not give. A turn that stalls, or a
+    stall or a leaf still not opened after that retry, raises ``Latched`` (as the follower does
+    for a hand pressing hard or slipping off before the leaf gave): the executor regrasps once,
+    then reports the door locked."""
     c = ex.config
     tries = handle_tries(ex)
     unlatch = ex.ref.phase_span("unlatch")
