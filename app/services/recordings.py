@@ -138,7 +138,8 @@ def trial_recording(services, session, row: TrialRow) -> tuple[Path, RecordingSu
             from pipeline.execution.outcome_text import outcome_of_result, outcome_sentence  # noqa: PLC0415
 
             said = outcome_sentence({"cause": row.cause, **result})
-            level = {"passed": "info", "opened": "info", "opened_stopped": "warning"}.get(outcome_of_result(result), "error")
+            level = {"passed": "info", "opened": "info",
+                     "opened_stopped": "warning"}.get(outcome_of_result(result), "error")
             rec.note(level, said, end)
         return path, rec.close()
     except BaseException:

@@ -1,9 +1,10 @@
 """The report of a ``doorkit trials`` sweep: per variant the success rate with a Wilson 95 %
 interval, passed through beside opened and the verdicts of :mod:`pipeline.execution.trials_verdicts`
-(outcomes, locked doors, targets, closer sizes, mechanical effects, hand force), breakdowns (handle type, push/pull, prior error), failure causes grouped by their text,
-what happened after the door was open, time to open against the plan, hand force, real-time
-factor and CPU, the perception estimate's error, and paired comparisons (McNemar's exact test)
-on the doors both variants ran. JSON, Markdown and PNG (:mod:`pipeline.execution.trials_plots`).
+(outcomes, locked doors, targets, closer sizes, mechanical effects, hand force), breakdowns
+(handle type, push/pull, prior error), failure causes grouped by their text, what happened after
+the door was open, time to open against the plan, hand force, real-time factor and CPU, the
+perception estimate's error, and paired comparisons (McNemar's exact test) on the doors both
+variants ran. JSON, Markdown and PNG (:mod:`pipeline.execution.trials_plots`).
 """
 
 from __future__ import annotations
