@@ -42,7 +42,7 @@ class ExecutorConfig:
     loads a stiffly held hand to 56 N for a moment without any latch, test_executor.py's stiff
     ablation; a bar pressed on a locked door reads as a leaf that opened a few degrees and is
     caught in the swing);
-    locked_leaf_rad [rad]: a turn that stalls, a stall or a leaf not given at the end of the
+    locked_leaf_rad [rad]: a turn that stalls or slips, a stall or a leaf not given at the end of the
     unlatch, with the leaf read below this angle (the still-latched check's span), is the bolt
     still in the strike (the regrasp retry), and after the retries the robot's verdict "locked"
     (it stops and says so rather than force the door);

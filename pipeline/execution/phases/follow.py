@@ -72,10 +72,12 @@ def follow(ex, t_end: float, until=None) -> bool:
         try:
             ex._tick(q_target, base_ref, vel)
         except Slip as slip:
-            # pulled or pushed off the handle before the leaf gave (as last read): the bolt held
-            if not checking_latch:
+            # off the handle while turning it, or pulled or pushed off before the leaf gave (as
+            # last read): the handle or the bolt held
+            if not (checking_latch or sample.phase == "turn"):
                 raise
-            raise Latched(sample.phase, "the handle slid out of the grip and the leaf did not give") from slip
+            why = "while turning it" if sample.phase == "turn" else "and the leaf did not give"
+            raise Latched(sample.phase, f"the handle slid out of the grip {why}") from slip
         rate = guarded_rate(ex, sample.phase)
         # the leaf's opening as the hand's path reads it, once a period while swinging it
         leaf_read = ex.door_model.leaf_angle(ex.measured_hand()[:3, 3]) \

@@ -23,10 +23,11 @@ _TURNING = ("lever", "knob")
 @dataclass
 class HandleTries:
     """What the robot did to the handle, as its own sensors read it, for its "locked" verdict:
-    turned_rad: per grasp, how far the hand turned in the turn phase [rad] (encoders and the
-    nominal kinematics); unlatches: how many times the leaf was pulled or pushed against the
-    strike."""
+    turns: how many turns were begun; turned_rad: per turn that ran to its end, how far the hand
+    turned [rad] (encoders and the nominal kinematics); unlatches: how many times the leaf was
+    pulled or pushed against the strike."""
 
+    turns: int = 0
     turned_rad: list[float] = field(default_factory=list)
     unlatches: int = 0
 
@@ -63,6 +64,7 @@ def turn_and_unlatch(ex) -> None:
     turn = ex.ref.phase_span("turn")
     if turn is not None:
         X0 = ex.measured_hand().copy()
+        tries.turns += 1
         try:
             follow(ex, turn[1])
         except Stall as stall:
@@ -107,15 +109,19 @@ def _times(n: int) -> str:
 
 def locked_cause(ex) -> str:
     """The robot's verdict after its bounded try, saying what it tried and the largest hand force
-    of those tries, e.g. "locked: the handle turned twice and the leaf did not give (peak 48 N)";
+    of those tries, e.g. "locked: the handle turned twice and the leaf did not give (peak 48 N)",
+    "locked: the handle did not turn, tried twice (peak 33 N)" (every turn stalled or slipped);
     starts with :data:`pipeline.execution.passage.LOCKED_CAUSE_PREFIX`. How far the hand turned
     is said, not judged: a lever or knob held by a pinch slides between the pads when it is
     blocked, so the hand turns nearly as far on a locked latch bolt as on a deadbolt."""
     tries = handle_tries(ex)
     peak = max([0.0] + [ex.phase_peaks.get(p, 0.0) for p in ("turn", "unlatch", "swing")])
     if ex.handle.type in _TURNING:
-        turned = f"; the hand turned {np.rad2deg(max(tries.turned_rad)):.0f}°" if tries.turned_rad else ""
-        what = f"the handle turned {_times(max(len(tries.turned_rad), 1))}"
+        begun, done = max(tries.turns, 1), len(tries.turned_rad)
+        turned = f"; the hand turned {np.rad2deg(max(tries.turned_rad)):.0f}°" if done else ""
+        if done == 0:  # every turn stalled or slipped off: the handle itself held
+            return f"{LOCKED_CAUSE_PREFIX}: the handle did not turn, tried {_times(begun)} (peak {peak:.0f} N)"
+        what = f"the handle turned {_times(done)}" + (f" in {begun} tries" if done < begun else "")
     else:
         verb = "pressed" if ex.handle.type == "push_bar" else "tried"
         what, turned = f"the bar was {verb} {_times(max(tries.unlatches, 1))}", ""

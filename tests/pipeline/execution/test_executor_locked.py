@@ -67,3 +67,18 @@ def test_an_unlocked_standard_door_that_opens_is_not_reported_locked(robot):
     assert not r.locked and r.dynamics["rub_moment_nm"] > 0.0
     assert r.opened and r.success and not r.reported_locked and r.outcome == "opened", (r.outcome, r.cause)
     assert not r.cause.startswith(LOCKED_CAUSE_PREFIX)
+
+
+def test_a_lever_that_does_not_turn_is_reported_locked_saying_so(robot):
+    # door 14 of seed 2 in prior mode (the map's errors on), its standard draw 14 with the latch
+    # bolt locked: the lever slides out of the pinch while the hand turns it, twice
+    index, seed = 14, trial_seed(2, 14)
+    case = make_trial_case(index, seed)
+    assert case.door.handle_on(case.face).type == "lever"
+    dyn = replace(sample_door_dynamics(np.random.default_rng(index), case.door, "lever", DynamicsRanges.standard()),
+                  locked=1.0, lock_type=1.0)
+    r, _ = run_trial(index, seed, TrialConfig(mode="prior", dynamics=DynamicsRanges.standard()), robot=robot, case=case,
+                     dynamics=dyn)
+    assert r.reported_locked and r.stopped_phase == "turn", (r.outcome, r.cause)
+    assert r.cause.startswith(f"{LOCKED_CAUSE_PREFIX}: the handle did not turn, tried twice"), r.cause
+    assert "slid out of the grip while turning" in r.retries[0][1] and r.peak_force_n < BOUND_N
