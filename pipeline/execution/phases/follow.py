@@ -8,7 +8,7 @@ import numpy as np
 
 from pipeline.execution.phases.contact import (cap_base_velocity, contact_targets, guarded_rate, task_directions,
                                               unlatch_task_frame)
-from pipeline.execution.phases.interrupts import Latched, Stall, Stop
+from pipeline.execution.phases.interrupts import Latched, Slip, Stall, Stop
 from pipeline.execution.reference import CONTACT_PHASES
 
 __all__ = ["follow"]
@@ -21,6 +21,7 @@ def follow(ex, t_end: float, until=None) -> bool:
     blend_from = None
     paused = pressed = 0.0
     last_base = None
+    checking_latch = False  # whether the last period was in the still-latched check's span
     while ex.tau < t_end - 1e-9:
         sample = ex.ref.sample(ex.tau)
         ex.phase = sample.phase
@@ -68,7 +69,15 @@ def follow(ex, t_end: float, until=None) -> bool:
             vel = d / ex.dt
         vel = cap_base_velocity(ex, vel)
         last_base = base_ref
-        ex._tick(q_target, base_ref, vel)
+        try:
+            ex._tick(q_target, base_ref, vel)
+        except Slip as slip:
+            # off the handle while turning it, or pulled or pushed off before the leaf gave (as
+            # last read): the handle or the bolt held
+            if not (checking_latch or sample.phase == "turn"):
+                raise
+            why = "while turning it" if sample.phase == "turn" else "and the leaf did not give"
+            raise Latched(sample.phase, f"the handle slid out of the grip {why}") from slip
         if sample.phase == "pass":
             # the base drives the leaf on or rests it on its side: a leaf it cannot move (latched
             # again, a stop) holds the base back, and the robot must not force it
@@ -80,12 +89,17 @@ def follow(ex, t_end: float, until=None) -> bool:
         # the leaf's opening as the hand's path reads it, once a period while swinging it
         leaf_read = ex.door_model.leaf_angle(ex.measured_hand()[:3, 3]) \
             if ex.holding and sample.phase == "swing" else None
-        if ex.holding and ex.handle.type in ("lever", "knob") and (
-                sample.phase == "unlatch" or (leaf_read is not None and leaf_read < c.latched_check_until_rad)):
-            pressed = pressed + ex.dt if np.linalg.norm(ex.force_W) > c.latched_force_n else 0.0
+        checking_latch = ex.holding and (
+            sample.phase == "unlatch" or (leaf_read is not None and leaf_read < c.latched_check_until_rad))
+        if checking_latch:
+            f = float(np.linalg.norm(ex.force_W))
+            pressed = pressed + ex.dt if f > c.latched_force_n else 0.0
             if pressed >= c.latched_hold_s:
                 raise Latched(sample.phase, f"the leaf does not give (hand force over {c.latched_force_n:.0f} N "
                                              f"for {c.latched_hold_s:.1f} s): still latched")
+            if f > c.latched_cap_force_n:  # the try stays bounded
+                raise Latched(sample.phase, f"the leaf does not give (hand force {f:.0f} N > "
+                                             f"{c.latched_cap_force_n:.0f} N): still latched")
         else:
             pressed = 0.0
         paused = paused + ex.dt if rate <= 0.0 else 0.0

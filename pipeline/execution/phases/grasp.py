@@ -11,7 +11,7 @@ from pipeline.execution.phases.interrupts import Stop
 from pipeline.geometry.se3 import make_transform
 from pipeline.robot.kinematics import IKConfig, solve_ik
 
-__all__ = ["grasp", "close_gripper", "open_gripper", "back_off", "regrasp", "retarget"]
+__all__ = ["grasp", "close_gripper", "open_gripper", "back_off", "stop_pressing", "regrasp", "retarget"]
 
 
 def grasp(ex) -> None:
@@ -73,7 +73,15 @@ def back_off(ex, distance_m: float) -> None:
         ex._tick(ex._solve(X, ex.q_cmd), ex.base_ref, np.zeros(3))
 
 
+def stop_pressing(ex) -> None:
+    """Before the fingers open: the arm's targets where the encoders say it is, so a hand that
+    pushed or pulled against a leaf that did not give lets go of that force (holding off: a slip
+    now is no news)."""
+    ex.q_cmd, ex.holding = ex.read_q(), False
+
+
 def regrasp(ex) -> None:
+    stop_pressing(ex)
     open_gripper(ex)
     back_off(ex, ex.config.backoff_m)
     start = ex.ref.phase_span("grasp")[0]
