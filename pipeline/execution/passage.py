@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.geometry.footprint import footprint_corners_W
 from pipeline.geometry.se3 import invert
 from pipeline.io.door_spec import DoorSpec
 
@@ -26,16 +27,6 @@ __all__ = ["OUTCOMES", "LOCKED_CAUSE_PREFIX", "footprint_corners_W", "footprint_
 OUTCOMES = ("passed", "opened", "opened_stopped", "not_opened", "locked")
 # the executor's stop cause when it gives up on a latch that does not release (phases/unlatch.py)
 LOCKED_CAUSE_PREFIX = "locked"
-
-
-def footprint_corners_W(base_xytheta: np.ndarray, footprint_m: tuple[float, float]) -> np.ndarray:
-    """(4, 2) corners [m] in W of the base's rectangle (length along M's x, width along its y,
-    centred on M) at base pose (3,) [m, m, rad]."""
-    x, y, th = (float(v) for v in np.asarray(base_xytheta, dtype=float))
-    hl, hw = footprint_m[0] / 2.0, footprint_m[1] / 2.0
-    local = np.array([[hl, hw], [hl, -hw], [-hl, -hw], [-hl, hw]])
-    c, s = np.cos(th), np.sin(th)
-    return local @ np.array([[c, s], [-s, c]]) + np.array([x, y])
 
 
 def start_side(door: DoorSpec, base_xytheta: np.ndarray) -> float:

@@ -1,16 +1,25 @@
 """Through the door once it is open: the geometry of the pass and its plan phases.
 
-How the robot gets through a push door with a closer on it, as a person does with a hip: the
-swing takes the leaf to its full opening; in ``hold_open`` the hand keeps the handle where it is
-while the base drives into the doorway, facing through it, with its hinge-side flank a few
-centimetres off the held leaf; the hand lets go (``release``) and the arm tucks (``retreat``):
-the closer brings the leaf those few centimetres onto the base's side, which holds it from then
-on; in ``pass`` the base drives straight on through, the leaf sliding along its flank, until the
-whole footprint is beyond the wall and clear of the leaf's sweep, and the leaf closes behind it.
+How the robot gets through a push door with a closer on it, two ways (``door_plan`` tries the
+one ``PlanConfig.pass_hold_open`` names first, then the other):
+- the base pushes (:func:`plan_base_push`, first by default): the swing opens the leaf as far as
+  the gap lets the base through; in ``hold_open`` the hand keeps the handle while the base drives
+  onto a lane along the latch jamb until its front corner stands a few centimetres off the leaf;
+  the hand lets go (``release``), the arm tucks (``retreat``) and the leaf comes to rest on the
+  base; in ``pass`` the base drives on through, pushing the leaf open as a shoulder does;
+- the hand holds (:func:`plan_pass`): the swing takes the leaf to 90°; in ``hold_open`` the hand
+  keeps the handle where it is while the base drives into the doorway, facing through it, its
+  hinge-side flank a few centimetres off the held leaf; release and retreat as above, the closer
+  bringing the leaf onto the base's side, which holds it as a hip does; ``pass`` drives on.
+Either way the pass ends with the whole footprint beyond the wall and clear of the leaf's sweep,
+and the leaf closes behind the robot.
 
 A pull door opens towards the robot, which then stands on the leaf's hinge side behind it: to
 get through it must hand the leaf over round its free edge (to the base's other side or a second
-grasp), which this planner does not do yet; :func:`pass_lane_D` refuses it with that reason.
+grasp), which this planner does not do yet; both ways refuse it with that reason.
+
+The lanes assume the doorway the maps draw (the leaf + 2.5 cm a side); the collision checker,
+not the lane, decides what is clear.
 
 Frames: D is the door (conventions.md); ``side`` is +1 when the robot starts on D's +y side.
 """
@@ -21,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.geometry.footprint import footprint_corners_W
 from pipeline.geometry.se3 import interpolate_pose, invert
 from pipeline.io.door_spec import DoorSpec
 from pipeline.planning.plan_samples import Refusal, Sample, line, wrap
@@ -74,7 +84,7 @@ def pass_lane_D(door: DoorSpec, push: bool, side: float, footprint_m: tuple[floa
     # the hand can hold the handle while the arm's shoulder (0.15 m ahead of the centre) is
     # about level with it, or a little before or past it
     hold = tuple(float(handle_y_D_m - travel * (0.15 + d)) for d in (0.0, -0.1, 0.1, -0.2, 0.2))
-    hold = tuple(y for y in hold if travel * y > travel * 0.0 - 0.1)  # never hold from before the doorway
+    hold = tuple(y for y in hold if travel * y > -0.1)  # never hold from before the doorway
     # the end: the rear corners past the wall, and outside the leaf's sweep (radius = its width)
     past_wall = wall_face + length / 2.0 + beyond_m
     sweep = float(np.sqrt(max((door.width + beyond_m) ** 2 - x_flank ** 2, 0.0))) + length / 2.0
@@ -101,7 +111,7 @@ def plan_pass(p, samples: list[Sample], release_poses: list, angle: float, push:
     last = samples[-1]
     X_WE = robot.ee_pose(last.base, last.q)
     X_DW = invert(np.asarray(door.X_WD, dtype=float))
-    side = 1.0 if (X_DW @ np.append(samples[0].base[:2], [0.0, 1.0]))[1] >= 0.0 else -1.0
+    side = _start_side(door, samples[0].base)
     try:
         lane = pass_lane_D(door, push, side, robot.base.footprint_m, c.pass_wall_depth_m,
                            c.pass_flank_gap_m, c.pass_beyond_m, float((X_DW @ X_WE)[1, 3]))
@@ -148,12 +158,7 @@ def pushed_angle_rad(door: DoorSpec, base_xytheta: np.ndarray, footprint_m: tupl
     grown by ``margin_m`` [m]) that lies within the leaf's reach on its swing side, or
     ``angle_rad`` when none does (the leaf is not in the way)."""
     X_DW = invert(np.asarray(door.X_WD, dtype=float))
-    length, width = footprint_m[0] + 2.0 * margin_m, footprint_m[1] + 2.0 * margin_m
-    x, y, th = (float(v) for v in base_xytheta)
-    local = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]]) * np.array([length / 2.0, width / 2.0])
-    c, s = np.cos(th), np.sin(th)
-    corners_W = local @ np.array([[c, s], [-s, c]]) + np.array([x, y])
-    corners = corners_W @ X_DW[:2, :2].T + X_DW[:2, 3]
+    corners = footprint_corners_W(base_xytheta, footprint_m, grow_m=margin_m) @ X_DW[:2, :2].T + X_DW[:2, 3]
     sgn = 1.0 if door.swing == "ccw" else -1.0
     r = np.linalg.norm(corners, axis=1)
     alpha = np.arctan2(sgn * corners[:, 1], corners[:, 0])
@@ -170,9 +175,7 @@ def plan_base_push(p, samples: list[Sample], release_poses: list, angle: float, 
     leaf's angle at each sample is where the base has pushed it: :func:`pushed_angle_rad`), to
     the far side clear of the sweep. Refusal with the reason when a collision or the geometry
     rules it out. Arguments as :func:`plan_pass`."""
-    door = p.door
-    X_DW = invert(np.asarray(door.X_WD, dtype=float))
-    side = 1.0 if (X_DW @ np.append(samples[0].base[:2], [0.0, 1.0]))[1] >= 0.0 else -1.0
+    side = _start_side(p.door, samples[0].base)
     if not push:
         raise Refusal(PULL_DOOR_REASON)
     failure = Refusal("pass: no lane through the doorway")
@@ -259,6 +262,12 @@ def _base_push_lane(p, samples: list[Sample], release_poses: list, angle: float,
                           part=hit)
         out.append(nxt)
     return out
+
+
+def _start_side(door: DoorSpec, base_xytheta: np.ndarray) -> float:
+    """+1 when the base (3,) stands on D's +y side of the wall, else -1."""
+    X_DW = invert(np.asarray(door.X_WD, dtype=float))
+    return 1.0 if float(X_DW[1, :2] @ np.asarray(base_xytheta, dtype=float)[:2] + X_DW[1, 3]) >= 0.0 else -1.0
 
 
 def _retreat(p, samples: list[Sample], angle: float) -> list[Sample]:

@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from pipeline.execution.passage import (OUTCOMES, classify_outcome, footprint_beyond_doorway, footprint_corners_W,
-                                        start_side)
+from pipeline.execution.passage import OUTCOMES, classify_outcome, footprint_beyond_doorway, start_side
 from pipeline.geometry.se3 import make_transform, rot_z
 from pipeline.io.door_spec import parse_door_spec
 
@@ -12,13 +11,6 @@ from pipeline.io.door_spec import parse_door_spec
 def _door(yaw: float, t=(1.0, -2.0, 0.0)):
     return parse_door_spec({"name": "d", "width": 0.9, "height": 2.1, "thickness": 0.04, "swing": "ccw",
                             "X_WD": make_transform(rot_z(yaw), list(t)).tolist(), "handles": []})
-
-
-def test_corners_are_the_rectangle_turned_with_the_base():
-    corners = footprint_corners_W(np.array([1.0, 2.0, np.pi / 2]), (0.6, 0.4))
-    # turned by 90°: the length (0.6) now runs along W's y
-    assert np.allclose(np.sort(corners[:, 0]), [0.8, 0.8, 1.2, 1.2])
-    assert np.allclose(np.sort(corners[:, 1]), [1.7, 1.7, 2.3, 2.3])
 
 
 @pytest.mark.parametrize("yaw", [0.0, 0.7, -2.5])

@@ -5,7 +5,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pipeline.execution.passage import footprint_beyond_doorway, footprint_corners_W
+from pipeline.execution.passage import footprint_beyond_doorway
+from pipeline.geometry.footprint import footprint_corners_W
 from pipeline.execution.trial import TrialConfig, make_trial_case, trial_seed
 from pipeline.geometry.se3 import invert
 from pipeline.planning.door_plan import PHASES, PlanConfig, plan_door_opening
