@@ -69,7 +69,7 @@ class TrialConfig:
     (False: the trial ends with the map's refusal); pass_through: after opening, hold the door and
     drive through it, success then meaning the footprint ended beyond the doorway
     (:mod:`pipeline.execution.passage`); wall_thickness_m: the wall's depth at the doorway, for
-    that verdict [m]; renderer: what draws perception's frames, "mujoco" (the physics world
+    that verdict and the pass's plan [m]; renderer: what draws perception's frames, "mujoco" (the physics world
     rasterised by MuJoCo: the robot in view, the door as it is) or "raycast" (the project's ray
     caster on a scene of the true door; pipeline.execution.perceive); seed: mixed into every draw
     (the trial's own seed comes from :func:`run_trial`)."""
@@ -505,7 +505,8 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
                             if config.errors.door_dynamics else nominal_door_dynamics(case.door, handle.type))
     errors = sample_errors(err_rng, case.door, case.face, case.start_xytheta, robot, replace(config.errors, seed=seed))
     known = planned_door or (case.door if config.mode == "oracle" else errors.prior)
-    plan_cfg = replace(config.plan, seed=int(seed % (2**31)), pass_through=config.pass_through or config.plan.pass_through)
+    plan_cfg = replace(config.plan, seed=int(seed % (2**31)), pass_through=config.pass_through or config.plan.pass_through,
+                       pass_wall_depth_m=config.wall_thickness_m)  # one wall for the plan and the referee
     config = replace(config, plan=plan_cfg)
     search = _PlanSearch(config)
     if plan is None:
