@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from pipeline.execution.perceive import PerceptionConfig, _look_at, render_capture, render_capture_mujoco, world_camera  # noqa: E402
+from pipeline.execution.perceive import PerceptionConfig, camera_facing_handle, render_capture, render_capture_mujoco, world_camera  # noqa: E402
 from pipeline.physics.dynamics import nominal_door_dynamics  # noqa: E402
 from pipeline.physics.world import build_world  # noqa: E402
 from pipeline.planning.scenarios import COMBINATIONS, make_case  # noqa: E402
@@ -44,11 +44,7 @@ def main() -> int:
     sim = SimConfig(sensor="d435i-realistic", raycast_threads=1)
     config = PerceptionConfig(sim=sim)
     scene = scene_for_door(case.door, handle.face, np.random.default_rng(0), sim, wall_thickness_m=0.10)
-    X_WH = case.door.X_WD @ handle.X_DH
-    n = X_WH[:3, 2].copy()
-    n[2] = 0.0
-    n /= np.linalg.norm(n)
-    X_WC = _look_at(X_WH[:3, 3] + 0.55 * n + np.array([0.0, 0.0, 0.1]), X_WH[:3, 3].copy())
+    X_WC = camera_facing_handle(case.door.X_WD @ handle.X_DH, 0.55, 0.1)
     rng = np.random.default_rng(0)
 
     t0 = time.perf_counter()

@@ -36,8 +36,8 @@ from pipeline.sim.config import SimConfig
 from pipeline.sim.render import apply_sensor_model, camera_rays, render_scene, sensor_geometry
 from pipeline.sim.scene import SimScene
 
-__all__ = ["PerceptionConfig", "look_configuration", "render_capture", "render_capture_mujoco", "world_camera",
-           "estimate_handle"]
+__all__ = ["PerceptionConfig", "look_configuration", "camera_facing_handle", "render_capture", "render_capture_mujoco",
+           "world_camera", "estimate_handle"]
 
 
 @dataclass(frozen=True)
@@ -86,21 +86,27 @@ def _look_at(p_camera_W: np.ndarray, p_target_W: np.ndarray) -> np.ndarray:
     return make_transform(np.column_stack([x, np.cross(z, x), z]), p_camera_W)
 
 
+def camera_facing_handle(X_WH: np.ndarray, distance_m: float, height_m: float = 0.0) -> np.ndarray:
+    """X_WC (4, 4) of an upright camera ``distance_m`` [m] out along the handle's face normal
+    (its +z, made horizontal) and ``height_m`` [m] above the grasp point, looking at it."""
+    n = np.asarray(X_WH, dtype=float)[:3, 2].copy()
+    n[2] = 0.0
+    n /= max(np.linalg.norm(n), 1e-9)
+    p = np.asarray(X_WH, dtype=float)[:3, 3]
+    return _look_at(p + distance_m * n + np.array([0.0, 0.0, height_m]), p.copy())
+
+
 def look_configuration(robot: RobotModel, X_WH: np.ndarray, base_xytheta: np.ndarray, q_now: np.ndarray,
                        checker: CollisionChecker | None, config: PerceptionConfig) -> tuple[np.ndarray, np.ndarray] | None:
     """Arm joints (n_arm,) that put the camera in front of the handle ``X_WH`` (its face normal
     is +z) from the base where it stands, and the camera pose X_WC they give; None when no tried
     distance is reachable and collision-free (along the joint path from ``q_now`` too)."""
     X_CE = invert(robot.camera_pose(np.zeros(3), robot.posture_q)) @ robot.ee_pose(np.zeros(3), robot.posture_q)
-    n = X_WH[:3, 2].copy()
-    n[2] = 0.0
-    n /= max(np.linalg.norm(n), 1e-9)
-    p = X_WH[:3, 3]
     ik = IKConfig(max_iters=150, tol_pos_m=1e-3, tol_rot_rad=1e-2, damping=0.02)
     lo, hi = robot.q_lower + config.joint_margin_rad, robot.q_upper - config.joint_margin_rad
     candidates = [(d, h) for d in config.look_distances_m for h in config.look_heights_m]
     for d, h in candidates:
-        X_WC = _look_at(p + d * n + np.array([0.0, 0.0, h]), p)
+        X_WC = camera_facing_handle(X_WH, d, h)
         res = solve_ik(robot, X_WC @ X_CE, base_xytheta, q_now, ik, q_posture=robot.posture_q)
         if not res.success or np.any(res.q < lo) or np.any(res.q > hi):
             continue

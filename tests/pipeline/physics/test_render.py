@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.execution.perceive import PerceptionConfig, _look_at, render_capture, render_capture_mujoco, world_camera
+from pipeline.execution.perceive import PerceptionConfig, _look_at, camera_facing_handle, render_capture, render_capture_mujoco, world_camera
 from pipeline.physics.dynamics import nominal_door_dynamics
 from pipeline.physics.render import EGL_PACKAGES
 from pipeline.physics.world import build_world
@@ -41,11 +41,7 @@ def door_world(robot):
     world.reset(case.base_start_xytheta, robot.tuck_q)
     sim = SimConfig(sensor="d435i-realistic")
     scene = scene_for_door(case.door, handle.face, np.random.default_rng(3), sim, wall_thickness_m=0.10)
-    X_WH = case.door.X_WD @ handle.X_DH
-    n = X_WH[:3, 2].copy()
-    n[2] = 0.0
-    n /= np.linalg.norm(n)
-    X_WC = _look_at(X_WH[:3, 3] + 0.6 * n + np.array([0.0, 0.0, 0.1]), X_WH[:3, 3].copy())
+    X_WC = camera_facing_handle(case.door.X_WD @ handle.X_DH, 0.6, 0.1)
     return world, scene, sim, X_WC
 
 
