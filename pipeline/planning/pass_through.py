@@ -85,11 +85,8 @@ def pass_lane_D(door: DoorSpec, push: bool, side: float, footprint_m: tuple[floa
     # about level with it, or a little before or past it
     hold = tuple(float(handle_y_D_m - travel * (0.15 + d)) for d in (0.0, -0.1, 0.1, -0.2, 0.2))
     hold = tuple(y for y in hold if travel * y > -0.1)  # never hold from before the doorway
-    # the end: the rear corners past the wall, and outside the leaf's sweep (radius = its width)
-    past_wall = wall_face + length / 2.0 + beyond_m
-    sweep = float(np.sqrt(max((door.width + beyond_m) ** 2 - x_flank ** 2, 0.0))) + length / 2.0
-    goal = travel * max(past_wall, sweep)
-    return PassLane(x_centre_m=float(x_centre), heading_D_rad=heading, hold_y_m=hold, goal_y_m=float(goal))
+    goal = _goal_y(door, side, length, x_flank, wall_face, beyond_m)
+    return PassLane(x_centre_m=float(x_centre), heading_D_rad=heading, hold_y_m=hold, goal_y_m=goal)
 
 
 def lane_pose_W(door: DoorSpec, lane: PassLane, y_D: float) -> np.ndarray:
@@ -127,25 +124,14 @@ def plan_pass(p, samples: list[Sample], release_poses: list, angle: float, push:
         goal = lane_pose_W(door, lane, y_hold)
         dist = float(np.linalg.norm(goal[:2] - last.base[:2])) + 0.3 * abs(wrap(goal[2] - last.base[2]))
         n = max(2, int(np.ceil(dist / 0.04)))
-        nominals = [np.array([last.base[0] + s * (goal[0] - last.base[0]), last.base[1] + s * (goal[1] - last.base[1]),
-                              last.base[2] + s * wrap(goal[2] - last.base[2])]) for s in line(n)]
+        nominals = _base_line(last.base, goal, n)
         try:
             out = p.cartesian(samples, [(X_WE, angle, last.turn)] * n, "hold_open", allow_base=False,
                               base_nominals=nominals)
             out += p.cartesian(samples + out, backoff, "release", allow_base=False)
             out += _retreat(p, samples + out, angle)
-            end = lane_pose_W(door, lane, lane.goal_y_m)
-            prev = out[-1]
-            k = max(1, int(np.ceil(np.linalg.norm(end[:2] - prev.base[:2]) / 0.1)))
-            for s in line(k):
-                b = prev.base + s * (end - prev.base)
-                b[2] = end[2]
-                nxt = Sample("pass", b, robot.tuck_q.copy(), angle, 0.0)
-                hit = p.check_segment(out[-1], nxt, step_m=max(c.collision_step_m, 0.05))
-                if hit:
-                    raise Refusal(f"pass: collision ({hit}) driving through the doorway", part=hit)
-                out.append(nxt)
-            return out
+            return out + _drive_through(p, out[-1], lane_pose_W(door, lane, lane.goal_y_m), 0.1,
+                                        lambda base, prev: angle, "driving through the doorway")
         except Refusal as r:
             failure = r
     raise failure
@@ -198,10 +184,8 @@ def _base_push_lane(p, samples: list[Sample], release_poses: list, angle: float,
     x_centre = jamb - jamb_clearance - width / 2.0
     lane = PassLane(x_centre_m=float(x_centre), heading_D_rad=float(np.arctan2(-side, 0.0)), hold_y_m=(),
                     goal_y_m=0.0)
-    x_flank = x_centre - width / 2.0
     wall_face = c.pass_wall_depth_m / 2.0
-    sweep = float(np.sqrt(max((door.width + c.pass_beyond_m) ** 2 - x_flank ** 2, 0.0))) + length / 2.0
-    goal_y = -side * max(wall_face + length / 2.0 + c.pass_beyond_m, sweep)
+    goal_y = _goal_y(door, side, length, x_centre - width / 2.0, wall_face, c.pass_beyond_m)
     clearance = c.collision_margin_m + door.thickness / 2.0 + 0.01  # the leaf's face, the checker's margin
 
     def leaf_at(y: float) -> float:  # the block pose as close to the leaf as the checker's margin lets it
@@ -229,8 +213,7 @@ def _base_push_lane(p, samples: list[Sample], release_poses: list, angle: float,
     for stops in routes:
         nominals, prev_pose = [], last.base
         for pose in stops:
-            dist = float(np.linalg.norm(pose[:2] - prev_pose[:2]))
-            nominals += [prev_pose + s * (pose - prev_pose) for s in line(max(2, int(np.ceil(dist / 0.04))))]
+            nominals += _base_line(prev_pose, pose, max(2, int(np.ceil(np.linalg.norm(pose[:2] - prev_pose[:2]) / 0.04))))
             prev_pose = pose
         try:
             # arm-only IK from each nominal base pose, the base moved off it (whole-body) only where
@@ -246,21 +229,47 @@ def _base_push_lane(p, samples: list[Sample], release_poses: list, angle: float,
     # after it onto the base, the handle with it
     out += p.cartesian(samples + out, _further(release_poses, 2.0), "release", allow_base=False)
     out += _retreat(p, samples + out, angle)
-    goal = lane_pose_W(door, lane, goal_y)
-    prev = out[-1]
-    k = max(1, int(np.ceil(np.linalg.norm(goal[:2] - prev.base[:2]) / 0.05)))
-    for s in line(k):
-        base = prev.base + s * (goal - prev.base)
-        base[2] = goal[2]
+
+    def pushed(base: np.ndarray, prev: Sample) -> float:  # never closing while the base drives on
         phi = pushed_angle_rad(door, base, robot.base.footprint_m, angle, clearance)
         if phi > np.deg2rad(95.0):
             raise Refusal(f"pass: the base would push the leaf to {np.rad2deg(phi):.0f}°, past its stop")
-        nxt = Sample("pass", base, robot.tuck_q.copy(), max(phi, out[-1].door), 0.0)
-        hit = p.check_segment(out[-1], nxt, step_m=max(c.collision_step_m, 0.05))
+        return max(phi, prev.door)
+
+    return out + _drive_through(p, out[-1], lane_pose_W(door, lane, goal_y), 0.05, pushed,
+                                "pushing through the doorway")
+
+
+def _goal_y(door: DoorSpec, side: float, length_m: float, x_flank_m: float, wall_face_m: float,
+            beyond_m: float) -> float:
+    """D's y [m] of the base's centre where the pass ends: the rear corners ``beyond_m`` past the
+    wall's far face and outside the leaf's sweep (radius its width) for a flank at ``x_flank_m``."""
+    past_wall = wall_face_m + length_m / 2.0 + beyond_m
+    sweep = float(np.sqrt(max((door.width + beyond_m) ** 2 - x_flank_m ** 2, 0.0))) + length_m / 2.0
+    return float(-side * max(past_wall, sweep))
+
+
+def _base_line(a: np.ndarray, b: np.ndarray, n: int) -> list[np.ndarray]:
+    """n base poses (3,) on the straight line from ``a`` (excluded) to ``b``, turning the short way."""
+    d = np.array([b[0] - a[0], b[1] - a[1], wrap(b[2] - a[2])])
+    return [a + s * d for s in line(n)]
+
+
+def _drive_through(p, start: Sample, goal: np.ndarray, step_m: float, leaf_angle, what: str) -> list[Sample]:
+    """The tucked base on a straight line from ``start`` to ``goal`` (3,), heading ``goal``'s, in
+    ``step_m`` [m] steps, each collision-checked with the leaf at ``leaf_angle(base, previous
+    sample)`` [rad]; Refusal naming ``what`` on a collision."""
+    c, robot = p.config, p.robot
+    out, prev = [], start
+    for s in line(max(1, int(np.ceil(np.linalg.norm(goal[:2] - start.base[:2]) / step_m)))):
+        base = start.base + s * (goal - start.base)
+        base[2] = goal[2]
+        nxt = Sample("pass", base, robot.tuck_q.copy(), leaf_angle(base, prev), 0.0)
+        hit = p.check_segment(prev, nxt, step_m=max(c.collision_step_m, 0.05))
         if hit:
-            raise Refusal(f"pass: collision ({hit}) pushing through the doorway at leaf {np.rad2deg(nxt.door):.0f}°",
-                          part=hit)
+            raise Refusal(f"pass: collision ({hit}) {what} at leaf {np.rad2deg(nxt.door):.0f}°", part=hit)
         out.append(nxt)
+        prev = nxt
     return out
 
 
