@@ -549,13 +549,13 @@ def plan_door_opening(door: DoorSpec, face: str | None, robot: RobotModel, occup
         planner = _Planner(door, handle, robot, world, config, t0)
         timing["world"] = (time.perf_counter() - t0) * 1e3
         result = _plan(planner, base_start, q0, timing, t0)
-        if config.pass_through and _is_push(door, handle) and "then through the doorway" not in result["reason"]:
+        if config.pass_through and _is_push(door, handle) and not _passes(result):
             # no pass the first way (hold the leaf at 90°, or block it where the swing left it):
             # the other way, kept only when it does pass
             other = replace(config, pass_hold_open=not config.pass_hold_open)
             try:
                 second = _plan(_Planner(door, handle, robot, world, other, t0), base_start, q0, {}, t0)
-                if "then through the doorway" in second["reason"]:
+                if _passes(second):
                     result = second
             except (_Refusal, _OutOfTime):  # the first plan stands
                 pass
@@ -572,6 +572,11 @@ def plan_door_opening(door: DoorSpec, face: str | None, robot: RobotModel, occup
                       face=face_used, handle_type=htype, opening_angle_rad=result["angle"], aim_angle_rad=result["aim"],
                       cartesian_fraction=1.0, strategy=result["strategy"], grasp_pivots=result["pivots"],
                       candidate=result["candidate"])
+
+
+def _passes(result: dict) -> bool:
+    """Whether a plan's waypoints drive through the doorway (end with the pass phase)."""
+    return any(w.phase == "pass" for w in result["waypoints"])
 
 
 def time_limit_reason(limit_s: float) -> str:
