@@ -31,6 +31,7 @@ from pipeline.execution.passage import classify_outcome, footprint_beyond_doorwa
 from pipeline.execution.perceive import (PerceptionConfig, estimate_handle, look_configuration, render_capture,
                                          render_capture_mujoco)
 from pipeline.execution.record import TrialRecord
+from pipeline.execution.trial_frames import trial_frame
 from pipeline.io.door_spec import DoorSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.physics.dynamics import (DoorDynamics, DynamicsRanges, force_to_open_n, handle_release_force_n,
@@ -348,6 +349,9 @@ class _Perception:
             entry["error_mm"] = float(np.linalg.norm(np.asarray(est.p_WH) - p_true_believed) * 1e3)
             entry["error_in_W_mm"] = float(np.linalg.norm(np.asarray(est.p_WH) - truth[:3, 3]) * 1e3)
         ex.record.estimates.append(entry)
+        if self.config.record:  # what the robot saw, for the replay (a few kB a look)
+            ex.record.frames.append(trial_frame(capture, est, stage=stage, X_WC_true=X_WC_true, X_WH_true=truth,
+                                                X_WH_true_believed=X_belief_true @ truth))
         return est
 
     def refine(self, ex: Executor) -> np.ndarray | None:

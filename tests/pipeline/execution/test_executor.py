@@ -192,6 +192,13 @@ def test_a_trial_in_perception_mode_opens_each_handle_type(index, robot, detecto
     assert means.max() <= limit, means.max()
     assert result.peak_force_n == pytest.approx(f[opening].max(), rel=1e-12)
     assert result.replans >= 1 and result.estimate_found
+    # every look left the frame it saw in the record, its error the estimate entry's
+    assert [f.stage for f in record.frames] == [e["stage"] for e in record.estimates]
+    for f, e in zip(record.frames, record.estimates):
+        assert f.found == e["found"] and f.error_mm == pytest.approx(e["error_mm"]) and len(f.jpeg) < 20_000
+        assert e["t"] - 1.0 < f.t_s <= e["t"]  # captured before the estimate was in
+    look = record.frames[0]
+    assert look.found and 0 <= look.uv_true[0] < look.width and 0 <= look.uv_true[1] < look.height
     assert record.arrays["leaf_angle_rad"].max() >= np.deg2rad(result.success_angle_deg)
     assert record.arrays["t_s"].shape[0] == len(record.phase) > 100
     plan = record.meta["plan"]
