@@ -426,3 +426,37 @@ class TrialPublic(BaseModel):
     created_at: datetime
     started_at: datetime | None
     finished_at: datetime | None
+
+
+Matrix = list[list[float]]
+
+
+class TrialFramePublic(BaseModel):
+    """What the robot saw at one look of a trial (``pipeline.execution.trial_frames.TrialFrame``)."""
+
+    index: int = Field(description="the frame's place in the trial's list: GET .../frames/{index}/image.jpg")
+    image_url: str = Field(description="its image (JPEG, width x height)")
+    stage: str = Field(description="look (the first look, from the standoff) | refine (the close second look)")
+    t_s: float = Field(description="sim time of the capture [s], on the record's clock")
+    frame_index: int = Field(description="which frame of the look's capture this is (the estimate's reference frame)")
+    width: int = Field(description="image width [px] (downscaled from the capture's)")
+    height: int = Field(description="image height [px]")
+    jpeg_bytes: int = Field(description="size of the JPEG [bytes]")
+    K: Matrix = Field(description="intrinsics of this image (3x3, scaled with it)")
+    X_WC: Matrix = Field(description="the camera pose the robot believed (in the W it believes it is in)")
+    X_WC_true: Matrix = Field(description="the camera pose it truly had (the image was rendered from it)")
+    found: bool = Field(description="the estimate found the handle")
+    reason: str = Field(description="the estimate's reason (why not, when not found)")
+    X_WH: Matrix | None = Field(description="the estimated grasp frame (null when not found)")
+    X_WH_true: Matrix = Field(description="the true grasp frame in W")
+    X_WH_true_believed: Matrix = Field(description="the true grasp frame in the W the robot believes it is in")
+    error_mm: float | None = Field(description="|estimate - true grasp point| in the robot's believed W [mm] "
+                                   "(the trial's estimate_error_mm); null when not found")
+    error_in_W_mm: float | None = Field(description="|estimate - true grasp point| in W (localisation included) [mm]")
+    sigma_p_m: float | None = Field(description="the estimate's believed 1-sigma position error [m]")
+    box_xyxy: list[float] | None = Field(description="the detector's box in this image [px]")
+    box_source: str | None = Field(description="where the box came from (prior, detector, scale:640, tile, ...)")
+    box_score: float | None = Field(description="the box's score in [0, 1]")
+    uv_true: list[float] | None = Field(description="the true grasp point in this image [px] (through the true camera)")
+    uv_estimate: list[float] | None = Field(description="the estimate in this image [px] (through the believed "
+                                            "camera, as the camera saw it)")

@@ -18,6 +18,7 @@ robot row is written (a simulation must not move a real robot's last known pose)
 
 from __future__ import annotations
 
+import json
 import logging
 import tempfile
 import time
@@ -38,7 +39,7 @@ from app.services.storage import TRIAL_META_EXT, TRIAL_RECORD_EXT, blob_transact
 log = logging.getLogger(__name__)
 
 __all__ = ["TRIAL_JOB_KIND", "TELEMETRY_RATE_HZ", "TrialCancelled", "TrialTelemetry", "TrialRunner",
-           "create_trial", "load_trial_record"]
+           "create_trial", "load_trial_record", "trial_frames", "trial_frame_jpeg"]
 
 TRIAL_JOB_KIND = "trial"
 TELEMETRY_RATE_HZ = 15.0
@@ -265,3 +266,24 @@ def load_trial_record(blobs, row: TrialRow):
         Path(folder, "trial.npz").write_bytes(blobs.read(row.record_sha256, TRIAL_RECORD_EXT))
         Path(folder, "trial.json").write_bytes(blobs.read(row.meta_sha256, TRIAL_META_EXT))
         return load_record(folder)
+
+
+def trial_frames(blobs, row: TrialRow) -> list[dict]:
+    """The frames a recorded trial's robot saw (``record.json``'s ``frames``; none in a prior-mode
+    trial or a record made before frames were kept), each with its ``index`` and ``image_url``."""
+    extra = json.loads(blobs.read(row.meta_sha256, TRIAL_META_EXT))
+    return [dict(frame, index=i, image_url=f"/api/trials/{row.id}/frames/{i}/image.jpg")
+            for i, frame in enumerate(extra.get("frames") or [])]
+
+
+def trial_frame_jpeg(blobs, row: TrialRow, index: int) -> bytes:
+    """Frame ``index``'s JPEG from the stored ``record.npz`` (only that member is read); a 404
+    ApiError naming ``index`` when the trial has no such frame."""
+    from pipeline.execution.record import read_frame_jpeg  # noqa: PLC0415
+
+    n = len(trial_frames(blobs, row))
+    if index >= n:
+        why = ("a prior-mode trial does not look" if row.mode == "prior" else "none was kept") if n == 0 \
+            else f"0..{n - 1}"
+        raise ApiError(404, f"index: trial {row.id} has {n} frame(s) ({why}), not frame {index}", "index")
+    return read_frame_jpeg(blobs.path_for(row.record_sha256, TRIAL_RECORD_EXT), index)

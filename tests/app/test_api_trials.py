@@ -122,6 +122,56 @@ def test_a_trial_runs_to_an_outcome_streams_and_stores_its_record(client, office
 
     assert sweep_orphans(client.app.state.blobs, client.app.state.session_factory)["removed_orphans"] == 0
     assert client.get(f"/api/trials/{trial['id']}/record.npz").status_code == 200
+    # a prior-mode trial does not look: no frames, and asking for one is a 404 saying so
+    assert client.get(f"/api/trials/{trial['id']}/frames").json() == []
+    r = client.get(f"/api/trials/{trial['id']}/frames/0/image.jpg")
+    assert r.status_code == 404 and "prior-mode trial does not look" in r.json()["detail"]
+
+
+@pytest.mark.parametrize("backend", ["sqlite"], indirect=True)  # the blob path is backend-independent
+def test_a_perception_trial_keeps_the_frames_the_robot_saw(client, office_plan):
+    import cv2
+
+    _, plan = office_plan
+    r = client.post(f"/api/plans/{plan['id']}/trials", json={"mode": "perception", "seed": SEED, "detector": "prior"})
+    assert r.status_code == 202, r.text
+    trial_id = r.json()["id"]
+    assert client.get(f"/api/trials/{trial_id}/frames").status_code in (200, 409)  # 409 until it is recorded
+    trial = _wait(client, trial_id)
+    assert trial["status"] == "finished" and trial["has_record"], trial["message"]
+    frames = client.get(f"/api/trials/{trial_id}/frames").json()
+    assert frames and frames[0]["stage"] == "look" and {f["stage"] for f in frames} <= {"look", "refine"}
+    assert [f["index"] for f in frames] == list(range(len(frames)))
+    assert frames[0]["error_mm"] == pytest.approx(trial["result"]["estimate_error_mm"])
+    for f in frames:
+        image = client.get(f["image_url"])
+        assert image.status_code == 200 and image.headers["content-type"] == "image/jpeg"
+        assert len(image.content) == f["jpeg_bytes"] < 20_000
+        rgb = cv2.imdecode(np.frombuffer(image.content, np.uint8), cv2.IMREAD_COLOR)
+        assert rgb.shape == (f["height"], f["width"], 3) == (180, 320, 3)
+        assert f["found"] and f["box_source"] == "prior"
+        x0, y0, x1, y1 = f["box_xyxy"]
+        assert 0 <= x0 < x1 <= f["width"] and 0 <= y0 < y1 <= f["height"]
+        u, v = f["uv_true"]  # the true handle is in the box the robot looked in
+        assert x0 <= u <= x1 and y0 <= v <= y1
+        assert np.asarray(f["K"]).shape == (3, 3) and np.asarray(f["X_WC"]).shape == (4, 4)
+        # the image is the door seen from the camera: not one flat colour
+        assert rgb.reshape(-1, 3).std(axis=0).max() > 10
+    # the record downloaded holds them too (load_record reads them back)
+    from pipeline.execution.record import load_record
+
+    folder = client.app.state.settings.data_dir / "frames-record"
+    folder.mkdir()
+    (folder / "trial.npz").write_bytes(client.get(f"/api/trials/{trial_id}/record.npz").content)
+    (folder / "trial.json").write_bytes(client.get(f"/api/trials/{trial_id}/record.json").content)
+    assert [len(f.jpeg) for f in load_record(folder).frames] == [f["jpeg_bytes"] for f in frames]
+    # no such frame, no such trial: a 404 naming which
+    r = client.get(f"/api/trials/{trial_id}/frames/{len(frames)}/image.jpg")
+    assert r.status_code == 404 and r.json()["field"] == "index" and f"0..{len(frames) - 1}" in r.json()["detail"]
+    for path in ("/api/trials/99999/frames", "/api/trials/99999/frames/0/image.jpg"):
+        r = client.get(path)
+        assert r.status_code == 404 and r.json()["field"] == "trial_id"
+    assert client.get(f"/api/trials/{trial_id}/frames/-1/image.jpg").status_code == 422
 
 
 def test_bad_trial_requests_are_4xx_with_a_reason(client, office_plan):

@@ -3,7 +3,9 @@ the 3D views, its outcome and recorded time series stored (app.services.trials).
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request, Response
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Request, Response
 from pydantic import BaseModel
 from sqlalchemy import select
 
@@ -11,7 +13,7 @@ from app.api.deps import Limit, Offset, PathId, QueryId, SessionDep
 from app.api.routes.plans import get_plan_or_404
 from app.core.errors import ApiError
 from app.db.models import TrialRow
-from app.schemas import ErrorPublic, TrialCreate, TrialPublic
+from app.schemas import ErrorPublic, TrialCreate, TrialFramePublic, TrialPublic
 from app.services import events
 from app.services import trials as trial_svc
 from app.services.records import trial_public
@@ -108,3 +110,25 @@ def trial_record_meta(trial_id: PathId, request: Request, session: SessionDep):
     row = recorded_or_409(get_trial_or_404(session, trial_id))
     data = request.app.state.blobs.read(row.meta_sha256, TRIAL_META_EXT)
     return Response(data, media_type="application/json")
+
+
+_JPEG = {200: {"content": {"image/jpeg": {}}, "description": "the frame's image, as the trial record keeps it"}}
+
+
+@router.get("/{trial_id}/frames", response_model=list[TrialFramePublic], responses={409: {"model": ErrorPublic}})
+def list_trial_frames(trial_id: PathId, request: Request, session: SessionDep):
+    """What the robot saw at each look, in order: the image's size and intrinsics, the camera pose it
+    believed and the true one, the detector's box, the estimate beside the truth and its error (an
+    empty list for a trial that did not look: prior mode, or a record made before frames were kept)."""
+    row = recorded_or_409(get_trial_or_404(session, trial_id))
+    return trial_svc.trial_frames(request.app.state.blobs, row)
+
+
+@router.get("/{trial_id}/frames/{index}/image.jpg", response_class=Response,
+            responses={**_JPEG, 409: {"model": ErrorPublic}})
+def trial_frame_image(trial_id: PathId, index: Annotated[int, Path(ge=0, le=10_000)], request: Request,
+                      session: SessionDep):
+    """Frame ``index``'s image (JPEG, a few kB: the capture's frame downscaled)."""
+    row = recorded_or_409(get_trial_or_404(session, trial_id))
+    data = trial_svc.trial_frame_jpeg(request.app.state.blobs, row, index)
+    return Response(data, media_type="image/jpeg", headers={"Cache-Control": "max-age=3600"})
