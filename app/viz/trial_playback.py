@@ -6,7 +6,9 @@ slider ``trial t [s]``, Play and Pause of its own. At time t the robot (URDF) st
 *true* base pose with the *true* joint angles, the trial's door is drawn as the door ``trial`` with its
 leaf at the recorded angle and its handle turned (or pressed) by the recorded amount, and the panel says
 the phase, the hand force (drawn as an arrow at the hand too), the leaf and handle. The samples are
-interpolated linearly between their times (50 Hz), so the slider may stop anywhere.
+interpolated linearly between their times (50 Hz), so the slider may stop anywhere. From the first look
+on, what the robot saw last is drawn too (:mod:`app.viz.trial_frames`: the believed camera as a frustum
+with its image, the estimated and true grasp points) and the panel says the estimate beside the truth.
 
 Live (:meth:`TrialView.show_live`): the ``robot.state`` events of a running trial's telemetry — the same
 state messages a robot streams (``app.robot_client.state_message``) — already moved the robot and the
@@ -23,6 +25,8 @@ import time
 from typing import Any
 
 import numpy as np
+
+from app.viz.trial_frames import TrialFramesLayer
 
 TRIAL_DOOR_ID = "trial"  # the door a played-back record brings (its own spec: the simulated one)
 FORCE_COLOR = (230, 30, 30)
@@ -67,6 +71,17 @@ def _state_text(t: float, phase: str, force_W: np.ndarray, leaf_rad: float, hand
             f"leaf {np.rad2deg(leaf_rad):.1f}° · handle {handle_text}")
 
 
+def frame_text(frame) -> str:
+    """The look shown: when, found or not, the box's source, the estimate's error against the truth."""
+    if not frame.found:
+        return f"{frame.stage} at {frame.t_s:.2f} s: handle **not found** ({frame.reason})"
+    source = frame.box_source or "detector"
+    score = "" if frame.box_score is None else f" {frame.box_score:.2f}"
+    return (f"{frame.stage} at {frame.t_s:.2f} s: found ({source} box{score}) · estimate vs truth "
+            f"**{frame.error_mm:.1f} mm** as the robot sees it, {frame.error_in_W_mm:.1f} mm in W "
+            f"(red: estimate, green: true handle)")
+
+
 def outcome_text(result: dict) -> str:
     """One line: passed through, opened, opened then stopped (why), not opened (why) or locked, in
     the words of :func:`pipeline.execution.outcome_text.outcome_sentence`, its verdict in bold."""
@@ -96,6 +111,7 @@ class TrialView:
         # (perhaps after the next set_time), are not a user's move
         self._slider_echoes: deque[float] = deque(maxlen=8)
         self.counters = {"loads": 0, "live_samples": 0, "play_ticks": 0}
+        self.frames_layer = TrialFramesLayer(scene.server.scene)
         gui = scene.server.gui
         with gui.add_folder("Trial"):
             self.slider = gui.add_slider("trial t [s]", min=0.0, max=1.0, step=0.01, initial_value=0.0,
@@ -149,6 +165,7 @@ class TrialView:
             control.disabled = end <= 0
         self.counters["loads"] += 1
         scene.frame_door(TRIAL_DOOR_ID, np.asarray(record.arrays["base_xytheta"][0], dtype=np.float64)[:2])
+        self.frames_layer.load(record.frames)
         self.set_time(0.0)
 
     def unload(self) -> None:
@@ -162,6 +179,7 @@ class TrialView:
         if self.record is not None:
             self.scene.remove_door(TRIAL_DOOR_ID)
             self.scene._remove("/trial/force")  # noqa: SLF001
+            self.frames_layer.clear()
             self.record = None
             for control in (self.slider, self.play_button, self.pause_button):
                 control.disabled = True
@@ -190,11 +208,13 @@ class TrialView:
         self.scene.set_door_state(self.door_id, float(now["leaf_angle_rad"]), self.face,
                                   float(now["handle_position"]))
         self._draw_force(now["base_xytheta"], now["q"], now["force_W"])
+        seen = self.frames_layer.show_at(self._t)
         result = (record.meta or {}).get("result") or {}
         self.markdown.content = (f"{self.label}: {outcome_text(result)}\n\n"
                                  + _state_text(self._t, record.phase[k], now["force_W"], float(now["leaf_angle_rad"]),
                                                float(now["handle_position"]),
-                                               self._handle_type(TRIAL_DOOR_ID, self.face) == "push_bar"))
+                                               self._handle_type(TRIAL_DOOR_ID, self.face) == "push_bar")
+                                 + ("" if seen is None else "\n\n" + frame_text(self.frames_layer.frames[seen])))
 
     def _handle_type(self, door_id: Any, face: str | None) -> str | None:
         entry = self.scene._doors.get(str(door_id))  # noqa: SLF001

@@ -197,6 +197,84 @@ def test_execute_in_simulation_streams_shows_the_outcome_and_replays(app_server,
     view.unload()
 
 
+def test_a_replay_shows_what_the_robot_saw_in_the_console_and_the_3d_view(app_server, page, out_dir):
+    """A perception trial's Replay in 3D: the console draws each look's image with the box and the true
+    handle, the estimate beside the truth; the 3D view puts the believed camera's frustum with that image
+    and the two grasp points there from the look on (app/viz/trial_frames.py)."""
+    from app.viz.trial_frames import CAMERA_NODE, ESTIMATE_NODE, TRUE_CAMERA_NODE, TRUTH_NODE
+
+    base = app_server["base"]
+    scene = app_server["app"].state.services.viser_scene
+    door = _door_on_the_scene_map(base, scene)
+    start = [START[0], START[1], float(np.deg2rad(START[2]))]
+    plan = httpx.post(f"{base}/api/doors/{door['id']}/plans", json={"face": "-y", "base_start_xytheta": start},
+                      timeout=120).json()
+    assert plan["status"] == "ok", plan["reason"]
+    trial = httpx.post(f"{base}/api/plans/{plan['id']}/trials",
+                       json={"mode": "perception", "seed": SEED, "detector": "prior"}).json()
+    deadline = time.monotonic() + 240
+    while trial["status"] in ("queued", "running") and time.monotonic() < deadline:
+        time.sleep(0.3)
+        trial = httpx.get(f"{base}/api/trials/{trial['id']}").json()
+    assert trial["status"] == "finished" and trial["has_record"], trial["message"]
+    frames = httpx.get(f"{base}/api/trials/{trial['id']}/frames").json()
+    assert frames and frames[0]["found"]
+
+    page.reload()
+    page.wait_for_selector("body[data-ready='1']", timeout=20_000)
+    page.click("#tabs button[data-tab=plan]")
+    page.click(f"#plan-door-list li[data-door-id='{door['id']}']")
+    page.click(f"#plan-list li[data-plan-id='{plan['id']}']")
+    row = page.locator(f"#trial-list li[data-trial-id='{trial['id']}']")
+    loads = scene.trial_view.counters["loads"]
+    row.locator("button.replay").click()
+    box = page.locator("#trial-frames")
+    expect(box).to_have_attribute("data-frames", str(len(frames)), timeout=15_000)
+    figures = box.locator("figure.trial-frame")
+    expect(figures).to_have_count(len(frames))
+    first = figures.nth(0)
+    expect(first.locator("canvas")).to_have_attribute("data-drawn", "1")
+    expect(first.locator(".frame-found")).to_have_text("found")
+    expect(first.locator(".frame-error")).to_have_text(f"{frames[0]['error_mm']:.1f} mm")
+    expect(first.locator(".frame-source")).to_contain_text("prior / 1.00")
+    # on the canvas: the picture, the yellow box along its top edge, the green ring round the true handle
+    x0, y0, x1, _ = frames[0]["box_xyxy"]
+    u, v = frames[0]["uv_true"]
+    pixels = first.locator("canvas").evaluate("""(c, p) => {
+        const ctx = c.getContext("2d");
+        const at = (x, y) => Array.from(ctx.getImageData(Math.round(x), Math.round(y), 1, 1).data.slice(0, 3));
+        return {size: [c.width, c.height], edge: at((p.x0 + p.x1) / 2, p.y0), ring: at(p.u, p.v - 10)}; }""",
+        {"x0": x0, "x1": x1, "y0": y0, "u": u, "v": v})
+    assert pixels["size"] == [frames[0]["width"], frames[0]["height"]]
+    assert pixels["edge"][0] > 200 and pixels["edge"][1] > 170 and pixels["edge"][2] < 90, pixels  # #ffd400
+    assert pixels["ring"][1] > 150 and pixels["ring"][0] < 120 and pixels["ring"][2] < 120, pixels  # #20d040
+    box.screenshot(path=str(out_dir / "06-trial-frames.png"))
+
+    # the 3D view: no frustum before the first look; from it on, the believed camera with its picture
+    assert wait_for_scene(scene, lambda: scene.trial_view.counters["loads"] == loads + 1, 30.0)
+    view = scene.trial_view
+    assert len(view.record.frames) == len(frames)
+    view.set_time(frames[0]["t_s"] - 0.5)
+    assert scene.server.scene.get_handle_by_name(CAMERA_NODE) is None
+    view.set_time(frames[0]["t_s"] + 0.01)
+    camera = scene.server.scene.get_handle_by_name(CAMERA_NODE)
+    assert camera is not None and camera.image is not None and camera.image.shape == (180, 320, 3)
+    np.testing.assert_allclose(camera.position, np.asarray(frames[0]["X_WC"])[:3, 3], atol=1e-6)
+    assert _same_rotation(camera.wxyz, rotation_to_quat_wxyz(np.asarray(frames[0]["X_WC"])[:3, :3]), 1e-6)
+    true_camera = scene.server.scene.get_handle_by_name(TRUE_CAMERA_NODE)
+    np.testing.assert_allclose(true_camera.position, np.asarray(frames[0]["X_WC_true"])[:3, 3], atol=1e-6)
+    for node, X in ((ESTIMATE_NODE, frames[0]["X_WH"]), (TRUTH_NODE, frames[0]["X_WH_true"])):
+        np.testing.assert_allclose(scene.server.scene.get_handle_by_name(node).position, np.asarray(X)[:3, 3],
+                                   atol=1e-6)
+    assert f"estimate vs truth **{frames[0]['error_mm']:.1f} mm**" in view.markdown.content
+    if len(frames) > 1:  # the later look replaces it
+        view.set_time(frames[-1]["t_s"] + 0.01)
+        np.testing.assert_allclose(scene.server.scene.get_handle_by_name(CAMERA_NODE).position,
+                                   np.asarray(frames[-1]["X_WC"])[:3, 3], atol=1e-6)
+    view.unload()
+    assert not [n for n in scene.node_names() if n.startswith("/trial/frames")]
+
+
 def test_the_outcome_line_says_what_happened(module_page):
     """The Plan panel's outcome line for each kind of end (web/js/trials.js outcomeText)."""
     def line(trial: dict) -> str:

@@ -87,6 +87,7 @@ export const api = {
   trial: (id) => request("GET", `/api/trials/${id}`),
   cancelTrial: (id) => request("POST", `/api/trials/${id}/cancel`),
   replayTrial: (id) => request("POST", `/api/trials/${id}/replay`),
+  trialFrames: (id) => request("GET", `/api/trials/${id}/frames`),
   captures: () => request("GET", "/api/captures"),
   capture: (id) => request("GET", `/api/captures/${id}`),
   detect: (doorId, body) => request("POST", `/api/doors/${doorId}/detect`, { json: body }),

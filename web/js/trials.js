@@ -1,11 +1,13 @@
 // Plan tab, "Simulation" box: Execute in simulation runs the shown plan in physics (POST
 // /api/plans/{id}/trials); while it runs, the 3D view shows it live and this box its progress; then the
 // outcome (opened: time and peak hand force; or why not). Earlier trials of the plan are listed with
-// Replay in 3D (POST /api/trials/{id}/replay) and an MCAP link.
+// Replay in 3D (POST /api/trials/{id}/replay), which also shows under the list what the robot saw at each
+// look (js/trial_frames.js), and an MCAP link.
 
 import { api } from "./api.js";
 import { badge, refusedOutcome, showOutcome, trialOutcome } from "./outcome.js";
 import { recordingLink } from "./state.js";
+import { showTrialFrames } from "./trial_frames.js";
 
 const $ = (id) => document.getElementById(id);
 let planId = null;
@@ -26,7 +28,13 @@ export function showTrialsFor(plan) {
   const runnable = plan && plan.status === "ok";
   box.hidden = !runnable;
   if (!runnable) { planId = null; return; }
-  if (planId !== plan.id) { planId = plan.id; $("trial-result").textContent = ""; $("trial-result").className = "result"; }
+  if (planId !== plan.id) {
+    planId = plan.id;
+    $("trial-result").textContent = "";
+    $("trial-result").className = "result";
+    $("trial-frames").hidden = true;
+    $("trial-frames").replaceChildren();
+  }
   loadTrials();
 }
 
@@ -94,11 +102,12 @@ async function loadTrials() {
       replay.type = "button";
       replay.className = "small replay";
       replay.textContent = "Replay in 3D";
-      replay.title = "play the recorded trial back in the 3D view (its own slider, Play, Pause)";
+      replay.title = "play the recorded trial back in the 3D view (its own slider, Play, Pause) and show what the robot saw";
       replay.addEventListener("click", async (e) => {
         e.stopPropagation();
         const rr = await api.replayTrial(t.id);
-        if (!rr.ok) showError("Not replayed", rr);
+        if (!rr.ok) { showError("Not replayed", rr); return; }
+        await showTrialFrames($("trial-frames"), t.id);
       });
       li.appendChild(replay);
       li.appendChild(recordingLink("trials", t.id));
