@@ -14,6 +14,7 @@ from app.db.models import CaptureRow, DetectionRow, DoorRow, PlanRow, RobotRow, 
 from app.services import planning as plan_svc
 from app.services.doors import spec_of
 from pipeline.io.door_spec import parse_door_spec
+from pipeline.recording import publish
 from pipeline.recording.writer import (Recording, RecordingConfig, RecordingSummary, RobotDescription,
                                        default_robot_description, write_recording)
 
@@ -97,7 +98,8 @@ def plan_recording(services, session, row: PlanRow) -> tuple[Path, RecordingSumm
 def trial_recording(services, session, row: TrialRow) -> tuple[Path, RecordingSummary]:
     """The trial as it ran, from the moment it was stored (its samples' t on top of created_at): the simulated
     door, per sample the true base pose and joints, the leaf's angle, the handle's turn (lever, knob), the
-    contact wrench in the TCP frame; the executor's events, phase starts and the outcome as Log lines."""
+    contact wrench in the TCP frame; the executor's events, phase starts and the outcome as Log lines; at each
+    look, the image the robot saw (JPEG), its calibration, the believed camera pose and the box."""
     from app.services.trials import load_trial_record  # noqa: PLC0415 — the trials service pulls in physics
     from pipeline.robot.model import planar_to_transform  # noqa: PLC0415
 
@@ -134,6 +136,8 @@ def trial_recording(services, session, row: TrialRow) -> tuple[Path, RecordingSu
                     previous = phase
             for t_s, text in record.events:
                 rec.note("info", str(text), t0_ns + int(round(float(t_s) * 1e9)), "doorkit.trial")
+            for frame in record.frames:  # what the robot saw at each look
+                publish.trial_frame(rec, frame, t0_ns + int(round(frame.t_s * 1e9)))
             end = int(t_ns[-1]) if len(t_ns) else t0_ns
             from pipeline.execution.outcome_text import outcome_of_result, outcome_sentence  # noqa: PLC0415
 

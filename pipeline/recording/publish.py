@@ -15,8 +15,8 @@ from pipeline.io.door_spec import DoorSpec, door_spec_to_dict
 from pipeline.recording import messages as msg
 from pipeline.recording.messages import FRAMES
 
-__all__ = ["Sink", "note", "door", "capture_frame", "estimate", "plan_overview", "plan", "robot_series",
-           "frame_cloud"]
+__all__ = ["Sink", "note", "door", "capture_frame", "trial_frame", "estimate", "plan_overview", "plan",
+           "robot_series", "frame_cloud"]
 
 
 class Sink(Protocol):
@@ -69,6 +69,26 @@ def capture_frame(sink: Sink, capture: Capture, i: int, t_ns: int, *, color_form
     if cloud_points:
         points_C, colors = frame_cloud(capture, i, cloud_points, rng or np.random.default_rng(0))
         sink.publish("/camera/depth/points", msg.point_cloud(points_C, colors, t_ns, cam), t_ns)
+
+
+def trial_frame(sink: Sink, frame, t_ns: int) -> None:
+    """A trial's look (pipeline.execution.trial_frames.TrialFrame): its image as the record keeps it (JPEG),
+    that image's calibration, the camera pose the robot believed on /tf, the detector's box on the image,
+    and the estimate beside the truth as a Log line."""
+    cam = FRAMES["C"]
+    sink.publish("/camera/color/image_raw/compressed", msg.compressed_image(frame.jpeg, "jpeg", t_ns, cam), t_ns)
+    sink.publish("/camera/color/camera_info", msg.camera_calibration(frame.K, frame.width, frame.height, t_ns, cam),
+                 t_ns)
+    sink.publish("/tf", msg.FrameTransforms(transforms=[msg.frame_transform(FRAMES["W"], cam, frame.X_WC, t_ns)]),
+                 t_ns)
+    if frame.box_xyxy is not None:
+        box = {"box_xyxy": frame.box_xyxy, "found": frame.found, "reason": frame.reason,
+               "detector": frame.box_source}
+        sink.publish("/camera/color/annotations", msg.box_annotations(box, t_ns), t_ns)
+    said = (f"{frame.stage}: handle found, {frame.error_mm:.1f} mm from the true one as the robot sees it "
+            f"({frame.error_in_W_mm:.1f} mm in W)" if frame.found and frame.error_mm is not None
+            else f"{frame.stage}: handle not found ({frame.reason})")
+    note(sink, "info" if frame.found else "warning", said, t_ns, "doorkit.trial")
 
 
 def estimate(sink: Sink, est: dict, t_ns: int, *, prior_X_WH=None, cluster_points=None,

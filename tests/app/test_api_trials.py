@@ -165,6 +165,13 @@ def test_a_perception_trial_keeps_the_frames_the_robot_saw(client, office_plan):
     (folder / "trial.npz").write_bytes(client.get(f"/api/trials/{trial_id}/record.npz").content)
     (folder / "trial.json").write_bytes(client.get(f"/api/trials/{trial_id}/record.json").content)
     assert [len(f.jpeg) for f in load_record(folder).frames] == [f["jpeg_bytes"] for f in frames]
+    # and its MCAP: each look's image as kept, with that image's calibration, at the capture's time
+    mcap = client.get(f"/api/trials/{trial_id}/recording.mcap").content
+    images = [m for _, _, _, m in iter_decoded(mcap, ["/camera/color/image_raw/compressed"])]
+    assert [bytes(m.data) for m in images] == [client.get(f["image_url"]).content for f in frames]
+    infos = [m for _, _, _, m in iter_decoded(mcap, ["/camera/color/camera_info"])]
+    assert [(m.width, m.height) for m in infos] == [(320, 180)] * len(frames)
+    np.testing.assert_allclose(np.asarray(infos[0].K).reshape(3, 3), frames[0]["K"])
     # no such frame, no such trial: a 404 naming which
     r = client.get(f"/api/trials/{trial_id}/frames/{len(frames)}/image.jpg")
     assert r.status_code == 404 and r.json()["field"] == "index" and f"0..{len(frames) - 1}" in r.json()["detail"]
