@@ -73,7 +73,7 @@ def _state_text(t: float, phase: str, force_W: np.ndarray, leaf_rad: float, hand
 
 def frame_text(frame) -> str:
     """The look shown: when, found or not, the box's source, the estimate's error against the truth."""
-    if not frame.found:
+    if not frame.found or frame.error_mm is None:
         return f"{frame.stage} at {frame.t_s:.2f} s: handle **not found** ({frame.reason})"
     source = frame.box_source or "detector"
     score = "" if frame.box_score is None else f" {frame.box_score:.2f}"
