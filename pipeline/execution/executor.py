@@ -327,7 +327,9 @@ class Executor:
                 self.record.event(self.time_s, f"regrasp after a slip in {slip.phase}")
                 regrasp(self)
             except _Latched as latched:
-                if attempts >= self.config.retries:
+                # a body push has turned the handle to its stop and leant on the leaf with the base:
+                # a regrasp would add nothing but a drive back
+                if attempts >= self.config.retries or self.plan.base_pushes:
                     if leaf_has_given(self):
                         raise
                     # tried and retried, the leaf has not given: the robot's verdict, not force

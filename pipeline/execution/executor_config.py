@@ -47,7 +47,11 @@ class ExecutorConfig:
     still in the strike (the regrasp retry), and after the retries the robot's verdict "locked"
     (it stops and says so rather than force the door);
     stall_s: the clock stopped this long is a stall [s]; pass_blocked_m: in a pass, the base
-    this far behind its path stops the robot (the leaf does not give) [m]; lag_limit_rad: the leaf behind the plan
+    this far behind its path stops the robot (the leaf does not give) [m]; push_blocked_m: where
+    the base pushes the closed leaf open (a body push), the base this far behind its path is the
+    leaf not giving, as the still-latched check's hand force is elsewhere [m]; push_pace_m: there
+    the plan's clock waits while the base is this far behind its path (the hand rides on the
+    handle where the base has put the leaf; a clock stopped for stall_s is a stall) [m]; lag_limit_rad: the leaf behind the plan
     by more is a stall [rad]; torque_saturation_s: a joint at its torque limit this long stops [s];
     blend_s: joint offsets at a switch to free motion decay over this [s]; backoff_m: hand
     retreat before a regrasp [m]; retries: how many; time_limit_factor [1], time_limit_extra_s
@@ -97,6 +101,8 @@ class ExecutorConfig:
     stall_s: float = 2.0
     lag_limit_rad: float = float(np.deg2rad(15.0))
     pass_blocked_m: float = 0.15
+    push_blocked_m: float = 0.08
+    push_pace_m: float = 0.02
     torque_saturation_s: float = 0.2
     blend_s: float = 1.0
     backoff_m: float = 0.08

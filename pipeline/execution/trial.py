@@ -231,7 +231,9 @@ def judge_opening(leaf_angle_rad: np.ndarray, t_s: np.ndarray, success_angle: fl
     # the opening is judged up to the moment the hand lets go; a stop while letting go or
     # retreating (a closer swinging a push door back onto the arm, a wall brushed on the way
     # back) is reported beside it, not hidden in it
-    after_open = stop_cause if stopped_phase in AFTER_OPEN_PHASES else ""
+    # (the robot's "locked", wherever it came, ends the opening: a base that leant on a leaf from
+    # closed and was held back in the pass says it)
+    after_open = stop_cause if stopped_phase in AFTER_OPEN_PHASES and not is_locked_report(stop_cause) else ""
     stopped_opening = bool(stop_cause) and not after_open
     success = time_to_open is not None and not stopped_opening
     cause = "" if success or after_open else stop_cause

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -33,7 +34,8 @@ from pipeline.geometry.se3 import interpolate_pose, invert, make_transform, rota
 from pipeline.io.door_spec import DoorSpec, HandleSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.planning.base_path import FootprintChecker, plan_base_path
-from pipeline.planning.pass_through import PULL_DOOR_REASON, plan_base_push, plan_pass
+from pipeline.planning.pass_through import (BODY_PUSH_STRATEGY, PULL_DOOR_REASON, body_push_stands, lane_pose_W,
+                                            plan_base_push, plan_body_push, plan_pass)
 from pipeline.planning.plan_samples import OutOfTime as _OutOfTime
 from pipeline.planning.plan_samples import Refusal as _Refusal
 from pipeline.planning.plan_samples import Sample as _Sample
@@ -110,7 +112,11 @@ class PlanConfig:
     pass_wall_depth_m: the wall's depth at the doorway [m]; pass_hold_open: on a push door first
     try to open to 90° and hold the leaf while the base enters (False, the default: first open as
     far as without a pass, block the leaf with the base, let go and push it on while driving
-    through); the other way is tried when the first gives no pass;
+    through); the other way is tried when the first gives no pass; pass_body_push: on a push
+    door first try to open it with the base (the hand keeps the handle turned while the base's
+    front presses the closed leaf open and drives through; pass_through.plan_body_push), the
+    hand's swing when that finds no plan; body_push_release_rad: there the hand lets go once the
+    base has pushed the leaf this far (past any strike's hold, so the bolt stays out) [rad];
     world: obstacle settings; seed: OMPL's random seed;
     time_limit_s: wall-clock budget of one plan [s] (None: none): past it the planner stops and
     refuses the whole plan with the reason (a replan's config carries it on).
@@ -163,6 +169,8 @@ class PlanConfig:
     pass_flank_gap_m: float = 0.045
     pass_beyond_m: float = 0.15
     pass_wall_depth_m: float = 0.10
+    pass_body_push: bool = True
+    body_push_release_rad: float = float(np.deg2rad(7.0))
     world: WorldConfig = field(default_factory=WorldConfig)
     seed: int = 0
     time_limit_s: float | None = None
@@ -223,6 +231,13 @@ class PlanResult:
     @property
     def duration_s(self) -> float:
         return self.waypoints[-1].t if self.waypoints else 0.0
+
+    @cached_property
+    def base_pushes(self) -> bool:
+        """Whether the base drives in the unlatch: its front then pushes the leaf open from closed
+        (pass_through.plan_body_push), so from there on the leaf may touch it."""
+        bases = [w.base_xytheta[:2] for w in self.waypoints if w.phase == "unlatch"]
+        return len(bases) > 1 and float(np.linalg.norm(np.ptp(np.asarray(bases), axis=0))) > 0.05
 
     def to_json(self) -> dict:
         return {"ok": self.ok, "reason": self.reason, "colliding_part": self.colliding_part,
@@ -486,6 +501,14 @@ class _Planner:
             prev = s
         return out, how
 
+    def base_move(self, start: _Sample, goal: np.ndarray, phase: str) -> list[_Sample]:
+        """The base straight to ``goal`` (3,), the arm as it is, the leaf closed (collision-checked)."""
+        s = _Sample(phase, np.asarray(goal, dtype=float).copy(), start.q.copy(), start.door, start.turn)
+        hit = self.check_segment(start, s)
+        if hit:
+            raise _Refusal(f"{phase}: collision ({hit}) on the base's last stretch", part=hit)
+        return [s]
+
     def joint_move(self, start: _Sample, q_goal: np.ndarray, phase: str, door_angle: float, turn: float) -> list[_Sample]:
         s = _Sample(phase, start.base.copy(), q_goal.copy(), door_angle, turn)
         hit = self.check_segment(start, s)
@@ -640,6 +663,15 @@ def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0:
     if not groups:
         raise _Refusal(f"no grasp to try: square grasps are off and a {handle.type} has no yawed ones")
 
+    if c.pass_through and c.pass_body_push and _is_push(door, handle):
+        # 0. the base pushes the closed leaf open (pass_through.plan_body_push), grasping from its stand
+        for lane, stand in body_push_stands(p, base_start):
+            for X_HE, hold in X_HE_options[:2]:
+                try:
+                    return _body_push_from(p, base_start, q0, X_HE, stand, lane, turn, depress, d_pre, target,
+                                           timing, t0)
+                except _Refusal:
+                    pass
     # 1. where to stand and how to hold the handle: placements in order, each tried to the end
     candidates = [(b, g) for group in groups for b in c.base_offsets_m for g in group]
     order, strategy_first = list(range(len(candidates))), None
@@ -678,8 +710,32 @@ def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0:
     raise failure or _Refusal("no grasp pose found")
 
 
+def _body_push_from(p: _Planner, base_start, q0, X_HE, stand, lane, turn, depress, d_pre, target, timing, t0):
+    """The plan grasping from the body push's stand (Refusal when the arm cannot reach or collides)."""
+    X_grasp = hand_pose_W(p.door, p.handle, X_HE, 0.0)
+    robot = p.robot
+    # the arm is folded here: of the IK's branches (seeded from the ready posture and the tuck),
+    # the one whose joints keep furthest from their stops
+    sols = [s for s in (p.reach(X_grasp, stand, q, allow_base=False) for q in (robot.posture_q, robot.tuck_q))
+            if s is not None and not p.collide.first_collision(stand, s[1], 0.0)]
+    if not sols:
+        raise _Refusal("body push: no grasp from the stand")
+    sol = max(sols, key=lambda s: float(np.min(np.minimum(s[1] - robot.q_lower, robot.q_upper - s[1]))))
+    # the approach's footprint keeps its clearance and the tuck's reach from the leaf: drive to the
+    # lane short of the stand, then on to it
+    back = next((d for d in np.arange(0.05, 0.8, 0.05) if p.footprint.valid(lane_pose_W(
+        p.door, lane, lane.goal_y_m + np.sign(lane.goal_y_m) * d))[0]), None)
+    if back is None:
+        raise _Refusal("body push: no room on the lane in front of the stand")
+    via = lane_pose_W(p.door, lane, lane.goal_y_m + np.sign(lane.goal_y_m) * back)
+    result = _plan_from_grasp(p, base_start, q0, X_HE, stand, sol[1], turn, depress, d_pre, target, timing, t0,
+                              body_lane=(lane, via))
+    result["candidate"] = (-1, -1)
+    return result
+
+
 def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depress, d_pre, target, timing, t0,
-                     hold: float = 0.0, strategy_first: int | None = None):
+                     hold: float = 0.0, strategy_first: int | None = None, body_lane=None):
     c, robot, door, handle = p.config, p.robot, p.door, p.handle
     # 2. pre-grasp configuration (arm only, base at the grasp placement)
     X_pre = hand_pose_W(door, handle, X_HE, 0.0, back_off_m=d_pre)
@@ -690,12 +746,21 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
 
     # 3. approach: arm to the driving posture, base drives to the grasp placement
     samples = p.tuck(base_start, q0)
-    driven, how = p.drive(samples[-1], base_g)
+    driven, how = p.drive(samples[-1], base_g if body_lane is None else body_lane[1])
     samples += driven
     timing["approach"] = (time.perf_counter() - t0) * 1e3
 
     # 4. pre-grasp, grasp
-    samples += p.joint_move(samples[-1], q_pre, "pre_grasp", 0.0, 0.0)
+    try:
+        samples += p.joint_move(samples[-1], q_pre, "pre_grasp", 0.0, 0.0)
+    except _Refusal:
+        if body_lane is None:
+            raise
+        # a folded arm's straight joint move may pass through itself: by the ready posture
+        samples += p.joint_move(samples[-1], robot.posture_q, "pre_grasp", 0.0, 0.0)
+        samples += p.joint_move(samples[-1], q_pre, "pre_grasp", 0.0, 0.0)
+    if body_lane is not None:  # the last centimetres to the body push's stand, the arm held up at the pre-grasp
+        samples += p.base_move(samples[-1], base_g, "pre_grasp")
     n = max(1, int(np.ceil(d_pre / c.cartesian_step_m)))
     poses = [(hand_pose_W(door, handle, X_HE, 0.0, back_off_m=d_pre * (1 - s)), 0.0, 0.0) for s in _line(n)]
     samples += p.cartesian(samples, poses, "grasp", allow_base=False)
@@ -708,6 +773,12 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     if depress:
         poses = [(hand_pose_W(door, handle, X_HE, 0.0, 0.0, depress * s), 0.0, 0.0) for s in _line(2)]
         samples += p.cartesian(samples, poses, "unlatch", allow_base=False)
+    if body_lane is not None:  # 5b. the base pushes the closed leaf open, then drives through
+        samples += plan_body_push(p, samples, body_lane[0], turn, depress,
+                                  lambda a, b, d: hand_pose_W(door, handle, X_HE, a, b, d), c.body_push_release_rad)
+        return {"waypoints": _waypoints(samples, robot, c), "strategy": BODY_PUSH_STRATEGY, "pivots": False,
+                "reason": f"opened and passed by the base pushing the leaf ({handle.type}, face {handle.face}, push; "
+                          f"approach {how})", "angle": max(s.door for s in samples), "aim": None, "candidate": -1}
     n = max(1, int(np.ceil(c.unlatch_angle_rad / c.swing_step_rad)))
     poses = [(hand_pose_W(door, handle, X_HE, c.unlatch_angle_rad * s, turn, depress), c.unlatch_angle_rad * s, turn)
              for s in _line(n)]

@@ -1,6 +1,9 @@
 """Through the door once it is open: the geometry of the pass and its plan phases.
 
-How the robot gets through a push door with a closer on it, two ways (``door_plan`` tries the
+How the robot gets through a push door with a closer on it: first, where it can, the base opens
+it (:func:`plan_body_push`: the hand keeps the handle turned while the base's front presses the
+closed leaf open, as a person leans into a heavy door, so a closer the hand could not overcome
+is pushed by the wheels' traction); else after the hand's swing, two ways (``door_plan`` tries the
 one ``PlanConfig.pass_hold_open`` names first, then the other):
 - the base pushes (:func:`plan_base_push`, first by default): the swing opens the leaf as far as
   the gap lets the base through; in ``hold_open`` the hand keeps the handle while the base drives
@@ -26,7 +29,7 @@ Frames: D is the door (conventions.md); ``side`` is +1 when the robot starts on 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -35,11 +38,18 @@ from pipeline.geometry.se3 import interpolate_pose, invert
 from pipeline.io.door_spec import DoorSpec
 from pipeline.planning.plan_samples import Refusal, Sample, line, wrap
 
-__all__ = ["PassLane", "pass_lane_D", "lane_pose_W", "plan_pass", "plan_base_push", "pushed_angle_rad", "PASS_PHASES",
-           "PULL_DOOR_REASON"]
+__all__ = ["PassLane", "pass_lane_D", "lane_pose_W", "plan_pass", "plan_base_push", "plan_body_push", "body_push_stands", "pushed_angle_rad",
+           "PASS_PHASES", "PULL_DOOR_REASON", "BODY_PUSH_STRATEGY"]
 
 # the plan's phases after the swing when it passes (door_plan.PHASES has them in order)
 PASS_PHASES = ("hold_open", "release", "retreat", "pass")
+# how far from its limits the arm keeps every joint while the base pushes the leaf [rad]
+JOINT_MARGIN_RAD = float(np.deg2rad(6.0))
+# the base's heading off square to the wall while it pushes, tried in turn [rad]
+# where the hand cannot let go once the leaf is at the plan's release angle, it tries this much further [rad]
+BODY_PUSH_RELEASE_LATER_RAD = float(np.deg2rad(6.0))
+BODY_PUSH_YAWS_RAD = tuple(float(np.deg2rad(a)) for a in (-25.0, 25.0, -40.0, 40.0, 0.0))
+BODY_PUSH_STRATEGY = "the base pushes the leaf open from closed, the hand keeping the handle turned"
 PULL_DOOR_REASON = ("pass: a pull door opens onto the robot's side and leaves it behind the leaf; handing the leaf "
                     "over round its edge is not planned yet")
 
@@ -264,7 +274,7 @@ def _drive_through(p, start: Sample, goal: np.ndarray, step_m: float, leaf_angle
     for s in line(max(1, int(np.ceil(np.linalg.norm(goal[:2] - start.base[:2]) / step_m)))):
         base = start.base + s * (goal - start.base)
         base[2] = goal[2]
-        nxt = Sample("pass", base, robot.tuck_q.copy(), leaf_angle(base, prev), 0.0)
+        nxt = Sample("pass", base, robot.pass_tuck_q.copy(), leaf_angle(base, prev), 0.0)
         hit = p.check_segment(prev, nxt, step_m=max(c.collision_step_m, 0.05))
         if hit:
             raise Refusal(f"pass: collision ({hit}) {what} at leaf {np.rad2deg(nxt.door):.0f}°", part=hit)
@@ -280,19 +290,20 @@ def _start_side(door: DoorSpec, base_xytheta: np.ndarray) -> float:
 
 
 def _retreat(p, samples: list[Sample], angle: float) -> list[Sample]:
-    """The arm to its tuck: a straight joint move, or where that sweeps through the leaf, the
+    """The arm to its pass tuck (``RobotModel.pass_tuck_q``: folded behind the base's front edge,
+    so a leaf the base pushes or carries rests on the base, not on the hand): a straight joint move, or where that sweeps through the leaf, the
     hand on a straight line to the tuck's hand pose first (arm only, the base still)."""
     robot, last = p.robot, samples[-1]
     try:
-        return p.joint_move(last, robot.tuck_q, "retreat", angle, 0.0)
+        return p.joint_move(last, robot.pass_tuck_q, "retreat", angle, 0.0)
     except Refusal as first:
         X0 = robot.ee_pose(last.base, last.q)
-        X1 = robot.ee_pose(last.base, robot.tuck_q)
+        X1 = robot.ee_pose(last.base, robot.pass_tuck_q)
         n = max(2, int(np.ceil(np.linalg.norm(X1[:3, 3] - X0[:3, 3]) / 0.04)))
         try:
             out = p.cartesian(samples, [(interpolate_pose(X0, X1, s), angle, 0.0) for s in line(n)], "retreat",
                               allow_base=False)
-            return out + p.joint_move(out[-1], robot.tuck_q, "retreat", angle, 0.0)
+            return out + p.joint_move(out[-1], robot.pass_tuck_q, "retreat", angle, 0.0)
         except Refusal:
             raise first from None
 
@@ -310,3 +321,146 @@ def _further(release_poses: list, factor: float) -> list:
         X[:3, 3] += step * k
         extra.append((X, angle, turn))
     return list(release_poses) + extra
+
+
+def body_push_stands(p, start_xytheta: np.ndarray) -> list[tuple[PassLane, np.ndarray]]:
+    """Where the base may stand to push a push door open from closed (module doc): (lane, stand
+    pose (3,) in W) for each heading and lane tried, in order. The lane runs along the latch jamb
+    (where the leaf needs the least force), the base turned off square to the wall by one of
+    ``BODY_PUSH_YAWS_RAD`` (square, the hand on the handle just ahead of the base's front folds the
+    arm onto its joint stops) and placed so that its corner that meets the leaf first does so
+    10, 20 or 30 cm from the latch edge; the stand is as near the closed leaf as the collision margin lets
+    the base come. The grasp is made from there, so the base barely moves while the hand holds the
+    handle turned."""
+    c, robot, door = p.config, p.robot, p.door
+    side = _start_side(door, start_xytheta)
+    length, width = robot.base.footprint_m
+    margin = _body_push_margin(p)
+    out = []
+    X_DW = invert(np.asarray(door.X_WD, dtype=float))
+    for yaw_offset in BODY_PUSH_YAWS_RAD:
+        heading = float(np.arctan2(-side, 0.0) + yaw_offset)
+        # the corner that meets the leaf first, across the lane from its centre [m]: put it near the
+        # latch edge, where the closer's moment needs the least force
+        corners_D = footprint_corners_W(lane_pose_W(door, PassLane(0.0, heading, (), 0.0), side * 1.0),
+                                        robot.base.footprint_m) @ X_DW[:2, :2].T + X_DW[:2, 3]
+        lead_dx = float(corners_D[int(np.argmin(side * corners_D[:, 1])), 0])
+        for lead_from_latch in (0.10, 0.20, 0.30):
+            lane = PassLane(x_centre_m=float(door.width - lead_from_latch - lead_dx), heading_D_rad=heading,
+                            hold_y_m=(), goal_y_m=0.0)
+            ys = side * np.arange(1.0, 0.0, -0.01)
+            clear = np.array([pushed_angle_rad(door, lane_pose_W(door, lane, float(y)), robot.base.footprint_m, 0.0,
+                                               margin) <= 0.0 for y in ys])
+            if not clear[0]:
+                continue
+            y_stand = float(ys[-1] if clear.all() else ys[int(np.argmin(clear)) - 1])
+            out.append((replace(lane, goal_y_m=y_stand), lane_pose_W(door, lane, y_stand)))
+    return out
+
+
+def _body_push_margin(p) -> float:
+    """The planned leaf stays this far ahead of the base's footprint [m] (the checker's margin and
+    the leaf's half thickness; the real leaf rests on the base)."""
+    return p.config.collision_margin_m + p.door.thickness / 2.0 + 0.003
+
+
+def plan_body_push(p, samples: list[Sample], lane: PassLane, turn: float, depress: float, handle_pose_W,
+                   release_rad: float) -> list[Sample]:
+    """A push door opened by the base (module doc), from the plan so far: grasped from the lane's
+    stand (:func:`body_push_stands`; ``lane.goal_y_m`` holds the stand's place along it) and
+    ending with the handle turned (or the bar pressed) on the closed leaf. In ``unlatch`` the
+    base presses on along the lane until the leaf has opened by the plan's unlatch angle, the hand
+    keeping the handle; in ``swing`` it pushes the leaf on, the hand still on the handle (the bolt
+    cannot drop back into the strike), until the hand can let go: once the base itself (not its
+    margin) has pushed the leaf to ``release_rad`` [rad], or 6° later, or 3° sooner; then ``release`` (the hand straight out of the doorway), ``retreat``
+    and ``pass``, the base pushing the leaf on to the far side. The planned leaf's angle at each
+    sample is where the base's footprint, grown by the margin, pushes it (:func:`pushed_angle_rad`).
+    ``handle_pose_W(angle, turn, depress)``: the hand's pose on the handle. Refusal with the
+    reason (the arm cannot keep the handle, a collision, a joint at its stop)."""
+    c, robot, door = p.config, p.robot, p.door
+    side = _start_side(door, samples[0].base)
+    length, width = robot.base.footprint_m
+    margin = _body_push_margin(p)
+    travel = -side
+    if np.linalg.norm(samples[-1].base[:2] - lane_pose_W(door, lane, lane.goal_y_m)[:2]) > 0.05:
+        raise Refusal("body push: the grasp was not made from the lane's stand")
+    # along the lane in 2 cm steps from the stand until the leaf is at release_rad (at most 1.2 m on)
+    ys = lane.goal_y_m + travel * np.arange(0.02, 1.2, 0.02)
+    bases, angles, touching, phi = [], [], [], 0.0
+    for y in ys:
+        base = lane_pose_W(door, lane, float(y))
+        phi = max(phi, pushed_angle_rad(door, base, robot.base.footprint_m, 0.0, margin))
+        bases.append(base)
+        angles.append(phi)
+        # where the leaf is once the base itself touches it (the planned one is the margin ahead)
+        touching.append(max([0.0] + touching[-1:] + [pushed_angle_rad(door, base, robot.base.footprint_m, 0.0, 0.0)]))
+        if touching[-1] >= release_rad + BODY_PUSH_RELEASE_LATER_RAD:
+            break
+    else:
+        raise Refusal(f"body push: the base on its lane pushes the leaf only to {np.rad2deg(phi):.0f}°")
+    out: list[Sample] = []
+    # the hand backs off straight out of the doorway (away from the latch jamb, which a back-off
+    # along the turned leaf's normal runs into), twice as far, or towards the hinge too
+    X_WD = np.asarray(door.X_WD, dtype=float)
+    out_of_doorway = side * X_WD[:3, 1]
+    towards_hinge = out_of_doorway - 0.5 * X_WD[:3, 0]
+    backoffs = [(out_of_doorway, c.retreat_distance_m), (out_of_doorway, 2.0 * c.retreat_distance_m),
+                (towards_hinge / np.linalg.norm(towards_hinge), 1.5 * c.retreat_distance_m)]
+    # the push in steps, the hand letting go at the first of these angles it can back off from
+    # (further on, the latch jamb may stand in the hand's way; sooner, the wrist may be cramped)
+    failure = None
+    done = 0
+    for let_go in (release_rad, release_rad + BODY_PUSH_RELEASE_LATER_RAD, release_rad - BODY_PUSH_RELEASE_LATER_RAD / 2):
+        upto = next(k for k, a in enumerate(touching) if a >= let_go - 1e-9) + 1
+        for k in range(done, upto):
+            # the unlatch ends once the leaf itself has opened by the unlatch angle
+            phase = "unlatch" if touching[k] <= c.unlatch_angle_rad else "swing"
+            # the hand rides on the handle where the base itself has put the leaf; the checker
+            # sees the leaf the margin further on
+            out += p.cartesian(samples + out, [(handle_pose_W(touching[k], turn, depress), angles[k], turn)], phase,
+                               allow_base=False, base_nominals=[bases[k]])
+        done = upto
+        phi = float(angles[upto - 1])
+        X_held = handle_pose_W(float(touching[upto - 1]), turn, depress)
+        tail = None
+        for u, dist in backoffs:  # the fingers open first, so the hand may leave in any direction
+            m = max(1, int(np.ceil(dist / c.cartesian_step_m)))
+            poses = []
+            for s_ in line(m):
+                X = X_held.copy()
+                X[:3, 3] += u * dist * s_
+                poses.append((X, phi, turn))
+            try:
+                tail = p.cartesian(samples + out, poses, "release", allow_base=False)
+                tail += _retreat(p, samples + out + tail, phi)
+                break
+            except Refusal as r:
+                failure = r
+        if tail is not None:
+            break
+    else:
+        raise failure
+    out += tail
+    # a cramped arm (the hand on the handle just ahead of the base's front) must not be at a
+    # joint's stop: the executor stops the robot there
+    q = np.array([smp.q for smp in samples + out if smp.phase in ("pre_grasp", "grasp", "turn", "unlatch", "swing",
+                                                                    "release")])
+    near = (q < robot.q_lower + JOINT_MARGIN_RAD) | (q > robot.q_upper - JOINT_MARGIN_RAD)
+    if near.any():
+        j = int(np.flatnonzero(near.any(axis=0))[0])
+        raise Refusal(f"body push: joint {j + 1} within {np.rad2deg(JOINT_MARGIN_RAD):.0f}° of its limit from the "
+                      "pre-grasp to the release")
+    clearance = c.collision_margin_m + door.thickness / 2.0 + 0.01
+    # through the doorway square to the wall, on the lane along the latch jamb of the base's own pass
+    through = PassLane(x_centre_m=float(door.width + 0.025 - 0.09 - width / 2.0),
+                       heading_D_rad=float(np.arctan2(-side, 0.0)), hold_y_m=(), goal_y_m=0.0)
+    goal_y = _goal_y(door, side, length, through.x_centre_m - width / 2.0, c.pass_wall_depth_m / 2.0, c.pass_beyond_m)
+
+    def pushed(base: np.ndarray, prev: Sample) -> float:  # never closing while the base drives on
+        a = pushed_angle_rad(door, base, robot.base.footprint_m, 0.0, clearance)
+        if a > np.deg2rad(95.0):
+            raise Refusal(f"body push: the base would push the leaf to {np.rad2deg(a):.0f}°, past its stop")
+        return max(a, prev.door)
+
+    return out + _drive_through(p, out[-1], lane_pose_W(door, through, goal_y), 0.05, pushed,
+                                "pushing through the doorway")

@@ -61,6 +61,7 @@ SCALAR_BOUNDS: dict[str, tuple[float, float, str, str]] = {
     "pass_flank_gap_m": (0.0, 0.3, "m", "float"),
     "pass_beyond_m": (0.0, 2.0, "m", "float"),
     "pass_wall_depth_m": (0.0, 1.0, "m", "float"),
+    "body_push_release_rad": (_deg(5), _deg(60), "rad", "float"),
     "wall_avoidance_gain": (0.0, 10.0, "1/s", "float"),
     "wall_influence_m": (0.01, 1.0, "m", "float"),
     "time_limit_s": (0.01, 3600.0, "s", "float"),  # or None: no limit
@@ -76,7 +77,7 @@ TUPLE_BOUNDS: dict[str, tuple[float, float, str, int, int]] = {
     "push_pivot_options": (0.0, 1.0, "1", 1, 4),
     "grasp_yaw_options_rad": (_deg(-90), _deg(90), "rad", 0, 8),
 }
-FLAGS = ("stop_when_passable", "warm_start", "square_grasps", "pass_through", "pass_hold_open")
+FLAGS = ("stop_when_passable", "warm_start", "square_grasps", "pass_through", "pass_hold_open", "pass_body_push")
 OPTIONAL_FLAGS = ("swing_whole_body",)
 # what a plan's requester may set (the service's API): not the time limit (the service's), a replan's
 # prefer_candidate, nor the world's obstacle settings

@@ -73,7 +73,8 @@ class RobotModel:
     primitives from the URDF), ``arm_joint_names``, ``n_arm``, frame names ``ee_frame``,
     ``camera_frame``, ``base_frame``, ``flange_frame``, ``arm_base_frame``; limits
     ``q_lower``/``q_upper`` (n_arm,) [rad], ``v_max`` (n_arm,) [rad/s], ``a_max`` (n_arm,) [rad/s²]; ``base``: BaseSpec;
-    ``posture_q``, ``tuck_q`` (n_arm,) [rad]; ``X_HE`` (4, 4) grasp offset; ``pre_grasp_distance_m``.
+    ``posture_q``, ``tuck_q``, ``pass_tuck_q`` (the arm folded behind the base's front edge, while
+    the base pushes a leaf) (n_arm,) [rad]; ``X_HE`` (4, 4) grasp offset; ``pre_grasp_distance_m``.
     """
 
     def __init__(self, urdf_path: str | Path, config: dict):
@@ -124,6 +125,7 @@ class RobotModel:
             raise ValueError("arm.max_joint_accel_radps2: must be finite and > 0")
         self.posture_q = self._arm_vector(arm.get("posture_q", np.zeros(self.n_arm)), "arm.posture_q")
         self.tuck_q = self._arm_vector(arm.get("tuck_q", self.posture_q), "arm.tuck_q")
+        self.pass_tuck_q = self._arm_vector(arm.get("pass_tuck_q", self.tuck_q), "arm.pass_tuck_q")
 
         b = _require(config, "base", "")
         fp = _require(b, "footprint_m", "base.")

@@ -8,6 +8,7 @@ import numpy as np
 
 from pipeline.execution.phases.contact import (cap_base_velocity, contact_targets, guarded_rate, task_directions,
                                               unlatch_task_frame)
+from pipeline.execution.passage import LOCKED_CAUSE_PREFIX
 from pipeline.execution.phases.interrupts import Latched, Slip, Stall, Stop
 from pipeline.execution.reference import CONTACT_PHASES
 
@@ -37,7 +38,7 @@ def follow(ex, t_end: float, until=None) -> bool:
                 about = ex.turn_axis if sample.phase == "turn" else None
                 if sample.phase == "turn":
                     ex.handle_axis, ex.handle_motion_dir = ex.turn_axis, ex.motion_dir
-                elif sample.phase == "unlatch":
+                if sample.phase == "unlatch":
                     along, about = unlatch_task_frame(ex, sample.door_angle_rad)
                 # a pinch cannot hold a torque about the grip's long axis: let the hand follow
                 # the handle there, unless the plan means the handle to pivot in the hand
@@ -78,14 +79,24 @@ def follow(ex, t_end: float, until=None) -> bool:
                 raise
             why = "while turning it" if sample.phase == "turn" else "and the leaf did not give"
             raise Latched(sample.phase, f"the handle slid out of the grip {why}") from slip
-        if sample.phase == "pass":
+        pushing = ex.plan.base_pushes and sample.phase in ("unlatch", "swing")
+        pace = 1.0
+        if sample.phase == "pass" or pushing:
             # the base drives the leaf on or rests it on its side: a leaf it cannot move (latched
-            # again, a stop) holds the base back, and the robot must not force it
+            # again, a stop; in a body push a bolt still in or a lock) holds the base back, and the
+            # robot must not force it
             behind = float(np.linalg.norm(base_ref[:2] - ex.base_est[:2]))
+            if pushing and behind > c.push_blocked_m:
+                raise Latched(sample.phase, f"the leaf does not give: the base is held back {behind * 100:.0f} cm")
+            if pushing and behind > c.push_pace_m:
+                pace = 0.0  # the hand rides on the handle where the base has put the leaf: the plan waits for the base
             if behind > c.pass_blocked_m:
+                if ex.plan.base_pushes:  # the base has leant on the leaf from closed and it has not given
+                    raise Stop(f"{LOCKED_CAUSE_PREFIX}: the leaf does not give to the base's push (the base held back "
+                               f"{behind * 100:.0f} cm)", "pass")
                 raise Stop(f"pass: the base is held back {behind * 100:.0f} cm behind its path (the leaf does not "
                            "give)", "pass")
-        rate = guarded_rate(ex, sample.phase)
+        rate = min(guarded_rate(ex, sample.phase), pace)
         # the leaf's opening as the hand's path reads it, once a period while swinging it
         leaf_read = ex.door_model.leaf_angle(ex.measured_hand()[:3, 3]) \
             if ex.holding and sample.phase == "swing" else None

@@ -16,7 +16,7 @@ PASS_CONTACT_PARTS = ("base_link",)
 def swing(ex) -> bool:
     """Follow the swing; True when the leaf reached the plan's aim before the swing's end."""
     ex.phase = "swing"
-    if ex.config.swing_follows_filter:
+    if ex.config.swing_follows_filter and not ex.plan.base_pushes:  # (a body push is in global localisation)
         ex.io.set_localisation_mode("following")  # the base drives now: bound the odometry's drift
     aim = ex.plan.aim_angle_rad
     until = None

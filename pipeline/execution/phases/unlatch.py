@@ -13,6 +13,7 @@ import numpy as np
 from pipeline.execution.passage import LOCKED_CAUSE_PREFIX
 from pipeline.execution.phases.follow import follow
 from pipeline.execution.phases.interrupts import Latched, Stall
+from pipeline.execution.phases.swing import PASS_CONTACT_PARTS
 
 __all__ = ["HandleTries", "handle_tries", "turn_and_unlatch", "turn_further", "leaf_has_given", "locked_cause"]
 
@@ -74,14 +75,22 @@ def turn_and_unlatch(ex) -> None:
         tries.turned_rad.append(_hand_turn_rad(X0, ex.measured_hand()))
     if unlatch is None:
         return
-    for attempt in range(c.retries + 1):
+    if ex.plan.base_pushes:  # the base's front presses the leaf open (pass_through.plan_body_push)
+        ex.io.allow_door_contact(PASS_CONTACT_PARTS)
+        # the wheels spin on where a leaf that does not give holds the base: dead reckoning would
+        # believe it moved on, the scans do not (the base held back is the leaf not giving)
+        ex.io.set_localisation_mode("global")
+    # where the base pushes the leaf open, a retry is the executor's regrasp (which drives the
+    # base back), not a further turn from where the base now stands
+    retries = 0 if ex.plan.base_pushes else c.retries
+    for attempt in range(retries + 1):
         tries.unlatches += 1
         try:
             follow(ex, unlatch[1])
         except Stall as stall:
             if stall.phase != "unlatch":
                 raise
-            if attempt >= c.retries:
+            if attempt >= retries:
                 if leaf_has_given(ex):
                     raise
                 raise Latched("unlatch", f"the leaf does not give ({stall.why})") from stall
@@ -89,7 +98,7 @@ def turn_and_unlatch(ex) -> None:
             continue
         if ex.door_model.leaf_angle(ex.measured_hand()[:3, 3]) >= c.unlatch_open_rad:
             return
-        if attempt >= c.retries:
+        if attempt >= retries:
             raise Latched("unlatch", "the leaf did not open")
         turn_further(ex, unlatch[0], "the leaf did not open")
 

@@ -31,6 +31,9 @@ arm:
   posture_q: [0.0, -0.2586, 0.0, 0.6805, 0.0, -0.6316, 0.0]
   # driving posture [rad]: hand forward at (0.40, 0, 1.20) m, camera looking ahead
   tuck_q: [0.0, -1.3021, 0.0, 0.7551, 0.0, 0.4864, 0.0]
+  # posture [rad] while the base pushes a leaf (a pass): every link behind the base's front edge
+  # (hand at (-0.11, 0, 1.04) m), so the leaf resting on the base's front touches the base only
+  pass_tuck_q: [0.0, -1.6, 0.0, 2.0, 0.0, 2.5, 0.0]
 
 gripper:
   max_opening_m: 0.085

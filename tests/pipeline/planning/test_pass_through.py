@@ -10,7 +10,7 @@ from pipeline.geometry.footprint import footprint_corners_W
 from pipeline.execution.trial import TrialConfig, make_trial_case, trial_seed
 from pipeline.geometry.se3 import invert
 from pipeline.planning.door_plan import PHASES, PlanConfig, plan_door_opening
-from pipeline.planning.pass_through import PASS_PHASES, lane_pose_W, pass_lane_D
+from pipeline.planning.pass_through import BODY_PUSH_STRATEGY, JOINT_MARGIN_RAD, PASS_PHASES, lane_pose_W, pass_lane_D
 from pipeline.robot.model import load_default_robot
 
 FOOTPRINT = (0.6, 0.5)
@@ -54,7 +54,7 @@ def test_pull_doors_and_narrow_doorways_are_refused_with_the_reason():
 
 def test_a_push_door_plan_holds_the_leaf_then_drives_through(robot):
     case = make_trial_case(8, trial_seed(1, 8))
-    cfg = replace(TrialConfig().plan, pass_through=True)
+    cfg = replace(TrialConfig().plan, pass_through=True, pass_body_push=False)
     plan = plan_door_opening(case.door, case.face, robot, case.occupancy, case.start_xytheta, robot.tuck_q, cfg)
     assert plan.ok and "then through the doorway" in plan.reason
     phases = [w.phase for w in plan.waypoints]
@@ -69,7 +69,7 @@ def test_a_push_door_plan_holds_the_leaf_then_drives_through(robot):
     assert min(w.door_angle_rad for w in held) >= np.deg2rad(85.0)
     last = plan.waypoints[-1]
     assert footprint_beyond_doorway(case.door, last.base_xytheta, FOOTPRINT, 1.0, 0.05)
-    assert np.allclose(last.a, robot.tuck_q)  # driven through tucked
+    assert np.allclose(last.a, robot.pass_tuck_q)  # driven through tucked behind the base's front
 
 
 def test_a_pull_door_plan_opens_and_says_why_it_does_not_pass(robot):
@@ -107,7 +107,7 @@ def test_the_pushed_angle_is_the_largest_corner_angle_within_the_leafs_reach():
 
 def test_without_the_hold_the_base_pushes_the_leaf_on_as_it_drives_through(robot):
     case = make_trial_case(3, trial_seed(1, 3))  # ccw/-y lever: a push door from D's -y side
-    cfg = replace(TrialConfig().plan, pass_through=True, pass_hold_open=False)
+    cfg = replace(TrialConfig().plan, pass_through=True, pass_hold_open=False, pass_body_push=False)
     plan = plan_door_opening(case.door, case.face, robot, case.occupancy, case.start_xytheta, robot.tuck_q, cfg)
     assert plan.ok and "the base pushing the leaf on" in plan.reason
     assert list(dict.fromkeys(w.phase for w in plan.waypoints))[-4:] == list(PASS_PHASES)
@@ -116,3 +116,44 @@ def test_without_the_hold_the_base_pushes_the_leaf_on_as_it_drives_through(robot
     leaf = np.array([w.door_angle_rad for w in plan.waypoints if w.phase == "pass"])
     assert np.all(np.diff(leaf) >= -1e-12) and leaf[0] >= swing_end - 1e-9 and leaf[-1] > swing_end + 0.1
     assert footprint_beyond_doorway(case.door, plan.waypoints[-1].base_xytheta, FOOTPRINT, -1.0, 0.05)
+
+
+def test_a_heavy_push_door_is_opened_by_the_base_from_closed(robot):
+    case = make_trial_case(3, trial_seed(1, 3))  # ccw/-y lever: a push door from D's -y side
+    cfg = replace(TrialConfig().plan, pass_through=True)
+    plan = plan_door_opening(case.door, case.face, robot, case.occupancy, case.start_xytheta, robot.tuck_q, cfg)
+    assert plan.ok and plan.base_pushes and plan.strategy == BODY_PUSH_STRATEGY, plan.reason
+    order = list(dict.fromkeys(w.phase for w in plan.waypoints))
+    assert order == ["approach", "pre_grasp", "grasp", "turn", "unlatch", "swing", "release", "retreat", "pass"]
+    by_phase = {ph: [w for w in plan.waypoints if w.phase == ph] for ph in order}
+    # the leaf stays closed until the base leans on it, then only opens
+    assert all(w.door_angle_rad == 0.0 for ph in ("approach", "pre_grasp", "grasp", "turn") for w in by_phase[ph])
+    pushed = np.array([w.door_angle_rad for ph in ("unlatch", "swing", "pass") for w in by_phase[ph]])
+    assert np.all(np.diff(pushed) >= -1e-12) and pushed[-1] > np.deg2rad(60.0)
+    # the hand holds the turned handle while the base, not the arm, moves the leaf
+    grasped = by_phase["grasp"][-1].base_xytheta
+    assert np.linalg.norm(by_phase["swing"][-1].base_xytheta[:2] - grasped[:2]) > 0.05
+    hands = np.array([w.X_WE[:3, 3] for ph in ("unlatch", "swing") for w in by_phase[ph]])
+    hinge = case.door.X_WD[:3, 3]
+    radii = np.linalg.norm((hands - hinge)[:, :2], axis=1)  # the handle turns about the hinge with the leaf
+    assert np.ptp(radii) < 0.01
+    # the folded arm keeps off its joint stops from the pre-grasp to the release
+    q = np.array([w.a for ph in ("pre_grasp", "grasp", "turn", "unlatch", "swing", "release") for w in by_phase[ph]])
+    assert np.all(q > robot.q_lower + JOINT_MARGIN_RAD - 1e-9) and np.all(q < robot.q_upper - JOINT_MARGIN_RAD + 1e-9)
+    assert np.allclose(by_phase["pass"][-1].a, robot.pass_tuck_q)
+    assert footprint_beyond_doorway(case.door, plan.waypoints[-1].base_xytheta, FOOTPRINT, -1.0, 0.05)
+    # without it, the hand swings the leaf as before
+    plain = plan_door_opening(case.door, case.face, robot, case.occupancy, case.start_xytheta, robot.tuck_q,
+                              replace(cfg, pass_body_push=False))
+    assert plain.ok and not plain.base_pushes and plain.strategy != BODY_PUSH_STRATEGY
+
+
+def test_the_pass_tuck_keeps_the_arm_behind_the_bases_front(robot):
+    import pinocchio as pin
+
+    qp = robot.to_pin(np.zeros(3), robot.pass_tuck_q)
+    pin.framesForwardKinematics(robot.model, robot.data, qp)
+    names = [f.name for f in robot.model.frames]
+    xs = [robot.data.oMf[names.index(n)].translation[0] for n in ("link3", "link4", "link5", "link7", "tcp")]
+    assert max(xs) < FOOTPRINT[0] / 2 - 0.1
+    assert robot.within_limits(robot.pass_tuck_q)
