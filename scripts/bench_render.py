@@ -1,9 +1,11 @@
 """Time one perception capture (n_frames 1280x720 RGB-D frames, the d435i-realistic sensor) from
 MuJoCo's offscreen renderer on the physics world, beside the ray caster's, and print JSON.
 
-Usage: python scripts/bench_render.py [--repeats 5] [--target-s 0.5]
+Usage: python scripts/bench_render.py [--repeats 5] [--target-s 0.5] [--scene dressed|plain]
 Target (issue 29): a three-frame MuJoCo capture in at most 0.5 s on the CPU (Mesa's llvmpipe
-under MUJOCO_GL=egl). Exit code 1 when the median misses --target-s.
+under MUJOCO_GL=egl). Exit code 1 when the median misses --target-s. ``--scene dressed`` (the
+default, as in doorkit trials) puts every dressing item there is around the door (each drawn with
+probability 1: the costliest scene a trial can draw); ``plain`` the door in its wall alone.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 from pipeline.execution.perceive import PerceptionConfig, camera_facing_handle, render_capture, render_capture_mujoco, world_camera  # noqa: E402
+from pipeline.physics.dressing import DressingConfig, draw_dressing  # noqa: E402
 from pipeline.physics.dynamics import nominal_door_dynamics  # noqa: E402
 from pipeline.physics.world import build_world  # noqa: E402
 from pipeline.planning.scenarios import COMBINATIONS, make_case  # noqa: E402
@@ -33,13 +36,21 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="captures timed per renderer (after one warm-up)")
     parser.add_argument("--target-s", type=float, default=0.5, help="the MuJoCo capture's target [s]")
+    parser.add_argument("--scene", choices=("dressed", "plain"), default="dressed",
+                        help="dressed: every dressing item around the door; plain: the door in its wall alone")
     args = parser.parse_args()
 
     robot = load_default_robot()
     case = make_case(5, next(c for c in COMBINATIONS if c == ("ccw", "+y", "lever")))
     handle = case.door.handles[0]
-    world = build_world(robot, case.door, nominal_door_dynamics(case.door, handle.type), case.occupancy,
-                        case.base_start_xytheta[:2])
+    dyn = nominal_door_dynamics(case.door, handle.type)
+    dressing = None
+    if args.scene == "dressed":
+        every = DressingConfig(**{k: 1.0 for k in DressingConfig.__dataclass_fields__ if k.startswith("p_")},
+                               leaf_glossy_p=1.0)
+        dressing = draw_dressing(case.door, case.occupancy, dyn.open_stop_rad, np.random.default_rng(0), every,
+                                 start_xy=case.base_start_xytheta[:2])
+    world = build_world(robot, case.door, dyn, case.occupancy, case.base_start_xytheta[:2], dressing=dressing)
     world.reset(case.base_start_xytheta, robot.tuck_q)
     sim = SimConfig(sensor="d435i-realistic", raycast_threads=1)
     config = PerceptionConfig(sim=sim)
@@ -69,6 +80,7 @@ def main() -> int:
     fastest = {k: float(np.min(v)) for k, v in timings.items()}  # the machine's own cost when others share its cores
     report = {
         "capture": f"{config.n_frames} frames {sim.image_width}x{sim.image_height}, sensor {sim.sensor}",
+        "scene": dressing.label if dressing is not None else "plain",
         "mujoco_capture_s": round(median["mujoco"], 4),
         "mujoco_rasterise_s": round(median["mujoco_rasterise"], 4),  # colour + depth + labels, no sensor model
         "raycast_capture_s": round(median["raycast"], 4),

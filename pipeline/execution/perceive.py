@@ -161,6 +161,10 @@ def render_capture_mujoco(world, scene: SimScene, X_WC_true: np.ndarray, X_WC_be
     door) gives the colours and the sensor's per-scene draws. One rasterisation, n_frames noise
     draws (the camera is held still), as :func:`render_capture`."""
     sim = replace(config.sim, render_color="full")
+    dressing = getattr(world, "dressing", None)
+    if dressing is not None and dressing.glossy and scene.sensor is not None and not scene.sensor.glossy_leaf:
+        # a lacquered leaf mirrors the projector back: the sensor's specular hole on it (pipeline.sim.sensor)
+        scene = replace(scene, sensor=replace(scene.sensor, glossy_leaf=True))
     view = world_camera(world, scene, sim).render(world.data, X_WC_true, sim.K)
     dirs = camera_rays(sim.image_width, sim.image_height, sim.K)
     clean = view.color.reshape(-1, 3).astype(np.float32)

@@ -35,6 +35,7 @@ from pipeline.io.door_spec import DoorSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.physics.dynamics import (DoorDynamics, DynamicsRanges, force_to_open_n, handle_release_force_n,
                                       nominal_door_dynamics, sample_door_dynamics)
+from pipeline.physics.dressing import SCENES, DressingConfig, SceneDressing, draw_dressing, dressed_occupancy
 from pipeline.physics.render import RENDERERS
 from pipeline.physics.world import PhysicsConfig, build_world
 from pipeline.planning.door_plan import PlanConfig, PlanResult, has_yawed_grasps, passable_angle_rad, plan_door_opening
@@ -50,7 +51,7 @@ from pipeline.robot.model import RobotModel, load_default_robot, planar_to_trans
 from pipeline.sim.scene import scene_for_door
 
 __all__ = ["MODES", "TRIAL_COMBINATIONS", "TrialConfig", "TrialCase", "TrialResult", "OpeningVerdict", "judge_opening",
-           "make_trial_case", "run_trial", "success_angle_rad", "trial_seed"]
+           "make_trial_case", "run_trial", "success_angle_rad", "trial_seed", "draw_scene"]
 
 MODES = ("perception", "prior", "oracle")
 AFTER_OPEN_PHASES = ("hold_open", "release", "retreat", "pass")
@@ -71,8 +72,10 @@ class TrialConfig:
     (:mod:`pipeline.execution.passage`); wall_thickness_m: the wall's depth at the doorway, for
     that verdict and the pass's plan [m]; renderer: what draws perception's frames, "mujoco" (the physics world
     rasterised by MuJoCo: the robot in view, the door as it is) or "raycast" (the project's ray
-    caster on a scene of the true door; pipeline.execution.perceive); seed: mixed into every draw
-    (the trial's own seed comes from :func:`run_trial`)."""
+    caster on a scene of the true door; pipeline.execution.perceive); scene: "dressed" (what real
+    doors have around them, drawn per trial from ``dressing``: pipeline.physics.dressing) or
+    "plain" (the door in its wall alone); seed: mixed into every draw (the trial's own seed comes
+    from :func:`run_trial`)."""
 
     mode: str = "perception"
     compliance: bool = True
@@ -91,11 +94,15 @@ class TrialConfig:
     pass_through: bool = False
     wall_thickness_m: float = 0.10
     renderer: str = "mujoco"
+    scene: str = "dressed"
+    dressing: DressingConfig = field(default_factory=DressingConfig)
     seed: int = 0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode: must be one of {MODES}, got {self.mode!r}")
+        if self.scene not in SCENES:
+            raise ValueError(f"scene: must be one of {SCENES}, got {self.scene!r}")
         if self.renderer not in RENDERERS:
             raise ValueError(f"renderer: must be one of {RENDERERS}, got {self.renderer!r}")
 
@@ -158,6 +165,9 @@ class TrialResult:
     passed: bool | None = None
     reported_locked: bool = False
     outcome: str = ""
+    # what stood and hung around the door (pipeline.physics.dressing): "plain", or its items joined
+    # by commas ("" in older lines)
+    scene: str = ""
 
     @property
     def real_time_factor(self) -> float:
@@ -172,7 +182,7 @@ class TrialResult:
     def from_json(cls, d: dict) -> "TrialResult":
         optional = {"plan_time_to_open_s", "cpu_time_s", "refine_error_mm", "mechanics", "force_to_open_n",
                     "handle_release_force_n", "locked", "pass_through", "opened", "passed",
-                    "reported_locked", "outcome"}  # absent from older lines
+                    "reported_locked", "outcome", "scene"}  # absent from older lines
         return cls(**{k: d[k] for k in cls.__dataclass_fields__ if k in d or k not in optional})
 
 
@@ -504,6 +514,10 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
     dynamics = dynamics or (sample_door_dynamics(dyn_rng, case.door, handle.type, config.dynamics)
                             if config.errors.door_dynamics else nominal_door_dynamics(case.door, handle.type))
     errors = sample_errors(err_rng, case.door, case.face, case.start_xytheta, robot, replace(config.errors, seed=seed))
+    # the scene around the door, from a stream of its own: plain and dressed trials of a seed share all else
+    dressing = draw_scene(case, dynamics, robot, config, seed)
+    walls = case.occupancy  # the world's walls; the robot's map also shows the dressing's furniture
+    case = replace(case, occupancy=dressed_occupancy(case.occupancy, case.door, dressing)) if dressing else case
     known = planned_door or (case.door if config.mode == "oracle" else errors.prior)
     plan_cfg = replace(config.plan, seed=int(seed % (2**31)), pass_through=config.pass_through or config.plan.pass_through,
                        pass_wall_depth_m=config.wall_thickness_m)  # one wall for the plan and the referee
@@ -527,7 +541,7 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
                      dynamics=dynamics.to_json(), errors=errors.to_json(), mechanics=config.dynamics.profile,
                      force_to_open_n=_finite_or_none(force_to_open_n(dynamics, handle)),
                      handle_release_force_n=_finite_or_none(handle_release_force_n(dynamics, handle)),
-                     locked=bool(dynamics.locked))
+                     locked=bool(dynamics.locked), scene=dressing.label if dressing is not None else "plain")
     if not plan.ok:
         result = TrialResult(**base_info, success=False, cause=f"no plan: {plan.reason}", after_open="",
                              pass_through=config.pass_through, opened=False,
@@ -541,8 +555,8 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
                              estimate_error_mm=None, estimate_found=None)
         return result, None
 
-    world = build_world(robot, case.door, dynamics, case.occupancy, case.start_xytheta[:2],
-                        replace(config.physics, seed=int(seed % (2**31))), face=case.face)
+    world = build_world(robot, case.door, dynamics, walls, case.start_xytheta[:2],
+                        replace(config.physics, seed=int(seed % (2**31))), face=case.face, dressing=dressing)
     world.reset(case.start_xytheta, robot.tuck_q + errors.joint_offsets_rad)
     loc_cfg = replace(config.localiser, seed=int(seed % (2**31)), odometry_radius_error=errors.odometry_radius_error)
     localiser = Localiser(case.occupancy, mecanum_config_from_base(robot.base), errors.start_guess_xytheta, loc_cfg)
@@ -568,6 +582,19 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
                    "plan": outcome.plan.to_json(), "first_plan": plan.to_json() if outcome.replans else None,
                    "dynamics": dynamics.to_json(), "occupancy_resolution_m": case.occupancy.resolution_m}
     return result, record
+
+
+def draw_scene(case: TrialCase, dynamics: DoorDynamics, robot: RobotModel, config: TrialConfig,
+               seed: int) -> SceneDressing | None:
+    """The trial's scene dressing (None for a plain scene), drawn from its own stream of ``seed``."""
+    if config.scene == "plain":
+        return None
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(config.seed), int(config.dressing.seed), 0x5CE7E]))
+    radius = 0.5 * float(np.hypot(*robot.base.footprint_m))
+    dressing_config = replace(config.dressing, wall_thickness_m=config.wall_thickness_m,
+                              wall_height_m=config.physics.door.wall_height_m)
+    return draw_dressing(case.door, case.occupancy, dynamics.open_stop_rad, rng, dressing_config,
+                         start_xy=case.start_xytheta[:2], robot_radius_m=radius)
 
 
 def _finite_or_none(x: float) -> float | None:

@@ -41,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sensor", choices=("d435i-iid", "d435i-realistic"), default=None,
                         help="the sensor model applied to the frames (docs/simulator.md); default as doorkit trials "
                              "(d435i-realistic)")
+    parser.add_argument("--scene", choices=("dressed", "plain"), default=None,
+                        help="dressed (kick plate, signs, glass panel, door stop, furniture... drawn from the seed) or "
+                             "plain (the door in its wall alone); default as doorkit trials (dressed)")
     parser.add_argument("--json", action="store_true", help="print result.json to stdout")
 
 
@@ -68,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     base = TrialConfig()
     config = TrialConfig(mode=args.mode, compliance=not args.no_compliance, record=True,
                          dynamics=mechanics_ranges(args.mechanics), renderer=args.renderer or base.renderer,
+                         scene=args.scene or base.scene,
                          perception=replace(base.perception, sim=replace(base.perception.sim,
                                                                          sensor=args.sensor or base.perception.sim.sensor)))
     if config.renderer == "mujoco" and args.mode == "perception":
@@ -87,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(summary))
     else:
         x, y, th = case.start_xytheta
-        head = f"{door.name} {case.face} ({case.label}), {args.mode}, seed {args.seed}, start ({x:.2f}, {y:.2f}, {th:.2f})"
+        head = (f"{door.name} {case.face} ({case.label}), {args.mode}, seed {args.seed}, start ({x:.2f}, {y:.2f}, "
+                f"{th:.2f}), scene: {result.scene}")
         if result.success:
             print(f"{head}: opened to {result.max_leaf_angle_deg:.0f}° in {result.time_to_open_s:.1f} s "
                   f"(plan {result.plan_duration_s:.1f} s), peak hand force {result.peak_force_n:.0f} N")

@@ -22,6 +22,7 @@ from pipeline.execution.trials import (SAMPLE_RECORD_DIR, SweepConfig, parse_tri
                                        run_trials, run_variant_trial, sample_record_stem)
 from pipeline.execution.trial import TrialConfig
 from pipeline.physics.dynamics import mechanics_ranges
+from pipeline.physics.dressing import SCENES
 from pipeline.physics.render import RENDERERS, check_renderer
 from pipeline.sim.config import SENSORS
 
@@ -61,6 +62,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="what draws perception's frames: mujoco (the physics world rasterised offscreen by "
                              "MuJoCo, the robot in view; needs MUJOCO_GL=egl) or raycast (the ray caster on a scene "
                              "of the true door, no robot); never one for the other (docs/trials.md)")
+    parser.add_argument("--scene", choices=SCENES, default=TrialConfig().scene,
+                        help="dressed (default: kick plates, signs, posters, glass panels, a door stop, an exit sign, a "
+                             "light switch, a second door, cabinets and racks, dark or glossy leaves, drawn per door; "
+                             "each trial's line names them) or plain (the door in its wall alone; docs/trials.md)")
     parser.add_argument("--sensor", choices=SENSORS, default=DEFAULT_SENSOR,
                         help="the depth/colour sensor model applied to either renderer's frames (docs/simulator.md)")
     parser.add_argument("--workers", type=int, default=2, help="processes")
@@ -106,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
     scales = _floats(args.prior_scale, "--prior-scale") if args.prior_scale else None
     variants = parse_trial_variants(modes, args.no_compliance, scales)
     base = SweepConfig().trial
-    trial = replace(base, dynamics=mechanics_ranges(args.mechanics), renderer=args.renderer,
+    trial = replace(base, dynamics=mechanics_ranges(args.mechanics), renderer=args.renderer, scene=args.scene,
                     pass_through=args.pass_through,
                     perception=replace(base.perception, sim=replace(base.perception.sim, sensor=args.sensor)))
     config = SweepConfig(n_trials=args.n, seed=args.seed, variants=variants, detector=args.detector,
@@ -126,6 +131,8 @@ def run(args: argparse.Namespace) -> int:
         settings["renderer"] = args.renderer
     if args.sensor != "d435i-iid":
         settings["sensor"] = args.sensor
+    if args.scene != "plain":  # sweeps written before scenes were dressed were plain
+        settings["scene"] = args.scene
     _check_settings(out, settings, args.restart)
     lines = out / "trials.jsonl"
     if args.restart and lines.exists():
@@ -163,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
     if bar is not None:
         bar.close()
     meta = {"n": args.n, "seed": args.seed, "mechanics": args.mechanics, "pass_through": args.pass_through,
-            "renderer": args.renderer, "sensor": args.sensor, "variants": names, "detector": args.detector,
+            "renderer": args.renderer, "sensor": args.sensor, "scene": args.scene, "variants": names, "detector": args.detector,
             "workers": args.workers,
             "backend": args.backend, "trials": len(entries), "resumed_trials": resumed, "wall_s": round(wall, 1), "commit": commit,
             "command": " ".join(getattr(args, "command_line", []))}

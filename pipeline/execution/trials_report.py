@@ -57,6 +57,12 @@ def _prior_bin(error_mm: float | None) -> str | None:
     return None
 
 
+def _scene_items(e: TrialEntry) -> set[str]:
+    """The dressing items of the trial's scene (pipeline.physics.dressing); none for plain scenes."""
+    scene = e.result.scene or "plain"
+    return set() if scene in ("plain", "none") else set(scene.split(","))
+
+
 def _closer_group(e: TrialEntry) -> str:
     """The door's mechanics as a group: locked, its EN 1154 closer size, or no closer."""
     if e.result.locked:
@@ -76,6 +82,9 @@ def _variant_summary(entries: list[TrialEntry]) -> dict:
     s["by_handle_type"] = _groups(entries, lambda e: e.result.handle_type)
     s["by_direction"] = _groups(entries, lambda e: "push" if e.result.push else "pull")
     s["by_combination"] = _groups(entries, lambda e: e.result.label)
+    items = sorted({k for e in entries for k in _scene_items(e)})
+    if items:  # dressed scenes: success among the doors that had each item (a door has several)
+        s["by_scene_item"] = {k: _rate([e for e in entries if k in _scene_items(e)]) for k in items}
     binned = [e for e in entries if _prior_bin(e.result.prior_error_mm) is not None]
     bins = {}
     for label in dict.fromkeys(_prior_bin(b + 1e-9) for b in PRIOR_ERROR_BINS_MM[:-1]):
@@ -123,7 +132,7 @@ def _variant_summary(entries: list[TrialEntry]) -> dict:
         s["force_to_open_n"] = _stats(r.force_to_open_n for r in results if r.force_to_open_n is not None)
     # passed beside opened, the outcomes, the locked doors, the targets, per closer size and effect
     s.update(verdict_summary(results, standard))
-    s["worst"] = [{"index": r.index, "seed": r.seed, "label": r.label, "cause": r.cause}
+    s["worst"] = [{"index": r.index, "seed": r.seed, "label": r.label, "scene": r.scene or "plain", "cause": r.cause}
                   for r in results if not r.success][:10]
     return s
 
@@ -249,6 +258,8 @@ def markdown_trials_report(report: dict) -> str:
     lines += _group_table(v, "by_handle_type", "handle type")
     lines += _group_table(v, "by_direction", "direction (push or pull from the robot's side)")
     lines += _group_table(v, "by_prior_error_mm", "a-priori grasp-point error [mm]")
+    if all("by_scene_item" in s for s in v.values()):
+        lines += _group_table(v, "by_scene_item", "what was around the door (doors with that item; dressed scenes)")
     if all("by_closer_size" in s for s in v.values()):
         lines += _group_table(v, "by_closer_size", "door mechanics (EN 1154 closer size, locked; standard profile)")
         lines += ["", "Force at the handle to swing the leaf open (docs/physics.md), median / p95 [N]: " + ", ".join(

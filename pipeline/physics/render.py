@@ -27,6 +27,7 @@ import mujoco
 import numpy as np
 
 import pipeline.physics as physics_package
+from pipeline.physics.dressing import GLASS_PREFIX, LEAF_FACE_PREFIX
 from pipeline.sim.config import Part
 
 __all__ = ["RendererUnavailable", "WorldCamera", "WorldView", "add_render_assets", "check_renderer",
@@ -195,6 +196,8 @@ class WorldCamera:
         self._zbuf = np.empty((self.height, self.width), np.float32)
         self._part_of_geom = self._geom_parts() if labels else None
         self._materials = {name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_MATERIAL, name) for name in _MATERIALS}
+        # clear glazing (a vision panel): drawn in colour, left out of the depth and label pass
+        self._glass = {g for g in range(model.ngeom) if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) == GLASS_PREFIX}
 
     def _geom_parts(self) -> np.ndarray:
         """Part label (ngeom + 1,) per geom id + 1 (index 0: no geom)."""
@@ -203,7 +206,7 @@ class WorldCamera:
         lut[0] = Part.NONE
         for g in range(m.ngeom):
             name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
-            if name == "leaf_panel":
+            if name == "leaf_panel" or name.startswith(LEAF_FACE_PREFIX):
                 lut[g + 1] = Part.LEAF
             elif name.startswith(("jamb_", "frame_")):
                 lut[g + 1] = Part.FRAME
@@ -259,6 +262,10 @@ class WorldCamera:
         flags = scene.flags.copy()
         scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
         scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+        if self._glass:  # a D435i's stereo pair sees through clear glass: the depth is what lies behind it
+            for g in scene.geoms[:scene.ngeom]:
+                if g.objtype == int(mujoco.mjtObj.mjOBJ_GEOM) and g.objid in self._glass:
+                    g.size[:] = 0.0  # a degenerate box draws no pixel (the scene is rebuilt on the next render)
         try:
             mujoco.mjr_render(self._rect, scene, ctx)
             mujoco.mjr_readPixels(self._ids, self._zbuf, self._rect, ctx)

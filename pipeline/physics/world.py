@@ -18,6 +18,7 @@ import numpy as np
 from pipeline.io.door_spec import DoorSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.physics.door_mechanics import DoorMechanics
+from pipeline.physics.dressing import SceneDressing, add_dressing
 from pipeline.physics.door_mjcf import HINGE, LATCH, DoorPhysicsConfig, add_door, add_walls, handle_joint_name
 from pipeline.physics.dynamics import DoorDynamics
 from pipeline.physics.render import add_render_assets
@@ -59,10 +60,13 @@ class Contact:
 
 
 def build_world(robot: RobotModel, door: DoorSpec, dynamics: DoorDynamics, occupancy: OccupancyMap | None,
-                start_xy: np.ndarray, config: PhysicsConfig = PhysicsConfig(), face: str | None = None) -> "PhysicsWorld":
+                start_xy: np.ndarray, config: PhysicsConfig = PhysicsConfig(), face: str | None = None,
+                dressing: SceneDressing | None = None) -> "PhysicsWorld":
     """Compile the robot, ``door`` with ``dynamics``, its frame and the walls of ``occupancy``
     within reach of the door and ``start_xy`` (2,) [m] into a ready world. ``face``: the handle
-    the robot will open (its type sets the latch mechanism; default: the spec's first)."""
+    the robot will open (its type sets the latch mechanism; default: the spec's first);
+    ``dressing``: what stands and hangs around the door (pipeline.physics.dressing; None: a plain
+    door). ``occupancy`` is the map of the walls alone: furniture comes from the dressing."""
     spec = robot_spec(robot, config.robot)
     spec.option.timestep = config.timestep_s
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
@@ -73,8 +77,12 @@ def build_world(robot: RobotModel, door: DoorSpec, dynamics: DoorDynamics, occup
     add_door(spec, door, dynamics, config.door)
     n_walls = add_walls(spec, door, occupancy, np.asarray(start_xy, dtype=float), config.door)
     add_render_assets(spec, np.asarray(door.X_WD)[:2, 3])  # visual only: the camera's textures, floor, light
+    if dressing is not None:
+        add_dressing(spec, door, dressing)
     model = spec.compile()
-    return PhysicsWorld(model, robot, door, dynamics, config, n_walls, face)
+    world = PhysicsWorld(model, robot, door, dynamics, config, n_walls, face)
+    world.dressing = dressing
+    return world
 
 
 class PhysicsWorld:
@@ -85,6 +93,7 @@ class PhysicsWorld:
         self.model, self.data = model, mujoco.MjData(model)
         self.robot, self.door, self.dynamics, self.config = robot, door, dynamics, config
         self.n_walls = n_walls
+        self.dressing: SceneDressing | None = None  # set by build_world
         self.rng = np.random.default_rng(config.seed)
         m = model
         jid = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)  # noqa: E731
@@ -142,7 +151,7 @@ class PhysicsWorld:
         for g in range(m.ngeom):
             name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
             b = m.geom_bodyid[g]
-            if name.startswith(("wall_", "jamb_", "frame_")):
+            if name.startswith(("wall_", "jamb_", "frame_", "dress_")):  # dress_: cabinets, racks, a door stop
                 self._env_class[g] = "walls"
             elif name == "leaf_panel":
                 self._env_class[g] = "leaf"

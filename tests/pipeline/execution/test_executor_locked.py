@@ -77,8 +77,10 @@ def test_a_lever_that_does_not_turn_is_reported_locked_saying_so(robot):
     assert case.door.handle_on(case.face).type == "lever"
     dyn = replace(sample_door_dynamics(np.random.default_rng(index), case.door, "lever", DynamicsRanges.standard()),
                   locked=1.0, lock_type=1.0)
-    r, _ = run_trial(index, seed, TrialConfig(mode="prior", dynamics=DynamicsRanges.standard()), robot=robot, case=case,
-                     dynamics=dyn)
+    # a plain scene: this door was picked for what its grasp does, and a cabinet in the map moves
+    # the localiser's scans and with them the grasp (the dressed door is reported locked at the unlatch)
+    r, _ = run_trial(index, seed, TrialConfig(mode="prior", dynamics=DynamicsRanges.standard(), scene="plain"),
+                     robot=robot, case=case, dynamics=dyn)
     assert r.reported_locked and r.stopped_phase == "turn", (r.outcome, r.cause)
     assert r.cause.startswith(f"{LOCKED_CAUSE_PREFIX}: the handle did not turn, tried twice"), r.cause
     assert "slid out of the grip while turning" in r.retries[0][1] and r.peak_force_n < BOUND_N

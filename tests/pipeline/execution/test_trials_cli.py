@@ -50,6 +50,10 @@ def test_trials_writes_lines_report_and_plots_and_resumes_without_duplicates(one
     for name in ("report.json", "report.md", "success_vs_prior_error.png", "sample_force.png", "sample_leaf_angle.png"):
         assert (out / name).stat().st_size > 0, name
     assert len(load_record(out / "sample_trial", "door0_prior")) > 100  # door 0 of the first variant, recorded
+    # scenes are dressed by default: each line names what was around its door, and the sweep's settings say so
+    assert all(d["scene"] and d["scene"] != "plain" for d in first)
+    assert json.loads((out / "trials_settings.json").read_text())["scene"] == "dressed"
+    assert "what was around the door" in (out / "report.md").read_text()
 
     capsys.readouterr()
     assert _trials(out, "--modes", "prior", "--workers", "1", "--json") == 0  # nothing left to run
@@ -71,6 +75,7 @@ def test_trials_writes_lines_report_and_plots_and_resumes_without_duplicates(one
     assert "| prior |" in md and "| oracle |" in md and "Wilson" in md
 
     assert _trials(out, "--modes", "prior", "--workers", "1", "--seed", "1") == 2  # other seed: refused
+    assert _trials(out, "--modes", "prior", "--workers", "1", "--scene", "plain") == 2  # another scene: refused
 
 
 def test_two_workers_give_the_same_trials_as_one(one_worker, tmp_path):
