@@ -47,7 +47,7 @@ def main() -> int:
     dressing = None
     if args.scene == "dressed":
         every = DressingConfig(**{k: 1.0 for k in DressingConfig.__dataclass_fields__ if k.startswith("p_")},
-                               leaf_glossy_p=1.0)
+                               leaf_dark_p=0.0, leaf_glossy_p=1.0)  # glossy: the sensor's specular hole too
         dressing = draw_dressing(case.door, case.occupancy, dyn.open_stop_rad, np.random.default_rng(0), every,
                                  start_xy=case.base_start_xytheta[:2])
     world = build_world(robot, case.door, dyn, case.occupancy, case.base_start_xytheta[:2], dressing=dressing)

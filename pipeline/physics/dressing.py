@@ -1,7 +1,7 @@
 """What real doors have around them, drawn per trial: a kick plate, signs and posters on the leaf
 and the wall, a glass vision panel in the leaf, a floor door stop, a fire-exit sign above the
 frame, a light switch beside it, a second door in the same wall, cabinets and racks against the
-wall, a dark or a glossy leaf (docs/physics.md#scene-dressing has the table of sizes and sources).
+wall, a dark or a glossy leaf (docs/physics.md#scene-dressing-dressingpy has the table of sizes and sources).
 
 :func:`draw_dressing` draws a :class:`SceneDressing` (frozen: shapes with poses, sizes and
 colours) from a generator; :func:`add_dressing` puts it into a world's MjSpec after
@@ -100,7 +100,8 @@ class DressingConfig:
                 if not 0.0 <= p <= 1.0:
                     raise ValueError(f"{name}: a probability in [0, 1], got {p}")
         if self.second_door_gap_m[0] < 0.3:
-            raise ValueError(f"second_door_gap_m: at least 0.3 m clear of the door's frame, got {self.second_door_gap_m}")
+            raise ValueError(f"second_door_gap_m: at least 0.3 m clear of the door's frame, "
+                             f"got {self.second_door_gap_m}")
 
 
 @dataclass(frozen=True)
@@ -357,7 +358,8 @@ def draw_dressing(door: DoorSpec, occupancy: OccupancyMap | None, open_stop_rad:
         items.append("light_switch")
 
     # a second door: a closed leaf and its trim on the wall's faces, >= 0.3 m clear of this frame
-    d2_w, d2_gap, d2_h = _u(rng, config.second_door_width_m), _u(rng, config.second_door_gap_m), float(rng.uniform(2.0, 2.1))
+    d2_w, d2_gap = _u(rng, config.second_door_width_m), _u(rng, config.second_door_gap_m)
+    d2_h = float(rng.uniform(2.0, 2.1))
     d2_side, d2_latch_near = side_draw[6], bool(rng.random() < 0.5)
     d2_rgba = _colour(rng, ((0.60, 0.45, 0.30), (0.85, 0.85, 0.82), (0.35, 0.40, 0.50), (0.45, 0.30, 0.20)))
     trim = 0.06
@@ -425,9 +427,10 @@ def draw_dressing(door: DoorSpec, occupancy: OccupancyMap | None, open_stop_rad:
         else:  # a rack: one collision box, drawn as four posts and its shelves
             geoms.append(DressingGeom("dress_rack", "frame", "box", (x, y, sz / 2), (sx / 2, sy / 2, sz / 2), rgba,
                                       collide=True, hidden=True))
-            for k, (cx, cy) in enumerate(((x - sx / 2 + 0.015, y - sy / 2 + 0.015), (x + sx / 2 - 0.015, y - sy / 2 + 0.015),
-                                          (x - sx / 2 + 0.015, y + sy / 2 - 0.015), (x + sx / 2 - 0.015, y + sy / 2 - 0.015))):
-                geoms.append(DressingGeom(f"dress_rack_post{k}", "frame", "box", (cx, cy, sz / 2), (0.015, 0.015, sz / 2),
+            px, py = sx / 2 - 0.015, sy / 2 - 0.015
+            for k, (cx, cy) in enumerate(((x - px, y - py), (x + px, y - py), (x - px, y + py), (x + px, y + py))):
+                geoms.append(DressingGeom(f"dress_rack_post{k}", "frame", "box", (cx, cy, sz / 2),
+                                          (0.015, 0.015, sz / 2),
                                           rgba, specular=0.6))
             for k in range(n_shelf):
                 geoms.append(DressingGeom(f"dress_rack_shelf{k}", "frame", "box",
@@ -489,7 +492,8 @@ def dressed_occupancy(occupancy: OccupancyMap, door: DoorSpec, dressing: SceneDr
     grid = occupancy.occupancy.copy().reshape(-1)
     half = occupancy.resolution_m / 2  # a cell the box touches is marked
     for x0, y0, x1, y1 in dressing.floor_boxes_D[:dressing.mapped]:
-        inside = (p_D[:, 0] >= x0 - half) & (p_D[:, 0] <= x1 + half) & (p_D[:, 1] >= y0 - half) & (p_D[:, 1] <= y1 + half)
+        inside = ((p_D[:, 0] >= x0 - half) & (p_D[:, 0] <= x1 + half)
+                  & (p_D[:, 1] >= y0 - half) & (p_D[:, 1] <= y1 + half))
         grid[inside] = 1.0
     return replace(occupancy, occupancy=grid.reshape(H, W), image_path=None)
 

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from pipeline.eval.sweep import load_detector
-from pipeline.execution.perceive import PerceptionConfig, _look_at, camera_facing_handle, estimate_handle, render_capture_mujoco, world_camera
+from pipeline.execution.perceive import (PerceptionConfig, _look_at, camera_facing_handle, estimate_handle,
+                                         render_capture_mujoco, world_camera)
 from pipeline.execution.trial import TrialConfig, draw_scene, make_trial_case, trial_seed
-from pipeline.geometry.se3 import make_transform
+from pipeline.geometry.se3 import make_transform, rot_z
 from pipeline.io.door_spec import parse_door_spec, door_spec_to_dict
 from pipeline.physics.dressing import (ITEM_KINDS, DressingConfig, collidable_footprints_W, draw_dressing,
                                        dressed_occupancy)
@@ -101,8 +102,9 @@ def test_items_sit_where_real_ones_do():
             circle = np.column_stack(circle)
             for phi in np.linspace(0.0, dyn.open_stop_rad + np.deg2rad(0.5), 60):
                 c, s = np.cos(sign * phi), np.sin(sign * phi)
-                leaf = np.array([[0, -door.thickness / 2], [door.width, -door.thickness / 2],
-                                 [door.width, door.thickness / 2], [0, door.thickness / 2]]) @ np.array([[c, s], [-s, c]])
+                half_t = door.thickness / 2
+                leaf = np.array([[0, -half_t], [door.width, -half_t], [door.width, half_t], [0, half_t]])
+                leaf = leaf @ np.array([[c, s], [-s, c]])
                 assert not _overlap(leaf, circle)
         # what the map shows is in the robot's map
         if d.mapped:
@@ -162,7 +164,8 @@ def test_the_kick_plate_renders_below_the_handle_on_the_push_face(dressed_view):
     assert (view.part[plate] == Part.CLUTTER).all()
     # metal, not the leaf's colour: its pixels differ from the leaf's just above it
     leaf = view.part == Part.LEAF
-    above = leaf & (np.arange(view.part.shape[0])[:, None] < rows.min()) & (np.arange(view.part.shape[0])[:, None] > rows.min() - 30)
+    row = np.arange(view.part.shape[0])[:, None]
+    above = leaf & (row < rows.min()) & (row > rows.min() - 30)
     assert np.abs(view.color[plate].mean(axis=0) - view.color[above].mean(axis=0)).max() > 10
 
 
@@ -171,7 +174,8 @@ def test_depth_through_a_vision_panel_is_what_lies_behind_it(dressed_view, robot
     x0, z0, x1, z1 = d.glass_D
     # the panel's inner part, projected: the opening in the leaf
     door = world.door
-    pts = np.array([[x, 0.0, z, 1.0] for x in np.linspace(x0 + 0.03, x1 - 0.03, 5) for z in np.linspace(z0 + 0.03, z1 - 0.03, 5)])
+    gx, gz = np.meshgrid(np.linspace(x0 + 0.03, x1 - 0.03, 5), np.linspace(z0 + 0.03, z1 - 0.03, 5))
+    pts = np.column_stack([gx.ravel(), np.zeros(gx.size), gz.ravel(), np.ones(gx.size)])
     p_C = (np.linalg.inv(X_WC) @ door.X_WD @ pts.T)[:3]
     uv = np.rint((sim.K @ (p_C / p_C[2]))[:2]).astype(int)
     glass_z = p_C[2]
@@ -188,7 +192,7 @@ def test_depth_through_a_vision_panel_is_what_lies_behind_it(dressed_view, robot
 def test_perception_finds_the_handle_among_the_dressing(robot):
     detector = load_detector("learned")
     config = PerceptionConfig()
-    errors = []
+    errors, seen = [], []
     for k, combo in enumerate((("ccw", "+y", "lever"), ("cw", "-y", "knob"), ("cw", "+y", "pull_bar"))):
         case = make_case(20 + k, combo)
         door, handle = case.door, case.door.handles[0]
@@ -200,14 +204,15 @@ def test_perception_finds_the_handle_among_the_dressing(robot):
         X_WH = door.X_WD @ handle.X_DH
         X_WC = camera_facing_handle(X_WH, 0.55, 0.1)
         capture = render_capture_mujoco(world, scene, X_WC, X_WC, config, np.random.default_rng(k))
+        seen.append(_pixels_of(world, world_camera(world, scene, config.sim).render(world.data, X_WC, config.sim.K),
+                               "dress_").mean())
         # the map's door 2 cm and 1.5° off the truth, as the trials' bounded prior error
         prior = parse_door_spec(door_spec_to_dict(door) | {
-            "X_WD": (door.X_WD @ make_transform(np.array([[np.cos(0.026), -np.sin(0.026), 0], [np.sin(0.026), np.cos(0.026), 0],
-                                                         [0, 0, 1]]), [0.015, 0.0, 0.013])).tolist()})
+            "X_WD": (door.X_WD @ make_transform(rot_z(0.026), [0.015, 0.0, 0.013])).tolist()})
         est = estimate_handle(capture, prior, detector, config)
         assert est.found, est.reason
         errors.append(np.linalg.norm(np.asarray(est.p_WH) - X_WH[:3, 3]))
-    print("handle errors [mm]:", np.round(np.array(errors) * 1e3, 1))
+    assert max(seen) > 0.02  # the dressing is in the look (a switch, a sign, a second door's trim)
     assert max(errors) < 0.02, errors
 
 
@@ -227,8 +232,8 @@ def test_what_collides_stays_off_the_robots_planned_path(robot):
         for wp in plan.waypoints:
             x, y, th = wp.base_xytheta
             c, s = np.cos(th), np.sin(th)
-            fp = np.array([[L / 2, W / 2], [-L / 2, W / 2], [-L / 2, -W / 2], [L / 2, -W / 2]]) @ np.array([[c, s], [-s, c]])
-            fp = fp + [x, y]
+            fp = np.array([[L / 2, W / 2], [-L / 2, W / 2], [-L / 2, -W / 2], [L / 2, -W / 2]])
+            fp = fp @ np.array([[c, s], [-s, c]]) + [x, y]
             for box in boxes:
                 assert not _overlap(_rect_poly(fp, 0.01), box), (i, wp.phase)
         checked += 1
