@@ -199,7 +199,10 @@ class TrialRunner:
         detector = load_detector(detector_name) if mode == "perception" else None
         # the referee judges the pass when the stored plan drives through the doorway
         passes = any(w.phase == "pass" for w in plan.waypoints) if plan.ok else False
-        config = TrialConfig(mode=mode, record=True, errors=ErrorConfig(prior=False), pass_through=passes)
+        # the stored plan was made on the user's map, which is this world: no drawn furniture or door stop
+        # it never knew of (scene dressing is for doorkit trials: docs/trials.md)
+        config = TrialConfig(mode=mode, record=True, errors=ErrorConfig(prior=False), pass_through=passes,
+                             scene="plain")
         try:
             result, record = run_trial(0, seed, config, detector=detector, robot=robot, case=case, plan=plan,
                                        telemetry=telemetry)
