@@ -157,8 +157,7 @@ def _u(rng: np.random.Generator, lo_hi) -> float:
     return float(rng.uniform(lo_hi[0], lo_hi[1]))
 
 
-def _wall_face_m(occupancy: OccupancyMap | None, X_WD: np.ndarray, x0: float, x1: float, side: float,
-                 z_needed: bool = True) -> float | None:
+def _wall_face_m(occupancy: OccupancyMap | None, X_WD: np.ndarray, x0: float, x1: float, side: float) -> float | None:
     """|y| in D [m] of the wall's face on ``side`` (±1) over x ∈ [x0, x1] in D: the most
     protruding occupied cell near y = 0; None when the map has no wall along the whole range."""
     if occupancy is None:

@@ -11,7 +11,10 @@ caster's (pipeline.execution.perceive.render_capture_mujoco puts the two togethe
 :func:`add_render_assets` gives the world what a camera needs and the physics does not: builtin
 textures and materials on leaf, frame, walls and floor (a visual-only floor plane), a light,
 colours for the robot, and the camera. :meth:`WorldCamera.set_appearance` colours them per
-scene (the albedos and light levels the ray-cast scene of the same door drew).
+scene (the albedos and light levels the ray-cast scene of the same door drew). A dressed scene's
+shapes (pipeline.physics.dressing) keep their own materials and are labelled Part.CLUTTER; clear
+glazing is drawn in the colour pass and left out of the id pass, so depth and labels through a
+vision panel are those of what lies behind it (a D435i's stereo pair matches through clear glass).
 
 Headless rendering takes EGL (``MUJOCO_GL=egl``, settled in pipeline.physics before MuJoCo is
 imported); with no GPU, Mesa's llvmpipe rasterises on the CPU. A renderer that cannot start raises
@@ -197,7 +200,8 @@ class WorldCamera:
         self._part_of_geom = self._geom_parts() if labels else None
         self._materials = {name: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_MATERIAL, name) for name in _MATERIALS}
         # clear glazing (a vision panel): drawn in colour, left out of the depth and label pass
-        self._glass = {g for g in range(model.ngeom) if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) == GLASS_PREFIX}
+        self._glass = {g for g in range(model.ngeom)
+                       if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) == GLASS_PREFIX}
 
     def _geom_parts(self) -> np.ndarray:
         """Part label (ngeom + 1,) per geom id + 1 (index 0: no geom)."""

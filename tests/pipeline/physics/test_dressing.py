@@ -126,6 +126,20 @@ def test_the_dressing_leaves_the_doors_dynamics_as_they_were(robot):
     assert dressed.model.ngeom > plain.model.ngeom + 20
 
 
+def test_furniture_stops_the_robot_as_a_wall_does(robot):
+    case = make_case(3)
+    d = _draw(case, 3, DressingConfig(p_cabinet=1.0, p_rack=0.0))
+    assert d.items.count("cabinet") == 1
+    world = build_world(robot, case.door, nominal_door_dynamics(case.door, case.door.handles[0].type),
+                        case.occupancy, case.base_start_xytheta[:2], dressing=d)
+    centre = collidable_footprints_W(case.door, d)[0].mean(axis=0)
+    yaw = float(np.arctan2(case.door.X_WD[1, 0], case.door.X_WD[0, 0]))  # its 0.5 m width across the wall:
+    world.reset(np.array([centre[0], centre[1], yaw]), robot.tuck_q)  # in the 0.62 m deep cabinet, clear of the wall
+    assert any(c.env == "walls" and c.robot_part == "base_link" for c in world.contacts())
+    world.reset(case.base_start_xytheta, robot.tuck_q)
+    assert not world.contacts()
+
+
 @pytest.fixture(scope="module")
 def dressed_view(robot):
     """A door with everything around it, seen from 2.8 m in front of its push face at 1.0 m height
