@@ -17,7 +17,10 @@ from pipeline.physics.dynamics import DynamicsRanges, sample_door_dynamics
 from pipeline.robot.model import load_default_robot
 
 EXACT = ErrorConfig(prior=False, localisation=False, arm_kinematics=False, camera_mount=False, door_dynamics=False)
-ORACLE = TrialConfig(mode="oracle", errors=EXACT, dynamics=DynamicsRanges.standard())
+# plain scenes: these doors were picked for what the tries do on them, and a dressed scene's cabinet in
+# the map moves the localiser's belief by a millimetre and the tries' forces with it (dressed, door 0's
+# deadbolt tries peak at 76 N: docs/trials.md#scenes-with-what-real-doors-have-around-them)
+ORACLE = TrialConfig(mode="oracle", errors=EXACT, dynamics=DynamicsRanges.standard(), scene="plain")
 LIMIT_N = ExecutorConfig().hand_force_limit_n
 # "well under the limit": the tries are capped at latched_cap_force_n (55 N); a period's overshoot
 # past it is allowed, the limit's last 15 % is not
