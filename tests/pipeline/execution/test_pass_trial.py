@@ -1,5 +1,8 @@
 """A pass through a push door in MuJoCo: the robot holds the leaf wide open, drives into the
-doorway, lets go and drives through; the referee judges the true base's footprint beyond it."""
+doorway, lets go and drives through, or leans on the closed leaf with its base and pushes it open
+(a closer too strong for the hand); the referee judges the true base's footprint beyond it."""
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -14,8 +17,10 @@ def test_the_robot_gets_through_a_push_door_against_its_closer():
     # standard mechanics, drawn: an EN 1154 size-3 closer on a 50-kg leaf
     dynamics = sample_door_dynamics(np.random.default_rng(0), case.door, "knob", DynamicsRanges.standard())
     assert dynamics.closer_size == 3 and not dynamics.locked
-    result, record = run_trial(index, seed, TrialConfig(mode="oracle", pass_through=True, record=True),
-                               dynamics=dynamics)
+    # the hand holds the leaf open (the body push, the first way, is the next test's)
+    config = TrialConfig(mode="oracle", pass_through=True, record=True,
+                         plan=replace(TrialConfig().plan, pass_body_push=False))
+    result, record = run_trial(index, seed, config, dynamics=dynamics)
     assert result.pass_through and result.opened and result.passed, result.cause
     assert result.success and result.outcome == "passed" and result.cause == ""
     phases = set(record.phase)
@@ -33,3 +38,26 @@ def test_without_a_pass_the_same_door_only_opens():
     result, _ = run_trial(index, seed, TrialConfig(mode="oracle"))
     assert not result.pass_through and result.passed is None
     assert result.opened and result.success and result.outcome == "opened"
+
+
+def test_the_base_pushes_open_a_door_too_heavy_for_the_hand_and_drives_through():
+    index, seed = 7, trial_seed(1, 7)  # cw/+y lever: a push door
+    config = TrialConfig(mode="oracle", pass_through=True, record=True, dynamics=DynamicsRanges.standard())
+    result, record = run_trial(index, seed, config)
+    # an EN 1154 size-4 closer on this leaf: a person needs over 60 N at the handle, more than the
+    # still-latched check lets the hand push (the hand swing calls it locked)
+    assert result.dynamics["closer_size"] == 4 and result.force_to_open_n > 60.0 and not result.locked
+    assert result.passed and result.outcome == "passed", result.cause
+    assert result.peak_force_n < 60.0  # the base, not the hand, moved the leaf
+    phases = list(dict.fromkeys(record.phase))
+    assert "hold_open" not in phases and phases.index("unlatch") < phases.index("pass")
+    latched = record.arrays["latched"][np.isin(record.phase, ["swing", "release", "retreat", "pass"])]
+    assert not latched.any()  # the bolt stayed out once the base had the leaf off the strike
+
+
+def test_a_locked_door_the_base_leans_on_is_reported_locked():
+    index, seed = 5, trial_seed(0, 5)  # ccw/-y pull bar on a push door, with a deadbolt
+    result, _ = run_trial(index, seed, TrialConfig(mode="oracle", pass_through=True, dynamics=DynamicsRanges.standard()))
+    assert result.locked and result.reported_locked and result.outcome == "locked", result.cause
+    assert not result.opened and not result.passed
+    assert result.max_leaf_angle_deg < 1.0
