@@ -9,7 +9,7 @@ import { escapeHtml } from "./editor.js";
 import { badge, detectionOutcome, refusedOutcome, showOutcomeMsg } from "./outcome.js";
 import { initUpload } from "./upload.js";
 import { compareEstimate, invert4, projector, translation } from "./geometry.js";
-import { drawGraspMarks } from "./overlay.js";
+import { drawGraspMarks, loadImage } from "./overlay.js";
 import { doorById, fmt, on, recordingLink, refreshDoors, setMsg, state } from "./state.js";
 
 const STAGES = ["select", "plane", "box", "points", "cluster", "refine", "fuse"];
@@ -224,15 +224,6 @@ function renderTimings() {
     .map((s) => `<tr><th>${escapeHtml(s)}</th><td class="num">${fmt(t[s], 1)} ms</td><td><span class="bar" style="width:${(120 * (t[s] || 0)) / max}px"></span></td></tr>`);
   $("timings").innerHTML = `<table class="data" id="timing-table"><thead><tr><th>stage</th><th>time</th><th></th></tr></thead>
     <tbody>${rows.join("")}<tr><th>total</th><td class="num">${fmt(total, 1)} ms</td><td></td></tr></tbody></table>`;
-}
-
-function loadImage(url) {
-  return new Promise((resolve) => {
-    const img = new Image();
-    img.onload = () => resolve(img);
-    img.onerror = () => resolve(null);
-    img.src = url;
-  });
 }
 
 async function drawImages() {

@@ -15,3 +15,13 @@ export function drawGraspMarks(ctx, marks, project, width) {
     ctx.stroke();
   }
 }
+
+/** An image element once loaded from ``url`` (null when it fails to load). */
+export function loadImage(url) {
+  return new Promise((resolve) => {
+    const img = new Image();
+    img.onload = () => resolve(img);
+    img.onerror = () => resolve(null);
+    img.src = url;
+  });
+}

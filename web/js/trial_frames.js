@@ -7,22 +7,13 @@
 
 import { api } from "./api.js";
 import { escapeHtml } from "./editor.js";
-import { drawGraspMarks } from "./overlay.js";
+import { drawGraspMarks, loadImage } from "./overlay.js";
 import { fmt } from "./state.js";
 
 const BOX = "#ffd400";
 const TRUE = "#20d040";
 const ESTIMATE = "#ff2020";
 const TRUE_RING_PX = 10; // radius of the true handle's ring [px of the kept image]
-
-function loadImage(url) {
-  return new Promise((resolve) => {
-    const img = new Image();
-    img.onload = () => resolve(img);
-    img.onerror = () => resolve(null);
-    img.src = url;
-  });
-}
 
 const translation = (X) => (X ? [X[0][3], X[1][3], X[2][3]] : null);
 const vec = (p) => (p ? p.map((v) => fmt(v, 3)).join(", ") : "—");
