@@ -520,7 +520,7 @@ def _body_push_from(p: _Planner, base_start, q0, X_HE, stand, lane, turn, depres
     via = lane_pose_W(p.door, lane, lane.goal_y_m + np.sign(lane.goal_y_m) * back)
     result = _plan_from_grasp(p, base_start, q0, X_HE, stand, sol[1], turn, depress, d_pre, target, timing, t0,
                               body_lane=(lane, via))
-    result["candidate"] = (-1, -1)
+    result["candidate"] = None  # not one of the placements' search order: a replan searches afresh (body push first)
     return result
 
 

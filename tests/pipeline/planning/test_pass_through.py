@@ -142,6 +142,12 @@ def test_a_heavy_push_door_is_opened_by_the_base_from_closed(robot):
     assert np.all(q > robot.q_lower + JOINT_MARGIN_RAD - 1e-9) and np.all(q < robot.q_upper - JOINT_MARGIN_RAD + 1e-9)
     assert np.allclose(by_phase["pass"][-1].a, robot.pass_tuck_q)
     assert footprint_beyond_doorway(case.door, plan.waypoints[-1].base_xytheta, FOOTPRINT, -1.0, 0.05)
+    # a replan for the same door (perception's) starts from this plan's place in the search
+    from pipeline.execution.trial import _PlanSearch
+
+    search = _PlanSearch(TrialConfig(pass_through=True))
+    search.note(0, plan)
+    assert search.order(case.door, case.face)
     # without it, the hand swings the leaf as before
     plain = plan_door_opening(case.door, case.face, robot, case.occupancy, case.start_xytheta, robot.tuck_q,
                               replace(cfg, pass_body_push=False))
