@@ -17,6 +17,7 @@ mount), so every error the robot does not know about enters the estimate as it w
 
 from __future__ import annotations
 
+import threading
 import weakref
 from dataclasses import dataclass, field, replace
 
@@ -131,9 +132,11 @@ def render_capture(scene: SimScene, X_WC_true: np.ndarray, X_WC_believed: np.nda
         "timestamp": t0_s + np.arange(config.n_frames) / config.frame_rate_hz})
 
 
-# the MuJoCo renderer of the world the process renders now: a worker runs one trial at a time, and
-# a new world's renderer frees the last one's GL context at once (not whenever the world is collected)
-_LIVE_CAMERA: dict = {"world": None, "camera": None}
+# the MuJoCo renderer of the world each thread renders now: a worker runs one trial at a time, and
+# a new world's renderer frees the last one's GL context at once (not whenever the world is
+# collected). Per thread: an EGL context current in one thread cannot be made current in another
+# (EGL_BAD_ACCESS), and the service runs trials in threads beside the caller's own.
+_LIVE_CAMERA = threading.local()
 
 
 def world_camera(world, scene: SimScene, sim: SimConfig):
@@ -142,15 +145,15 @@ def world_camera(world, scene: SimScene, sim: SimConfig):
     from pipeline.physics.render import WorldCamera
 
     live = _LIVE_CAMERA
-    owner = live["world"]() if live["world"] is not None else None
-    camera = live["camera"]
+    ref, camera = getattr(live, "world", None), getattr(live, "camera", None)
+    owner = ref() if ref is not None else None
     if owner is not world or camera is None or (camera.width, camera.height) != (sim.image_width, sim.image_height):
         if camera is not None:
             camera.close()
-            live["camera"] = None
+            live.camera = None
         camera = WorldCamera(world.model, sim.image_width, sim.image_height)
         camera.set_appearance(scene.materials, scene.params.face)
-        live["world"], live["camera"] = weakref.ref(world), camera
+        live.world, live.camera = weakref.ref(world), camera
     return camera
 
 
