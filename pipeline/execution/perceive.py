@@ -55,6 +55,11 @@ class PerceptionConfig:
     leaf_from_depth: correct the map's handle offset on the leaf by the leaf's face plane and its
     latch edge as seen in the first look's depth (``leaf_edge``), by at most
     max_leaf_correction_m [m] (False: the door moved onto the seen handle, the map's offset kept);
+    a latch edge further off the map than that, up to max_width_correction_m [m], is taken as the
+    leaf's width being wrong (the map's hinge and handle kept; 0: refused as a misread edge);
+    wide_prior_uncertainty_m: when the first look finds no handle in the map's box, the same frames
+    are searched again with the map's handle this uncertain [m] (a map whose handle height is
+    grossly off; 0: no second search);
     sim: the renderers' sensor and image settings (the RealSense-faithful "d435i-realistic"
     sensor by default); detect: estimator settings."""
 
@@ -73,6 +78,8 @@ class PerceptionConfig:
     leaf_from_depth: bool = True
     leaf_edge: LeafEdgeConfig = field(default_factory=LeafEdgeConfig)
     max_leaf_correction_m: float = 0.05
+    max_width_correction_m: float = 0.15
+    wide_prior_uncertainty_m: float = 0.15
     sim: SimConfig = field(default_factory=lambda: SimConfig(sensor="d435i-realistic"))
     detect: DetectConfig = field(default_factory=DetectConfig)
 

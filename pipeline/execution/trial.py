@@ -7,7 +7,9 @@ Modes (the same seed gives the same door, errors and dynamics in each, so modes 
   estimate it from rendered RGB-D frames, replan when it moved more than ξ (the paper's loop);
 - ``prior``: plan on the a-priori map and execute it blind (the paper's "without perception");
 - ``oracle``: plan on the true door (an upper bound on what perception can give).
-``compliance=False`` executes stiffly (the ablation).
+``compliance=False`` executes stiffly (the ablation). ``map_errors`` says how wrong the map is:
+none, bounded (its pose) or gross (a share of doors wrong in one way as well:
+pipeline.execution.map_errors); the physics door is always the true one.
 
 Success: the leaf reaches ``success_angle`` (the smaller of 80° and the angle whose gap lets the
 base through with ``success_clearance_m`` each side) within the time limit, with no robot–wall
@@ -26,6 +28,8 @@ import numpy as np
 from pipeline.execution.errors import ErrorConfig, TrialErrors, sample_errors
 from pipeline.execution.executor import ExecutionOutcome, Executor, ExecutorConfig
 from pipeline.execution.localiser import Localiser, LocaliserConfig
+from pipeline.execution.map_errors import (MAP_ERRORS, GrossMapError, GrossMapErrorConfig, apply_gross_error,
+                                            draw_gross_error, gross_error_rng)
 from pipeline.execution.mujoco_robot import MujocoRobot
 from pipeline.execution.passage import classify_outcome, footprint_beyond_doorway, is_locked_report, start_side
 from pipeline.execution.perceive import (PerceptionConfig, estimate_handle, look_configuration, render_capture,
@@ -52,7 +56,7 @@ from pipeline.robot.model import RobotModel, load_default_robot, planar_to_trans
 from pipeline.sim.scene import scene_for_door
 
 __all__ = ["MODES", "TRIAL_COMBINATIONS", "TrialConfig", "TrialCase", "TrialResult", "OpeningVerdict", "judge_opening",
-           "make_trial_case", "run_trial", "success_angle_rad", "trial_seed", "draw_scene"]
+           "make_trial_case", "run_trial", "success_angle_rad", "trial_seed", "draw_scene", "draw_map_errors"]
 
 MODES = ("perception", "prior", "oracle")
 AFTER_OPEN_PHASES = ("hold_open", "release", "retreat", "pass")
@@ -70,7 +74,10 @@ class TrialConfig:
     gives no plan, drive to a standoff in front of the handle, look, and plan on what was seen
     (False: the trial ends with the map's refusal); pass_through: after opening, hold the door and
     drive through it, success then meaning the footprint ended beyond the doorway
-    (:mod:`pipeline.execution.passage`); wall_thickness_m: the wall's depth at the doorway, for
+    (:mod:`pipeline.execution.passage`); map_errors: how wrong the map the robot plans from is,
+    "none" (the true door), "bounded" (the pose errors of ``errors``) or "gross" (those and, on a
+    share of doors, one gross error drawn from ``gross``: pipeline.execution.map_errors);
+    wall_thickness_m: the wall's depth at the doorway, for
     that verdict and the pass's plan [m]; renderer: what draws perception's frames, "mujoco" (the physics world
     rasterised by MuJoCo: the robot in view, the door as it is) or "raycast" (the project's ray
     caster on a scene of the true door; pipeline.execution.perceive); scene: "dressed" (what real
@@ -93,6 +100,8 @@ class TrialConfig:
     plan_fallback_margin_m: float | None = PlanConfig().collision_margin_m
     look_when_no_plan: bool = True
     pass_through: bool = False
+    map_errors: str = "bounded"
+    gross: GrossMapErrorConfig = field(default_factory=GrossMapErrorConfig)
     wall_thickness_m: float = 0.10
     renderer: str = "mujoco"
     scene: str = "dressed"
@@ -104,6 +113,8 @@ class TrialConfig:
             raise ValueError(f"mode: must be one of {MODES}, got {self.mode!r}")
         if self.scene not in SCENES:
             raise ValueError(f"scene: must be one of {SCENES}, got {self.scene!r}")
+        if self.map_errors not in MAP_ERRORS:
+            raise ValueError(f"map_errors: must be one of {MAP_ERRORS}, got {self.map_errors!r}")
         if self.renderer not in RENDERERS:
             raise ValueError(f"renderer: must be one of {RENDERERS}, got {self.renderer!r}")
 
@@ -169,6 +180,9 @@ class TrialResult:
     # what stood and hung around the door (pipeline.physics.dressing): "plain", or its items joined
     # by commas ("" in older lines)
     scene: str = ""
+    # the map entry's gross error (pipeline.execution.map_errors): e.g. "handle_height +0.10 m",
+    # "none" (only the bounded pose error, or none with --map-errors none), "" in older lines
+    map_error: str = ""
 
     @property
     def real_time_factor(self) -> float:
@@ -183,7 +197,7 @@ class TrialResult:
     def from_json(cls, d: dict) -> "TrialResult":
         optional = {"plan_time_to_open_s", "cpu_time_s", "refine_error_mm", "mechanics", "force_to_open_n",
                     "handle_release_force_n", "locked", "pass_through", "opened", "passed",
-                    "reported_locked", "outcome", "scene"}  # absent from older lines
+                    "reported_locked", "outcome", "scene", "map_error"}  # absent from older lines
         return cls(**{k: d[k] for k in cls.__dataclass_fields__ if k in d or k not in optional})
 
 
@@ -326,8 +340,10 @@ class _Perception:
     """The look–detect–replan step, handed to the executor."""
 
     def __init__(self, case: TrialCase, prior: DoorSpec, errors: TrialErrors, robot: RobotModel, config: TrialConfig,
-                 detector, rng: np.random.Generator, search: _PlanSearch, map_refusal: str = ""):
+                 detector, rng: np.random.Generator, search: _PlanSearch, map_refusal: str = "",
+                 face: str | None = None):
         self.case, self.prior, self.errors, self.robot, self.config = case, prior, errors, robot, config
+        self.face = face or case.face  # the robot's side as the planned door labels it (a map's hinge may be wrong)
         self.search = search
         self.detector, self.rng = detector, rng
         self.map_refusal = map_refusal  # why the map's door gave no plan (the robot came only to look)
@@ -336,11 +352,16 @@ class _Perception:
         self.estimate = None
         self.capture = None  # the last look's frames, for what else they show of the leaf
 
-    def _look(self, ex: Executor, door: DoorSpec, stage: str):
-        """Capture from where the camera is now, estimate against ``door``, log the entry."""
+    def _look(self, ex: Executor, door: DoorSpec, stage: str, wide: bool = False):
+        """Capture from where the camera is now, estimate against ``door``, log the entry
+        (``wide``: no new capture, the last one searched with the map's handle
+        ``wide_prior_uncertainty_m`` uncertain)."""
         c = self.config.perception
         X_WC_true = self.world.camera_pose() @ self.errors.camera_error
-        if self.config.renderer == "mujoco":
+        if wide:
+            capture = self.capture
+            c = replace(c, detect=replace(c.detect, prior_uncertainty_m=c.wide_prior_uncertainty_m))
+        elif self.config.renderer == "mujoco":
             capture = render_capture_mujoco(self.world, self.scene, X_WC_true, ex.believed_camera(), c, self.rng,
                                             ex.time_s)
         else:
@@ -386,7 +407,7 @@ class _Perception:
         if not est.found:
             ex.record.event(ex.time_s, f"refine: handle not found ({est.reason}); grasping on the first estimate")
             return None
-        X_WH_planned = door.X_WD @ door.handle_on(self.case.face).X_DH
+        X_WH_planned = door.X_WD @ door.handle_on(self.face).X_DH
         delta = np.asarray(est.p_WH) - X_WH_planned[:3, 3]
         confirmed = False
         if np.linalg.norm(delta) > c.refine_max_correction_m:
@@ -413,7 +434,7 @@ class _Perception:
             seen = (self._door_seen(ex, door, X_WH_new, again, latch_edge=False) if confirmed
                     else corrected_door(door, X_WH_planned, X_WH_new))
             new = self.search.replan_door(ex.plan, ex.tau, seen, robot=robot, occupancy=self.case.occupancy,
-                                          face=self.case.face, base_now=ex.base_est, q_now=ex.read_q())
+                                          face=self.face, base_now=ex.base_est, q_now=ex.read_q())
             if new.ok:
                 ex.replace_plan(new, seen)
                 ex.record.event(ex.time_s, f"refine: the handle is {np.linalg.norm(delta) * 1e3:.1f} mm off "
@@ -428,7 +449,7 @@ class _Perception:
     def __call__(self, ex: Executor) -> None:
         c, robot = self.config.perception, self.robot
         door = ex.planned_door
-        X_WH_planned = door.X_WD @ door.handle_on(self.case.face).X_DH
+        X_WH_planned = door.X_WD @ door.handle_on(self.face).X_DH
         came_to_look = is_approach_only(ex.plan)
         checker = CollisionChecker(robot, PlanningWorld(door, self.case.occupancy, ex.base_est[:2]),
                                    margin_m=0.01)
@@ -441,13 +462,21 @@ class _Perception:
         ex.joint_move(look[0], "observe")
         ex.hold(c.settle_s, "observe")
         est = self.estimate = self._look(ex, self.prior, "look")
+        if not est.found and c.wide_prior_uncertainty_m > c.detect.prior_uncertainty_m:
+            # nothing where the map has the handle: a map grossly off (its height, say) is searched
+            # around, on the same frames
+            wide = self._look(ex, self.prior, "look", wide=True)
+            ex.record.event(ex.time_s, f"perception: no handle in the map's box ({est.reason}); "
+                                       f"searched {c.wide_prior_uncertainty_m * 1e2:.0f} cm around it: "
+                                       + ("found" if wide.found else f"none ({wide.reason})"))
+            est = self.estimate = wide if wide.found else est
         if not est.found:
             if came_to_look:
                 ex.abort(f"no plan: {self.map_refusal}; and the handle was not seen ({est.reason})", "plan")
             ex.record.event(ex.time_s, f"perception: handle not found ({est.reason}); prior plan kept")
             return
         try:  # the door through the seen handle, plumb (see upright_handle_pose)
-            X_WH_seen = upright_handle_pose(door, self.case.face, est.p_WH, est.n_W)
+            X_WH_seen = upright_handle_pose(door, self.face, est.p_WH, est.n_W)
         except ValueError:
             X_WH_seen = np.asarray(est.X_WH, dtype=float)
         seen = self._door_seen(ex, door, X_WH_seen, est)
@@ -458,7 +487,7 @@ class _Perception:
             ex.record.event(ex.time_s, "perception: estimate within ξ of the plan; no replan")
             return
         new = self.search.replan_door(ex.plan, ex.tau, seen, robot=robot, occupancy=self.case.occupancy,
-                                      face=self.case.face, base_now=ex.base_est, q_now=ex.read_q())
+                                      face=self.face, base_now=ex.base_est, q_now=ex.read_q())
         if not new.ok:
             ex.record.event(ex.time_s, f"perception: replan refused ({new.reason}); prior plan kept")
         else:
@@ -470,7 +499,7 @@ class _Perception:
         """The door through the seen handle with the leaf's face and (``latch_edge``) its latch
         edge as measured in the last capture (:func:`door_on_estimate`); the offsets ``door``
         has where they were not."""
-        c, handle = self.config.perception, door.handle_on(self.case.face)
+        c, handle = self.config.perception, door.handle_on(self.face)
         if not c.leaf_from_depth:
             return corrected_door(door, door.X_WD @ handle.X_DH, X_WH_seen)
         edge = None
@@ -482,8 +511,9 @@ class _Perception:
             edge = latch_edge_distance(capture_points_W(self.capture, est.frame_index, edge_config.stride_px),
                                        est.plane_W, X_WH_seen[:3, 3], X_WD[:3, 0], edge_config, clear)
         found = edge is not None and edge.found
-        seen, note = door_on_estimate(door, self.case.face, X_WH_seen, est.plane_W,
-                                      edge.distance_m if found else None, c.max_leaf_correction_m)
+        seen, note = door_on_estimate(door, self.face, X_WH_seen, est.plane_W,
+                                      edge.distance_m if found else None, c.max_leaf_correction_m,
+                                      c.max_width_correction_m)
         ex.record.event(ex.time_s, "perception: " + (note or "the handle's offset on the leaf kept")
                         + ("" if edge is None or found else f" (latch edge not measured: {edge.reason})"))
         return seen
@@ -491,7 +521,7 @@ class _Perception:
     def _plan_on_estimate(self, ex: Executor, seen: DoorSpec) -> None:
         """The whole opening planned on the door as seen, from where the robot stands (it came
         only to look), whatever ξ says; the run stops when none is found."""
-        new = self.search.first_plan(seen, self.case.face, self.robot, self.case.occupancy, ex.base_est, ex.read_q())
+        new = self.search.first_plan(seen, self.face, self.robot, self.case.occupancy, ex.base_est, ex.read_q())
         if not new.ok:
             ex.abort(f"no plan: {self.map_refusal}; after looking: {new.reason}", "plan")
         ex.replace_plan(new, seen)
@@ -520,24 +550,25 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
     dyn_rng, err_rng, sim_rng = (np.random.default_rng(s) for s in rng.integers(0, 2**63 - 1, 3))
     dynamics = dynamics or (sample_door_dynamics(dyn_rng, case.door, handle.type, config.dynamics)
                             if config.errors.door_dynamics else nominal_door_dynamics(case.door, handle.type))
-    errors = sample_errors(err_rng, case.door, case.face, case.start_xytheta, robot, replace(config.errors, seed=seed))
+    errors, gross, map_face = draw_map_errors(err_rng, case, robot, config, seed)
     # the scene around the door, from a stream of its own: plain and dressed trials of a seed share all else
     dressing = draw_scene(case, dynamics, robot, config, seed)
     walls = case.occupancy  # the world's walls; the robot's map also shows the dressing's furniture
     case = replace(case, occupancy=dressed_occupancy(case.occupancy, case.door, dressing)) if dressing else case
     known = planned_door or (case.door if config.mode == "oracle" else errors.prior)
+    face = map_face if known is errors.prior else case.face  # the robot's side in the door it plans on
     plan_cfg = replace(config.plan, seed=int(seed % (2**31)), pass_through=config.pass_through or config.plan.pass_through,
                        pass_wall_depth_m=config.wall_thickness_m)  # one wall for the plan and the referee
     config = replace(config, plan=plan_cfg)
     search = _PlanSearch(config)
     if plan is None:
-        plan = search.first_plan(known, case.face, robot, case.occupancy, errors.start_guess_xytheta, robot.tuck_q)
-    elif plan.ok and plan.face != case.face:
-        raise ValueError(f"plan: made for face {plan.face!r}, the case opens face {case.face!r}")
+        plan = search.first_plan(known, face, robot, case.occupancy, errors.start_guess_xytheta, robot.tuck_q)
+    elif plan.ok and plan.face != face:
+        raise ValueError(f"plan: made for face {plan.face!r}, the case opens face {face!r}")
     map_refusal = ""
     if not plan.ok and config.mode == "perception" and config.look_when_no_plan:
         # the map's door gives no plan: go and look, then plan on what was seen
-        look_plan = plan_look_approach(known, case.face, robot, case.occupancy, errors.start_guess_xytheta,
+        look_plan = plan_look_approach(known, face, robot, case.occupancy, errors.start_guess_xytheta,
                                        robot.tuck_q, config.plan)
         if look_plan.ok:
             map_refusal, plan = plan.reason, look_plan
@@ -548,7 +579,8 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
                      dynamics=dynamics.to_json(), errors=errors.to_json(), mechanics=config.dynamics.profile,
                      force_to_open_n=_finite_or_none(force_to_open_n(dynamics, handle)),
                      handle_release_force_n=_finite_or_none(handle_release_force_n(dynamics, handle)),
-                     locked=bool(dynamics.locked), scene=dressing.label if dressing is not None else "plain")
+                     locked=bool(dynamics.locked), scene=dressing.label if dressing is not None else "plain",
+                     map_error="none" if config.map_errors != "gross" else gross.text)
     if not plan.ok:
         result = TrialResult(**base_info, success=False, cause=f"no plan: {plan.reason}", after_open="",
                              pass_through=config.pass_through, opened=False,
@@ -575,7 +607,7 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
                         truth=robot_io.truth)
     perception = None
     if config.mode == "perception":
-        perception = _Perception(case, known, errors, robot, config, detector, sim_rng, search, map_refusal)
+        perception = _Perception(case, known, errors, robot, config, detector, sim_rng, search, map_refusal, face)
         perception.world = world
     refine = perception.refine if perception is not None and config.perception.refine else None
     outcome = executor.run(perception, refine)
@@ -589,6 +621,25 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
                    "plan": outcome.plan.to_json(), "first_plan": plan.to_json() if outcome.replans else None,
                    "dynamics": dynamics.to_json(), "occupancy_resolution_m": case.occupancy.resolution_m}
     return result, record
+
+
+def draw_map_errors(rng: np.random.Generator, case: TrialCase, robot: RobotModel, config: TrialConfig,
+                seed: int) -> tuple[TrialErrors, GrossMapError, str]:
+    """Every error source of the trial (:func:`sample_errors`, from ``rng``) with the map's
+    pose error as ``config.map_errors`` says, and the gross map error from a stream of its own
+    (so a bounded and a gross trial of a seed share every other draw): the errors with the map's
+    door, the gross error and the robot's face in the map's door."""
+    err_config = replace(config.errors, seed=seed)
+    if config.map_errors == "none":  # an exact map: the prior's draw is still taken, the others stay
+        err_config = replace(err_config, prior=False)
+    errors = sample_errors(rng, case.door, case.face, case.start_xytheta, robot, err_config)
+    if config.map_errors != "gross":
+        return errors, GrossMapError(), case.face
+    gross = draw_gross_error(gross_error_rng(seed, config.seed, config.gross), case.door, case.face, config.gross)
+    prior, face = apply_gross_error(errors.prior, case.face, gross)
+    p_true = (case.door.X_WD @ case.door.handle_on(case.face).X_DH)[:3, 3]
+    p_prior = (prior.X_WD @ prior.handle_on(face).X_DH)[:3, 3]
+    return replace(errors, prior=prior, prior_error_m=float(np.linalg.norm(p_prior - p_true))), gross, face
 
 
 def draw_scene(case: TrialCase, dynamics: DoorDynamics, robot: RobotModel, config: TrialConfig,

@@ -44,6 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", choices=("dressed", "plain"), default=None,
                         help="dressed (kick plate, signs, glass panel, door stop, furniture... drawn from the seed) or "
                              "plain (the door in its wall alone); default as doorkit trials (dressed)")
+    parser.add_argument("--map-errors", choices=("none", "bounded", "gross"), default="bounded",
+                        help="how wrong the map is: none (the spec exact), bounded (default: its pose off by up to "
+                             "3 cm / 3°) or gross (bounded, and with 20 %% chance wrong in one way; docs/trials.md)")
     parser.add_argument("--json", action="store_true", help="print result.json to stdout")
 
 
@@ -71,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     base = TrialConfig()
     config = TrialConfig(mode=args.mode, compliance=not args.no_compliance, record=True,
                          dynamics=mechanics_ranges(args.mechanics), renderer=args.renderer or base.renderer,
-                         scene=args.scene or base.scene,
+                         scene=args.scene or base.scene, map_errors=args.map_errors,
                          perception=replace(base.perception, sim=replace(base.perception.sim,
                                                                          sensor=args.sensor or base.perception.sim.sensor)))
     if config.renderer == "mujoco" and args.mode == "perception":

@@ -20,6 +20,7 @@ from pipeline.eval.pool import add_backend_arguments
 from pipeline.eval.ray_backend import RAY_ADDRESS_ENV
 from pipeline.execution.trials import (SAMPLE_RECORD_DIR, SweepConfig, parse_trial_variants, read_trials_jsonl,
                                        run_trials, run_variant_trial, sample_record_stem)
+from pipeline.execution.map_errors import MAP_ERRORS
 from pipeline.execution.trial import TrialConfig
 from pipeline.physics.dynamics import mechanics_ranges
 from pipeline.physics.dressing import SCENES
@@ -58,6 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="open the door only (success: the leaf reached its passable angle, the paper's measure); "
                              "by default the robot then holds the door and drives through it, success meaning its "
                              "footprint ended beyond the doorway, with 'opened' reported beside it")
+    parser.add_argument("--map-errors", choices=MAP_ERRORS, default=TrialConfig().map_errors,
+                        help="how wrong the map is: none (the true door), bounded (default: its pose off by up to "
+                             "3 cm / 3°) or gross (bounded, and 20 %% of doors wrong in one way: handle type, handle "
+                             "height or leaf width ±10 cm, hinge side, swing; each trial's line names it)")
     parser.add_argument("--renderer", choices=RENDERERS, default=TrialConfig().renderer,
                         help="what draws perception's frames: mujoco (the physics world rasterised offscreen by "
                              "MuJoCo, the robot in view; needs MUJOCO_GL=egl) or raycast (the ray caster on a scene "
@@ -112,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     variants = parse_trial_variants(modes, args.no_compliance, scales)
     base = SweepConfig().trial
     trial = replace(base, dynamics=mechanics_ranges(args.mechanics), renderer=args.renderer, scene=args.scene,
-                    pass_through=args.pass_through,
+                    pass_through=args.pass_through, map_errors=args.map_errors,
                     perception=replace(base.perception, sim=replace(base.perception.sim, sensor=args.sensor)))
     config = SweepConfig(n_trials=args.n, seed=args.seed, variants=variants, detector=args.detector,
                          workers=args.workers, trial=trial)
@@ -133,6 +138,8 @@ def run(args: argparse.Namespace) -> int:
         settings["sensor"] = args.sensor
     if args.scene != "plain":  # sweeps written before scenes were dressed were plain
         settings["scene"] = args.scene
+    if args.map_errors != "bounded":  # sweeps written before --map-errors were bounded
+        settings["map_errors"] = args.map_errors
     _check_settings(out, settings, args.restart)
     lines = out / "trials.jsonl"
     if args.restart and lines.exists():
@@ -170,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
     if bar is not None:
         bar.close()
     meta = {"n": args.n, "seed": args.seed, "mechanics": args.mechanics, "pass_through": args.pass_through,
-            "renderer": args.renderer, "sensor": args.sensor, "scene": args.scene, "variants": names, "detector": args.detector,
+            "renderer": args.renderer, "sensor": args.sensor, "scene": args.scene, "map_errors": args.map_errors, "variants": names, "detector": args.detector,
             "workers": args.workers,
             "backend": args.backend, "trials": len(entries), "resumed_trials": resumed, "wall_s": round(wall, 1), "commit": commit,
             "command": " ".join(getattr(args, "command_line", []))}

@@ -47,6 +47,26 @@ def _groups(entries: list[TrialEntry], key) -> dict:
     return {label: _rate([e for e in entries if key(e) == label]) for label in labels}
 
 
+def map_error_kind(e: TrialEntry) -> str:
+    """The kind of the trial's gross map error (pipeline.execution.map_errors): "none" when it had none."""
+    text = (e.result.map_error or "none").split()
+    return text[0] if text else "none"
+
+
+def _by_map_error(entries: list[TrialEntry]) -> dict:
+    """Per gross map-error kind: doors, success, opened and passed counts (a passed of None: not asked)."""
+    out = {}
+    for kind in sorted({map_error_kind(e) for e in entries}):
+        es = [e for e in entries if map_error_kind(e) == kind]
+        row = _rate(es)
+        row["opened"] = int(sum(bool(e.result.opened) for e in es))
+        row["passed"] = None if not any(e.result.pass_through for e in es) else int(sum(bool(e.result.passed)
+                                                                                        for e in es))
+        row["examples"] = sorted({e.result.map_error for e in es})[:3]
+        out[kind] = row
+    return out
+
+
 def _prior_bin(error_mm: float | None) -> str | None:
     if error_mm is None or not np.isfinite(error_mm):
         return None
@@ -82,6 +102,8 @@ def _variant_summary(entries: list[TrialEntry]) -> dict:
     s["by_handle_type"] = _groups(entries, lambda e: e.result.handle_type)
     s["by_direction"] = _groups(entries, lambda e: "push" if e.result.push else "pull")
     s["by_combination"] = _groups(entries, lambda e: e.result.label)
+    if any(map_error_kind(e) != "none" for e in entries):  # gross map errors (--map-errors gross)
+        s["by_map_error"] = _by_map_error(entries)
     items = sorted({k for e in entries for k in _scene_items(e)})
     if items:  # dressed scenes: success among the doors that had each item (a door has several)
         s["by_scene_item"] = {k: _rate([e for e in entries if k in _scene_items(e)]) for k in items}
@@ -212,6 +234,20 @@ def _group_table(variants: dict, key: str, title: str) -> list[str]:
     return lines
 
 
+def _map_error_table(variants: dict) -> list[str]:
+    kinds = sorted({k for v in variants.values() for k in v.get("by_map_error", {})})
+    lines = ["", "## By gross map error (--map-errors gross: docs/trials.md)", "",
+             "| map error | variant | doors | success | opened | passed |", "|---|---|---|---|---|---|"]
+    for kind in kinds:
+        for name, v in variants.items():
+            g = v.get("by_map_error", {}).get(kind)
+            if g is None:
+                continue
+            passed = "—" if g["passed"] is None else f"{g['passed']}/{g['n']}"
+            lines.append(f"| {kind} | {name} | {g['n']} | {_rate_cell(g)} | {g['opened']}/{g['n']} | {passed} |")
+    return lines
+
+
 def _cause_rows(variants: dict, key, title: str, note: str) -> list[str]:
     """A table cause × variant of counts, with one full example text per cause."""
     tables = {name: key(v) for name, v in variants.items()}
@@ -258,6 +294,8 @@ def markdown_trials_report(report: dict) -> str:
     lines += _group_table(v, "by_handle_type", "handle type")
     lines += _group_table(v, "by_direction", "direction (push or pull from the robot's side)")
     lines += _group_table(v, "by_prior_error_mm", "a-priori grasp-point error [mm]")
+    if any("by_map_error" in s for s in v.values()):
+        lines += _map_error_table(v)
     if all("by_scene_item" in s for s in v.values()):
         lines += _group_table(v, "by_scene_item", "what was around the door (doors with that item; dressed scenes)")
     if all("by_closer_size" in s for s in v.values()):

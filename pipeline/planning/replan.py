@@ -57,7 +57,8 @@ def upright_handle_pose(door: DoorSpec, face: str, p_WH: np.ndarray, n_W: np.nda
 
 
 def door_on_estimate(door: DoorSpec, face: str, X_WH_seen: np.ndarray, plane_W: np.ndarray | None = None,
-                     latch_distance_m: float | None = None, max_correction_m: float = 0.05) -> tuple[DoorSpec, str]:
+                     latch_distance_m: float | None = None, max_correction_m: float = 0.05,
+                     max_width_correction_m: float = 0.0) -> tuple[DoorSpec, str]:
     """The door as seen: its handle at ``X_WH_seen`` (4, 4) and, where measured, the leaf's face on
     ``plane_W`` (4,) [a, b, c, d] and its latch edge ``latch_distance_m`` [m] along the leaf from
     the grasp point's foot on the face (:func:`pipeline.perception.plane.leaf_edge.latch_edge_distance`).
@@ -65,13 +66,18 @@ def door_on_estimate(door: DoorSpec, face: str, X_WH_seen: np.ndarray, plane_W: 
     The map's handle offset on the leaf (X_DH) is corrected by what was measured, so that the
     hinge and the jambs land where the leaf is, not where the map put the handle on it; a
     correction over ``max_correction_m`` [m] (more than the map can be off: a misread edge or
-    plane) is not taken. Returns the door and a note of what was corrected (empty: nothing was).
+    plane) is not taken, except that a latch edge off by more, up to ``max_width_correction_m``
+    [m], is taken as the map's leaf width being wrong: the width becomes the handle's offset from
+    the hinge plus the seen distance to the latch edge (the map's hinge and handle offset kept;
+    nothing near the handle shows where the hinge is). Returns the door and a note of what was
+    corrected (empty: nothing was).
     """
     handle = door.handle_on(face)
     if handle is None:
         raise ValueError(f"face: door {door.name!r} has no handle on face {face!r}")
     X_WH_seen = np.asarray(X_WH_seen, dtype=float)
     X_DH = np.array(handle.X_DH, dtype=float)
+    width = door.width
     notes = []
     if latch_distance_m is not None:
         x_new = door.width - float(latch_distance_m)
@@ -79,6 +85,9 @@ def door_on_estimate(door: DoorSpec, face: str, X_WH_seen: np.ndarray, plane_W: 
         if abs(dx) <= max_correction_m:
             X_DH[0, 3] = x_new
             notes.append(f"handle {dx * 1e3:+.0f} mm along the leaf (latch edge seen)")
+        elif abs(dx) <= max_width_correction_m:
+            width = float(X_DH[0, 3] + float(latch_distance_m))
+            notes.append(f"leaf width {-dx * 1e3:+.0f} mm (latch edge seen; hinge and handle kept)")
         else:
             notes.append(f"latch edge {dx * 1e3:+.0f} mm off the map refused")
     if plane_W is not None:
@@ -97,7 +106,7 @@ def door_on_estimate(door: DoorSpec, face: str, X_WH_seen: np.ndarray, plane_W: 
             notes.append(f"grasp point {signed * 1e3:.0f} mm off the face against the map's {mapped * 1e3:.0f} "
                          "refused")
     handles = tuple(replace(h, X_DH=X_DH) if h is handle else h for h in door.handles)
-    seen = replace(door, X_WD=X_WH_seen @ invert(X_DH), handles=handles)
+    seen = replace(door, width=width, X_WD=X_WH_seen @ invert(X_DH), handles=handles)
     return seen, "; ".join(notes)
 
 

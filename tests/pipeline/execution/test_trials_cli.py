@@ -132,3 +132,27 @@ def test_a_sweep_never_mixes_renderers_or_sensors(tmp_path, capsys):
     assert _trials(tmp_path, "--modes", "perception", "--renderer", "raycast", "--workers", "1") == 2
     assert "'sensor': 'd435i-realistic'" in capsys.readouterr().err
     assert not (tmp_path / "trials.jsonl").exists()
+
+
+def test_gross_map_errors_name_each_door_share_its_other_draws_and_count_by_kind(one_worker, tmp_path):
+    # seed 0: door 0's map has its handle 10 cm too high, door 1's only the bounded pose error
+    assert _trials(tmp_path, "--modes", "prior", "--workers", "1", "--map-errors", "gross", "--scene", "plain",
+                   "--no-pass") == 0
+    gross = {d["index"]: d for d in _lines(tmp_path)}
+    bounded = {d["index"]: d for d in _lines(one_worker) if d["variant"] == "prior"}
+    assert [gross[i]["map_error"] for i in (0, 1)] == ["handle_height +0.10 m", "none"]
+    assert all(d["map_error"] == "none" for d in bounded.values())  # --map-errors bounded: no gross error
+    for i in (0, 1):  # the same door, dynamics, localisation, arm and camera errors
+        assert gross[i]["seed"] == bounded[i]["seed"] and gross[i]["label"] == bounded[i]["label"]
+        assert gross[i]["dynamics"] == bounded[i]["dynamics"]
+        for k in ("joint_offsets_rad", "camera_error", "start_guess_xytheta", "odometry_radius_error"):
+            assert gross[i]["errors"][k] == bounded[i]["errors"][k], k
+    assert gross[0]["prior_error_mm"] > 70.0 > bounded[0]["prior_error_mm"]
+    assert gross[1]["prior_error_mm"] == bounded[1]["prior_error_mm"]
+    assert json.loads((tmp_path / "trials_settings.json").read_text())["map_errors"] == "gross"
+    report = json.loads((tmp_path / "report.json").read_text())
+    rows = report["variants"]["prior"]["by_map_error"]
+    assert {k: r["n"] for k, r in rows.items()} == {"handle_height": 1, "none": 1}
+    assert rows["handle_height"]["opened"] == int(bool(gross[0]["opened"])) and rows["none"]["passed"] is None
+    assert "## By gross map error" in (tmp_path / "report.md").read_text()
+    assert _trials(tmp_path, "--modes", "prior", "--workers", "1", "--scene", "plain", "--no-pass") == 2  # bounded: refused
