@@ -54,7 +54,8 @@ def map_error_kind(e: TrialEntry) -> str:
 
 
 def _by_map_error(entries: list[TrialEntry]) -> dict:
-    """Per gross map-error kind: doors, success, opened and passed counts (a passed of None: not asked)."""
+    """Per gross map-error kind: doors, success, opened and passed counts (a passed of None: not
+    asked), a few examples of the error and the three commonest causes of its failures."""
     out = {}
     for kind in sorted({map_error_kind(e) for e in entries}):
         es = [e for e in entries if map_error_kind(e) == kind]
@@ -63,6 +64,8 @@ def _by_map_error(entries: list[TrialEntry]) -> dict:
         row["passed"] = None if not any(e.result.pass_through for e in es) else int(sum(bool(e.result.passed)
                                                                                         for e in es))
         row["examples"] = sorted({e.result.map_error for e in es})[:3]
+        failures = [(e.result.cause or e.result.after_open, e.result.index) for e in es if not e.result.success]
+        row["top_causes"] = cause_table(failures, len(es))[:3]
         out[kind] = row
     return out
 
@@ -237,14 +240,17 @@ def _group_table(variants: dict, key: str, title: str) -> list[str]:
 def _map_error_table(variants: dict) -> list[str]:
     kinds = sorted({k for v in variants.values() for k in v.get("by_map_error", {})})
     lines = ["", "## By gross map error (--map-errors gross: docs/trials.md)", "",
-             "| map error | variant | doors | success | opened | passed |", "|---|---|---|---|---|---|"]
+             "| map error | variant | doors | success | opened | passed | commonest causes of failure |",
+             "|---|---|---|---|---|---|---|"]
     for kind in kinds:
         for name, v in variants.items():
             g = v.get("by_map_error", {}).get(kind)
             if g is None:
                 continue
             passed = "—" if g["passed"] is None else f"{g['passed']}/{g['n']}"
-            lines.append(f"| {kind} | {name} | {g['n']} | {_rate_cell(g)} | {g['opened']}/{g['n']} | {passed} |")
+            causes = "; ".join(f"{c['cause'] or '(none given)'} ×{c['count']}" for c in g.get("top_causes", [])) or "—"
+            lines.append(f"| {kind} | {name} | {g['n']} | {_rate_cell(g)} | {g['opened']}/{g['n']} | {passed} | "
+                         f"{causes} |")
     return lines
 
 
