@@ -59,7 +59,8 @@ class PerceptionConfig:
     leaf's width being wrong (the map's hinge and handle kept; 0: refused as a misread edge);
     wide_prior_uncertainty_m: when the first look finds no handle in the map's box, the same frames
     are searched again with the map's handle this uncertain [m] (a map whose handle height is
-    grossly off; 0: no second search);
+    grossly off; 0: no second search), and what it finds more than off_leaf_tolerance_m [m]
+    beyond the map's leaf along it is refused;
     sim: the renderers' sensor and image settings (the RealSense-faithful "d435i-realistic"
     sensor by default); detect: estimator settings."""
 
@@ -80,6 +81,7 @@ class PerceptionConfig:
     max_leaf_correction_m: float = 0.05
     max_width_correction_m: float = 0.15
     wide_prior_uncertainty_m: float = 0.15
+    off_leaf_tolerance_m: float = 0.02
     sim: SimConfig = field(default_factory=lambda: SimConfig(sensor="d435i-realistic"))
     detect: DetectConfig = field(default_factory=DetectConfig)
 

@@ -461,11 +461,11 @@ class _Perception:
             return
         ex.joint_move(look[0], "observe")
         ex.hold(c.settle_s, "observe")
-        est = self.estimate = self._look(ex, self.prior, "look")
+        est = self.estimate = self._on_leaf(ex, door, self._look(ex, self.prior, "look"))
         if not est.found and c.wide_prior_uncertainty_m > c.detect.prior_uncertainty_m:
             # nothing where the map has the handle: a map grossly off (its height, say) is searched
             # around, on the same frames
-            wide = self._look(ex, self.prior, "look", wide=True)
+            wide = self._on_leaf(ex, door, self._look(ex, self.prior, "look", wide=True))
             ex.record.event(ex.time_s, f"perception: no handle in the map's box ({est.reason}); "
                                        f"searched {c.wide_prior_uncertainty_m * 1e2:.0f} cm around it: "
                                        + ("found" if wide.found else f"none ({wide.reason})"))
@@ -493,6 +493,20 @@ class _Perception:
         else:
             ex.replace_plan(new, seen)
             ex.record.event(ex.time_s, f"perception: replanned ({new.duration_s:.1f} s)")
+
+    def _on_leaf(self, ex: Executor, door: DoorSpec, est):
+        """``est``, or a not-found one when what it found lies more than ``off_leaf_tolerance_m``
+        beyond ``door``'s leaf along it (a jamb, or the casing by the hinge of a door the map has
+        the wrong way round, is not the handle); the record's entry says why."""
+        if not est.found:
+            return est
+        p_D = invert(door.X_WD) @ np.append(np.asarray(est.p_WH, dtype=float), 1.0)
+        off = max(-p_D[0], p_D[0] - door.width, 0.0)
+        if off <= self.config.perception.off_leaf_tolerance_m:
+            return est
+        reason = f"no handle: what was found lies {off * 1e3:.0f} mm beyond the map's leaf"
+        ex.record.estimates[-1]["refused"] = reason
+        return replace(est, found=False, reason=reason)
 
     def _door_seen(self, ex: Executor, door: DoorSpec, X_WH_seen: np.ndarray, est,
                    latch_edge: bool = True) -> DoorSpec:

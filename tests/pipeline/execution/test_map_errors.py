@@ -137,3 +137,17 @@ def test_a_handle_mapped_10_cm_too_high_is_found_and_the_robot_plans_on_where_it
     narrow = replace(config, perception=replace(config.perception, wide_prior_uncertainty_m=0.0), record=False)
     blind, _ = run_trial(0, trial_seed(0, 0), narrow)
     assert blind.estimate_found is False and not blind.success
+
+
+def test_what_a_look_finds_beyond_the_maps_leaf_is_not_taken_for_the_handle():
+    """A map with the hinge on the wrong side: the wider search around the mirrored handle finds
+    the jamb and casing by the real hinge, ~0.8 m from the handle and beyond the map's leaf; it is
+    refused, the robot keeps the map's plan and fails on it (not caught, as documented)."""
+    config = TrialConfig(mode="perception", renderer="raycast", scene="plain", map_errors="gross", record=True,
+                         gross=GrossMapErrorConfig(share=1.0, kinds=("hinge_side",)))
+    result, record = run_trial(0, trial_seed(0, 0), config)
+    assert result.map_error == "hinge_side"
+    looks = [e for e in record.estimates if e["stage"] == "look"]
+    assert looks[-1]["found"] and looks[-1]["error_mm"] > 500.0  # something was boxed, not the handle
+    assert "beyond the map's leaf" in looks[-1]["refused"]
+    assert result.estimate_found is False and not result.success
