@@ -497,12 +497,16 @@ class _Perception:
     def _on_leaf(self, ex: Executor, door: DoorSpec, est):
         """``est``, or a not-found one when what it found lies more than ``off_leaf_tolerance_m``
         beyond ``door``'s leaf along it (a jamb, or the casing by the hinge of a door the map has
-        the wrong way round, is not the handle); the record's entry says why."""
+        the wrong way round, is not the handle); the record's entry says why. The leaf is taken
+        to reach at least the map's handle and its box (a map's leaf may be too narrow for it)."""
         if not est.found:
             return est
+        c = self.config.perception
         p_D = invert(door.X_WD) @ np.append(np.asarray(est.p_WH, dtype=float), 1.0)
-        off = max(-p_D[0], p_D[0] - door.width, 0.0)
-        if off <= self.config.perception.off_leaf_tolerance_m:
+        x_map = float(door.handle_on(self.face).X_DH[0, 3])
+        lo, hi = min(0.0, x_map - c.detect.prior_uncertainty_m), max(door.width, x_map + c.detect.prior_uncertainty_m)
+        off = max(lo - p_D[0], p_D[0] - hi, 0.0)
+        if off <= c.off_leaf_tolerance_m:
             return est
         reason = f"no handle: what was found lies {off * 1e3:.0f} mm beyond the map's leaf"
         ex.record.estimates[-1]["refused"] = reason

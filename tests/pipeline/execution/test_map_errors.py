@@ -151,3 +151,18 @@ def test_what_a_look_finds_beyond_the_maps_leaf_is_not_taken_for_the_handle():
     assert looks[-1]["found"] and looks[-1]["error_mm"] > 500.0  # something was boxed, not the handle
     assert "beyond the map's leaf" in looks[-1]["refused"]
     assert result.estimate_found is False and not result.success
+
+
+def test_a_leaf_mapped_10_cm_too_narrow_is_seen_at_its_latch_edge_and_its_handle_kept():
+    """Perception mode, ray cast, plain scene: the map's leaf ends 10 cm short (its handle past its
+    own latch edge); the handle found there is the handle (not "beyond the map's leaf"), and the
+    latch edge seen in depth gives the width back to within the bounded error."""
+    config = TrialConfig(mode="perception", renderer="raycast", scene="plain", map_errors="gross", record=True,
+                         gross=GrossMapErrorConfig(share=1.0, kinds=("leaf_width",)))
+    result, record = run_trial(1, trial_seed(0, 1), config)
+    assert result.map_error == "leaf_width -0.10 m"
+    looks = [e for e in record.estimates if e["stage"] == "look"]
+    assert looks[0]["found"] and "refused" not in looks[0] and looks[0]["error_mm"] < 20.0
+    widths = [float(text.split("leaf width ")[1].split(" mm")[0]) for _, text in record.events if "leaf width " in text]
+    assert len(widths) == 1 and 60.0 <= widths[0] <= 140.0, widths  # +100 mm, within the map's 3 cm / 3°
+    assert result.success, result.cause
