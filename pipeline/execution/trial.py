@@ -303,8 +303,7 @@ class _PlanSearch:
         return [(k, replace(self.configs[k], prefer_candidate=candidate))] + [(j, c) for j, c in out if j != k]
 
     def note(self, k: int, plan: PlanResult) -> PlanResult:
-        # a body-push plan names no candidate of the search ((-1, -1)): nothing to prefer next time
-        if plan.ok and plan.candidate is not None and min(plan.candidate) >= 0:
+        if plan.ok and plan.candidate is not None:  # (a body-push plan names none: door_plan._body_push_from)
             self.last = (k, plan.candidate)
         return plan
 

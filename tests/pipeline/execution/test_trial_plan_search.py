@@ -23,7 +23,6 @@ def test_a_replan_tries_the_settings_and_candidate_of_the_plan_in_force_first():
     assert order[0][1].prefer_candidate == (3, 1) and order[1][1].prefer_candidate is None
     search.note(0, PlanResult(ok=False, reason="refused"))  # a refusal changes nothing
     search.note(1, PlanResult(ok=True, reason="approach only"))  # nor a plan without a candidate
-    search.note(1, PlanResult(ok=True, reason="", candidate=(-1, -1)))  # nor a body push (no candidate searched)
     assert search.order()[0] == order[0]
 
 
