@@ -372,7 +372,7 @@ def plan_body_push(p, samples: list[Sample], lane: PassLane, turn: float, depres
     base presses on along the lane until the leaf has opened by the plan's unlatch angle, the hand
     keeping the handle; in ``swing`` it pushes the leaf on, the hand still on the handle (the bolt
     cannot drop back into the strike), until the hand can let go: once the base itself (not its
-    margin) has pushed the leaf to ``release_rad`` [rad], or 6° later, or 3° sooner; then ``release`` (the hand straight out of the doorway), ``retreat``
+    margin) has pushed the leaf to ``release_rad`` [rad], or 6° later; then ``release`` (the hand straight out of the doorway), ``retreat``
     and ``pass``, the base pushing the leaf on to the far side. The planned leaf's angle at each
     sample is where the base's footprint, grown by the margin, pushes it (:func:`pushed_angle_rad`).
     ``handle_pose_W(angle, turn, depress)``: the hand's pose on the handle. Refusal with the
@@ -410,7 +410,7 @@ def plan_body_push(p, samples: list[Sample], lane: PassLane, turn: float, depres
     # (further on, the latch jamb may stand in the hand's way; sooner, the wrist may be cramped)
     failure = None
     done = 0
-    for let_go in (release_rad, release_rad + BODY_PUSH_RELEASE_LATER_RAD, release_rad - BODY_PUSH_RELEASE_LATER_RAD / 2):
+    for let_go in (release_rad, release_rad + BODY_PUSH_RELEASE_LATER_RAD):  # in order: the push only goes on
         upto = next(k for k, a in enumerate(touching) if a >= let_go - 1e-9) + 1
         for k in range(done, upto):
             # the unlatch ends once the leaf itself has opened by the unlatch angle
