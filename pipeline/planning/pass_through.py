@@ -332,9 +332,8 @@ def body_push_stands(p, start_xytheta: np.ndarray) -> list[tuple[PassLane, np.nd
     10, 20 or 30 cm from the latch edge; the stand is as near the closed leaf as the collision margin lets
     the base come. The grasp is made from there, so the base barely moves while the hand holds the
     handle turned."""
-    c, robot, door = p.config, p.robot, p.door
+    robot, door = p.robot, p.door
     side = _start_side(door, start_xytheta)
-    length, width = robot.base.footprint_m
     margin = _body_push_margin(p)
     out = []
     X_DW = invert(np.asarray(door.X_WD, dtype=float))
