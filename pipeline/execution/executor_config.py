@@ -49,7 +49,7 @@ class ExecutorConfig:
     stall_s: the clock stopped this long is a stall [s]; pass_blocked_m: in a pass, the base
     this far behind its path stops the robot (the leaf does not give) [m]; push_blocked_m: where
     the base pushes the closed leaf open (a body push), the base this far behind its path is the
-    leaf not giving, as the still-latched check's hand force is elsewhere [m]; push_pace_m: there
+    leaf not giving, beside the hand's still-latched check [m]; push_pace_m: there
     the plan's clock waits while the base is this far behind its path (the hand rides on the
     handle where the base has put the leaf; a clock stopped for stall_s is a stall) [m]; lag_limit_rad: the leaf behind the plan
     by more is a stall [rad]; torque_saturation_s: a joint at its torque limit this long stops [s];

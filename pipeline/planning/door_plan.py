@@ -456,7 +456,7 @@ def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0:
     if c.pass_through and c.pass_body_push and _is_push(door, handle):
         # 0. the base pushes the closed leaf open (pass_through.plan_body_push), grasping from its stand
         for lane, stand in body_push_stands(p, base_start):
-            for X_HE, hold in X_HE_options[:2]:
+            for X_HE, _ in X_HE_options[:2]:
                 try:
                     return _body_push_from(p, base_start, q0, X_HE, stand, lane, turn, depress, d_pre, target,
                                            timing, t0)
@@ -518,10 +518,8 @@ def _body_push_from(p: _Planner, base_start, q0, X_HE, stand, lane, turn, depres
     if back is None:
         raise _Refusal("body push: no room on the lane in front of the stand")
     via = lane_pose_W(p.door, lane, lane.goal_y_m + np.sign(lane.goal_y_m) * back)
-    result = _plan_from_grasp(p, base_start, q0, X_HE, stand, sol[1], turn, depress, d_pre, target, timing, t0,
-                              body_lane=(lane, via))
-    result["candidate"] = None  # not one of the placements' search order: a replan searches afresh (body push first)
-    return result
+    return _plan_from_grasp(p, base_start, q0, X_HE, stand, sol[1], turn, depress, d_pre, target, timing, t0,
+                            body_lane=(lane, via))
 
 
 def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depress, d_pre, target, timing, t0,
@@ -564,11 +562,13 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
         poses = [(hand_pose_W(door, handle, X_HE, 0.0, 0.0, depress * s), 0.0, 0.0) for s in _line(2)]
         samples += p.cartesian(samples, poses, "unlatch", allow_base=False)
     if body_lane is not None:  # 5b. the base pushes the closed leaf open, then drives through
-        samples += plan_body_push(p, samples, body_lane[0], turn, depress,
-                                  lambda a, b, d: hand_pose_W(door, handle, X_HE, a, b, d), c.body_push_release_rad)
+        samples += plan_body_push(p, samples, body_lane[0], turn,
+                                  lambda a: hand_pose_W(door, handle, X_HE, a, turn, depress), c.body_push_release_rad)
         return {"waypoints": _waypoints(samples, robot, c), "strategy": BODY_PUSH_STRATEGY, "pivots": False,
                 "reason": f"opened and passed by the base pushing the leaf ({handle.type}, face {handle.face}, push; "
-                          f"approach {how})", "angle": max(s.door for s in samples), "aim": None, "candidate": -1}
+                          f"approach {how})", "angle": max(s.door for s in samples), "aim": None,
+                # not one of the placements' search order: a replan searches afresh (body push first)
+                "candidate": None}
     n = max(1, int(np.ceil(c.unlatch_angle_rad / c.swing_step_rad)))
     poses = [(hand_pose_W(door, handle, X_HE, c.unlatch_angle_rad * s, turn, depress), c.unlatch_angle_rad * s, turn)
              for s in _line(n)]

@@ -363,8 +363,7 @@ def _body_push_margin(p) -> float:
     return p.config.collision_margin_m + p.door.thickness / 2.0 + 0.003
 
 
-def plan_body_push(p, samples: list[Sample], lane: PassLane, turn: float, depress: float, handle_pose_W,
-                   release_rad: float) -> list[Sample]:
+def plan_body_push(p, samples: list[Sample], lane: PassLane, turn: float, hand_at, release_rad: float) -> list[Sample]:
     """A push door opened by the base (module doc), from the plan so far: grasped from the lane's
     stand (:func:`body_push_stands`; ``lane.goal_y_m`` holds the stand's place along it) and
     ending with the handle turned (or the bar pressed) on the closed leaf. In ``unlatch`` the
@@ -374,7 +373,8 @@ def plan_body_push(p, samples: list[Sample], lane: PassLane, turn: float, depres
     margin) has pushed the leaf to ``release_rad`` [rad], or 6° later; then ``release`` (the hand straight out of the doorway), ``retreat``
     and ``pass``, the base pushing the leaf on to the far side. The planned leaf's angle at each
     sample is where the base's footprint, grown by the margin, pushes it (:func:`pushed_angle_rad`).
-    ``handle_pose_W(angle, turn, depress)``: the hand's pose on the handle. Refusal with the
+    ``hand_at(angle)``: the hand's pose (4, 4) on the handle, held as turned (``turn`` [rad]) or
+    pressed, with the leaf at ``angle`` [rad]. Refusal with the
     reason (the arm cannot keep the handle, a collision, a joint at its stop)."""
     c, robot, door = p.config, p.robot, p.door
     side = _start_side(door, samples[0].base)
@@ -416,11 +416,11 @@ def plan_body_push(p, samples: list[Sample], lane: PassLane, turn: float, depres
             phase = "unlatch" if touching[k] <= c.unlatch_angle_rad else "swing"
             # the hand rides on the handle where the base itself has put the leaf; the checker
             # sees the leaf the margin further on
-            out += p.cartesian(samples + out, [(handle_pose_W(touching[k], turn, depress), angles[k], turn)], phase,
+            out += p.cartesian(samples + out, [(hand_at(touching[k]), angles[k], turn)], phase,
                                allow_base=False, base_nominals=[bases[k]])
         done = upto
         phi = float(angles[upto - 1])
-        X_held = handle_pose_W(float(touching[upto - 1]), turn, depress)
+        X_held = hand_at(float(touching[upto - 1]))
         tail = None
         for u, dist in backoffs:  # the fingers open first, so the hand may leave in any direction
             m = max(1, int(np.ceil(dist / c.cartesian_step_m)))

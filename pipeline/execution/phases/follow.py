@@ -38,7 +38,7 @@ def follow(ex, t_end: float, until=None) -> bool:
                 about = ex.turn_axis if sample.phase == "turn" else None
                 if sample.phase == "turn":
                     ex.handle_axis, ex.handle_motion_dir = ex.turn_axis, ex.motion_dir
-                if sample.phase == "unlatch":
+                elif sample.phase == "unlatch":
                     along, about = unlatch_task_frame(ex, sample.door_angle_rad)
                 # a pinch cannot hold a torque about the grip's long axis: let the hand follow
                 # the handle there, unless the plan means the handle to pivot in the hand
