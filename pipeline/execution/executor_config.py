@@ -73,6 +73,11 @@ class ExecutorConfig:
     each side of the base, the success angle 2 cm: some 5° more);
     swing_follows_filter: during the swing the frozen belief drifts slowly towards the particle
     filter's (Localiser.follow_filter_slowly; False: odometry alone until the release);
+    pull_pass_yield_m [m], pull_pass_closer_force_n [N]: before a pull door's pass, which leaves
+    the leaf standing open (pipeline.planning.pull_pass), the hand holding it yields this far
+    towards closed and a leaf pulling it that way harder than this would close: the robot lets go,
+    retreats and stops instead (phases.swing.closing_pull_n; the weakest EN 1154 closer's 3 N·m at
+    90° pulls 3.5 N at a handle 0.85 m from the hinge, less the hinges' friction);
     compliance_config, door_model: their settings."""
 
     control_rate_hz: float = 100.0
@@ -120,6 +125,8 @@ class ExecutorConfig:
     grasp_settle_m: float = 0.002
     grasp_depth_m: float = 0.012
     knob_grasp_depth_m: float = 0.0
+    pull_pass_yield_m: float = 0.015
+    pull_pass_closer_force_n: float = 1.0
     compliance_config: ComplianceConfig = field(default_factory=ComplianceConfig)
     door_model: DoorModelConfig = field(default_factory=DoorModelConfig)
 

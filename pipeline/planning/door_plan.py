@@ -33,6 +33,7 @@ from pipeline.geometry.se3 import interpolate_pose, invert, make_transform, rota
 from pipeline.io.door_spec import DoorSpec, HandleSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.planning.base_path import FootprintChecker, plan_base_path
+from pipeline.planning.pull_pass import PULL_PASS_STRATEGY, plan_pull_pass
 from pipeline.planning.pass_through import (BODY_PUSH_STRATEGY, PULL_DOOR_REASON, body_push_stands, lane_pose_W,
                                             plan_base_push, plan_body_push, plan_pass)
 from pipeline.planning.plan_samples import OutOfTime as _OutOfTime
@@ -421,6 +422,12 @@ def has_yawed_grasps(handle_type: str) -> bool:
     return handle_type in _PIVOT_AXIS_H
 
 
+def _opens_wide(c: PlanConfig, push: bool) -> bool:
+    """Whether the swing aims for the leaf wide open (``opening_angle_rad``) for a pass: a push door
+    held open by the hand, or a pull door handed over to the base (pull_pass)."""
+    return c.pass_through and (c.pass_hold_open if push else c.pass_pull)
+
+
 def _is_push(door: DoorSpec, handle: HandleSpec) -> bool:
     return (handle.face == "+y") != (door.swing == "ccw")
 
@@ -434,7 +441,7 @@ def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0:
     turn = {"lever": c.lever_turn_rad, "knob": c.knob_turn_rad}.get(handle.type, 0.0)
     depress = c.push_bar_depress_m if handle.type == "push_bar" else 0.0
     d_pre = robot.pre_grasp_distance_m if c.pre_grasp_distance_m is None else c.pre_grasp_distance_m
-    target = _target_angle(door, robot, c, c.pass_through and c.pass_hold_open and _is_push(door, handle))
+    target = _target_angle(door, robot, c, _opens_wide(c, _is_push(door, handle)))
     # (grasp offset, handle turn held through the swing [rad])
     X_HE_options = [(robot.X_HE, 0.0), (robot.X_HE @ make_transform(rot_z(np.pi)), 0.0)]
     if handle.type == "knob":
@@ -590,7 +597,7 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
         far = min(target + c.push_overswing_rad, c.opening_angle_rad)
         extra = phis[-1] + c.swing_step_rad * np.arange(1, int(np.ceil((far - target) / c.swing_step_rad)) + 1)
         enough, phis = len(phis), np.concatenate([phis, np.minimum(extra, far)])
-    elif c.pass_through and c.pass_hold_open and c.stop_when_passable and _is_push(door, handle):
+    elif c.stop_when_passable and _opens_wide(c, _is_push(door, handle)):
         # the pass wants the leaf wide open; a swing that gets only as far as the gap lets the
         # base through still opens the door (and then does not pass)
         passable = _target_angle(door, robot, c)
@@ -630,7 +637,7 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     if strategy_first is not None and 0 <= strategy_first < len(strategies):
         order = [strategy_first] + [i for i in order if i != strategy_first]
     pivot_used, strategy_index = 0.0, -1
-    wide_open = c.pass_through and c.pass_hold_open and is_push and c.stop_when_passable
+    wide_open = c.stop_when_passable and _opens_wide(c, is_push)
     partial = None
     for strategy_index in order:
         kappa, pivot, body_first = strategies[strategy_index]
@@ -673,7 +680,12 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
               target, hold)
              for s in _line(m)]
     passing, no_pass = [], PULL_DOOR_REASON if c.pass_through and not _is_push(door, handle) else ""
-    if c.pass_through and c.pass_hold_open:  # 6b. hold the leaf while the base drives into the doorway, then through
+    if c.pass_through and c.pass_pull and not _is_push(door, handle):  # 6a. hand a pull door's leaf over to the base
+        try:
+            passing, no_pass = plan_pull_pass(p, samples, poses, target), ""
+        except _Refusal as r:
+            no_pass = r.reason
+    elif c.pass_through and c.pass_hold_open:  # 6b. hold the leaf while the base drives into the doorway, then through
         try:
             passing = plan_pass(p, samples, poses, target, _is_push(door, handle))
         except _Refusal as r:
@@ -693,7 +705,9 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
     waypoints = _waypoints(samples, robot, c)
     reason = (f"opened to {np.rad2deg(target):.0f}° ({handle.type}, face {handle.face}, "
               f"{'push' if _is_push(door, handle) else 'pull'}; approach {how})")
-    if pushed:
+    if passing and not _is_push(door, handle):
+        reason += f"; {PULL_PASS_STRATEGY}"
+    elif pushed:
         reason += "; then through the doorway, the base pushing the leaf on" + (f" (no hold: {no_pass})" if no_pass else "")
     elif passing:
         reason += "; then through the doorway"

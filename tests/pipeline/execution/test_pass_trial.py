@@ -61,3 +61,24 @@ def test_a_locked_door_the_base_leans_on_is_reported_locked():
     assert result.locked and result.reported_locked and result.outcome == "locked", result.cause
     assert not result.opened and not result.passed
     assert result.max_leaf_angle_deg < 1.0
+
+
+def test_a_pull_door_without_a_closer_is_left_open_and_passed_round_its_edge():
+    index, seed = 13, trial_seed(1, 13)  # cw/-y pull bar, no closer
+    result, record = run_trial(index, seed, TrialConfig(mode="oracle", pass_through=True, record=True,
+                                                        dynamics=DynamicsRanges.standard()))
+    assert not result.push and result.dynamics["closer_size"] == 0
+    assert result.passed and result.outcome == "passed", result.cause
+    assert any("pulls towards closed" in e for _, e in record.events)
+    leaf = record.arrays["leaf_angle_rad"][np.asarray(record.phase) == "pass"]
+    assert leaf.min() > np.deg2rad(80.0)  # it stood open while the base went round and through
+
+
+def test_a_pull_door_a_closer_would_shut_is_let_go_and_not_driven_round():
+    index, seed = 15, trial_seed(1, 15)  # ccw/+y knob, EN 1154 size-3 closer
+    result, record = run_trial(index, seed, TrialConfig(mode="oracle", pass_through=True, record=True,
+                                                        dynamics=DynamicsRanges.standard()))
+    assert not result.push and result.dynamics["closer_size"] == 3
+    assert result.opened and not result.passed and result.outcome == "opened_stopped"
+    assert "a closer pulls the pull door's leaf back" in result.cause
+    assert "pass" not in set(record.phase)  # the base never set off round the closing leaf

@@ -11,6 +11,7 @@ from pipeline.execution.trial import TrialConfig, make_trial_case, trial_seed
 from pipeline.geometry.se3 import invert
 from pipeline.planning.door_plan import PHASES, PlanConfig, plan_door_opening
 from pipeline.planning.pass_through import BODY_PUSH_STRATEGY, JOINT_MARGIN_RAD, PASS_PHASES, lane_pose_W, pass_lane_D
+from pipeline.planning.pull_pass import PULL_PASS_STRATEGY
 from pipeline.robot.model import load_default_robot
 
 FOOTPRINT = (0.6, 0.5)
@@ -72,9 +73,35 @@ def test_a_push_door_plan_holds_the_leaf_then_drives_through(robot):
     assert np.allclose(last.a, robot.pass_tuck_q)  # driven through tucked behind the base's front
 
 
-def test_a_pull_door_plan_opens_and_says_why_it_does_not_pass(robot):
-    case = make_trial_case(0, trial_seed(1, 0))  # ccw/+y: a pull door
+def test_a_pull_door_plan_leaves_the_leaf_open_and_drives_round_its_edge_and_through(robot):
+    case = make_trial_case(0, trial_seed(1, 0))  # ccw/+y: a pull door, the robot on D's +y side
+    door = case.door
     cfg = replace(TrialConfig().plan, pass_through=True)
+    plan = plan_door_opening(door, case.face, robot, case.occupancy, case.start_xytheta, robot.tuck_q, cfg)
+    assert plan.ok and PULL_PASS_STRATEGY in plan.reason, plan.reason
+    order = list(dict.fromkeys(w.phase for w in plan.waypoints))
+    assert order[-3:] == ["release", "retreat", "pass"] and "hold_open" not in order
+    swing_end = [w for w in plan.waypoints if w.phase == "swing"][-1].door_angle_rad
+    assert swing_end >= np.deg2rad(85.0)
+    passing = [w for w in plan.waypoints if w.phase == "pass"]
+    assert all(w.door_angle_rad == swing_end for w in passing)  # the leaf stands where it was let go
+    # the open leaf (along D's +y at 90°) is never inside the base's footprint on the way round
+    leaf_D = np.stack([np.zeros(50), np.linspace(0.0, door.width, 50)], axis=1)
+    for w in passing:
+        X_MD = invert(w.M) @ door.X_WD
+        p_M = leaf_D @ X_MD[:2, :2].T + X_MD[:2, 3]
+        inside = (np.abs(p_M[:, 0]) < FOOTPRINT[0] / 2) & (np.abs(p_M[:, 1]) < FOOTPRINT[1] / 2)
+        assert not inside.any()
+    corners = np.array([_corners_D(door, w.base_xytheta) for w in passing])
+    assert corners[:, :, 1].max() > door.width  # round behind the leaf's edge
+    last = plan.waypoints[-1]
+    assert footprint_beyond_doorway(door, last.base_xytheta, FOOTPRINT, 1.0, 0.05)
+    assert np.allclose(last.a, robot.pass_tuck_q)
+
+
+def test_without_the_pull_pass_a_pull_door_plan_opens_and_says_why_it_does_not_pass(robot):
+    case = make_trial_case(0, trial_seed(1, 0))
+    cfg = replace(TrialConfig().plan, pass_through=True, pass_pull=False)
     plan = plan_door_opening(case.door, case.face, robot, case.occupancy, case.start_xytheta, robot.tuck_q, cfg)
     assert plan.ok and "no pass through: pass: a pull door" in plan.reason
     assert not {"hold_open", "pass"} & {w.phase for w in plan.waypoints}
