@@ -422,6 +422,10 @@ def has_yawed_grasps(handle_type: str) -> bool:
     return handle_type in _PIVOT_AXIS_H
 
 
+# the hook grasps' turn about a pull bar from the square pinch, tried in turn [deg]
+HOOK_ANGLES_DEG = (75.0, -75.0, 60.0, -60.0)
+
+
 def _opens_wide(c: PlanConfig, push: bool) -> bool:
     """Whether the swing aims for the leaf wide open (``opening_angle_rad``) for a pass: a push door
     held open by the hand, or a pull door handed over to the base (pull_pass)."""
@@ -444,6 +448,15 @@ def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0:
     target = _target_angle(door, robot, c, _opens_wide(c, _is_push(door, handle)))
     # (grasp offset, handle turn held through the swing [rad])
     X_HE_options = [(robot.X_HE, 0.0), (robot.X_HE @ make_transform(rot_z(np.pi)), 0.0)]
+    if handle.type == "pull_bar" and not _is_push(door, handle) and c.pull_bar_hook:
+        # first a hook: the hand turned about the bar, its fingers closing across it near the
+        # leaf's normal, one between bar and leaf, so the pull rests on a pad rather than on the
+        # pads' friction (a 30 N pinch slips at 40-50 N; catches and closers ask more); 75° or 60°
+        # (a quarter turn puts the gripper's body on the leaf; within 30° of the normal the pad
+        # holds the pull against a friction coefficient above tan 30°)
+        axis = _PIVOT_AXIS_H["pull_bar"]
+        X_HE_options = [(make_transform(rotation_about_axis(axis, a)) @ X_HE, 0.0)
+                        for a in np.deg2rad(HOOK_ANGLES_DEG) for X_HE, _ in X_HE_options] + X_HE_options
     if handle.type == "knob":
         # a grasp that the turn brings upright and that keeps the knob turned until the release:
         # the gripper's wide side (its fingers' stroke) then stands vertical, clear of the latch
@@ -479,7 +492,11 @@ def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0:
     for k in order:
         (back, lateral), (X_HE, hold) = candidates[k]
         X_grasp = hand_pose_W(door, handle, X_HE, 0.0)
-        base_g = p.grasp_base(X_grasp, back, lateral)
+        X_place = X_grasp
+        if abs(float(X_grasp[:3, 2] @ np.asarray(door.X_WD)[:3, 1])) < 0.5:
+            # a grasp from the side (a hook along the leaf): the base stands as for the square one
+            X_place = hand_pose_W(door, handle, robot.X_HE, 0.0)
+        base_g = p.grasp_base(X_place, back, lateral)
         # seed: the ready posture with the wrist (last joint) already rolled to the grip
         X_M_grasp = invert(planar_to_transform(base_g)) @ X_grasp
         R_rel = p.X_ME_ready[:3, :3].T @ X_M_grasp[:3, :3]
@@ -487,6 +504,13 @@ def _plan(p: _Planner, base_start: np.ndarray, q0: np.ndarray, timing: dict, t0:
         seed[-1] = _wrap(seed[-1] + float(np.arctan2(R_rel[1, 0], R_rel[0, 0])))
         p.seed_q = seed
         sol = p.reach(X_grasp, base_g, seed, allow_base=False)
+        if sol is None and X_place is not X_grasp:  # from the side: by way of the square grasp's posture
+            square = p.reach(X_place, base_g, seed, allow_base=False)
+            for s_ in (0.5, 1.0) if square is not None else ():
+                square = p.reach(interpolate_pose(X_place, X_grasp, s_), base_g, square[1], allow_base=False)
+                if square is None:
+                    break
+            sol = square
         if sol is None:
             failure = failure or _Refusal("the handle is out of the arm's reach from every base placement")
             continue

@@ -77,7 +77,7 @@ TUPLE_BOUNDS: dict[str, tuple[float, float, str, int, int]] = {
     "push_pivot_options": (0.0, 1.0, "1", 1, 4),
     "grasp_yaw_options_rad": (_deg(-90), _deg(90), "rad", 0, 8),
 }
-FLAGS = ("stop_when_passable", "warm_start", "square_grasps", "pass_through", "pass_hold_open", "pass_body_push", "pass_pull")
+FLAGS = ("stop_when_passable", "warm_start", "square_grasps", "pass_through", "pass_hold_open", "pass_body_push", "pass_pull", "pull_bar_hook")
 OPTIONAL_FLAGS = ("swing_whole_body",)
 # what a plan's requester may set (the service's API): not the time limit (the service's), a replan's
 # prefer_candidate, nor the world's obstacle settings

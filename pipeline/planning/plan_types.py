@@ -69,6 +69,9 @@ class PlanConfig:
     hold the leaf while the base goes round its edge onto the doorway side, hand it over to the
     base's flank and drive through (:mod:`pipeline.planning.pull_pass`); body_push_release_rad: there the hand lets go once the
     base has pushed the leaf this far (past any strike's hold, so the bolt stays out) [rad];
+    pull_bar_hook: on a pull door's pull bar first try grasps turned a quarter about the bar (the
+    fingers closing along the leaf's normal, one behind the bar: a hook the pull cannot slide
+    out of), then the pinch from the front;
     world: obstacle settings; seed: OMPL's random seed;
     time_limit_s: wall-clock budget of one plan [s] (None: none): past it the planner stops and
     refuses the whole plan with the reason (a replan's config carries it on).
@@ -123,6 +126,7 @@ class PlanConfig:
     pass_wall_depth_m: float = 0.10
     pass_body_push: bool = True
     pass_pull: bool = True
+    pull_bar_hook: bool = True
     body_push_release_rad: float = float(np.deg2rad(7.0))
     world: WorldConfig = field(default_factory=WorldConfig)
     seed: int = 0

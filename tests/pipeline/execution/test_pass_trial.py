@@ -82,3 +82,15 @@ def test_a_pull_door_a_closer_would_shut_is_let_go_and_not_driven_round():
     assert result.opened and not result.passed and result.outcome == "opened_stopped"
     assert "a closer pulls the pull door's leaf back" in result.cause
     assert "pass" not in set(record.phase)  # the base never set off round the closing leaf
+
+
+def test_a_pull_bar_catch_the_pinch_slips_on_is_pulled_open_by_a_hook():
+    index, seed = 16, trial_seed(0, 16)  # ccw/+y pull bar on a pull door: a 54 N roller catch, no closer
+    hooked, _ = run_trial(index, seed, TrialConfig(mode="oracle", pass_through=True, dynamics=DynamicsRanges.standard()))
+    assert hooked.handle_release_force_n > 50.0 and not hooked.locked
+    assert hooked.passed and hooked.outcome == "passed", hooked.cause
+    # the pinch from the front slides along the bar before the catch lets go: the robot gives up
+    plan = replace(TrialConfig().plan, pull_bar_hook=False)
+    pinched, _ = run_trial(index, seed, TrialConfig(mode="oracle", pass_through=True, plan=plan,
+                                                    dynamics=DynamicsRanges.standard()))
+    assert not pinched.opened and pinched.outcome in ("locked", "not_opened"), pinched.cause

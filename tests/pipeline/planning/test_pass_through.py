@@ -190,3 +190,23 @@ def test_the_pass_tuck_keeps_the_arm_behind_the_bases_front(robot):
     xs = [robot.data.oMf[names.index(n)].translation[0] for n in ("link3", "link4", "link5", "link7", "tcp")]
     assert max(xs) < FOOTPRINT[0] / 2 - 0.1
     assert robot.within_limits(robot.pass_tuck_q)
+
+
+def _grasp_approach_off_the_leaf_deg(plan, door) -> float:
+    """The angle [deg] between the grasp's approach axis (E's z) and the closed leaf's plane."""
+    X_WE = [w for w in plan.waypoints if w.phase == "grasp"][-1].X_WE
+    normal_W = np.asarray(door.X_WD)[:3, 1]
+    return float(np.rad2deg(np.arcsin(abs(float(X_WE[:3, 2] @ normal_W)))))
+
+
+def test_a_pull_bar_on_a_pull_door_is_hooked_from_the_side(robot):
+    case = make_trial_case(16, trial_seed(0, 16))  # ccw/+y pull bar, a pull door, 67 mm off the leaf
+    cfg = replace(TrialConfig().plan, pass_through=True)
+    hooked = plan_door_opening(case.door, case.face, robot, case.occupancy, case.start_xytheta, robot.tuck_q, cfg)
+    square = plan_door_opening(case.door, case.face, robot, case.occupancy, case.start_xytheta, robot.tuck_q,
+                               replace(cfg, pull_bar_hook=False))
+    assert hooked.ok and square.ok
+    # hooked: the hand comes along the leaf, its fingers closing across the bar near the leaf's
+    # normal (within 30° of it); square: straight at the leaf
+    assert _grasp_approach_off_the_leaf_deg(hooked, case.door) < 30.0 + 1e-6
+    assert _grasp_approach_off_the_leaf_deg(square, case.door) > 85.0
