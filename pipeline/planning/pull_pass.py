@@ -16,9 +16,10 @@ closing leaf (``ExecutorConfig.pull_pass_closer_force_n``); handing such a leaf 
 The phases after the swing (``pass_through.PASS_PHASES``, less ``hold_open``):
 - ``release``: the fingers open and the hand backs off the handle along its approach;
 - ``retreat``: the arm to the pass tuck (``RobotModel.pass_tuck_q``);
-- ``pass``: the base drives back past the reach of the leaf's edge, across behind it, turning to
-  face through the doorway, and along a lane in the middle of the doorway's free width past the
-  wall's far face; every step is collision-checked with the leaf where it was let go.
+- ``pass``: the base drives back past the reach of the leaf's edge, across behind it side-on (its
+  half width towards the edge, the least room the rooms give behind a leaf; else facing through),
+  turns to face through the doorway and drives along a lane in the middle of the doorway's free
+  width past the wall's far face; every step is collision-checked with the leaf where it was let go.
 
 Frames: D is the door (conventions.md): the hinge at D's origin, the closed leaf along +x; on a pull
 door the leaf opens towards the robot's side of the wall.
@@ -59,22 +60,30 @@ def plan_pull_pass(p, samples: list[Sample], release_poses: list, angle: float) 
     if free_hi - free_lo < width + 2.0 * (c.collision_margin_m + 0.01):
         raise Refusal(f"pass: the base ({width:.2f} m wide) does not fit beside the open leaf "
                       f"({free_hi - free_lo:.2f} m free)")
-    heading = float(np.arctan2(-side, 0.0))  # facing through the doorway
-    lane = PassLane(x_centre_m=float((free_lo + free_hi) / 2.0), heading_D_rad=heading, hold_y_m=(), goal_y_m=0.0)
-    # behind the leaf's edge: the footprint (whatever its heading) clear of the edge's reach
-    y_cross = side * (door.width + 0.5 * float(np.hypot(length, width)) + _CROSS_CLEAR_M)
+    through = float(np.arctan2(-side, 0.0))  # facing through the doorway
+    lane = PassLane(x_centre_m=float((free_lo + free_hi) / 2.0), heading_D_rad=through, hold_y_m=(), goal_y_m=0.0)
     y_goal = -side * (c.pass_wall_depth_m / 2.0 + length / 2.0 + c.pass_beyond_m)
     out = p.cartesian(samples, release_poses, "release", allow_base=False)
     out += _retreat(p, samples + out, angle)
     start = out[-1].base
     X_DW = np.linalg.inv(np.asarray(door.X_WD, dtype=float))
     x_start = float((X_DW @ np.array([start[0], start[1], 0.0, 1.0]))[0])
-    # behind the leaf on its hinge side first (its far flank clear of the leaf's room face),
-    # then across behind the edge; both only where the base is not there already
-    x_behind = min(x_start, -(door.thickness / 2.0 + c.collision_margin_m + 0.5 * float(np.hypot(length, width))))
-    stops = [lane_pose_W(door, PassLane(x_behind, heading, (), 0.0), y_cross), lane_pose_W(door, lane, y_cross),
-             lane_pose_W(door, lane, y_goal)]
-    return out + _drive(p, out[-1], stops, angle)
+    failure = Refusal("pass: no way round the open pull door's edge")
+    # round the edge side-on first (the base's half width towards the edge: the least room behind
+    # the leaf), turning to face through on the lane; else facing through all the way
+    for heading, half_depth in ((0.0, width / 2.0), (through, 0.5 * float(np.hypot(length, width)))):
+        y_cross = side * (door.width + half_depth + _CROSS_CLEAR_M)
+        # behind the leaf on its hinge side first (the far flank clear of the leaf's room face),
+        # then across behind the edge; both only where the base is not there already
+        x_behind = min(x_start, -(door.thickness / 2.0 + c.collision_margin_m + 0.5 * float(np.hypot(length, width))))
+        stops = [lane_pose_W(door, PassLane(x_behind, heading, (), 0.0), y_cross),
+                 lane_pose_W(door, PassLane(lane.x_centre_m, heading, (), 0.0), y_cross),
+                 lane_pose_W(door, lane, y_cross), lane_pose_W(door, lane, y_goal)]
+        try:
+            return out + _drive(p, out[-1], stops, angle)
+        except Refusal as r:
+            failure = r
+    raise failure
 
 
 def _drive(p, start: Sample, stops: list[np.ndarray], angle: float) -> list[Sample]:
