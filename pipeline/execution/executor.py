@@ -14,7 +14,10 @@ xArm's servo-interface rate (100 Hz), as a real robot would run it:
   rules of these in :mod:`pipeline.execution.monitors`), the handle slipping out of the grip, a
   stall, the time limit;
   one retry where it makes sense: a regrasp after a slip before the leaf opened, one more turn
-  of the handle when the latch did not let go.
+  of the handle when the latch did not let go;
+- the swing probe (where the settings ask for it): after the turn, a guarded push, then a pull,
+  reads which way the leaf opens; the other way than the plan's is a replan from the trial
+  (:mod:`pipeline.execution.phases.probe`).
 
 The executor reads and commands the robot only through :class:`pipeline.execution.robot_io.RobotIO`
 (encoders, the localisation's estimate, the wrist sensor, the gripper width, the controller's
@@ -35,11 +38,12 @@ from pipeline.execution.door_model import OnlineDoorModel
 from pipeline.execution.executor_config import ExecutionOutcome, ExecutorConfig
 from pipeline.execution.monitors import ALLOWED_LEAF_CONTACT, ForceLimitMonitor, SaturationMonitor
 from pipeline.execution.phases.follow import follow
-from pipeline.execution.phases.grasp import grasp, regrasp
+from pipeline.execution.phases.grasp import back_off, grasp, open_gripper, regrasp, stop_pressing
 from pipeline.execution.phases.interrupts import Latched as _Latched
 from pipeline.execution.phases.interrupts import Slip as _Slip
 from pipeline.execution.phases.interrupts import Stall as _Stall
 from pipeline.execution.phases.interrupts import Stop as _Stop
+from pipeline.execution.phases.probe import PROBE_PHASE, SwingFound
 from pipeline.execution.phases.swing import release, swing
 from pipeline.execution.phases.unlatch import leaf_has_given, locked_cause, turn_and_unlatch
 from pipeline.execution.record import RecordBuilder
@@ -101,6 +105,9 @@ class Executor:
         self.leaf_contact: set[str] = set()
         self.retries: list[tuple[str, str]] = []
         self.replans = 0
+        self.swing_found = ""  # what the swing probe read (phases.probe), "" before it ran
+        self.probe_readings: tuple = ()
+        self._reswing = None
         self._planned_before = 0.0
         self._tick_count = 0
         self.force_monitor = ForceLimitMonitor(config.hand_force_limit_n, config.force_limit_hold_s, self.dt)
@@ -246,13 +253,16 @@ class Executor:
             self._tick(q0 + s * (q_target - q0), base_hold, np.zeros(3))
 
     # -- the whole run -------------------------------------------------------------------------
-    def run(self, perceive=None, refine=None) -> ExecutionOutcome:
+    def run(self, perceive=None, refine=None, reswing=None) -> ExecutionOutcome:
         """Execute the plan; ``perceive(executor) -> None`` (optional) runs once the base has
         arrived, before the pre-grasp, and may call :meth:`replace_plan`; ``refine(executor) ->
         X (4, 4) | None`` (optional) runs at the pre-grasp, a close second look: its correction
-        (in W, applied on the left) moves the grasp and everything after it."""
+        (in W, applied on the left) moves the grasp and everything after it; ``reswing(executor,
+        found) -> bool`` (optional) runs when the swing probe found the leaf opening the other way
+        ("push" or "pull"), the hand let go and backed off: it may call :meth:`replace_plan` with a
+        plan for the door swinging that way (True), else the run stops with the probe's finding."""
         cause, stopped = "", ""
-        self._refine = refine
+        self._refine, self._reswing = refine, reswing
         try:
             self._run(perceive)
         except _Stop as stop:
@@ -272,7 +282,9 @@ class Executor:
                                 wall_contact=tuple(sorted(self.wall_contact)),
                                 leaf_contact=tuple(sorted(self.leaf_contact)), replans=self.replans,
                                 sim_time_s=self.time_s,
-                                planned_duration_s=self._planned_before + self.ref.duration_s, plan=self.plan)
+                                planned_duration_s=self._planned_before + self.ref.duration_s, plan=self.plan,
+                                swing_found=self.swing_found, probe_peak_force_n=self.phase_peaks.get(PROBE_PHASE, 0.0),
+                                probe_readings=self.probe_readings)
 
     def _safe_stop(self, cause: str) -> None:
         """Stop where the robot is and let go of the handle (the robot's stop; monitors off)."""
@@ -290,8 +302,8 @@ class Executor:
         return follow(self, t_end, until)
 
     def _run(self, perceive) -> None:
-        """The phases in order, with the retries: approach (and the trial's look), grasp, turn and
-        unlatch, swing, release, retreat."""
+        """The phases in order, with the retries: approach (and the trial's look), grasp, turn,
+        the swing probe and unlatch, swing, release, retreat."""
         end_approach = self.end_of("approach") or 0.0
         follow(self, end_approach)
         self.hold(self.config.arrive_settle_s, "approach")
@@ -326,6 +338,19 @@ class Executor:
                     self.retries.append((slip.phase, "handle slipped: regrasp"))
                 self.record.event(self.time_s, f"regrasp after a slip in {slip.phase}")
                 regrasp(self)
+            except SwingFound as found:
+                # the leaf opens the other way than the plan's door: let go, and go on with a plan
+                # for the door as it was found, from where the robot stands
+                self.record.event(self.time_s, found.cause)
+                stop_pressing(self)
+                open_gripper(self)
+                back_off(self, self.config.backoff_m)
+                if self._reswing is None or not self._reswing(self, found.found):
+                    raise _Stop(found.cause, PROBE_PHASE) from found
+                self.io.set_localisation_mode("global")
+                follow(self, self.end_of("approach") or 0.0)
+                self.hold(self.config.arrive_settle_s, "approach")
+                self.io.set_localisation_mode("odometry")
             except _Latched as latched:
                 # a body push has turned the handle to its stop and leant on the leaf with the base:
                 # a regrasp would add nothing but a drive back

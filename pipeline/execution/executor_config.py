@@ -71,6 +71,24 @@ class ExecutorConfig:
     let_go_at_aim: on a plan whose swing runs past its aim (a push door's margin), let go and
     retreat once the leaf is within let_go_before_aim_rad [rad] of the aim (the aim keeps 5 cm
     each side of the base, the success angle 2 cm: some 5° more);
+    swing_probe: after the handle is turned (a bar pressed) and before the leaf is opened, find
+    the swing by touch (pipeline.execution.phases.probe): a guarded push into the leaf along its
+    closed normal, then, if the leaf did not give, a guarded pull; a swing found other than the
+    plan's stops the plan with "swing: found pull by touch, the map says push" (or the other way
+    round), and the trial replans with the swing flipped (pipeline.execution.swing_replan);
+    probe_distance_m [m]: how far the hand reference goes each way; probe_speed_m_s [m/s]: its
+    pace (not slowed under load); probe_force_n [N]: the probe's hand force cap, on the wrist
+    force's component against the probed direction beyond the hand's load when the probe
+    began (a lever held turned onto its stop loads the hand 20-40 N across it, a pressed push
+    bar 15-25 N along it): above it the direction ends at once (below the force at which the wheeled base starts to creep under a
+    steady push, some 20-25 N in the world's base; far below hand_force_limit_n, so a push on a
+    pull door, the leaf on its stop, stays far from the limit); probe_gives_m [m]: the hand moved
+    this far along the probed direction before the cap is the leaf giving that way (on the stop
+    the arm, the pinch and the base's creep give 2-5 mm); probe_total_force_n [N]: a total hand
+    force above it ends a direction as well; probe_reseat_rad [rad]: before the
+    second direction a lever is turned this much further (it slides back in the pinch while the
+    first presses the leaf, and its bolt would drop back into the strike); probe_settle_s [s]: the hand held still before the probe, so the handle's load
+    it subtracts is read settled;
     swing_follows_filter: during the swing the frozen belief drifts slowly towards the particle
     filter's (Localiser.follow_filter_slowly; False: odometry alone until the release);
     compliance_config, door_model: their settings."""
@@ -108,6 +126,14 @@ class ExecutorConfig:
     backoff_m: float = 0.08
     retries: int = 1
     swing_follows_filter: bool = True
+    swing_probe: bool = False
+    probe_distance_m: float = 0.025
+    probe_speed_m_s: float = 0.02
+    probe_force_n: float = 25.0
+    probe_gives_m: float = 0.012
+    probe_total_force_n: float = 60.0
+    probe_reseat_rad: float = float(np.deg2rad(10.0))
+    probe_settle_s: float = 0.3
     let_go_at_aim: bool = True
     let_go_before_aim_rad: float = float(np.deg2rad(2.0))
     time_limit_factor: float = 1.6
@@ -135,7 +161,10 @@ class ExecutionOutcome:
     [N], peak_force_phase: in which phase; phase_peaks_n: the largest per phase [N];
     wall_contact, leaf_contact: parts that touched; replans: how many plans were executed after the
     first; sim_time_s: simulated time [s]; planned_duration_s: what the executed plans planned,
-    each up to where it was replaced [s]; plan: the last plan executed."""
+    each up to where it was replaced [s]; plan: the last plan executed; swing_found: what the
+    swing probe read, "push", "pull" or "neither" ("" where it did not run); probe_peak_force_n:
+    the largest filtered hand force in the probe [N]; probe_readings: its readings
+    (:class:`pipeline.execution.phases.probe.ProbeReading`, one per direction probed)."""
 
     ok: bool
     cause: str
@@ -150,3 +179,6 @@ class ExecutionOutcome:
     sim_time_s: float
     planned_duration_s: float
     plan: PlanResult
+    swing_found: str = ""
+    probe_peak_force_n: float = 0.0
+    probe_readings: tuple = ()

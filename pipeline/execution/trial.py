@@ -35,6 +35,7 @@ from pipeline.execution.passage import classify_outcome, footprint_beyond_doorwa
 from pipeline.execution.perceive import (PerceptionConfig, estimate_handle, look_configuration, render_capture,
                                          render_capture_mujoco)
 from pipeline.execution.record import TrialRecord
+from pipeline.execution.swing_replan import SwingReplan, probe_runs
 from pipeline.execution.trial_frames import trial_frame
 from pipeline.io.door_spec import DoorSpec
 from pipeline.io.ros_map import OccupancyMap
@@ -77,6 +78,8 @@ class TrialConfig:
     (:mod:`pipeline.execution.passage`); map_errors: how wrong the map the robot plans from is,
     "none" (the true door), "bounded" (the pose errors of ``errors``) or "gross" (those and, on a
     share of doors, one gross error drawn from ``gross``: pipeline.execution.map_errors);
+    swing_probe: when the executor finds the swing by touch and replans on it (auto: under
+    map_errors "gross"; always; never: pipeline.execution.swing_replan);
     wall_thickness_m: the wall's depth at the doorway, for
     that verdict and the pass's plan [m]; renderer: what draws perception's frames, "mujoco" (the physics world
     rasterised by MuJoCo: the robot in view, the door as it is) or "raycast" (the project's ray
@@ -102,6 +105,7 @@ class TrialConfig:
     pass_through: bool = False
     map_errors: str = "bounded"
     gross: GrossMapErrorConfig = field(default_factory=GrossMapErrorConfig)
+    swing_probe: str = "auto"
     wall_thickness_m: float = 0.10
     renderer: str = "mujoco"
     scene: str = "dressed"
@@ -115,6 +119,7 @@ class TrialConfig:
             raise ValueError(f"scene: must be one of {SCENES}, got {self.scene!r}")
         if self.map_errors not in MAP_ERRORS:
             raise ValueError(f"map_errors: must be one of {MAP_ERRORS}, got {self.map_errors!r}")
+        probe_runs(self.swing_probe, self.map_errors)  # (raises on a bad setting)
         if self.renderer not in RENDERERS:
             raise ValueError(f"renderer: must be one of {RENDERERS}, got {self.renderer!r}")
 
@@ -183,6 +188,13 @@ class TrialResult:
     # the map entry's gross error (pipeline.execution.map_errors): e.g. "handle_height +0.10 m",
     # "none" (only the bounded pose error, or none with --map-errors none), "" in older lines
     map_error: str = ""
+    # the swing found by touch (pipeline.execution.phases.probe): "push", "pull", "neither" ("": no
+    # probe), whether it was the true swing (None: no probe or neither), the probe's peak hand force
+    # [N] and its readings [[direction, hand moved mm, peak force against the motion N, gave], ...]
+    swing_by_touch: str = ""
+    swing_by_touch_right: bool | None = None
+    probe_peak_force_n: float = 0.0
+    probe_readings: list = field(default_factory=list)
 
     @property
     def real_time_factor(self) -> float:
@@ -197,7 +209,8 @@ class TrialResult:
     def from_json(cls, d: dict) -> "TrialResult":
         optional = {"plan_time_to_open_s", "cpu_time_s", "refine_error_mm", "mechanics", "force_to_open_n",
                     "handle_release_force_n", "locked", "pass_through", "opened", "passed",
-                    "reported_locked", "outcome", "scene", "map_error"}  # absent from older lines
+                    "reported_locked", "outcome", "scene", "map_error", "swing_by_touch",
+                    "swing_by_touch_right", "probe_peak_force_n", "probe_readings"}  # absent from older lines
         return cls(**{k: d[k] for k in cls.__dataclass_fields__ if k in d or k not in optional})
 
 
@@ -616,7 +629,8 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
     world.reset(case.start_xytheta, robot.tuck_q + errors.joint_offsets_rad)
     loc_cfg = replace(config.localiser, seed=int(seed % (2**31)), odometry_radius_error=errors.odometry_radius_error)
     localiser = Localiser(case.occupancy, mecanum_config_from_base(robot.base), errors.start_guess_xytheta, loc_cfg)
-    ex_cfg = replace(config.executor, compliance=config.compliance)
+    ex_cfg = replace(config.executor, compliance=config.compliance,
+                     swing_probe=config.executor.swing_probe or probe_runs(config.swing_probe, config.map_errors))
     robot_io = MujocoRobot(world, robot, localiser, errors.joint_offsets_rad, ex_cfg.dt_s,
                            ex_cfg.feedforward_filter_s, seed=int(seed % (2**31)))
     # the executor drives the robot through robot_io alone; the truth probe only fills the record
@@ -627,7 +641,7 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
         perception = _Perception(case, known, errors, robot, config, detector, sim_rng, search, map_refusal, face)
         perception.world = world
     refine = perception.refine if perception is not None and config.perception.refine else None
-    outcome = executor.run(perception, refine)
+    outcome = executor.run(perception, refine, SwingReplan(search, robot, case.occupancy))
     record = executor.record.build()
     passage = dict(case=case, robot=robot, config=config)
     result = _result(base_info, outcome, record, target, perception, time.perf_counter() - t_wall,
@@ -739,5 +753,10 @@ def _result(base_info: dict, outcome: ExecutionOutcome, record: TrialRecord, tar
                        retries=[list(r) for r in outcome.retries], replans=int(outcome.replans),
                        estimate_error_mm=est_err, estimate_found=None if perception is None else bool(est is not None and est.found),
                        refine_error_mm=refine_err, pass_through=passed is not None, opened=bool(opened), passed=passed,
-                       reported_locked=is_locked_report(outcome.cause),
+                       reported_locked=is_locked_report(outcome.cause), swing_by_touch=outcome.swing_found,
+                       swing_by_touch_right=(None if outcome.swing_found not in ("push", "pull")
+                                             else (outcome.swing_found == "push") == base_info["push"]),
+                       probe_peak_force_n=float(outcome.probe_peak_force_n),
+                       probe_readings=[[r.direction, round(r.moved_m * 1e3, 1), round(r.peak_force_n, 1), bool(r.gave)]
+                                       for r in outcome.probe_readings],
                        outcome=classify_outcome(bool(opened), passed, outcome.cause, after_open))

@@ -21,6 +21,7 @@ from pipeline.eval.ray_backend import RAY_ADDRESS_ENV
 from pipeline.execution.trials import (SAMPLE_RECORD_DIR, SweepConfig, parse_trial_variants, read_trials_jsonl,
                                        run_trials, run_variant_trial, sample_record_stem)
 from pipeline.execution.map_errors import MAP_ERRORS
+from pipeline.execution.swing_replan import SWING_PROBE, probe_runs
 from pipeline.execution.trial import TrialConfig
 from pipeline.physics.dynamics import mechanics_ranges
 from pipeline.physics.dressing import SCENES
@@ -63,6 +64,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="how wrong the map is: none (the true door), bounded (default: its pose off by up to "
                              "3 cm / 3°) or gross (bounded, and 20 %% of doors wrong in one way: handle type, handle "
                              "height or leaf width ±10 cm, hinge side, swing; each trial's line names it)")
+    parser.add_argument("--swing-probe", choices=SWING_PROBE, default=TrialConfig().swing_probe,
+                        help="when the robot finds the swing by touch after turning the handle (a guarded push, then "
+                             "a pull) and replans on a swing other than the map's: auto (default: with --map-errors "
+                             "gross), always, never (docs/physics.md)")
     parser.add_argument("--renderer", choices=RENDERERS, default=TrialConfig().renderer,
                         help="what draws perception's frames: mujoco (the physics world rasterised offscreen by "
                              "MuJoCo, the robot in view; needs MUJOCO_GL=egl) or raycast (the ray caster on a scene "
@@ -118,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
     base = SweepConfig().trial
     trial = replace(base, dynamics=mechanics_ranges(args.mechanics), renderer=args.renderer, scene=args.scene,
                     pass_through=args.pass_through, map_errors=args.map_errors,
-                    perception=replace(base.perception, sim=replace(base.perception.sim, sensor=args.sensor)))
+                    swing_probe=args.swing_probe, perception=replace(base.perception, sim=replace(base.perception.sim, sensor=args.sensor)))
     config = SweepConfig(n_trials=args.n, seed=args.seed, variants=variants, detector=args.detector,
                          workers=args.workers, trial=trial)
     if args.renderer == "mujoco" and any(v.mode == "perception" for v in variants):
@@ -140,6 +145,8 @@ def run(args: argparse.Namespace) -> int:
         settings["scene"] = args.scene
     if args.map_errors != "bounded":  # sweeps written before --map-errors were bounded
         settings["map_errors"] = args.map_errors
+    if probe_runs(args.swing_probe, args.map_errors):  # sweeps written before the probe ran without it
+        settings["swing_probe"] = True
     _check_settings(out, settings, args.restart)
     lines = out / "trials.jsonl"
     if args.restart and lines.exists():
@@ -177,7 +184,8 @@ def run(args: argparse.Namespace) -> int:
     if bar is not None:
         bar.close()
     meta = {"n": args.n, "seed": args.seed, "mechanics": args.mechanics, "pass_through": args.pass_through,
-            "renderer": args.renderer, "sensor": args.sensor, "scene": args.scene, "map_errors": args.map_errors, "variants": names, "detector": args.detector,
+            "renderer": args.renderer, "sensor": args.sensor, "scene": args.scene, "map_errors": args.map_errors,
+            "swing_probe": args.swing_probe, "variants": names, "detector": args.detector,
             "workers": args.workers,
             "backend": args.backend, "trials": len(entries), "resumed_trials": resumed, "wall_s": round(wall, 1), "commit": commit,
             "command": " ".join(getattr(args, "command_line", []))}

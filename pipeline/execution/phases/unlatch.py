@@ -13,6 +13,7 @@ import numpy as np
 from pipeline.execution.passage import LOCKED_CAUSE_PREFIX
 from pipeline.execution.phases.follow import follow
 from pipeline.execution.phases.interrupts import Latched, Stall
+from pipeline.execution.phases.probe import SwingFound, planned_push, probe_swing
 from pipeline.execution.phases.swing import PASS_CONTACT_PARTS
 
 __all__ = ["HandleTries", "handle_tries", "turn_and_unlatch", "turn_further", "leaf_has_given", "locked_cause"]
@@ -54,7 +55,9 @@ def leaf_has_given(ex) -> bool:
 
 
 def turn_and_unlatch(ex) -> None:
-    """Turn the handle (when the plan does), then pull or push the bolt clear of the strike; one
+    """Turn the handle (when the plan does), probe the swing by touch (where the settings ask:
+    :mod:`.probe`, which raises ``SwingFound`` on a swing other than the plan's), then pull or
+    push the bolt clear of the strike; one
     retry with the handle turned further when the leaf did not give. A turn that stalls, or a
     stall or a leaf still not opened after that retry, raises ``Latched`` (as the follower does
     for a hand pressing hard or slipping off before the leaf gave): the executor regrasps once,
@@ -75,6 +78,11 @@ def turn_and_unlatch(ex) -> None:
         tries.turned_rad.append(_hand_turn_rad(X0, ex.measured_hand()))
     if unlatch is None:
         return
+    if c.swing_probe and not ex.swing_found:
+        ex.swing_found = probe_swing(ex)
+        planned = "push" if planned_push(ex) else "pull"
+        if ex.swing_found in ("push", "pull") and ex.swing_found != planned:
+            raise SwingFound(ex.swing_found, planned)
     if ex.plan.base_pushes:  # the base's front presses the leaf open (pass_through.plan_body_push)
         ex.io.allow_door_contact(PASS_CONTACT_PARTS)
         # the wheels spin on where a leaf that does not give holds the base: dead reckoning would

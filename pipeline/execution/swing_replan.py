@@ -1,0 +1,51 @@
+"""The trial's answer to the swing probe (pipeline.execution.phases.probe): a plan on the door with
+its swing flipped, from where the robot stands once it has let go (issue 29: the robot finds the
+swing by touch, then replans), and when the probe runs (:data:`SWING_PROBE`)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from pipeline.io.door_spec import DoorSpec
+
+__all__ = ["SWING_PROBE", "flipped_swing", "probe_runs", "SwingReplan"]
+
+# when a trial's executor probes the swing: "auto" where the map may be grossly wrong
+# (--map-errors gross), "always", "never"
+SWING_PROBE = ("auto", "always", "never")
+
+
+def probe_runs(setting: str, map_errors: str) -> bool:
+    """Whether the swing probe runs under ``setting`` (one of SWING_PROBE) with ``map_errors``."""
+    if setting not in SWING_PROBE:
+        raise ValueError(f"swing_probe: must be one of {SWING_PROBE}, got {setting!r}")
+    return setting == "always" or (setting == "auto" and map_errors == "gross")
+
+
+def flipped_swing(door: DoorSpec) -> DoorSpec:
+    """The door with its swing label flipped (push where it said pull, from either side)."""
+    return replace(door, swing="cw" if door.swing == "ccw" else "ccw")
+
+
+class SwingReplan:
+    """``reswing(executor, found)`` for :meth:`Executor.run`: plans on the executor's door with the
+    swing flipped, from the localised base and the encoders, by ``search`` (the trial's
+    _PlanSearch, its memory of the last candidate cleared: another swing is another door), and
+    hands the plan to the executor; False (the run stops with the probe's finding) when there is
+    none. ``replans`` lists (found, the plan's reason or refusal)."""
+
+    def __init__(self, search, robot, occupancy):
+        self.search, self.robot, self.occupancy = search, robot, occupancy
+        self.replans: list[tuple[str, str]] = []
+
+    def __call__(self, ex, found: str) -> bool:
+        door = flipped_swing(ex.planned_door)
+        self.search.last = None
+        plan = self.search.first_plan(door, ex.plan.face, self.robot, self.occupancy, ex.base_est, ex.read_q())
+        self.replans.append((found, plan.reason))
+        if not plan.ok:
+            ex.record.event(ex.time_s, f"probe: no plan for the door as a {found} door ({plan.reason})")
+            return False
+        ex.replace_plan(plan, door)
+        ex.record.event(ex.time_s, f"probe: replanned as a {found} door ({plan.duration_s:.1f} s)")
+        return True
