@@ -79,7 +79,8 @@ class TrialConfig:
     "none" (the true door), "bounded" (the pose errors of ``errors``) or "gross" (those and, on a
     share of doors, one gross error drawn from ``gross``: pipeline.execution.map_errors);
     swing_probe: when the executor finds the swing by touch and replans on it (auto: under
-    map_errors "gross"; always; never: pipeline.execution.swing_replan);
+    map_errors "gross"; always; never: pipeline.execution.swing_replan; an ``executor`` with
+    swing_probe=True probes whatever this says);
     wall_thickness_m: the wall's depth at the doorway, for
     that verdict and the pass's plan [m]; renderer: what draws perception's frames, "mujoco" (the physics world
     rasterised by MuJoCo: the robot in view, the door as it is) or "raycast" (the project's ray

@@ -20,7 +20,7 @@ from pipeline.eval.pool import add_backend_arguments
 from pipeline.eval.ray_backend import RAY_ADDRESS_ENV
 from pipeline.execution.trials import (SAMPLE_RECORD_DIR, SweepConfig, parse_trial_variants, read_trials_jsonl,
                                        run_trials, run_variant_trial, sample_record_stem)
-from pipeline.execution.map_errors import MAP_ERRORS
+from pipeline.execution.map_errors import GROSS_KINDS, MAP_ERRORS, GrossMapErrorConfig
 from pipeline.execution.swing_replan import SWING_PROBE, probe_runs
 from pipeline.execution.trial import TrialConfig
 from pipeline.physics.dynamics import mechanics_ranges
@@ -64,6 +64,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="how wrong the map is: none (the true door), bounded (default: its pose off by up to "
                              "3 cm / 3°) or gross (bounded, and 20 %% of doors wrong in one way: handle type, handle "
                              "height or leaf width ±10 cm, hinge side, swing; each trial's line names it)")
+    parser.add_argument("--gross-kinds", default=None,
+                        help="with --map-errors gross: comma-separated kinds drawn from (default: all of "
+                             + ", ".join(GROSS_KINDS) + "), e.g. swing")
+    parser.add_argument("--gross-share", type=float, default=None,
+                        help="with --map-errors gross: the share of doors given a gross error (default "
+                             f"{GrossMapErrorConfig().share:g})")
     parser.add_argument("--swing-probe", choices=SWING_PROBE, default=TrialConfig().swing_probe,
                         help="when the robot finds the swing by touch after turning the handle (a guarded push, then "
                              "a pull) and replans on a swing other than the map's: auto (default: with --map-errors "
@@ -121,9 +127,14 @@ def run(args: argparse.Namespace) -> int:
     scales = _floats(args.prior_scale, "--prior-scale") if args.prior_scale else None
     variants = parse_trial_variants(modes, args.no_compliance, scales)
     base = SweepConfig().trial
+    gross = base.gross
+    if args.gross_kinds is not None:
+        gross = replace(gross, kinds=tuple(k.strip() for k in args.gross_kinds.split(",") if k.strip()))
+    if args.gross_share is not None:
+        gross = replace(gross, share=args.gross_share)
     trial = replace(base, dynamics=mechanics_ranges(args.mechanics), renderer=args.renderer, scene=args.scene,
                     pass_through=args.pass_through, map_errors=args.map_errors,
-                    swing_probe=args.swing_probe, perception=replace(base.perception, sim=replace(base.perception.sim, sensor=args.sensor)))
+                    swing_probe=args.swing_probe, gross=gross, perception=replace(base.perception, sim=replace(base.perception.sim, sensor=args.sensor)))
     config = SweepConfig(n_trials=args.n, seed=args.seed, variants=variants, detector=args.detector,
                          workers=args.workers, trial=trial)
     if args.renderer == "mujoco" and any(v.mode == "perception" for v in variants):
@@ -145,6 +156,8 @@ def run(args: argparse.Namespace) -> int:
         settings["scene"] = args.scene
     if args.map_errors != "bounded":  # sweeps written before --map-errors were bounded
         settings["map_errors"] = args.map_errors
+    if args.map_errors == "gross" and gross != GrossMapErrorConfig():  # a gross sweep of other kinds or share
+        settings["gross"] = {"kinds": list(gross.kinds), "share": gross.share}
     if probe_runs(args.swing_probe, args.map_errors):  # sweeps written before the probe ran without it
         settings["swing_probe"] = True
     _check_settings(out, settings, args.restart)

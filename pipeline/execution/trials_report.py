@@ -70,6 +70,22 @@ def _by_map_error(entries: list[TrialEntry]) -> dict:
     return out
 
 
+def _swing_by_touch(entries: list[TrialEntry]) -> dict:
+    """The swing probe's findings (pipeline.execution.phases.probe) on the doors it ran on:
+    probed, right, wrong, neither; the swing the map had wrong (a replan followed) and how many of
+    those opened; the largest force against a push on a pull door and the largest hand force in a
+    probe [N] (0 without one)."""
+    rs = [e.result for e in entries if e.result.swing_by_touch]
+    pushed_pulls = [x[2] for r in rs if not r.push for x in r.probe_readings if x[0] == "push"]
+    other = [r for r in rs if r.swing_by_touch in ("push", "pull") and r.map_error == "swing"]
+    return {"probed": len(rs), "right": sum(r.swing_by_touch_right is True for r in rs),
+            "wrong": sum(r.swing_by_touch_right is False for r in rs),
+            "neither": sum(r.swing_by_touch == "neither" for r in rs),
+            "found_against_the_map": len(other), "opened_after": sum(bool(r.opened) for r in other),
+            "push_on_pull_peak_n": float(max(pushed_pulls, default=0.0)),
+            "probe_peak_force_n": float(max((r.probe_peak_force_n for r in rs), default=0.0))}
+
+
 def _prior_bin(error_mm: float | None) -> str | None:
     if error_mm is None or not np.isfinite(error_mm):
         return None
@@ -107,6 +123,8 @@ def _variant_summary(entries: list[TrialEntry]) -> dict:
     s["by_combination"] = _groups(entries, lambda e: e.result.label)
     if any(map_error_kind(e) != "none" for e in entries):  # gross map errors (--map-errors gross)
         s["by_map_error"] = _by_map_error(entries)
+    if any(e.result.swing_by_touch for e in entries):  # the swing probe ran (--swing-probe)
+        s["swing_by_touch"] = _swing_by_touch(entries)
     items = sorted({k for e in entries for k in _scene_items(e)})
     if items:  # dressed scenes: success among the doors that had each item (a door has several)
         s["by_scene_item"] = {k: _rate([e for e in entries if k in _scene_items(e)]) for k in items}
@@ -302,6 +320,16 @@ def markdown_trials_report(report: dict) -> str:
     lines += _group_table(v, "by_prior_error_mm", "a-priori grasp-point error [mm]")
     if any("by_map_error" in s for s in v.values()):
         lines += _map_error_table(v)
+    if any("swing_by_touch" in s for s in v.values()):
+        lines += ["", "## The swing found by touch (--swing-probe: docs/trials.md)", "",
+                  "| variant | probed | right | wrong | neither | found against the map (opened after) | "
+                  "push on a pull door, peak [N] | hand force in the probe, peak [N] |", "|---|---|---|---|---|---|---|---|"]
+        for name, s in v.items():
+            g = s.get("swing_by_touch")
+            if g is not None:
+                lines.append(f"| {name} | {g['probed']} | {g['right']} | {g['wrong']} | {g['neither']} | "
+                             f"{g['found_against_the_map']} ({g['opened_after']}) | {g['push_on_pull_peak_n']:.0f} | "
+                             f"{g['probe_peak_force_n']:.0f} |")
     if all("by_scene_item" in s for s in v.values()):
         lines += _group_table(v, "by_scene_item", "what was around the door (doors with that item; dressed scenes)")
     if all("by_closer_size" in s for s in v.values()):

@@ -7,7 +7,7 @@ pace with the hand force capped well below the hand force limit, and reads from 
 back to where it started; if it did not give, a guarded pull the same way. A leaf that opens the
 probed way moves with the hand at a modest force (its closer, hinge friction and inertia); the
 other way it rests on its stop in the frame: the force rises at once and the hand does not move
-beyond the arm's and the pinch's give (a millimetre or two). A closer too strong for the cap, a
+beyond the arm's and the pinch's give and the base's creep (1-4 mm measured). A closer too strong for the cap, a
 bolt that binds or a lock hold the leaf both ways: the probe says "neither" and the executor goes
 on with the map's swing (the locked logic then judges the door as before).
 
@@ -99,10 +99,10 @@ def _line(ex, X_ref0: np.ndarray, base_ref: np.ndarray, q_posture: np.ndarray, d
     at the probe's pace, guarded: a hand force over the cap ends the line at once. Returns (the
     largest measured displacement along the line's direction from ``p0`` [m], the largest force
     against the motion beyond ``F0`` (3,), the hand's load before the probe began [N], where the
-    reference ended [m]). A total hand force over ``probe_total_force_n`` ends it too. The pace is not slowed under load: a leaf that gives keeps up with the reference at a
-    modest force, a leaf on its stop does not, and the force reaches the cap within millimetres
-    (a base that creeps under a steady push, as a wheeled one does, adds only millimetres in
-    that time)."""
+    reference ended [m]). A total hand force over ``probe_total_force_n`` ends it too. The pace is
+    not slowed under load: a leaf that gives keeps up with the reference at a modest force, a leaf
+    on its stop does not, and the force reaches the cap within millimetres (a base that creeps
+    under a steady push, as a wheeled one does, adds only millimetres in that time)."""
     c = ex.config
     step = np.sign(s_to - s_from) * c.probe_speed_m_s * ex.dt
     n = max(1, int(np.ceil(abs(s_to - s_from) / (c.probe_speed_m_s * ex.dt))))

@@ -83,3 +83,30 @@ def test_when_the_probe_runs_and_what_a_flip_changes():
     flipped = flipped_swing(door)
     assert flipped.swing != door.swing and flipped_swing(flipped).swing == door.swing
     assert np.array_equal(flipped.X_WD, door.X_WD) and flipped.handles is door.handles
+
+
+def test_the_report_counts_the_swings_found_by_touch():
+    from pipeline.execution.trial import TrialResult
+    from pipeline.execution.trials import TrialEntry
+    from pipeline.execution.trials_report import markdown_trials_report, summarise_trials
+
+    def entry(index, push, found, right, opened, map_error, readings):
+        result = TrialResult(
+            index=index, seed=index, mode="prior", compliance=True, label="ccw/+y/lever", handle_type="lever",
+            push=push, success=opened, cause="" if opened else "locked: …", after_open="", stopped_phase="",
+            time_to_open_s=10.0 if opened else None, plan_duration_s=10.0, peak_force_n=30.0,
+            peak_force_after_open_n=0.0, peak_force_phase="swing", max_leaf_angle_deg=85.0 if opened else 1.0,
+            success_angle_deg=80.0, sim_time_s=14.0, wall_time_s=7.0, retries=[], replans=0, prior_error_mm=20.0,
+            estimate_error_mm=None, estimate_found=None, dynamics={}, errors={}, opened=opened, map_error=map_error,
+            swing_by_touch=found, swing_by_touch_right=right, probe_peak_force_n=31.0, probe_readings=readings)
+        return TrialEntry(variant="prior", prior_scale=1.0, result=result)
+
+    entries = [entry(0, False, "pull", True, True, "swing", [["push", 2.0, 26.5, False], ["pull", 22.0, 9.0, True]]),
+               entry(1, True, "push", True, False, "swing", [["push", 21.0, 8.0, True]]),
+               entry(2, True, "neither", None, False, "none", [["push", 1.0, 25.2, False], ["pull", 2.0, 25.1, False]]),
+               entry(3, False, "", None, False, "swing", [])]
+    report = summarise_trials(entries, {})
+    g = report["variants"]["prior"]["swing_by_touch"]
+    assert g == {"probed": 3, "right": 2, "wrong": 0, "neither": 1, "found_against_the_map": 2, "opened_after": 1,
+                 "push_on_pull_peak_n": 26.5, "probe_peak_force_n": 31.0}
+    assert "| prior | 3 | 2 | 0 | 1 | 2 (1) | 26 | 31 |" in markdown_trials_report(report)
