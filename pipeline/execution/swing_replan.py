@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+from pipeline.execution.phases.probe import back_away
 from pipeline.io.door_spec import DoorSpec
 
 __all__ = ["SWING_PROBE", "flipped_swing", "probe_runs", "SwingReplan"]
@@ -31,18 +32,29 @@ class SwingReplan:
     """``reswing(executor, found)`` for :meth:`Executor.run`: plans on the executor's door with the
     swing flipped, from the localised base and the encoders, by ``search`` (the trial's
     _PlanSearch, its memory of the last candidate cleared: another swing is another door), and
-    hands the plan to the executor; False (the run stops with the probe's finding) when there is
-    none. ``replans`` lists (found, the plan's reason or refusal)."""
+    hands the plan to the executor; where there is none from there, it drives the base
+    ``back_away_m`` [m] back from the leaf and tries once more; False (the run stops with the
+    probe's finding) when there is still none. ``replans`` lists (found, the plan's reason or
+    refusal) per try."""
 
-    def __init__(self, search, robot, occupancy):
-        self.search, self.robot, self.occupancy = search, robot, occupancy
+    def __init__(self, search, robot, occupancy, back_away_m: float = 0.3):
+        self.search, self.robot, self.occupancy, self.back_away_m = search, robot, occupancy, back_away_m
         self.replans: list[tuple[str, str]] = []
 
-    def __call__(self, ex, found: str) -> bool:
-        door = flipped_swing(ex.planned_door)
+    def _plan(self, ex, door: DoorSpec, found: str):
         self.search.last = None
         plan = self.search.first_plan(door, ex.plan.face, self.robot, self.occupancy, ex.base_est, ex.read_q())
         self.replans.append((found, plan.reason))
+        return plan
+
+    def __call__(self, ex, found: str) -> bool:
+        door = flipped_swing(ex.planned_door)
+        plan = self._plan(ex, door, found)
+        if not plan.ok and self.back_away_m > 0:
+            ex.record.event(ex.time_s, f"probe: no plan for the door as a {found} door from here ({plan.reason}); "
+                                       f"backing away {self.back_away_m * 100:.0f} cm")
+            back_away(ex, self.back_away_m)
+            plan = self._plan(ex, door, found)
         if not plan.ok:
             ex.record.event(ex.time_s, f"probe: no plan for the door as a {found} door ({plan.reason})")
             return False

@@ -27,7 +27,8 @@ from pipeline.execution.phases.contact import contact_targets, unlatch_task_fram
 from pipeline.execution.phases.follow import follow
 from pipeline.geometry.se3 import make_transform
 
-__all__ = ["PROBE_PHASE", "ProbeReading", "SwingFound", "probe_start", "probe_swing", "planned_push", "swing_text"]
+__all__ = ["PROBE_PHASE", "ProbeReading", "SwingFound", "probe_start", "probe_swing", "planned_push", "swing_text",
+           "back_away"]
 
 PROBE_PHASE = "probe"
 
@@ -194,3 +195,18 @@ def probe_swing(ex) -> str:
     planned = "push" if planned_push(ex) else "pull"
     ex.record.event(ex.time_s, f"probe: found {found} by touch (the plan says {planned})")
     return found
+
+
+def back_away(ex, distance_m: float, speed_m_s: float = 0.15) -> None:
+    """Drive the base ``distance_m`` [m] straight back from the closed leaf (along its normal on
+    the robot's side, the heading kept, the arm where it is), after letting go: room for a plan
+    that needs another stance (a push door's stance can sit within a pull plan's wall margin)."""
+    ex.phase = PROBE_PHASE
+    n = _face_normal_W(ex)
+    start = ex.base_est.copy()
+    steps = max(1, int(np.ceil(distance_m / (speed_m_s * ex.dt))))
+    vel = np.array([n[0], n[1], 0.0]) * speed_m_s
+    for k in range(1, steps + 1):
+        ref = start + np.array([n[0], n[1], 0.0]) * (distance_m * k / steps)
+        ex._tick(ex.q_cmd, ref, vel if k < steps else np.zeros(3))
+    ex.hold(ex.config.arrive_settle_s, PROBE_PHASE)
