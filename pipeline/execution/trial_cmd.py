@@ -47,6 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--map-errors", choices=("none", "bounded", "gross"), default="bounded",
                         help="how wrong the map is: none (the spec exact), bounded (default: its pose off by up to "
                              "3 cm / 3°) or gross (bounded, and with 20 %% chance wrong in one way; docs/trials.md)")
+    parser.add_argument("--swing-probe", choices=("auto", "always", "never"), default="auto",
+                        help="find the swing by touch after turning the handle and replan on it: auto (default: with "
+                             "--map-errors gross), always, never (docs/physics.md)")
     parser.add_argument("--json", action="store_true", help="print result.json to stdout")
 
 
@@ -74,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     base = TrialConfig()
     config = TrialConfig(mode=args.mode, compliance=not args.no_compliance, record=True,
                          dynamics=mechanics_ranges(args.mechanics), renderer=args.renderer or base.renderer,
-                         scene=args.scene or base.scene, map_errors=args.map_errors,
+                         scene=args.scene or base.scene, map_errors=args.map_errors, swing_probe=args.swing_probe,
                          perception=replace(base.perception, sim=replace(base.perception.sim,
                                                                          sensor=args.sensor or base.perception.sim.sensor)))
     if config.renderer == "mujoco" and args.mode == "perception":
