@@ -9,18 +9,21 @@ from dataclasses import replace
 from pipeline.execution.phases.probe import back_away
 from pipeline.io.door_spec import DoorSpec
 
-__all__ = ["SWING_PROBE", "flipped_swing", "probe_runs", "SwingReplan"]
+__all__ = ["SWING_PROBE", "MAPLESS_MODES", "flipped_swing", "probe_runs", "SwingReplan"]
 
 # when a trial's executor probes the swing: "auto" where the map may be grossly wrong
-# (--map-errors gross), "always", "never"
+# (--map-errors gross) or says nothing of the door (a mode without a map), "always", "never"
 SWING_PROBE = ("auto", "always", "never")
+# the trial modes that plan without the map's door (none yet: issue 29's --modes nomap is to come)
+MAPLESS_MODES = ("nomap",)
 
 
-def probe_runs(setting: str, map_errors: str) -> bool:
-    """Whether the swing probe runs under ``setting`` (one of SWING_PROBE) with ``map_errors``."""
+def probe_runs(setting: str, map_errors: str, mode: str = "") -> bool:
+    """Whether the swing probe runs under ``setting`` (one of SWING_PROBE) with ``map_errors``
+    in trial ``mode``."""
     if setting not in SWING_PROBE:
         raise ValueError(f"swing_probe: must be one of {SWING_PROBE}, got {setting!r}")
-    return setting == "always" or (setting == "auto" and map_errors == "gross")
+    return setting == "always" or (setting == "auto" and (map_errors == "gross" or mode in MAPLESS_MODES))
 
 
 def flipped_swing(door: DoorSpec) -> DoorSpec:

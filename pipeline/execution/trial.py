@@ -630,8 +630,8 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
     world.reset(case.start_xytheta, robot.tuck_q + errors.joint_offsets_rad)
     loc_cfg = replace(config.localiser, seed=int(seed % (2**31)), odometry_radius_error=errors.odometry_radius_error)
     localiser = Localiser(case.occupancy, mecanum_config_from_base(robot.base), errors.start_guess_xytheta, loc_cfg)
-    ex_cfg = replace(config.executor, compliance=config.compliance,
-                     swing_probe=config.executor.swing_probe or probe_runs(config.swing_probe, config.map_errors))
+    probe = config.executor.swing_probe or probe_runs(config.swing_probe, config.map_errors, config.mode)
+    ex_cfg = replace(config.executor, compliance=config.compliance, swing_probe=probe)
     robot_io = MujocoRobot(world, robot, localiser, errors.joint_offsets_rad, ex_cfg.dt_s,
                            ex_cfg.feedforward_filter_s, seed=int(seed % (2**31)))
     # the executor drives the robot through robot_io alone; the truth probe only fills the record

@@ -158,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
         settings["map_errors"] = args.map_errors
     if args.map_errors == "gross" and gross != GrossMapErrorConfig():  # a gross sweep of other kinds or share
         settings["gross"] = {"kinds": list(gross.kinds), "share": gross.share}
-    if probe_runs(args.swing_probe, args.map_errors):  # sweeps written before the probe ran without it
+    if any(probe_runs(args.swing_probe, args.map_errors, v.mode) for v in variants):  # earlier sweeps ran without it
         settings["swing_probe"] = True
     _check_settings(out, settings, args.restart)
     lines = out / "trials.jsonl"

@@ -77,6 +77,7 @@ def test_on_a_rightly_mapped_door_the_probe_finds_the_maps_swing_and_the_plan_go
 def test_when_the_probe_runs_and_what_a_flip_changes():
     assert probe_runs("auto", "gross") and not probe_runs("auto", "bounded") and not probe_runs("auto", "none")
     assert probe_runs("always", "bounded") and not probe_runs("never", "gross")
+    assert probe_runs("auto", "none", "nomap") and not probe_runs("never", "none", "nomap")  # no map, no swing
     with pytest.raises(ValueError, match="swing_probe"):
         TrialConfig(swing_probe="sometimes")
     door = make_trial_case(0, trial_seed(0, 0)).door
