@@ -128,6 +128,9 @@ def run(args: argparse.Namespace) -> int:
     variants = parse_trial_variants(modes, args.no_compliance, scales)
     base = SweepConfig().trial
     gross = base.gross
+    if (args.gross_kinds is not None or args.gross_share is not None) and args.map_errors != "gross":
+        raise ValueError("--gross-kinds and --gross-share shape the gross map errors: they need --map-errors gross "
+                         f"(got --map-errors {args.map_errors})")
     if args.gross_kinds is not None:
         gross = replace(gross, kinds=tuple(k.strip() for k in args.gross_kinds.split(",") if k.strip()))
     if args.gross_share is not None:

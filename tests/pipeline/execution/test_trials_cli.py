@@ -156,3 +156,18 @@ def test_gross_map_errors_name_each_door_share_its_other_draws_and_count_by_kind
     assert rows["handle_height"]["opened"] == int(bool(gross[0]["opened"])) and rows["none"]["passed"] is None
     assert "## By gross map error" in (tmp_path / "report.md").read_text()
     assert _trials(tmp_path, "--modes", "prior", "--workers", "1", "--scene", "plain", "--no-pass") == 2  # bounded: refused
+
+
+def test_gross_error_options_are_checked_and_need_gross_map_errors(tmp_path, capsys):
+    for extra, says in ((("--map-errors", "gross", "--gross-kinds", "swing,bogus"), "kinds: must be"),
+                        (("--map-errors", "gross", "--gross-share", "1.5"), "share: must be in [0, 1]"),
+                        (("--gross-share", "0.5"), "need --map-errors gross"),
+                        (("--map-errors", "bounded", "--gross-kinds", "swing"), "need --map-errors gross"),
+                        (("--swing-probe", "sometimes"), "invalid choice")):
+        try:
+            code = _trials(tmp_path / "out", *extra)
+        except SystemExit as e:  # argparse refuses a choice itself
+            code = e.code
+        assert code == 2, extra
+        assert says in capsys.readouterr().err, extra
+        assert not (tmp_path / "out" / "trials.jsonl").exists()  # refused before any trial ran
