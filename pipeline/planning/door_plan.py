@@ -428,7 +428,7 @@ HOOK_ANGLES_DEG = (75.0, -75.0, 60.0, -60.0)
 
 def _opens_wide(c: PlanConfig, push: bool) -> bool:
     """Whether the swing aims for the leaf wide open (``opening_angle_rad``) for a pass: a push door
-    held open by the hand, or a pull door handed over to the base (pull_pass)."""
+    held open by the hand, or a pull door left open for the base to go round (pull_pass)."""
     return c.pass_through and (c.pass_hold_open if push else c.pass_pull)
 
 
@@ -704,7 +704,7 @@ def _plan_from_grasp(p: _Planner, base_start, q0, X_HE, base_g, q_g, turn, depre
               target, hold)
              for s in _line(m)]
     passing, no_pass = [], PULL_DOOR_REASON if c.pass_through and not _is_push(door, handle) else ""
-    if c.pass_through and c.pass_pull and not _is_push(door, handle):  # 6a. hand a pull door's leaf over to the base
+    if c.pass_through and c.pass_pull and not _is_push(door, handle):  # 6a. a pull door left open: round its edge and through
         try:
             passing, no_pass = plan_pull_pass(p, samples, poses, target), ""
         except _Refusal as r:

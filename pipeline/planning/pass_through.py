@@ -18,8 +18,9 @@ Either way the pass ends with the whole footprint beyond the wall and clear of t
 and the leaf closes behind the robot.
 
 A pull door opens towards the robot, which then stands on the leaf's hinge side behind it: to
-get through it must hand the leaf over round its free edge (to the base's other side or a second
-grasp), which this planner does not do yet; both ways refuse it with that reason.
+get through with the leaf held it must hand the leaf over round its free edge (to the base's other
+side or a second grasp), which these ways do not do (both refuse it with that reason);
+:mod:`pipeline.planning.pull_pass` passes a pull door left standing open instead.
 
 The lanes assume the doorway the maps draw (the leaf + 2.5 cm a side); the collision checker,
 not the lane, decides what is clear.

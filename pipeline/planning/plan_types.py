@@ -55,7 +55,7 @@ class PlanConfig:
     warm_start: seed each waypoint's IK with the previous solution (False: from the ready
     posture every time, the naive baseline);
     pass_through: after the swing, hold the leaf and drive through the doorway (hold_open, release,
-    retreat, pass: :mod:`pipeline.planning.pass_through`, and for pull doors its pull_pass; the swing then goes to
+    retreat, pass: :mod:`pipeline.planning.pass_through`; for pull doors :mod:`pipeline.planning.pull_pass`; the swing then goes to
     ``opening_angle_rad``); when no pass is found the plan opens the door as without it and its
     reason says why; pass_flank_gap_m: the base's side stands this far off the held leaf when
     the hand lets go [m]; pass_beyond_m: the pass ends this far past the wall and the leaf's sweep [m];
@@ -66,12 +66,12 @@ class PlanConfig:
     door first try to open it with the base (the hand keeps the handle turned while the base's
     front presses the closed leaf open and drives through; pass_through.plan_body_push), the
     hand's swing when that finds no plan; pass_pull: on a pull door open to ``opening_angle_rad``,
-    hold the leaf while the base goes round its edge onto the doorway side, hand it over to the
-    base's flank and drive through (:mod:`pipeline.planning.pull_pass`); body_push_release_rad: there the hand lets go once the
+    let go and drive round the leaf's edge and through beside it, the leaf left standing
+    (:mod:`pipeline.planning.pull_pass`; the executor stops first where a closer pulls it back); body_push_release_rad: there the hand lets go once the
     base has pushed the leaf this far (past any strike's hold, so the bolt stays out) [rad];
-    pull_bar_hook: on a pull door's pull bar first try grasps turned a quarter about the bar (the
-    fingers closing along the leaf's normal, one behind the bar: a hook the pull cannot slide
-    out of), then the pinch from the front;
+    pull_bar_hook: on a pull door's pull bar first try grasps turned 75° or 60° about the bar
+    (door_plan.HOOK_ANGLES_DEG: the fingers closing near the leaf's normal, one behind the bar, a
+    hook the pull cannot slide out of), then the pinch from the front;
     world: obstacle settings; seed: OMPL's random seed;
     time_limit_s: wall-clock budget of one plan [s] (None: none): past it the planner stops and
     refuses the whole plan with the reason (a replan's config carries it on).

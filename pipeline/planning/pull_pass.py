@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.geometry.se3 import invert
 from pipeline.planning.pass_through import PassLane, _base_line, _retreat, _start_side, lane_pose_W
 from pipeline.planning.plan_samples import Refusal, Sample
 
@@ -36,7 +37,7 @@ __all__ = ["plan_pull_pass", "PULL_PASS_MIN_ANGLE_RAD", "PULL_PASS_STRATEGY"]
 
 # the pass needs the leaf this far open at the swing's end [rad]
 PULL_PASS_MIN_ANGLE_RAD = float(np.deg2rad(85.0))
-# what the plan's reason says of this pass (the executor reads it off the plan: pull door + pass)
+# what the plan's reason says of this pass
 PULL_PASS_STRATEGY = "then through the doorway round the leaf's edge, the pull door left open"
 # the footprint's clearance from the reach of the leaf's edge while the base crosses behind it [m]
 _CROSS_CLEAR_M = 0.08
@@ -66,7 +67,7 @@ def plan_pull_pass(p, samples: list[Sample], release_poses: list, angle: float) 
     out = p.cartesian(samples, release_poses, "release", allow_base=False)
     out += _retreat(p, samples + out, angle)
     start = out[-1].base
-    X_DW = np.linalg.inv(np.asarray(door.X_WD, dtype=float))
+    X_DW = invert(np.asarray(door.X_WD, dtype=float))
     x_start = float((X_DW @ np.array([start[0], start[1], 0.0, 1.0]))[0])
     failure = Refusal("pass: no way round the open pull door's edge")
     # round the edge side-on first (the base's half width towards the edge: the least room behind
