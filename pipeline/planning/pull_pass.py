@@ -18,8 +18,10 @@ The phases after the swing (``pass_through.PASS_PHASES``, less ``hold_open``):
 - ``retreat``: the arm to the pass tuck (``RobotModel.pass_tuck_q``);
 - ``pass``: the base drives back past the reach of the leaf's edge, across behind it side-on (its
   half width towards the edge, the least room the rooms give behind a leaf; else facing through),
-  turns to face through the doorway and drives along a lane in the middle of the doorway's free
-  width past the wall's far face; every step is collision-checked with the leaf where it was let go.
+  turns to face through the doorway (or, where the room behind the leaf leaves no turn, stays
+  side-on and strafes through, its length across the doorway) and drives along a lane in the
+  middle of the doorway's free width past the wall's far face; every step is collision-checked
+  with the leaf where it was let go.
 
 Frames: D is the door (conventions.md): the hinge at D's origin, the closed leaf along +x; on a pull
 door the leaf opens towards the robot's side of the wall.
@@ -39,8 +41,9 @@ __all__ = ["plan_pull_pass", "PULL_PASS_MIN_ANGLE_RAD", "PULL_PASS_STRATEGY"]
 PULL_PASS_MIN_ANGLE_RAD = float(np.deg2rad(85.0))
 # what the plan's reason says of this pass
 PULL_PASS_STRATEGY = "then through the doorway round the leaf's edge, the pull door left open"
-# the footprint's clearance from the reach of the leaf's edge while the base crosses behind it [m]
-_CROSS_CLEAR_M = 0.08
+# the footprint's clearance from the reach of the leaf's edge while the base crosses behind it,
+# tried in turn where the room behind the leaf is short (the checker's margin comes on top) [m]
+_CROSS_CLEAR_M = (0.08, 0.05, 0.035)
 
 
 def plan_pull_pass(p, samples: list[Sample], release_poses: list, angle: float) -> list[Sample]:
@@ -62,24 +65,32 @@ def plan_pull_pass(p, samples: list[Sample], release_poses: list, angle: float) 
         raise Refusal(f"pass: the base ({width:.2f} m wide) does not fit beside the open leaf "
                       f"({free_hi - free_lo:.2f} m free)")
     through = float(np.arctan2(-side, 0.0))  # facing through the doorway
-    lane = PassLane(x_centre_m=float((free_lo + free_hi) / 2.0), heading_D_rad=through, hold_y_m=(), goal_y_m=0.0)
-    y_goal = -side * (c.pass_wall_depth_m / 2.0 + length / 2.0 + c.pass_beyond_m)
+    x_lane = float((free_lo + free_hi) / 2.0)
     out = p.cartesian(samples, release_poses, "release", allow_base=False)
     out += _retreat(p, samples + out, angle)
     start = out[-1].base
     X_DW = invert(np.asarray(door.X_WD, dtype=float))
     x_start = float((X_DW @ np.array([start[0], start[1], 0.0, 1.0]))[0])
+    # behind the leaf on its hinge side first (the far flank clear of the leaf's room face)
+    x_behind = min(x_start, -(door.thickness / 2.0 + c.collision_margin_m + 0.5 * float(np.hypot(length, width))))
+    half_diagonal = 0.5 * float(np.hypot(length, width))
+    # (heading round the edge, the footprint's depth from its centre towards the edge, heading
+    # through the doorway, the footprint's depth along it): round the edge side-on (its half width
+    # towards the edge: the least room behind the leaf), then turned to face through; side-on all
+    # the way where the room behind the leaf leaves no turn (a mecanum base strafes through, its
+    # length across the doorway); facing through all the way
+    ways = [(0.0, width / 2.0, through, length / 2.0), (0.0, width / 2.0, 0.0, width / 2.0),
+            (through, half_diagonal, through, length / 2.0)]
     failure = Refusal("pass: no way round the open pull door's edge")
-    # round the edge side-on first (the base's half width towards the edge: the least room behind
-    # the leaf), turning to face through on the lane; else facing through all the way
-    for heading, half_depth in ((0.0, width / 2.0), (through, 0.5 * float(np.hypot(length, width)))):
-        y_cross = side * (door.width + half_depth + _CROSS_CLEAR_M)
-        # behind the leaf on its hinge side first (the far flank clear of the leaf's room face),
-        # then across behind the edge; both only where the base is not there already
-        x_behind = min(x_start, -(door.thickness / 2.0 + c.collision_margin_m + 0.5 * float(np.hypot(length, width))))
-        stops = [lane_pose_W(door, PassLane(x_behind, heading, (), 0.0), y_cross),
-                 lane_pose_W(door, PassLane(lane.x_centre_m, heading, (), 0.0), y_cross),
-                 lane_pose_W(door, lane, y_cross), lane_pose_W(door, lane, y_goal)]
+    for (cross, depth, final, final_depth), clear in ((w, k) for w in ways for k in _CROSS_CLEAR_M):
+        if final != through and length > free_hi - free_lo - 2.0 * (c.collision_margin_m + 0.01):
+            continue  # side-on, the base is too long for the doorway
+        y_cross = side * (door.width + depth + clear)
+        y_goal = -side * (c.pass_wall_depth_m / 2.0 + final_depth + c.pass_beyond_m)
+        stops = [lane_pose_W(door, PassLane(x_behind, cross, (), 0.0), y_cross),
+                 lane_pose_W(door, PassLane(x_lane, cross, (), 0.0), y_cross),
+                 lane_pose_W(door, PassLane(x_lane, final, (), 0.0), y_cross),
+                 lane_pose_W(door, PassLane(x_lane, final, (), 0.0), y_goal)]
         try:
             return out + _drive(p, out[-1], stops, angle)
         except Refusal as r:
