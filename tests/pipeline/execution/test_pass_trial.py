@@ -8,7 +8,8 @@ import numpy as np
 
 from pipeline.execution.passage import footprint_beyond_doorway, start_side
 from pipeline.execution.trial import TrialConfig, make_trial_case, run_trial, trial_seed
-from pipeline.physics.dynamics import DynamicsRanges, sample_door_dynamics
+from pipeline.physics.dynamics import DynamicsRanges, nominal_door_dynamics, sample_door_dynamics
+from pipeline.planning.scenarios import door_in_wall_map, make_case
 
 
 def test_the_robot_gets_through_a_push_door_against_its_closer():
@@ -94,3 +95,22 @@ def test_a_pull_bar_catch_the_pinch_slips_on_is_pulled_open_by_a_hook():
     pinched, _ = run_trial(index, seed, TrialConfig(mode="oracle", pass_through=True, plan=plan,
                                                     dynamics=DynamicsRanges.standard()))
     assert not pinched.opened and pinched.outcome in ("locked", "not_opened"), pinched.cause
+
+
+def test_a_pull_door_in_a_corridor_is_passed_by_a_sideways_strafe():
+    door = make_case(0, ("ccw", "+y", "lever")).door  # a pull door from +y
+    # the corridor's far wall 0.65 m past the leaf's reach at 90°: round the leaf's edge there is
+    # no room to turn the base to face through, so it strafes through side-on
+    wall_y = door.width + 0.65
+    occupancy = door_in_wall_map(np.asarray(door.X_WD), door.width, boxes_D=((-3.0, wall_y, 4.0, wall_y + 0.1),))
+    yaw_WD = float(np.arctan2(door.X_WD[1][0], door.X_WD[0][0]))
+    p = np.asarray(door.X_WD) @ np.array([door.width / 2.0, 1.0, 0.0, 1.0])
+    case = replace(make_trial_case(0, trial_seed(1, 0)), door=door, face="+y", occupancy=occupancy,
+                   start_xytheta=np.array([p[0], p[1], yaw_WD - np.pi / 2.0]))
+    result, record = run_trial(0, trial_seed(1, 0), TrialConfig(mode="oracle", pass_through=True, record=True,
+                                                                scene="plain"),
+                               case=case, dynamics=nominal_door_dynamics(door, "lever"))
+    assert result.passed and result.outcome == "passed", result.cause
+    passing = np.asarray(record.phase) == "pass"
+    headings = record.arrays["base_xytheta"][passing, 2] - yaw_WD
+    assert np.all(np.cos(headings) > np.cos(np.deg2rad(10.0)))  # side-on all the way through

@@ -12,7 +12,9 @@ from pipeline.geometry.se3 import invert
 from pipeline.planning.door_plan import PHASES, PlanConfig, plan_door_opening
 from pipeline.planning.pass_through import BODY_PUSH_STRATEGY, JOINT_MARGIN_RAD, PASS_PHASES, lane_pose_W, pass_lane_D
 from pipeline.planning.pull_pass import PULL_PASS_STRATEGY
+from pipeline.planning.scenarios import door_in_wall_map
 from pipeline.robot.model import load_default_robot
+from plan_helpers import make_door, start_in_front  # this folder
 
 FOOTPRINT = (0.6, 0.5)
 
@@ -210,3 +212,37 @@ def test_a_pull_bar_on_a_pull_door_is_hooked_from_the_side(robot):
     # normal (within 30° of it); square: straight at the leaf
     assert _grasp_approach_off_the_leaf_deg(hooked, case.door) < 30.0 + 1e-6
     assert _grasp_approach_off_the_leaf_deg(square, case.door) > 85.0
+
+
+def _corridor_pull_door(back_wall_y_m: float | None):
+    """A 0.9 m pull door (ccw, robot on +y) in a room or, with ``back_wall_y_m``, a corridor whose
+    far wall stands that far [m] in front of the door's wall; the robot 1 m in front, facing it."""
+    door = make_door(swing="ccw", face="+y", htype="lever")
+    boxes = () if back_wall_y_m is None else ((-3.0, back_wall_y_m, 4.0, back_wall_y_m + 0.1),)
+    occupancy = door_in_wall_map(np.asarray(door.X_WD), 0.9, boxes_D=boxes)
+    yaw_WD = float(np.arctan2(door.X_WD[1][0], door.X_WD[0][0]))
+    return door, occupancy, start_in_front(door, "+y", 1.0, yaw_WD - np.pi / 2), yaw_WD
+
+
+@pytest.mark.parametrize("back_wall_y_m, heading_deg", [(None, -90.0), (1.55, 0.0)])
+def test_a_pull_door_pass_turns_to_face_through_or_strafes_side_on_where_no_turn_fits(robot, back_wall_y_m,
+                                                                                        heading_deg):
+    door, occupancy, start, yaw_WD = _corridor_pull_door(back_wall_y_m)
+    cfg = replace(TrialConfig().plan, pass_through=True)
+    plan = plan_door_opening(door, "+y", robot, occupancy, start, robot.tuck_q, cfg)
+    assert plan.ok and PULL_PASS_STRATEGY in plan.reason, plan.reason
+    X_DW = invert(np.asarray(door.X_WD))
+    in_doorway = [w for w in plan.waypoints
+                  if w.phase == "pass" and abs((X_DW @ np.r_[w.base_xytheta[:2], 0.0, 1.0])[1]) < 0.1]
+    assert in_doorway
+    for w in in_doorway:  # facing through in a room; side-on (a mecanum strafe) in the corridor
+        assert np.cos(w.base_xytheta[2] - yaw_WD - np.deg2rad(heading_deg)) > np.cos(np.deg2rad(1.0))
+    assert footprint_beyond_doorway(door, plan.waypoints[-1].base_xytheta, FOOTPRINT, 1.0, 0.05)
+
+
+def test_a_pull_door_in_a_corridor_too_shallow_to_go_round_the_leaf_is_opened_and_says_why(robot):
+    door, occupancy, start, _ = _corridor_pull_door(1.45)  # 0.9 m leaf + the 0.5 m base + margins > 1.45 m
+    plan = plan_door_opening(door, "+y", robot, occupancy, start, robot.tuck_q,
+                             replace(TrialConfig().plan, pass_through=True))
+    assert plan.ok and "no pass through: pass: collision" in plan.reason and "round the open pull door" in plan.reason
+    assert "pass" not in {w.phase for w in plan.waypoints}
