@@ -91,6 +91,10 @@ class ExecutorConfig:
     it subtracts is read settled;
     swing_follows_filter: during the swing the frozen belief drifts slowly towards the particle
     filter's (Localiser.follow_filter_slowly; False: odometry alone until the release);
+    turn_hold_torque_nm [N·m]: in the unlatch the hand holds a lever or knob turned stiffly about
+    its spindle while the wrist's torque about it stays below this, and yields above it (a lever
+    return spring is 1-3 N·m; the couple measured on free levers stays under 1.6 N·m, a lever
+    locked against the turn puts 4-9 N·m on the pads);
     pull_pass_yield_m [m], pull_pass_closer_force_n [N]: before a pull door's pass, which leaves
     the leaf standing open (pipeline.planning.pull_pass), the hand holding it yields this far
     towards closed and a leaf pulling it that way harder than this would close: the robot lets go,
@@ -151,6 +155,7 @@ class ExecutorConfig:
     grasp_settle_m: float = 0.002
     grasp_depth_m: float = 0.012
     knob_grasp_depth_m: float = 0.0
+    turn_hold_torque_nm: float = 2.0
     pull_pass_yield_m: float = 0.015
     pull_pass_closer_force_n: float = 1.0
     compliance_config: ComplianceConfig = field(default_factory=ComplianceConfig)

@@ -35,11 +35,13 @@ def follow(ex, t_end: float, until=None) -> bool:
                 # while turning the handle (a knob turns by the pads' friction); soft while
                 # letting go, when a closer may bring the leaf back against the hand
                 along = None if sample.phase == "release" else ex.motion_dir
-                about = ex.turn_axis if sample.phase == "turn" else None
+                about = _handle_turn_axis(ex) if sample.phase == "turn" else None
                 if sample.phase == "turn":
-                    ex.handle_axis, ex.handle_motion_dir = ex.turn_axis, ex.motion_dir
+                    ex.handle_axis, ex.handle_motion_dir = about, ex.motion_dir
                 elif sample.phase == "unlatch":
                     along, about = unlatch_task_frame(ex, sample.door_angle_rad)
+                    if about is not None and abs(float(ex.torque_W @ about)) > c.turn_hold_torque_nm:
+                        about = None  # a handle held harder than its spring (locked, at a stop): yield
                 # a pinch cannot hold a torque about the grip's long axis: let the hand follow
                 # the handle there, unless the plan means the handle to pivot in the hand
                 # (then the hand keeps its heading and the handle turns between the pads)
@@ -125,3 +127,14 @@ def follow(ex, t_end: float, until=None) -> bool:
         if until is not None and until():
             return True
     return False
+
+
+def _handle_turn_axis(ex) -> np.ndarray | None:
+    """The axis (3,) in W the handle turns about: a lever's or knob's spindle, the planned handle's
+    z in the planned door (the turn happens on the closed leaf), rather than the reference's last
+    rotation step, whose axis the first centimetres of the unlatch already tilt (measured 16° off
+    the spindle on seed 1 door 0: the unlatch then held the lever stiffly about that axis and let
+    it spring back 10° about the rest, below its release); other handles: the reference's."""
+    if ex.handle.type not in ("lever", "knob"):
+        return ex.turn_axis
+    return np.asarray(ex.planned_door.X_WD, dtype=float)[:3, :3] @ np.asarray(ex.handle.X_DH, dtype=float)[:3, 2]

@@ -87,3 +87,36 @@ def test_a_lever_that_does_not_turn_is_reported_locked_saying_so(robot):
     assert r.reported_locked and r.stopped_phase == "turn", (r.outcome, r.cause)
     assert r.cause.startswith(f"{LOCKED_CAUSE_PREFIX}: the handle did not turn, tried twice"), r.cause
     assert "slid out of the grip while turning" in r.retries[0][1] and r.peak_force_n < BOUND_N
+
+
+def test_the_hand_keeps_a_lever_turned_about_its_spindle_while_it_pulls(robot):
+    """Stiff about the lever's spindle in the unlatch (the planned handle's axis), not about the
+    reference's last rotation step, which the unlatch's first centimetres tilt: held about that,
+    this lever (seed 1 door 0: a 2 N·m spring, the bolt out only past 89 % of its travel) sprang
+    back 13° in the hand as the pull began."""
+    index, seed = 0, trial_seed(1, 0)
+    case = make_trial_case(index, seed)
+    _, record = run_trial(index, seed, TrialConfig(mode="oracle", record=True, dynamics=DynamicsRanges.standard()),
+                          robot=robot)
+    handle = case.door.handle_on(case.face)
+    assert handle.type == "lever"
+    spindle = (case.door.X_WD @ handle.X_DH)[:3, 2]
+    phase = np.asarray(record.phase)
+    q, base = record.arrays["q"], record.arrays["base_xytheta"]
+
+    def turned_deg(k: int, k0: int) -> float:  # the hand's rotation about the spindle since sample k0
+        R0 = robot.ee_pose(base[k0], q[k0])[:3, :3]
+        R = R0.T @ robot.ee_pose(base[k], q[k])[:3, :3]
+        w = R0 @ np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+        return float(np.rad2deg(np.arcsin(np.clip(0.5 * w @ spindle, -1.0, 1.0))))
+
+    turn = np.flatnonzero(phase == "turn")
+    first_turn = turn[: int(np.argmax(np.diff(turn) > 1)) + 1] if np.any(np.diff(turn) > 1) else turn
+    k0 = int(first_turn[0])
+    pull = np.flatnonzero(phase == "unlatch")
+    pull = pull[pull > first_turn[-1]][:60]  # the first try's pull, its first 1.2 s
+    at_turn_end = abs(turned_deg(int(pull[0]) - 1, k0))
+    assert at_turn_end > 40.0  # the plan's 40° and the executor's overturn
+    held = [abs(turned_deg(int(k), k0)) for k in pull]
+    assert at_turn_end - min(held) < 5.0, (at_turn_end, min(held))
+
