@@ -8,9 +8,9 @@ its hinge side. The arm cannot keep that handle from the doorway side of the lea
 collision-free IK reaches it with the base anywhere beside the leaf's doorway face), so nothing
 holds the leaf while the base goes round its edge. That works where nothing closes the leaf: a
 door without a closer (about a third of the doors the trials draw) stays where it was let go, held
-by its hinges' friction. Where a closer pulls the leaf back, the executor reads it at the swing's
-end (the hand's force holding the leaf at 90°) and stops after letting go rather than drive into a
-closing leaf (``ExecutorConfig.pull_pass_closer_force_n``); handing such a leaf over to the base
+by its hinges' friction. Where a closer pulls the leaf back, the executor feels it at the swing's
+end (the hand yields a little towards closed and reads the wrist force) and stops after letting
+go rather than drive into a closing leaf (``ExecutorConfig.pull_pass_closer_force_n``); handing such a leaf over to the base
 (the arm pushing it open from the doorway side while the base moves in) is not planned yet.
 
 The phases after the swing (``pass_through.PASS_PHASES``, less ``hold_open``):
@@ -33,7 +33,7 @@ import numpy as np
 
 from pipeline.geometry.se3 import invert
 from pipeline.planning.pass_through import PassLane, _base_line, _retreat, _start_side, lane_pose_W
-from pipeline.planning.plan_samples import Refusal, Sample
+from pipeline.planning.plan_samples import Refusal, Sample, wrap
 
 __all__ = ["plan_pull_pass", "PULL_PASS_MIN_ANGLE_RAD", "PULL_PASS_STRATEGY"]
 
@@ -71,9 +71,9 @@ def plan_pull_pass(p, samples: list[Sample], release_poses: list, angle: float) 
     start = out[-1].base
     X_DW = invert(np.asarray(door.X_WD, dtype=float))
     x_start = float((X_DW @ np.array([start[0], start[1], 0.0, 1.0]))[0])
-    # behind the leaf on its hinge side first (the far flank clear of the leaf's room face)
-    x_behind = min(x_start, -(door.thickness / 2.0 + c.collision_margin_m + 0.5 * float(np.hypot(length, width))))
     half_diagonal = 0.5 * float(np.hypot(length, width))
+    # behind the leaf on its hinge side first (the far flank clear of the leaf's room face)
+    x_behind = min(x_start, -(door.thickness / 2.0 + c.collision_margin_m + half_diagonal))
     # (heading round the edge, the footprint's depth from its centre towards the edge, heading
     # through the doorway, the footprint's depth along it): round the edge side-on (its half width
     # towards the edge: the least room behind the leaf), then turned to face through; side-on all
@@ -105,7 +105,7 @@ def _drive(p, start: Sample, stops: list[np.ndarray], angle: float) -> list[Samp
     out, prev = [], start
     for stop in stops:
         n = max(1, int(np.ceil(max(np.linalg.norm(stop[:2] - prev.base[:2]) / 0.05,
-                                   abs(float((stop[2] - prev.base[2] + np.pi) % (2 * np.pi) - np.pi)) / 0.1))))
+                                   abs(wrap(float(stop[2] - prev.base[2]))) / 0.1))))
         for base in _base_line(prev.base, stop, n):
             nxt = Sample("pass", base, robot.pass_tuck_q.copy(), angle, 0.0)
             hit = p.check_segment(prev, nxt, step_m=max(c.collision_step_m, 0.05))

@@ -7,6 +7,7 @@ import numpy as np
 from pipeline.execution.phases.follow import follow
 from pipeline.execution.phases.grasp import back_off, open_gripper
 from pipeline.execution.phases.interrupts import Stop
+from pipeline.execution.phases.probe import planned_push
 from pipeline.geometry.se3 import make_transform
 
 __all__ = ["swing", "release", "PASS_CONTACT_PARTS"]
@@ -40,7 +41,7 @@ def release(ex, at_aim: bool) -> None:
         # from here on the leaf may rest on the base's side (the hand-over) or be pushed on by it
         ex.io.allow_door_contact(PASS_CONTACT_PARTS)
         at_aim = False
-        if _is_pull(ex):
+        if not planned_push(ex):
             _left_open_or_stop(ex)
     if hold_open is not None:
         ex.record.event(ex.time_s, "swing done: holding the leaf open while the base drives into the doorway")
@@ -49,11 +50,7 @@ def release(ex, at_aim: bool) -> None:
     if at_aim:
         ex.record.event(ex.time_s, f"the leaf is at the plan's aim ({np.rad2deg(ex.plan.aim_angle_rad):.0f}°): "
                                              "letting go before the swing's margin")
-        ex.phase = "release"
-        open_gripper(ex)
-        back_off(ex, ex.config.backoff_m)
-        ex.io.set_localisation_mode("global")
-        ex.joint_move(ex.robot.tuck_q, "retreat")
+        _let_go_and_tuck(ex)
         ex.hold(ex.config.arrive_settle_s, "retreat")  # the base settles, as at a plan's end
         return
     ex.record.event(ex.time_s, "swing done")
@@ -65,10 +62,6 @@ def release(ex, at_aim: bool) -> None:
         follow(ex, end_release)
     ex.io.set_localisation_mode("global")
     follow(ex, ex.ref.duration_s)
-
-
-def _is_pull(ex) -> bool:
-    return (ex.handle.face == "+y") == (ex.planned_door.swing == "ccw")
 
 
 def closing_pull_n(ex) -> float:
@@ -103,11 +96,16 @@ def _left_open_or_stop(ex) -> None:
     ex.record.event(ex.time_s, f"the held leaf pulls towards closed with {pull:.1f} N at {angle:.0f}°")
     if pull <= ex.config.pull_pass_closer_force_n:
         return
+    _let_go_and_tuck(ex)
+    raise Stop(f"pass: a closer pulls the pull door's leaf back ({pull:.0f} N at the handle at {angle:.0f}°); let go "
+               "it would close before the base is round its edge (handing it over to the base is not done yet)",
+               "retreat")
+
+
+def _let_go_and_tuck(ex) -> None:
+    """Open, back off along the approach, and tuck the arm (the base in global localisation)."""
     ex.phase = "release"
     open_gripper(ex)
     back_off(ex, ex.config.backoff_m)
     ex.io.set_localisation_mode("global")
     ex.joint_move(ex.robot.tuck_q, "retreat")
-    raise Stop(f"pass: a closer pulls the pull door's leaf back ({pull:.0f} N at the handle at {angle:.0f}°); let go "
-               "it would close before the base is round its edge (handing it over to the base is not done yet)",
-               "retreat")
