@@ -51,6 +51,7 @@ from pipeline.execution.reference import PlanReference
 from pipeline.execution.robot_io import RobotCommand, RobotIO, RobotState
 from pipeline.io.door_spec import DoorSpec
 from pipeline.planning.door_plan import PlanResult
+from pipeline.planning.look_approach import is_approach_only
 from pipeline.robot.kinematics import IKConfig, solve_ik
 from pipeline.robot.model import RobotModel
 
@@ -72,7 +73,7 @@ class Executor:
     experimenter's probe: base_xytheta, q, leaf_angle_rad, handle_position, latched) fills the
     record's true fields (NaN without it) and is read for nothing else."""
 
-    def __init__(self, io: RobotIO, robot: RobotModel, plan: PlanResult, planned_door: DoorSpec,
+    def __init__(self, io: RobotIO, robot: RobotModel, plan: PlanResult, planned_door: DoorSpec | None,
                  config: ExecutorConfig = ExecutorConfig(), seed: int = 0, telemetry=None, truth=None):
         if config.control_rate_hz < 100.0:
             raise ValueError(f"control_rate_hz: the xArm servo interface runs at >= 100 Hz, got {config.control_rate_hz}")
@@ -121,19 +122,26 @@ class Executor:
         # turn, kept for the unlatch
         self.handle_axis: np.ndarray | None = None
         self.handle_motion_dir: np.ndarray | None = None
-        self.extra_turn = config.knob_overturn_rad if self.handle.type == "knob" else config.overturn_rad
         self.extra_depress = config.overdepress_m
         self.phase = "approach"
         self.tau = 0.0
 
     # -- plan bookkeeping ----------------------------------------------------------------------
-    def _set_plan(self, plan: PlanResult, door: DoorSpec) -> None:
+    def _set_plan(self, plan: PlanResult, door: DoorSpec | None) -> None:
+        """Follow ``plan`` for ``door`` (None only for a plan that never touches a door: a robot
+        with no map entry stands and looks first, pipeline.execution.nomap)."""
+        if door is None and not is_approach_only(plan):
+            raise ValueError("planned_door: needed for a plan that goes beyond the approach")
+        before = getattr(self, "handle", None)
         self.plan, self.planned_door = plan, door
         self.ref = PlanReference(plan)
-        self.handle = door.handle_on(plan.face)
-        if self.handle is None:
+        self.handle = None if door is None else door.handle_on(plan.face)
+        if door is not None and self.handle is None:
             raise ValueError(f"plan: the door has no handle on face {plan.face!r}")
-        self.door_model = OnlineDoorModel(door, self.config.door_model)
+        self.door_model = None if door is None else OnlineDoorModel(door, self.config.door_model)
+        if self.handle is not None and (before is None or before.type != self.handle.type):
+            # how far past the plan a handle is turned goes with its type (a retry adds to it)
+            self.extra_turn = self.config.knob_overturn_rad if self.handle.type == "knob" else self.config.overturn_rad
         self.turn_max = float(np.max(np.abs(self.ref.handle))) if len(self.ref.handle) else 0.0
         self.time_limit_s = self.time_s + self.config.time_limit_factor * self.ref.duration_s + \
             self.config.time_limit_extra_s

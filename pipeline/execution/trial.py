@@ -6,7 +6,9 @@ Modes (the same seed gives the same door, errors and dynamics in each, so modes 
 - ``perception``: plan on the a-priori map, look at the handle at the end of the approach,
   estimate it from rendered RGB-D frames, replan when it moved more than ξ (the paper's loop);
 - ``prior``: plan on the a-priori map and execute it blind (the paper's "without perception");
-- ``oracle``: plan on the true door (an upper bound on what perception can give).
+- ``oracle``: plan on the true door (an upper bound on what perception can give);
+- ``nomap``: no map entry for the door: the robot is put in front of it, looks, builds the door
+  from what it saw, looks closer, plans, and finds the swing by touch (pipeline.execution.nomap).
 ``compliance=False`` executes stiffly (the ablation). ``map_errors`` says how wrong the map is:
 none, bounded (its pose) or gross (a share of doors wrong in one way as well:
 pipeline.execution.map_errors); the physics door is always the true one.
@@ -31,6 +33,7 @@ from pipeline.execution.localiser import Localiser, LocaliserConfig
 from pipeline.execution.map_errors import (MAP_ERRORS, GrossMapError, GrossMapErrorConfig, apply_gross_error,
                                             draw_gross_error, gross_error_rng)
 from pipeline.execution.mujoco_robot import MujocoRobot
+from pipeline.execution.nomap import NoMapConfig, NoMapPerception, place_in_front, seen_door_report
 from pipeline.execution.passage import classify_outcome, footprint_beyond_doorway, is_locked_report, start_side
 from pipeline.execution.perceive import PerceptionConfig
 from pipeline.execution.record import TrialRecord
@@ -44,7 +47,7 @@ from pipeline.physics.dressing import SCENES, DressingConfig, SceneDressing, dra
 from pipeline.physics.render import RENDERERS
 from pipeline.physics.world import PhysicsConfig, build_world
 from pipeline.planning.door_plan import PlanConfig, PlanResult, has_yawed_grasps, passable_angle_rad, plan_door_opening
-from pipeline.planning.look_approach import plan_look_approach
+from pipeline.planning.look_approach import plan_look_approach, plan_stand_still
 from pipeline.planning.replan import replan_for_door
 from pipeline.planning.scenarios import COMBINATIONS, make_case
 from pipeline.control.mecanum import mecanum_config_from_base
@@ -53,7 +56,8 @@ from pipeline.robot.model import RobotModel, load_default_robot
 __all__ = ["MODES", "TRIAL_COMBINATIONS", "TrialConfig", "TrialCase", "TrialResult", "OpeningVerdict", "judge_opening",
            "make_trial_case", "run_trial", "success_angle_rad", "trial_seed", "draw_scene", "draw_map_errors"]
 
-MODES = ("perception", "prior", "oracle")
+MODES = ("perception", "prior", "oracle", "nomap")
+SEEING_MODES = ("perception", "nomap")  # the modes that look (and need a detector)
 AFTER_OPEN_PHASES = ("hold_open", "release", "retreat", "pass")
 
 
@@ -80,7 +84,8 @@ class TrialConfig:
     rasterised by MuJoCo: the robot in view, the door as it is) or "raycast" (the project's ray
     caster on a scene of the true door; pipeline.execution.perceive); scene: "dressed" (what real
     doors have around them, drawn per trial from ``dressing``: pipeline.physics.dressing) or
-    "plain" (the door in its wall alone); seed: mixed into every draw (the trial's own seed comes
+    "plain" (the door in its wall alone); nomap: where a ``nomap`` trial puts the robot and how sure
+    its survey must be (pipeline.execution.nomap); seed: mixed into every draw (the trial's own seed comes
     from :func:`run_trial`)."""
 
     mode: str = "perception"
@@ -105,6 +110,7 @@ class TrialConfig:
     renderer: str = "mujoco"
     scene: str = "dressed"
     dressing: DressingConfig = field(default_factory=DressingConfig)
+    nomap: NoMapConfig = field(default_factory=NoMapConfig)
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -190,6 +196,9 @@ class TrialResult:
     swing_by_touch_right: bool | None = None
     probe_peak_force_n: float = 0.0
     probe_readings: list = field(default_factory=list)
+    # nomap: the door the survey made against the true one (pipeline.execution.nomap.seen_door_report;
+    # {} in other modes)
+    door_seen: dict = field(default_factory=dict)
 
     @property
     def real_time_factor(self) -> float:
@@ -205,7 +214,7 @@ class TrialResult:
         optional = {"plan_time_to_open_s", "cpu_time_s", "refine_error_mm", "mechanics", "force_to_open_n",
                     "handle_release_force_n", "locked", "pass_through", "opened", "passed",
                     "reported_locked", "outcome", "scene", "map_error", "swing_by_touch",
-                    "swing_by_touch_right", "probe_peak_force_n", "probe_readings"}  # absent from older lines
+                    "swing_by_touch_right", "probe_peak_force_n", "probe_readings", "door_seen"}  # absent from older lines
         return cls(**{k: d[k] for k in cls.__dataclass_fields__ if k in d or k not in optional})
 
 
@@ -370,13 +379,17 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
     dressing = draw_scene(case, dynamics, robot, config, seed)
     walls = case.occupancy  # the world's walls; the robot's map also shows the dressing's furniture
     case = replace(case, occupancy=dressed_occupancy(case.occupancy, case.door, dressing)) if dressing else case
-    known = planned_door or (case.door if config.mode == "oracle" else errors.prior)
+    if config.mode == "nomap":
+        case, errors = _put_in_front(case, errors, robot, config, seed)
+    known = planned_door or {"oracle": case.door, "nomap": None}.get(config.mode, errors.prior)
     face = map_face if known is errors.prior else case.face  # the robot's side in the door it plans on
     plan_cfg = replace(config.plan, seed=int(seed % (2**31)), pass_through=config.pass_through or config.plan.pass_through,
                        pass_wall_depth_m=config.wall_thickness_m)  # one wall for the plan and the referee
     config = replace(config, plan=plan_cfg)
     search = _PlanSearch(config)
-    if plan is None:
+    if plan is None and known is None:  # nothing to plan on before looking
+        plan = plan_stand_still(robot, errors.start_guess_xytheta, robot.tuck_q, config.plan)
+    elif plan is None:
         plan = search.first_plan(known, face, robot, case.occupancy, errors.start_guess_xytheta, robot.tuck_q)
     elif plan.ok and plan.face != face:
         raise ValueError(f"plan: made for face {plan.face!r}, the case opens face {face!r}")
@@ -390,12 +403,13 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
     target = success_angle_rad(case.door, robot, config)
     base_info = dict(index=index, seed=int(seed), mode=config.mode, compliance=config.compliance, label=case.label,
                      handle_type=handle.type, push=_is_push(case.door, case.face),
-                     success_angle_deg=float(np.rad2deg(target)), prior_error_mm=errors.prior_error_m * 1e3,
+                     success_angle_deg=float(np.rad2deg(target)),
+                     prior_error_mm=None if known is None else errors.prior_error_m * 1e3,
                      dynamics=dynamics.to_json(), errors=errors.to_json(), mechanics=config.dynamics.profile,
                      force_to_open_n=_finite_or_none(force_to_open_n(dynamics, handle)),
                      handle_release_force_n=_finite_or_none(handle_release_force_n(dynamics, handle)),
                      locked=bool(dynamics.locked), scene=dressing.label if dressing is not None else "plain",
-                     map_error="none" if config.map_errors != "gross" else gross.text)
+                     map_error="no map entry" if known is None else "none" if config.map_errors != "gross" else gross.text)
     if not plan.ok:
         result = TrialResult(**base_info, success=False, cause=f"no plan: {plan.reason}", after_open="",
                              pass_through=config.pass_through, opened=False,
@@ -424,6 +438,9 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
     perception = None
     if config.mode == "perception":
         perception = TrialPerception(case, known, errors, robot, config, detector, sim_rng, search, map_refusal, face)
+    elif config.mode == "nomap":
+        perception = NoMapPerception(case, known, errors, robot, config, detector, sim_rng, search, nomap=config.nomap)
+    if perception is not None:
         perception.world = world
     refine = perception.refine if perception is not None and config.perception.refine else None
     outcome = executor.run(perception, refine, SwingReplan(search, robot, case.occupancy))
@@ -456,6 +473,19 @@ def draw_map_errors(rng: np.random.Generator, case: TrialCase, robot: RobotModel
     p_true = (case.door.X_WD @ case.door.handle_on(case.face).X_DH)[:3, 3]
     p_prior = (prior.X_WD @ prior.handle_on(face).X_DH)[:3, 3]
     return replace(errors, prior=prior, prior_error_m=float(np.linalg.norm(p_prior - p_true))), gross, face
+
+
+def _put_in_front(case: TrialCase, errors: TrialErrors, robot: RobotModel, config: TrialConfig,
+                  seed: int) -> tuple[TrialCase, TrialErrors]:
+    """A nomap trial's case with the robot put in front of the door (its own stream of ``seed``)
+    and the errors with the localiser's first belief off the new start as it was off the old."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(config.seed), int(config.nomap.seed), 0x90A7]))
+    placed = place_in_front(case.door, case.face, case.occupancy, robot.base.footprint_m, rng, config.nomap)
+    off = errors.start_guess_xytheta - case.start_xytheta
+    off[2] = float(np.angle(np.exp(1j * off[2])))
+    guess = placed + off
+    guess[2] = float(np.angle(np.exp(1j * guess[2])))
+    return replace(case, start_xytheta=placed), replace(errors, start_guess_xytheta=guess)
 
 
 def draw_scene(case: TrialCase, dynamics: DoorDynamics, robot: RobotModel, config: TrialConfig,
@@ -544,4 +574,6 @@ def _result(base_info: dict, outcome: ExecutionOutcome, record: TrialRecord, tar
                        probe_peak_force_n=float(outcome.probe_peak_force_n),
                        probe_readings=[[r.direction, round(r.moved_m * 1e3, 1), round(r.peak_force_n, 1), bool(r.gave)]
                                        for r in outcome.probe_readings],
-                       outcome=classify_outcome(bool(opened), passed, outcome.cause, after_open))
+                       outcome=classify_outcome(bool(opened), passed, outcome.cause, after_open),
+                       door_seen=(seen_door_report(perception.view, passage["case"].door, passage["case"].face,
+                                                   base_info["push"]) if isinstance(perception, NoMapPerception) else {}))

@@ -16,8 +16,10 @@ from pathlib import Path
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--door", required=True, help="door spec JSON (docs/conventions.md)")
     parser.add_argument("--map", required=True, help="ROS map_server YAML (the walls around the door)")
-    parser.add_argument("--mode", choices=("perception", "prior", "oracle"), default="perception",
-                        help="perception: look, detect, replan; prior: the door as the spec says; oracle: the truth")
+    parser.add_argument("--mode", choices=("perception", "prior", "oracle", "nomap"), default="perception",
+                        help="perception: look, detect, replan; prior: the door as the spec says; oracle: the truth; "
+                             "nomap: no door spec for the robot (it is put in front of the door, looks, builds the "
+                             "door, finds the swing by touch; --base-pose is then ignored)")
     parser.add_argument("--seed", type=int, default=0, help="draws the door's dynamics and every error source")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument("--face", nargs="?", choices=["+y", "-y"], default=None,
@@ -57,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.eval.sweep import load_detector
     from pipeline.execution.record import save_record
     from pipeline.execution.spec_case import trial_case_from_spec
-    from pipeline.execution.trial import TrialConfig, run_trial
+    from pipeline.execution.trial import SEEING_MODES, TrialConfig, run_trial
     from pipeline.execution.trials_plots import plot_record
     from pipeline.io.door_spec import load_door_spec
     from pipeline.io.ros_map import load_ros_map
@@ -80,9 +82,11 @@ def run(args: argparse.Namespace) -> int:
                          scene=args.scene or base.scene, map_errors=args.map_errors, swing_probe=args.swing_probe,
                          perception=replace(base.perception, sim=replace(base.perception.sim,
                                                                          sensor=args.sensor or base.perception.sim.sensor)))
-    if config.renderer == "mujoco" and args.mode == "perception":
+    if args.mode == "nomap" and args.detector != "learned":
+        raise ValueError("--detector prior: without a map there is no prior box (nomap needs --detector learned)")
+    if config.renderer == "mujoco" and args.mode in SEEING_MODES:
         check_renderer()  # refused with its reason before the trial, never swapped for the ray caster
-    detector = load_detector(args.detector) if args.mode == "perception" else None
+    detector = load_detector(args.detector) if args.mode in SEEING_MODES else None
     result, record = run_trial(0, args.seed, config, detector=detector, robot=robot, case=case, dynamics=dynamics)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)

@@ -47,7 +47,15 @@ class TrialPerception:
         self.estimate = None
         self.capture = None  # the last look's frames, for what else they show of the leaf
 
-    def _look(self, ex: Executor, door: DoorSpec, stage: str, wide: bool = False):
+    def capture_now(self, ex: Executor):
+        """The frames the camera takes from where it is now (true pose, labelled with the believed one)."""
+        c = self.config.perception
+        X_WC_true = self.world.camera_pose() @ self.errors.camera_error
+        if self.config.renderer == "mujoco":
+            return render_capture_mujoco(self.world, self.scene, X_WC_true, ex.believed_camera(), c, self.rng, ex.time_s)
+        return render_capture(self.scene, X_WC_true, ex.believed_camera(), c, self.rng, ex.time_s)
+
+    def _look(self, ex: Executor, door: DoorSpec | None, stage: str, wide: bool = False):
         """Capture from where the camera is now, estimate against ``door``, log the entry
         (``wide``: no new capture, the last one searched with the map's handle
         ``wide_prior_uncertainty_m`` uncertain)."""
@@ -56,11 +64,8 @@ class TrialPerception:
         if wide:
             capture = self.capture
             c = replace(c, detect=replace(c.detect, prior_uncertainty_m=c.wide_prior_uncertainty_m))
-        elif self.config.renderer == "mujoco":
-            capture = render_capture_mujoco(self.world, self.scene, X_WC_true, ex.believed_camera(), c, self.rng,
-                                            ex.time_s)
         else:
-            capture = render_capture(self.scene, X_WC_true, ex.believed_camera(), c, self.rng, ex.time_s)
+            capture = self.capture_now(ex)
         est = estimate_handle(capture, door, self.detector, c)
         self.capture = capture
         ex.hold(c.latency_s, "observe")

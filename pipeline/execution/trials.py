@@ -20,7 +20,7 @@ import numpy as np
 
 from pipeline.eval.pool import imap_tasks
 from pipeline.execution.record import TrialRecord, save_record
-from pipeline.execution.trial import MODES, TrialConfig, TrialResult, make_trial_case, run_trial, trial_seed
+from pipeline.execution.trial import MODES, SEEING_MODES, TrialConfig, TrialResult, make_trial_case, run_trial, trial_seed
 
 __all__ = ["TrialVariant", "SweepConfig", "TrialEntry", "parse_trial_variants", "run_variant_trial", "run_trials",
            "read_trials_jsonl", "sample_record_stem", "SAMPLE_RECORD_DIR", "DETECTORS"]
@@ -63,7 +63,7 @@ class TrialVariant:
 def parse_trial_variants(modes: list[str], no_compliance: bool = False,
                          prior_scales: list[float] | None = None) -> tuple[TrialVariant, ...]:
     """Every mode (in the given order), each at every prior scale (oracle, which plans on the true
-    door, at scale 1 only), and with ``no_compliance`` a stiff run of each of those beside it."""
+    door, and nomap, which has none, at scale 1 only), and with ``no_compliance`` a stiff run of each of those beside it."""
     if not modes:
         raise ValueError("modes: need at least one of " + ", ".join(MODES))
     for m in modes:
@@ -76,7 +76,7 @@ def parse_trial_variants(modes: list[str], no_compliance: bool = False,
         raise ValueError(f"prior-scale: listed twice in {scales}")
     variants = []
     for m in modes:
-        for s in ([1.0] if m == "oracle" else scales):
+        for s in ([1.0] if m in ("oracle", "nomap") else scales):  # (neither plans on the map's door)
             variants.append(TrialVariant(m, True, s))
             if no_compliance:
                 variants.append(TrialVariant(m, False, s))
@@ -108,13 +108,15 @@ class SweepConfig:
             raise ValueError(f"detector: must be one of {DETECTORS}, got {self.detector!r}")
         if not self.variants:
             raise ValueError("variants: need at least one")
+        if self.detector == "prior" and any(v.mode == "nomap" for v in self.variants):
+            raise ValueError("detector: prior boxes the map's handle; nomap has no map (use the learned detector)")
         names = [v.name for v in self.variants]
         if len(set(names)) != len(names):
             raise ValueError(f"variants: listed twice in {names}")
 
     @property
     def needs_detector(self) -> bool:
-        return any(v.mode == "perception" for v in self.variants)
+        return any(v.mode in SEEING_MODES for v in self.variants)
 
 
 @dataclass(frozen=True)

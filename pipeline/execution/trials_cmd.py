@@ -22,7 +22,7 @@ from pipeline.execution.trials import (SAMPLE_RECORD_DIR, SweepConfig, parse_tri
                                        run_trials, run_variant_trial, sample_record_stem)
 from pipeline.execution.map_errors import GROSS_KINDS, MAP_ERRORS, GrossMapErrorConfig
 from pipeline.execution.swing_replan import SWING_PROBE, probe_runs
-from pipeline.execution.trial import TrialConfig
+from pipeline.execution.trial import SEEING_MODES, TrialConfig
 from pipeline.physics.dynamics import mechanics_ranges
 from pipeline.physics.dressing import SCENES
 from pipeline.physics.render import RENDERERS, check_renderer
@@ -44,7 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="base seed (door i uses trial_seed(seed, i) in every mode)")
     parser.add_argument("--modes", default="perception,prior",
                         help="comma-separated: perception (look, detect, replan), prior (the map alone), "
-                             "oracle (the true door)")
+                             "oracle (the true door), nomap (no map entry: put in front of the door, the robot "
+                             "builds the door from what it sees and finds the swing by touch)")
     parser.add_argument("--no-compliance", action="store_true",
                         help="also run each mode stiffly (variant 'MODE/stiff'): the compliance ablation")
     parser.add_argument("--prior-scale", default=None,
@@ -111,7 +112,7 @@ def _sample_record(config: SweepConfig, out: Path):
     variant = config.variants[0]
     directory, stem = out / SAMPLE_RECORD_DIR, sample_record_stem(variant)
     if not (directory / f"{stem}.npz").is_file():
-        detector = load_detector("learned") if variant.mode == "perception" and config.detector == "learned" else None
+        detector = load_detector("learned") if variant.mode in SEEING_MODES and config.detector == "learned" else None
         _, rec = run_variant_trial(0, variant, config, detector=detector, record=True)
         if rec is None:  # no plan: nothing was executed, nothing to plot
             return None
@@ -140,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
                     swing_probe=args.swing_probe, gross=gross, perception=replace(base.perception, sim=replace(base.perception.sim, sensor=args.sensor)))
     config = SweepConfig(n_trials=args.n, seed=args.seed, variants=variants, detector=args.detector,
                          workers=args.workers, trial=trial)
-    if args.renderer == "mujoco" and any(v.mode == "perception" for v in variants):
+    if args.renderer == "mujoco" and any(v.mode in SEEING_MODES for v in variants):
         check_renderer()  # before the first trial: a renderer that cannot start is refused with its reason
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)

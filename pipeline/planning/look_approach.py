@@ -20,12 +20,24 @@ from pipeline.planning.door_plan import (PlanConfig, PlanResult, _choose_face, _
 from pipeline.planning.world import PlanningWorld
 from pipeline.robot.model import RobotModel
 
-__all__ = ["plan_look_approach", "is_approach_only"]
+__all__ = ["plan_look_approach", "plan_stand_still", "is_approach_only"]
 
 
 def is_approach_only(plan: PlanResult) -> bool:
     """True for a plan that ends before touching the door (nothing to grasp in it)."""
     return plan.ok and bool(plan.waypoints) and all(w.phase == "approach" for w in plan.waypoints)
+
+
+def plan_stand_still(robot: RobotModel, base_xytheta: np.ndarray, q: np.ndarray,
+                     config: PlanConfig = PlanConfig(), face: str | None = None) -> PlanResult:
+    """An approach-only plan that stays where the robot is, arm and base (3,) [m, m, rad],
+    (n_arm,) [rad]: for a robot put in front of a door it has no map entry for, which looks from
+    there before anything can be planned (pipeline.execution.nomap); ``face``: the handle's side
+    of the door it will look at, once it has one (None before)."""
+    base, q0 = robot.check_inputs(base_xytheta, q)
+    samples = [_Sample("approach", base.copy(), q0.copy()), _Sample("approach", base.copy(), q0.copy())]
+    return PlanResult(ok=True, reason="approach only: stand where put, to look", waypoints=_waypoints(samples, robot, config),
+                      cartesian_fraction=1.0, strategy="stand still", face=face)
 
 
 def plan_look_approach(door: DoorSpec, face: str | None, robot: RobotModel, occupancy: OccupancyMap | None,

@@ -35,7 +35,9 @@ class LeafEdgeConfig:
     lead_m: at least this much leaf before the edge [m]; gap_m: the door gap between the leaf's
     edge and a proud frame's inner edge [m] (the edge placed by the frame when the frame hides the
     leaf's last part); occlusion_max_m: the widest strip of leaf a proud frame may hide, with
-    the mixed depths beside it [m]; stride_px: pixel stride of the cloud."""
+    the mixed depths beside it [m]; hole_proud_max_m: with ``resume_m``, a hole in the leaf may
+    have this much standing proud in it, its beads [m] (more is a frame); stride_px: pixel stride
+    of the cloud."""
 
     strip_m: tuple[float, float] = (0.06, 0.16)
     search_m: float = 0.25
@@ -48,6 +50,7 @@ class LeafEdgeConfig:
     lead_m: float = 0.015
     gap_m: float = 0.003
     occlusion_max_m: float = 0.04
+    hole_proud_max_m: float = 0.03
     stride_px: int = 2
 
 
@@ -79,14 +82,18 @@ def _runs_of(mask: np.ndarray, n: int) -> np.ndarray:
 
 
 def latch_edge_distance(points_W: np.ndarray, plane_W: np.ndarray, p_WH: np.ndarray, u_W: np.ndarray,
-                        config: LeafEdgeConfig = LeafEdgeConfig(), clear_m: float = 0.0) -> LeafEdge:
+                        config: LeafEdgeConfig = LeafEdgeConfig(), clear_m: float = 0.0,
+                        resume_m: float | None = None) -> LeafEdge:
     """The leaf's extent from the grasp point toward the latch edge.
 
     points_W (N, 3) [m]: the depth cloud in W; plane_W (4,): the fitted face plane [a, b, c, d],
     n·p + d = 0; p_WH (3,) [m]: the grasp point; u_W (3,): along the leaf toward the latch edge
     (projected onto the plane here; W's +z is up, doors hang plumb); clear_m [m]: the handle's
     own half-width along the leaf where it runs through the strips (a vertical pull bar), the walk
-    starting past it. ValueError on malformed input.
+    starting past it; resume_m [m]: when given, an edge followed by a run of leaf at least this
+    long was a hole in the leaf (a vision panel, a letter plate) and the walk goes on past it to
+    the next edge (the far edge of a leaf is looked for so; None: the first edge is the edge).
+    ValueError on malformed input.
     """
     points_W = np.asarray(points_W, dtype=float)
     if points_W.ndim != 2 or points_W.shape[1] != 3:
@@ -136,14 +143,35 @@ def latch_edge_distance(points_W: np.ndarray, plane_W: np.ndarray, p_WH: np.ndar
         return LeafEdge(False, f"the leaf's face runs on past {config.search_m * 1e3:.0f} mm (or no frame seen "
                                "beyond it)", n_points=int(len(s)))
     first = int(candidates[0])
+    proud = height > config.inlier_m
+    proud_count = np.bincount(k, weights=proud, minlength=n_bins)
+    if resume_m is not None:
+        # a stretch of leaf: no frame in it and leaf in a quarter of its bins at least (a sparse
+        # cloud leaves empty bins between its columns)
+        span = max(int(round(resume_m / config.bin_m)), 1)
+        leaf_share = np.convolve(is_leaf.astype(float), np.ones(span), "full")[span - 1:] / span
+        leaf_again = np.flatnonzero(_runs_of(~is_frame, span) & (leaf_share >= 0.25))
+        while True:  # over the holes in the leaf, a few at most
+            resumed = leaf_again[leaf_again > first]
+            if not len(resumed):
+                break
+            # a hole in the leaf shows through it (glass) or nothing; what stands proud of the leaf
+            # for more than two beads' width between two leaves is a frame (a second door beside it)
+            proud_bins = (proud_count >= 0.5 * np.maximum(all_count, 1)) & has_points
+            if proud_bins[first:resumed[0]].sum() * config.bin_m > config.hole_proud_max_m:
+                break
+            later = candidates[candidates > resumed[0]]
+            if not len(later):
+                return LeafEdge(False, f"the leaf resumes {(resumed[0] * config.bin_m + start) * 1e3:.0f} mm along "
+                                       f"past a hole in it and runs on past {config.search_m * 1e3:.0f} mm",
+                                n_points=int(len(s)))
+            first = int(later[0])
     last_leaf = int(np.flatnonzero(is_leaf[:first])[-1])
     s_leaf = float(np.max(s[(k == last_leaf) & leaf]))
     # a frame standing proud of the leaf (a casing, a stop) hides the leaf's last millimetres from
     # a camera on the handle side; its own inner edge, a door gap further on, places the edge then.
     # Its edge is the first bin past the leaf as dense as the leaf and mostly proud: the sparse
     # mixed depths a real sensor spreads across a depth step (flying pixels) are not the frame
-    proud = height > config.inlier_m
-    proud_count = np.bincount(k, weights=proud, minlength=n_bins)
     dense = all_count >= 0.5 * float(np.median(all_count[is_leaf]))
     bins = np.arange(n_bins)
     window = (bins >= first) & (bins < first + int(round(config.occlusion_max_m / config.bin_m)))

@@ -1,0 +1,202 @@
+"""``--modes nomap`` (issue 29): the robot is put in front of a door it has no map entry for; it
+looks, builds the door it needs from what it saw, goes closer, looks again, plans and opens,
+finding the swing by touch.
+
+What the robot has: the occupancy grid of the walls around it (what its 2D LiDARs show; the
+doorway is a gap in it), its localiser, the shipped no-map detector and its own body. What it
+does not have: any door spec, so nothing of the leaf's width, hinge side, handle type, height or
+swing. The steps (:class:`NoMapPerception`, called by the executor where a mapped run looks):
+
+1. **survey**: a capture from where it was put, the arm as it drove (the wrist camera level at
+   1.3 m, 1.0–1.3 m from the leaf: both of the leaf's edges in the 70° colour field), searched by
+   the no-map detector; an estimate whose calibrated confidence is under
+   :attr:`NoMapConfig.min_confidence` is not acted on;
+2. **the door from the view** (pipeline.perception.door_from_view): width and hinge side from
+   the leaf's two edges, the handle's type and place, the swing guessed from the handle;
+3. **closer**: a look approach on that door (the standoff in front of the handle that a mapped
+   run uses when its map gives no plan), then the mapped run's own look, leaf-edge correction and
+   whole-opening plan (:class:`pipeline.execution.trial_perception.TrialPerception`) with that
+   door as the map; the executor's swing probe (on under ``auto`` in this mode) settles the swing.
+
+Where the robot is put is the experimenter's choice, not the robot's knowledge
+(:func:`place_in_front`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from pipeline.geometry.camera import deproject_pixels
+from pipeline.geometry.footprint import footprint_corners_W
+from pipeline.geometry.se3 import make_transform
+from pipeline.io.capture import Capture
+from pipeline.io.door_spec import DoorSpec
+from pipeline.io.ros_map import OccupancyMap
+from pipeline.execution.perceive import look_configuration
+from pipeline.execution.trial_perception import TrialPerception
+from pipeline.perception.door_from_view import DoorFromView, DoorFromViewConfig, door_from_view
+from pipeline.perception.estimate import HandleEstimate
+from pipeline.perception.plane.leaf_edge import capture_points_W
+from pipeline.planning.look_approach import plan_look_approach, plan_stand_still
+
+__all__ = ["NoMapConfig", "place_in_front", "handle_points_W", "NoMapPerception", "seen_door_report"]
+
+
+@dataclass(frozen=True)
+class NoMapConfig:
+    """Where the robot is put and how sure it must be. distance_m: (min, max) distance of the base's
+    centre from the leaf's face [m]; lateral_m: the largest offset of the base along the leaf from
+    the leaf's middle [m]; heading_rad: the largest heading error from facing the leaf [rad];
+    fallback_distances_m: distances tried in turn when no draw leaves the footprint clear of the
+    walls and furniture [m]; grow_m: the footprint's clearance from them [m]; min_confidence: the
+    no-map ranking's calibrated probability [0, 1] below which a survey estimate is not acted on
+    (pipeline.perception.boxes.rank); survey_ahead_m, survey_height_m: the survey's camera is
+    turned, where it stands, toward the point this far ahead of it and this high [m] (where door
+    handles are: 0.9-1.1 m, EN 12217 / ADA 34-48 in); turn_aim_m: where one of the leaf's edges ran out of the
+    survey's frame, the camera is turned toward the leaf this far along it from the handle [m];
+    view: the door-from-view settings; seed: mixed into the placement's draw."""
+
+    distance_m: tuple[float, float] = (1.30, 1.60)
+    lateral_m: float = 0.10
+    heading_rad: float = float(np.deg2rad(5.0))
+    fallback_distances_m: tuple[float, ...] = (1.2, 1.1, 1.0, 1.7)
+    grow_m: float = 0.05
+    min_confidence: float = 0.3
+    survey_ahead_m: float = 0.9
+    survey_height_m: float = 1.0
+    turn_aim_m: float = 0.55
+    view: DoorFromViewConfig = DoorFromViewConfig()
+    seed: int = 0
+
+
+def _footprint_free(occupancy: OccupancyMap, base: np.ndarray, footprint_m: tuple[float, float], grow_m: float) -> bool:
+    corners = footprint_corners_W(base, footprint_m, grow_m)
+    s, t = np.meshgrid(np.linspace(0.0, 1.0, 9), np.linspace(0.0, 1.0, 9))
+    a, b, d = corners[0], corners[1], corners[3]
+    pts = a + s.reshape(-1, 1) * (b - a) + t.reshape(-1, 1) * (d - a)
+    return not bool(np.any(occupancy.is_occupied_W(pts, outside=True)))
+
+
+def place_in_front(door: DoorSpec, face: str, occupancy: OccupancyMap, footprint_m: tuple[float, float],
+                   rng: np.random.Generator, config: NoMapConfig = NoMapConfig()) -> np.ndarray:
+    """Where the experimenter puts the robot: base pose (3,) [m, m, rad] facing the leaf on
+    ``face`` from ``config.distance_m`` away, near the leaf's middle, its footprint clear of
+    ``occupancy``; ValueError when no tried pose is."""
+    if face not in ("+y", "-y"):
+        raise ValueError(f"face: must be '+y' or '-y', got {face!r}")
+    side = 1.0 if face == "+y" else -1.0
+    heading_D = -side * np.pi / 2.0  # facing the leaf: along -y_D from +y
+    yaw_WD = float(np.arctan2(door.X_WD[1, 0], door.X_WD[0, 0]))
+
+    def pose(distance: float, lateral: float, dheading: float) -> np.ndarray:
+        p = door.X_WD @ np.array([door.width / 2.0 + lateral, side * distance, 0.0, 1.0])
+        return np.array([p[0], p[1], float(np.angle(np.exp(1j * (yaw_WD + heading_D + dheading))))])
+
+    draws = [(rng.uniform(*config.distance_m), rng.uniform(-config.lateral_m, config.lateral_m),
+              rng.uniform(-config.heading_rad, config.heading_rad)) for _ in range(8)]
+    tries = draws + [(d, 0.0, 0.0) for d in config.fallback_distances_m]
+    for distance, lateral, dheading in tries:
+        base = pose(float(distance), float(lateral), float(dheading))
+        if _footprint_free(occupancy, base, footprint_m, config.grow_m):
+            return base
+    raise ValueError(f"placement: no pose {min(d for d, _, _ in tries):.2f}-{max(d for d, _, _ in tries):.2f} m "
+                     f"in front of door {door.name!r} leaves the base clear of the walls")
+
+
+def handle_points_W(capture: Capture, estimate: HandleEstimate) -> np.ndarray | None:
+    """The handle cluster's points (N, 3) [m] in W from the estimate's pixels in its frame (None
+    when it has none)."""
+    if estimate.cluster_uv is None or estimate.frame_index is None or not len(estimate.cluster_uv):
+        return None
+    i = int(estimate.frame_index)
+    points_C = deproject_pixels(estimate.cluster_uv, capture.depth_m(i), capture.intrinsics)
+    X_WC = capture.camera_pose(i)
+    return points_C @ X_WC[:3, :3].T + X_WC[:3, 3]
+
+
+def seen_door_report(view: DoorFromView | None, truth: DoorSpec, truth_face: str, push_truth: bool) -> dict:
+    """The no-map door against the true one, for the trial's line: width error [mm], whether the
+    hinge side, the handle type and the guessed swing were right (None where no door was made)."""
+    if view is None:
+        return {}
+    if view.door is None:
+        return {"made": False, "reason": view.reason}
+    handle, true_handle = view.door.handles[0], truth.handle_on(truth_face)
+    # the hinge side is right when both doors' hinge edges lie at the same end of the doorway
+    hinge_seen, hinge_true = view.door.X_WD[:2, 3], truth.X_WD[:2, 3]
+    latch_true = (truth.X_WD @ np.array([truth.width, 0.0, 0.0, 1.0]))[:2]
+    hinge_right = bool(np.linalg.norm(hinge_seen - hinge_true) < np.linalg.norm(hinge_seen - latch_true))
+    return {"made": True, "width_error_mm": round((view.door.width - truth.width) * 1e3, 1),
+            "hinge_right": hinge_right,
+            "handle_type": handle.type, "handle_type_right": handle.type == true_handle.type,
+            "push_guessed": view.push_guessed, "swing_guess_right": view.push_guessed == push_truth}
+
+
+class NoMapPerception(TrialPerception):
+    """The mapped run's look–detect–replan step preceded by the survey and the door built from
+    it (module doc); ``view`` keeps what the survey made of the door."""
+
+    def __init__(self, *args, nomap: NoMapConfig = NoMapConfig(), **kwargs):
+        super().__init__(*args, **kwargs)
+        self.nomap = nomap
+        self.view: DoorFromView | None = None
+
+    def __call__(self, ex) -> None:
+        # level with the handles: the arm drove with the camera looking straight ahead at 1.3 m
+        heading = np.array([np.cos(ex.base_est[2]), np.sin(ex.base_est[2]), 0.0])
+        ahead = ex.believed_camera()[:3, 3] + self.nomap.survey_ahead_m * heading
+        ahead[2] = self.nomap.survey_height_m
+        self._look_toward(ex, ahead)
+        est = self._look(ex, None, "survey")
+        if not est.found:
+            ex.abort(f"no plan: no map entry, and no handle seen from where the robot was put ({est.reason})", "plan")
+        if est.confidence is not None and est.confidence < self.nomap.min_confidence:
+            ex.abort(f"no plan: no map entry, and what was seen is a handle only with confidence "
+                     f"{est.confidence:.2f} (< {self.nomap.min_confidence:.2f})", "plan")
+        stride = self.nomap.view.edge.stride_px
+        points, grip = capture_points_W(self.capture, est.frame_index, stride), handle_points_W(self.capture, est)
+        self.view = view = door_from_view(est, points, grip, self.nomap.view)
+        along = view.look_along_W
+        if view.door is None and along is not None and self._look_toward(ex, est.p_WH + self.nomap.turn_aim_m * along):
+            # one edge ran out of the frame: the same leaf seen turned that way, both clouds together
+            ex.record.event(ex.time_s, f"survey: {view.reason}; turned the camera along the leaf")
+            turned = self.capture_now(ex)
+            points = np.vstack([points, capture_points_W(turned, 0, stride)])
+            self.view = view = door_from_view(est, points, grip, self.nomap.view)
+        if view.door is None:
+            ex.abort(f"no plan: no map entry, and the door could not be made from the view: {view.reason}", "plan")
+        ex.record.event(ex.time_s, f"survey: the door as seen: {view.notes}")
+        self.prior, self.face = view.door, view.face
+        self.map_refusal = "no map entry"
+        approach = plan_look_approach(view.door, view.face, self.robot, self.case.occupancy, ex.base_est,
+                                      ex.read_q(), self.config.plan)
+        if approach.ok:  # closer, to the standoff a mapped run looks from
+            ex.replace_plan(approach, view.door)
+            ex.follow(ex.end_of("approach") or 0.0)
+            ex.hold(ex.config.arrive_settle_s, "approach")
+        else:
+            ex.record.event(ex.time_s, f"survey: no approach to look closer ({approach.reason}); looking from here")
+            ex.replace_plan(plan_stand_still(self.robot, ex.base_est, ex.read_q(), self.config.plan, view.face), view.door)
+        super().__call__(ex)
+
+    def _look_toward(self, ex, aim: np.ndarray) -> bool:
+        """Turn the camera where it stands toward the point ``aim`` (3,) [m] in W; False when no
+        such pose is reachable within the joint margins. (No collision check: there is no door to
+        check against yet, and the camera only turns in place, a metre from the leaf.)"""
+        p_camera = ex.believed_camera()[:3, 3]
+        back = np.array([p_camera[0] - aim[0], p_camera[1] - aim[1], 0.0])
+        distance = float(np.linalg.norm(back))
+        if distance < 0.3:
+            return False
+        z = back / distance
+        x = np.cross([0.0, 0.0, 1.0], z)
+        X_aim = make_transform(np.column_stack([x, np.cross(z, x), z]), aim)
+        c = replace(self.config.perception, look_distances_m=(distance,), look_heights_m=(float(p_camera[2] - aim[2]),))
+        look = look_configuration(self.robot, X_aim, ex.base_est, ex.read_q(), None, c)
+        if look is None:
+            return False
+        ex.joint_move(look[0], "observe")
+        ex.hold(self.config.perception.settle_s, "observe")
+        return True
