@@ -36,10 +36,12 @@ from pipeline.io.door_spec import DoorSpec
 from pipeline.io.ros_map import OccupancyMap
 from pipeline.execution.perceive import look_configuration
 from pipeline.execution.trial_perception import TrialPerception
-from pipeline.perception.door_from_view import DoorFromView, DoorFromViewConfig, door_from_view
+from pipeline.perception.door_from_view import (DoorFromView, DoorFromViewConfig, door_from_view, grip_length_default,
+                                               with_handle_seen)
 from pipeline.perception.estimate import HandleEstimate
 from pipeline.perception.plane.leaf_edge import capture_points_W
 from pipeline.planning.look_approach import plan_look_approach, plan_stand_still
+from pipeline.planning.world import CollisionChecker, PlanningWorld
 
 __all__ = ["NoMapConfig", "place_in_front", "handle_points_W", "NoMapPerception", "seen_door_report"]
 
@@ -56,7 +58,10 @@ class NoMapConfig:
     turned, where it stands, toward the point this far ahead of it and this high [m] (where door
     handles are: 0.9-1.1 m, EN 12217 / ADA 34-48 in); turn_aim_m: where one of the leaf's edges ran out of the
     survey's frame, the camera is turned toward the leaf this far along it from the handle [m];
-    view: the door-from-view settings; seed: mixed into the placement's draw."""
+    retype_confidence [0, 1], retype_agreement_m [m]: the close look's no-map reading of the
+    handle's type replaces the survey's when it is at least this sure and lies this near the
+    survey's handle (plus half the new type's usual grip length); view: the door-from-view
+    settings; seed: mixed into the placement's draw."""
 
     distance_m: tuple[float, float] = (1.30, 1.60)
     lateral_m: float = 0.10
@@ -67,6 +72,8 @@ class NoMapConfig:
     survey_ahead_m: float = 0.9
     survey_height_m: float = 1.0
     turn_aim_m: float = 0.55
+    retype_confidence: float = 0.5
+    retype_agreement_m: float = 0.08
     view: DoorFromViewConfig = DoorFromViewConfig()
     seed: int = 0
 
@@ -155,16 +162,7 @@ class NoMapPerception(TrialPerception):
         if est.confidence is not None and est.confidence < self.nomap.min_confidence:
             ex.abort(f"no plan: no map entry, and what was seen is a handle only with confidence "
                      f"{est.confidence:.2f} (< {self.nomap.min_confidence:.2f})", "plan")
-        stride = self.nomap.view.edge.stride_px
-        points, grip = capture_points_W(self.capture, est.frame_index, stride), handle_points_W(self.capture, est)
-        self.view = view = door_from_view(est, points, grip, self.nomap.view)
-        along = view.look_along_W
-        if view.door is None and along is not None and self._look_toward(ex, est.p_WH + self.nomap.turn_aim_m * along):
-            # one edge ran out of the frame: the same leaf seen turned that way, both clouds together
-            ex.record.event(ex.time_s, f"survey: {view.reason}; turned the camera along the leaf")
-            turned = self.capture_now(ex)
-            points = np.vstack([points, capture_points_W(turned, 0, stride)])
-            self.view = view = door_from_view(est, points, grip, self.nomap.view)
+        view = self._door_of(ex, est)
         if view.door is None:
             ex.abort(f"no plan: no map entry, and the door could not be made from the view: {view.reason}", "plan")
         ex.record.event(ex.time_s, f"survey: the door as seen: {view.notes}")
@@ -179,7 +177,55 @@ class NoMapPerception(TrialPerception):
         else:
             ex.record.event(ex.time_s, f"survey: no approach to look closer ({approach.reason}); looking from here")
             ex.replace_plan(plan_stand_still(self.robot, ex.base_est, ex.read_q(), self.config.plan, view.face), view.door)
+        retyped = self._read_type_closer(ex, view)
+        if retyped is not view:
+            self.view = view = retyped
+            self.prior = view.door
+            ex.replace_plan(ex.plan, view.door)
         super().__call__(ex)
+
+    def _read_type_closer(self, ex, view: DoorFromView) -> DoorFromView:
+        """The handle's type read again without a map from the look pose in front of it (the
+        grip three times the pixels it had in the survey): the survey's leaf with that handle
+        (:func:`with_handle_seen`) when the close estimate lies within ``retype_agreement_m`` of the door's handle with a
+        confidence of at least ``retype_confidence``; else ``view`` itself."""
+        c, handle = self.config.perception, view.door.handle_on(view.face)
+        X_WH = view.door.X_WD @ handle.X_DH
+        checker = CollisionChecker(self.robot, PlanningWorld(view.door, self.case.occupancy, ex.base_est[:2]), margin_m=0.01)
+        look = look_configuration(self.robot, X_WH, ex.base_est, ex.read_q(), checker, c)
+        if look is None:
+            return view
+        ex.joint_move(look[0], "observe")
+        ex.hold(c.settle_s, "observe")
+        close = self._look(ex, None, "type")
+        if not close.found or close.handle_type == handle.type or (close.confidence or 0.0) < self.nomap.retype_confidence:
+            return view
+        # a bar's grasp point is its middle, which a survey that saw one end of it missed by up to
+        # half the bar: the close reading may lie that much further off and still be the same grip
+        reach = self.nomap.retype_agreement_m + 0.5 * grip_length_default(close.handle_type)
+        if np.linalg.norm(np.asarray(close.p_WH) - X_WH[:3, 3]) > reach:
+            return view
+        # the leaf as the survey measured it, the handle as read from here
+        retyped = with_handle_seen(view, close, handle_points_W(self.capture, close), self.nomap.view)
+        if retyped.door is None:
+            return view
+        ex.record.event(ex.time_s, f"survey: the close look reads a {close.handle_type} where the survey read a "
+                                   f"{handle.type}: {retyped.notes}")
+        return retyped
+
+    def _door_of(self, ex, est: HandleEstimate) -> DoorFromView:
+        """The door through a survey estimate, with the camera turned along the leaf once where
+        an edge ran out of the frame (both clouds walked together); ``self.view`` keeps it."""
+        stride = self.nomap.view.edge.stride_px
+        points, grip = capture_points_W(self.capture, est.frame_index, stride), handle_points_W(self.capture, est)
+        self.view = view = door_from_view(est, points, grip, self.nomap.view)
+        along = view.look_along_W
+        if view.door is None and along is not None and self._look_toward(ex, est.p_WH + self.nomap.turn_aim_m * along):
+            ex.record.event(ex.time_s, f"survey: {view.reason}; turned the camera along the leaf")
+            turned = self.capture_now(ex)
+            points = np.vstack([points, capture_points_W(turned, 0, stride)])
+            self.view = view = door_from_view(est, points, grip, self.nomap.view)
+        return view
 
     def _look_toward(self, ex, aim: np.ndarray) -> bool:
         """Turn the camera where it stands toward the point ``aim`` (3,) [m] in W; False when no

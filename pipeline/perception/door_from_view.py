@@ -36,7 +36,7 @@ from pipeline.io.door_spec import DoorSpec, make_X_DH, parse_door_spec
 from pipeline.perception.estimate import HandleEstimate
 from pipeline.perception.plane.leaf_edge import LeafEdgeConfig, latch_edge_distance
 
-__all__ = ["DoorFromViewConfig", "DoorFromView", "door_from_view", "swing_for"]
+__all__ = ["DoorFromViewConfig", "DoorFromView", "door_from_view", "with_handle_seen", "swing_for", "grip_length_default"]
 
 # the handle's grip length along its own x when its points do not show it [m] (the middle of the
 # ranges fitted doors carry: levers 11-15 cm, pull bars 25-45 cm, push bars 45-65 cm)
@@ -57,9 +57,11 @@ class DoorFromViewConfig:
     to size); push_when_unknown: the swing guessed for a lever or knob (True: push); latch_max_m:
     a lone edge nearer the grasp point than this is taken as the latch's [m] (every handle but a
     push bar sits within 16 cm of it; the hinge edge lies a leaf's width less that away);
-    resume_m: leaf running on this far past an edge makes that edge a hole's (a vision panel's
-    bead), not the leaf's [m] (a leaf's stiles are 10 cm or wider); edge:
-    the edge walk's settings (its ``search_m`` replaced by this one's)."""
+    standoff_range_m: (min, max) height of the grasp point over the face for a grip [m] (nearer
+    is the face itself, a flush pull or a sign; further, not on this leaf); resume_m: leaf
+    running on this far past an edge makes that edge a hole's (a vision panel's bead), not the
+    leaf's [m] (a leaf's stiles are 10 cm or wider); edge: the edge walk's settings (its
+    ``search_m`` replaced by this one's)."""
 
     search_m: float = 1.25
     width_range_m: tuple[float, float] = (0.60, 1.30)
@@ -69,6 +71,7 @@ class DoorFromViewConfig:
     bar_radius_m: float = 0.012
     push_when_unknown: bool = True
     latch_max_m: float = 0.30
+    standoff_range_m: tuple[float, float] = (0.01, 0.15)
     resume_m: float = 0.04
     edge: LeafEdgeConfig = field(default_factory=LeafEdgeConfig)
 
@@ -102,6 +105,11 @@ class DoorFromView:
 def swing_for(face: str, push: bool) -> str:
     """The swing label ("cw" / "ccw" about D's +z) of a door that is a push (``push``) from ``face``."""
     return "ccw" if (face == "+y") != push else "cw"
+
+
+def grip_length_default(handle_type: str) -> float:
+    """The grip length [m] a handle of this type is given when its points do not show it (0 for a knob)."""
+    return _DEFAULT_LENGTH_M.get(handle_type, 0.0)
 
 
 def _horizontal(v: np.ndarray) -> np.ndarray:
@@ -150,6 +158,9 @@ def door_from_view(estimate: HandleEstimate, points_W: np.ndarray, handle_points
     u_W = np.cross([0.0, 0.0, 1.0], n_W)  # along the leaf, level
     p_WH = X_WH[:3, 3]
     standoff = float(plane[:3] @ p_WH + plane[3])
+    if not config.standoff_range_m[0] <= standoff <= config.standoff_range_m[1]:
+        return DoorFromView(None, "", reason=f"the grasp point lies {standoff * 1e3:.0f} mm off the leaf's face: no "
+                                             "grip stands off it there")
     clear = config.bar_radius_m + 0.01 if handle_type == "pull_bar" else 0.0
     edge_config = replace(config.edge, search_m=config.search_m)
     ends = {s: latch_edge_distance(points_W, plane, p_WH, s * u_W, edge_config, clear, config.resume_m)
@@ -183,6 +194,38 @@ def door_from_view(estimate: HandleEstimate, points_W: np.ndarray, handle_points
     origin = foot - hinge.distance_m * x_D - face_sign * config.thickness_m / 2.0 * y_D
     origin[2] = 0.0
     X_WD = make_transform(np.column_stack([x_D, y_D, z_D]), origin)
+    return _with_handle(X_WD, width, face, handle_type, p_WH, standoff, handle_points_W, config, name)
+
+
+def with_handle_seen(view: DoorFromView, estimate: HandleEstimate, handle_points_W: np.ndarray | None = None,
+                     config: DoorFromViewConfig = DoorFromViewConfig()) -> DoorFromView:
+    """``view``'s leaf (its frame, width and face as the survey measured them) with the handle
+    ``estimate`` found on it (its type, grasp point and, from ``handle_points_W`` (M, 3) [m], its
+    grip): a closer look's reading of the handle; the grasp point's height over the leaf's face is
+    checked as in :func:`door_from_view`. ValueError on a view with no door or an estimate that
+    found nothing."""
+    if view.door is None:
+        raise ValueError("view: has no door to put the handle on")
+    if not estimate.found or estimate.X_WH is None:
+        raise ValueError("estimate: needs a found handle with its grasp pose")
+    door, face_sign = view.door, 1.0 if view.face == "+y" else -1.0
+    p_WH = np.asarray(estimate.X_WH, dtype=float)[:3, 3]
+    p_D = np.linalg.inv(door.X_WD) @ np.append(p_WH, 1.0)
+    standoff = float(face_sign * p_D[1] - door.thickness / 2.0)
+    if not config.standoff_range_m[0] <= standoff <= config.standoff_range_m[1]:
+        return replace(view, door=None, reason=f"the grasp point lies {standoff * 1e3:.0f} mm off the leaf's face: "
+                                               "no grip stands off it there")
+    return _with_handle(door.X_WD, door.width, view.face, estimate.handle_type or "lever", p_WH, standoff,
+                        handle_points_W, config, door.name)
+
+
+def _with_handle(X_WD: np.ndarray, width: float, face: str, handle_type: str, p_WH: np.ndarray, standoff: float,
+                 handle_points_W: np.ndarray | None, config: DoorFromViewConfig, name: str) -> DoorFromView:
+    """The door of leaf X_WD (4, 4), ``width`` [m], seen from ``face``, with a ``handle_type``
+    handle gripped at p_WH (3,) [m], ``standoff`` [m] over the face."""
+    x_D, z_D = X_WD[:3, 0], X_WD[:3, 2]
+    p_D = np.linalg.inv(X_WD) @ np.append(p_WH, 1.0)
+    latch_distance, hinge_distance = float(width - p_D[0]), float(p_D[0])
     x_grip = {"lever": -x_D, "pull_bar": z_D, "push_bar": x_D}.get(handle_type, x_D)
     length = _grip_length(handle_points_W, x_grip, handle_type)
     radius = config.bar_radius_m
@@ -195,16 +238,15 @@ def door_from_view(estimate: HandleEstimate, points_W: np.ndarray, handle_points
     # end) lies half the grip's length nearer the latch edge than it
     half = length / 2.0 if handle_type in ("lever", "push_bar") else 0.0
     X_DH = make_X_DH(width=width, thickness=config.thickness_m, face=face, handle_type=handle_type,
-                     height=float(p_WH[2]), latch_offset=float(latch.distance_m) - half, standoff=standoff,
-                     length=length)
+                     height=float(p_WH[2]), latch_offset=latch_distance - half, standoff=standoff, length=length)
     push = {"push_bar": True, "pull_bar": False}.get(handle_type, config.push_when_unknown)
     handle = {"face": face, "type": handle_type, "X_DH": X_DH.tolist(), "radius": radius, "standoff": standoff}
     if handle_type != "knob":
         handle["length"] = length
     door = parse_door_spec({"name": name, "width": width, "height": config.height_m, "thickness": config.thickness_m,
                             "swing": swing_for(face, push), "X_WD": X_WD.tolist(), "handles": [handle]})
-    notes = (f"{handle_type}, leaf {width:.3f} m wide (edges {latch.distance_m:.3f} m to the latch side, "
-             f"{hinge.distance_m:.3f} m to the hinge side), height "
+    notes = (f"{handle_type}, leaf {width:.3f} m wide (edges {latch_distance:.3f} m to the latch side, "
+             f"{hinge_distance:.3f} m to the hinge side), height "
              f"{config.height_m:.2f} m and thickness {config.thickness_m * 1e3:.0f} mm assumed, a "
              f"{'push' if push else 'pull'} guessed")
-    return DoorFromView(door, face, "", float(latch.distance_m), float(hinge.distance_m), push, notes)
+    return DoorFromView(door, face, "", latch_distance, hinge_distance, push, notes)

@@ -6,7 +6,7 @@ import pytest
 
 from pipeline.geometry.se3 import make_transform, rot_z
 from pipeline.io.door_spec import make_X_DH
-from pipeline.perception.door_from_view import DoorFromViewConfig, door_from_view, swing_for
+from pipeline.perception.door_from_view import DoorFromViewConfig, door_from_view, swing_for, with_handle_seen
 from pipeline.perception.estimate import HandleEstimate
 
 THICKNESS = 0.04
@@ -98,6 +98,29 @@ def test_the_swing_guess_follows_the_handle():
         assert view.push_guessed is push
         assert view.door.swing == swing_for("-y", push)
     assert swing_for("+y", True) == "cw" and swing_for("+y", False) == "ccw" and swing_for("-y", True) == "ccw"
+
+
+def test_a_closer_reading_of_the_handle_keeps_the_leaf():
+    width = 0.9
+    points_W, lever, X_WD, _ = _scene(width, "lever", "+y", 0.07, 0.13, (-0.3, width + 0.3), 0.4, 7)
+    view = door_from_view(lever, points_W)
+    _, bar, _, X_WH_bar = _scene(width, "pull_bar", "+y", 0.09, 0.35, (-0.3, width + 0.3), 0.4, 7)
+    again = with_handle_seen(view, bar)
+    assert again.door is not None and again.door.handles[0].type == "pull_bar"
+    assert np.allclose(again.door.X_WD, view.door.X_WD) and again.door.width == view.door.width
+    assert np.linalg.norm((again.door.X_WD @ again.door.handles[0].X_DH)[:3, 3] - X_WH_bar[:3, 3]) < 1e-6
+    assert abs(again.latch_distance_m - 0.09) < 0.006 and abs(again.door.handles[0].standoff - 0.06) < 0.002
+    assert again.push_guessed is False  # a pull bar pulls
+    with pytest.raises(ValueError, match="view"):
+        with_handle_seen(door_from_view(lever, points_W[:10]), bar)
+
+
+def test_a_grasp_point_on_the_face_is_no_grip():
+    points_W, est, _, _ = _scene(0.9, "knob", "+y", 0.07, 0.0, (-0.3, 1.2), 0.0, 6)
+    on_face = est.X_WH.copy()
+    on_face[:3, 3] -= 0.06 * est.n_W  # onto the leaf: a sign or a flush pull, not a handle to grasp
+    view = door_from_view(HandleEstimate(**{**est.__dict__, "X_WH": on_face, "p_WH": on_face[:3, 3]}), points_W)
+    assert view.door is None and "0 mm off the leaf's face" in view.reason
 
 
 def test_bad_input_is_refused():
