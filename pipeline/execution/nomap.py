@@ -60,8 +60,12 @@ class NoMapConfig:
     survey's frame, the camera is turned toward the leaf this far along it from the handle [m];
     retype_confidence [0, 1], retype_agreement_m [m]: the close look's no-map reading of the
     handle's type replaces the survey's when it is at least this sure and lies this near the
-    survey's handle (plus half the new type's usual grip length); view: the door-from-view
-    settings; seed: mixed into the placement's draw."""
+    survey's handle (plus half the new type's usual grip length); retype_from: the survey's
+    readings that the close look may overrule: "lever" is what the shape test says when neither
+    a round footprint (a knob) nor a span over 20 cm (a bar) showed, as a bar cut short by its box
+    from a metre away does; a knob or bar reading is positive evidence, and from close the
+    casing 6-8 cm beside a knob, proud of the leaf, joins its cluster as a vertical bar would;
+    view: the door-from-view settings; seed: mixed into the placement's draw."""
 
     distance_m: tuple[float, float] = (1.30, 1.60)
     lateral_m: float = 0.10
@@ -73,6 +77,7 @@ class NoMapConfig:
     survey_height_m: float = 1.0
     turn_aim_m: float = 0.55
     retype_confidence: float = 0.5
+    retype_from: tuple[str, ...] = ("lever",)
     retype_agreement_m: float = 0.08
     view: DoorFromViewConfig = DoorFromViewConfig()
     seed: int = 0
@@ -186,10 +191,13 @@ class NoMapPerception(TrialPerception):
 
     def _read_type_closer(self, ex, view: DoorFromView) -> DoorFromView:
         """The handle's type read again without a map from the look pose in front of it (the
-        grip three times the pixels it had in the survey): the survey's leaf with that handle
+        grip three times the pixels it had in the survey), where the survey's reading is one of
+        ``retype_from``: the survey's leaf with that handle
         (:func:`with_handle_seen`) when the close estimate lies within ``retype_agreement_m`` of the door's handle with a
         confidence of at least ``retype_confidence``; else ``view`` itself."""
         c, handle = self.config.perception, view.door.handle_on(view.face)
+        if handle.type not in self.nomap.retype_from:
+            return view
         X_WH = view.door.X_WD @ handle.X_DH
         checker = CollisionChecker(self.robot, PlanningWorld(view.door, self.case.occupancy, ex.base_est[:2]), margin_m=0.01)
         look = look_configuration(self.robot, X_WH, ex.base_est, ex.read_q(), checker, c)

@@ -59,8 +59,9 @@ class TrialFrame:
     image] or None; box_source, box_score: the estimate's (None when not given); found, reason:
     the estimate's; X_WH (4, 4) the estimate or None; X_WH_true, X_WH_true_believed (4, 4);
     error_mm, error_in_W_mm [mm] (None when not found); sigma_p_m [m]; uv_true, uv_estimate (2,)
-    [px in this image] or None (behind the camera / not found); stage ("look", "refine"), t_s the
-    sim time [s], frame_index the capture frame kept (the estimate's reference frame)."""
+    [px in this image] or None (behind the camera / not found); stage ("look", "refine"; without
+    a map also "survey", "type"), t_s the sim time [s], frame_index the capture frame kept (the
+    estimate's reference frame)."""
 
     stage: str
     t_s: float
