@@ -30,10 +30,11 @@ import numpy as np
 from pipeline.geometry.se3 import make_transform, rot_z
 from pipeline.io.door_spec import DoorSpec, HandleSpec, make_X_DH
 
-__all__ = ["MAP_ERRORS", "GROSS_KINDS", "GrossMapErrorConfig", "GrossMapError", "draw_gross_error",
+__all__ = ["MAP_ERRORS", "NO_MAP_ENTRY", "GROSS_KINDS", "GrossMapErrorConfig", "GrossMapError", "draw_gross_error",
            "apply_gross_error", "gross_error_rng", "other_face"]
 
 MAP_ERRORS = ("none", "bounded", "gross")
+NO_MAP_ENTRY = "no map entry"  # a trial's map_error where the robot had no entry at all (--modes nomap)
 GROSS_KINDS = ("handle_type", "handle_height", "leaf_width", "hinge_side", "swing")
 _TYPE_DIMS = {"lever": {"length": 0.13, "radius": 0.012}, "knob": {"length": None, "radius": 0.03},
               "pull_bar": {"length": 0.35, "radius": 0.012}, "push_bar": {"length": 0.55, "radius": 0.012}}

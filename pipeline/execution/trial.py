@@ -30,7 +30,7 @@ import numpy as np
 from pipeline.execution.errors import ErrorConfig, TrialErrors, sample_errors
 from pipeline.execution.executor import ExecutionOutcome, Executor, ExecutorConfig
 from pipeline.execution.localiser import Localiser, LocaliserConfig
-from pipeline.execution.map_errors import (MAP_ERRORS, GrossMapError, GrossMapErrorConfig, apply_gross_error,
+from pipeline.execution.map_errors import (MAP_ERRORS, NO_MAP_ENTRY, GrossMapError, GrossMapErrorConfig, apply_gross_error,
                                             draw_gross_error, gross_error_rng)
 from pipeline.execution.mujoco_robot import MujocoRobot
 from pipeline.execution.nomap import NoMapConfig, NoMapPerception, place_in_front, seen_door_report
@@ -409,7 +409,7 @@ def run_trial(index: int, seed: int, config: TrialConfig = TrialConfig(), detect
                      force_to_open_n=_finite_or_none(force_to_open_n(dynamics, handle)),
                      handle_release_force_n=_finite_or_none(handle_release_force_n(dynamics, handle)),
                      locked=bool(dynamics.locked), scene=dressing.label if dressing is not None else "plain",
-                     map_error="no map entry" if known is None else "none" if config.map_errors != "gross" else gross.text)
+                     map_error=NO_MAP_ENTRY if known is None else "none" if config.map_errors != "gross" else gross.text)
     if not plan.ok:
         result = TrialResult(**base_info, success=False, cause=f"no plan: {plan.reason}", after_open="",
                              pass_through=config.pass_through, opened=False,

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.execution.map_errors import NO_MAP_ENTRY
+from pipeline.execution.trial import SEEING_MODES
 from pipeline.execution.trials import TrialEntry
 from pipeline.execution.trials_stats import Z_95, cause_group, cause_table, mcnemar_exact_p, wilson_interval
 from pipeline.execution.trials_verdicts import verdict_markdown, verdict_summary
@@ -48,7 +50,10 @@ def _groups(entries: list[TrialEntry], key) -> dict:
 
 
 def map_error_kind(e: TrialEntry) -> str:
-    """The kind of the trial's gross map error (pipeline.execution.map_errors): "none" when it had none."""
+    """The kind of the trial's gross map error (pipeline.execution.map_errors): "none" when it had
+    none, "no map entry" when it had no entry at all (nomap)."""
+    if e.result.map_error == NO_MAP_ENTRY:
+        return NO_MAP_ENTRY
     text = (e.result.map_error or "none").split()
     return text[0] if text else "none"
 
@@ -165,7 +170,9 @@ def _variant_summary(entries: list[TrialEntry]) -> dict:
     s["cpu_s_per_trial"] = _stats(e.cpu_time_s for e in entries)
     s["retried"] = sum(bool(r.retries) for r in results)
     s["replanned"] = sum(r.replans > 0 for r in results)
-    if s["mode"] == "perception":
+    if s["mode"] == "nomap":
+        s["door_seen"] = _door_seen(results)
+    if s["mode"] in SEEING_MODES:
         looked = [r for r in results if r.estimate_found is not None]
         s["estimate"] = {"looked": len(looked), "found": sum(bool(r.estimate_found) for r in looked),
                          "error_mm": _stats(r.estimate_error_mm for r in looked)}
@@ -180,6 +187,18 @@ def _variant_summary(entries: list[TrialEntry]) -> dict:
     return s
 
 
+def _door_seen(results: list) -> dict:
+    """What the no-map survey made of the doors (TrialResult.door_seen): doors surveyed, a door
+    built, its hinge side, handle type and guessed swing right, and its width error [mm]."""
+    seen = [r.door_seen for r in results if r.door_seen]
+    made = [d for d in seen if d.get("made")]
+    return {"surveyed": len(seen), "made": len(made), "hinge_right": sum(bool(d["hinge_right"]) for d in made),
+            "handle_type_right": sum(bool(d["handle_type_right"]) for d in made),
+            "swing_guess_right": sum(bool(d["swing_guess_right"]) for d in made),
+            "width_error_mm": _stats(abs(d["width_error_mm"]) for d in made),
+            "within_2cm": sum(abs(d["width_error_mm"]) <= 20.0 for d in made)}
+
+
 def _paired(a: list[TrialEntry], b: list[TrialEntry]) -> dict:
     sa = {e.result.index: e.result.success for e in a}
     sb = {e.result.index: e.result.success for e in b}
@@ -192,7 +211,7 @@ def _paired(a: list[TrialEntry], b: list[TrialEntry]) -> dict:
 
 
 def _pairs_to_compare(by_variant: dict[str, list[TrialEntry]]) -> list[tuple[str, str]]:
-    """perception vs prior (same compliance and scale), oracle vs perception, X vs X/stiff."""
+    """perception vs prior (same compliance and scale), oracle and nomap vs perception, X vs X/stiff."""
     def key(name: str) -> tuple[str, bool, float]:
         e = by_variant[name][0]
         return e.result.mode, bool(e.result.compliance), e.prior_scale
@@ -203,7 +222,7 @@ def _pairs_to_compare(by_variant: dict[str, list[TrialEntry]]) -> list[tuple[str
         mode, compliant, scale = key(name)
         if mode == "perception" and ("prior", compliant, scale) in index:
             pairs.append((name, index[("prior", compliant, scale)]))
-        if mode == "oracle" and ("perception", compliant, 1.0) in index:
+        if mode in ("oracle", "nomap") and ("perception", compliant, 1.0) in index:
             pairs.append((name, index[("perception", compliant, 1.0)]))
         if compliant and (mode, False, scale) in index:
             pairs.append((name, index[(mode, False, scale)]))
@@ -352,6 +371,15 @@ def markdown_trials_report(report: dict) -> str:
             err = e["error_mm"]
             lines.append(f"| {n} | {e['looked']} | {e['found']} | {_stat(err, 'median', 2)} | {_stat(err, 'p95', 2)} | "
                          f"{_stat(err, 'max', 2)} |")
+    seen = {n: s["door_seen"] for n, s in v.items() if "door_seen" in s}
+    if seen:
+        lines += ["", "## The door as the no-map survey built it (nomap; docs/trials.md)", "",
+                  "| variant | surveyed | door built | hinge side right | handle type right | swing guess right | "
+                  "width error median / p95 [mm] | width within 2 cm |", "|---|---|---|---|---|---|---|---|"]
+        for n, d in seen.items():
+            lines.append(f"| {n} | {d['surveyed']} | {d['made']} | {d['hinge_right']} | {d['handle_type_right']} | "
+                         f"{d['swing_guess_right']} | {_stat(d['width_error_mm'], 'median')} / "
+                         f"{_stat(d['width_error_mm'], 'p95')} | {d['within_2cm']} |")
     if report["paired"]:
         lines += ["", "## Paired comparisons (same doors, same seeds)", "",
                   "| a | b | doors | both succeed | only a | only b | neither | McNemar exact p |",

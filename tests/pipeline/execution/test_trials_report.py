@@ -264,3 +264,26 @@ def test_lines_written_before_the_pass_verdict_still_report(tmp_path):
     assert s["outcomes"]["opened_stopped"] == 1 and s["outcomes"]["not_opened"] == 1
     assert s["locked"]["locked_doors"] == 0 and "by_en1154_size" not in s
     assert "| prior | unknown | 1/2" in markdown_trials_report(summarise_trials(entries))
+
+
+def test_nomap_reports_the_door_it_built_and_pairs_with_perception():
+    from dataclasses import replace
+
+    entries = []
+    for i in range(4):
+        entries.append(_entry(i, "perception", success=i < 3, estimate_error_mm=2.0))
+        seen = {"made": True, "width_error_mm": [3.0, -25.0, 1.0, 5.0][i], "hinge_right": i != 1,
+                "handle_type": "lever", "handle_type_right": i != 2, "push_guessed": True, "swing_guess_right": i < 2}
+        e = _entry(i, "nomap", success=i < 2, estimate_error_mm=6.0, prior_error_mm=None)
+        entries.append(replace(e, result=replace(e.result, door_seen=seen if i < 3 else {"made": False, "reason": "x"},
+                                                 map_error="no map entry", estimate_found=True)))
+    report = summarise_trials(entries)
+    d = report["variants"]["nomap"]["door_seen"]
+    assert (d["surveyed"], d["made"], d["hinge_right"], d["handle_type_right"], d["swing_guess_right"]) == (4, 3, 2, 2, 2)
+    assert d["within_2cm"] == 2 and d["width_error_mm"]["median"] == pytest.approx(3.0)
+    assert report["variants"]["nomap"]["estimate"]["found"] == 4
+    pair = next(p for p in report["paired"] if p["a"] == "nomap")
+    assert pair["b"] == "perception" and (pair["both"], pair["only_a"], pair["only_b"]) == (2, 0, 1)
+    text = markdown_trials_report(report)
+    assert "## The door as the no-map survey built it" in text
+    assert "| nomap | 4 | 3 | 2 | 2 | 2 |" in text
