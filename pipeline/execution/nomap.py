@@ -7,16 +7,18 @@ doorway is a gap in it), its localiser, the shipped no-map detector and its own 
 does not have: any door spec, so nothing of the leaf's width, hinge side, handle type, height or
 swing. The steps (:class:`NoMapPerception`, called by the executor where a mapped run looks):
 
-1. **survey**: a capture from where it was put, the arm as it drove (the wrist camera level at
-   1.3 m, 1.0–1.3 m from the leaf: both of the leaf's edges in the 70° colour field), searched by
-   the no-map detector; an estimate whose calibrated confidence is under
-   :attr:`NoMapConfig.min_confidence` is not acted on;
+1. **survey**: a capture from where it was put, the wrist camera turned in place toward handle
+   height (1.0–1.3 m from the leaf: both of its edges in the 70° colour field), searched by the
+   no-map detector; an estimate under :attr:`NoMapConfig.min_confidence` or outside the heights
+   handles are fitted at is not acted on, and the camera turns 25° left, then right, and looks
+   again;
 2. **the door from the view** (pipeline.perception.door_from_view): width and hinge side from
    the leaf's two edges, the handle's type and place, the swing guessed from the handle;
 3. **closer**: a look approach on that door (the standoff in front of the handle that a mapped
-   run uses when its map gives no plan), then the mapped run's own look, leaf-edge correction and
-   whole-opening plan (:class:`pipeline.execution.trial_perception.TrialPerception`) with that
-   door as the map; the executor's swing probe (on under ``auto`` in this mode) settles the swing.
+   run uses when its map gives no plan); a survey's "lever" read again from there; then the
+   mapped run's own look, leaf-edge correction and whole-opening plan
+   (:class:`pipeline.execution.trial_perception.TrialPerception`) with that door as the map; the
+   executor's swing probe (on under ``auto`` in this mode) settles the swing.
 
 Where the robot is put is the experimenter's choice, not the robot's knowledge
 (:func:`place_in_front`).
@@ -43,7 +45,7 @@ from pipeline.perception.plane.leaf_edge import capture_points_W
 from pipeline.planning.look_approach import plan_look_approach, plan_stand_still
 from pipeline.planning.world import CollisionChecker, PlanningWorld
 
-__all__ = ["NoMapConfig", "place_in_front", "handle_points_W", "NoMapPerception", "seen_door_report"]
+__all__ = ["NoMapConfig", "place_in_front", "handle_points_W", "survey_doubt", "NoMapPerception", "seen_door_report"]
 
 
 @dataclass(frozen=True)
@@ -56,7 +58,10 @@ class NoMapConfig:
     no-map ranking's calibrated probability [0, 1] below which a survey estimate is not acted on
     (pipeline.perception.boxes.rank); survey_ahead_m, survey_height_m: the survey's camera is
     turned, where it stands, toward the point this far ahead of it and this high [m] (where door
-    handles are: 0.9-1.1 m, EN 12217 / ADA 34-48 in); turn_aim_m: where one of the leaf's edges ran out of the
+    handles are: 0.9-1.1 m, EN 12217 / ADA 34-48 in); survey_side_rad: where that view shows no
+    door, the camera is turned this far to the left, then to the right, and looks again [rad];
+    handle_height_m: (min, max) height of a grasp point acted on [m] (handles are fitted 0.8-1.2 m
+    up: EN 12217, ADA 34-48 in, with a pull bar's middle a little higher); turn_aim_m: where one of the leaf's edges ran out of the
     survey's frame, the camera is turned toward the leaf this far along it from the handle [m];
     retype_confidence [0, 1], retype_agreement_m [m]: the close look's no-map reading of the
     handle's type replaces the survey's when it is at least this sure and lies this near the
@@ -75,6 +80,8 @@ class NoMapConfig:
     min_confidence: float = 0.3
     survey_ahead_m: float = 0.9
     survey_height_m: float = 1.0
+    survey_side_rad: float = float(np.deg2rad(25.0))
+    handle_height_m: tuple[float, float] = (0.80, 1.30)
     turn_aim_m: float = 0.55
     retype_confidence: float = 0.5
     retype_from: tuple[str, ...] = ("lever",)
@@ -128,6 +135,19 @@ def handle_points_W(capture: Capture, estimate: HandleEstimate) -> np.ndarray | 
     return points_C @ X_WC[:3, :3].T + X_WC[:3, 3]
 
 
+def survey_doubt(est: HandleEstimate, config: NoMapConfig = NoMapConfig()) -> str:
+    """Why a survey estimate is not acted on ("" when it is): nothing found, a confidence under
+    ``min_confidence``, or a grasp point outside ``handle_height_m`` (a kick plate's edge, a sign)."""
+    if not est.found:
+        return f"no handle ({est.reason})"
+    if est.confidence is not None and est.confidence < config.min_confidence:
+        return f"a handle only with confidence {est.confidence:.2f} (< {config.min_confidence:.2f})"
+    lo, hi = config.handle_height_m
+    if not lo <= float(est.p_WH[2]) <= hi:
+        return f"what was found is {est.p_WH[2]:.2f} m high, outside the {lo:.2f}-{hi:.2f} m handles are fitted at"
+    return ""
+
+
 def seen_door_report(view: DoorFromView | None, truth: DoorSpec, truth_face: str, push_truth: bool) -> dict:
     """The no-map door against the true one, for the trial's line: width error [mm], whether the
     hinge side, the handle type and the guessed swing were right (None where no door was made)."""
@@ -156,20 +176,26 @@ class NoMapPerception(TrialPerception):
         self.view: DoorFromView | None = None
 
     def __call__(self, ex) -> None:
-        # level with the handles: the arm drove with the camera looking straight ahead at 1.3 m
-        heading = np.array([np.cos(ex.base_est[2]), np.sin(ex.base_est[2]), 0.0])
-        ahead = ex.believed_camera()[:3, 3] + self.nomap.survey_ahead_m * heading
-        ahead[2] = self.nomap.survey_height_m
-        self._look_toward(ex, ahead)
-        est = self._look(ex, None, "survey")
-        if not est.found:
-            ex.abort(f"no plan: no map entry, and no handle seen from where the robot was put ({est.reason})", "plan")
-        if est.confidence is not None and est.confidence < self.nomap.min_confidence:
-            ex.abort(f"no plan: no map entry, and what was seen is a handle only with confidence "
-                     f"{est.confidence:.2f} (< {self.nomap.min_confidence:.2f})", "plan")
-        view = self._door_of(ex, est)
-        if view.door is None:
-            ex.abort(f"no plan: no map entry, and the door could not be made from the view: {view.reason}", "plan")
+        # level with the handles (the arm drove with the camera looking straight ahead at 1.3 m),
+        # ahead, then to either side: a handle sits 30-45 cm off its leaf's middle, at the frame's
+        # edge from a metre away
+        p_camera = ex.believed_camera()[:3, 3]
+        why = []
+        for yaw in (0.0, *(s * self.nomap.survey_side_rad for s in (1.0, -1.0))):
+            heading = ex.base_est[2] + yaw
+            ahead = p_camera + self.nomap.survey_ahead_m * np.array([np.cos(heading), np.sin(heading), 0.0])
+            ahead[2] = self.nomap.survey_height_m
+            self._look_toward(ex, ahead)
+            est = self._look(ex, None, "survey")
+            doubt = survey_doubt(est, self.nomap)
+            view = None if doubt else self._door_of(ex, est)
+            if view is not None and view.door is not None:
+                break
+            why.append(doubt or f"the door could not be made from the view: {view.reason}")
+            ex.record.event(ex.time_s, f"survey {np.rad2deg(yaw):+.0f}°: {why[-1]}")
+        else:
+            ex.abort("no plan: no map entry, and no door seen from where the robot was put (" + "; ".join(why) + ")",
+                     "plan")
         ex.record.event(ex.time_s, f"survey: the door as seen: {view.notes}")
         self.prior, self.face = view.door, view.face
         self.map_refusal = "no map entry"

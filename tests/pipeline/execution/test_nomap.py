@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from pipeline.eval.sweep import load_detector
-from pipeline.execution.nomap import place_in_front
+from pipeline.execution.nomap import NoMapConfig, place_in_front, survey_doubt
 from pipeline.execution.trial import TrialConfig, make_trial_case, run_trial, trial_seed
 from pipeline.execution.trials import SweepConfig, TrialVariant, parse_trial_variants
 from pipeline.geometry.footprint import footprint_corners_W
@@ -39,6 +39,20 @@ def test_no_room_in_front_is_refused():
         place_in_front(case.door, case.face, walled, robot.base.footprint_m, np.random.default_rng(0))
     with pytest.raises(ValueError, match="face"):
         place_in_front(case.door, "+x", case.occupancy, robot.base.footprint_m, np.random.default_rng(0))
+
+
+def test_a_survey_estimate_is_doubted_for_what_no_handle_is():
+    from pipeline.perception.estimate import HandleEstimate
+
+    def est(z, confidence):
+        return HandleEstimate(found=True, reason="ok", method="test", p_WH=np.array([1.0, 0.0, z]), confidence=confidence)
+
+    assert survey_doubt(est(1.02, 0.9)) == ""
+    assert "confidence 0.20" in survey_doubt(est(1.02, 0.2))
+    assert "0.45 m high" in survey_doubt(est(0.45, 0.9))  # a kick plate's edge
+    assert "1.60 m high" in survey_doubt(est(1.60, 0.9))  # a sign at eye height
+    assert survey_doubt(HandleEstimate.not_found("nothing boxed", "test")).startswith("no handle (nothing boxed")
+    assert survey_doubt(est(0.45, 0.9), NoMapConfig(handle_height_m=(0.3, 1.3))) == ""
 
 
 def test_standing_still_is_an_approach_only_plan():
