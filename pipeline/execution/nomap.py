@@ -75,7 +75,7 @@ class NoMapConfig:
     distance_m: tuple[float, float] = (1.30, 1.60)
     lateral_m: float = 0.10
     heading_rad: float = float(np.deg2rad(5.0))
-    fallback_distances_m: tuple[float, ...] = (1.2, 1.1, 1.0, 1.7)
+    fallback_distances_m: tuple[float, ...] = (1.2, 1.1, 1.0, 0.9, 0.8, 1.7)
     grow_m: float = 0.05
     min_confidence: float = 0.3
     survey_ahead_m: float = 0.9
@@ -99,10 +99,12 @@ def _footprint_free(occupancy: OccupancyMap, base: np.ndarray, footprint_m: tupl
 
 
 def place_in_front(door: DoorSpec, face: str, occupancy: OccupancyMap, footprint_m: tuple[float, float],
-                   rng: np.random.Generator, config: NoMapConfig = NoMapConfig()) -> np.ndarray:
+                   rng: np.random.Generator, config: NoMapConfig = NoMapConfig(), clear=None) -> np.ndarray:
     """Where the experimenter puts the robot: base pose (3,) [m, m, rad] facing the leaf on
     ``face`` from ``config.distance_m`` away, near the leaf's middle, its footprint clear of
-    ``occupancy``; ValueError when no tried pose is."""
+    ``occupancy`` and, where given, ``clear(base) -> bool`` true of it (the trial asks the
+    planner's collision checker, which sees the robot's own shape, not a rectangle);
+    ValueError when no tried pose is."""
     if face not in ("+y", "-y"):
         raise ValueError(f"face: must be '+y' or '-y', got {face!r}")
     side = 1.0 if face == "+y" else -1.0
@@ -118,7 +120,7 @@ def place_in_front(door: DoorSpec, face: str, occupancy: OccupancyMap, footprint
     tries = draws + [(d, 0.0, 0.0) for d in config.fallback_distances_m]
     for distance, lateral, dheading in tries:
         base = pose(float(distance), float(lateral), float(dheading))
-        if _footprint_free(occupancy, base, footprint_m, config.grow_m):
+        if _footprint_free(occupancy, base, footprint_m, config.grow_m) and (clear is None or clear(base)):
             return base
     raise ValueError(f"placement: no pose {min(d for d, _, _ in tries):.2f}-{max(d for d, _, _ in tries):.2f} m "
                      f"in front of door {door.name!r} leaves the base clear of the walls")

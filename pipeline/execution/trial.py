@@ -46,10 +46,12 @@ from pipeline.physics.dynamics import (DoorDynamics, DynamicsRanges, force_to_op
 from pipeline.physics.dressing import SCENES, DressingConfig, SceneDressing, draw_dressing, dressed_occupancy
 from pipeline.physics.render import RENDERERS
 from pipeline.physics.world import PhysicsConfig, build_world
-from pipeline.planning.door_plan import PlanConfig, PlanResult, has_yawed_grasps, passable_angle_rad, plan_door_opening
+from pipeline.planning.door_plan import (PlanConfig, PlanResult, driving_footprint, has_yawed_grasps, passable_angle_rad,
+                                         plan_door_opening)
 from pipeline.planning.look_approach import plan_look_approach, plan_stand_still
 from pipeline.planning.replan import replan_for_door
 from pipeline.planning.scenarios import COMBINATIONS, make_case
+from pipeline.planning.world import PlanningWorld
 from pipeline.control.mecanum import mecanum_config_from_base
 from pipeline.robot.model import RobotModel, load_default_robot
 
@@ -480,7 +482,12 @@ def _put_in_front(case: TrialCase, errors: TrialErrors, robot: RobotModel, confi
     """A nomap trial's case with the robot put in front of the door (its own stream of ``seed``)
     and the errors with the localiser's first belief off the new start as it was off the old."""
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(config.seed), int(config.nomap.seed), 0x90A7]))
-    placed = place_in_front(case.door, case.face, case.occupancy, robot.base.footprint_m, rng, config.nomap)
+    # the planner's own test of a base path's start (a start it refuses cannot be planned from), with
+    # room for the localiser's first error: the robot plans from where it believes it stands
+    footprint = driving_footprint(PlanningWorld(case.door, case.occupancy, case.start_xytheta[:2]), robot,
+                                  replace(config.plan, base_clearance_m=config.plan.base_clearance_m + config.nomap.grow_m))
+    placed = place_in_front(case.door, case.face, case.occupancy, robot.base.footprint_m, rng, config.nomap,
+                            clear=lambda base: bool(footprint.valid(base)[0]))
     off = errors.start_guess_xytheta - case.start_xytheta
     off[2] = float(np.angle(np.exp(1j * off[2])))
     guess = placed + off

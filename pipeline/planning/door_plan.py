@@ -137,11 +137,7 @@ class _Planner:
         X_ME = robot.ee_pose(np.zeros(3), robot.posture_q)
         self.X_ME_ready = X_ME
         self.seed_q = robot.posture_q.copy()  # IK seed without warm start
-        # the base's footprint for driving, the tucked arm's reach beyond its front edge included
-        tuck_reach = max(0.0, float(robot.ee_pose(np.zeros(3), robot.tuck_q)[0, 3]) + 0.03
-                         - robot.base.footprint_m[0] / 2.0)
-        self.footprint = FootprintChecker(world, robot.base.footprint_m[0], robot.base.footprint_m[1],
-                                          config.base_clearance_m, front_extra_m=tuck_reach)
+        self.footprint = driving_footprint(world, robot, config)
         self.ready_offset_M = X_ME[:2, 3].copy()
         self.ready_yaw_M = float(np.arctan2(X_ME[1, 2], X_ME[0, 2]))  # heading of the approach axis
 
@@ -320,6 +316,15 @@ def _waypoints(samples: list[_Sample], robot: RobotModel, config: PlanConfig) ->
 # ---------------------------------------------------------------------------------------------
 # entry point
 # ---------------------------------------------------------------------------------------------
+
+def driving_footprint(world: PlanningWorld, robot: RobotModel, config: PlanConfig = PlanConfig()) -> FootprintChecker:
+    """The base's footprint for driving in ``world``, the tucked arm's reach beyond its front edge
+    included, kept ``config.base_clearance_m`` clear: what a base path's every pose, its start
+    first, must satisfy."""
+    tuck_reach = max(0.0, float(robot.ee_pose(np.zeros(3), robot.tuck_q)[0, 3]) + 0.03 - robot.base.footprint_m[0] / 2.0)
+    return FootprintChecker(world, robot.base.footprint_m[0], robot.base.footprint_m[1], config.base_clearance_m,
+                            front_extra_m=tuck_reach)
+
 
 def _choose_face(door: DoorSpec, face: str | None, base_start: np.ndarray) -> HandleSpec:
     if face is not None:

@@ -23,12 +23,28 @@ def test_the_robot_is_put_facing_the_leaf_clear_of_the_walls(index):
     base = place_in_front(case.door, case.face, case.occupancy, robot.base.footprint_m, rng)
     p_D = np.linalg.inv(case.door.X_WD) @ np.array([base[0], base[1], 0.0, 1.0])
     side = 1.0 if case.face == "+y" else -1.0
-    assert 0.95 <= side * p_D[1] <= 1.75 and abs(p_D[0] - case.door.width / 2.0) <= 0.1 + 1e-9
+    assert 0.75 <= side * p_D[1] <= 1.75 and abs(p_D[0] - case.door.width / 2.0) <= 0.1 + 1e-9
     facing = np.array([np.cos(base[2]), np.sin(base[2])])
     into_leaf = -side * case.door.X_WD[:2, 1]
     assert facing @ into_leaf > np.cos(np.deg2rad(5.0)) - 1e-9
     corners = footprint_corners_W(base, robot.base.footprint_m)
     assert not case.occupancy.is_occupied_W(corners).any()
+
+
+def test_the_placement_keeps_to_what_the_trial_calls_clear():
+    robot = load_default_robot()
+    case = make_trial_case(3, trial_seed(0, 3))
+    X_DW = np.linalg.inv(case.door.X_WD)
+
+    def near(base):  # only poses within 1.05 m of the leaf
+        return abs((X_DW @ np.array([base[0], base[1], 0.0, 1.0]))[1]) <= 1.05
+
+    base = place_in_front(case.door, case.face, case.occupancy, robot.base.footprint_m, np.random.default_rng(1),
+                          clear=near)
+    assert near(base)
+    with pytest.raises(ValueError, match="placement"):
+        place_in_front(case.door, case.face, case.occupancy, robot.base.footprint_m, np.random.default_rng(1),
+                       clear=lambda b: False)
 
 
 def test_no_room_in_front_is_refused():
