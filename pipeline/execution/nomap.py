@@ -65,7 +65,9 @@ class NoMapConfig:
     survey's frame, the camera is turned toward the leaf this far along it from the handle [m];
     retype_confidence [0, 1], retype_agreement_m [m]: the close look's no-map reading of the
     handle's type replaces the survey's when it is at least this sure and lies this near the
-    survey's handle (plus half the new type's usual grip length); retype_from: the survey's
+    survey's handle (plus half the new type's usual grip length); approach_room_m: the look
+    approach's stance keeps this much more than the planner's base clearance from the walls [m]
+    (the opening is planned from where the base arrives); retype_from: the survey's
     readings that the close look may overrule: "lever" is what the shape test says when neither
     a round footprint (a knob) nor a span over 20 cm (a bar) showed, as a bar cut short by its box
     from a metre away does; a knob or bar reading is positive evidence, and from close the
@@ -83,6 +85,7 @@ class NoMapConfig:
     survey_side_rad: float = float(np.deg2rad(25.0))
     handle_height_m: tuple[float, float] = (0.80, 1.30)
     turn_aim_m: float = 0.55
+    approach_room_m: float = 0.03
     retype_confidence: float = 0.5
     retype_from: tuple[str, ...] = ("lever",)
     retype_agreement_m: float = 0.08
@@ -201,8 +204,11 @@ class NoMapPerception(TrialPerception):
         ex.record.event(ex.time_s, f"survey: the door as seen: {view.notes}")
         self.prior, self.face = view.door, view.face
         self.map_refusal = "no map entry"
+        # the standoff kept further from the walls than the planner's clearance: the whole opening is
+        # planned from where the base ends up, which the base's tracking leaves a centimetre or two off
+        roomy = replace(self.config.plan, base_clearance_m=self.config.plan.base_clearance_m + self.nomap.approach_room_m)
         approach = plan_look_approach(view.door, view.face, self.robot, self.case.occupancy, ex.base_est,
-                                      ex.read_q(), self.config.plan)
+                                      ex.read_q(), roomy)
         if approach.ok:  # closer, to the standoff a mapped run looks from
             ex.replace_plan(approach, view.door)
             ex.follow(ex.end_of("approach") or 0.0)
