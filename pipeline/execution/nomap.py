@@ -155,7 +155,8 @@ def survey_doubt(est: HandleEstimate, config: NoMapConfig = NoMapConfig()) -> st
 
 def seen_door_report(view: DoorFromView | None, truth: DoorSpec, truth_face: str, push_truth: bool) -> dict:
     """The no-map door against the true one, for the trial's line: width error [mm], whether the
-    hinge side, the handle type and the guessed swing were right (None where no door was made)."""
+    hinge side, the handle type and the guessed swing were right; ``{"made": False, "reason"}``
+    where no door was made, {} where the survey never got that far."""
     if view is None:
         return {}
     if view.door is None:
@@ -226,9 +227,9 @@ class NoMapPerception(TrialPerception):
     def _read_type_closer(self, ex, view: DoorFromView) -> DoorFromView:
         """The handle's type read again without a map from the look pose in front of it (the
         grip three times the pixels it had in the survey), where the survey's reading is one of
-        ``retype_from``: the survey's leaf with that handle
-        (:func:`with_handle_seen`) when the close estimate lies within ``retype_agreement_m`` of the door's handle with a
-        confidence of at least ``retype_confidence``; else ``view`` itself."""
+        ``retype_from``: the survey's leaf with that handle (:func:`with_handle_seen`) when the
+        close estimate lies within ``retype_agreement_m`` (plus half its type's usual grip) of the
+        door's handle with a confidence of at least ``retype_confidence``; else ``view`` itself."""
         c, handle = self.config.perception, view.door.handle_on(view.face)
         if handle.type not in self.nomap.retype_from:
             return view
