@@ -109,16 +109,16 @@ def test_a_door_with_no_map_entry_is_seen_built_and_opened():
 
 
 def test_a_handle_type_misread_from_afar_is_read_again_closer():
-    """Seed 0 door 9 (a pull bar): the survey from 1.2 m reads a lever, the no-map look from the
-    standoff in front of it a pull bar; the door is rebuilt with it, its leaf as the survey
-    measured it (as a lever, the grasp closed on nothing)."""
-    index, seed = 9, trial_seed(0, 9)
+    """Seed 0 door 10 (a push bar): the survey from 1.2 m reads a lever (the bar cut short by its
+    box), the no-map look from the standoff in front of it a push bar; the door is rebuilt with
+    it, its leaf as the survey measured it."""
+    index, seed = 10, trial_seed(0, 10)
     config = TrialConfig(mode="nomap", dynamics=mechanics_ranges("gentle"), record=True)
     result, record = run_trial(index, seed, config, detector=load_detector("learned"))
     events = [text for _, text in record.events]
     assert any(text.startswith("survey: the door as seen: lever") for text in events)
-    assert any(text.startswith("survey: the close look reads a pull_bar where the survey read a lever") for text in events)
+    assert any(text.startswith("survey: the close look reads a push_bar where the survey read a lever") for text in events)
     seen = result.door_seen
-    assert seen["handle_type"] == "pull_bar" and seen["handle_type_right"]
+    assert seen["handle_type"] == "push_bar" and seen["handle_type_right"]
     assert seen["hinge_right"] and abs(seen["width_error_mm"]) < 10.0
     assert "grasp missed" not in result.cause
