@@ -47,10 +47,14 @@ class TrialPerception:
         self.estimate = None
         self.capture = None  # the last look's frames, for what else they show of the leaf
 
+    def _true_camera(self):
+        """X_WC (4, 4) of the camera as it really is (its mount error included): the renderer's."""
+        return self.world.camera_pose() @ self.errors.camera_error
+
     def capture_now(self, ex: Executor):
         """The frames the camera takes from where it is now (true pose, labelled with the believed one)."""
         c = self.config.perception
-        X_WC_true = self.world.camera_pose() @ self.errors.camera_error
+        X_WC_true = self._true_camera()
         if self.config.renderer == "mujoco":
             return render_capture_mujoco(self.world, self.scene, X_WC_true, ex.believed_camera(), c, self.rng, ex.time_s)
         return render_capture(self.scene, X_WC_true, ex.believed_camera(), c, self.rng, ex.time_s)
@@ -60,7 +64,7 @@ class TrialPerception:
         (``wide``: no new capture, the last one searched with the map's handle
         ``wide_prior_uncertainty_m`` uncertain)."""
         c = self.config.perception
-        X_WC_true = self.world.camera_pose() @ self.errors.camera_error
+        X_WC_true = self._true_camera()
         if wide:
             capture = self.capture
             c = replace(c, detect=replace(c.detect, prior_uncertainty_m=c.wide_prior_uncertainty_m))

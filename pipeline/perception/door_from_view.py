@@ -120,15 +120,22 @@ def _horizontal(v: np.ndarray) -> np.ndarray:
     return h / n
 
 
+def _extent_m(points_W: np.ndarray | None, axis_W: np.ndarray) -> float | None:
+    """The points' (N, 3) [m] extent along ``axis_W`` (3,) [m]: their 5-95 % span over 0.9 (the
+    tails are a noisy sensor's); None for fewer than 20 points."""
+    if points_W is None or len(points_W) < 20:
+        return None
+    lo, hi = np.quantile(np.asarray(points_W, dtype=float) @ axis_W, [0.05, 0.95])
+    return float(hi - lo) / 0.9
+
+
 def _grip_length(handle_points_W: np.ndarray | None, x_W: np.ndarray, handle_type: str) -> float:
-    """The grip's extent along its axis ``x_W`` (3,) from its points (N, 3) [m] (5-95 % span),
-    or the type's default when there are too few or the span is implausible."""
+    """The grip's extent along its axis ``x_W`` (3,) from its points (N, 3) [m], or the type's
+    default when there are too few or the span is implausible."""
     default = _DEFAULT_LENGTH_M.get(handle_type, 0.0)
-    if handle_points_W is None or len(handle_points_W) < 20 or handle_type not in _LENGTH_RANGE_M:
+    span = _extent_m(handle_points_W, x_W)
+    if span is None or handle_type not in _LENGTH_RANGE_M:
         return default
-    s = np.asarray(handle_points_W, dtype=float) @ x_W
-    lo, hi = np.quantile(s, [0.05, 0.95])
-    span = float(hi - lo) / 0.9
     low, high = _LENGTH_RANGE_M[handle_type]
     return span if low <= span <= high else default
 
@@ -229,11 +236,9 @@ def _with_handle(X_WD: np.ndarray, width: float, face: str, handle_type: str, p_
     x_grip = {"lever": -x_D, "pull_bar": z_D, "push_bar": x_D}.get(handle_type, x_D)
     length = _grip_length(handle_points_W, x_grip, handle_type)
     radius = config.bar_radius_m
-    if handle_type == "knob" and handle_points_W is not None and len(handle_points_W) >= 20:
-        s = np.asarray(handle_points_W, dtype=float) @ x_D
-        radius = float(np.clip(np.ptp(np.quantile(s, [0.05, 0.95])) / 0.9 / 2.0, *config.knob_radius_range_m))
-    elif handle_type == "knob":
-        radius = 0.03
+    if handle_type == "knob":
+        across = _extent_m(handle_points_W, x_D)
+        radius = 0.03 if across is None else float(np.clip(across / 2.0, *config.knob_radius_range_m))
     # the grasp point is the grip's middle: the latch-side end (a lever's spindle, a bar's latch
     # end) lies half the grip's length nearer the latch edge than it
     half = length / 2.0 if handle_type in ("lever", "push_bar") else 0.0
